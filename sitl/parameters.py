@@ -1,0 +1,164 @@
+"""The SITL autopilot's typed parameter table, named after ArduPlane's parameters.
+
+Every parameter has a unit, a range and a real effect on the aircraft (the docstring of
+`PARAMETER_SPECS` entries says where). `ParameterTable.set` refuses NaN, infinities, values
+outside the range and values that break a relation between parameters (cruise airspeed inside
+the airspeed limits), with a reason. The MAVLink layer maps PARAM_SET onto `set` and reports
+the reason in a STATUSTEXT when refused.
+
+Names follow ArduPlane where ArduPlane has the parameter. The loop gains and the vector-field
+gains have project names (``CRS_*``, ``ALT_*``, ``VF_*``): ArduPlane's L1/TECS controllers are a
+different design, so reusing their names would mislead. The GUIDED attitude-setpoint timeout is
+hard-coded to 3 s in ArduPlane; the parameter borrows ArduCopter's name ``GUID_TIMEOUT``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One parameter: name, default, inclusive range, unit and what it does."""
+
+    name: str
+    default: float
+    minimum: float
+    maximum: float
+    unit: str
+    description: str
+
+    def __post_init__(self) -> None:
+        if not (self.minimum <= self.default <= self.maximum):
+            raise ValueError(f"{self.name}: default {self.default} outside its range")
+
+
+PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("ROLL_LIMIT_DEG", 45.0, 5.0, 80.0, "deg",
+                  "Bank limit of the course loop and clamp of GUIDED roll setpoints."),
+    ParameterSpec("PTCH_LIM_MAX_DEG", 20.0, 0.0, 45.0, "deg",
+                  "Nose-up limit of the altitude loop and clamp of GUIDED pitch setpoints."),
+    ParameterSpec("PTCH_LIM_MIN_DEG", -25.0, -45.0, 0.0, "deg",
+                  "Nose-down limit of the altitude loop and clamp of GUIDED pitch setpoints."),
+    ParameterSpec("AIRSPEED_CRUISE", 13.0, 5.0, 40.0, "m/s",
+                  "Airspeed commanded in every mode unless DO_CHANGE_SPEED or thrust overrides."),
+    ParameterSpec("AIRSPEED_MIN", 9.0, 5.0, 40.0, "m/s",
+                  "Lowest airspeed ever commanded; GUIDED thrust 0 maps to it."),
+    ParameterSpec("AIRSPEED_MAX", 22.0, 5.0, 40.0, "m/s",
+                  "Highest airspeed ever commanded; GUIDED thrust 1 maps to it."),
+    ParameterSpec("WP_RADIUS", 15.0, 1.0, 500.0, "m",
+                  "A waypoint also counts as reached (before its half-plane) within this range."),
+    ParameterSpec("WP_LOITER_RAD", 50.0, -1000.0, 1000.0, "m",
+                  "Loiter radius of LOITER, RTL, GUIDED and loiter items; negative = "
+                  "counter-clockwise (ArduPlane convention)."),
+    ParameterSpec("GUID_TIMEOUT", 3.0, 0.1, 60.0, "s",
+                  "GUIDED attitude setpoints older than this (sim clock) hand roll and pitch "
+                  "back to the autopilot, which loiters at the guided point."),
+    ParameterSpec("ALT_HOLD_RTL", -1.0, -1.0, 500000.0, "cm",
+                  "RTL altitude above home; -1 keeps the altitude at which RTL was entered."),
+    ParameterSpec("CRS_KP", 1.2, 0.0, 10.0, "rad/rad",
+                  "Course loop: roll command per radian of course error."),
+    ParameterSpec("CRS_KI", 0.05, 0.0, 5.0, "1/s",
+                  "Course loop integral gain (removes the steady error of an orbit in wind)."),
+    ParameterSpec("ALT_KP", 0.04, 0.0, 1.0, "rad/m",
+                  "Altitude loop: pitch command per metre of altitude error."),
+    ParameterSpec("ALT_KI", 0.004, 0.0, 1.0, "rad/(m s)",
+                  "Altitude loop integral gain (finds the trim pitch)."),
+    ParameterSpec("ALT_KD", 0.02, 0.0, 1.0, "rad/(m/s)",
+                  "Altitude loop damping: pitch command per m/s of climb rate."),
+    ParameterSpec("VF_CHI_INF_DEG", 60.0, 1.0, 90.0, "deg",
+                  "Straight-line vector field: course offset far from the line (chi_inf)."),
+    ParameterSpec("VF_K_LINE", 0.02, 0.0001, 1.0, "1/m",
+                  "Straight-line vector field: transition gain k_path."),
+    ParameterSpec("VF_K_ORBIT", 2.0, 0.01, 20.0, "1",
+                  "Orbit vector field: transition gain k_orbit (nondimensional)."),
+)
+
+_SPECS_BY_NAME: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETER_SPECS}
+
+
+class ParameterTable(Mapping[str, float]):
+    """The live values of `PARAMETER_SPECS`; a read-only mapping with a validating `set`."""
+
+    def __init__(self, overrides: Mapping[str, float] | None = None) -> None:
+        self._values: dict[str, float] = {spec.name: spec.default for spec in PARAMETER_SPECS}
+        for name, value in (overrides or {}).items():
+            self.set(name, value)
+
+    @staticmethod
+    def spec(name: str) -> ParameterSpec:
+        """The spec of `name`; ValueError naming the parameter when unknown."""
+        try:
+            return _SPECS_BY_NAME[name]
+        except KeyError:
+            raise ValueError(f"unknown parameter {name!r}") from None
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def check(self, name: str, value: float) -> str | None:
+        """The reason `set(name, value)` would be refused, or None when it would be accepted."""
+        if name not in _SPECS_BY_NAME:
+            return f"unknown parameter {name!r}"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"{name}: expected a number, got {value!r}"
+        value = float(value)
+        if not math.isfinite(value):
+            return f"{name}: {value} is not a finite number"
+        spec = _SPECS_BY_NAME[name]
+        if not (spec.minimum <= value <= spec.maximum):
+            return (f"{name}: {value:g} {spec.unit} outside "
+                    f"[{spec.minimum:g}, {spec.maximum:g}]")
+        trial = dict(self._values)
+        trial[name] = value
+        if not (trial["AIRSPEED_MIN"] <= trial["AIRSPEED_CRUISE"] <= trial["AIRSPEED_MAX"]):
+            return (f"{name}: needs AIRSPEED_MIN <= AIRSPEED_CRUISE <= AIRSPEED_MAX, got "
+                    f"{trial['AIRSPEED_MIN']:g} / {trial['AIRSPEED_CRUISE']:g} / "
+                    f"{trial['AIRSPEED_MAX']:g}")
+        if abs(trial["WP_LOITER_RAD"]) < 1.0:
+            return f"{name}: |WP_LOITER_RAD| must be at least 1 m"
+        if trial["ALT_HOLD_RTL"] < 0.0 and trial["ALT_HOLD_RTL"] != -1.0:
+            return f"{name}: ALT_HOLD_RTL is -1 (keep altitude) or a height >= 0 cm"
+        return None
+
+    def set(self, name: str, value: float) -> None:
+        """Set a parameter; ValueError with the reason when refused (the table is unchanged)."""
+        reason = self.check(name, value)
+        if reason is not None:
+            raise ValueError(reason)
+        self._values[name] = float(value)
+
+    def as_dict(self) -> dict[str, float]:
+        """A copy of all current values."""
+        return dict(self._values)
+
+    # Derived values in the units the control code uses.
+    @property
+    def roll_limit_rad(self) -> float:
+        return math.radians(self._values["ROLL_LIMIT_DEG"])
+
+    @property
+    def pitch_max_rad(self) -> float:
+        return math.radians(self._values["PTCH_LIM_MAX_DEG"])
+
+    @property
+    def pitch_min_rad(self) -> float:
+        return math.radians(self._values["PTCH_LIM_MIN_DEG"])
+
+    @property
+    def loiter_radius_m(self) -> float:
+        """Loiter radius magnitude."""
+        return abs(self._values["WP_LOITER_RAD"])
+
+    @property
+    def loiter_direction(self) -> int:
+        """+1 clockwise (seen from above), -1 counter-clockwise."""
+        return 1 if self._values["WP_LOITER_RAD"] >= 0.0 else -1
