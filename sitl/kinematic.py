@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.aircraft import KinematicState, StabilisedCommand
-from sitl.batch_input import as_batch_field, check_step_inputs
+from sitl.batch_input import as_batch_field, check_single_step_inputs, check_step_inputs
 from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
 from vision.frames import FloatArray
 
@@ -47,12 +47,12 @@ STATE_NAMES: tuple[str, ...] = (
 class KinematicParams:
     """Time constants and limits of the kinematic model.
 
-    alpha_phi = 4.0 1/s gives a first-order roll response whose 2 % settling time
-    (4 / alpha_phi = 1 s) and 10-90 % rise time (0.55 s) sit close to those of the
-    6-DOF model's roll loop (see docs/aircraft-model.md).
+    alpha_phi = 10 1/s gives a first-order roll response with the 10-90 % rise time
+    (2.2 / alpha_phi = 0.22 s) and settling time (4 / alpha_phi = 0.4 s) of the 6-DOF
+    model's roll loop, measured 0.20 s and 0.28 s on a 30 deg step (docs/aircraft-model.md).
     """
 
-    alpha_phi_per_s: float = 4.0
+    alpha_phi_per_s: float = 10.0
     alpha_theta_per_s: float = 3.0
     alpha_v_per_s: float = 0.5
     roll_limit_rad: float = math.radians(45.0)
@@ -212,24 +212,28 @@ class KinematicBatch:
         )
 
     def step(self, command: StabilisedCommand, wind_ned_mps: FloatArray, dt_s: float) -> None:
-        roll_c, pitch_c, va_c, wind = check_step_inputs(command, wind_ned_mps, dt_s, self._n)
         p = self.params
-        roll_c = np.clip(roll_c, -p.roll_limit_rad, p.roll_limit_rad)
-        pitch_c = np.clip(pitch_c, -p.pitch_limit_rad, p.pitch_limit_rad)
-        va_c = np.clip(va_c, p.airspeed_min_mps, p.airspeed_max_mps)
         substeps = max(1, math.ceil(dt_s / p.max_substep_s - 1e-9))
         h = dt_s / substeps
+        ops = SCALAR_OPS if self._n == 1 else ARRAY_OPS
+        limited: tuple[Field, Field, Field]
+        w: tuple[Field, Field, Field]
         if self._n == 1:
-            ops = SCALAR_OPS
-            x: tuple[Field, ...] = tuple(float(v) for v in self._x[0])
-            cmd: tuple[Field, Field, Field] = (float(roll_c[0]), float(pitch_c[0]), float(va_c[0]))
-            w: tuple[Field, Field, Field] = (float(wind[0, 0]), float(wind[0, 1]),
-                                             float(wind[0, 2]))
+            roll1, pitch1, va1, w = check_single_step_inputs(command, wind_ned_mps, dt_s)
+            x: tuple[Field, ...] = tuple(self._x[0].tolist())
+            limited = (roll1, pitch1, va1)
+            wind = np.array([w])
         else:
-            ops = ARRAY_OPS
+            roll_c, pitch_c, va_c, wind = check_step_inputs(command, wind_ned_mps, dt_s,
+                                                            self._n)
             x = tuple(self._x[:, i] for i in range(self._x.shape[1]))
-            cmd = (roll_c, pitch_c, va_c)
+            limited = (roll_c, pitch_c, va_c)
             w = (wind[:, 0], wind[:, 1], wind[:, 2])
+        cmd = (
+            ops.clip(limited[0], -p.roll_limit_rad, p.roll_limit_rad),
+            ops.clip(limited[1], -p.pitch_limit_rad, p.pitch_limit_rad),
+            ops.clip(limited[2], p.airspeed_min_mps, p.airspeed_max_mps),
+        )
         for _ in range(substeps):
             x = _rk4(x, cmd, w, p, ops, h)
         d = kinematic_derivative(x, cmd, w, p, ops)

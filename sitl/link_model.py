@@ -186,7 +186,8 @@ class DelayLine(Generic[T]):
         # transmitter is busy for lost items too.
         tx_end = send_time_s
         if cfg.bandwidth_bytes_per_s is not None:
-            tx_end = max(send_time_s, self._tx_busy_until_s) + size_bytes / cfg.bandwidth_bytes_per_s
+            tx_start = max(send_time_s, self._tx_busy_until_s)
+            tx_end = tx_start + size_bytes / cfg.bandwidth_bytes_per_s
             self._tx_busy_until_s = tx_end
         if cfg.packet_loss > 0.0 and self._rng.random() < cfg.packet_loss:
             self.stats.items_lost += 1

@@ -46,11 +46,11 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "Airspeed commanded in every mode unless DO_CHANGE_SPEED or thrust overrides."),
     ParameterSpec("AIRSPEED_MIN", 9.0, 5.0, 40.0, "m/s",
                   "Lowest airspeed ever commanded; GUIDED thrust 0 maps to it."),
-    ParameterSpec("AIRSPEED_MAX", 22.0, 5.0, 40.0, "m/s",
+    ParameterSpec("AIRSPEED_MAX", 30.0, 5.0, 40.0, "m/s",
                   "Highest airspeed ever commanded; GUIDED thrust 1 maps to it."),
     ParameterSpec("WP_RADIUS", 15.0, 1.0, 500.0, "m",
                   "A waypoint also counts as reached (before its half-plane) within this range."),
-    ParameterSpec("WP_LOITER_RAD", 50.0, -1000.0, 1000.0, "m",
+    ParameterSpec("WP_LOITER_RAD", 80.0, -1000.0, 1000.0, "m",
                   "Loiter radius of LOITER, RTL, GUIDED and loiter items; negative = "
                   "counter-clockwise (ArduPlane convention)."),
     ParameterSpec("GUID_TIMEOUT", 3.0, 0.1, 60.0, "s",
@@ -60,7 +60,7 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "RTL altitude above home; -1 keeps the altitude at which RTL was entered."),
     ParameterSpec("CRS_KP", 1.2, 0.0, 10.0, "rad/rad",
                   "Course loop: roll command per radian of course error."),
-    ParameterSpec("CRS_KI", 0.05, 0.0, 5.0, "1/s",
+    ParameterSpec("CRS_KI", 0.02, 0.0, 5.0, "1/s",
                   "Course loop integral gain (removes the steady error of an orbit in wind)."),
     ParameterSpec("ALT_KP", 0.04, 0.0, 1.0, "rad/m",
                   "Altitude loop: pitch command per metre of altitude error."),
@@ -70,7 +70,7 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
                   "Altitude loop damping: pitch command per m/s of climb rate."),
     ParameterSpec("VF_CHI_INF_DEG", 60.0, 1.0, 90.0, "deg",
                   "Straight-line vector field: course offset far from the line (chi_inf)."),
-    ParameterSpec("VF_K_LINE", 0.02, 0.0001, 1.0, "1/m",
+    ParameterSpec("VF_K_LINE", 0.01, 0.0001, 1.0, "1/m",
                   "Straight-line vector field: transition gain k_path."),
     ParameterSpec("VF_K_ORBIT", 2.0, 0.01, 20.0, "1",
                   "Orbit vector field: transition gain k_orbit (nondimensional)."),
@@ -84,8 +84,7 @@ class ParameterTable(Mapping[str, float]):
 
     def __init__(self, overrides: Mapping[str, float] | None = None) -> None:
         self._values: dict[str, float] = {spec.name: spec.default for spec in PARAMETER_SPECS}
-        for name, value in (overrides or {}).items():
-            self.set(name, value)
+        self.update(overrides or {})
 
     @staticmethod
     def spec(name: str) -> ParameterSpec:
@@ -104,8 +103,9 @@ class ParameterTable(Mapping[str, float]):
     def __len__(self) -> int:
         return len(self._values)
 
-    def check(self, name: str, value: float) -> str | None:
-        """The reason `set(name, value)` would be refused, or None when it would be accepted."""
+    @staticmethod
+    def check_value(name: str, value: float) -> str | None:
+        """Why `value` is refused for `name` on its own (type, finiteness, range), or None."""
         if name not in _SPECS_BY_NAME:
             return f"unknown parameter {name!r}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -117,24 +117,44 @@ class ParameterTable(Mapping[str, float]):
         if not (spec.minimum <= value <= spec.maximum):
             return (f"{name}: {value:g} {spec.unit} outside "
                     f"[{spec.minimum:g}, {spec.maximum:g}]")
-        trial = dict(self._values)
-        trial[name] = value
+        return None
+
+    @staticmethod
+    def _check_relations(trial: Mapping[str, float], changed: str) -> str | None:
         if not (trial["AIRSPEED_MIN"] <= trial["AIRSPEED_CRUISE"] <= trial["AIRSPEED_MAX"]):
-            return (f"{name}: needs AIRSPEED_MIN <= AIRSPEED_CRUISE <= AIRSPEED_MAX, got "
+            return (f"{changed}: needs AIRSPEED_MIN <= AIRSPEED_CRUISE <= AIRSPEED_MAX, got "
                     f"{trial['AIRSPEED_MIN']:g} / {trial['AIRSPEED_CRUISE']:g} / "
                     f"{trial['AIRSPEED_MAX']:g}")
         if abs(trial["WP_LOITER_RAD"]) < 1.0:
-            return f"{name}: |WP_LOITER_RAD| must be at least 1 m"
+            return f"{changed}: |WP_LOITER_RAD| must be at least 1 m"
         if trial["ALT_HOLD_RTL"] < 0.0 and trial["ALT_HOLD_RTL"] != -1.0:
-            return f"{name}: ALT_HOLD_RTL is -1 (keep altitude) or a height >= 0 cm"
+            return f"{changed}: ALT_HOLD_RTL is -1 (keep altitude) or a height >= 0 cm"
         return None
+
+    def check(self, name: str, value: float) -> str | None:
+        """The reason `set(name, value)` would be refused, or None when it would be accepted."""
+        return self.check_many({name: value})
+
+    def check_many(self, values: Mapping[str, float]) -> str | None:
+        """The reason `update(values)` would be refused, or None."""
+        for name, value in values.items():
+            reason = self.check_value(name, value)
+            if reason is not None:
+                return reason
+        trial = dict(self._values)
+        trial.update({name: float(value) for name, value in values.items()})
+        return self._check_relations(trial, ", ".join(values) or "parameters")
 
     def set(self, name: str, value: float) -> None:
         """Set a parameter; ValueError with the reason when refused (the table is unchanged)."""
-        reason = self.check(name, value)
+        self.update({name: value})
+
+    def update(self, values: Mapping[str, float]) -> None:
+        """Set several parameters at once, checking relations on the result; all or nothing."""
+        reason = self.check_many(values)
         if reason is not None:
             raise ValueError(reason)
-        self._values[name] = float(value)
+        self._values.update({name: float(value) for name, value in values.items()})
 
     def as_dict(self) -> dict[str, float]:
         """A copy of all current values."""

@@ -57,7 +57,7 @@ class GeodeticOrigin:
         s = math.sin(self.lat_rad)
         denom = 1.0 - WGS84_ECCENTRICITY_SQ * s * s
         meridian = WGS84_SEMI_MAJOR_AXIS_M * (1.0 - WGS84_ECCENTRICITY_SQ) / denom**1.5
-        return meridian + self.alt_m
+        return float(meridian + self.alt_m)
 
     @property
     def east_radius_m(self) -> float:

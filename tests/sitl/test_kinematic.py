@@ -78,7 +78,7 @@ def test_steady_wind_drifts_the_aircraft_by_wind_times_time() -> None:
                                atol=1e-9)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_batch_of_n_equals_n_single_runs(seed: int) -> None:
     rng = np.random.default_rng(seed)

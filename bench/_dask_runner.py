@@ -1,0 +1,45 @@
+"""Run independent Monte Carlo tasks on Dask: a local process cluster, or a given scheduler.
+
+`map_tasks(func, items)` returns [func(item) for item in items] in order.  By default it starts
+a dask.distributed LocalCluster of single-threaded worker processes bound to 127.0.0.1 (no
+dashboard) and stops it afterwards; with `scheduler="tcp://host:8786"` it submits to that
+existing cluster instead, so a campaign grows past one machine without code changes.
+`workers=0` runs in this process (debugging, profiling).  Knows nothing about what it runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+
+def map_tasks(
+    func: Callable[[Any], Any],
+    items: Sequence[Any],
+    *,
+    scheduler: str | None = None,
+    workers: int = 2,
+) -> list[Any]:
+    """[func(item) for item in items], computed on Dask (see the module docstring)."""
+    if workers < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
+    if scheduler is None and workers == 0:
+        return [func(item) for item in items]
+    # dask.distributed is untyped; imported lazily so that workers=0 needs no Dask at all.
+    distributed: Any = importlib.import_module("dask.distributed")
+    Client, LocalCluster = distributed.Client, distributed.LocalCluster
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            return list(client.gather(client.map(func, list(items), pure=False)))
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        return list(client.gather(client.map(func, list(items), pure=False)))

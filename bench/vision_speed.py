@@ -1,0 +1,109 @@
+"""Vision pipeline speed: colour segmentation frames per second and OOSM-EKF cost.
+
+* segmentation (HSV threshold + opening + connected components + blob extraction) on a
+  synthetic frame with three red obstacles, single OpenCV thread, at 640x480 and 1280x720;
+* EKF predict + update of the functional core (one inertial step and one camera update);
+* OOSM-EKF cost of one fused measurement that is as old as the window allows, for windows
+  of 10, 33 and 100 inertial samples: restore + update + replay of the whole window.
+
+    .venv/bin/python bench/vision_speed.py [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import cv2
+import numpy as np
+
+from vision.messages import BearingMeasurement, InertialSample
+from vision.oosm import OosmConfig, OosmEkf
+from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
+from vision.segmentation import segment
+
+
+def synthetic_frame(width: int, height: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.empty((height, width, 3), dtype=np.uint8)
+    img[: height // 2] = (190, 170, 150)
+    ground = rng.normal(0, 12, (height - height // 2, width, 3)) + np.array([50, 120, 80])
+    img[height // 2 :] = np.clip(ground, 0, 255).astype(np.uint8)
+    for frac, w in ((0.25, 0.05), (0.5, 0.08), (0.8, 0.03)):
+        x0 = int(frac * width)
+        cv2.rectangle(img, (x0, int(0.2 * height)), (x0 + int(w * width), int(0.8 * height)),
+                      (30, 30, 200), -1)
+    return img
+
+
+def segmentation_fps(width: int, height: int, seconds: float = 1.5) -> float:
+    frame = synthetic_frame(width, height)
+    segment(frame)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        segment(frame)
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
+def ekf_step_us(repeats: int = 3000) -> float:
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
+    x, p = np.array([60.0, 0.1]), np.diag([4.0, 1e-4])
+    u = InertialSample(0.0, 13.0, 0.1)
+    z = BearingMeasurement(0.0, 0.1, 0.002, bearing_rate_radps=0.01, size_rad=0.067)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        xp, pp = ekf.predict(x, p, u, 1 / 30)
+        ekf.update(xp, pp, z, u)
+    return (time.perf_counter() - start) / repeats * 1e6
+
+
+def oosm_fuse_us(window: int, repeats: int = 40) -> float:
+    """Mean cost of fusing one measurement captured just inside the window's start."""
+    dt = 1 / 30
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
+    total = 0.0
+    for r in range(repeats):
+        f = OosmEkf(ekf, OosmConfig(window_samples=window, lost_after_s=1e3,
+                                    max_abs_bearing_rad=1.5))
+        f.add_inertial(InertialSample(0.0, 13.0, 0.05))
+        f.add_measurement(BearingMeasurement(0.001, 0.05, 0.002, size_rad=0.02))
+        for k in range(1, window + 1):
+            f.add_inertial(InertialSample(k * dt, 13.0, 0.05, heading_rad=0.01 * k))
+        # Captured between the first two snapshots still in the window: replays it all.
+        z = BearingMeasurement((2 + 0.5) * dt + 1e-9 * r, 0.05, 0.002, size_rad=0.02)
+        start = time.perf_counter()
+        f.add_measurement(z)
+        total += time.perf_counter() - start
+    return total / repeats * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    fps_vga = segmentation_fps(640, 480)
+    fps_hd = segmentation_fps(1280, 720)
+    step = ekf_step_us()
+    oosm = {w: oosm_fuse_us(w) for w in (10, 33, 100)}
+    print(f"segmentation 640x480:  {fps_vga:8.1f} fps (1 thread; reference ~490 fps)")
+    print(f"segmentation 1280x720: {fps_hd:8.1f} fps (1 thread)")
+    print(f"EKF predict + update:  {step:8.1f} us (reference ~23 us)")
+    for w, us in oosm.items():
+        print(f"OOSM fuse, window {w:3d}: {us:8.1f} us per fused measurement "
+              f"({us / w:5.1f} us per replayed sample)")
+    if args.json:
+        print(json.dumps({
+            "segmentation_fps_640x480": fps_vga,
+            "segmentation_fps_1280x720": fps_hd,
+            "ekf_predict_update_us": step,
+            "oosm_fuse_us": {str(w): us for w, us in oosm.items()},
+            "oosm_fuse_us_per_sample_w33": oosm[33] / 33 if not math.isnan(oosm[33]) else None,
+        }))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,174 @@
+"""Outer loops of the SITL autopilot, by successive loop closure (seed A.4.1, ref. [40];
+Beard & McLain ch. 6).
+
+The aircraft models close the inner loops (roll -> aileron, pitch -> elevator, airspeed ->
+throttle); this module closes the loops around them:
+
+* course -> roll:  phi_c = phi_ff + kp (chi_c - chi) + ki int (chi_c - chi) dt, the error
+  wrapped to (-pi, pi], clamped to +/- ROLL_LIMIT_DEG;
+* altitude -> pitch: theta_c = kp (h_c - h) - kd h_dot + ki int (h_c - h) dt, clamped to
+  [PTCH_LIM_MIN_DEG, PTCH_LIM_MAX_DEG];
+* airspeed: the command clamped to [AIRSPEED_MIN, AIRSPEED_MAX], passed to the model.
+
+Both integrators stop integrating while the output is saturated in the direction the error
+pushes (conditional integration), so a long turn or climb does not wind them up. Bandwidth
+separation: with the default gains the course loop's time constant V / (g kp) ~ 1.1 s at
+13 m/s lies well above the inner roll loop's ~0.25 s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sitl.parameters import ParameterTable
+from vision.frames import wrap_pi
+
+
+@dataclass(frozen=True)
+class OuterLoopGains:
+    """Gains and limits of the outer loops (angles in rad, altitudes in m, speeds in m/s)."""
+
+    course_kp: float
+    course_ki: float
+    altitude_kp: float
+    altitude_ki: float
+    altitude_kd: float
+    roll_limit_rad: float
+    pitch_min_rad: float
+    pitch_max_rad: float
+    airspeed_min_mps: float
+    airspeed_max_mps: float
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not math.isfinite(value):
+                raise ValueError(f"OuterLoopGains.{name} must be finite, got {value}")
+        if min(self.course_kp, self.course_ki, self.altitude_kp, self.altitude_ki,
+               self.altitude_kd) < 0.0:
+            raise ValueError("OuterLoopGains: gains must be >= 0")
+        if not 0.0 < self.roll_limit_rad < math.pi / 2:
+            raise ValueError(f"roll_limit_rad must lie in (0, pi/2), got {self.roll_limit_rad}")
+        if not self.pitch_min_rad <= 0.0 <= self.pitch_max_rad:
+            raise ValueError("need pitch_min_rad <= 0 <= pitch_max_rad")
+        if not 0.0 < self.airspeed_min_mps <= self.airspeed_max_mps:
+            raise ValueError("need 0 < airspeed_min_mps <= airspeed_max_mps")
+
+    @staticmethod
+    def from_parameters(params: ParameterTable) -> OuterLoopGains:
+        """The gains and limits the parameter table currently holds."""
+        return OuterLoopGains(
+            course_kp=params["CRS_KP"],
+            course_ki=params["CRS_KI"],
+            altitude_kp=params["ALT_KP"],
+            altitude_ki=params["ALT_KI"],
+            altitude_kd=params["ALT_KD"],
+            roll_limit_rad=params.roll_limit_rad,
+            pitch_min_rad=params.pitch_min_rad,
+            pitch_max_rad=params.pitch_max_rad,
+            airspeed_min_mps=params["AIRSPEED_MIN"],
+            airspeed_max_mps=params["AIRSPEED_MAX"],
+        )
+
+
+@dataclass(frozen=True)
+class OuterLoopInput:
+    """What the outer loops read of one aircraft."""
+
+    course_rad: float
+    altitude_m: float
+    climb_rate_mps: float
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.course_rad, self.altitude_m,
+                                                 self.climb_rate_mps)):
+            raise ValueError(f"OuterLoopInput must be finite, got {self}")
+
+
+@dataclass(frozen=True)
+class AttitudeCommand:
+    """Stabilised command for one aircraft."""
+
+    roll_rad: float
+    pitch_rad: float
+    airspeed_mps: float
+
+
+def clamp(value: float, low: float, high: float) -> float:
+    """value limited to [low, high]."""
+    return low if value < low else high if value > high else value
+
+
+class OuterLoops:
+    """The course, altitude and airspeed loops with their integrator states."""
+
+    def __init__(self) -> None:
+        self.course_integral_rad_s = 0.0
+        self.altitude_integral_m_s = 0.0
+
+    def reset(self, gains: OuterLoopGains, trim_pitch_rad: float = 0.0) -> None:
+        """Restart the integrators so that, at zero error, the altitude loop commands
+        `trim_pitch_rad` (bumpless hand-over: from the trimmed start, or back from GUIDED).
+
+        The models' pitch loops have no integrator of their own, so without this the
+        aircraft would sag until the altitude integrator found the trim pitch.
+        """
+        self.course_integral_rad_s = 0.0
+        pitch = clamp(trim_pitch_rad, gains.pitch_min_rad, gains.pitch_max_rad)
+        self.altitude_integral_m_s = pitch / gains.altitude_ki if gains.altitude_ki > 0.0 else 0.0
+
+    def roll(self, gains: OuterLoopGains, course_cmd_rad: float, course_rad: float,
+             roll_ff_rad: float, dt_s: float) -> float:
+        """Course -> roll: PI on the wrapped course error plus the feed-forward, clamped."""
+        error = float(wrap_pi(course_cmd_rad - course_rad))
+        unclamped = (roll_ff_rad + gains.course_kp * error
+                     + gains.course_ki * self.course_integral_rad_s)
+        limit = gains.roll_limit_rad
+        saturated = (unclamped >= limit and error > 0.0) or (unclamped <= -limit and error < 0.0)
+        if not saturated and gains.course_ki > 0.0:
+            self.course_integral_rad_s += error * dt_s
+            # The integrator alone never needs more than the whole roll range.
+            bound = limit / gains.course_ki
+            self.course_integral_rad_s = clamp(self.course_integral_rad_s, -bound, bound)
+        return clamp(roll_ff_rad + gains.course_kp * error
+                     + gains.course_ki * self.course_integral_rad_s, -limit, limit)
+
+    def pitch(self, gains: OuterLoopGains, altitude_cmd_m: float, altitude_m: float,
+              climb_rate_mps: float, dt_s: float) -> float:
+        """Altitude -> pitch: PID (derivative on the measured climb rate), clamped."""
+        error = altitude_cmd_m - altitude_m
+        unclamped = (gains.altitude_kp * error - gains.altitude_kd * climb_rate_mps
+                     + gains.altitude_ki * self.altitude_integral_m_s)
+        saturated = ((unclamped >= gains.pitch_max_rad and error > 0.0)
+                     or (unclamped <= gains.pitch_min_rad and error < 0.0))
+        if not saturated and gains.altitude_ki > 0.0:
+            self.altitude_integral_m_s += error * dt_s
+            bound = max(gains.pitch_max_rad, -gains.pitch_min_rad) / gains.altitude_ki
+            self.altitude_integral_m_s = clamp(self.altitude_integral_m_s, -bound, bound)
+        return clamp(gains.altitude_kp * error - gains.altitude_kd * climb_rate_mps
+                     + gains.altitude_ki * self.altitude_integral_m_s,
+                     gains.pitch_min_rad, gains.pitch_max_rad)
+
+    def command(self, gains: OuterLoopGains, sample: OuterLoopInput, course_cmd_rad: float,
+                altitude_cmd_m: float, airspeed_cmd_mps: float, roll_ff_rad: float,
+                dt_s: float) -> AttitudeCommand:
+        """All three loops for one control period."""
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"dt_s must be positive and finite, got {dt_s}")
+        for name, value in (("course_cmd_rad", course_cmd_rad), ("altitude_cmd_m", altitude_cmd_m),
+                            ("airspeed_cmd_mps", airspeed_cmd_mps), ("roll_ff_rad", roll_ff_rad)):
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
+        return AttitudeCommand(
+            roll_rad=self.roll(gains, course_cmd_rad, sample.course_rad, roll_ff_rad, dt_s),
+            pitch_rad=self.pitch(gains, altitude_cmd_m, sample.altitude_m,
+                                 sample.climb_rate_mps, dt_s),
+            airspeed_mps=clamp(airspeed_cmd_mps, gains.airspeed_min_mps, gains.airspeed_max_mps),
+        )
+
+    @staticmethod
+    def clamp_attitude(gains: OuterLoopGains, roll_rad: float, pitch_rad: float
+                       ) -> tuple[float, float]:
+        """GUIDED setpoints limited to the roll and pitch limits."""
+        return (clamp(roll_rad, -gains.roll_limit_rad, gains.roll_limit_rad),
+                clamp(pitch_rad, gains.pitch_min_rad, gains.pitch_max_rad))

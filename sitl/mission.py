@@ -1,0 +1,132 @@
+"""Mission items the SITL autopilot flies in AUTO, shaped after MAVLink's MAV_CMD items.
+
+Home is *not* an item: `Simulation.home` holds it, and the mission's items are indexed from
+0. The MAVLink layer maps ArduPilot's numbering (home = seq 0) onto this one with
+mavlink_seq = index + 1. Altitudes are metres above home (MAV_FRAME_GLOBAL_RELATIVE_ALT).
+
+What happens after the last item is the mission's `end_action`:
+
+* ``"loop"`` (default) -- start again at item 0, as the seed's simulator does (A.4.2: "when
+  the last waypoint is reached, the UAV returns to the first waypoint and starts over");
+* ``"loiter"`` -- loiter (WP_LOITER_RAD) around the last item's position, mode stays AUTO;
+* ``"rtl"`` -- switch to RTL, ArduPlane's behaviour at the end of a mission.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+EndAction = Literal["loop", "loiter", "rtl"]
+
+
+def _check_position(kind: str, north_m: float, east_m: float, altitude_m: float) -> None:
+    if not all(math.isfinite(v) for v in (north_m, east_m, altitude_m)):
+        raise ValueError(f"{kind}: position must be finite, got {(north_m, east_m, altitude_m)}")
+
+
+@dataclass(frozen=True)
+class NavWaypoint:
+    """MAV_CMD_NAV_WAYPOINT: fly through the point."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float
+
+    def __post_init__(self) -> None:
+        _check_position("NavWaypoint", self.north_m, self.east_m, self.altitude_m)
+
+
+def _check_radius(kind: str, radius_m: float | None) -> None:
+    if radius_m is not None and not (math.isfinite(radius_m) and abs(radius_m) >= 1.0):
+        raise ValueError(f"{kind}: radius_m must be finite with |radius_m| >= 1, got {radius_m}")
+
+
+@dataclass(frozen=True)
+class NavLoiterUnlimited:
+    """MAV_CMD_NAV_LOITER_UNLIM: circle forever. radius_m None = WP_LOITER_RAD; < 0 = CCW."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float
+    radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_position("NavLoiterUnlimited", self.north_m, self.east_m, self.altitude_m)
+        _check_radius("NavLoiterUnlimited", self.radius_m)
+
+
+@dataclass(frozen=True)
+class NavLoiterTurns:
+    """MAV_CMD_NAV_LOITER_TURNS: circle `turns` times once on the circle, then go on."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float
+    turns: float
+    radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_position("NavLoiterTurns", self.north_m, self.east_m, self.altitude_m)
+        _check_radius("NavLoiterTurns", self.radius_m)
+        if not (math.isfinite(self.turns) and self.turns > 0.0):
+            raise ValueError(f"NavLoiterTurns: turns must be positive, got {self.turns}")
+
+
+@dataclass(frozen=True)
+class NavLoiterTime:
+    """MAV_CMD_NAV_LOITER_TIME: circle for `time_s` seconds once on the circle, then go on."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float
+    time_s: float
+    radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_position("NavLoiterTime", self.north_m, self.east_m, self.altitude_m)
+        _check_radius("NavLoiterTime", self.radius_m)
+        if not (math.isfinite(self.time_s) and self.time_s >= 0.0):
+            raise ValueError(f"NavLoiterTime: time_s must be >= 0, got {self.time_s}")
+
+
+@dataclass(frozen=True)
+class DoJump:
+    """MAV_CMD_DO_JUMP: continue at item `target_index`, `repeat` times (-1 = forever)."""
+
+    target_index: int
+    repeat: int
+
+    def __post_init__(self) -> None:
+        if self.target_index < 0:
+            raise ValueError(f"DoJump: target_index must be >= 0, got {self.target_index}")
+        if self.repeat < -1:
+            raise ValueError(f"DoJump: repeat is -1 (forever) or >= 0, got {self.repeat}")
+
+
+NavItem = NavWaypoint | NavLoiterUnlimited | NavLoiterTurns | NavLoiterTime
+MissionItem = NavItem | DoJump
+
+
+@dataclass(frozen=True)
+class Mission:
+    """An ordered list of items and what to do after the last one."""
+
+    items: tuple[MissionItem, ...]
+    end_action: EndAction = "loop"
+
+    def __post_init__(self) -> None:
+        if not any(not isinstance(item, DoJump) for item in self.items):
+            raise ValueError("a mission needs at least one navigation item (waypoint or loiter)")
+        if self.end_action not in ("loop", "loiter", "rtl"):
+            raise ValueError(f"end_action must be loop, loiter or rtl, got {self.end_action!r}")
+        for index, item in enumerate(self.items):
+            if isinstance(item, DoJump) and item.target_index >= len(self.items):
+                raise ValueError(f"item {index}: DO_JUMP to {item.target_index}, but the "
+                                 f"mission has {len(self.items)} items")
+            if isinstance(item, DoJump) and item.target_index == index:
+                raise ValueError(f"item {index}: DO_JUMP to itself")
+
+    def __len__(self) -> int:
+        return len(self.items)

@@ -1,0 +1,254 @@
+"""Flight modes of the SITL autopilot and the logic that turns a mode into a command.
+
+`FlightMode` carries ArduPlane's custom_mode numbers (HEARTBEAT.custom_mode) so the MAVLink
+layer can send and accept them unchanged. The SITL flies four of them:
+
+* AUTO -- the mission (`sitl.path_manager`). Entering AUTO resumes the current item, its leg
+  starting where the aircraft is.
+* GUIDED -- external roll and pitch setpoints (SET_ATTITUDE_TARGET) clamped to the roll and
+  pitch limits. A setpoint older than GUID_TIMEOUT (sim clock) hands roll and pitch back to
+  the autopilot, which loiters (WP_LOITER_RAD) around the guided point; the mode stays
+  GUIDED. The guided point is the position when GUIDED was entered, or the DO_REPOSITION
+  point (`set_guided_point`, which also enters GUIDED, as ArduPlane's DO_REPOSITION does).
+* LOITER -- circle the position where LOITER was entered, at that altitude.
+* RTL -- circle home at ALT_HOLD_RTL (or the altitude when RTL was entered if it is -1). The
+  orbit vector field far from its circle points at the centre, so RTL flies straight home.
+
+MANUAL, CIRCLE and FBWA need a pilot's sticks; `Navigator.set_mode` refuses them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+from sitl.autopilot import AttitudeCommand, OuterLoopGains, OuterLoopInput, OuterLoops
+from sitl.mission import Mission
+from sitl.parameters import ParameterTable
+from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
+from sitl.path_manager import PathManager, Point3
+
+
+class FlightMode(IntEnum):
+    """ArduPlane custom_mode numbers."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    FBWA = 5
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    GUIDED = 15
+
+
+SUPPORTED_MODES: frozenset[FlightMode] = frozenset(
+    {FlightMode.AUTO, FlightMode.GUIDED, FlightMode.LOITER, FlightMode.RTL}
+)
+
+
+def parse_mode(mode: FlightMode | int | str) -> FlightMode:
+    """A FlightMode from itself, its number or its name (any case); ValueError otherwise."""
+    if isinstance(mode, FlightMode):
+        return mode
+    if isinstance(mode, str):
+        try:
+            return FlightMode[mode.strip().upper()]
+        except KeyError:
+            raise ValueError(f"unknown flight mode {mode!r}") from None
+    try:
+        return FlightMode(mode)
+    except ValueError:
+        raise ValueError(f"unknown flight mode number {mode!r}") from None
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """A GUIDED attitude setpoint as received (not yet clamped) and when (sim clock)."""
+
+    roll_rad: float
+    pitch_rad: float
+    thrust: float | None
+    received_s: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.roll_rad) and math.isfinite(self.pitch_rad)):
+            raise ValueError(f"attitude setpoint must be finite, got roll {self.roll_rad}, "
+                             f"pitch {self.pitch_rad}")
+        if self.thrust is not None and not (math.isfinite(self.thrust)
+                                            and 0.0 <= self.thrust <= 1.0):
+            raise ValueError(f"thrust must lie in [0, 1], got {self.thrust}")
+
+
+@dataclass(frozen=True)
+class ModeChange:
+    """One mode transition, for the report and the MAVLink layer's STATUSTEXT."""
+
+    time_s: float
+    old: FlightMode
+    new: FlightMode
+    reason: str
+
+
+@dataclass(frozen=True)
+class NavigatorOutput:
+    """The command of one control period and what produced it."""
+
+    command: AttitudeCommand
+    guidance: GuidanceCommand | None  # None while GUIDED setpoints fly the aircraft
+    guided_active: bool
+    reached: tuple[int, ...]
+
+
+class Navigator:
+    """The mode state machine over the path manager, the path follower and the outer loops.
+
+    Pure: time and the aircraft's sample are passed in; no clock, no I/O.
+    """
+
+    def __init__(self, params: ParameterTable, mission: Mission, home: Point3, start: Point3,
+                 time_s: float = 0.0) -> None:
+        self.params = params
+        self.home = home
+        self.loops = OuterLoops()
+        self._manager = PathManager(mission, start)
+        self._mode = FlightMode.AUTO
+        self._loiter_point = start
+        self._guided_point = start
+        self._rtl_point = Point3(home.north_m, home.east_m, start.altitude_m)
+        self._setpoint: AttitudeSetpoint | None = None
+        self.mode_changes: list[ModeChange] = []
+        self._time_s = time_s
+        self.trim_pitch_rad = 0.0
+
+    def start_trimmed(self, pitch_rad: float) -> None:
+        """Record the start's (trim) pitch and preload the altitude loop with it."""
+        if not math.isfinite(pitch_rad):
+            raise ValueError(f"trim pitch must be finite, got {pitch_rad}")
+        self.trim_pitch_rad = pitch_rad
+        self.loops.reset(OuterLoopGains.from_parameters(self.params), pitch_rad)
+
+    @property
+    def mode(self) -> FlightMode:
+        return self._mode
+
+    @property
+    def mission(self) -> Mission:
+        return self._manager.mission
+
+    @property
+    def current_item(self) -> int:
+        """Index (0-based, home excluded) of the mission item AUTO flies."""
+        return self._manager.current_index
+
+    @property
+    def mission_finished(self) -> bool:
+        return self._manager.finished
+
+    @property
+    def guided_point(self) -> Point3:
+        return self._guided_point
+
+    @property
+    def last_setpoint(self) -> AttitudeSetpoint | None:
+        return self._setpoint
+
+    def set_mission(self, mission: Mission, position: Point3) -> None:
+        """Replace the mission (a MAVLink upload); AUTO continues at item 0 from `position`."""
+        self._manager = PathManager(mission, position)
+
+    def set_current_item(self, index: int, position: Point3) -> None:
+        """MISSION_SET_CURRENT: fly item `index` next, its leg starting at `position`."""
+        self._manager.set_current(index, position)
+
+    def _change(self, new: FlightMode, time_s: float, reason: str) -> None:
+        if new != self._mode:
+            self.mode_changes.append(ModeChange(time_s, self._mode, new, reason))
+        self._mode = new
+
+    def set_mode(self, mode: FlightMode | int | str, position: Point3, time_s: float,
+                 reason: str = "command") -> None:
+        """Switch mode; entering a mode captures what it needs of `position`."""
+        new = parse_mode(mode)
+        if new not in SUPPORTED_MODES:
+            supported = ", ".join(sorted(m.name for m in SUPPORTED_MODES))
+            raise ValueError(f"mode {new.name} needs a pilot; the SITL flies {supported}")
+        if new == self._mode:
+            return
+        if self._mode == FlightMode.GUIDED:
+            self._setpoint = None
+        if new == FlightMode.AUTO:
+            self._manager.restart_leg(position)
+        elif new == FlightMode.GUIDED:
+            self._guided_point = position
+            self._setpoint = None
+        elif new == FlightMode.LOITER:
+            self._loiter_point = position
+        elif new == FlightMode.RTL:
+            hold_cm = self.params["ALT_HOLD_RTL"]
+            altitude = (position.altitude_m if hold_cm < 0.0
+                        else self.home.altitude_m + hold_cm / 100.0)
+            self._rtl_point = Point3(self.home.north_m, self.home.east_m, altitude)
+        self._change(new, time_s, reason)
+
+    def set_guided_point(self, point: Point3, time_s: float) -> None:
+        """DO_REPOSITION: loiter around `point`, entering GUIDED if not in it."""
+        if self._mode != FlightMode.GUIDED:
+            self._change(FlightMode.GUIDED, time_s, "reposition")
+        self._guided_point = point
+        self._setpoint = None
+
+    def set_attitude_target(self, roll_rad: float, pitch_rad: float, thrust: float | None,
+                            time_s: float) -> None:
+        """SET_ATTITUDE_TARGET in GUIDED; ValueError outside GUIDED or for bad values."""
+        if self._mode != FlightMode.GUIDED:
+            raise ValueError(f"attitude targets are accepted in GUIDED only (mode is "
+                             f"{self._mode.name})")
+        self._setpoint = AttitudeSetpoint(float(roll_rad), float(pitch_rad),
+                                          None if thrust is None else float(thrust), time_s)
+
+    def guided_active(self, time_s: float) -> bool:
+        """True while a GUIDED setpoint is younger than GUID_TIMEOUT."""
+        return (self._mode == FlightMode.GUIDED and self._setpoint is not None
+                and time_s - self._setpoint.received_s <= self.params["GUID_TIMEOUT"])
+
+    def _orbit(self, centre: Point3) -> OrbitPath:
+        return OrbitPath(centre.north_m, centre.east_m, centre.altitude_m,
+                         self.params.loiter_radius_m, self.params.loiter_direction)
+
+    def step(self, position: Point3, sample: OuterLoopInput, groundspeed_mps: float,
+             time_s: float, dt_s: float) -> NavigatorOutput:
+        """The stabilised command for the next control period."""
+        gains = OuterLoopGains.from_parameters(self.params)
+        cruise = self.params["AIRSPEED_CRUISE"]
+        if self.guided_active(time_s):
+            assert self._setpoint is not None
+            roll, pitch = OuterLoops.clamp_attitude(gains, self._setpoint.roll_rad,
+                                                    self._setpoint.pitch_rad)
+            thrust = self._setpoint.thrust
+            airspeed = cruise if thrust is None else (
+                gains.airspeed_min_mps + thrust * (gains.airspeed_max_mps - gains.airspeed_min_mps))
+            # The loops resume from the trim when the setpoints time out, not from stale sums.
+            self.loops.reset(gains, self.trim_pitch_rad)
+            return NavigatorOutput(AttitudeCommand(roll, pitch, airspeed), None, True, ())
+        reached: tuple[int, ...] = ()
+        if self._mode == FlightMode.AUTO:
+            out = self._manager.update(position, dt_s, self.params["WP_RADIUS"],
+                                       self.params["WP_LOITER_RAD"])
+            reached = out.reached
+            path = out.path
+            if out.finished and self.mission.end_action == "rtl":
+                self.set_mode(FlightMode.RTL, position, time_s, "mission complete")
+                path = self._orbit(self._rtl_point)
+        elif self._mode == FlightMode.GUIDED:
+            path = self._orbit(self._guided_point)
+        elif self._mode == FlightMode.LOITER:
+            path = self._orbit(self._loiter_point)
+        else:
+            path = self._orbit(self._rtl_point)
+        vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),
+                              self.params["VF_K_LINE"], self.params["VF_K_ORBIT"])
+        guidance = follow(path, position.north_m, position.east_m, groundspeed_mps, vf)
+        command = self.loops.command(gains, sample, guidance.course_rad, guidance.altitude_m,
+                                     cruise, guidance.roll_feedforward_rad, dt_s)
+        return NavigatorOutput(command, guidance, False, reached)

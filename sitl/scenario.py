@@ -1,0 +1,254 @@
+"""The scenario file: one TOML schema, defined by frozen dataclasses, and its loader.
+
+`load_dataclass` maps a TOML table onto a dataclass from its type hints: float, int, bool,
+str, Literal[...], nested dataclasses, list[dataclass], dict[str, float], and X | None, with
+the dataclass defaults for missing keys. It refuses unknown keys, missing required keys and
+wrong types with a `ScenarioError` naming the key path (``aircraft.airspeed_mps: expected a
+number, got 'fast'``), refuses NaN and infinities everywhere, and checks ranges declared in a
+field's metadata (``field(metadata=between(0, None))``). A dataclass's own `__post_init__`
+checks relations between its fields; a ValueError it raises is reported with its path.
+
+To extend the schema, add a field (with a default, so old files still load) to `Scenario`
+or to one of its sections; docs/scenario-format.md lists the keys.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union
+
+from sitl.parameters import ParameterTable
+
+T = TypeVar("T")
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be flown; the message names the key path."""
+
+
+def between(low: float | None, high: float | None, *, open_low: bool = False,
+            open_high: bool = False) -> dict[str, Any]:
+    """Field metadata declaring a range: [low, high], an end None = unbounded."""
+    return {"range": (low, high, open_low, open_high)}
+
+
+def _describe(value: object) -> str:
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return repr(value)
+
+
+def _check_range(path: str, value: float, meta: Mapping[str, Any]) -> None:
+    if "range" not in meta:
+        return
+    low, high, open_low, open_high = meta["range"]
+    if low is not None and (value < low or (open_low and value == low)):
+        raise ScenarioError(f"{path}: must be {'>' if open_low else '>='} {low:g}, got {value:g}")
+    if high is not None and (value > high or (open_high and value == high)):
+        raise ScenarioError(f"{path}: must be {'<' if open_high else '<='} {high:g}, "
+                            f"got {value:g}")
+
+
+def _convert(path: str, hint: Any, value: Any, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (Union, types.UnionType):
+        options = [a for a in args if a is not type(None)]
+        if value is None and len(options) < len(args):
+            return None
+        if len(options) == 1:
+            return _convert(path, options[0], value, meta)
+        raise TypeError(f"{path}: unions other than X | None are not supported by the loader")
+    if origin is Literal:
+        if value not in args:
+            choices = ", ".join(repr(a) for a in args)
+            raise ScenarioError(f"{path}: expected one of {choices}, got {_describe(value)}")
+        return value
+    if origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{path}: expected an array, got {_describe(value)}")
+        return [_convert(f"{path}[{i}]", args[0], item, {}) for i, item in enumerate(value)]
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: expected a table, got {_describe(value)}")
+        return {str(k): _convert(f"{path}.{k}", args[1], v, meta) for k, v in value.items()}
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: expected true or false, got {_describe(value)}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: expected an integer, got {_describe(value)}")
+        _check_range(path, value, meta)
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{path}: expected a number, got {_describe(value)}")
+        number = float(value)
+        if not math.isfinite(number):
+            raise ScenarioError(f"{path}: expected a finite number, got {number}")
+        _check_range(path, number, meta)
+        return number
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: expected a string, got {_describe(value)}")
+        return value
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        return load_dataclass(hint, value, path)
+    raise TypeError(f"{path}: the loader does not handle type {hint!r}")
+
+
+def load_dataclass(cls: type[T], data: Any, path: str = "") -> T:
+    """Build dataclass `cls` from a TOML table `data`; ScenarioError naming the key path."""
+    where = path or "scenario"
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where}: expected a table, got {_describe(data)}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        prefix = f"{path}." if path else ""
+        known = ", ".join(sorted(fields))
+        raise ScenarioError(f"{prefix}{unknown[0]}: unknown key (known keys: {known})")
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        key_path = f"{path}.{name}" if path else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ScenarioError(f"{key_path}: missing required key")
+            continue
+        kwargs[name] = _convert(key_path, hints[name], data[name], f.metadata)
+    try:
+        return cls(**kwargs)
+    except ScenarioError:
+        raise
+    except ValueError as exc:
+        # A scenario-level message already starts with its key path.
+        raise ScenarioError(f"{path}: {exc}" if path else str(exc)) from None
+
+
+@dataclass(frozen=True)
+class AircraftConfig:
+    """[aircraft]: model and initial state (airborne, wings level)."""
+
+    airspeed_mps: float = field(metadata=between(5.0, 40.0))
+    altitude_m: float = field(metadata=between(0.0, 10000.0, open_low=True))
+    model: Literal["6dof", "kinematic"] = "6dof"
+    north_m: float = 0.0
+    east_m: float = 0.0
+    heading_deg: float = field(default=0.0, metadata=between(-360.0, 360.0))
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """[wind]: steady wind (direction it blows FROM, degrees true) and gust level."""
+
+    speed_mps: float = field(default=0.0, metadata=between(0.0, 30.0))
+    from_deg: float = field(default=0.0, metadata=between(-360.0, 360.0))
+    gusts: Literal["none", "light", "moderate"] = "none"
+
+
+@dataclass(frozen=True)
+class WaypointConfig:
+    """[[waypoints]]: a mission item. action "pass" flies through; the loiter actions circle.
+
+    loiter_radius_m None uses WP_LOITER_RAD; negative = counter-clockwise.
+    """
+
+    north_m: float
+    east_m: float
+    altitude_m: float = field(metadata=between(0.0, 10000.0, open_low=True))
+    action: Literal["pass", "loiter_unlimited", "loiter_turns", "loiter_time"] = "pass"
+    turns: float = field(default=1.0, metadata=between(0.0, 1000.0, open_low=True))
+    loiter_time_s: float = field(default=30.0, metadata=between(0.0, None))
+    loiter_radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.loiter_radius_m is not None and abs(self.loiter_radius_m) < 1.0:
+            raise ValueError(f"loiter_radius_m must satisfy |r| >= 1 m, got {self.loiter_radius_m}")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """[mission]: what AUTO does after the last waypoint (see sitl.mission)."""
+
+    end_action: Literal["loop", "loiter", "rtl"] = "loop"
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """[simulation]: control period and truth-log decimation."""
+
+    control_period_s: float = field(default=0.02, metadata=between(0.001, 0.1))
+    log_every_n_steps: int = field(default=1, metadata=between(1, 1000))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The whole scenario file. Later sections are added here as fields with defaults."""
+
+    name: str
+    duration_s: float = field(metadata=between(0.0, 7 * 86400.0, open_low=True))
+    aircraft: AircraftConfig
+    waypoints: list[WaypointConfig]
+    seed: int = field(default=0, metadata=between(0, 2**32 - 1))
+    wind: WindConfig = field(default_factory=WindConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.name.strip():
+            raise ValueError("name: must not be empty")
+        if any(c in self.name for c in "/\\\0"):
+            raise ValueError(f"name: must not contain path separators, got {self.name!r}")
+        if not self.waypoints:
+            raise ValueError("waypoints: the mission needs at least one waypoint")
+        for key, value in self.parameters.items():
+            reason = ParameterTable.check_value(key, value)
+            if reason is not None:
+                raise ValueError(f"parameters.{key}: {reason.removeprefix(key + ': ')}")
+        overrides = {"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **self.parameters}
+        try:
+            table = ParameterTable(overrides)
+        except ValueError as exc:
+            raise ValueError(f"parameters: {exc}") from None
+        if not table["AIRSPEED_MIN"] <= self.aircraft.airspeed_mps <= table["AIRSPEED_MAX"]:
+            raise ValueError(f"aircraft.airspeed_mps: {self.aircraft.airspeed_mps:g} outside "
+                             f"AIRSPEED_MIN..AIRSPEED_MAX = {table['AIRSPEED_MIN']:g}.."
+                             f"{table['AIRSPEED_MAX']:g}")
+
+    def parameter_table(self) -> ParameterTable:
+        """The parameters of this scenario: defaults, AIRSPEED_CRUISE = aircraft.airspeed_mps,
+        then [parameters]."""
+        return ParameterTable({"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **self.parameters})
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """A Scenario from TOML text; ScenarioError on malformed TOML or a bad schema."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: malformed TOML: {exc}") from None
+    return load_dataclass(Scenario, data)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A Scenario from a TOML file; ScenarioError when missing, unreadable or invalid."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: scenario file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read scenario file: {exc}") from None
+    return parse_scenario(text, str(p))

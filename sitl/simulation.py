@@ -1,0 +1,354 @@
+"""One simulated aircraft with its autopilot, stepped on the simulation clock.
+
+`Simulation` is the in-process API every outer layer uses: the CLI's run loop, the MAVLink
+vehicle layer and the tests. It owns an `AircraftBatch` of one aircraft, a wind source, the
+`Navigator` (modes, mission, outer loops), the `SimClock`, the truth log and a list of step
+hooks. It knows nothing of sockets or wall time: `step()` advances exactly one control
+period, `run_until(t)` steps until the clock reaches t, deterministically.
+
+Commands (`set_mode`, `set_attitude_target`, `set_guided_point`, `set_cruise_airspeed`,
+`set_current_item`, `set_mission`, `params.set`) raise ValueError with a reason when refused
+and leave the simulation unchanged, so a MAVLink layer can map them onto COMMAND_ACK results.
+
+Home is the ground point below the starting position (altitude 0); mission altitudes are
+above it. Mission items are indexed from 0 without home (see `sitl.mission`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from sitl.aircraft import AircraftBatch, KinematicState, StabilisedCommand
+from sitl.autopilot import AttitudeCommand, OuterLoopInput
+from sitl.clock import SimClock
+from sitl.mission import (
+    DoJump,
+    Mission,
+    MissionItem,
+    NavLoiterTime,
+    NavLoiterTurns,
+    NavLoiterUnlimited,
+    NavWaypoint,
+)
+from sitl.modes import AttitudeSetpoint, FlightMode, ModeChange, Navigator
+from sitl.parameters import ParameterTable
+from sitl.path_manager import Point3
+from sitl.scenario import Scenario, WaypointConfig
+from sitl.truth_log import TruthLogWriter
+from vision.frames import FloatArray
+
+StepHook = Callable[[float, KinematicState], None]
+
+
+class WindSource(Protocol):
+    """Wind at the aircraft: (N, 3) NED m/s, the direction it blows TO."""
+
+    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray: ...
+
+
+@dataclass(frozen=True)
+class CalmWind:
+    """No wind."""
+
+    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray:
+        return np.zeros((state.north_m.shape[0], 3))
+
+
+@dataclass(frozen=True)
+class SteadyWind:
+    """A constant wind vector (NED, blowing TO)."""
+
+    north_mps: float
+    east_mps: float
+    down_mps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.north_mps, self.east_mps, self.down_mps)):
+            raise ValueError(f"SteadyWind must be finite, got {self}")
+
+    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray:
+        n = state.north_m.shape[0]
+        return np.tile(np.array([self.north_mps, self.east_mps, self.down_mps]), (n, 1))
+
+
+@dataclass(frozen=True)
+class WaypointPass:
+    """A mission item reached: when, which, and how far from it the aircraft was then."""
+
+    time_s: float
+    index: int
+    distance_m: float
+
+
+def _check_finite(name: str, *values: float) -> None:
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: expected numbers, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: expected finite numbers, got {value}")
+
+
+class Simulation:
+    """One aircraft, its autopilot and its clock; see the module docstring."""
+
+    def __init__(self, aircraft: AircraftBatch, mission: Mission, *,
+                 params: ParameterTable | None = None, wind: WindSource | None = None,
+                 control_period_s: float = 0.02, truth_log: TruthLogWriter | None = None,
+                 log_every_n_steps: int = 1) -> None:
+        if aircraft.n != 1:
+            raise ValueError(f"a Simulation flies one aircraft, the batch has {aircraft.n}")
+        if log_every_n_steps < 1:
+            raise ValueError(f"log_every_n_steps must be >= 1, got {log_every_n_steps}")
+        self.aircraft = aircraft
+        self.params = params if params is not None else ParameterTable()
+        self.wind: WindSource = wind if wind is not None else CalmWind()
+        self.clock = SimClock(control_period_s)
+        self.truth_log = truth_log
+        self.log_every_n_steps = log_every_n_steps
+        start = self.position
+        self.home = Point3(start.north_m, start.east_m, 0.0)
+        self.navigator = Navigator(self.params, mission, self.home, start)
+        self.navigator.start_trimmed(float(self.aircraft.state.pitch_rad[0]))
+        self.step_hooks: list[StepHook] = []
+        self.passes: list[WaypointPass] = []
+        self.max_cross_track_m = 0.0
+        self.last_command = AttitudeCommand(0.0, 0.0, self.params["AIRSPEED_CRUISE"])
+        self.last_wind_ned_mps = np.zeros(3)
+        self._closest_m = [math.inf] * len(mission.items)
+        # Figures the attachments add to report.json (the MAVLink layer's counters).
+        self.report_extras: dict[str, object] = {}
+
+    # ----------------------------------------------------------------- reading
+    @property
+    def time_s(self) -> float:
+        return self.clock.time_s
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.clock.time_boot_ms
+
+    @property
+    def control_period_s(self) -> float:
+        return self.clock.period_s
+
+    @property
+    def state(self) -> KinematicState:
+        """The aircraft's state (arrays of length 1)."""
+        return self.aircraft.state
+
+    @property
+    def position(self) -> Point3:
+        s = self.aircraft.state
+        return Point3(float(s.north_m[0]), float(s.east_m[0]), float(-s.down_m[0]))
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.navigator.mode
+
+    @property
+    def mission(self) -> Mission:
+        return self.navigator.mission
+
+    @property
+    def current_item(self) -> int:
+        return self.navigator.current_item
+
+    @property
+    def mode_changes(self) -> list[ModeChange]:
+        return self.navigator.mode_changes
+
+    @property
+    def guided_point(self) -> Point3:
+        return self.navigator.guided_point
+
+    @property
+    def last_setpoint(self) -> AttitudeSetpoint | None:
+        return self.navigator.last_setpoint
+
+    @property
+    def waypoints_reached(self) -> int:
+        return len(self.passes)
+
+    def closest_approach_m(self) -> list[float]:
+        """Per mission item: the smallest horizontal distance flown so far (inf for DO_JUMP)."""
+        return list(self._closest_m)
+
+    # ---------------------------------------------------------------- commands
+    def set_mode(self, mode: FlightMode | int | str, reason: str = "command") -> None:
+        """Switch flight mode (AUTO, GUIDED, LOITER, RTL, by enum, custom_mode number or
+        name); ValueError for others. `reason` is recorded in `mode_changes`."""
+        self.navigator.set_mode(mode, self.position, self.time_s, reason)
+
+    def set_attitude_target(self, roll_rad: float, pitch_rad: float,
+                            thrust: float | None = None) -> None:
+        """GUIDED roll and pitch setpoints (clamped to the limits when flown); thrust in [0, 1]
+        maps linearly onto AIRSPEED_MIN..AIRSPEED_MAX, None keeps the cruise airspeed."""
+        self.navigator.set_attitude_target(roll_rad, pitch_rad, thrust, self.time_s)
+
+    def set_guided_point(self, north_m: float, east_m: float, altitude_m: float) -> None:
+        """DO_REPOSITION: loiter around this point in GUIDED (entering GUIDED)."""
+        _check_finite("set_guided_point", north_m, east_m, altitude_m)
+        if altitude_m <= 0.0:
+            raise ValueError(f"set_guided_point: altitude_m must be above home, got {altitude_m}")
+        self.navigator.set_guided_point(Point3(north_m, east_m, altitude_m), self.time_s)
+
+    def set_cruise_airspeed(self, airspeed_mps: float) -> None:
+        """DO_CHANGE_SPEED: set AIRSPEED_CRUISE (refused outside AIRSPEED_MIN..MAX)."""
+        self.params.set("AIRSPEED_CRUISE", airspeed_mps)
+
+    def set_current_item(self, index: int) -> None:
+        """MISSION_SET_CURRENT (0-based, home excluded)."""
+        if isinstance(index, bool) or not isinstance(index, int):
+            raise ValueError(f"mission item index must be an integer, got {index!r}")
+        self.navigator.set_current_item(index, self.position)
+
+    def set_mission(self, mission: Mission) -> None:
+        """Replace the mission (an upload); AUTO continues at item 0."""
+        self.navigator.set_mission(mission, self.position)
+        self._closest_m = [math.inf] * len(mission.items)
+
+    def add_step_hook(self, hook: StepHook) -> None:
+        """Call `hook(time_s, state)` after every step (sensors, telemetry streams)."""
+        self.step_hooks.append(hook)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> None:
+        """Advance one control period."""
+        state = self.aircraft.state
+        position = Point3(float(state.north_m[0]), float(state.east_m[0]),
+                          float(-state.down_m[0]))
+        groundspeed = float(state.groundspeed_mps[0])
+        # Course is undefined when hovering over the ground in a headwind: use heading.
+        course = float(state.course_rad[0]) if groundspeed > 1.0 else float(state.yaw_rad[0])
+        sample = OuterLoopInput(course, position.altitude_m, float(state.climb_rate_mps[0]))
+        dt = self.clock.period_s
+        out = self.navigator.step(position, sample, groundspeed, self.time_s, dt)
+        for index in out.reached:
+            item = self.mission.items[index]
+            distance = (math.inf if isinstance(item, DoJump) else
+                        math.hypot(position.north_m - item.north_m,
+                                   position.east_m - item.east_m))
+            self.passes.append(WaypointPass(self.time_s, index, distance))
+        wind = np.asarray(self.wind.wind_ned_mps(self.time_s, state), dtype=np.float64)
+        command = out.command
+        self.aircraft.step(StabilisedCommand(np.array([command.roll_rad]),
+                                             np.array([command.pitch_rad]),
+                                             np.array([command.airspeed_mps])), wind, dt)
+        self.clock.advance()
+        self.last_command = command
+        self.last_wind_ned_mps = wind[0].copy()
+        new_state = self.aircraft.state
+        self._track_metrics(new_state, out.guidance.cross_track_m if out.guidance else None)
+        if self.truth_log is not None and self.clock.steps % self.log_every_n_steps == 0:
+            self._log(new_state, out.guidance.cross_track_m if out.guidance else None,
+                      out.guided_active)
+        for hook in self.step_hooks:
+            hook(self.time_s, new_state)
+
+    def run_until(self, time_s: float, should_stop: Callable[[], bool] | None = None) -> bool:
+        """Step until the clock reaches `time_s`; False if `should_stop()` ended it early."""
+        _check_finite("run_until", time_s)
+        end_steps = round(time_s / self.clock.period_s)
+        while self.clock.steps < end_steps:
+            if should_stop is not None and should_stop():
+                return False
+            self.step()
+        return True
+
+    def close(self) -> None:
+        """Close the truth log."""
+        if self.truth_log is not None:
+            self.truth_log.close()
+
+    def _track_metrics(self, state: KinematicState, cross_track_m: float | None) -> None:
+        n, e = float(state.north_m[0]), float(state.east_m[0])
+        for index, item in enumerate(self.mission.items):
+            if not isinstance(item, DoJump):
+                d = math.hypot(n - item.north_m, e - item.east_m)
+                if d < self._closest_m[index]:
+                    self._closest_m[index] = d
+        if cross_track_m is not None and self.mode == FlightMode.AUTO:
+            item = self.mission.items[self.current_item]
+            if isinstance(item, NavWaypoint):
+                self.max_cross_track_m = max(self.max_cross_track_m, abs(cross_track_m))
+
+    def _log(self, s: KinematicState, cross_track_m: float | None, guided_active: bool) -> None:
+        assert self.truth_log is not None
+        sp = self.last_setpoint
+        c = self.last_command
+        w = self.last_wind_ned_mps
+        v = s.velocity_ned_mps[0]
+        row: dict[str, float | int | str | None] = {
+            "time_s": self.time_s, "time_boot_ms": self.time_boot_ms,
+            "north_m": s.north_m[0], "east_m": s.east_m[0], "down_m": s.down_m[0],
+            "altitude_m": -s.down_m[0],
+            "vn_mps": v[0], "ve_mps": v[1], "vd_mps": v[2],
+            "roll_rad": s.roll_rad[0], "pitch_rad": s.pitch_rad[0], "yaw_rad": s.yaw_rad[0],
+            "p_radps": s.p_radps[0], "q_radps": s.q_radps[0], "r_radps": s.r_radps[0],
+            "airspeed_mps": s.airspeed_mps[0], "groundspeed_mps": s.groundspeed_mps[0],
+            "course_rad": s.course_rad[0],
+            "alpha_rad": s.alpha_rad[0], "beta_rad": s.beta_rad[0], "throttle": s.throttle[0],
+            "wind_n_mps": w[0], "wind_e_mps": w[1], "wind_d_mps": w[2],
+            "mode": self.mode.name, "mission_item": self.current_item,
+            "cmd_roll_rad": c.roll_rad, "cmd_pitch_rad": c.pitch_rad,
+            "cmd_airspeed_mps": c.airspeed_mps,
+            "guided_active": int(guided_active),
+            "sp_roll_rad": sp.roll_rad if sp else None,
+            "sp_pitch_rad": sp.pitch_rad if sp else None,
+            "sp_thrust": sp.thrust if sp else None,
+            "sp_received_s": sp.received_s if sp else None,
+            "cross_track_m": cross_track_m,
+        }
+        row = {k: (float(val) if isinstance(val, np.floating) else val) for k, val in row.items()}
+        self.truth_log.write(row, self.aircraft.full_state()[0])
+
+    # ------------------------------------------------------------- construction
+    @staticmethod
+    def from_scenario(scenario: Scenario, truth_log_path: str | Path | None = None,
+                      aircraft: AircraftBatch | None = None,
+                      wind: WindSource | None = None) -> Simulation:
+        """Build the aircraft, wind, parameters and mission a scenario describes.
+
+        AIRSPEED_CRUISE is the aircraft's airspeed_mps unless [parameters] sets it.
+        """
+        from sitl.models import build_aircraft_and_wind, build_wind
+
+        params = scenario.parameter_table()
+        if aircraft is None:
+            aircraft, built_wind = build_aircraft_and_wind(scenario)
+            wind = wind if wind is not None else built_wind
+        assert aircraft is not None
+        body = aircraft
+        writer = (TruthLogWriter(truth_log_path, body.state_names())
+                  if truth_log_path is not None else None)
+        return Simulation(
+            body, mission_from_waypoints(scenario.waypoints, scenario.mission.end_action),
+            params=params,
+            wind=wind if wind is not None else build_wind(scenario),
+            control_period_s=scenario.simulation.control_period_s, truth_log=writer,
+            log_every_n_steps=scenario.simulation.log_every_n_steps)
+
+
+def mission_item_from_config(w: WaypointConfig) -> MissionItem:
+    """The mission item a [[waypoints]] entry stands for."""
+    if w.action == "pass":
+        return NavWaypoint(w.north_m, w.east_m, w.altitude_m)
+    if w.action == "loiter_unlimited":
+        return NavLoiterUnlimited(w.north_m, w.east_m, w.altitude_m, w.loiter_radius_m)
+    if w.action == "loiter_turns":
+        return NavLoiterTurns(w.north_m, w.east_m, w.altitude_m, w.turns, w.loiter_radius_m)
+    return NavLoiterTime(w.north_m, w.east_m, w.altitude_m, w.loiter_time_s, w.loiter_radius_m)
+
+
+def mission_from_waypoints(waypoints: list[WaypointConfig], end_action: str) -> Mission:
+    """The Mission of a scenario's [[waypoints]] and [mission].end_action."""
+    if end_action not in ("loop", "loiter", "rtl"):
+        raise ValueError(f"end_action must be loop, loiter or rtl, got {end_action!r}")
+    return Mission(tuple(mission_item_from_config(w) for w in waypoints),
+                   end_action)  # type: ignore[arg-type]

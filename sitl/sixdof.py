@@ -1,0 +1,379 @@
+"""SixDofBatch: N Aerosonde-class 6-DOF aircraft with their inner loops, an `AircraftBatch`.
+
+The inner loops follow the successive-loop-closure design of Beard & McLain 1st ed.
+ch. 6, with gains computed from the transfer-function coefficients at trim (ch. 5.4):
+
+* roll -> aileron, PID with roll-rate damping, on phi/delta_a = a_phi2 / (s (s + a_phi1)):
+  kp = wn^2 / a_phi2, kd = (2 zeta wn - a_phi1) / a_phi2, small integrator;
+* pitch -> elevator, PD on theta/delta_e = a_theta3 / (s^2 + a_theta1 s + a_theta2):
+  kp = (wn^2 - a_theta2) / a_theta3, kd = (2 zeta wn - a_theta1) / a_theta3;
+* airspeed -> throttle, PI on Va/delta_t = a_V2 / (s + a_V1):
+  ki = wn^2 / a_V2, kp = (2 zeta wn - a_V1) / a_V2;
+* yaw damper and sideslip -> rudder on the Dutch-roll approximation beta_dot = -r,
+  r_dot = N_beta beta + N_r r + N_dr delta_r (N_* from C_r = Gamma4 C_l + Gamma8 C_n):
+  delta_r = delta_r* - k_r (r - r_turn) + k_beta int(beta) dt, with
+  k_r = (2 zeta wn_dr + N_r) / N_dr (wn_dr^2 = N_beta) and k_beta = lambda N_beta / N_dr,
+  which adds a slow real pole near -lambda that trims the sideslip of a turn to zero.
+  r_turn = g/Va sin(phi) cos(theta) is the yaw rate of a coordinated turn, so the damper
+  does not fight steady turns; the pitch damper likewise acts on q - q_turn,
+  q_turn = g/Va sin(phi) tan(phi) cos(theta).
+Each loop adds its command to the trim control (feed-forward); integrators stop while
+their actuator saturates. Physics and loops run at `max_substep_s` (100 Hz) or finer
+whatever dt `step` receives.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl.aircraft import KinematicState, StabilisedCommand
+from sitl.airframe import Airframe
+from sitl.batch_input import as_batch_field, check_single_step_inputs, check_step_inputs
+from sitl.dynamics import STATE_NAMES, air_data, drag_coefficient, rk4_fields
+from sitl.dynamics_scalar import make_scalar_rk4, scalar_airspeed_and_sideslip
+from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
+from sitl.trim import TrimResult, trim
+from sitl.wind import GustModel
+from vision.frames import FloatArray
+
+_MAX_BANK_FOR_TURN_RATE_RAD = math.radians(75.0)
+
+
+@dataclass(frozen=True)
+class InnerLoopDesign:
+    """Closed-loop natural frequencies (rad/s), damping ratios and limits of the inner loops."""
+
+    roll_wn_radps: float = 7.0
+    roll_zeta: float = 1.0
+    roll_integral_ratio: float = 0.05
+    pitch_wn_radps: float = 6.0
+    pitch_zeta: float = 0.8
+    airspeed_wn_radps: float = 1.0
+    airspeed_zeta: float = 1.0
+    dutch_roll_zeta: float = 0.7
+    sideslip_pole_per_s: float = 0.2
+    roll_limit_rad: float = math.radians(45.0)
+    pitch_limit_rad: float = math.radians(25.0)
+
+    def __post_init__(self) -> None:
+        for name in ("roll_wn_radps", "roll_zeta", "pitch_wn_radps", "pitch_zeta",
+                     "airspeed_wn_radps", "airspeed_zeta", "dutch_roll_zeta",
+                     "sideslip_pole_per_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"InnerLoopDesign.{name} must be positive, got {v}")
+        if not (math.isfinite(self.roll_integral_ratio) and self.roll_integral_ratio >= 0.0):
+            raise ValueError("InnerLoopDesign.roll_integral_ratio must be >= 0")
+        for name in ("roll_limit_rad", "pitch_limit_rad"):
+            v = getattr(self, name)
+            if not 0.0 < v < math.pi / 2:
+                raise ValueError(f"InnerLoopDesign.{name} must be in (0, pi/2), got {v}")
+
+
+@dataclass(frozen=True)
+class TransferCoefficients:
+    """Beard & McLain 1st ed. ch. 5.4 coefficients at a trim, plus the Dutch-roll terms."""
+
+    a_phi1: float
+    a_phi2: float
+    a_theta1: float
+    a_theta2: float
+    a_theta3: float
+    a_v1: float
+    a_v2: float
+    n_beta: float
+    n_r: float
+    n_delta_r: float
+
+
+@dataclass(frozen=True)
+class InnerLoopGains:
+    """Gains of the four inner loops and the actuator limits they respect."""
+
+    kp_roll: float
+    ki_roll: float
+    kd_roll: float
+    kp_pitch: float
+    kd_pitch: float
+    kp_airspeed: float
+    ki_airspeed: float
+    k_yaw_damper: float
+    ki_sideslip: float
+    elevator_limit_rad: float
+    aileron_limit_rad: float
+    rudder_limit_rad: float
+    roll_limit_rad: float
+    pitch_limit_rad: float
+    gravity_mps2: float
+
+
+def transfer_coefficients(af: Airframe, trimmed: TrimResult) -> TransferCoefficients:
+    """The linearised coefficients a_phi1 .. a_V2 (Beard & McLain 1st ed. eq 5.26-5.45).
+
+    a_V1 uses the drag of this model, C_D(alpha*) = C_D_p + C_L_lin^2 / (pi e AR), rather
+    than the book's linear C_D0 + C_D_alpha alpha, so the design matches the simulation.
+    """
+    va = trimmed.airspeed_mps
+    rho, s, b, c = af.air_density_kgpm3, af.wing_area_m2, af.span_m, af.chord_m
+    _, _, g3, g4, _, _, _, g8 = af.gammas
+    qsb = 0.5 * rho * va * va * s * b
+    qsc_jy = rho * va * va * c * s / (2.0 * af.jy_kgm2)
+    c_p_p = g3 * af.c_ell_p + g4 * af.c_n_p
+    c_p_da = g3 * af.c_ell_delta_a + g4 * af.c_n_delta_a
+    d_e, d_t = float(trimmed.delta[0]), float(trimmed.delta[3])
+    c_d = float(drag_coefficient(trimmed.alpha_rad, af, SCALAR_OPS)) + af.c_d_delta_e * d_e
+    rho_sprop = rho * af.prop_area_m2 * af.c_prop
+    return TransferCoefficients(
+        a_phi1=-qsb * c_p_p * b / (2.0 * va),
+        a_phi2=qsb * c_p_da,
+        a_theta1=-qsc_jy * af.c_m_q * c / (2.0 * va),
+        a_theta2=-qsc_jy * af.c_m_alpha,
+        a_theta3=qsc_jy * af.c_m_delta_e,
+        a_v1=rho * va * s * c_d / af.mass_kg + rho_sprop * va / af.mass_kg,
+        a_v2=rho_sprop * af.k_motor_mps**2 * d_t / af.mass_kg,
+        n_beta=qsb * (g4 * af.c_ell_beta + g8 * af.c_n_beta),
+        n_r=qsb * (g4 * af.c_ell_r + g8 * af.c_n_r) * b / (2.0 * va),
+        n_delta_r=qsb * (g4 * af.c_ell_delta_r + g8 * af.c_n_delta_r),
+    )
+
+
+def design_inner_loops(
+    af: Airframe, trimmed: TrimResult, design: InnerLoopDesign | None = None
+) -> InnerLoopGains:
+    """Successive-loop-closure gains from the transfer coefficients at `trimmed`."""
+    dz = design if design is not None else InnerLoopDesign()
+    tc = transfer_coefficients(af, trimmed)
+    wn_r, wn_p, wn_v = dz.roll_wn_radps, dz.pitch_wn_radps, dz.airspeed_wn_radps
+    kp_roll = wn_r**2 / tc.a_phi2
+    kd_roll = max(0.0, (2.0 * dz.roll_zeta * wn_r - tc.a_phi1) / tc.a_phi2)
+    wn_dr = math.sqrt(max(tc.n_beta, 1e-9))
+    return InnerLoopGains(
+        kp_roll=kp_roll,
+        ki_roll=dz.roll_integral_ratio * wn_r * kp_roll,
+        kd_roll=kd_roll,
+        kp_pitch=(wn_p**2 - tc.a_theta2) / tc.a_theta3,
+        kd_pitch=(2.0 * dz.pitch_zeta * wn_p - tc.a_theta1) / tc.a_theta3,
+        kp_airspeed=(2.0 * dz.airspeed_zeta * wn_v - tc.a_v1) / tc.a_v2,
+        ki_airspeed=wn_v**2 / tc.a_v2,
+        k_yaw_damper=(2.0 * dz.dutch_roll_zeta * wn_dr + tc.n_r) / tc.n_delta_r,
+        ki_sideslip=dz.sideslip_pole_per_s * tc.n_beta / tc.n_delta_r,
+        elevator_limit_rad=af.elevator_limit_rad,
+        aileron_limit_rad=af.aileron_limit_rad,
+        rudder_limit_rad=af.rudder_limit_rad,
+        roll_limit_rad=dz.roll_limit_rad,
+        pitch_limit_rad=dz.pitch_limit_rad,
+        gravity_mps2=af.gravity_mps2,
+    )
+
+
+def inner_loop_controls(
+    x: tuple[Field, ...],
+    air: tuple[Field, Field],
+    command: tuple[Field, Field, Field],
+    trim_delta: tuple[Field, Field, Field, Field],
+    integrators: tuple[Field, Field, Field],
+    gains: InnerLoopGains,
+    h: float,
+    ops: Ops,
+) -> tuple[tuple[Field, Field, Field, Field], tuple[Field, Field, Field]]:
+    """One sample of the four inner loops.
+
+    `air` is (Va, beta) now, `integrators` (roll error, airspeed error, sideslip) integrals;
+    returns the (elevator, aileron, rudder, throttle) controls and the updated integrals.
+    """
+    g = gains
+    phi, theta, p, q, r = x[6], x[7], x[9], x[10], x[11]
+    va, beta = air
+    roll_c, pitch_c, va_c = command
+    i_roll, i_va, i_beta = integrators
+    e_roll = ops.clip(roll_c, -g.roll_limit_rad, g.roll_limit_rad) - phi
+    e_pitch = ops.clip(pitch_c, -g.pitch_limit_rad, g.pitch_limit_rad) - theta
+    e_va = va_c - va
+    va_safe = ops.clip(va, 1.0, math.inf)
+    # Rates of a coordinated turn at the present bank; the bank is capped for q_turn so a
+    # knife-edge excursion cannot ask for an unbounded pitch rate (tan(phi) -> inf).
+    sphi_g_va = g.gravity_mps2 / va_safe * ops.sin(phi) * ops.cos(theta)
+    r_turn = sphi_g_va
+    q_turn = sphi_g_va * ops.tan(ops.clip(phi, -_MAX_BANK_FOR_TURN_RATE_RAD,
+                                          _MAX_BANK_FOR_TURN_RATE_RAD))
+    elevator = ops.clip(trim_delta[0] + g.kp_pitch * e_pitch - g.kd_pitch * (q - q_turn),
+                        -g.elevator_limit_rad, g.elevator_limit_rad)
+    r_raw = trim_delta[2] - g.k_yaw_damper * (r - r_turn) + g.ki_sideslip * i_beta
+    rudder = ops.clip(r_raw, -g.rudder_limit_rad, g.rudder_limit_rad)
+    a_raw = (trim_delta[1] + g.kp_roll * e_roll + g.ki_roll * i_roll - g.kd_roll * p)
+    aileron = ops.clip(a_raw, -g.aileron_limit_rad, g.aileron_limit_rad)
+    t_raw = trim_delta[3] + g.kp_airspeed * e_va + g.ki_airspeed * i_va
+    throttle = ops.clip(t_raw, 0.0, 1.0)
+    # Anti-windup: integrate only while the actuator is not saturated.
+    i_roll = i_roll + h * e_roll * (aileron == a_raw)
+    i_va = i_va + h * e_va * (throttle == t_raw)
+    i_beta = i_beta + h * beta * (rudder == r_raw)
+    return (elevator, aileron, rudder, throttle), (i_roll, i_va, i_beta)
+
+
+CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
+
+
+class SixDofBatch:
+    """N 6-DOF aircraft started trimmed in level flight, closing their own inner loops."""
+
+    def __init__(
+        self,
+        n: int,
+        airframe: Airframe | None = None,
+        *,
+        north_m: float | FloatArray = 0.0,
+        east_m: float | FloatArray = 0.0,
+        altitude_m: float | FloatArray = 100.0,
+        yaw_rad: float | FloatArray = 0.0,
+        airspeed_mps: float = 25.0,
+        initial_wind_ned_mps: FloatArray | None = None,
+        gusts: GustModel | None = None,
+        design: InnerLoopDesign | None = None,
+        max_substep_s: float = 0.01,
+    ) -> None:
+        if not isinstance(n, int) or n < 1:
+            raise ValueError(f"n must be a positive integer, got {n!r}")
+        if not (math.isfinite(max_substep_s) and 0.0 < max_substep_s <= 0.01):
+            raise ValueError(f"max_substep_s must be in (0, 0.01] s, got {max_substep_s}")
+        if gusts is not None and gusts.n != n:
+            raise ValueError(f"gusts model is for {gusts.n} aircraft, batch has {n}")
+        self._n = n
+        self.airframe = airframe if airframe is not None else Airframe.aerosonde()
+        self.trim = trim(self.airframe, float(airspeed_mps))
+        self.gains = design_inner_loops(self.airframe, self.trim, design)
+        self.max_substep_s = max_substep_s
+        self._gusts = gusts
+        wind = np.zeros((n, 3)) if initial_wind_ned_mps is None else np.broadcast_to(
+            np.asarray(initial_wind_ned_mps, dtype=np.float64), (n, 3)).copy()
+        if not np.all(np.isfinite(wind)):
+            raise ValueError("initial_wind_ned_mps must be finite")
+        yaw = as_batch_field(yaw_rad, n, "yaw_rad")
+        x = np.tile(self.trim.state, (n, 1))
+        x[:, 0] = as_batch_field(north_m, n, "north_m")
+        x[:, 1] = as_batch_field(east_m, n, "east_m")
+        x[:, 2] = -as_batch_field(altitude_m, n, "altitude_m")
+        x[:, 8] = yaw
+        # Body velocity over the ground = air-relative trim velocity + wind in body axes.
+        theta = self.trim.state[7]
+        ct, st, cy, sy = math.cos(theta), math.sin(theta), np.cos(yaw), np.sin(yaw)
+        x[:, 3] += ct * (cy * wind[:, 0] + sy * wind[:, 1]) - st * wind[:, 2]
+        x[:, 4] += -sy * wind[:, 0] + cy * wind[:, 1]
+        x[:, 5] += st * (cy * wind[:, 0] + sy * wind[:, 1]) + ct * wind[:, 2]
+        self._x = x
+        self._delta = np.tile(self.trim.delta, (n, 1))
+        self._integrators = np.zeros((n, 3))
+        self._wind = wind
+        self._gust = np.zeros((n, 3)) if gusts is None else gusts.current()
+        self._scalar_rk4 = make_scalar_rk4(self.airframe)
+        d = self.trim.delta
+        self._trim_delta = (float(d[0]), float(d[1]), float(d[2]), float(d[3]))
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    def state_names(self) -> tuple[str, ...]:
+        return STATE_NAMES + CONTROL_COLUMNS
+
+    def full_state(self) -> FloatArray:
+        return np.hstack([self._x, self._delta])
+
+    @property
+    def controls(self) -> FloatArray:
+        """(N, 4) last controls applied: elevator, aileron, rudder (rad), throttle."""
+        return self._delta.copy()
+
+    @property
+    def state(self) -> KinematicState:
+        x = self._x
+        cols = tuple(x[:, i] for i in range(12))
+        va, alpha, beta, _, _, _ = air_data(
+            cols, (self._wind[:, 0], self._wind[:, 1], self._wind[:, 2]),
+            (self._gust[:, 0], self._gust[:, 1], self._gust[:, 2]), ARRAY_OPS)
+        u, v, w = x[:, 3], x[:, 4], x[:, 5]
+        cr, sr, cp, sp = np.cos(x[:, 6]), np.sin(x[:, 6]), np.cos(x[:, 7]), np.sin(x[:, 7])
+        cy, sy = np.cos(x[:, 8]), np.sin(x[:, 8])
+        vel = np.column_stack([
+            cp * cy * u + (sr * sp * cy - cr * sy) * v + (cr * sp * cy + sr * sy) * w,
+            cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
+            -sp * u + sr * cp * v + cr * cp * w,
+        ])
+        return KinematicState(
+            north_m=x[:, 0].copy(), east_m=x[:, 1].copy(), down_m=x[:, 2].copy(),
+            velocity_ned_mps=vel,
+            roll_rad=x[:, 6].copy(), pitch_rad=x[:, 7].copy(),
+            yaw_rad=np.arctan2(sy, cy),
+            p_radps=x[:, 9].copy(), q_radps=x[:, 10].copy(), r_radps=x[:, 11].copy(),
+            airspeed_mps=np.asarray(va), alpha_rad=np.asarray(alpha),
+            beta_rad=np.asarray(beta), throttle=self._delta[:, 3].copy(),
+        )
+
+    def step(self, command: StabilisedCommand, wind_ned_mps: FloatArray, dt_s: float) -> None:
+        if self._n == 1:
+            self._step_scalar(*check_single_step_inputs(command, wind_ned_mps, dt_s), dt_s)
+            return
+        roll_c, pitch_c, va_c, wind = check_step_inputs(command, wind_ned_mps, dt_s, self._n)
+        if np.any(va_c <= 0.0):
+            raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
+        substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
+        self._step_array(roll_c, pitch_c, va_c, wind, dt_s / substeps, substeps)
+        self._wind = wind
+        if not np.isfinite(self._x).all():
+            bad = np.flatnonzero(~np.all(np.isfinite(self._x), axis=1))
+            raise ValueError(f"aircraft {bad.tolist()} left the valid flight envelope")
+
+    def _step_scalar(self, roll_c: float, pitch_c: float, va_c: float,
+                     w: tuple[float, float, float], dt_s: float) -> None:
+        if va_c <= 0.0:
+            raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
+        substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
+        h = dt_s / substeps
+        ops = SCALAR_OPS
+        x = tuple(self._x[0].tolist())
+        cmd = (roll_c, pitch_c, va_c)
+        gust = tuple(self._gust[0].tolist())
+        integ = tuple(self._integrators[0].tolist())
+        trim_delta = self._trim_delta
+        delta = tuple(self._delta[0].tolist())
+        gains, rk4 = self.gains, self._scalar_rk4
+        for _ in range(substeps):
+            air = scalar_airspeed_and_sideslip(x, w, gust)
+            delta, integ = inner_loop_controls(x, air, cmd, trim_delta, integ, gains, h, ops)
+            x = rk4(x, delta, w, gust, h)
+            if self._gusts is not None:
+                g = self._gusts.step(h)
+                gust = (float(g[0, 0]), float(g[0, 1]), float(g[0, 2]))
+        if not all(map(math.isfinite, x)):
+            raise ValueError("aircraft [0] left the valid flight envelope")
+        self._x[0, :] = x
+        self._delta[0, :] = delta
+        self._integrators[0, :] = integ
+        self._gust[0, :] = gust
+        self._wind[0, :] = w
+
+    def _step_array(self, roll_c: FloatArray, pitch_c: FloatArray, va_c: FloatArray,
+                    wind: FloatArray, h: float, substeps: int) -> None:
+        ops = ARRAY_OPS
+        x = tuple(self._x[:, i] for i in range(12))
+        cmd = (roll_c, pitch_c, va_c)
+        w = (wind[:, 0], wind[:, 1], wind[:, 2])
+        gust = (self._gust[:, 0], self._gust[:, 1], self._gust[:, 2])
+        integ = (self._integrators[:, 0], self._integrators[:, 1], self._integrators[:, 2])
+        trim_delta = self._trim_delta
+        delta: tuple[Field, ...] = tuple(self._delta[:, i] for i in range(4))
+        for _ in range(substeps):
+            va, _, beta, _, _, _ = air_data(x, w, gust, ops)
+            delta, integ = inner_loop_controls(x, (va, beta), cmd, trim_delta, integ,
+                                               self.gains, h, ops)
+            x = rk4_fields(x, delta, w, gust, self.airframe, ops, h)
+            if self._gusts is not None:
+                g = self._gusts.step(h)
+                gust = (g[:, 0], g[:, 1], g[:, 2])
+        self._x = np.column_stack(x)
+        self._delta = np.column_stack(delta)
+        self._integrators = np.column_stack(integ)
+        self._gust = np.column_stack(gust)

@@ -1,0 +1,263 @@
+"""Encode one camera frame as the MAVLink message group that carries it to the ground.
+
+Framing (documented for third-party receivers in docs/video-framing.md), all messages sent
+by the camera's own component (MAV_COMP_ID_CAMERA = 100 for the front camera,
+MAV_COMP_ID_CAMERA2 = 101 for the side camera) of the aircraft's system id:
+
+1. CAMERA_IMAGE_CAPTURED: capture instant (time_boot_ms), camera_id, image_index, position
+   (lat/lon degE7, alt and relative_alt mm) and the *aircraft body* attitude quaternion
+   [w, x, y, z] at capture, from `vision.frames.quaternion_from_euler`;
+2. DATA_TRANSMISSION_HANDSHAKE: type MAVLINK_DATA_STREAM_IMG_JPEG, size (JPEG bytes),
+   width, height, packets = ceil(size / 253), payload = 253, jpg_quality;
+3. ENCAPSULATED_DATA x packets: seqnr 0..packets-1, 253 bytes each, the last zero-padded.
+
+The camera mounting (azimuth, depression) is a fixed, configured `vision.camera.CameraSpec`
+known to both ends, which is why the body attitude rather than the camera's is sent: the
+ground station then uses `vision.camera.project_points_ned(spec, ..., roll, pitch, yaw)`
+with the decoded attitude directly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from vision.frames import quaternion_from_euler
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+
+ENCAPSULATED_PAYLOAD_BYTES = 253
+"""Bytes of image data in one ENCAPSULATED_DATA message (the field's fixed length)."""
+
+MAX_PACKETS_PER_IMAGE = 65_535
+"""seqnr and DATA_TRANSMISSION_HANDSHAKE.packets are uint16."""
+
+_CAPTURE_RESULT_SUCCESS = 1
+
+
+def _check_quality(quality: int) -> None:
+    if not (1 <= quality <= 100):
+        raise ValueError(f"JPEG quality must be in 1..100, got {quality}")
+
+
+@dataclass(frozen=True)
+class CameraStream:
+    """Identity of one onboard camera on the link: its MAVLink component and camera_id."""
+
+    camera_id: int
+    component_id: int
+    jpeg_quality: int = 75
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.camera_id <= 255):
+            raise ValueError(f"CameraStream.camera_id must fit a uint8, got {self.camera_id}")
+        if not (1 <= self.component_id <= 255):
+            raise ValueError(
+                f"CameraStream.component_id must be in 1..255, got {self.component_id}"
+            )
+        _check_quality(self.jpeg_quality)
+
+
+FRONT_CAMERA = CameraStream(camera_id=1, component_id=mavlink2.MAV_COMP_ID_CAMERA)
+"""Forward-looking obstacle camera (seed ch. 3)."""
+
+SIDE_CAMERA = CameraStream(camera_id=2, component_id=mavlink2.MAV_COMP_ID_CAMERA2)
+"""Right-wing target-tracking camera (seed ch. 4)."""
+
+
+@dataclass(frozen=True)
+class CaptureInfo:
+    """Where and when a frame was taken: what CAMERA_IMAGE_CAPTURED carries.
+
+    Position is in the local NED frame around `origin` (the home point); attitude is the
+    aircraft body's 3-2-1 Euler angles at the capture instant.
+    """
+
+    time_boot_ms: int
+    image_index: int
+    north_m: float
+    east_m: float
+    down_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    origin: GeodeticOrigin
+
+    def __post_init__(self) -> None:
+        if not (0 <= self.time_boot_ms < 2**32):
+            raise ValueError(f"CaptureInfo.time_boot_ms must fit a uint32, got {self.time_boot_ms}")
+        if not (0 <= self.image_index < 2**31):
+            raise ValueError(
+                f"CaptureInfo.image_index must fit a non-negative int32, got {self.image_index}"
+            )
+        for name in ("north_m", "east_m", "down_m", "roll_rad", "pitch_rad", "yaw_rad"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                raise ValueError(f"CaptureInfo.{name} must be finite, got {value}")
+
+
+def encode_jpeg(frame_bgr: NDArray[np.uint8], quality: int) -> bytes:
+    """JPEG bytes of a BGR uint8 frame (H, W, 3) or a grey one (H, W), with cv2.imencode."""
+    _check_quality(quality)
+    if not isinstance(frame_bgr, np.ndarray) or frame_bgr.dtype != np.uint8:
+        raise ValueError("encode_jpeg: the frame must be a uint8 numpy array")
+    if frame_bgr.ndim not in (2, 3) or (frame_bgr.ndim == 3 and frame_bgr.shape[2] != 3):
+        raise ValueError(f"encode_jpeg: expected (H, W, 3) or (H, W), got {frame_bgr.shape}")
+    height, width = frame_bgr.shape[:2]
+    if not (1 <= width <= 65_535 and 1 <= height <= 65_535):
+        raise ValueError(f"encode_jpeg: {width}x{height} does not fit the handshake's uint16")
+    ok, buf = cv2.imencode(".jpg", frame_bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise ValueError(f"encode_jpeg: OpenCV could not encode a {frame_bgr.shape} frame")
+    return bytes(buf.tobytes())
+
+
+def camera_image_captured(
+    camera: CameraStream, capture: CaptureInfo
+) -> mavlink2.MAVLink_camera_image_captured_message:
+    """The CAMERA_IMAGE_CAPTURED message announcing a frame: pose and time at capture."""
+    lat_rad, lon_rad, alt_m = geodetic_from_ned(
+        capture.origin, capture.north_m, capture.east_m, capture.down_m
+    )
+    q = quaternion_from_euler(capture.roll_rad, capture.pitch_rad, capture.yaw_rad)
+    return mavlink2.MAVLink_camera_image_captured_message(
+        time_boot_ms=capture.time_boot_ms,
+        time_utc=0,
+        camera_id=camera.camera_id,
+        lat=round(math.degrees(lat_rad) * 1e7),
+        lon=round(math.degrees(lon_rad) * 1e7),
+        alt=round(alt_m * 1000.0),
+        relative_alt=round(-capture.down_m * 1000.0),
+        q=[float(v) for v in q],
+        image_index=capture.image_index,
+        capture_result=_CAPTURE_RESULT_SUCCESS,
+        file_url=b"",
+    )
+
+
+def image_transfer_messages(
+    jpeg: bytes, width: int, height: int, jpg_quality: int
+) -> list[mavlink2.MAVLink_message]:
+    """DATA_TRANSMISSION_HANDSHAKE then the ENCAPSULATED_DATA packets carrying `jpeg`."""
+    _check_quality(jpg_quality)
+    if not jpeg:
+        raise ValueError("image_transfer_messages: the JPEG is empty")
+    if not (1 <= width <= 65_535 and 1 <= height <= 65_535):
+        raise ValueError(f"image_transfer_messages: bad image size {width}x{height}")
+    packets = -(-len(jpeg) // ENCAPSULATED_PAYLOAD_BYTES)
+    if packets > MAX_PACKETS_PER_IMAGE:
+        raise ValueError(
+            f"image_transfer_messages: {len(jpeg)} bytes need {packets} packets, more than "
+            f"the {MAX_PACKETS_PER_IMAGE} a uint16 seqnr can number"
+        )
+    messages: list[mavlink2.MAVLink_message] = [
+        mavlink2.MAVLink_data_transmission_handshake_message(
+            type=mavlink2.MAVLINK_DATA_STREAM_IMG_JPEG,
+            size=len(jpeg),
+            width=width,
+            height=height,
+            packets=packets,
+            payload=ENCAPSULATED_PAYLOAD_BYTES,
+            jpg_quality=jpg_quality,
+        )
+    ]
+    padded = jpeg + bytes(packets * ENCAPSULATED_PAYLOAD_BYTES - len(jpeg))
+    for seqnr in range(packets):
+        start = seqnr * ENCAPSULATED_PAYLOAD_BYTES
+        chunk = padded[start : start + ENCAPSULATED_PAYLOAD_BYTES]
+        messages.append(mavlink2.MAVLink_encapsulated_data_message(seqnr=seqnr, data=chunk))
+    return messages
+
+
+def camera_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
+    """The HEARTBEAT a camera component sends at 1 Hz so the ground station discovers it.
+
+    Which camera it announces is the component id of the packet header, set by the packing
+    `VideoSender` of that camera.
+    """
+    return mavlink2.MAVLink_heartbeat_message(
+        type=mavlink2.MAV_TYPE_CAMERA,
+        autopilot=mavlink2.MAV_AUTOPILOT_INVALID,
+        base_mode=0,
+        custom_mode=0,
+        system_status=mavlink2.MAV_STATE_ACTIVE,
+        mavlink_version=3,
+    )
+
+
+class VideoSender:
+    """One camera's MAVLink endpoint: numbers its frames and packs its messages to bytes.
+
+    Holds the pymavlink `MAVLink` packer (sysid of the aircraft, compid of the camera) so
+    that the sequence numbers of this component's packets run on across frames.
+    """
+
+    def __init__(self, camera: CameraStream, system_id: int = 1) -> None:
+        if not (1 <= system_id <= 255):
+            raise ValueError(f"VideoSender: system_id must be in 1..255, got {system_id}")
+        self.camera = camera
+        self.system_id = system_id
+        self.next_image_index = 0
+        self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=camera.component_id)
+
+    def frame_messages(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        time_boot_ms: int,
+        north_m: float,
+        east_m: float,
+        down_m: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        origin: GeodeticOrigin,
+    ) -> list[mavlink2.MAVLink_message]:
+        """The full message group of one BGR frame, JPEG-encoded at the camera's quality."""
+        jpeg = encode_jpeg(frame_bgr, self.camera.jpeg_quality)
+        height, width = frame_bgr.shape[:2]
+        capture = CaptureInfo(
+            time_boot_ms=time_boot_ms,
+            image_index=self.next_image_index,
+            north_m=north_m,
+            east_m=east_m,
+            down_m=down_m,
+            roll_rad=roll_rad,
+            pitch_rad=pitch_rad,
+            yaw_rad=yaw_rad,
+            origin=origin,
+        )
+        return self.jpeg_messages(jpeg, width, height, capture)
+
+    def jpeg_messages(
+        self, jpeg: bytes, width: int, height: int, capture: CaptureInfo
+    ) -> list[mavlink2.MAVLink_message]:
+        """The message group of an already encoded frame (capture, handshake, data).
+
+        `capture.image_index` should be `next_image_index`; the counter then moves past it.
+        """
+        messages: list[mavlink2.MAVLink_message] = [camera_image_captured(self.camera, capture)]
+        messages.extend(image_transfer_messages(jpeg, width, height, self.camera.jpeg_quality))
+        self.next_image_index = capture.image_index + 1
+        return messages
+
+    def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
+        """This camera's HEARTBEAT message."""
+        return camera_heartbeat()
+
+    def pack(self, message: mavlink2.MAVLink_message) -> bytes:
+        """MAVLink 2 wire bytes of one message from this camera's (sysid, compid)."""
+        data = bytes(message.pack(self._mav))
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return data
+
+    def pack_all(self, messages: list[mavlink2.MAVLink_message]) -> list[bytes]:
+        """Wire bytes of each message, in order, on consecutive MAVLink sequence numbers.
+
+        The receiver's sequence rule (docs/video-framing.md) needs a frame's group packed in
+        one call with nothing else from this component in between.
+        """
+        return [self.pack(m) for m in messages]

@@ -1,0 +1,186 @@
+"""Variable-altitude decision layer (seed Algorithm 2) and pitch law (eq 3.24-3.27)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.decision_2d import DecisionMode, ScanLine
+from guidance.decision_3d import (
+    Decision3DConfig,
+    PitchGains,
+    decide_3d,
+    gap_cost,
+    pitch_rate_radps,
+    pitch_setpoint_rad,
+)
+from guidance.two_obstacles import TwoObstacleGains
+
+V = 13.0
+GAINS = PitchGains(k3_per_s=0.8, max_climb_rad=math.radians(60.0), max_dive_rad=math.radians(60.0))
+BEARINGS = np.linspace(-0.5, 0.5, 201)
+CONFIG = Decision3DConfig()
+LAW = TwoObstacleGains()
+
+
+def _eta_theta(x: np.ndarray, target: tuple[float, float]) -> float:
+    return float(math.atan2(target[1] - x[1], target[0] - x[0]) - x[2])
+
+
+def _rhs(x: np.ndarray, target: tuple[float, float]) -> np.ndarray:
+    """Vertical plane (along-track, height, pitch), alpha ~ 0, pitch rate from eq 3.26."""
+    rho = math.hypot(target[0] - x[0], target[1] - x[1])
+    theta_dot = pitch_rate_radps(rho, _eta_theta(x, target), V, GAINS)
+    return np.array([V * math.cos(x[2]), V * math.sin(x[2]), theta_dot])
+
+
+@pytest.mark.parametrize("height_m", [-12.0, 8.0, 20.0])
+def test_eta_theta_converges_with_w_dot_minus_k3_eta_squared(height_m: float) -> None:
+    target = (120.0, height_m)
+    x = np.array([0.0, 0.0, 0.0])
+    dt, h = 0.01, 1e-6
+    etas = [_eta_theta(x, target)]
+    for step in range(int(5.0 / dt)):
+        if step % 50 == 0:
+            xdot = _rhs(x, target)
+            w_plus = 0.5 * _eta_theta(x + h * xdot, target) ** 2
+            w_minus = 0.5 * _eta_theta(x - h * xdot, target) ** 2
+            expected = -GAINS.k3_per_s * _eta_theta(x, target) ** 2
+            assert (w_plus - w_minus) / (2 * h) == pytest.approx(expected, rel=1e-5, abs=1e-12)
+        k1 = _rhs(x, target)
+        k2 = _rhs(x + 0.5 * dt * k1, target)
+        k3 = _rhs(x + 0.5 * dt * k2, target)
+        k4 = _rhs(x + dt * k3, target)
+        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        etas.append(_eta_theta(x, target))
+    w = 0.5 * np.array(etas) ** 2
+    assert np.all(np.diff(w) <= 0.0)
+    # W = W0 exp(-2 k3 t)
+    assert w[-1] == pytest.approx(w[0] * math.exp(-2 * GAINS.k3_per_s * 5.0), rel=1e-3)
+
+
+def test_pitch_setpoint_is_clipped_to_limits() -> None:
+    gains = PitchGains()
+    up = pitch_setpoint_rad(0.2, 5.0, 1.0, V, 1.0, gains)
+    down = pitch_setpoint_rad(-0.1, 5.0, -1.0, V, 1.0, gains)
+    assert up == gains.max_climb_rad
+    assert down == -gains.max_dive_rad
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    pitch=st.floats(-1.0, 1.0),
+    rho=st.floats(0.0, 1e4),
+    eta=st.floats(-math.pi, math.pi),
+    dt=st.floats(1e-3, 1.0),
+)
+def test_pitch_setpoint_always_finite_and_within_limits(
+    pitch: float, rho: float, eta: float, dt: float
+) -> None:
+    gains = PitchGains()
+    cmd = pitch_setpoint_rad(pitch, rho, eta, V, dt, gains)
+    assert math.isfinite(cmd)
+    assert -gains.max_dive_rad <= cmd <= gains.max_climb_rad
+
+
+def _line(elevation_deg: float, blocked: list[tuple[float, float]], depth_m: float) -> ScanLine:
+    """A scan line with depth_m over the bearing intervals in `blocked`, open elsewhere."""
+    depths = np.full(BEARINGS.shape, np.inf)
+    for lo, hi in blocked:
+        depths[np.logical_and(lo <= BEARINGS, hi >= BEARINGS)] = depth_m
+    return ScanLine(BEARINGS, depths, math.radians(elevation_deg))
+
+
+def test_clear_path_stays_on_mission() -> None:
+    lines = [_line(0.0, [(0.3, 0.5)], 30.0), _line(5.0, [], 30.0)]
+    decision = decide_3d(lines, 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert decision.mode is DecisionMode.MISSION
+    assert decision.setpoint is None
+
+
+def test_wall_at_own_altitude_with_open_line_above_climbs_over() -> None:
+    lines = [_line(0.0, [(-0.5, 0.5)], 30.0), _line(6.0, [], 30.0), _line(12.0, [], 30.0)]
+    decision = decide_3d(lines, 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert decision.mode is DecisionMode.GAP
+    assert decision.line_elevation_rad == pytest.approx(math.radians(6.0))
+    assert decision.setpoint is not None
+    assert decision.setpoint.pitch_rad > 0.0
+    assert decision.setpoint.roll_rad == 0.0
+
+
+def test_cost_prefers_small_climb_over_large_turn() -> None:
+    # level: only a gap far right (~0.33 rad); 4 deg up: a gap dead ahead
+    level = _line(0.0, [(-0.5, 0.15), (0.48, 0.5)], 30.0)
+    above = _line(4.0, [(-0.5, -0.2), (0.2, 0.5)], 30.0)
+    level_only = decide_3d([level], 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert level_only.mode is DecisionMode.GAP  # the turn was available
+    assert level_only.cost is not None and level_only.cost > 0.25
+    decision = decide_3d([level, above], 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert decision.line_elevation_rad == pytest.approx(math.radians(4.0))
+    assert decision.cost == pytest.approx(gap_cost(math.radians(4.0), 0.0), abs=0.01)
+
+
+def test_cost_prefers_small_turn_over_large_climb() -> None:
+    level = _line(0.0, [(-0.5, -0.05), (0.25, 0.5)], 30.0)  # gap near +0.1 rad
+    above = _line(14.0, [], 30.0)
+    decision = decide_3d([level, above], 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert decision.line_elevation_rad == 0.0
+    assert decision.gap is not None
+    assert 0.0 < decision.gap.midpoint_bearing_rad < 0.2
+    assert decision.setpoint is not None
+    assert decision.setpoint.roll_rad > 0.0  # turn right into the gap
+
+
+def test_no_feasible_gap_returns_max_roll_and_max_climb() -> None:
+    # open only above the climb limit
+    lines = [_line(0.0, [(-0.5, 0.5)], 25.0), _line(25.0, [], 25.0)]
+    decision = decide_3d(lines, 0.0, 0.05, V, 0.1, CONFIG, LAW)
+    assert decision.mode is DecisionMode.NO_GAP
+    assert decision.setpoint is not None
+    assert decision.setpoint.pitch_rad == CONFIG.pitch.max_climb_rad
+    assert abs(decision.setpoint.roll_rad) == CONFIG.plane.roll_limit_rad
+
+
+def test_bad_pitch_gains_and_empty_input_are_refused() -> None:
+    with pytest.raises(ValueError, match="k3_per_s"):
+        PitchGains(k3_per_s=0.0)
+    with pytest.raises(ValueError, match="max_climb_rad"):
+        PitchGains(max_climb_rad=2.0)
+    with pytest.raises(ValueError, match="scan line"):
+        decide_3d([], 0.0, 0.0, V, 0.1, CONFIG, LAW)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    walls=st.lists(
+        st.lists(
+            st.tuples(st.floats(-0.5, 0.5), st.floats(0.0, 0.4), st.floats(2.0, 80.0)),
+            max_size=4,
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+    pitch=st.floats(-0.3, 0.3),
+)
+def test_setpoints_always_finite_and_within_limits(
+    walls: list[list[tuple[float, float, float]]], pitch: float
+) -> None:
+    lines = []
+    for j, line_walls in enumerate(walls):
+        depths = np.full(BEARINGS.shape, np.inf)
+        for start, width, depth in line_walls:
+            mask = np.logical_and(start <= BEARINGS, start + width >= BEARINGS)
+            depths[mask] = np.minimum(depths[mask], depth)
+        lines.append(ScanLine(BEARINGS, depths, math.radians(4.0 * j)))
+    decision = decide_3d(lines, 0.0, pitch, V, 0.1, CONFIG, LAW)
+    if decision.setpoint is None:
+        assert decision.mode is DecisionMode.MISSION
+        return
+    sp = decision.setpoint
+    assert math.isfinite(sp.roll_rad) and math.isfinite(sp.pitch_rad)
+    assert abs(sp.roll_rad) <= CONFIG.plane.roll_limit_rad
+    assert -CONFIG.pitch.max_dive_rad <= sp.pitch_rad <= CONFIG.pitch.max_climb_rad

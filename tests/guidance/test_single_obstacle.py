@@ -1,0 +1,332 @@
+"""Single-obstacle law (seed 3.2, Thm 3.2.1) and its take-command supervisor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guidance.messages import AttitudeSetpoint, EdgeEstimate, PassSide
+from guidance.single_obstacle import (
+    GRAVITY_MPS2,
+    AvoidanceMode,
+    ObstacleSighting,
+    SingleObstacleGains,
+    SingleObstacleSupervisor,
+    SupervisorConfig,
+    SupervisorInput,
+    SupervisorState,
+    edge_rates,
+    limit_cycle_radius_m,
+    single_obstacle_roll,
+)
+
+V = 13.0
+
+
+def _edge(state: np.ndarray, radius_m: float, side: PassSide) -> EdgeEstimate:
+    """Tangent point of a cylinder at the origin seen from (n, e, psi)."""
+    n, e, psi = state
+    rho = math.hypot(n, e)
+    eta = math.atan2(-e, -n) - psi
+    eta = (eta + math.pi) % (2 * math.pi) - math.pi
+    half = math.asin(min(radius_m / rho, 1.0))
+    return EdgeEstimate(math.sqrt(max(rho**2 - radius_m**2, 0.0)), eta - side.sign * half)
+
+
+def _simulate(
+    start: tuple[float, float, float],
+    radius_m: float,
+    gains: SingleObstacleGains,
+    side: PassSide,
+    t_end_s: float,
+    dt_s: float = 0.02,
+) -> tuple[np.ndarray, list[EdgeEstimate], list[float]]:
+    """RK4 on the kinematics 3.1-3.3 with the law of 3.11 closed around the true edge."""
+
+    def f(x: np.ndarray) -> np.ndarray:
+        roll = single_obstacle_roll(_edge(x, radius_m, side), V, side, gains)
+        return np.array([V * math.cos(x[2]), V * math.sin(x[2]), GRAVITY_MPS2 / V * math.tan(roll)])
+
+    x = np.array(start, dtype=float)
+    states, edges, rolls = [x.copy()], [_edge(x, radius_m, side)], []
+    for _ in range(int(t_end_s / dt_s)):
+        rolls.append(single_obstacle_roll(_edge(x, radius_m, side), V, side, gains))
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt_s * k1)
+        k3 = f(x + 0.5 * dt_s * k2)
+        k4 = f(x + dt_s * k3)
+        x = x + dt_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        states.append(x.copy())
+        edges.append(_edge(x, radius_m, side))
+    return np.array(states), edges, rolls
+
+
+WIDE = SingleObstacleGains(
+    k_per_s=0.8,
+    edge_bearing_rad=math.radians(30.0),
+    half_fov_rad=math.radians(40.0),
+    roll_limit_rad=math.radians(70.0),
+)
+
+
+@pytest.mark.parametrize("side", [PassSide.LEFT, PassSide.RIGHT])
+def test_limit_cycle_radius_matches_theorem(side: PassSide) -> None:
+    radius = 25.0
+    states, edges, _ = _simulate((-80.0, 3.0, 0.0), radius, WIDE, side, t_end_s=90.0)
+    tail = np.hypot(states[-1500:, 0], states[-1500:, 1])
+    expected = limit_cycle_radius_m(radius, WIDE.edge_bearing_rad)
+    assert expected == pytest.approx(radius / math.cos(WIDE.edge_bearing_rad))
+    assert np.max(np.abs(tail / expected - 1.0)) < 0.05
+    assert edges[-1].range_m == pytest.approx(radius * math.tan(WIDE.edge_bearing_rad), rel=0.05)
+    # the orbit goes round the obstacle on the side the law was told to pass
+    assert math.copysign(1.0, states[-1, 2] - states[0, 2]) == side.sign
+
+
+def test_lyapunov_decreases_at_rate_minus_2k_w() -> None:
+    _, edges, rolls = _simulate((-90.0, 6.0, 0.1), 20.0, WIDE, PassSide.LEFT, 20.0)
+    w = np.array([0.5 * (e.bearing_rad - WIDE.edge_bearing_rad) ** 2 for e in edges])
+    unsaturated = np.abs(np.array(rolls)) < WIDE.roll_limit_rad - 1e-9
+    assert unsaturated.mean() > 0.9
+    dw = np.diff(w)
+    assert np.all(dw[unsaturated] <= 1e-12)
+    # W_dot = -k (eta_hat - eta_d)^2 = -2 k W: W decays like exp(-2 k t) when unsaturated
+    t_half = np.argmax(w < 0.5 * w[0]) * 0.02
+    assert t_half == pytest.approx(math.log(2.0) / (2 * WIDE.k_per_s), rel=0.05)
+
+
+def test_edge_rates_match_finite_differences_of_geometry() -> None:
+    radius, roll = 15.0, 0.3
+    x = np.array([-60.0, 8.0, 0.2])
+    h = 1e-6
+    xdot = np.array([V * math.cos(x[2]), V * math.sin(x[2]), GRAVITY_MPS2 / V * math.tan(roll)])
+    e0 = _edge(x - h * xdot, radius, PassSide.LEFT)
+    e1 = _edge(x + h * xdot, radius, PassSide.LEFT)
+    rho_dot, eta_dot = edge_rates(_edge(x, radius, PassSide.LEFT), radius, V, roll)
+    assert rho_dot == pytest.approx((e1.range_m - e0.range_m) / (2 * h), rel=1e-5)
+    assert eta_dot == pytest.approx((e1.bearing_rad - e0.bearing_rad) / (2 * h), rel=1e-5)
+
+
+def test_roll_saturates_at_limit_and_never_nan_at_zero_range() -> None:
+    gains = SingleObstacleGains()
+    for bearing in (-math.pi / 2, -0.3, 0.0, 0.3, math.pi / 2):
+        roll = single_obstacle_roll(EdgeEstimate(0.0, bearing), V, PassSide.LEFT, gains)
+        assert math.isfinite(roll)
+        assert abs(roll) <= gains.roll_limit_rad
+    far_left = single_obstacle_roll(EdgeEstimate(5.0, -1.5), V, PassSide.LEFT, gains)
+    assert far_left == -gains.roll_limit_rad
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    rho=st.floats(0.0, 1e5),
+    eta=st.floats(-math.pi, math.pi),
+    airspeed=st.floats(0.5, 60.0),
+    side=st.sampled_from(list(PassSide)),
+)
+def test_roll_always_finite_and_within_limit(
+    rho: float, eta: float, airspeed: float, side: PassSide
+) -> None:
+    gains = SingleObstacleGains()
+    roll = single_obstacle_roll(EdgeEstimate(rho, eta), airspeed, side, gains)
+    assert math.isfinite(roll)
+    assert abs(roll) <= gains.roll_limit_rad
+
+
+def test_law_is_mirror_symmetric_between_sides() -> None:
+    gains = SingleObstacleGains()
+    left = single_obstacle_roll(EdgeEstimate(40.0, 0.1), V, PassSide.LEFT, gains)
+    right = single_obstacle_roll(EdgeEstimate(40.0, -0.1), V, PassSide.RIGHT, gains)
+    assert left == pytest.approx(-right)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "word"),
+    [
+        ({"edge_bearing_rad": math.radians(35.0), "half_fov_rad": math.radians(30.0)}, "eta_d"),
+        ({"k_per_s": 0.0}, "k_per_s"),
+        ({"roll_limit_rad": 2.0}, "roll_limit_rad"),
+        ({"k_per_s": math.nan}, "k_per_s"),
+    ],
+)
+def test_bad_gains_are_refused_with_message(kwargs: dict[str, float], word: str) -> None:
+    with pytest.raises(ValueError, match=word):
+        SingleObstacleGains(**kwargs)
+
+
+def test_bad_inputs_raise_value_error() -> None:
+    with pytest.raises(ValueError, match="range_m"):
+        EdgeEstimate(math.nan, 0.0)
+    with pytest.raises(ValueError, match="roll_rad"):
+        AttitudeSetpoint(math.inf, 0.0)
+    with pytest.raises(ValueError, match="airspeed_mps"):
+        single_obstacle_roll(EdgeEstimate(10.0, 0.0), -1.0, PassSide.LEFT, SingleObstacleGains())
+
+
+# --- supervisor -------------------------------------------------------------------------
+
+FOV = math.radians(30.0)
+
+
+def _sighting(x: np.ndarray, centre: tuple[float, float], radius: float) -> ObstacleSighting | None:
+    """What an ideal forward camera with half FOV `FOV` reports of the cylinder."""
+    dn, de = centre[0] - x[0], centre[1] - x[1]
+    rho = math.hypot(dn, de)
+    eta = (math.atan2(de, dn) - x[2] + math.pi) % (2 * math.pi) - math.pi
+    half = math.asin(min(radius / rho, 1.0))
+    lo, hi = eta - half, eta + half
+    if hi < -FOV or lo > FOV:
+        return None
+    return ObstacleSighting(
+        math.sqrt(max(rho**2 - radius**2, 1e-6)),
+        max(lo, -FOV),
+        min(hi, FOV),
+        left_clipped=lo < -FOV,
+        right_clipped=hi > FOV,
+    )
+
+
+def _fly_mission(
+    centre: tuple[float, float],
+    radius: float,
+    drop_every: int = 0,
+    t_end_s: float = 40.0,
+) -> tuple[np.ndarray, list[AvoidanceMode], float, list[str]]:
+    """Fly north along e = 0 with a crude course-hold tracker, supervisor in the loop."""
+    config = SupervisorConfig(
+        gains=SingleObstacleGains(half_fov_rad=FOV, edge_bearing_rad=math.radians(22.0))
+    )
+    sup = SingleObstacleSupervisor(config)
+    state = SupervisorState()
+    x = np.array([0.0, 0.0, 0.0])
+    dt = 0.05
+    modes: list[AvoidanceMode] = []
+    reasons: list[str] = []
+    traj = [x.copy()]
+    min_gap = math.inf
+    for i in range(int(t_end_s / dt)):
+        course = -math.atan2(0.005 * x[1], 1.0)  # back to e = 0, heading north
+        sighting = _sighting(x, centre, radius)
+        if drop_every and i % drop_every != 0:
+            sighting = None
+        inp = SupervisorInput(i * dt, x[0], x[1], x[2], V, course, sighting)
+        state, out = sup.step(state, inp)
+        modes.append(out.mode)
+        reasons.append(out.reason)
+        if out.setpoint is None:
+            err = (course - x[2] + math.pi) % (2 * math.pi) - math.pi
+            roll = max(-0.6, min(0.6, 1.5 * err))
+        else:
+            roll = out.setpoint.roll_rad
+            assert math.isfinite(roll) and abs(roll) <= config.gains.roll_limit_rad + 1e-12
+        x = x + dt * np.array(
+            [V * math.cos(x[2]), V * math.sin(x[2]), GRAVITY_MPS2 / V * math.tan(roll)]
+        )
+        traj.append(x.copy())
+        min_gap = min(min_gap, math.hypot(x[0] - centre[0], x[1] - centre[1]) - radius)
+    return np.array(traj), modes, min_gap, reasons
+
+
+@pytest.mark.parametrize("offset_e", [-4.0, 0.0, 4.0])
+def test_supervisor_takes_command_avoids_and_hands_back(offset_e: float) -> None:
+    centre, radius = (150.0, offset_e), 12.0
+    traj, modes, min_gap, reasons = _fly_mission(centre, radius)
+    first = modes.index(AvoidanceMode.AVOIDING)
+    assert 150.0 - traj[first, 0] <= 70.0 + radius + 1.0  # engaged within ~70 m
+    assert min_gap > 0.0
+    assert modes[-1] is AvoidanceMode.MISSION
+    handback = next(i for i in range(first, len(modes)) if modes[i] is AvoidanceMode.MISSION)
+    assert reasons[handback] == "passed the obstacle"
+    assert traj[handback, 0] > centre[0]
+    # the law held the inflated edge: clearance near the safety margin, not R(1/cos - 1)
+    assert min_gap > 0.8 * SupervisorConfig().safety_margin_m
+    assert traj[-1, 0] > centre[0] + radius
+    # the side chosen is the one needing the smaller deviation from the mission course
+    side_east = traj[np.argmin(np.abs(traj[:, 0] - centre[0])), 1] - centre[1]
+    if offset_e > 0:
+        assert side_east < 0
+    elif offset_e < 0:
+        assert side_east > 0
+
+
+def test_supervisor_leaves_clear_path_to_mission() -> None:
+    _, modes, _, _ = _fly_mission((150.0, 60.0), 10.0)
+    assert set(modes) == {AvoidanceMode.MISSION}
+
+
+def test_flickering_detection_coasts_on_remembered_obstacle() -> None:
+    _, modes, min_gap, _ = _fly_mission((150.0, 2.0), 12.0, drop_every=3)
+    assert AvoidanceMode.COASTING in modes
+    assert min_gap > 0.0
+    assert modes[-1] is AvoidanceMode.MISSION
+
+
+def test_obstacle_filling_view_turns_away_and_climbs() -> None:
+    config = SupervisorConfig(gains=SingleObstacleGains(half_fov_rad=FOV))
+    sup = SingleObstacleSupervisor(config)
+    huge = ObstacleSighting(20.0, -FOV, FOV, left_clipped=True, right_clipped=True)
+    state, out = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, 0.0, huge))
+    assert out.mode is AvoidanceMode.FILLS_VIEW
+    assert out.setpoint is not None
+    assert abs(out.setpoint.roll_rad) == config.gains.roll_limit_rad
+    assert out.setpoint.pitch_rad == config.climb_pitch_rad
+    assert state.side is not None
+
+
+def test_lost_obstacle_is_handed_back_after_coast_timeout() -> None:
+    config = SupervisorConfig()
+    sup = SingleObstacleSupervisor(config)
+    seen = ObstacleSighting(40.0, -0.1, 0.1)
+    state, out = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, 0.0, seen))
+    assert out.mode is AvoidanceMode.AVOIDING
+    state, out = sup.step(state, SupervisorInput(1.0, 13.0, 0.0, 0.0, V, 0.0, None))
+    assert out.mode is AvoidanceMode.COASTING
+    _, out = sup.step(state, SupervisorInput(config.coast_timeout_s + 0.5, 20.0, 0.0, 0.0, V, 0.0))
+    assert out.mode is AvoidanceMode.MISSION
+    assert "lost" in out.reason
+
+
+sightings = st.one_of(
+    st.none(),
+    st.builds(
+        lambda rng, lo, width, lc, rc: ObstacleSighting(rng, lo, min(lo + width, 1.5), lc, rc),
+        st.floats(0.01, 500.0),
+        st.floats(-1.5, 1.4),
+        st.floats(0.0, 1.5),
+        st.booleans(),
+        st.booleans(),
+    ),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    steps=st.lists(
+        st.tuples(
+            sightings,
+            st.floats(-200.0, 200.0),
+            st.floats(-200.0, 200.0),
+            st.floats(-math.pi, math.pi),
+            st.floats(-math.pi, math.pi),
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
+def test_supervisor_output_always_finite_and_within_limits(
+    steps: list[tuple[ObstacleSighting | None, float, float, float, float]],
+) -> None:
+    config = SupervisorConfig()
+    sup = SingleObstacleSupervisor(config)
+    state = SupervisorState()
+    for i, (sighting, n, e, yaw, course) in enumerate(steps):
+        state, out = sup.step(state, SupervisorInput(0.1 * i, n, e, yaw, V, course, sighting))
+        if out.setpoint is None:
+            assert out.mode is AvoidanceMode.MISSION
+            continue
+        assert math.isfinite(out.setpoint.roll_rad) and math.isfinite(out.setpoint.pitch_rad)
+        assert abs(out.setpoint.roll_rad) <= config.gains.roll_limit_rad
+        assert out.setpoint.pitch_rad in (config.cruise_pitch_rad, config.climb_pitch_rad)

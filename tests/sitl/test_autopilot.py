@@ -1,0 +1,200 @@
+"""Outer loops (course -> roll, altitude -> pitch, airspeed) and the parameter table:
+limits, anti-windup, closed-loop convergence on the kinematic model, and that every
+parameter refuses bad values and changes how the aircraft flies."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sitl.aircraft import StabilisedCommand
+from sitl.autopilot import OuterLoopGains, OuterLoopInput, OuterLoops
+from sitl.kinematic import KinematicBatch, KinematicParams
+from sitl.mission import Mission, NavWaypoint
+from sitl.parameters import PARAMETER_SPECS, ParameterTable
+from sitl.simulation import Simulation, SteadyWind
+
+GAINS = OuterLoopGains.from_parameters(ParameterTable())
+
+
+def test_roll_follows_the_shorter_way_round_and_is_clamped() -> None:
+    loops = OuterLoops()
+    right = loops.roll(GAINS, math.radians(10.0), 0.0, 0.0, 0.02)
+    assert 0.0 < right < GAINS.roll_limit_rad
+    # 350 deg -> 10 deg is a 20 deg turn to the right, not 340 to the left.
+    assert loops.roll(GAINS, math.radians(10.0), math.radians(350.0), 0.0, 0.02) > 0.0
+    assert OuterLoops().roll(GAINS, math.pi - 0.01, 0.0, 0.0, 0.02) == pytest.approx(
+        GAINS.roll_limit_rad)
+    assert OuterLoops().roll(GAINS, -(math.pi - 0.01), 0.0, 0.0, 0.02) == pytest.approx(
+        -GAINS.roll_limit_rad)
+
+
+def test_pitch_is_clamped_to_the_pitch_limits() -> None:
+    assert OuterLoops().pitch(GAINS, 1000.0, 0.0, 0.0, 0.02) == pytest.approx(GAINS.pitch_max_rad)
+    assert OuterLoops().pitch(GAINS, -1000.0, 0.0, 0.0, 0.02) == pytest.approx(
+        GAINS.pitch_min_rad)
+
+
+def test_integrators_do_not_wind_up_while_saturated() -> None:
+    loops = OuterLoops()
+    for _ in range(5000):
+        loops.roll(GAINS, math.pi - 0.1, 0.0, 0.0, 0.02)
+        loops.pitch(GAINS, 500.0, 0.0, 0.0, 0.02)
+    assert loops.course_integral_rad_s == 0.0
+    assert loops.altitude_integral_m_s == 0.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(course=st.floats(-10.0, 10.0), cmd=st.floats(-10.0, 10.0), alt=st.floats(0.0, 500.0),
+       alt_cmd=st.floats(0.0, 500.0), climb=st.floats(-20.0, 20.0),
+       airspeed=st.floats(0.0, 60.0))
+def test_commands_always_lie_within_the_limits(course: float, cmd: float, alt: float,
+                                               alt_cmd: float, climb: float,
+                                               airspeed: float) -> None:
+    out = OuterLoops().command(GAINS, OuterLoopInput(course, alt, climb), cmd, alt_cmd,
+                               airspeed, 0.3, 0.02)
+    assert abs(out.roll_rad) <= GAINS.roll_limit_rad
+    assert GAINS.pitch_min_rad <= out.pitch_rad <= GAINS.pitch_max_rad
+    assert GAINS.airspeed_min_mps <= out.airspeed_mps <= GAINS.airspeed_max_mps
+
+
+def test_bad_loop_inputs_are_refused() -> None:
+    sample = OuterLoopInput(0.0, 100.0, 0.0)
+    with pytest.raises(ValueError, match="dt_s"):
+        OuterLoops().command(GAINS, sample, 0.0, 100.0, 13.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="altitude_cmd_m"):
+        OuterLoops().command(GAINS, sample, 0.0, math.nan, 13.0, 0.0, 0.02)
+    with pytest.raises(ValueError, match="finite"):
+        OuterLoopInput(math.inf, 0.0, 0.0)
+
+
+def test_closed_loops_settle_on_the_commanded_course_and_altitude_in_wind() -> None:
+    """Kinematic aircraft (seed eq 4.1-4.5 + pitch), 4 m/s crosswind: the ground course and
+    the altitude reach their commands and the integrators remove the steady error."""
+    params = KinematicParams(roll_limit_rad=math.radians(80.0),
+                             pitch_limit_rad=math.radians(45.0), airspeed_min_mps=5.0,
+                             airspeed_max_mps=40.0)
+    body = KinematicBatch(1, altitude_m=100.0, airspeed_mps=13.0, params=params)
+    loops = OuterLoops()
+    wind = np.array([[0.0, 4.0, 0.0]])
+    for _ in range(3000):  # 60 s
+        s = body.state
+        out = loops.command(GAINS, OuterLoopInput(float(s.course_rad[0]),
+                                                  float(s.altitude_m[0]),
+                                                  float(s.climb_rate_mps[0])),
+                            math.radians(-120.0), 130.0, 15.0, 0.0, 0.02)
+        body.step(StabilisedCommand(np.array([out.roll_rad]), np.array([out.pitch_rad]),
+                                    np.array([out.airspeed_mps])), wind, 0.02)
+    s = body.state
+    assert math.degrees(s.course_rad[0]) == pytest.approx(-120.0, abs=0.5)
+    assert s.altitude_m[0] == pytest.approx(130.0, abs=0.5)
+    assert s.airspeed_mps[0] == pytest.approx(15.0, abs=0.1)
+
+
+# ------------------------------------------------------------------ parameter table
+
+
+def test_every_parameter_has_an_arduplane_style_name_and_a_valid_default() -> None:
+    table = ParameterTable()
+    assert set(table) == {spec.name for spec in PARAMETER_SPECS}
+    for required in ("ROLL_LIMIT_DEG", "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG", "AIRSPEED_CRUISE",
+                     "WP_RADIUS", "WP_LOITER_RAD", "GUID_TIMEOUT"):
+        assert required in table
+    assert table["GUID_TIMEOUT"] == 3.0
+
+
+@pytest.mark.parametrize("name,value,reason", [
+    ("ROLL_LIMIT_DEG", math.nan, "not a finite number"),
+    ("ROLL_LIMIT_DEG", math.inf, "not a finite number"),
+    ("ROLL_LIMIT_DEG", 95.0, "outside"),
+    ("PTCH_LIM_MIN_DEG", 5.0, "outside"),
+    ("AIRSPEED_CRUISE", 35.0, "AIRSPEED_MAX"),
+    ("AIRSPEED_MIN", 20.0, "AIRSPEED_MIN <= AIRSPEED_CRUISE"),
+    ("WP_LOITER_RAD", 0.5, "at least 1 m"),
+    ("ALT_HOLD_RTL", -0.5, "ALT_HOLD_RTL is -1"),
+    ("WP_RADIUS", "10", "expected a number"),
+    ("WP_RADIUS", True, "expected a number"),
+    ("NO_SUCH_PARAM", 1.0, "unknown parameter"),
+])
+def test_set_refuses_bad_values_with_a_reason_and_changes_nothing(name: str, value: object,
+                                                                  reason: str) -> None:
+    table = ParameterTable()
+    before = table.as_dict()
+    assert reason in (table.check(name, value) or "")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=reason.replace("(", r"\(")):
+        table.set(name, value)  # type: ignore[arg-type]
+    assert table.as_dict() == before
+
+
+@settings(max_examples=100, deadline=None)
+@given(index=st.integers(0, len(PARAMETER_SPECS) - 1), fraction=st.floats(0.0, 1.0))
+def test_set_accepts_in_range_values_unless_a_relation_breaks(index: int, fraction: float
+                                                             ) -> None:
+    spec = PARAMETER_SPECS[index]
+    value = spec.minimum + fraction * (spec.maximum - spec.minimum)
+    table = ParameterTable()
+    reason = table.check(spec.name, value)
+    if reason is None:
+        table.set(spec.name, value)
+        assert table[spec.name] == value
+    else:
+        assert spec.name in reason
+
+
+def test_update_applies_related_parameters_together() -> None:
+    table = ParameterTable()
+    table.update({"AIRSPEED_MIN": 18.0, "AIRSPEED_MAX": 32.0, "AIRSPEED_CRUISE": 25.0})
+    assert (table["AIRSPEED_MIN"], table["AIRSPEED_CRUISE"]) == (18.0, 25.0)
+
+
+# Values that differ from the defaults; the guided-tour flight below exercises them all.
+CHANGED = {
+    "ROLL_LIMIT_DEG": 25.0, "PTCH_LIM_MAX_DEG": 8.0, "PTCH_LIM_MIN_DEG": -8.0,
+    "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 60.0,
+    "WP_LOITER_RAD": -60.0, "GUID_TIMEOUT": 6.0, "ALT_HOLD_RTL": 4000.0, "CRS_KP": 0.5,
+    "CRS_KI": 0.3, "ALT_KP": 0.01, "ALT_KI": 0.03, "ALT_KD": 0.2, "VF_CHI_INF_DEG": 10.0,
+    "VF_K_LINE": 0.05, "VF_K_ORBIT": 8.0,
+}
+
+
+def _tour(overrides: dict[str, float]) -> np.ndarray:
+    """AUTO over two legs (climbing), then GUIDED with a clamped setpoint that times out,
+    then RTL; returns the track (north, east, altitude) sampled every step."""
+    params = KinematicParams(roll_limit_rad=math.radians(80.0),
+                             pitch_limit_rad=math.radians(45.0), airspeed_min_mps=5.0,
+                             airspeed_max_mps=40.0)
+    body = KinematicBatch(1, altitude_m=80.0, airspeed_mps=13.0, params=params)
+    mission = Mission((NavWaypoint(150.0, 30.0, 110.0), NavWaypoint(150.0, 250.0, 70.0)))
+    table = ParameterTable()
+    table.update(overrides)
+    sim = Simulation(body, mission, params=table, wind=SteadyWind(1.0, -2.0),
+                     control_period_s=0.05)
+    track: list[tuple[float, float, float]] = []
+    sim.add_step_hook(lambda t, s: track.append((s.north_m[0], s.east_m[0], s.altitude_m[0])))
+    sim.run_until(25.0)
+    sim.set_mode("GUIDED")
+    sim.set_attitude_target(math.radians(70.0), math.radians(30.0), thrust=0.5)
+    sim.run_until(30.0)
+    sim.set_attitude_target(math.radians(-70.0), math.radians(-30.0))
+    sim.run_until(45.0)
+    sim.set_mode("RTL")
+    sim.run_until(60.0)
+    return np.array(track)
+
+
+def test_every_parameter_changes_the_flight() -> None:
+    assert set(CHANGED) == {spec.name for spec in PARAMETER_SPECS}
+    reference = _tour({})
+    for name, value in CHANGED.items():
+        overrides = {name: value}
+        if name == "AIRSPEED_MIN":
+            overrides["AIRSPEED_CRUISE"] = 13.0
+        if name == "AIRSPEED_MAX":
+            overrides["AIRSPEED_CRUISE"] = 13.0
+        track = _tour(overrides)
+        gap_m = float(np.max(np.linalg.norm(track - reference, axis=1)))
+        assert gap_m > 2.0, f"{name} = {value} left the flight unchanged ({gap_m:.2f} m)"

@@ -1,0 +1,222 @@
+"""Range/bearing EKF (seed eq 3.30-3.33 with the erratum; eq 4.7-4.8): model, Jacobians, filter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vision.messages import GRAVITY_MPS2, BearingMeasurement, InertialSample
+from vision.range_bearing_ekf import (
+    NoiseModel,
+    RangeBearingEkf,
+    RelativeModel,
+    discrete_transition,
+    state_derivative,
+    state_jacobian,
+)
+
+rho_s = st.floats(5.0, 300.0)
+eta_s = st.floats(-1.2, 1.2)
+wind_s = st.floats(-8.0, 8.0)
+
+
+def sample(
+    va: float = 13.0, roll: float = 0.0, psi: float = 0.0, wn: float = 0.0, we: float = 0.0,
+    t: float = 0.0,
+) -> InertialSample:
+    return InertialSample(t, va, roll, heading_rad=psi, wind_north_mps=wn, wind_east_mps=we)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rho=rho_s, eta=eta_s, roll=st.floats(-0.6, 0.6), va=st.floats(8, 25))
+def test_forward_model_is_seed_eq_3_4_and_3_5(rho: float, eta: float, roll: float,
+                                              va: float) -> None:
+    x = np.array([rho, eta])
+    f = state_derivative(x, sample(va, roll), RelativeModel())
+    assert f[0] == pytest.approx(-va * math.cos(eta))  # erratum of 3.30: not (V/rho) cos(eta)
+    assert f[1] == pytest.approx(va / rho * math.sin(eta) - GRAVITY_MPS2 / va * math.tan(roll))
+    a = state_jacobian(x, sample(va, roll), RelativeModel())
+    seed_3_32 = [[0, va * math.sin(eta)], [-va / rho**2 * math.sin(eta), va / rho * math.cos(eta)]]
+    np.testing.assert_allclose(a, seed_3_32, atol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rho=rho_s, eta=eta_s, psi=st.floats(-3, 3), chi=st.floats(-3, 3), vw=st.floats(0, 8),
+       rate=st.floats(-0.5, 0.5))
+def test_side_camera_model_is_seed_eq_4_7_and_4_8_with_bearing_sign_flipped(
+    rho: float, eta: float, psi: float, chi: float, vw: float, rate: float
+) -> None:
+    va = 13.0
+    u = InertialSample(0.0, va, 0.0, heading_rad=psi, heading_rate_radps=rate,
+                       wind_north_mps=vw * math.cos(chi), wind_east_mps=vw * math.sin(chi))
+    f = state_derivative(np.array([rho, eta]), u, RelativeModel(camera_azimuth_rad=math.pi / 2))
+    es = -eta  # the seed's chapter-4 bearing is positive toward the nose
+    rho_dot_seed = -va * math.sin(es) - vw * math.sin(es + chi - psi)
+    eta_dot_seed = rate - va / rho * math.cos(es) - vw / rho * math.cos(es + chi - psi)
+    assert f[0] == pytest.approx(rho_dot_seed, abs=1e-9)
+    assert -f[1] == pytest.approx(eta_dot_seed, abs=1e-9)
+
+
+def test_model_matches_simulated_geometry_in_wind() -> None:
+    """Integrate the true planar motion and compare (rho, eta) with the model's integration."""
+    model = RelativeModel(camera_azimuth_rad=math.pi / 2)
+    pos, psi, va, wind = np.array([0.0, 0.0]), 0.3, 13.0, np.array([-3.0, 2.0])
+    obj = np.array([20.0, 60.0])
+    rate = 0.12
+
+    def truth(p: np.ndarray, h: float) -> np.ndarray:
+        d = obj - p
+        return np.array([np.hypot(*d), math.remainder(math.atan2(d[1], d[0]) - h - math.pi / 2,
+                                                      2 * math.pi)])
+
+    x = truth(pos, psi)
+    dt = 1e-3
+    for _ in range(3000):
+        u = InertialSample(0.0, va, 0.0, heading_rad=psi, heading_rate_radps=rate,
+                           wind_north_mps=wind[0], wind_east_mps=wind[1])
+        k1 = state_derivative(x, u, model)
+        x = x + dt * k1
+        pos = pos + dt * (va * np.array([math.cos(psi), math.sin(psi)]) + wind)
+        psi += rate * dt
+    np.testing.assert_allclose(x, truth(pos, psi), atol=0.05)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rho=rho_s, eta=eta_s, wn=wind_s, we=wind_s, psi=st.floats(-3, 3), side=st.booleans(),
+       roll=st.floats(-0.5, 0.5))
+def test_jacobians_match_finite_differences(rho: float, eta: float, wn: float, we: float,
+                                            psi: float, side: bool, roll: float) -> None:
+    model = RelativeModel(camera_azimuth_rad=math.pi / 2 if side else 0.0, n_objects=2,
+                          object_radius_m=2.0)
+    x = np.array([rho, eta, rho * 1.3 + 3.0, -eta / 2])
+    u = sample(13.0, roll, psi, wn, we)
+    h = 1e-6
+    num = np.column_stack([
+        (state_derivative(x + h * e, u, model) - state_derivative(x - h * e, u, model)) / (2 * h)
+        for e in np.eye(4)
+    ])
+    np.testing.assert_allclose(state_jacobian(x, u, model), num, rtol=1e-5, atol=1e-7)
+    dt = 0.12
+    _, f = discrete_transition(x, u, dt, model)
+    num_f = np.column_stack([
+        (discrete_transition(x + h * e, u, dt, model)[0]
+         - discrete_transition(x - h * e, u, dt, model)[0]) / (2 * h)
+        for e in np.eye(4)
+    ])
+    np.testing.assert_allclose(f, num_f, rtol=1e-5, atol=1e-7)
+    ekf = RangeBearingEkf(model)
+    z = BearingMeasurement(0.0, eta, 0.01, bearing_rate_radps=0.0, size_rad=0.05,
+                           object_index=1)
+    _, hm, _, _hx = ekf.measurement_model(x, z, u)
+    num_h = np.column_stack([
+        (ekf.measurement_model(x + h * e, z, u)[3] - ekf.measurement_model(x - h * e, z, u)[3])
+        / (2 * h)
+        for e in np.eye(4)
+    ])
+    np.testing.assert_allclose(hm, num_h, rtol=1e-5, atol=1e-7)
+
+
+def fly_past_obstacle(
+    ekf: RangeBearingEkf, rate: bool, size: bool, seed: int = 1, steps: int = 150
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Straight flight past an obstacle 6 m right of track, 30 Hz bearings with noise."""
+    rng = np.random.default_rng(seed)
+    dt, va = 1 / 30, 13.0
+    obj = np.array([80.0, 6.0])
+    pos = np.array([0.0, 0.0])
+
+    def truth(p: np.ndarray) -> np.ndarray:
+        d = obj - p
+        return np.array([np.hypot(*d), math.atan2(d[1], d[0])])
+
+    u = sample(va)
+    tr = truth(pos)
+    m0 = BearingMeasurement(0.0, tr[1] + rng.normal(0, 0.002), 0.002,
+                            size_rad=2 * math.asin(2 / tr[0]) if size else None)
+    x, p = ekf.initial_state([m0])
+    prev = tr[1]
+    for _ in range(steps):
+        x, p = ekf.predict(x, p, u, dt)
+        pos = pos + dt * va * np.array([1.0, 0.0])
+        tr = truth(pos)
+        z = BearingMeasurement(
+            0.0, tr[1] + rng.normal(0, 0.002), 0.002,
+            bearing_rate_radps=(tr[1] - prev) / dt + rng.normal(0, 0.01) if rate else None,
+            bearing_rate_std_radps=0.01,
+            size_rad=2 * math.asin(2 / tr[0]) + rng.normal(0, 0.0015) if size else None,
+            size_std_rad=0.0015,
+        )
+        prev = tr[1]
+        res = ekf.update(x, p, z, u)
+        x, p = res.x, res.P
+    return x, p, truth(pos)
+
+
+@pytest.mark.parametrize(("rate", "size"), [(True, False), (False, True), (True, True)])
+def test_ekf_converges_on_range_and_bearing_during_approach(rate: bool, size: bool) -> None:
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0), NoiseModel(initial_range_m=50.0))
+    x, p, truth = fly_past_obstacle(ekf, rate, size)
+    assert abs(x[0] - truth[0]) < 3.0
+    assert abs(x[1] - truth[1]) < 0.01
+    assert abs(x[0] - truth[0]) < 4 * math.sqrt(p[0, 0])
+    assert p[0, 0] < 40.0**2 / 10
+
+
+def test_outlier_bearing_is_gated_and_leaves_the_state_unchanged() -> None:
+    ekf = RangeBearingEkf()
+    x = np.array([50.0, 0.1])
+    p = np.diag([25.0, 1e-4])
+    u = sample()
+    good = ekf.update(x, p, BearingMeasurement(0.0, 0.105, 0.003), u)
+    assert good.accepted and good.x[1] != x[1]
+    bad = ekf.update(x, p, BearingMeasurement(0.0, 0.3, 0.003), u)
+    assert not bad.accepted and bad.mahalanobis_sq > 9.0
+    assert bad.x is x and bad.P is p
+
+
+def test_two_obstacle_filter_updates_only_the_measured_object_when_uncorrelated() -> None:
+    ekf = RangeBearingEkf(RelativeModel(n_objects=2))
+    x0, p0 = ekf.initial_state([BearingMeasurement(0.0, -0.2, 0.003, object_index=0),
+                                BearingMeasurement(0.0, 0.25, 0.003, object_index=1)])
+    res = ekf.update(x0, p0, BearingMeasurement(0.0, 0.252, 0.003, object_index=1), sample())
+    assert res.accepted
+    np.testing.assert_allclose(res.x[:2], x0[:2], atol=1e-12)
+    assert res.x[3] != x0[3]
+    x, p = ekf.predict(res.x, res.P, sample(roll=0.2), 0.5)
+    assert np.all(np.isfinite(x)) and np.all(np.linalg.eigvalsh(p) > 0)
+
+
+def test_bearing_residual_wraps_across_pi() -> None:
+    ekf = RangeBearingEkf(RelativeModel(camera_azimuth_rad=math.pi / 2))
+    x = np.array([40.0, math.pi - 0.01])
+    y, *_ = ekf.measurement_model(x, BearingMeasurement(0.0, -math.pi + 0.01, 0.01), sample())
+    assert y[0] == pytest.approx(0.02)
+
+
+def test_predict_raises_when_range_collapses() -> None:
+    ekf = RangeBearingEkf()
+    with pytest.raises(ValueError, match="range"):
+        ekf.predict(np.array([2.0, 0.0]), np.eye(2), sample(), 1.0)
+    with pytest.raises(ValueError, match="dt"):
+        ekf.predict(np.array([50.0, 0.0]), np.eye(2), sample(), -0.1)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: InertialSample(0.0, float("nan"), 0.0),
+        lambda: InertialSample(0.0, 13.0, float("nan")),
+        lambda: InertialSample(float("inf"), 13.0, 0.0),
+        lambda: InertialSample(0.0, -1.0, 0.0),
+        lambda: BearingMeasurement(0.0, float("nan"), 0.01),
+        lambda: BearingMeasurement(0.0, 0.1, 0.0),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, size_rad=-0.1),
+    ],
+)
+def test_nan_or_invalid_messages_raise_value_error(make) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ValueError):
+        make()

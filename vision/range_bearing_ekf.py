@@ -1,0 +1,307 @@
+"""Range/bearing EKF of seed section 3.4 (eq 3.30-3.33, with the erratum), its two-obstacle
+form, and the wind-aware target-tracking form of Chapter 4 (eq 4.7-4.8).
+
+State: for each of ``n_objects`` objects, (rho, eta): horizontal range (m) and bearing from
+the camera's mount azimuth (rad, positive to the right). Input: an `InertialSample`
+(airspeed, roll or heading rate, heading, wind). Measurement: a `BearingMeasurement` with the
+bearing eta, optionally the bearing rate eta_dot (the seed's eq 3.31 measures both), and
+optionally the angular size when the object radius is known.
+
+Relative kinematics (derived, one formula for both chapters). With the line-of-sight azimuth
+lambda = psi + a + eta (a = camera azimuth), the aircraft's ground velocity
+Va (cos psi, sin psi) + (w_n, w_e) (wind blowing TO), and a static object:
+
+    c = Va cos(a + eta) + w_n cos(lambda) + w_e sin(lambda)     (closing speed)
+    s = Va sin(a + eta) + w_n sin(lambda) - w_e cos(lambda)     (crossing speed)
+    rho_dot = -c,     eta_dot = s / rho - psi_dot,     psi_dot = g/V tan(phi)
+
+* a = 0, no wind: rho_dot = -V cos(eta), eta_dot = (V/rho) sin(eta) - g/V tan(phi): seed
+  eq 3.4-3.5. Erratum: eq 3.30's first row prints (V/rho) cos(eta); the Jacobian
+  d/dx = [[0, s], [-s/rho^2, c/rho]] reduces to eq 3.32, which already matches the correct
+  model (tested against finite differences).
+* a = +pi/2 (camera out of the right wing) with wind (V_w, chi_w):
+  rho_dot = Va sin(eta) + V_w sin(eta + psi - chi_w),
+  eta_dot = (Va cos(eta) + V_w cos(eta + psi - chi_w)) / rho - psi_dot.
+  These are seed eq 4.7-4.8 with eta_seed = -eta: the seed measures the chapter-4 bearing
+  positive toward the nose, the house convention is positive to the right of the optical
+  axis, which for a right-wing camera is toward the tail.
+
+Discretisation: explicit Euler sub-steps of at most ``max_step_s``; the transition Jacobian
+is the exact Jacobian of that discrete map (product of I + A dt), so the filter is a
+consistent EKF of the discrete model. The covariance algebra is filterpy's
+(`filterpy.kalman.predict` / `update`, Joseph form); `predict` and `update` are pure
+functions of (x, P, ...) so the OOSM replay (vision.oosm) can call them again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+from scipy.stats import chi2
+
+from vision.frames import FloatArray
+from vision.geometry import range_from_angular_size
+from vision.messages import BearingMeasurement, InertialSample
+
+
+@dataclass(frozen=True)
+class RelativeModel:
+    """Which relative-kinematics model the filter runs.
+
+    camera_azimuth_rad: 0 for the forward obstacle camera (ch. 3), +pi/2 for the side camera.
+    object_radius_m: radius of the observed cylinder when known (enables the size measurement).
+    """
+
+    camera_azimuth_rad: float = 0.0
+    n_objects: int = 1
+    object_radius_m: float | None = None
+    min_range_m: float = 1.0
+    max_step_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.camera_azimuth_rad):
+            raise ValueError("camera_azimuth_rad must be finite")
+        if self.n_objects < 1:
+            raise ValueError(f"n_objects must be >= 1, got {self.n_objects}")
+        if self.object_radius_m is not None and not (
+            math.isfinite(self.object_radius_m) and self.object_radius_m > 0
+        ):
+            raise ValueError(f"object_radius_m must be > 0, got {self.object_radius_m}")
+        if not (math.isfinite(self.min_range_m) and self.min_range_m > 0):
+            raise ValueError(f"min_range_m must be > 0, got {self.min_range_m}")
+        if not (math.isfinite(self.max_step_s) and self.max_step_s > 0):
+            raise ValueError(f"max_step_s must be > 0, got {self.max_step_s}")
+
+    @property
+    def dim_x(self) -> int:
+        return 2 * self.n_objects
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Process noise spectral densities (white accelerations on rho and eta) and the prior."""
+
+    range_psd_m2ps: float = 0.5
+    bearing_psd_rad2ps: float = 2e-4
+    initial_range_m: float = 70.0
+    initial_range_std_m: float = 40.0
+
+    def __post_init__(self) -> None:
+        for name in ("range_psd_m2ps", "bearing_psd_rad2ps", "initial_range_m",
+                     "initial_range_std_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"NoiseModel.{name} must be finite and > 0, got {value}")
+
+
+def _wrap(angle: FloatArray | float) -> FloatArray:
+    return np.asarray((np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+def closing_crossing(
+    range_bearing: FloatArray, u: InertialSample, camera_azimuth_rad: float
+) -> tuple[FloatArray, FloatArray]:
+    """(c, s): closing and crossing speeds of each object (see the module docstring)."""
+    eta = range_bearing[1::2]
+    los = u.heading_rad + camera_azimuth_rad + eta
+    look = camera_azimuth_rad + eta
+    c = u.airspeed_mps * np.cos(look) + u.wind_north_mps * np.cos(los) + (
+        u.wind_east_mps * np.sin(los)
+    )
+    s = u.airspeed_mps * np.sin(look) + u.wind_north_mps * np.sin(los) - (
+        u.wind_east_mps * np.cos(los)
+    )
+    return c, s
+
+
+def _derivative_and_jacobian(
+    x: FloatArray, u: InertialSample, model: RelativeModel
+) -> tuple[FloatArray, FloatArray]:
+    c, s = closing_crossing(x, u, model.camera_azimuth_rad)
+    rho = x[0::2]
+    f = np.empty_like(x)
+    f[0::2] = -c
+    f[1::2] = s / rho - u.turn_rate_radps
+    a = np.zeros((model.dim_x, model.dim_x))
+    idx = np.arange(model.n_objects) * 2
+    a[idx, idx + 1] = s
+    a[idx + 1, idx] = -s / rho**2
+    a[idx + 1, idx + 1] = c / rho
+    return f, a
+
+
+def state_derivative(x: FloatArray, u: InertialSample, model: RelativeModel) -> FloatArray:
+    """f(x, u): rho_dot = -c, eta_dot = s / rho - psi_dot for every object (eq 3.30 corrected)."""
+    return _derivative_and_jacobian(x, u, model)[0]
+
+
+def state_jacobian(x: FloatArray, u: InertialSample, model: RelativeModel) -> FloatArray:
+    """df/dx, block diagonal: [[0, s], [-s/rho^2, c/rho]] per object (eq 3.32 when a = 0)."""
+    return _derivative_and_jacobian(x, u, model)[1]
+
+
+def discrete_transition(
+    x: FloatArray, u: InertialSample, dt_s: float, model: RelativeModel
+) -> tuple[FloatArray, FloatArray]:
+    """(x(t + dt), F): Euler sub-steps of at most max_step_s and the Jacobian of that map."""
+    steps = max(1, math.ceil(dt_s / model.max_step_s - 1e-9))
+    h = dt_s / steps
+    eye = np.eye(model.dim_x)
+    f_total = eye
+    xk = x
+    for _ in range(steps):
+        deriv, jac = _derivative_and_jacobian(xk, u, model)
+        xk = xk + deriv * h
+        xk[1::2] = _wrap(xk[1::2])
+        f_total = (eye + jac * h) @ f_total
+    return xk, f_total
+
+
+@lru_cache(maxsize=64)
+def gate_threshold(probability: float, dof: int) -> float:
+    """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate."""
+    return float(chi2.ppf(probability, dof))
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    x: FloatArray
+    P: FloatArray
+    accepted: bool
+    mahalanobis_sq: float
+
+
+@dataclass(frozen=True)
+class RangeBearingEkf:
+    """The functional EKF core: a frozen configuration with pure predict / update methods."""
+
+    model: RelativeModel = RelativeModel()
+    noise: NoiseModel = NoiseModel()
+    gate_probability: float = 0.9973
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.gate_probability < 1.0):
+            raise ValueError(f"gate_probability must be in (0, 1), got {self.gate_probability}")
+
+    def predict(
+        self, x: FloatArray, P: FloatArray, u: InertialSample, dt_s: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Propagate (x, P) over dt_s >= 0 under input u (held constant over the interval).
+
+        Raises ValueError when a range would fall below model.min_range_m (the 1/rho model
+        is singular there) or the result is not finite: the caller declares the track lost.
+        """
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"dt must be finite and >= 0, got {dt_s}")
+        if dt_s == 0.0:
+            return x, P
+        x_new, f = discrete_transition(x, u, dt_s, self.model)
+        q = np.zeros((self.model.dim_x, self.model.dim_x))
+        q[0::2, 0::2] = np.eye(self.model.n_objects) * self.noise.range_psd_m2ps * dt_s
+        q[1::2, 1::2] = np.eye(self.model.n_objects) * self.noise.bearing_psd_rad2ps * dt_s
+        _, p_new = kf_predict(x, P, f, q)
+        if np.any(x_new[0::2] < self.model.min_range_m):
+            raise ValueError(f"range estimate fell below {self.model.min_range_m} m")
+        if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new))):
+            raise ValueError("prediction is not finite")
+        return x_new, np.asarray(p_new, dtype=np.float64)
+
+    def measurement_model(
+        self, x: FloatArray, z: BearingMeasurement, u: InertialSample
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(innovation y, H, R, h(x)) for the components present in z (eq 3.31, 3.33).
+
+        Rows: bearing rate eta_dot = s/rho - psi_dot (if given), bearing eta, angular size
+        2 asin(R/rho) (if given and the radius is known).
+        """
+        i = z.object_index
+        if i >= self.model.n_objects:
+            raise ValueError(f"object_index {i} out of range for {self.model.n_objects} objects")
+        rho, eta = float(x[2 * i]), float(x[2 * i + 1])
+        rows: list[FloatArray] = []
+        pred: list[float] = []
+        meas: list[float] = []
+        var: list[float] = []
+        if z.bearing_rate_radps is not None:
+            c, s = closing_crossing(x, u, self.model.camera_azimuth_rad)
+            row = np.zeros(self.model.dim_x)
+            row[2 * i] = -s[i] / rho**2
+            row[2 * i + 1] = c[i] / rho
+            rows.append(row)
+            pred.append(float(s[i] / rho - u.turn_rate_radps))
+            meas.append(z.bearing_rate_radps)
+            var.append(z.bearing_rate_std_radps**2)
+        row = np.zeros(self.model.dim_x)
+        row[2 * i + 1] = 1.0
+        rows.append(row)
+        pred.append(eta)
+        meas.append(z.bearing_rad)
+        var.append(z.bearing_std_rad**2)
+        radius = self.model.object_radius_m
+        if z.size_rad is not None and radius is not None and rho > radius:
+            row = np.zeros(self.model.dim_x)
+            row[2 * i] = -2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius))
+            rows.append(row)
+            pred.append(2.0 * math.asin(radius / rho))
+            meas.append(z.size_rad)
+            var.append(z.size_std_rad**2)
+        h_mat = np.vstack(rows)
+        hx = np.array(pred)
+        y = np.array(meas) - hx
+        bearing_row = 1 if z.bearing_rate_radps is not None else 0
+        y[bearing_row] = float(_wrap(y[bearing_row]))
+        return y, h_mat, np.diag(var), hx
+
+    def update(
+        self, x: FloatArray, P: FloatArray, z: BearingMeasurement, u: InertialSample
+    ) -> UpdateResult:
+        """Correct (x, P) with z; reject it (x, P unchanged) if its Mahalanobis distance
+        y' S^-1 y exceeds the chi-square quantile gate_probability for dim(z) dof."""
+        y, h_mat, r_mat, _ = self.measurement_model(x, z, u)
+        s_mat = h_mat @ P @ h_mat.T + r_mat
+        d2 = float(y @ np.linalg.solve(s_mat, y))
+        if not math.isfinite(d2) or d2 > gate_threshold(self.gate_probability, len(y)):
+            return UpdateResult(x, P, False, d2)
+        # filterpy's linear update computes y = z - H x; feeding z' = y + H x makes its
+        # residual the EKF's nonlinear (and angle-wrapped) innovation.
+        x_new, p_new = kf_update(x, P, y + h_mat @ x, r_mat, h_mat)
+        x_new = np.asarray(x_new, dtype=np.float64)
+        x_new[1::2] = _wrap(x_new[1::2])
+        p_new = np.asarray(p_new, dtype=np.float64)
+        if (
+            not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new)))
+            or np.any(x_new[0::2] < self.model.min_range_m)
+        ):
+            return UpdateResult(x, P, False, d2)
+        return UpdateResult(x_new, p_new, True, d2)
+
+    def initial_state(
+        self, measurements: list[BearingMeasurement]
+    ) -> tuple[FloatArray, FloatArray]:
+        """(x0, P0) from one measurement per object (the first detections).
+
+        Bearing from the measurement; range from the angular size when the radius is known
+        (variance by first-order propagation), else the prior initial_range_m +- std.
+        """
+        by_index = {m.object_index: m for m in measurements}
+        if sorted(by_index) != list(range(self.model.n_objects)):
+            raise ValueError(f"need one measurement for each of {self.model.n_objects} objects")
+        x0 = np.zeros(self.model.dim_x)
+        p0 = np.zeros((self.model.dim_x, self.model.dim_x))
+        radius = self.model.object_radius_m
+        for i, m in by_index.items():
+            rho, rho_var = self.noise.initial_range_m, self.noise.initial_range_std_m**2
+            if m.size_rad is not None and radius is not None:
+                rho = range_from_angular_size(radius, m.size_rad)
+                d_rho = radius * math.cos(m.size_rad / 2) / (2 * math.sin(m.size_rad / 2) ** 2)
+                rho_var = (d_rho * m.size_std_rad) ** 2 + 1.0
+            x0[2 * i] = max(rho, 2.0 * self.model.min_range_m)
+            x0[2 * i + 1] = m.bearing_rad
+            p0[2 * i, 2 * i] = rho_var
+            p0[2 * i + 1, 2 * i + 1] = m.bearing_std_rad**2
+        return x0, p0

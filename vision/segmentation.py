@@ -1,0 +1,166 @@
+"""Colour segmentation of camera frames into blobs (seed 3.6 and 4.6).
+
+The seed's ground station "used thresholds to remove all colors other than red, and returned
+the location of the largest patch of red" (4.6); for obstacles (3.6) every red patch matters.
+Pipeline: BGR -> HSV, threshold (the hue of red wraps around 0, so a colour is a union of
+hue intervals), a morphological opening to drop speckle, 8-connected components, and one
+`Blob` per component with its centroid, bounding box, area, edge columns and pixels.
+
+Frames are OpenCV's uint8 BGR arrays, (H, W, 3). Bad frames (empty, wrong shape or dtype)
+are a ValueError; a black or saturated frame is valid and simply has no red in it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vision.messages import Blob
+
+UInt8Array = NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class ColourThreshold:
+    """An HSV colour class: hue intervals (OpenCV hue, 0..179, inclusive) plus S and V ranges."""
+
+    hue_ranges: tuple[tuple[int, int], ...]
+    saturation_min: int = 100
+    saturation_max: int = 255
+    value_min: int = 60
+    value_max: int = 255
+
+    def __post_init__(self) -> None:
+        if not self.hue_ranges:
+            raise ValueError("ColourThreshold needs at least one hue range")
+        for lo, hi in self.hue_ranges:
+            if not (0 <= lo <= hi <= 179):
+                raise ValueError(f"hue range ({lo}, {hi}) must satisfy 0 <= lo <= hi <= 179")
+        for lo, hi, name in (
+            (self.saturation_min, self.saturation_max, "saturation"),
+            (self.value_min, self.value_max, "value"),
+        ):
+            if not (0 <= lo <= hi <= 255):
+                raise ValueError(f"{name} range ({lo}, {hi}) must satisfy 0 <= lo <= hi <= 255")
+
+
+RED = ColourThreshold(hue_ranges=((0, 10), (170, 179)))
+"""Red: hue wraps through 0 in HSV, hence two intervals."""
+
+
+class SegmentationMode(Enum):
+    TARGET = "target"  # the largest patch only (seed 4.6)
+    OBSTACLES = "obstacles"  # every patch above the minimum area, left to right (seed 3.6)
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    colour: ColourThreshold = field(default_factory=lambda: RED)
+    mode: SegmentationMode = SegmentationMode.OBSTACLES
+    min_area_px: int = 20
+    opening_kernel_px: int = 3  # 0 or 1 disables the opening
+
+    def __post_init__(self) -> None:
+        if self.min_area_px < 1:
+            raise ValueError(f"min_area_px must be >= 1, got {self.min_area_px}")
+        if self.opening_kernel_px < 0:
+            raise ValueError(f"opening_kernel_px must be >= 0, got {self.opening_kernel_px}")
+
+
+def _check_frame(frame_bgr: NDArray[np.generic]) -> None:
+    if not isinstance(frame_bgr, np.ndarray):
+        raise ValueError(f"frame must be a numpy array, got {type(frame_bgr).__name__}")
+    if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
+        raise ValueError(f"frame must be (H, W, 3) BGR, got shape {frame_bgr.shape}")
+    if frame_bgr.shape[0] == 0 or frame_bgr.shape[1] == 0:
+        raise ValueError("frame is empty (zero rows or columns)")
+    if frame_bgr.dtype != np.uint8:
+        raise ValueError(f"frame must be uint8, got {frame_bgr.dtype}")
+
+
+def colour_mask(frame_bgr: UInt8Array, colour: ColourThreshold = RED) -> UInt8Array:
+    """The 0/255 mask of pixels whose HSV falls inside `colour` (no morphology)."""
+    _check_frame(frame_bgr)
+    hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
+    mask: UInt8Array | None = None
+    for lo, hi in colour.hue_ranges:
+        part: UInt8Array = np.asarray(
+            cv2.inRange(
+                hsv,
+                np.array([lo, colour.saturation_min, colour.value_min], dtype=np.uint8),
+                np.array([hi, colour.saturation_max, colour.value_max], dtype=np.uint8),
+            ),
+            dtype=np.uint8,
+        )
+        mask = part if mask is None else np.asarray(cv2.bitwise_or(mask, part), dtype=np.uint8)
+    assert mask is not None
+    return mask
+
+
+def clean_mask(mask: UInt8Array, opening_kernel_px: int) -> UInt8Array:
+    """Morphological opening (erode then dilate): removes speckle smaller than the kernel."""
+    if opening_kernel_px <= 1:
+        return mask
+    kernel = np.ones((opening_kernel_px, opening_kernel_px), dtype=np.uint8)
+    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), dtype=np.uint8)
+
+
+def blobs_from_mask(mask: UInt8Array, min_area_px: int = 1) -> tuple[Blob, ...]:
+    """8-connected components of a 0/255 mask with area >= min_area_px, ordered left to right."""
+    if mask.ndim != 2 or mask.size == 0:
+        raise ValueError(f"mask must be a non-empty 2-D array, got shape {mask.shape}")
+    # Grana's block-based labelling: same labels, about 2x faster than the default here.
+    count, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+        mask, 8, cv2.CV_32S, cv2.CCL_GRANA
+    )
+    blobs: list[Blob] = []
+    for label in range(1, count):
+        area = int(stats[label, cv2.CC_STAT_AREA])
+        if area < min_area_px:
+            continue
+        x = int(stats[label, cv2.CC_STAT_LEFT])
+        y = int(stats[label, cv2.CC_STAT_TOP])
+        w = int(stats[label, cv2.CC_STAT_WIDTH])
+        h = int(stats[label, cv2.CC_STAT_HEIGHT])
+        rows, cols = np.nonzero(labels[y : y + h, x : x + w] == label)
+        pixels = np.column_stack([cols + x, rows + y]).astype(np.float64)
+        blobs.append(
+            Blob(
+                label=label,
+                area_px=area,
+                centroid_uv=(float(centroids[label, 0]), float(centroids[label, 1])),
+                bbox_uvwh=(x, y, w, h),
+                left_col=x,
+                right_col=x + w - 1,
+                pixels_uv=pixels,
+            )
+        )
+    blobs.sort(key=lambda b: (b.left_col, b.centroid_uv[0]))
+    return tuple(blobs)
+
+
+def segment(frame_bgr: UInt8Array, config: SegmentationConfig | None = None) -> tuple[Blob, ...]:
+    """Blobs of the configured colour in a BGR frame.
+
+    OBSTACLES mode: every blob with area >= min_area_px, ordered left to right by left column.
+    TARGET mode: at most one blob, the largest (ties: the leftmost).
+    """
+    cfg = config or SegmentationConfig()
+    mask = clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
+    blobs = blobs_from_mask(mask, cfg.min_area_px)
+    if cfg.mode is SegmentationMode.TARGET and blobs:
+        largest = max(blobs, key=lambda b: (b.area_px, -b.left_col))
+        return (largest,)
+    return blobs
+
+
+def segmentation_mask(
+    frame_bgr: UInt8Array, config: SegmentationConfig | None = None
+) -> UInt8Array:
+    """The cleaned 0/255 mask the blobs are cut from (for IoU checks and display)."""
+    cfg = config or SegmentationConfig()
+    return clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
