@@ -16,7 +16,10 @@ Errors (estimate - truth, at the aircraft's current time) are collected from 1 s
 first detection while the obstacle is in view and farther than 2 R. Seed figures: 0.3 m /
 0.02 rad, 1 m / 0.3 rad, 0.4 m / 0.1 rad.
 
-    .venv/bin/python bench/estimation_accuracy.py [--runs 6] [--json]
+With ``--render`` the measurements come instead from frames drawn by the SITL renderer
+(sitl.render) and segmented (vision.segmentation -> vision.measurement): the whole pipeline.
+
+    .venv/bin/python bench/estimation_accuracy.py [--runs 6] [--render] [--json]
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from sitl.aircraft import StabilisedCommand
 from sitl.kinematic import KinematicBatch
 from vision.camera import CameraSpec, project_points_ned
 from vision.geometry import bearing_elevation_from_pixels, edge_from_centre
+from vision.measurement import bearing_measurement_from_blob
 from vision.messages import GRAVITY_MPS2, BearingMeasurement, InertialSample
 from vision.oosm import OosmConfig, OosmEkf
 from vision.range_bearing_ekf import NoiseModel, RangeBearingEkf, RelativeModel
@@ -83,6 +87,32 @@ def measure(state_n: float, state_e: float, roll: float, pitch: float, yaw: floa
                               size_std_rad=SIZE_STD)
 
 
+class RenderedCamera:
+    """Measurements from rendered, segmented frames of the same obstacle."""
+
+    def __init__(self) -> None:
+        from sitl.render import CameraRenderer
+        from sitl.world import Cylinder, World
+
+        world = World(obstacles=(Cylinder(north_m=float(OBSTACLE_NE[0]),
+                                          east_m=float(OBSTACLE_NE[1]), radius_m=RADIUS_M,
+                                          height_m=ALTITUDE_M + 40.0),))
+        self.renderer = CameraRenderer(world, SPEC)
+
+    def measure(self, n: float, e: float, roll: float, pitch: float, yaw: float, t: float,
+                previous: BearingMeasurement | None) -> BearingMeasurement | None:
+        from vision.segmentation import segment
+
+        frame = self.renderer.render(np.array([n, e, -ALTITUDE_M]), roll, pitch, yaw,
+                                     time_s=t, with_mask=False)
+        blobs = segment(frame.image_bgr)
+        if len(blobs) != 1 or blobs[0].left_col == 0 or blobs[0].right_col == SPEC.width_px - 1:
+            return None  # not in view, or cut by the image border: edges unknown
+        z = bearing_measurement_from_blob(SPEC, blobs[0], t, roll, pitch, previous)
+        return replace(z, bearing_std_rad=BEARING_STD, bearing_rate_std_radps=RATE_STD,
+                       size_std_rad=SIZE_STD)
+
+
 def law_roll(range_m: float, bearing_rad: float) -> float:
     """Seed eq 3.10 on the left edge (eq 3.6-3.7): push it to eta_d, pass left of the obstacle."""
     if range_m > ENGAGE_RANGE_M or range_m <= RADIUS_M * 1.05:
@@ -93,7 +123,7 @@ def law_roll(range_m: float, bearing_rad: float) -> float:
 
 
 def run(
-    variant: str, seed: int, duration_s: float = 12.0
+    variant: str, seed: int, duration_s: float = 12.0, camera: RenderedCamera | None = None
 ) -> tuple[list[float], list[float], float]:
     rng = np.random.default_rng(seed)
     ekf = RangeBearingEkf(RelativeModel(object_radius_m=RADIUS_M),
@@ -106,6 +136,7 @@ def run(
     range_err: list[float] = []
     bearing_err: list[float] = []
     prev_bearing: float | None = None
+    prev_z: BearingMeasurement | None = None
     first_seen: float | None = None
     closest = math.inf
     for k in range(int(duration_s * FPS)):
@@ -115,8 +146,12 @@ def run(
                                   float(s.pitch_rad[0]), float(s.yaw_rad[0]))
         filt.add_inertial(InertialSample(t, float(s.airspeed_mps[0]), roll, heading_rad=yaw,
                                          pitch_rad=pitch))
-        z = measure(n, e, roll, pitch, yaw, t, prev_bearing, rng)
+        if camera is None:
+            z = measure(n, e, roll, pitch, yaw, t, prev_bearing, rng)
+        else:
+            z = camera.measure(n, e, roll, pitch, yaw, t, prev_z)
         prev_bearing = None if z is None else z.bearing_rad
+        prev_z = z
         if z is not None:
             first_seen = t if first_seen is None else first_seen
             queue.append((t + (0.0 if variant == "no_delay" else DELAY_S), z))
@@ -152,22 +187,25 @@ def summarise(range_err: list[float], bearing_err: list[float], closest: list[fl
         "bearing_rms_rad": float(np.sqrt(np.mean(b**2))),
         "bearing_max_rad": float(np.max(b)),
         "samples": len(r),
-        "min_miss_distance_m": float(min(closest)),
+        "closest_range_tracked_m": float(min(closest)),
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=6)
+    parser.add_argument("--render", action="store_true",
+                        help="measure on rendered, segmented frames (sitl.render)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    camera = RenderedCamera() if args.render else None
     results: dict[str, dict[str, float]] = {}
     for variant in ("no_delay", "delayed_uncompensated", "oosm"):
         re_all: list[float] = []
         be_all: list[float] = []
         closest: list[float] = []
         for seed in range(args.runs):
-            re, be, near = run(variant, seed)
+            re, be, near = run(variant, seed, camera=camera)
             re_all += re
             be_all += be
             closest.append(near)
@@ -177,11 +215,11 @@ def main() -> None:
     seed_fig = {"no_delay": "0.3 m / 0.02 rad", "delayed_uncompensated": "1 m / 0.3 rad",
                 "oosm": "0.4 m / 0.1 rad"}
     print(f"{'variant':24s} {'range rms':>10s} {'range max':>10s} {'brg rms':>9s} "
-          f"{'brg max':>9s} {'min miss':>9s}  seed (max)")
+          f"{'brg max':>9s} {'closest':>9s}  seed (max)")
     for name, r in results.items():
         print(f"{name:24s} {r['range_rms_m']:9.3f}m {r['range_max_m']:9.3f}m "
               f"{r['bearing_rms_rad']:8.4f}r {r['bearing_max_rad']:8.4f}r "
-              f"{r['min_miss_distance_m']:8.2f}m  {seed_fig[name]}")
+              f"{r['closest_range_tracked_m']:8.2f}m  {seed_fig[name]}")
     print(f"oosm / no_delay RMS ratio: range {ratio:.2f}, bearing {bratio:.2f} (goal <= 1.5)")
     if args.json:
         out = dict(results)

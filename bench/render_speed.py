@@ -1,8 +1,9 @@
 """Frames per second of the SITL camera renderer, JPEG encoding included.
 
 Renders the front camera (forward, level) and the side camera (out of the right wing,
-30 deg down, seed 4.2) at 640x480 and 1280x720 over a scene of a few obstacles, a
-ground target and a 5 x 5 random city, along a short straight flight with some roll.
+30 deg down, seed 4.2) at 640x480 and 1280x720 (the image only, as the video path
+needs it: no mask) over a scene of a few obstacles, a ground target and a 5 x 5 random
+city, along a short straight flight with some roll.
 Prints one line per case (median fps, p95 and best frame time) and, with --json, one
 JSON object on the last line.
 """
@@ -47,7 +48,8 @@ def run(frames: int) -> dict[str, float]:
             for k in range(frames):
                 pos = np.array([2.0 * k, 0.0, -30.0])
                 t0 = time.perf_counter()
-                frame = renderer.render(pos, 0.2 * math.sin(0.1 * k), -0.05, 0.1, k / 15.0)
+                frame = renderer.render(pos, 0.2 * math.sin(0.1 * k), -0.05, 0.1, k / 15.0,
+                                        with_mask=False)
                 encode_jpeg(frame.image_bgr, 80)
                 times.append(time.perf_counter() - t0)
             ms = 1000.0 * np.asarray(times[2:])

@@ -38,33 +38,40 @@ def synthetic_frame(width: int, height: int, seed: int = 0) -> np.ndarray:
     return img
 
 
-def segmentation_fps(width: int, height: int, seconds: float = 1.5) -> float:
+def segmentation_fps(width: int, height: int, batches: int = 7, per_batch: int = 20) -> float:
+    """Frames per second of the best batch (the machine is shared: the best is the least
+    disturbed measurement of the code's own cost)."""
     frame = synthetic_frame(width, height)
     segment(frame)
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        segment(frame)
-        n += 1
-    return n / (time.perf_counter() - start)
+    best = math.inf
+    for _ in range(batches):
+        start = time.perf_counter()
+        for _ in range(per_batch):
+            segment(frame)
+        best = min(best, (time.perf_counter() - start) / per_batch)
+    return 1.0 / best
 
 
-def ekf_step_us(repeats: int = 3000) -> float:
+def ekf_step_us(repeats: int = 500, batches: int = 7) -> float:
     ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
     x, p = np.array([60.0, 0.1]), np.diag([4.0, 1e-4])
     u = InertialSample(0.0, 13.0, 0.1)
     z = BearingMeasurement(0.0, 0.1, 0.002, bearing_rate_radps=0.01, size_rad=0.067)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        xp, pp = ekf.predict(x, p, u, 1 / 30)
-        ekf.update(xp, pp, z, u)
-    return (time.perf_counter() - start) / repeats * 1e6
+    best = math.inf
+    for _ in range(batches):
+        start = time.perf_counter()
+        for _ in range(repeats):
+            xp, pp = ekf.predict(x, p, u, 1 / 30)
+            ekf.update(xp, pp, z, u)
+        best = min(best, (time.perf_counter() - start) / repeats)
+    return best * 1e6
 
 
 def oosm_fuse_us(window: int, repeats: int = 40) -> float:
-    """Mean cost of fusing one measurement captured just inside the window's start."""
+    """Median cost of fusing one measurement captured just inside the window's start."""
     dt = 1 / 30
     ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
-    total = 0.0
+    costs: list[float] = []
     for r in range(repeats):
         f = OosmEkf(ekf, OosmConfig(window_samples=window, lost_after_s=1e3,
                                     max_abs_bearing_rad=1.5))
@@ -76,8 +83,8 @@ def oosm_fuse_us(window: int, repeats: int = 40) -> float:
         z = BearingMeasurement((2 + 0.5) * dt + 1e-9 * r, 0.05, 0.002, size_rad=0.02)
         start = time.perf_counter()
         f.add_measurement(z)
-        total += time.perf_counter() - start
-    return total / repeats * 1e6
+        costs.append(time.perf_counter() - start)
+    return float(np.median(costs)) * 1e6
 
 
 def main() -> None:
@@ -101,7 +108,7 @@ def main() -> None:
             "segmentation_fps_1280x720": fps_hd,
             "ekf_predict_update_us": step,
             "oosm_fuse_us": {str(w): us for w, us in oosm.items()},
-            "oosm_fuse_us_per_sample_w33": oosm[33] / 33 if not math.isnan(oosm[33]) else None,
+            "oosm_fuse_us_per_sample_w33": oosm[33] / 33,
         }))
 
 

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as MAVLinkMessage
 
-MAVLinkMessage = mavlink2.MAVLink_message
-"""A decoded or to-be-sent MAVLink message (pymavlink's generated class)."""
+__all__ = ["GCS_COMPONENT_ID", "GCS_SYSTEM_ID", "CodecConfig", "CodecStats", "MAVLinkMessage",
+           "MavlinkCodec", "SigningConfig", "raw_packet"]
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
@@ -150,7 +151,7 @@ class MavlinkCodec:
 
     @property
     def mav(self) -> Any:
-        """pymavlink's MAVLink object, for building messages: ``codec.mav.heartbeat_encode(...)``."""
+        """pymavlink's MAVLink object, to build messages: ``codec.mav.heartbeat_encode(...)``."""
         return self._mav
 
 

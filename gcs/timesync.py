@@ -12,7 +12,8 @@ the wall clock; a real autopilot's crystal drifts by ppm), so the map is affine,
 round trip is within `rtt_slack_s` of the shortest one. With a single usable exchange, or
 exchanges too close together in time to fix a rate, the rate is taken as `nominal_rate`.
 
-A vehicle clock that goes backwards means the vehicle rebooted: the history is dropped and the
+A vehicle clock that goes backwards by more than the two exchanges' round trips can explain
+(plus `reboot_tolerance_s`) means the vehicle rebooted: the history is dropped and the
 fit restarts (`epoch` counts the restarts).
 """
 
@@ -28,12 +29,14 @@ class TimeSyncConfig:
     """window: exchanges kept; rtt_slack_s: how much longer than the shortest round trip an
     exchange may take and still be fitted; min_span_s: local time the fitted exchanges must
     span before a rate is estimated; nominal_rate: vehicle seconds per local second assumed
-    until then."""
+    until then; reboot_tolerance_s: vehicle seconds the vehicle clock may seem to step back
+    (replies overtaking each other) before it counts as a reboot."""
 
     window: int = 16
     rtt_slack_s: float = 0.01
     min_span_s: float = 1.0
     nominal_rate: float = 1.0
+    reboot_tolerance_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.window < 2:
@@ -44,6 +47,9 @@ class TimeSyncConfig:
             raise ValueError(f"TimeSyncConfig.min_span_s must be > 0, got {self.min_span_s}")
         if not (math.isfinite(self.nominal_rate) and self.nominal_rate > 0.0):
             raise ValueError(f"TimeSyncConfig.nominal_rate must be > 0, got {self.nominal_rate}")
+        if not (math.isfinite(self.reboot_tolerance_s) and self.reboot_tolerance_s >= 0.0):
+            raise ValueError(f"TimeSyncConfig.reboot_tolerance_s must be >= 0, "
+                             f"got {self.reboot_tolerance_s}")
 
 
 @dataclass(frozen=True)
@@ -84,9 +90,13 @@ class ClockSync:
         if not (math.isfinite(rtt) and math.isfinite(vehicle_s)) or rtt < 0.0 or vehicle_s < 0.0:
             self.rejected += 1
             return False
-        if self._samples and vehicle_s < self._samples[-1][1]:
-            self._samples.clear()
-            self.epoch += 1
+        if self._samples:
+            last_vehicle_s, last_rtt = self._samples[-1][1], self._samples[-1][2]
+            rate = self._map.rate if self._map is not None else self.config.nominal_rate
+            explained = rate * (rtt + last_rtt) + self.config.reboot_tolerance_s
+            if vehicle_s < last_vehicle_s - explained:
+                self._samples.clear()
+                self.epoch += 1
         self._samples.append((0.5 * (local_send_s + local_recv_s), vehicle_s, rtt))
         self._map = self._fit()
         return True

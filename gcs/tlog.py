@@ -20,7 +20,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO, Literal
 
-from gcs.codec import GCS_SYSTEM_ID, CodecConfig, MAVLinkMessage, MavlinkCodec
+from gcs.codec import GCS_SYSTEM_ID, CodecConfig, MavlinkCodec, MAVLinkMessage
 
 _STAMP = struct.Struct(">Q")
 _V1_MAGIC = 0xFE

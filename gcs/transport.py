@@ -100,7 +100,7 @@ def parse_transport_url(text: str) -> TransportUrl:
     try:
         if kind == "serial":
             return TransportUrl("serial", device=address, baud=value)
-        return TransportUrl(kind, host=address, port=value)  # type: ignore[arg-type]
+        return TransportUrl(kind, host=address, port=value)
     except ValueError as exc:
         raise ValueError(f"link URL {text!r}: {exc}") from None
 

@@ -25,8 +25,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-PLANE_MODE_NAMES: dict[int, str] = {number: name for name, number in
-                                    mavutil.mode_mapping_apm.items()}
+PLANE_MODE_NAMES: dict[int, str] = dict(mavutil.mode_mapping_apm)
 """ArduPlane custom_mode number -> name (pymavlink's table: 10 AUTO, 15 GUIDED ...)."""
 
 AUTOPILOT_COMPONENT_ID = mavlink2.MAV_COMP_ID_AUTOPILOT1

@@ -36,20 +36,24 @@ optimal J2.  The node bound is
 
 admissible because C_i is monotone in S (triangle inequality: shortcutting a target never
 lengthens a route), each unassigned target must join some vehicle, a flying pair is never
-farther apart than at t = 0, and J_AT >= 0.  J_CC and J_AT are not monotone along the tree:
+farther apart than at t = 0, and J_AT >= 0.  J_CC and J_AT are not monotone as routes grow:
 appending a target turns the heading at the previous last target, which reshapes its last leg
-and moves its arrival time, so a child can have a lower J_CC or J_AT than its parent.  They are
-therefore only bounded by the valid values above (0 for J_AT) and evaluated exactly at the
-leaves: when the weights are non-zero a partition leaf expands into its route orders (all
-orderings, kept only while their J2 beats the incumbent), each keyed by J2 + J_AT + that
-start-distance bound, and J_CC is sampled only when such a candidate reaches the top of the
+and moves its arrival time, so an extended route can have a larger separation or gap than its
+prefix (and a partition node has no route order yet).  They are therefore only bounded by the
+valid values above (0 for J_AT) and evaluated exactly at the leaves: when the weights are
+non-zero a partition leaf expands into its route orders (all orderings, kept only while their
+J2 beats the incumbent), each keyed by J2 + J_AT + that start-distance bound and queued as one
+lazily consumed sorted batch, and J_CC is sampled only when a candidate reaches the top of the
 queue.  The smallest key in the queue is a global lower bound: the search stops, optimal, as
 soon as it is not below the incumbent.
 
-Anytime.  The incumbent starts from a greedy assignment polished by moves and swaps on the
-Held-Karp table and only improves.  A `time_limit_s` (read through the injected `clock`, which
-defaults to time.perf_counter at this public edge only) or a `max_nodes` budget stops the search
-with the incumbent and the queue's lower bound; a node budget makes runs reproducible.
+Anytime.  The incumbent starts as the better of a greedy partition and a best-bound dive, each
+polished by moves and swaps on the Held-Karp table; every 8th popped node is also completed by
+a dive, so the incumbent keeps improving while best-first works high in the tree.  It never
+gets worse.  A `time_limit_s` (read
+through the injected `clock`, which defaults to time.perf_counter at this public edge only) or
+a `max_nodes` budget stops the search with the incumbent and the queue's lower bound; a node
+budget makes runs reproducible.
 """
 
 from __future__ import annotations
@@ -75,8 +79,8 @@ from guidance.dubins import (
     segment_table,
     shortest_dubins_batch,
 )
+from vision.frames import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 Routes = tuple[tuple[int, ...], ...]
 
@@ -96,6 +100,8 @@ MAX_TARGETS = 16
 MAX_ORDERED_SET = 9
 # How often (in popped nodes) the clock is read: reading it costs as much as a node.
 _CLOCK_EVERY = 32
+# How often (in popped partition nodes) a greedy dive completes the popped node into a leaf.
+_DIVE_EVERY = 8
 _COST_EPS = 1e-9
 
 
@@ -346,23 +352,29 @@ class AllocationModel:
     # ----- min-max distance (eq 5.1) -----
 
     def _held_karp(self) -> FloatArray:
-        """dp[v, S, j]: shortest straight route from vehicle v through set S ending at j."""
+        """dp[v, S, j]: shortest straight route from vehicle v through set S ending at j.
+
+        Built layer by layer (|S| = 2 .. T), every (set, last target) pair of a layer in one
+        array operation; stored set-major so that the gather of predecessor sets is
+        contiguous, and returned as a (V, 2^T, T) view.
+        """
         n_t, n_v = self.n_targets, self.n_vehicles
         full = 1 << n_t
-        dp = np.full((n_v, full, n_t), np.inf)
+        dp = np.full((full, n_v, n_t), np.inf)
         for j in range(n_t):
-            dp[:, 1 << j, j] = self.dist_vt[:, j]
+            dp[1 << j, :, j] = self.dist_vt[:, j]
         masks = np.arange(full, dtype=np.int64)
-        popcount = np.array([bin(m).count("1") for m in range(full)], dtype=np.int64)
+        members = (masks[:, None] >> np.arange(n_t)[None, :]) & 1
+        popcount = members.sum(axis=1)
         step_into = self.dist_tt.T  # step_into[k, j]: from j to k
         for size in range(2, n_t + 1):
             layer = masks[popcount == size]
-            # Every (set, last target) pair of this layer at once.
-            has = (layer[:, None] >> np.arange(n_t)[None, :]) & 1
-            set_idx, last = np.nonzero(has)
-            mask, prev = layer[set_idx], layer[set_idx] ^ (1 << last)
-            dp[:, mask, last] = np.min(dp[:, prev, :] + step_into[last][None, :, :], axis=2)
-        return dp
+            set_idx, last = np.nonzero(members[layer])
+            mask = layer[set_idx]
+            prev = mask ^ (1 << last)
+            dp[mask, :, last] = np.min(dp[prev] + step_into[last][:, None, :], axis=2)
+        out: FloatArray = dp.transpose(1, 0, 2)
+        return out
 
     def best_order(self, vehicle: int, mask: int) -> tuple[int, ...]:
         """Target indices of set `mask` in the order of the shortest straight route."""
@@ -666,6 +678,12 @@ class _Search:
         w = m.problem.weights
         self.beta, self.gamma = w.beta_m3, w.gamma_m_s2
         self.minmax_only = self.beta == 0.0 and self.gamma == 0.0
+        if not self.minmax_only and m.n_targets > MAX_ORDERED_SET:
+            # Route orders are enumerated for J_CC and J_AT: longer routes are not allowed.
+            for mask in range(1 << m.n_targets):
+                if mask.bit_count() > MAX_ORDERED_SET:
+                    for row in self.cost:
+                        row[mask] = math.inf
         self.heap: list[tuple[float, int, int, int, object]] = []
         self.counter = itertools.count()
 
@@ -709,7 +727,7 @@ class _Search:
         route costs (longest first) decrease lexicographically: J2 first, then the routes
         below it, so that plateaus of equal J2 are crossed.
         """
-        n_v, n_t = self.model.n_vehicles, self.model.n_targets
+        n_v = self.model.n_vehicles
         cost = self.cost
         greedy = [0] * n_v
         for bit in self.bits:
@@ -720,23 +738,29 @@ class _Search:
                 ),
             )
             greedy[v_best] |= bit
-        dive = tuple([0] * n_v)
-        for depth in range(n_t):
-            bit = self.bits[depth]
-            children = [
-                tuple(mk | bit if u == v else mk for u, mk in enumerate(dive)) for v in range(n_v)
-            ]
-            dive = min(children, key=lambda c: self.bound(depth + 1, c))
+        dive = self.dive(0, tuple([0] * n_v))
         for start in (greedy, list(dive)):
             routes = self.leaf_routes(self.local_search(start))
             self.offer(routes, self.full_cost(routes))
 
+    def dive(self, depth: int, masks: tuple[int, ...]) -> tuple[int, ...]:
+        """Complete a partition by always taking the child with the smallest bound."""
+        n_v = self.model.n_vehicles
+        for d in range(depth, self.model.n_targets):
+            bit = self.bits[d]
+            children = [
+                tuple(mk | bit if u == v else mk for u, mk in enumerate(masks)) for v in range(n_v)
+            ]
+            masks = min(children, key=lambda c: (self.bound(d + 1, c), self.route_costs(c)))
+        return masks
+
+    def route_costs(self, masks: Sequence[int]) -> list[float]:
+        """Route costs longest first: the tie-break below J2 for dives and local search."""
+        return sorted((self.cost[v][mk] for v, mk in enumerate(masks)), reverse=True)
+
     def local_search(self, masks: list[int]) -> tuple[int, ...]:
         n_v = self.model.n_vehicles
-        cost = self.cost
-
-        def score(ms: list[int]) -> list[float]:
-            return sorted((cost[v][mk] for v, mk in enumerate(ms)), reverse=True)
+        score = self.route_costs
 
         current = score(masks)
         improved = True
@@ -792,12 +816,22 @@ class _Search:
             _, kind, neg_depth, _, payload = heapq.heappop(self.heap)
             self.nodes += 1
             if kind == 0:
+                if self.nodes % _DIVE_EVERY == 0:
+                    self.dive_from(-neg_depth, payload)  # type: ignore[arg-type]
                 self.expand_partition(-neg_depth, payload, n_v, n_t)  # type: ignore[arg-type]
             elif kind == 1:
                 self.expand_orders(payload)  # type: ignore[arg-type]
             else:
                 self.expand_batch(payload)  # type: ignore[arg-type]
         return self.incumbent
+
+    def dive_from(self, depth: int, masks: tuple[int, ...]) -> None:
+        """Offer the dive's leaf: keeps the incumbent improving while best-first stays high."""
+        leaf = self.dive(depth, masks)
+        routes = self.leaf_routes(leaf)
+        j2 = max(self.cost[v][mk] for v, mk in enumerate(leaf))
+        if j2 < self.incumbent - _COST_EPS:
+            self.offer(routes, j2 if self.minmax_only else self.full_cost(routes))
 
     def expand_partition(self, depth: int, masks: tuple[int, ...], n_v: int, n_t: int) -> None:
         bit = self.bits[depth]
@@ -891,6 +925,12 @@ def solve(
     if max_nodes is not None and max_nodes < 1:
         raise ValueError(f"max_nodes must be >= 1, got {max_nodes!r}")
     t0 = clock()
+    weighted = problem.weights.beta_m3 > 0.0 or problem.weights.gamma_m_s2 > 0.0
+    if weighted and len(problem.targets) > MAX_ORDERED_SET * len(problem.vehicles):
+        raise ValueError(
+            f"with collision or arrival costs a route holds at most {MAX_ORDERED_SET} targets: "
+            f"{len(problem.vehicles)} vehicles cannot take {len(problem.targets)}"
+        )
     if model is None:
         model = AllocationModel(problem)
     elif model.problem is not problem:

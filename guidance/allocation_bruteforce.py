@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from guidance.allocation import AllocationModel, AllocationProblem, CostParts, Routes
+from vision.frames import FloatArray
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 

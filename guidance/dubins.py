@@ -29,7 +29,7 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from vision.frames import FloatArray
 
 _TWO_PI = 2.0 * math.pi
 # A word whose squared straight length or acos argument is off by less than this is accepted:

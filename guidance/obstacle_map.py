@@ -13,9 +13,10 @@ clearance >= margin + ds / 2, every point between them has clearance >= margin.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from guidance.messages import require_finite, require_positive
 from vision.frames import FloatArray
@@ -92,6 +93,8 @@ class ObstacleMap:
 
     obstacles: tuple[MapObstacle, ...]
     bounds_ne: tuple[float, float, float, float]
+    _circles: FloatArray = field(init=False, repr=False, compare=False)
+    _rects: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for i, ob in enumerate(self.obstacles):
@@ -103,21 +106,40 @@ class ObstacleMap:
         if not (n1 > n0 and e1 > e0):
             raise ValueError(f"bounds_ne must have north_max > north_min and east_max > "
                              f"east_min, got {self.bounds_ne!r}")
+        circles = [(o.north_m, o.east_m, o.radius_m) for o in self.obstacles
+                   if isinstance(o, Circle)]
+        rects = [(o.north_m, o.east_m, math.cos(o.yaw_rad), math.sin(o.yaw_rad),
+                  0.5 * o.length_m, 0.5 * o.width_m) for o in self.obstacles
+                 if isinstance(o, Rect)]
+        object.__setattr__(self, "_circles", np.array(circles, dtype=np.float64).reshape(-1, 3))
+        object.__setattr__(self, "_rects", np.array(rects, dtype=np.float64).reshape(-1, 6))
 
     def clearance_m(self, points_ne: FloatArray) -> FloatArray:
         """(N,) signed distance from each point to the nearest obstacle (+inf with none)."""
         pts = _points(points_ne)
-        if not self.obstacles:
-            return np.full(pts.shape[0], np.inf)
-        d = np.column_stack([ob.signed_distance_m(pts) for ob in self.obstacles])
-        out: FloatArray = d.min(axis=1)
+        out: FloatArray = np.full(pts.shape[0], np.inf)
+        # All shapes of a kind in one broadcast (N, M) evaluation; same formulas as the
+        # shapes' own signed_distance_m.
+        if self._circles.shape[0]:
+            c = self._circles
+            d = np.hypot(pts[:, 0:1] - c[None, :, 0], pts[:, 1:2] - c[None, :, 1]) - c[None, :, 2]
+            out = np.minimum(out, d.min(axis=1))
+        if self._rects.shape[0]:
+            r = self._rects
+            dn = pts[:, 0:1] - r[None, :, 0]
+            de = pts[:, 1:2] - r[None, :, 1]
+            qx = np.abs(r[None, :, 2] * dn + r[None, :, 3] * de) - r[None, :, 4]
+            qy = np.abs(-r[None, :, 3] * dn + r[None, :, 2] * de) - r[None, :, 5]
+            d = (np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
+                 + np.minimum(np.maximum(qx, qy), 0.0))
+            out = np.minimum(out, d.min(axis=1))
         return out
 
-    def inside_bounds(self, points_ne: FloatArray) -> FloatArray:
+    def inside_bounds(self, points_ne: FloatArray) -> NDArray[np.bool_]:
         """(N,) bool: is each point inside the planning rectangle?"""
         pts = _points(points_ne)
         n0, n1, e0, e1 = self.bounds_ne
-        out: FloatArray = (
+        out: NDArray[np.bool_] = (
             (pts[:, 0] >= n0) & (pts[:, 0] <= n1) & (pts[:, 1] >= e0) & (pts[:, 1] <= e1)
         )
         return out

@@ -33,6 +33,7 @@ Frames: NED horizontal plane, heading from north, clockwise positive.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -356,7 +357,7 @@ def _pattern_until(first: ScanCircle, entry: FloatArray, heading_rad: float, spe
 def _arcs_from(circles: list[tuple[ScanCircle, FloatArray]], spec: ScanSpec) -> list[ScanArc]:
     """Arcs between consecutive entries; the last circle entered ends the list."""
     arcs = []
-    for (c, entry), (_, nxt_entry) in zip(circles[:-1], circles[1:], strict=True):
+    for (c, entry), (_, nxt_entry) in itertools.pairwise(circles):
         arcs.append(_arc(c, entry, nxt_entry, spec))
     return arcs
 

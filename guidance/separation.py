@@ -31,11 +31,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from guidance.dubins import DubinsChain
-
-FloatArray = NDArray[np.float64]
+from vision.frames import FloatArray
 
 # Samples of the refinement around the coarse minimum: 64 sub-intervals shrink the coarse gap
 # L h / 2 by 32 near the minimum for one extra vectorised evaluation.

@@ -12,8 +12,9 @@ throttle); this module closes the loops around them:
 
 Both integrators stop integrating while the output is saturated in the direction the error
 pushes (conditional integration), so a long turn or climb does not wind them up. Bandwidth
-separation: with the default gains the course loop's time constant V / (g kp) ~ 1.1 s at
-13 m/s lies well above the inner roll loop's ~0.25 s.
+separation: with the default gains the course loop's time constant V / (g kp) is ~0.5 s at
+13 m/s and ~1 s at 25 m/s, two to four times the inner roll loop's ~0.25 s. With the line
+field's k_path = 0.03 the cross-track loop is damped near 0.7 at 25 m/s (tau V K = 0.5).
 """
 
 from __future__ import annotations

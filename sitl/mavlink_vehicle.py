@@ -762,7 +762,7 @@ class MavlinkVehicle:
         if not (math.isfinite(norm) and abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE):
             self.counters["mavlink_rejected_attitude_target"] += 1
             self.statustext(mav.MAV_SEVERITY_WARNING,
-                            f"Attitude target refused: |q| = {norm:.4g}, not a unit quaternion",
+                            f"Attitude refused: |q|={norm:.3g} not unit quaternion",
                             link)
             return
         thrust: float | None = None
@@ -771,7 +771,7 @@ class MavlinkVehicle:
             if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
                 self.counters["mavlink_rejected_attitude_target"] += 1
                 self.statustext(mav.MAV_SEVERITY_WARNING,
-                                f"Attitude target refused: thrust {thrust:g} outside [0, 1]",
+                                f"Attitude refused: thrust {thrust:.3g} not in [0, 1]",
                                 link)
                 return
         roll, pitch, _ = euler_from_quaternion(np.array(q) / norm)

@@ -22,9 +22,11 @@ The ground-truth mask gives, for each pixel, which object covers it: SKY_ID, GRO
 then obstacle i -> FIRST_OBJECT_ID + i and target j -> FIRST_OBJECT_ID + len(obstacles) + j.
 For convex objects the silhouette is the convex hull of the projected clipped front
 faces. `raycast_mask` computes the same mask exactly, pixel by pixel (slow: for tests).
-cv2.fillPoly fills from round(left edge) to round(right edge) inclusive, so rendered
-silhouettes run about half a pixel wider than the exact pixel-centre coverage; image
-and mask share that rule, so segmentation scored against the mask is unbiased.
+The mask follows the pixel-centre rule (a pixel belongs to an object if the ray through
+its centre hits it first): cv2.fillPoly fills from round(left edge) to round(right edge),
+so each silhouette is eroded by half a pixel sideways and clipped to its pixel-centre
+rows before it is filled (`_pixel_centre_polygon`). The image's faces are filled by
+cv2's rule, about half a pixel wider on each side.
 
 Painter's order comes from the separating plane of each pair of overlapping convex
 objects (exact for objects that do not touch); objects that interpenetrate fall back to
@@ -34,6 +36,7 @@ obstacle draws nothing of it.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -190,8 +193,12 @@ def _obstacle_mesh(ob: Obstacle, ground_down_m: float, segments: int) -> _Mesh:
     return box_mesh(ob, ground_down_m)
 
 
+@functools.lru_cache(maxsize=4)
 def ground_texture(size_px: int, seed: int) -> UInt8Array:
-    """A tileable BGR texture of grass and soil with fine grain (periodic 1/f noise by FFT)."""
+    """A tileable BGR texture of grass and soil with fine grain (periodic 1/f noise by FFT).
+
+    Pure in (size, seed) and read-only, so renderers of one scenario share one copy.
+    """
     rng = np.random.default_rng(seed)
     freq = np.fft.fftfreq(size_px)
     k = np.hypot(freq[:, None], freq[None, :])
@@ -209,7 +216,9 @@ def ground_texture(size_px: int, seed: int) -> UInt8Array:
     soil = np.array([60.0, 95.0, 125.0])
     bgr = grass * (1.0 - soil_mix[..., None]) + soil * soil_mix[..., None]
     bgr = bgr * brightness[..., None]
-    return np.asarray(np.clip(bgr, 0.0, 255.0).astype(np.uint8))
+    texture = np.clip(bgr, 0.0, 255.0).astype(np.uint8)
+    texture.setflags(write=False)
+    return texture
 
 
 def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
@@ -233,6 +242,73 @@ def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
                 out.append(poly[i] + t * (poly[j] - poly[i]))
         poly = np.asarray(out)
     return poly
+
+
+def _pixel_centre_polygon(
+    pts_fixed: NDArray[np.int32], width_px: int, height_px: int
+) -> NDArray[np.int32] | None:
+    """A convex polygon (fixed point, 1/16 px) that cv2.fillPoly fills exactly where the
+    original covers pixel centres (None: it covers none, or is under a pixel wide).
+
+    cv2.fillPoly fills rows round(y_min)..round(y_max) and, on each, columns
+    round(x_left)..round(x_right). Eroding the polygon by half a pixel sideways (each edge
+    moved in by 0.5 |n_x|) turns that into ceil(x_left)..floor(x_right), and clipping it to
+    the rows between its first and last pixel-centre row fixes the rows. It is also clipped
+    to the box of pixel centres, which changes no coverage but keeps cv2 inside the image.
+    """
+    p = pts_fixed.astype(float) / _SCALE
+    keep = np.any(p != np.roll(p, -1, axis=0), axis=1)
+    p = p[keep]
+    if len(p) < 3:
+        return None
+    nxt = np.roll(p, -1, axis=0)
+    area = 0.5 * float(np.sum(p[:, 0] * nxt[:, 1] - nxt[:, 0] * p[:, 1]))
+    if abs(area) < 1e-9:
+        return None
+    edge = nxt - p
+    sign = 1.0 if area > 0.0 else -1.0
+    normal = sign * np.column_stack([edge[:, 1], -edge[:, 0]])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    offset = np.einsum("ij,ij->i", normal, p) - 0.5 * np.abs(normal[:, 0])
+    # The eroded polygon is the intersection of the moved edge half-planes. Its vertex i
+    # joins moved lines i-1 and i; an edge that comes out reversed has been eaten by its
+    # neighbours, so its line is dropped and the vertices recomputed.
+    for _ in range(len(normal)):
+        if len(normal) < 3:
+            return None
+        n0, c0 = np.roll(normal, 1, axis=0), np.roll(offset, 1)
+        det = n0[:, 0] * normal[:, 1] - n0[:, 1] * normal[:, 0]
+        parallel = np.abs(det) < 1e-9
+        if parallel.any():
+            keep = ~parallel
+            normal, offset = normal[keep], offset[keep]
+            continue
+        x = (c0 * normal[:, 1] - offset * n0[:, 1]) / det
+        y = (n0[:, 0] * offset - normal[:, 0] * c0) / det
+        q = np.column_stack([x, y])
+        direction = sign * np.column_stack([-normal[:, 1], normal[:, 0]])
+        reversed_edge = np.einsum("ij,ij->i", np.roll(q, -1, axis=0) - q, direction) < 0.0
+        if not reversed_edge.any():
+            break
+        normal, offset = normal[~reversed_edge], offset[~reversed_edge]
+    else:
+        return None
+    top = max(math.ceil(float(q[:, 1].min())), 0)
+    bottom = min(math.floor(float(q[:, 1].max())), height_px - 1)
+    if top > bottom:
+        return None
+    planes = np.array(
+        [[0.0, 1.0, 0.0, -float(top)], [0.0, -1.0, 0.0, float(bottom)],
+         [1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, float(width_px - 1)]]
+    )
+    band = _clip_polygon(np.column_stack([q, np.zeros(len(q))]), planes)
+    if len(band) == 0:
+        return None
+    if len(band) < 3:
+        # One row of pixel centres: the clipped polygon is its span on that row.
+        lo, hi = float(band[:, 0].min()), float(band[:, 0].max())
+        band = np.array([[lo, top, 0.0], [hi, top, 0.0], [hi, top, 0.0]])
+    return np.round(band[:, :2] * _SCALE).astype(np.int32)
 
 
 class CameraRenderer:
@@ -517,8 +593,12 @@ class CameraRenderer:
             cv2.fillPoly(image, [pts], mesh.colors_bgr[k], cv2.LINE_8, _SHIFT)
             outline.append(pts)
         if mask is not None and outline:
-            hull = cv2.convexHull(np.vstack(outline))
-            cv2.fillPoly(mask, [hull], object_id, cv2.LINE_8, _SHIFT)
+            hull = _pixel_centre_polygon(
+                np.asarray(cv2.convexHull(np.vstack(outline)), dtype=np.int32).reshape(-1, 2),
+                self.spec.width_px, self.spec.height_px,
+            )
+            if hull is not None:
+                cv2.fillPoly(mask, [hull], object_id, cv2.LINE_8, _SHIFT)
 
     def _draw_target(
         self,
@@ -545,8 +625,12 @@ class CameraRenderer:
         pts = self._project(poly)
         color = _shade_bgr(target.color, np.array([0.0, 0.0, -1.0]))
         cv2.fillPoly(image, [pts], color, cv2.LINE_8, _SHIFT)
-        if mask is not None:
-            cv2.fillPoly(mask, [pts], self.target_id(index), cv2.LINE_8, _SHIFT)
+        exact = (
+            _pixel_centre_polygon(pts, self.spec.width_px, self.spec.height_px)
+            if mask is not None else None
+        )
+        if mask is not None and exact is not None:
+            cv2.fillPoly(mask, [exact], self.target_id(index), cv2.LINE_8, _SHIFT)
 
     def _motion_blur(
         self,

@@ -193,6 +193,32 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True)
+class GcsStepConfig:
+    """[[gcs.steps]]: one scripted attitude setpoint, held for hold_s (vehicle clock)."""
+
+    hold_s: float = field(metadata=between(0.0, 3600.0, open_low=True))
+    roll_deg: float = field(default=0.0, metadata=between(-80.0, 80.0))
+    pitch_deg: float = field(default=0.0, metadata=between(-45.0, 45.0))
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    """[gcs]: what the ground-station daemon flies when `gcs fly` runs this scenario.
+
+    behaviour names an entry of gcs.behaviours' registry ("none" = only watch); gains are
+    the behaviour's named numbers; steps its scripted setpoints (step_response); the
+    behaviour may take command from start_s on the vehicle clock. The SITL ignores this
+    section.
+    """
+
+    behaviour: str = "none"
+    start_s: float = field(default=0.0, metadata=between(0.0, None))
+    setpoint_rate_hz: float = field(default=25.0, metadata=between(10.0, 50.0))
+    gains: dict[str, float] = field(default_factory=dict)
+    steps: list[GcsStepConfig] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """The whole scenario file. Later sections are added here as fields with defaults."""
 
@@ -205,6 +231,7 @@ class Scenario:
     mission: MissionConfig = field(default_factory=MissionConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     parameters: dict[str, float] = field(default_factory=dict)
+    gcs: GcsConfig | None = None
 
     def __post_init__(self) -> None:
         if not self.name.strip():

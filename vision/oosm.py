@@ -226,7 +226,7 @@ class OosmEkf:
         self._meas.clear()
         self._last_fused_s = t
         self._live = self._anchor
-        self._run(self._anchor, bisect.bisect_right(self._times, t))
+        self._run(self._anchor, bisect.bisect_left(self._times, t))
         return Outcome.INITIALISED if self._live is not None else Outcome.TOO_OLD
 
     def _earliest_restore_time(self) -> float:
@@ -235,19 +235,21 @@ class OosmEkf:
             times.append(self._anchor.time_s)
         return min(times)
 
-    def _restore_point(self, t: float) -> tuple[_Snapshot, int]:
-        """The latest snapshot strictly before t, and the index of the first sample after it."""
+    def _restore_point(self, t: float) -> tuple[_Snapshot, int] | None:
+        """The state to replay from for an event at t, and the index of the first sample to
+        replay: the latest snapshot strictly before t, or the anchor if it is later (an
+        anchor at t itself is the state after every event at t that can still arrive)."""
         k = bisect.bisect_left(self._times, t) - 1
         while k >= 0 and self._snapshots[k] is None:
             k -= 1
         best = self._snapshots[k] if k >= 0 else None
         anchor = self._anchor
-        if anchor is not None and anchor.time_s < t and (
+        if anchor is not None and anchor.time_s <= t and (
             best is None or anchor.time_s > best.time_s
         ):
-            return anchor, bisect.bisect_right(self._times, anchor.time_s)
+            return anchor, bisect.bisect_left(self._times, anchor.time_s)
         if best is None:
-            raise ValueError(f"no snapshot before t = {t}")
+            return None
         return best, k + 1
 
     def _fuse_live(self, z: BearingMeasurement) -> Outcome:
@@ -268,8 +270,11 @@ class OosmEkf:
     def _replay(self, t: float, watch: tuple[float, int] | None = None) -> Outcome:
         """Restore the last snapshot before t and replay every later event (Alg. 4, 1-3)."""
         self.stats["replays"] += 1
-        start, k = self._restore_point(t)
-        return self._run(start, k, watch)
+        restore = self._restore_point(t)
+        if restore is None:
+            self._lose_track(numerical=True)
+            return Outcome.TOO_OLD
+        return self._run(restore[0], restore[1], watch)
 
     def _run(
         self, start: _Snapshot, k: int, watch: tuple[float, int] | None = None

@@ -107,16 +107,18 @@ def closing_crossing(
     range_bearing: FloatArray, u: InertialSample, camera_azimuth_rad: float
 ) -> tuple[FloatArray, FloatArray]:
     """(c, s): closing and crossing speeds of each object (see the module docstring)."""
-    eta = range_bearing[1::2]
-    los = u.heading_rad + camera_azimuth_rad + eta
-    look = camera_azimuth_rad + eta
-    c = u.airspeed_mps * np.cos(look) + u.wind_north_mps * np.cos(los) + (
-        u.wind_east_mps * np.sin(los)
-    )
-    s = u.airspeed_mps * np.sin(look) + u.wind_north_mps * np.sin(los) - (
-        u.wind_east_mps * np.cos(los)
-    )
-    return c, s
+    # Scalar math per object: the filter has one or two objects, where numpy's per-call
+    # overhead costs more than the arithmetic.
+    va, wn, we = u.airspeed_mps, u.wind_north_mps, u.wind_east_mps
+    cs: list[float] = []
+    ss: list[float] = []
+    for eta in range_bearing[1::2].tolist():
+        look = camera_azimuth_rad + eta
+        los = u.heading_rad + look
+        cl, sl = math.cos(los), math.sin(los)
+        cs.append(va * math.cos(look) + wn * cl + we * sl)
+        ss.append(va * math.sin(look) + wn * sl - we * cl)
+    return np.array(cs), np.array(ss)
 
 
 def _derivative_and_jacobian(
@@ -128,10 +130,11 @@ def _derivative_and_jacobian(
     f[0::2] = -c
     f[1::2] = s / rho - u.turn_rate_radps
     a = np.zeros((model.dim_x, model.dim_x))
-    idx = np.arange(model.n_objects) * 2
-    a[idx, idx + 1] = s
-    a[idx + 1, idx] = -s / rho**2
-    a[idx + 1, idx + 1] = c / rho
+    for i in range(model.n_objects):
+        si, ci, ri = float(s[i]), float(c[i]), float(rho[i])
+        a[2 * i, 2 * i + 1] = si
+        a[2 * i + 1, 2 * i] = -si / (ri * ri)
+        a[2 * i + 1, 2 * i + 1] = ci / ri
     return f, a
 
 
@@ -152,13 +155,15 @@ def discrete_transition(
     steps = max(1, math.ceil(dt_s / model.max_step_s - 1e-9))
     h = dt_s / steps
     eye = np.eye(model.dim_x)
-    f_total = eye
+    f_total: FloatArray | None = None
     xk = x
     for _ in range(steps):
         deriv, jac = _derivative_and_jacobian(xk, u, model)
         xk = xk + deriv * h
         xk[1::2] = _wrap(xk[1::2])
-        f_total = (eye + jac * h) @ f_total
+        f_step = eye + jac * h
+        f_total = f_step if f_total is None else f_step @ f_total
+    assert f_total is not None
     return xk, f_total
 
 
@@ -205,9 +210,9 @@ class RangeBearingEkf:
         q[0::2, 0::2] = np.eye(self.model.n_objects) * self.noise.range_psd_m2ps * dt_s
         q[1::2, 1::2] = np.eye(self.model.n_objects) * self.noise.bearing_psd_rad2ps * dt_s
         _, p_new = kf_predict(x, P, f, q)
-        if np.any(x_new[0::2] < self.model.min_range_m):
+        if float(x_new[0::2].min()) < self.model.min_range_m:
             raise ValueError(f"range estimate fell below {self.model.min_range_m} m")
-        if not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new))):
+        if not math.isfinite(float(x_new.sum()) + float(p_new.sum())):
             raise ValueError("prediction is not finite")
         return x_new, np.asarray(p_new, dtype=np.float64)
 
@@ -274,8 +279,8 @@ class RangeBearingEkf:
         x_new[1::2] = _wrap(x_new[1::2])
         p_new = np.asarray(p_new, dtype=np.float64)
         if (
-            not (np.all(np.isfinite(x_new)) and np.all(np.isfinite(p_new)))
-            or np.any(x_new[0::2] < self.model.min_range_m)
+            not math.isfinite(float(x_new.sum()) + float(p_new.sum()))
+            or float(x_new[0::2].min()) < self.model.min_range_m
         ):
             return UpdateResult(x, P, False, d2)
         return UpdateResult(x_new, p_new, True, d2)

@@ -152,6 +152,22 @@ def test_time_limit_uses_the_injected_clock_and_returns_a_stated_partial_answer(
     assert sorted(t for route in r.routes for t in route) == sorted(t.id for t in problem.targets)
 
 
+def test_more_time_on_the_injected_clock_never_gives_a_worse_answer():
+    # A clock that ticks once per reading makes "time" a deterministic count of checks.
+    # Seed 56: the incumbent improves three times before the optimum is proven.
+    problem = random_problem(56, 4, 12)
+    optimum = solve(problem).cost.total_m
+    costs = []
+    for limit in (0.5, 1.5, 2.5, 3.5, 4.5, 6.5, 8.5, 1e6):
+        ticks = itertools.count()
+        r = solve(problem, time_limit_s=limit, clock=lambda t=ticks: float(next(t)))
+        costs.append(r.cost.total_m)
+        assert r.lower_bound_m <= optimum + 1e-9 <= r.cost.total_m + 2e-9
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(costs))
+    assert len(set(costs)) >= 3, costs
+    assert r.optimal and costs[-1] == pytest.approx(optimum)
+
+
 def test_lower_bound_is_admissible_when_stopped_early():
     problem = random_problem(8, 3, 7, CostWeights.combined())
     optimum = solve(problem).cost.total_m
@@ -300,3 +316,15 @@ def test_model_of_another_problem_is_refused():
     b = AllocationProblem((V,), (Target("x", 5.0, 5.0),))
     with pytest.raises(ValueError, match="different problem"):
         solve(a, model=AllocationModel(b))
+
+
+def test_weighted_costs_cap_route_length_and_say_so():
+    one = (Vehicle("v", 0.0, 0.0, 0.0, 13.0),)
+    targets = tuple(Target(f"t{k}", 100.0 * k, 50.0 * (k % 3)) for k in range(1, 11))
+    with pytest.raises(ValueError, match="at most 9 targets"):
+        solve(AllocationProblem(one, targets, CostWeights.combined()))
+    # Min-max alone has no such cap; with two vehicles every route stays within 9.
+    assert solve(AllocationProblem(one, targets)).optimal
+    two = (*one, Vehicle("w", 900.0, 900.0, 0.0, 13.0))
+    r = solve(AllocationProblem(two, targets, CostWeights.combined()), max_nodes=2000)
+    assert max(len(route) for route in r.routes) <= 9

@@ -43,8 +43,11 @@ def test_cylinder_centre_and_width_match_projection(
     bearing = math.atan2(east, north)
     half = math.asin(radius / rho)
     f = SPEC.focal_px
-    exact = f * (math.tan(bearing + half) - math.tan(bearing - half))
-    assert abs(len(cols) - exact) <= 1.5
+    cx = SPEC.principal_point_px[0]
+    left = cx + f * math.tan(bearing - half)
+    right = cx + f * math.tan(bearing + half)
+    # The mask covers the pixels whose centres see the cylinder (a 48-gon: within 1 px).
+    assert abs(len(cols) - (math.floor(right) - math.ceil(left) + 1)) <= 1
     # Off the axis a width grows by 1 / cos^2(bearing); on the axis it is 2 f R / range.
     assert abs(len(cols) - 2.0 * f * radius / (rho * math.cos(bearing) ** 2)) <= 2.0
 
@@ -108,7 +111,7 @@ def _mask_disagreement_off_edges(
     return frame.mask, exact, int(np.sum((frame.mask != exact) & ~edges))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(
     st.floats(-60.0, 120.0), st.floats(-60.0, 60.0), st.floats(-80.0, -2.0),
     st.floats(-0.8, 0.8), st.floats(-1.3, 0.5), st.floats(-math.pi, math.pi),
@@ -130,15 +133,14 @@ def test_rendered_mask_matches_exact_ray_cast_mask(
     mask, exact, wrong = _mask_disagreement_off_edges(SMALL, position, roll, pitch, yaw)
     # Silhouette edges may differ by a pixel; everything off the edges must agree.
     assert wrong == 0
-    assert np.mean(mask == exact) > 0.95
+    assert np.mean(mask == exact) > 0.97
     for obj in np.unique(exact):
-        # cv2.fillPoly includes edge pixels: silhouettes run ~half a pixel large, so IoU
-        # is only meaningful for objects of a few hundred pixels.
-        if obj < FIRST_OBJECT_ID or np.sum(exact == obj) < 300:
+        # Edge pixels differ by rounding, so IoU only means something for larger objects.
+        if obj < FIRST_OBJECT_ID or np.sum(exact == obj) < 100:
             continue
         inter = np.sum((exact == obj) & (mask == obj))
         union = np.sum((exact == obj) | (mask == obj))
-        assert inter / union > 0.85
+        assert inter / union > 0.9
 
 
 def test_faces_are_shaded_differently_and_keep_their_colour() -> None:

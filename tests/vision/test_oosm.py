@@ -3,6 +3,7 @@ generalised to timestamps, variable delay and out-of-order arrival), plus its bo
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -51,7 +52,7 @@ def scenario(seed: int, n_steps: int = 90) -> tuple[list[InertialSample], list[B
 def interval_inputs(samples: list[InertialSample]) -> list[InertialSample]:
     """Seed Alg. 3: S_k drives the interval ending at t_k; turn rate from the heading change."""
     out = [samples[0]]
-    for prev, cur in zip(samples[:-1], samples[1:], strict=True):
+    for prev, cur in itertools.pairwise(samples):
         rate = math.remainder(cur.heading_rad - prev.heading_rad, 2 * math.pi) / (
             cur.time_s - prev.time_s
         )
@@ -313,3 +314,46 @@ def test_bad_object_index_is_a_value_error() -> None:
     f = OosmEkf(EKF)
     with pytest.raises(ValueError, match="object_index"):
         f.add_measurement(BearingMeasurement(0.0, 0.1, 0.01, object_index=3))
+
+
+def test_two_obstacle_oosm_with_variable_delay_equals_undelayed_two_obstacle_filter() -> None:
+    ekf2 = RangeBearingEkf(RelativeModel(n_objects=2))
+    samples, meas = scenario(12)
+    rng = np.random.default_rng(12)
+    both = []
+    for m in meas:
+        both.append(replace(m, size_rad=None, object_index=0))
+        both.append(replace(m, bearing_rad=m.bearing_rad + 0.2, size_rad=None,
+                            capture_time_s=m.capture_time_s + 0.1 * DT, object_index=1))
+    arrival = [m.capture_time_s + rng.uniform(0.0, 0.7) for m in both]
+    inits = [BearingMeasurement(0.2 * DT, 0.1, 0.003, object_index=0),
+             BearingMeasurement(0.2 * DT, 0.3, 0.003, object_index=1)]
+    f = OosmEkf(ekf2, OosmConfig(window_samples=40, lost_after_s=5.0, max_abs_bearing_rad=1.0))
+    f.add_inertial(samples[0])
+    assert f.add_measurement(inits[0]) is Outcome.PENDING_INIT
+    assert f.add_measurement(inits[1]) is Outcome.INITIALISED
+    order = sorted(range(len(both)), key=lambda i: arrival[i])
+    j = 0
+    for s in samples[1:]:
+        f.add_inertial(s)
+        while j < len(order) and arrival[order[j]] < s.time_s + DT:
+            f.add_measurement(both[order[j]])
+            j += 1
+    delivered = [both[i] for i in order[:j]]
+    inputs = interval_inputs(samples)
+    events = sorted([(s.time_s, 1, i) for i, s in enumerate(samples) if s.time_s > 0.2 * DT]
+                    + [(m.capture_time_s, 0, i) for i, m in enumerate(delivered)])
+    x, p = ekf2.initial_state(inits)
+    now = 0.2 * DT
+    for t, kind, i in events:
+        later = [k for k, s in enumerate(samples) if s.time_s >= t]
+        u = inputs[later[0]] if later else inputs[-1]
+        x, p = ekf2.predict(x, p, u, t - now)
+        now = t
+        if kind == 0:
+            res = ekf2.update(x, p, delivered[i], u)
+            x, p = res.x, res.P
+    state = f.state
+    assert state is not None
+    np.testing.assert_allclose(state[0], x, atol=1e-9)
+    np.testing.assert_allclose(state[1], p, atol=1e-9)

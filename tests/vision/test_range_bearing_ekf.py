@@ -220,3 +220,43 @@ def test_predict_raises_when_range_collapses() -> None:
 def test_nan_or_invalid_messages_raise_value_error(make) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError):
         make()
+
+
+def test_side_camera_target_filter_converges_while_orbiting_in_wind() -> None:
+    """Chapter 4: camera out of the right wing, 5 m/s wind from the north, orbiting a target."""
+    rng = np.random.default_rng(4)
+    model = RelativeModel(camera_azimuth_rad=math.pi / 2)
+    ekf = RangeBearingEkf(model, NoiseModel(initial_range_m=60.0, initial_range_std_m=30.0))
+    wind = np.array([-5.0, 0.0])  # from the north = blowing to the south
+    va, dt, rate = 13.0, 1 / 30, 13.0 / 80.0
+    pos, psi = np.array([0.0, -80.0]), 0.0
+    target = np.array([0.0, 0.0])
+
+    def truth(p: np.ndarray, h: float) -> np.ndarray:
+        d = target - p
+        return np.array([np.hypot(*d),
+                         math.remainder(math.atan2(d[1], d[0]) - h - math.pi / 2, 2 * math.pi)])
+
+    def inertial(h: float) -> InertialSample:
+        return InertialSample(0.0, va, 0.0, heading_rad=h, heading_rate_radps=rate,
+                              wind_north_mps=wind[0], wind_east_mps=wind[1])
+
+    tr = truth(pos, psi)
+    x, p = ekf.initial_state([BearingMeasurement(0.0, tr[1], 0.003)])
+    prev = tr[1]
+    errors = []
+    for k in range(900):
+        x, p = ekf.predict(x, p, inertial(psi), dt)
+        pos = pos + dt * (va * np.array([math.cos(psi), math.sin(psi)]) + wind)
+        psi += rate * dt
+        tr = truth(pos, psi)
+        z = BearingMeasurement(0.0, tr[1] + rng.normal(0, 0.002), 0.002,
+                               bearing_rate_radps=(tr[1] - prev) / dt + rng.normal(0, 0.02),
+                               bearing_rate_std_radps=0.03)
+        prev = tr[1]
+        res = ekf.update(x, p, z, inertial(psi))
+        x, p = res.x, res.P
+        if k > 600:
+            errors.append(abs(x[0] - tr[0]))
+    assert max(errors) < 0.1 * tr[0]
+    assert abs(x[1] - tr[1]) < 0.01

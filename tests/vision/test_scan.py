@@ -69,7 +69,7 @@ def test_forward_camera_scan_line_closed_form_corrects_eq_3_23(
 def wall_depth(range_m: float, half_width_rad: float, top_elev_rad: float,
                centre_rad: float = 0.0) -> np.ndarray:
     depth = np.full((480, 640), np.inf)
-    inside = (np.abs(BEARING - centre_rad) < half_width_rad) & (ELEVATION < top_elev_rad)
+    inside = (np.abs(BEARING - centre_rad) < half_width_rad) & (top_elev_rad > ELEVATION)
     depth[inside] = range_m
     return depth
 

@@ -1,0 +1,323 @@
+"""The link layer against real processes: the bundled SITL and a minimal peer, over UDP/TCP.
+
+Every test here starts subprocesses and talks to them over 127.0.0.1 sockets.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import random
+import subprocess
+import sys
+from collections.abc import AsyncIterator, Iterator
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.codec import MavlinkCodec, raw_packet
+from gcs.link import (
+    LinkConfig,
+    LinkError,
+    LinkEventKind,
+    LinkManager,
+    MissionItemInt,
+    VehicleLink,
+    backoff_delay_s,
+)
+from gcs.tlog import read_tlog
+from gcs.transport import UdpTransport
+
+ROOT = Path(__file__).resolve().parents[2]
+PEER = Path(__file__).with_name("mavlink_peer.py")
+SCENARIO = ROOT / "examples" / "square.toml"
+
+
+@contextlib.contextmanager
+def process(args: list[str]) -> Iterator[subprocess.Popen[bytes]]:
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+def sitl(port: int, report_dir: Path, sysid: int = 1, speedup: float = 5.0) -> list[str]:
+    return [sys.executable, "-m", "sitl", "run", "--scenario", str(SCENARIO), "--mavlink",
+            f"udpout:127.0.0.1:{port}", "--speedup", str(speedup), "--sysid", str(sysid),
+            "--report-dir", str(report_dir)]
+
+
+def local_port(link: LinkManager) -> int:
+    assert isinstance(link.transport, UdpTransport)
+    return link.transport.local_port
+
+
+@contextlib.asynccontextmanager
+async def udp_link(**kwargs: object) -> AsyncIterator[LinkManager]:
+    config = LinkConfig("udpin:127.0.0.1:0", seed=1, **kwargs)  # type: ignore[arg-type]
+    async with LinkManager(config) as link:
+        yield link
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> None:
+    tlog = tmp_path / "link.tlog"
+    async with udp_link(tlog_path=tlog) as link:
+        events = link.events()
+        with process(sitl(local_port(link), tmp_path / "sitl")):
+            vehicle = await link.wait_vehicle(1, timeout_s=20.0)
+            await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=10.0)
+            assert all(r == mavlink2.MAV_RESULT_ACCEPTED for r in vehicle.stream_results.values())
+            t = await vehicle.wait_telemetry(
+                lambda t: t.attitude is not None and t.position is not None
+                and t.air_data is not None and t.heartbeat is not None, timeout_s=10.0)
+            assert t.mode_name == "AUTO" and t.air_data is not None
+            assert t.air_data.airspeed_mps > 10.0
+
+            limits = await vehicle.read_attitude_limits()
+            assert 0.0 < limits.roll_max_rad < math.radians(90.0)
+            assert limits.pitch_min_rad < 0.0 < limits.pitch_max_rad
+
+            await vehicle.set_mode("GUIDED")
+            assert vehicle.telemetry.mode_name == "GUIDED"
+            setpoint_rad = min(math.radians(20.0), 0.5 * limits.roll_max_rad)
+            with vehicle.subscribe({"ATTITUDE"}) as attitudes:
+                rolls: list[float] = []
+                for _ in range(120):  # 6 s of wall clock at 20 Hz
+                    vehicle.send_attitude_target(setpoint_rad, 0.0)
+                    await asyncio.sleep(0.05)
+                    while (msg := attitudes.get_nowait()) is not None:
+                        rolls.append(msg.roll)
+                    if len(rolls) > 20 and all(abs(r - setpoint_rad) < math.radians(2.0)
+                                               for r in rolls[-20:]):
+                        break
+            assert all(abs(r - setpoint_rad) < math.radians(2.0) for r in rolls[-20:]), \
+                f"last rolls (deg) {[round(math.degrees(r), 1) for r in rolls[-20:]]}"
+
+            await vehicle.set_mode("AUTO")
+            assert vehicle.telemetry.mode_name == "AUTO"
+            with pytest.raises(ValueError, match="unknown ArduPlane mode"):
+                await vehicle.set_mode("GUIDD")
+
+            for _ in range(50):
+                clock = vehicle.clock_map
+                if clock is not None and clock.samples >= 6:
+                    break
+                await asyncio.sleep(0.1)
+            # The SITL's clock runs --speedup 5 times faster than ours.
+            assert clock is not None and clock.rate == pytest.approx(5.0, rel=0.1)
+            assert t.attitude is not None
+            assert clock.local_s_from_time_boot_ms(t.attitude.time_boot_ms) < link._now()
+    ours = [(r.msg.get_type(), r.msg.get_srcSystem(), r.direction, raw_packet(r.msg))
+            for r in read_tlog(tlog)]
+    conn = mavutil.mavlink_connection(str(tlog))
+    theirs = []
+    while (msg := conn.recv_match()) is not None:
+        theirs.append((msg.get_type(), msg.get_srcSystem(), raw_packet(msg)))
+    assert [(a, b, c) for a, b, _, c in ours] == theirs
+    kinds = {(kind, direction) for kind, _, direction, _ in ours}
+    assert {("SET_ATTITUDE_TARGET", "sent"), ("HEARTBEAT", "sent"), ("ATTITUDE", "received"),
+            ("PARAM_VALUE", "received"), ("COMMAND_ACK", "received")} <= kinds
+
+
+class UdpRelay(asyncio.DatagramProtocol):
+    """Forwards datagrams between the SITL and the link; `cut` drops everything both ways."""
+
+    def __init__(self, link_port: int) -> None:
+        self.link_address = ("127.0.0.1", link_port)
+        self.vehicle_address: tuple[str, int] | None = None
+        self.cut = False
+        self.transport: asyncio.DatagramTransport | None = None
+        self.uplink = MavlinkCodec()
+        self.uplink_commands: list[tuple[float, int]] = []
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.DatagramTransport)
+        self.transport = transport
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.cut or self.transport is None:
+            return
+        if addr == self.link_address:
+            for msg in self.uplink.decode(data):
+                if msg.get_type() == "COMMAND_LONG":
+                    self.uplink_commands.append((asyncio.get_running_loop().time(),
+                                                 msg.command))
+            if self.vehicle_address is not None:
+                self.transport.sendto(data, self.vehicle_address)
+        else:
+            self.vehicle_address = addr
+            self.transport.sendto(data, self.link_address)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+async def test_link_cut_for_five_seconds_is_lost_then_back_with_streams_re_requested(
+        tmp_path: Path) -> None:
+    async with udp_link(link_timeout_s=2.0) as link:
+        events = link.events()
+        loop = asyncio.get_running_loop()
+        relay_transport, relay = await loop.create_datagram_endpoint(
+            lambda: UdpRelay(local_port(link)), local_addr=("127.0.0.1", 0))
+        relay_port = relay_transport.get_extra_info("sockname")[1]
+        try:
+            with process(sitl(relay_port, tmp_path / "sitl")):
+                vehicle = await link.wait_vehicle(1, timeout_s=20.0)
+                await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=10.0)
+                relay.cut = True
+                cut_at = loop.time()
+                lost = await events.wait_for(LinkEventKind.LINK_LOST, 1, timeout_s=5.0)
+                assert not vehicle.alive and "no traffic" in lost.detail
+                await asyncio.sleep(max(0.0, 5.0 - (loop.time() - cut_at)))
+                relay.cut = False
+                restored_at = loop.time()
+                await events.wait_for(LinkEventKind.LINK_BACK, 1, timeout_s=5.0)
+                assert vehicle.alive
+                requested = await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, 10.0)
+                assert "5/5 accepted" in requested.detail
+                again = [c for t, c in relay.uplink_commands if t >= restored_at]
+                assert again.count(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL) >= 5
+                # Telemetry flows again.
+                with vehicle.subscribe({"ATTITUDE"}) as sub:
+                    await sub.get(5.0)
+                assert vehicle.counters.lost_events == 1
+        finally:
+            relay_transport.close()
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+async def test_two_sitl_vehicles_on_one_manager_never_mix(tmp_path: Path) -> None:
+    async with udp_link() as link:
+        port = local_port(link)
+        with process(sitl(port, tmp_path / "a", sysid=1)), \
+                process(sitl(port, tmp_path / "b", sysid=2)):
+            one = await link.wait_vehicle(1, timeout_s=20.0)
+            two = await link.wait_vehicle(2, timeout_s=20.0)
+            sub_one = one.subscribe()
+            sub_two = two.subscribe()
+            await two.set_mode("LOITER")
+            await two.wait_telemetry(lambda t: t.mode_name == "LOITER", 5.0)
+            await asyncio.sleep(1.0)
+            assert one.telemetry.mode_name == "AUTO"
+            assert two.telemetry.mode_name == "LOITER"
+            seen_one = [m.get_srcSystem() for m in iter(sub_one.get_nowait, None)]
+            seen_two = [m.get_srcSystem() for m in iter(sub_two.get_nowait, None)]
+            assert seen_one and set(seen_one) == {1}
+            assert seen_two and set(seen_two) == {2}
+            assert one.telemetry.system_id == 1 and two.telemetry.system_id == 2
+            assert one.clock_map is not None and two.clock_map is not None
+            limits = await asyncio.gather(one.read_attitude_limits(), two.read_attitude_limits())
+            assert limits[0] == limits[1]
+
+
+@pytest.mark.integration
+async def test_garbage_and_renumbered_vehicle_are_counted_and_the_link_keeps_running() -> None:
+    async with udp_link(link_timeout_s=1.0, message_rates_hz={"ATTITUDE": 10.0}) as link:
+        events = link.events()
+        args = [sys.executable, str(PEER), f"udpout:127.0.0.1:{local_port(link)}", "--garbage",
+                "--change-sysid-after", "1.5", "--new-sysid", "7", "--duration", "6"]
+        with process(args):
+            first = await link.wait_vehicle(1, timeout_s=10.0)
+            changed = await events.wait_for(LinkEventKind.SYSTEM_ID_CHANGED, 7, timeout_s=5.0)
+            assert "system 1" in changed.detail
+            await events.wait_for(LinkEventKind.LINK_LOST, 1, timeout_s=3.0)
+            renumbered = link.vehicle(7)
+            assert renumbered is not None and renumbered.alive and not first.alive
+            assert renumbered.telemetry.mode_name == "AUTO"
+            assert link.codec.stats.bad_packets > 10
+            assert link.counters.task_errors == 0
+            assert first.counters.messages > 0 and renumbered.counters.messages > 0
+
+
+@pytest.mark.integration
+async def test_refused_system_id_is_reported_once_and_ignored() -> None:
+    async with udp_link(allowed_system_ids=frozenset({3})) as link:
+        events = link.events()
+        args = [sys.executable, str(PEER), f"udpout:127.0.0.1:{local_port(link)}",
+                "--duration", "3"]
+        with process(args):
+            refused = await events.wait_for(LinkEventKind.SYSTEM_REFUSED, 1, timeout_s=10.0)
+            assert "not one of the allowed [3]" in refused.detail
+            await asyncio.sleep(0.5)
+            assert link.vehicles == {} and link.counters.refused_systems > 1
+            assert sum(e.kind == LinkEventKind.SYSTEM_REFUSED for e in link.events_history) == 1
+
+
+@pytest.mark.integration
+async def test_tcp_link_reconnects_after_the_vehicle_drops_the_connection() -> None:
+    with process([sys.executable, str(PEER), "tcpin:127.0.0.1:0", "--drop-after", "1.0",
+                  "--duration", "10"]) as peer:
+        assert peer.stdout is not None
+        ready = await asyncio.to_thread(peer.stdout.readline)
+        port = int(ready.split()[1])
+        config = LinkConfig(f"tcp:127.0.0.1:{port}", seed=2, backoff_initial_s=0.1,
+                            message_rates_hz={"ATTITUDE": 10.0})
+        async with LinkManager(config) as link:
+            events = link.events()
+            vehicle = await link.wait_vehicle(1, timeout_s=5.0)
+            await events.wait_for(LinkEventKind.TRANSPORT_CLOSED, timeout_s=5.0)
+            await events.wait_for(LinkEventKind.TRANSPORT_OPENED, timeout_s=5.0)
+            with vehicle.subscribe({"ATTITUDE"}) as sub:
+                await sub.get(3.0)
+            assert link.counters.reconnects >= 1
+
+
+async def test_udpin_on_a_busy_port_and_bad_urls_are_refused_clearly() -> None:
+    with pytest.raises(ValueError, match="did you mean 'udpin'"):
+        LinkConfig("udpinn:127.0.0.1:14550")
+    with pytest.raises(ValueError, match="unknown MAVLink message 'ATTITUDEE'"):
+        LinkConfig("udpin:127.0.0.1:0", message_rates_hz={"ATTITUDEE": 5.0})
+    async with udp_link() as first:
+        with pytest.raises(OSError, match="cannot open udpin"):
+            async with LinkManager(LinkConfig(f"udpin:127.0.0.1:{local_port(first)}")):
+                pass
+
+
+async def test_protocols_refuse_bad_arguments_without_sending() -> None:
+    async with udp_link() as link:
+        sent_before = link.codec.stats.packets_out
+        v = VehicleLink(link, 1, 0.0)
+        with pytest.raises(ValueError, match="finite"):
+            v.send_attitude_target(float("nan"), 0.0)
+        with pytest.raises(ValueError, match="thrust"):
+            v.send_attitude_target(0.1, 0.0, thrust=1.5)
+        with pytest.raises(ValueError, match="at least one item"):
+            await v.upload_mission([])
+        with pytest.raises(ValueError, match="16 characters"):
+            await v.read_parameters(["A" * 17])
+        assert link.codec.stats.packets_out == sent_before
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 20), st.floats(0.01, 2.0), st.floats(2.0, 60.0), st.floats(0.0, 0.99),
+       st.integers(0, 2**32))
+def test_backoff_doubles_up_to_the_cap_within_jitter(attempt: int, initial: float, cap: float,
+                                                     jitter: float, seed: int) -> None:
+    delay = backoff_delay_s(attempt, initial, cap, jitter, random.Random(seed))
+    base = min(cap, initial * 2.0**attempt)
+    assert base * (1 - jitter) - 1e-12 <= delay <= base * (1 + jitter) + 1e-12
+
+
+def test_mission_item_validation() -> None:
+    item = MissionItemInt.waypoint(40.0, -111.0, 100.0)
+    assert item.x == 400_000_000 and item.command == mavlink2.MAV_CMD_NAV_WAYPOINT
+    with pytest.raises(ValueError, match="impossible"):
+        MissionItemInt.waypoint(91.0, 0.0, 100.0)
+    with pytest.raises(ValueError, match="finite"):
+        MissionItemInt(16, z=float("inf"))
+    assert issubclass(LinkError, RuntimeError)

@@ -1,0 +1,470 @@
+"""The MAVLink vehicle layer in-process, over a loopback connection: streams, parameters,
+commands, GUIDED attitude setpoints, the link model and bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sitl.link_model import LinkConfig
+from sitl.mavlink_transport import LoopbackConnection
+from sitl.mavlink_vehicle import MavlinkVehicle
+from sitl.modes import FlightMode
+from sitl.simulation import SteadyWind
+from tests.sitl.mavlink_harness import InProcess, make_in_process, of_type
+from vision.frames import quaternion_from_euler
+from vision.geodesy import ned_from_geodetic
+
+ATTITUDE_ONLY = 71  # ignore body rates (1|2|4) and throttle (64)
+
+
+def command_long(command: int, *params: float, target: int = 1) -> mav.MAVLink_message:
+    p = [*params, *([0.0] * (7 - len(params)))]
+    return mav.MAVLink_command_long_message(target, 1, command, 0, *p)
+
+
+def ack_of(messages: list[object], command: int) -> object:
+    acks = [m for m in of_type(messages, "COMMAND_ACK") if m.command == command]  # type: ignore[attr-defined]
+    assert acks, f"no COMMAND_ACK for {command}"
+    return acks[-1]
+
+
+def attitude_target(roll_rad: float, pitch_rad: float, type_mask: int = ATTITUDE_ONLY,
+                    thrust: float = 0.0, q: list[float] | None = None) -> mav.MAVLink_message:
+    quat = q if q is not None else [float(v) for v in quaternion_from_euler(roll_rad,
+                                                                             pitch_rad, 0.3)]
+    return mav.MAVLink_set_attitude_target_message(0, 1, 1, type_mask, quat, 0.0, 0.0, 0.0,
+                                                   thrust)
+
+
+def texts(messages: list[object]) -> list[str]:
+    return [m.text for m in of_type(messages, "STATUSTEXT")]  # type: ignore[attr-defined]
+
+
+@pytest.fixture
+def v() -> InProcess:
+    return make_in_process()
+
+
+# ------------------------------------------------------------------ streams
+def test_heartbeat_carries_arduplane_identity_mode_and_armed_flag(v: InProcess) -> None:
+    beats = of_type(v.run(2.1), "HEARTBEAT")
+    assert len(beats) == 3  # at 0.02, 1.02 and 2.02 s
+    hb = beats[-1]
+    assert (hb.type, hb.autopilot) == (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert hb.custom_mode == FlightMode.AUTO == 10
+    assert hb.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    v.sim.set_mode("GUIDED")
+    assert of_type(v.run(1.0), "HEARTBEAT")[-1].custom_mode == 15
+
+
+def test_default_stream_rates_follow_the_srx_parameters(v: InProcess) -> None:
+    got = v.run(10.0)
+    for kind, group in (("ATTITUDE", "EXTRA1"), ("SYS_STATUS", "EXT_STAT"),
+                        ("GLOBAL_POSITION_INT", "POSITION"), ("WIND", "EXTRA3"),
+                        ("VFR_HUD", "EXTRA2")):
+        rate = v.vehicle.params.stream_rate_hz(0, group)
+        assert abs(len(of_type(got, kind)) - 10.0 * rate) <= 1, kind
+
+
+def test_srx_parameter_set_changes_the_stream_rate(v: InProcess) -> None:
+    v.exchange(mav.MAVLink_param_set_message(1, 1, b"SR0_EXTRA1", 10.0,
+                                             mav.MAV_PARAM_TYPE_REAL32))
+    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 50) <= 1
+
+
+def test_set_message_interval_sets_disables_and_restores_a_stream(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 100_000))
+    assert ack_of(got, mav.MAV_CMD_SET_MESSAGE_INTERVAL).result == mav.MAV_RESULT_ACCEPTED
+    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 50) <= 1
+    v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -1))
+    assert of_type(v.run(3.0), "ATTITUDE") == []
+    v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 0))
+    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 20) <= 1
+    # An on-request message can be streamed too (MAVSDK does this with HOME_POSITION).
+    v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 242, 500_000))
+    assert abs(len(of_type(v.run(5.0), "HOME_POSITION")) - 10) <= 1
+    got = v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100_000))
+    assert ack_of(got, mav.MAV_CMD_SET_MESSAGE_INTERVAL).result == mav.MAV_RESULT_FAILED
+
+
+def test_get_message_interval_reports_the_effective_interval(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_GET_MESSAGE_INTERVAL, 30))
+    assert of_type(got, "MESSAGE_INTERVAL")[-1].interval_us == 250_000
+
+
+def test_request_data_stream_sets_the_group_rate_as_arduplane(v: InProcess) -> None:
+    v.exchange(mav.MAVLink_request_data_stream_message(1, 1, mav.MAV_DATA_STREAM_EXTRA1, 10, 1))
+    assert v.vehicle.params.get("SR0_EXTRA1") == 10.0
+    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 50) <= 1
+    v.exchange(mav.MAVLink_request_data_stream_message(1, 1, mav.MAV_DATA_STREAM_ALL, 0, 0))
+    got = v.run(3.0)
+    assert of_type(got, "ATTITUDE") == [] and of_type(got, "SYS_STATUS") == []
+    assert len(of_type(got, "HEARTBEAT")) == 3  # heartbeats are not a stream
+
+
+def test_request_message_sends_home_and_autopilot_version_once(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_REQUEST_MESSAGE, 242))
+    assert ack_of(got, mav.MAV_CMD_REQUEST_MESSAGE).result == mav.MAV_RESULT_ACCEPTED
+    home = of_type(got, "HOME_POSITION")
+    assert len(home) == 1
+    north, east, down = ned_from_geodetic(v.vehicle.origin, math.radians(home[0].latitude / 1e7),
+                                          math.radians(home[0].longitude / 1e7),
+                                          home[0].altitude / 1000)
+    assert north == pytest.approx(v.sim.home.north_m, abs=0.02)
+    assert east == pytest.approx(v.sim.home.east_m, abs=0.02)
+    got = v.exchange(command_long(mav.MAV_CMD_REQUEST_MESSAGE, 148))
+    version = of_type(got, "AUTOPILOT_VERSION")
+    assert len(version) == 1 and version[0].capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert of_type(v.run(2.0), "AUTOPILOT_VERSION") == []
+
+
+def test_timestamps_are_the_simulation_clock(v: InProcess) -> None:
+    v.run(3.0)
+    got = v.run(0.5)
+    end_ms = v.sim.time_boot_ms
+    for m in of_type(got, "ATTITUDE") + of_type(got, "GLOBAL_POSITION_INT"):
+        assert end_ms - 500 <= m.time_boot_ms <= end_ms
+    got = v.run(2.0)
+    st_msg = of_type(got, "SYSTEM_TIME")[-1]
+    assert st_msg.time_unix_usec == 1_700_000_000_000_000 + st_msg.time_boot_ms * 1000
+
+
+def test_global_position_is_the_geodetic_image_of_the_ned_position(v: InProcess) -> None:
+    got = v.run(6.0)
+    local = {m.time_boot_ms: m for m in of_type(got, "LOCAL_POSITION_NED")}
+    pairs = [(g, local[g.time_boot_ms]) for g in of_type(got, "GLOBAL_POSITION_INT")]
+    assert len(pairs) >= 20
+    for g, lp in pairs:
+        n, e, d = ned_from_geodetic(v.vehicle.origin, math.radians(g.lat / 1e7),
+                                    math.radians(g.lon / 1e7), g.alt / 1000)
+        assert (n, e) == (pytest.approx(lp.x, abs=0.02), pytest.approx(lp.y, abs=0.02))
+        assert d == pytest.approx(lp.z, abs=0.002)
+        assert g.relative_alt == pytest.approx(-lp.z * 1000, abs=1)
+
+
+@pytest.mark.parametrize(("north_mps", "east_mps", "from_deg"),
+                         [(-6.0, 0.0, 0.0), (0.0, -6.0, 90.0), (6.0, 0.0, 180.0),
+                          (0.0, 6.0, -90.0)])
+def test_wind_reports_the_direction_it_blows_from(north_mps: float, east_mps: float,
+                                                  from_deg: float) -> None:
+    v = make_in_process(wind=SteadyWind(north_mps, east_mps))
+    wind = of_type(v.run(2.0), "WIND")[-1]
+    assert wind.speed == pytest.approx(6.0, abs=1e-5)
+    assert math.cos(math.radians(wind.direction - from_deg)) == pytest.approx(1.0, abs=1e-6)
+
+
+# --------------------------------------------------------------- parameters
+def test_param_request_list_sends_every_parameter_with_its_index(v: InProcess) -> None:
+    got = of_type(v.exchange(mav.MAVLink_param_request_list_message(1, 1)), "PARAM_VALUE")
+    assert len(got) == len(v.vehicle.params)
+    assert sorted(m.param_index for m in got) == list(range(len(got)))
+    names = {m.param_id for m in got}
+    assert {"ROLL_LIMIT_DEG", "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG", "AIRSPEED_CRUISE",
+            "GUID_TIMEOUT", "CRS_KP", "ARMING_CHECK", "SR0_EXTRA1"} <= names
+
+
+def test_param_request_read_by_name_and_by_index_agree(v: InProcess) -> None:
+    by_name = of_type(v.exchange(mav.MAVLink_param_request_read_message(
+        1, 1, b"GUID_TIMEOUT", -1)), "PARAM_VALUE")[-1]
+    by_index = of_type(v.exchange(mav.MAVLink_param_request_read_message(
+        1, 1, b"", by_name.param_index)), "PARAM_VALUE")[-1]
+    assert by_name.param_id == by_index.param_id == "GUID_TIMEOUT"
+    assert by_name.param_value == by_index.param_value == 3.0
+
+
+def test_param_set_roll_limit_limits_the_flown_bank(v: InProcess) -> None:
+    got = v.exchange(mav.MAVLink_param_set_message(1, 1, b"ROLL_LIMIT_DEG", 20.0, 9))
+    assert of_type(got, "PARAM_VALUE")[-1].param_value == 20.0
+    assert v.sim.params["ROLL_LIMIT_DEG"] == 20.0
+    v.sim.set_mode("GUIDED")
+    for _ in range(8):
+        v.exchange(attitude_target(math.radians(40), 0.0), 0.5)
+    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(20.0, abs=1.0)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, 1000.0, 1.0])
+def test_param_set_refuses_bad_values_with_the_unchanged_value_and_a_reason(
+        v: InProcess, value: float) -> None:
+    got = v.exchange(mav.MAVLink_param_set_message(1, 1, b"ROLL_LIMIT_DEG", value, 9))
+    assert of_type(got, "PARAM_VALUE")[-1].param_value == 45.0
+    assert v.sim.params["ROLL_LIMIT_DEG"] == 45.0
+    assert any("ROLL_LIMIT_DEG" in t for t in texts(got))
+    assert v.vehicle.counters["mavlink_rejected_param"] == 1
+
+
+def test_param_set_of_an_unknown_name_is_refused_with_a_statustext(v: InProcess) -> None:
+    got = v.exchange(mav.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
+    assert of_type(got, "PARAM_VALUE") == []
+    assert any("NO_SUCH_PARAM" in t for t in texts(got))
+
+
+def test_guid_timeout_parameter_sets_the_setpoint_lifetime(v: InProcess) -> None:
+    v.exchange(mav.MAVLink_param_set_message(1, 1, b"GUID_TIMEOUT", 1.0, 9))
+    v.sim.set_mode("GUIDED")
+    v.exchange(attitude_target(math.radians(10), 0.0))
+    v.run(0.8)
+    assert v.sim.navigator.guided_active(v.sim.time_s)
+    v.run(0.4)
+    assert not v.sim.navigator.guided_active(v.sim.time_s)
+
+
+# ----------------------------------------------------------------- commands
+def test_do_set_mode_and_set_mode_switch_modes_and_refuse_pilot_modes(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12))
+    assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
+    assert v.sim.mode == FlightMode.LOITER
+    got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 0))
+    assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_FAILED
+    assert v.sim.mode == FlightMode.LOITER and texts(got)
+    got = v.exchange(mav.MAVLink_set_mode_message(1, 1, 11))
+    assert ack_of(got, mav.MAVLINK_MSG_ID_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
+    assert v.sim.mode == FlightMode.RTL
+
+
+def test_unknown_commands_are_unsupported(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_DO_FLIGHTTERMINATION, 1))
+    assert ack_of(got, mav.MAV_CMD_DO_FLIGHTTERMINATION).result == mav.MAV_RESULT_UNSUPPORTED
+    got = v.exchange(mav.MAVLink_command_int_message(1, 1, 0, 31999, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert ack_of(got, 31999).result == mav.MAV_RESULT_UNSUPPORTED
+
+
+def test_disarm_in_flight_needs_the_force_magic(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_FAILED
+    assert v.vehicle.armed
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED
+    hb = of_type(v.run(1.0), "HEARTBEAT")[-1]
+    assert not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+    v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    assert of_type(v.run(1.0), "HEARTBEAT")[-1].base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_do_change_speed_sets_cruise_airspeed_and_refuses_out_of_range(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_DO_CHANGE_SPEED, 0, 17.0, -1))
+    assert ack_of(got, mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_ACCEPTED
+    assert v.sim.params["AIRSPEED_CRUISE"] == 17.0
+    v.run(20.0)
+    assert float(v.sim.state.airspeed_mps[0]) == pytest.approx(17.0, abs=0.3)
+    got = v.exchange(command_long(mav.MAV_CMD_DO_CHANGE_SPEED, 0, 80.0, -1))
+    assert ack_of(got, mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_DENIED
+    got = v.exchange(command_long(mav.MAV_CMD_DO_CHANGE_SPEED, 0, math.nan, -1))
+    assert ack_of(got, mav.MAV_CMD_DO_CHANGE_SPEED).result == mav.MAV_RESULT_DENIED
+    assert v.sim.params["AIRSPEED_CRUISE"] == 17.0
+
+
+def test_do_reposition_loiters_at_the_point_and_needs_guided_or_the_flag(v: InProcess) -> None:
+    origin = v.vehicle.origin
+    lat = math.degrees(origin.lat_rad + 300.0 / origin.north_radius_m)
+    lon = math.degrees(origin.lon_rad - 200.0 / origin.east_radius_m)
+    x, y = round(lat * 1e7), round(lon * 1e7)
+    frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    got = v.exchange(mav.MAVLink_command_int_message(
+        1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, x, y, 90.0))
+    assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_FAILED
+    assert v.sim.mode == FlightMode.AUTO
+    got = v.exchange(mav.MAVLink_command_int_message(
+        1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1,
+        mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, x, y, 90.0))
+    assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_ACCEPTED
+    assert v.sim.mode == FlightMode.GUIDED
+    g = v.sim.guided_point
+    assert (g.north_m, g.east_m, g.altitude_m) == (pytest.approx(300.0, abs=0.05),
+                                                   pytest.approx(-200.0, abs=0.05), 90.0)
+    got = v.exchange(mav.MAVLink_command_int_message(
+        1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0, 95 * 10**7, y, 90.0))
+    assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_DENIED
+
+
+def test_timesync_answers_with_vehicle_time_and_echoes_ts1(v: InProcess) -> None:
+    v.run(1.0)
+    got = v.exchange(mav.MAVLink_timesync_message(0, 123456789), 0.02)
+    reply = of_type(got, "TIMESYNC")[-1]
+    assert reply.ts1 == 123456789
+    assert abs(reply.tc1 - v.sim.time_s * 1e9) <= 0.021e9
+    assert of_type(v.exchange(mav.MAVLink_timesync_message(5, 1)), "TIMESYNC") == []
+
+
+def test_mavftp_requests_get_a_nak_so_mavproxy_falls_back(v: InProcess) -> None:
+    payload = bytearray(251)
+    payload[0:2] = (7).to_bytes(2, "little")
+    payload[3] = 4  # OpenFileRO
+    payload[12:30] = b"@PARAM/param.pck\0\0"
+    got = v.exchange(mav.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload)))
+    reply = bytes(of_type(got, "FILE_TRANSFER_PROTOCOL")[-1].payload)
+    assert int.from_bytes(reply[0:2], "little") == 8
+    assert (reply[3], reply[5], reply[12]) == (129, 4, 10)  # NAK of OpenFileRO: not found
+
+
+# -------------------------------------------------------------- GUIDED setpoints
+def test_attitude_targets_are_ignored_outside_guided(v: InProcess) -> None:
+    v.exchange(attitude_target(math.radians(30), 0.0))
+    assert v.sim.last_setpoint is None
+    assert v.vehicle.counters["mavlink_ignored_attitude_target_not_guided"] == 1
+
+
+def test_guided_roll_follows_q_and_is_clamped_to_the_limits(v: InProcess) -> None:
+    v.sim.set_mode("GUIDED")
+    for _ in range(10):
+        v.exchange(attitude_target(math.radians(25), math.radians(4)), 0.5)
+    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(25.0, abs=2.0)
+    assert math.degrees(float(v.sim.state.pitch_rad[0])) == pytest.approx(4.0, abs=2.0)
+    for _ in range(10):
+        v.exchange(attitude_target(math.radians(75), math.radians(40)), 0.5)
+    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(45.0, abs=2.0)
+    assert math.degrees(float(v.sim.state.pitch_rad[0])) == pytest.approx(20.0, abs=2.0)
+    assert v.sim.last_command.airspeed_mps == v.sim.params["AIRSPEED_CRUISE"]
+
+
+def test_guided_thrust_is_used_only_when_the_mask_allows_it(v: InProcess) -> None:
+    v.sim.set_mode("GUIDED")
+    v.exchange(attitude_target(0.0, 0.0, type_mask=7, thrust=0.5))
+    lo, hi = v.sim.params["AIRSPEED_MIN"], v.sim.params["AIRSPEED_MAX"]
+    assert v.sim.last_command.airspeed_mps == pytest.approx(lo + 0.5 * (hi - lo))
+    got = v.exchange(attitude_target(0.0, 0.0, type_mask=7, thrust=1.5))
+    assert v.vehicle.counters["mavlink_rejected_attitude_target"] == 1 and texts(got)
+
+
+def test_guided_setpoints_time_out_to_the_guided_loiter_and_auto_resumes(v: InProcess) -> None:
+    v.run(10.0)
+    item = v.sim.current_item
+    v.sim.set_mode("GUIDED")
+    point = v.sim.guided_point
+    v.exchange(attitude_target(math.radians(-30), 0.0), 2.9)
+    assert v.sim.navigator.guided_active(v.sim.time_s)
+    v.run(0.2)
+    assert not v.sim.navigator.guided_active(v.sim.time_s)
+    assert v.sim.mode == FlightMode.GUIDED
+    v.run(60.0)
+    p = v.sim.position
+    radius = v.sim.params.loiter_radius_m
+    assert math.hypot(p.north_m - point.north_m, p.east_m - point.east_m) == pytest.approx(
+        radius, abs=10.0)
+    got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 10))
+    assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
+    assert v.sim.mode == FlightMode.AUTO and v.sim.current_item == item
+
+
+@pytest.mark.parametrize("q", [[math.nan, 0.0, 0.0, 0.0], [1.0, 0.2, 0.0, 0.0],
+                               [0.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, math.inf]])
+def test_bad_quaternions_are_refused_with_a_statustext(v: InProcess, q: list[float]) -> None:
+    v.sim.set_mode("GUIDED")
+    got = v.exchange(attitude_target(0.0, 0.0, q=q))
+    assert v.sim.last_setpoint is None
+    assert v.vehicle.counters["mavlink_rejected_attitude_target"] == 1
+    assert any("quaternion" in t for t in texts(got))
+    assert v.sim.mode == FlightMode.GUIDED
+
+
+# ------------------------------------------------------------------ bad input
+def test_wrong_target_ids_are_ignored_and_counted(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12, target=9))
+    assert of_type(got, "COMMAND_ACK") == [] and v.sim.mode == FlightMode.AUTO
+    v.exchange(mav.MAVLink_param_set_message(1, 77, b"ROLL_LIMIT_DEG", 30.0, 9))
+    assert v.sim.params["ROLL_LIMIT_DEG"] == 45.0
+    assert v.vehicle.counters["mavlink_rejected_wrong_target"] == 2
+
+
+def _frame(msg: mav.MAVLink_message) -> bytes:
+    return bytes(msg.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)))
+
+
+def test_unknown_message_ids_are_counted_and_skipped(v: InProcess) -> None:
+    frame = bytearray(_frame(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+    frame[7:10] = (60000).to_bytes(3, "little")  # a message id no dialect defines
+    v.conn.inject(bytes(frame))
+    got = v.exchange(mav.MAVLink_param_request_read_message(1, 1, b"CRS_KP", -1))
+    assert v.vehicle.counters["mavlink_rejected_unknown_message"] == 1
+    assert of_type(got, "PARAM_VALUE")
+
+
+def test_truncated_frames_are_counted_and_the_link_recovers(v: InProcess) -> None:
+    whole = _frame(mav.MAVLink_param_request_read_message(1, 1, b"CRS_KP", -1))
+    v.conn.inject(whole[: len(whole) // 2])
+    v.conn.inject(whole)
+    v.conn.inject(bytes(300))
+    got = v.exchange(mav.MAVLink_param_request_read_message(1, 1, b"ALT_KP", -1))
+    assert v.vehicle.counters["mavlink_rejected_bad_bytes"] >= 1
+    assert [m.param_id for m in of_type(got, "PARAM_VALUE")][-1] == "ALT_KP"
+
+
+_VEHICLE = make_in_process()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.binary(min_size=1, max_size=600))
+def test_random_bytes_never_break_the_vehicle(garbage: bytes) -> None:
+    v = _VEHICLE
+    before = dict(v.vehicle.counters)
+    v.conn.inject(garbage)
+    v.conn.inject(bytes(300))  # drains a half-read fake frame; zeros are skipped
+    got = v.exchange(mav.MAVLink_param_request_read_message(1, 1, b"VF_K_ORBIT", -1), 0.02)
+    assert [m.param_id for m in of_type(got, "PARAM_VALUE")][-1:] == ["VF_K_ORBIT"]
+    assert all(v.vehicle.counters[k] >= before[k] for k in before)
+    assert math.isfinite(float(v.sim.state.north_m[0]))
+
+
+# --------------------------------------------------------------- link model
+def _vehicle_with_link(config: LinkConfig) -> InProcess:
+    v = make_in_process()
+    vehicle = MavlinkVehicle(v.sim, endpoint_links=[config], monotonic=v.wall)
+    conn = LoopbackConnection()
+    vehicle.add_connection(conn)
+    v.sim.step_hooks.clear()
+    v.sim.add_step_hook(lambda t, s: vehicle.service())
+    return InProcess(v.sim, vehicle, conn, v.wall)
+
+
+def test_link_delay_holds_telemetry_and_commands_on_the_sim_clock() -> None:
+    v = _vehicle_with_link(LinkConfig(delay_s=0.5))
+    v.run(3.0)
+    got = v.run(1.0)
+    newest = max(m.time_boot_ms for m in of_type(got, "ATTITUDE"))
+    assert v.sim.time_boot_ms - newest >= 500
+    v.send(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12))
+    assert of_type(v.run(0.96), "COMMAND_ACK") == []
+    assert v.sim.mode == FlightMode.LOITER  # arrived after 0.5 s, answer still in flight
+    assert of_type(v.run(0.1), "COMMAND_ACK")
+
+
+def test_link_loss_drops_messages_and_counts_them() -> None:
+    v = _vehicle_with_link(LinkConfig(packet_loss=0.5, seed=4))
+    got = v.run(20.0)
+    counters = v.vehicle.counters
+    assert 0.35 < len(of_type(got, "ATTITUDE")) / 80 < 0.65
+    assert counters["mavlink_lost_downlink"] > 0
+    assert counters["mavlink_messages_sent"] == len(got)
+
+
+def test_other_components_send_through_the_same_links() -> None:
+    v = _vehicle_with_link(LinkConfig(delay_s=0.2))
+    heartbeat = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_CAMERA, mav.MAV_AUTOPILOT_INVALID,
+                                              0, 0, 4, 3)
+    v.vehicle.send(heartbeat, compid=mav.MAV_COMP_ID_CAMERA)
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=mav.MAV_COMP_ID_CAMERA2)
+    group = [bytes(mav.MAVLink_encapsulated_data_message(i, [i] * 253).pack(packer))
+             for i in range(3)]
+    v.vehicle.send_packed(group)
+    assert of_type(v.run(0.1), "ENCAPSULATED_DATA") == []
+    got = v.run(0.2)
+    cams = [m for m in of_type(got, "HEARTBEAT") if m.get_srcComponent() == 100]
+    assert len(cams) == 1
+    data = of_type(got, "ENCAPSULATED_DATA")
+    assert [m.seqnr for m in data] == [0, 1, 2]
+    assert {m.get_srcComponent() for m in data} == {101}
+
+
+def test_long_statustext_is_chunked_with_one_id(v: InProcess) -> None:
+    v.vehicle.statustext(mav.MAV_SEVERITY_INFO, "x" * 120)
+    chunks = of_type(v.run(0.02), "STATUSTEXT")
+    assert [c.chunk_seq for c in chunks] == [0, 1, 2]
+    assert len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+    assert "".join(c.text for c in chunks) == "x" * 120
+
