@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import random
@@ -51,7 +52,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, raw_packet
 from gcs.timesync import ClockMap, ClockSync, TimeSyncConfig
 from gcs.tlog import TlogWriter
-from gcs.transport import Address, Transport, TransportClosed, make_transport, parse_transport_url
+from gcs.transport import (
+    Address,
+    Transport,
+    TransportClosed,
+    UdpTransport,
+    make_transport,
+    parse_transport_url,
+)
 from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID, Telemetry, TelemetryBuilder
 from vision.frames import quaternion_from_euler
 
@@ -291,7 +299,8 @@ class EventSubscription:
         return await self._queue.get()
 
     def close(self) -> None:
-        self._unregister(self)
+        with contextlib.suppress(ValueError):
+            self._unregister(self)
 
     def __enter__(self) -> EventSubscription:
         return self
@@ -374,6 +383,8 @@ class VehicleLink:
         self.last_rx_s = now_s
         self.alive = True
         self.addresses: set[tuple[str, int]] = set()
+        self.address: Address = None
+        """Where this vehicle last spoke from (udpin links answer it there)."""
         self._builder = TelemetryBuilder(system_id)
         self._subscriptions: list[Subscription] = []
         self._next_seq: dict[int, int] = {}
@@ -384,6 +395,9 @@ class VehicleLink:
         self._mission_lock = asyncio.Lock()
         self._command_lock = asyncio.Lock()
         self.stream_results: dict[str, int | None] = {}
+        self.needs_streams = False
+        """Set when the vehicle may have forgotten our message rates (transport re-opened,
+        vehicle rebooted): the next message of the vehicle triggers a new request."""
 
     @property
     def telemetry(self) -> Telemetry:
@@ -406,7 +420,9 @@ class VehicleLink:
         self.counters.messages += 1
         self.last_rx_s = now_s
         if address is not None:
-            self.addresses.add(address)
+            self.address = address
+            if len(self.addresses) < 16:
+                self.addresses.add(address)
         component = msg.get_srcComponent()
         seq = msg.get_seq()
         expected = self._next_seq.get(component)
@@ -420,6 +436,7 @@ class VehicleLink:
                 self.manager._event(LinkEventKind.VEHICLE_REBOOTED, self.system_id,
                                     f"time_boot_ms went back from {self._last_time_boot_ms} "
                                     f"to {time_boot_ms}")
+                self.needs_streams = True
             self._last_time_boot_ms = time_boot_ms
         try:
             self._builder.update(msg)
@@ -435,8 +452,7 @@ class VehicleLink:
     def _on_timesync(self, msg: MAVLinkMessage, now_s: float) -> None:
         if msg.tc1 == 0:
             # The vehicle asks for our clock: answer, as ArduPilot's GCS peers do.
-            self.manager.send(self.manager.codec.mav.timesync_encode(
-                time.monotonic_ns(), msg.ts1))
+            self.send(self.manager.codec.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
             return
         stamp = int(msg.ts1)
         sent_s = self.manager._pending_timesync.get(stamp)
@@ -447,7 +463,8 @@ class VehicleLink:
     # -- protocols -------------------------------------------------------------------------
 
     def send(self, msg: MAVLinkMessage) -> bool:
-        return self.manager.send(msg)
+        """Send `msg` to this vehicle (at its own address on a udpin link)."""
+        return self.manager.send(msg, self.address)
 
     async def command_long(self, command: int, params: Sequence[float] = (),
                            target_component: int = AUTOPILOT_COMPONENT_ID,
@@ -654,6 +671,54 @@ class VehicleLink:
                         it.x, it.y, it.z, mavlink2.MAV_MISSION_TYPE_MISSION)
                     self.send(last_sent)
 
+    async def download_mission(self, timeout_s: float | None = None,
+                               retries: int | None = None) -> list[MissionItemInt]:
+        """The vehicle's mission (seq 0 = home) with MISSION_REQUEST_LIST / MISSION_COUNT /
+        MISSION_REQUEST_INT / MISSION_ITEM_INT, each request retried; ends with MISSION_ACK."""
+        cfg = self.manager.config
+        wait_s = cfg.command_timeout_s if timeout_s is None else timeout_s
+        attempts = 1 + (cfg.command_retries if retries is None else retries)
+        mav = self.manager.codec.mav
+        mission = mavlink2.MAV_MISSION_TYPE_MISSION
+        async with self._mission_lock:
+            with self.subscribe({"MISSION_COUNT", "MISSION_ITEM_INT"}) as rx:
+                count_reply = await self._exchange(
+                    rx, lambda: mav.mission_request_list_encode(
+                        self.system_id, AUTOPILOT_COMPONENT_ID, mission),
+                    lambda m: m.get_type() == "MISSION_COUNT" and m.mission_type == mission,
+                    wait_s, attempts, "MISSION_COUNT")
+                items: list[MissionItemInt] = []
+                for seq in range(int(count_reply.count)):
+                    request = functools.partial(mav.mission_request_int_encode, self.system_id,
+                                                AUTOPILOT_COMPONENT_ID, seq, mission)
+                    reply = await self._exchange(
+                        rx, request, functools.partial(_is_mission_item, seq=seq),
+                        wait_s, attempts, f"mission item {seq}")
+                    items.append(MissionItemInt(
+                        int(reply.command), int(reply.frame), float(reply.param1),
+                        float(reply.param2), float(reply.param3), float(reply.param4),
+                        int(reply.x), int(reply.y), float(reply.z), int(reply.autocontinue)))
+                self.send(mav.mission_ack_encode(self.system_id, AUTOPILOT_COMPONENT_ID,
+                                                 mavlink2.MAV_MISSION_ACCEPTED, mission))
+        return items
+
+    async def _exchange(self, rx: Subscription, request: Callable[[], MAVLinkMessage],
+                        matches: Callable[[MAVLinkMessage], bool], wait_s: float,
+                        attempts: int, what: str) -> MAVLinkMessage:
+        """Send `request()` until a reply that `matches` arrives (each try waits `wait_s`)."""
+        loop = asyncio.get_running_loop()
+        for _ in range(attempts):
+            self.send(request())
+            deadline = loop.time() + wait_s
+            while (remaining := deadline - loop.time()) > 0:
+                try:
+                    reply = await rx.get(remaining)
+                except TimeoutError:
+                    break
+                if matches(reply):
+                    return reply
+        raise LinkTimeout(f"system {self.system_id}: no {what} after {attempts} attempts")
+
     async def wait_telemetry(self, predicate: Callable[[Telemetry], bool],
                              timeout_s: float = 10.0) -> Telemetry:
         """The first telemetry snapshot (now or later) satisfying `predicate`."""
@@ -664,6 +729,11 @@ class VehicleLink:
                     if predicate(snapshot):
                         return snapshot
                     await sub.get()
+
+
+def _is_mission_item(msg: MAVLinkMessage, seq: int) -> bool:
+    return bool(msg.get_type() == "MISSION_ITEM_INT" and msg.seq == seq
+                and msg.mission_type == mavlink2.MAV_MISSION_TYPE_MISSION)
 
 
 def _param_name(raw: object) -> str:
@@ -776,10 +846,12 @@ class LinkManager:
             raise RuntimeError("LinkManager is not running (use 'async with')")
         task = self._group.create_task(self._guard(name, coro), name=name)
         self._tasks.append(task)
-        task.add_done_callback(self._forget)
+        task.add_done_callback(lambda done: self._forget(done, coro))
         return task
 
-    def _forget(self, task: asyncio.Task[None]) -> None:
+    def _forget(self, task: asyncio.Task[None], coro: Coroutine[Any, Any, None]) -> None:
+        # A task cancelled before its first step never started `coro`: close it quietly.
+        coro.close()
         with contextlib.suppress(ValueError):
             self._tasks.remove(task)
 
@@ -837,13 +909,31 @@ class LinkManager:
         self._event_subscriptions.append(sub)
         return sub
 
-    def send(self, msg: MAVLinkMessage) -> bool:
+    def send(self, msg: MAVLinkMessage, address: Address = None) -> bool:
         """Pack `msg` as the ground station, record it in the tlog and send it; False if the
-        transport dropped it (not connected, or full)."""
+        transport dropped it (not connected, or full).
+
+        On a udpin link, `address` picks the peer (default: the last one heard from)."""
         packet = self.codec.encode(msg)
         if self._tlog is not None:
             self._tlog.write(packet)
+        if address is not None and isinstance(self.transport, UdpTransport):
+            return self.transport.send_to(packet, address)
         return self.transport.send(packet)
+
+    def broadcast(self, msg: MAVLinkMessage) -> bool:
+        """Send `msg` (HEARTBEAT, TIMESYNC) once to every vehicle's address on a udpin link,
+        as one packet (one sequence number, one tlog record); elsewhere like `send`."""
+        if not isinstance(self.transport, UdpTransport) or self.transport.url.kind != "udpin":
+            return self.send(msg)
+        addresses = {v.address for v in self._vehicles.values() if v.address is not None}
+        if not addresses:
+            return self.send(msg)
+        packet = self.codec.encode(msg)
+        if self._tlog is not None:
+            self._tlog.write(packet)
+        sent = [self.transport.send_to(packet, address) for address in sorted(addresses)]
+        return all(sent)
 
     def time_boot_ms(self) -> int:
         """Milliseconds since this link manager started (our time_boot_ms)."""
@@ -879,6 +969,8 @@ class LinkManager:
                                 f"{transport.url} (attempt {attempt}): {exc}")
                     continue
                 self.counters.reconnects += 1
+                for vehicle in self._vehicles.values():
+                    vehicle.needs_streams = True
                 self._event(LinkEventKind.TRANSPORT_OPENED, None,
                             f"{transport.url} (attempt {attempt})")
                 self._send_heartbeat()
@@ -907,10 +999,13 @@ class LinkManager:
                 return
         elif not vehicle.alive:
             vehicle.alive = True
+            vehicle.needs_streams = True
             self._event(LinkEventKind.LINK_BACK, system_id,
                         f"after {now - vehicle.last_rx_s:.1f} s of silence")
-            self.start_task(f"streams:{system_id}", self._request_streams(vehicle))
         vehicle._on_message(msg, now, address)
+        if vehicle.needs_streams:
+            vehicle.needs_streams = False
+            self.start_task(f"streams:{system_id}", self._request_streams(vehicle))
         msg_type = msg.get_type()
         for sub in self._all_subscriptions:
             if sub.wants(msg_type):
@@ -965,7 +1060,7 @@ class LinkManager:
                                 for n, r in results.items()))
 
     def _send_heartbeat(self) -> None:
-        self.send(self.codec.mav.heartbeat_encode(
+        self.broadcast(self.codec.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink2.MAV_STATE_ACTIVE))
 
@@ -994,7 +1089,7 @@ class LinkManager:
         self._pending_timesync[stamp] = self._now()
         # This dialect's TIMESYNC has no target fields: every vehicle answers the one request,
         # each reply matched to its vehicle by source system and to the request by ts1.
-        self.send(self.codec.mav.timesync_encode(0, stamp))
+        self.broadcast(self.codec.mav.timesync_encode(0, stamp))
         return True
 
     def _supervise(self) -> None:

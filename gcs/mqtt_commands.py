@@ -33,7 +33,7 @@ __all__ = [
     "reply_payload",
 ]
 
-MAX_COMMAND_BYTES = 16 * 1024
+MAX_COMMAND_BYTES = 64 * 1024
 """Largest command payload accepted; larger ones are refused before JSON decoding."""
 
 MAX_MISSION_ITEMS = 250

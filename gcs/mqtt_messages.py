@@ -176,7 +176,7 @@ def telemetry_payload(telemetry: Telemetry, time_unix_s: float) -> dict[str, Any
 
 
 def event_payload(kind: EventKind | str, system_id: int | None, time_unix_s: float,
-                  detail: str = "", **fields: Any) -> dict[str, Any]:
+                  detail: str = "", /, **fields: Any) -> dict[str, Any]:
     """The object of one event; `fields` adds kind-specific values (units in their names)."""
     body: dict[str, Any] = {"kind": str(kind), "system_id": system_id,
                             "time_unix_s": round(time_unix_s, 3), "detail": detail}

@@ -88,7 +88,7 @@ class PipelineConfig:
     setpoint_rate_hz: float = 25.0
     max_setpoint_rate_hz: float = 50.0
     max_frame_age_s: float = 1.0
-    mode_retry_s: float = 1.0
+    mode_retry_s: float = 2.0
     vision: VisionConfig = field(default_factory=VisionConfig)
 
     def __post_init__(self) -> None:
@@ -216,6 +216,7 @@ class Pipeline:
         self.vehicle_time_s: float | None = None
         self._params: dict[str, float] = {}
         self._setpoint_times: list[list[float]] = []
+        self._stopping = False
 
     # -- input ---------------------------------------------------------------------------
 
@@ -317,7 +318,7 @@ class Pipeline:
         inputs = self.inputs()
         if inputs is None:
             return []
-        wants = self.behaviour.wants_command(inputs)
+        wants = not self._stopping and self.behaviour.wants_command(inputs)
         was_in_command = self.modes.in_command
         out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
         self.stats.mode_commands_sent += len(out)
@@ -340,6 +341,7 @@ class Pipeline:
     def release(self, reason: str = "shutdown") -> list[Any]:
         """Hand control back to the autopilot now: the AUTO request to send (if we held or
         asked for GUIDED)."""
+        self._stopping = True
         t = self.vehicle_time_s or 0.0
         out, _ = self.modes.release(t, reason)
         inputs = self.inputs()

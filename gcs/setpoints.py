@@ -50,7 +50,7 @@ def attitude_target(setpoint: AttitudeSetpoint, time_boot_ms: int, target_system
     q = [float(v) for v in quaternion_from_euler(setpoint.roll_rad, setpoint.pitch_rad, 0.0)]
     return mavlink2.MAVLink_set_attitude_target_message(
         time_boot_ms, target_system, target_component, ATTITUDE_ONLY_TYPE_MASK, q,
-        0.0, 0.0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0])
+        0.0, 0.0, 0.0, 0.0)
 
 
 def set_mode_command(mode: str, target_system: int, confirmation: int = 0) -> Any:
@@ -110,7 +110,7 @@ class ModeEvent:
 class ModeManager:
     """GUIDED while a behaviour wants command, AUTO when it hands back (module docstring)."""
 
-    def __init__(self, target_system: int, retry_s: float = 1.0, max_requests: int = 5) -> None:
+    def __init__(self, target_system: int, retry_s: float = 2.0, max_requests: int = 5) -> None:
         if not (math.isfinite(retry_s) and retry_s > 0.0) or max_requests < 1:
             raise ValueError("ModeManager needs retry_s > 0 and max_requests >= 1")
         self.target_system = target_system

@@ -1,7 +1,7 @@
 """asyncio byte transports of the ground station's MAVLink link, in pymavlink's URL spelling.
 
-* ``udpin:HOST:PORT``   -- listen on HOST:PORT; replies go to the last address heard from
-  (nothing can be sent before the vehicle has spoken);
+* ``udpin:HOST:PORT``   -- listen on HOST:PORT; `send` goes to the last address heard from
+  (nothing can be sent before a vehicle has spoken), `send_to` to a given one;
 * ``udpout:HOST:PORT``  -- send to HOST:PORT from an ephemeral port, read the replies there;
 * ``tcp:HOST:PORT``     -- a TCP client (ArduPilot SITL's ``tcpin`` server); after the peer
   closes, `recv` raises `TransportClosed` and the link re-opens it with backoff;
@@ -226,11 +226,16 @@ class UdpTransport(Transport):
         self._push((data, addr))
 
     def send(self, data: bytes) -> bool:
-        if self._transport is None or not self._open or self.peer is None:
+        return self.send_to(data, self.peer)
+
+    def send_to(self, data: bytes, address: tuple[str, int] | None) -> bool:
+        """Send to `address` (a udpin link with several vehicles answers each at its own
+        address); False when dropped."""
+        if self._transport is None or not self._open or address is None:
             self.stats.send_dropped += 1
             return False
         try:
-            self._transport.sendto(data, self.peer)
+            self._transport.sendto(data, address)
         except OSError as exc:
             self.stats.send_dropped += 1
             self.stats.last_error = f"{type(exc).__name__}: {exc}"

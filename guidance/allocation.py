@@ -740,8 +740,11 @@ class _Search:
             greedy[v_best] |= bit
         dive = self.dive(0, tuple([0] * n_v))
         for start in (greedy, list(dive)):
-            routes = self.leaf_routes(self.local_search(start))
-            self.offer(routes, self.full_cost(routes))
+            leaf = self.local_search(start)
+            # inf: a route beyond its range or, with J_CC/J_AT, longer than MAX_ORDERED_SET.
+            if math.isfinite(max(self.route_costs(leaf))):
+                routes = self.leaf_routes(leaf)
+                self.offer(routes, self.full_cost(routes))
 
     def dive(self, depth: int, masks: tuple[int, ...]) -> tuple[int, ...]:
         """Complete a partition by always taking the child with the smallest bound."""

@@ -45,38 +45,32 @@ def count_assignments(n_vehicles: int, n_targets: int) -> int:
     return math.factorial(n_targets) * math.comb(n_targets + n_vehicles - 1, n_vehicles - 1)
 
 
-def _route_lengths(
-    model: AllocationModel, perms: IntArray, sizes: tuple[int, ...], prefix: FloatArray
-) -> FloatArray:
-    """(P, V) straight route lengths of every permutation cut into routes of `sizes`."""
-    out = np.zeros((perms.shape[0], len(sizes)))
-    start = 0
-    for v, size in enumerate(sizes):
-        if size:
-            first = model.dist_vt[v, perms[:, start]]
-            inner = prefix[:, start + size - 1] - prefix[:, start]
-            out[:, v] = first + inner
-        start += size
-    return out
-
-
 def minmax_table(
     model: AllocationModel,
 ) -> tuple[IntArray, list[tuple[int, ...]], FloatArray]:
     """J2 of every assignment: permutations (P, T), route-size cuts (C), J2 array (C, P).
 
-    Routes beyond a vehicle's max_range_m score inf.
+    One gather for all cuts, vehicles and permutations: the route of vehicle v over positions
+    [a, b) of a permutation is dist(start_v, perm[a]) + prefix[b - 1] - prefix[a], with prefix
+    the cumulative step lengths along the permutation.  Routes beyond a vehicle's max_range_m
+    score inf.
     """
     n_t, n_v = model.n_targets, model.n_vehicles
     perms = _perms(n_t)
     steps = model.dist_tt[perms[:, :-1], perms[:, 1:]]
     prefix = np.concatenate([np.zeros((perms.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
     cuts = list(compositions(n_t, n_v))
-    j2 = np.empty((len(cuts), perms.shape[0]))
-    for c, sizes in enumerate(cuts):
-        lengths = _route_lengths(model, perms, sizes, prefix)
-        lengths[lengths > model.max_range[None, :] * (1.0 + 1e-12)] = np.inf
-        j2[c] = lengths.max(axis=1)
+    sizes = np.array(cuts, dtype=np.int64).reshape(len(cuts), n_v)
+    first = np.cumsum(sizes, axis=1) - sizes
+    last = np.maximum(first + sizes - 1, 0)
+    first = np.minimum(first, n_t - 1)
+    vehicle = np.broadcast_to(np.arange(n_v), sizes.shape)
+    start_leg = model.dist_vt[:, perms][vehicle, :, first]  # (C, V, P)
+    inner = (prefix[:, last] - prefix[:, first]).transpose(1, 2, 0)  # (C, V, P)
+    lengths = np.where(sizes[:, :, None] > 0, start_leg + inner, 0.0)
+    over = lengths > model.max_range[None, :, None] * (1.0 + 1e-12)
+    lengths = np.where(over, np.inf, lengths)
+    j2: FloatArray = lengths.max(axis=1)
     return perms, cuts, j2
 
 

@@ -160,7 +160,7 @@ class LocalPlannerConfig:
 
     @property
     def effective_rejoin_past_m(self) -> float:
-        """Default: two turn radii plus the margin past the last blocked point."""
+        """Default: two turn radii plus the margin past the end of the blocked stretch."""
         if self.rejoin_past_m > 0.0:
             return self.rejoin_past_m
         return 2.0 * self.rrt.turn_radius_m + self.rrt.margin_m
@@ -200,12 +200,16 @@ def replan_local(start: Pose, path_ne: FloatArray, known: ObstacleMap,
     blocked = np.flatnonzero(~clear)
     if blocked.size == 0:
         return None
-    # Rejoin after the first blocked stretch, once the path has been clear for a while.
+    # Rejoin past the end of the first blocked stretch, leaving room to turn back onto the
+    # path, at a point from which the path stays clear for a turn radius.
     first = int(blocked[0])
     after = np.flatnonzero(clear[first:]) + first
+    if after.size == 0:
+        return None
+    stretch_end_m = float(s[after[0]])
     rejoin = -1
     for i in after:
-        if s[i] < s[first] + config.effective_rejoin_past_m:
+        if s[i] < stretch_end_m + config.effective_rejoin_past_m:
             continue
         run = (s >= s[i]) & (s <= s[i] + config.rrt.turn_radius_m)
         if np.all(clear[run]):

@@ -45,7 +45,7 @@ from vision.frames import FloatArray, wrap_pi
 
 _TWO_PI = 2.0 * math.pi
 _SWEEP_SNAP = 1e-9
-# A corner transition tries the seed's circle a and then up to this many circles before it.
+# A corner transition tries the seed's circle a, the next one, then this many before a.
 _TRANSITION_CANDIDATES = 3
 
 
@@ -368,8 +368,9 @@ def scanning_path(waypoints_ne: FloatArray, spec: ScanSpec, first_direction: int
 
     Starts at the first waypoint on the path, ends where a tangent point passes the last
     waypoint. At each corner the transition circle of Theorem 2.2.2 joins the legs: circle a
-    is the last one whose centre has not passed the corner (the seed's choice), and if it
-    touches no circle of the new leg the one before it is tried; of the two roots, the one
+    is the last one whose centre has not passed the corner (the seed's choice). Near a 90 deg
+    turn towards a's own side, a can be more than 2R from every circle of the new leg; then the
+    circle just past the corner is tried, then the ones before a. Of the two roots, the one
     with the shorter flown arcs on a and b is taken.
     """
     wps = np.asarray(waypoints_ne, dtype=np.float64)
@@ -389,16 +390,21 @@ def scanning_path(waypoints_ne: FloatArray, spec: ScanSpec, first_direction: int
     first = leg_start_circle(wps[0], headings[0], spec, first_direction)
     arcs: list[ScanArc] = []
     for j, heading in enumerate(headings):
-        circles = _pattern_until(first, entry, heading, spec, wps[j + 1])
-        if j == len(headings) - 1:
-            arcs.extend(_arcs_from(circles, spec))
-            break
         d, _ = _unit(heading)
+        if j == len(headings) - 1:
+            arcs.extend(_arcs_from(_pattern_until(first, entry, heading, spec, wps[j + 1]),
+                                   spec))
+            break
+        # Two spacings past the corner, so the circle after the seed's circle a exists.
+        circles = _pattern_until(first, entry, heading, spec,
+                                 wps[j + 1] + 2.0 * spec.centre_spacing_m * d)
         corner = wps[j + 1]
         ahead = [float((corner - c.centre) @ d) for c, _ in circles]
         seed_a = max(i for i, x in enumerate(ahead) if x >= 0.0) if ahead[0] >= 0.0 else 0
         chosen = None
-        for k in range(seed_a, max(seed_a - _TRANSITION_CANDIDATES, -1), -1):
+        order = [seed_a, seed_a + 1, *range(seed_a - 1, max(seed_a - _TRANSITION_CANDIDATES, -1),
+                                             -1)]
+        for k in order:
             a, a_entry = circles[k]
             best = None
             for b in transition_candidates(a, corner, headings[j + 1], spec):
@@ -411,8 +417,10 @@ def scanning_path(waypoints_ne: FloatArray, spec: ScanSpec, first_direction: int
                 chosen = (k, best[1], best[2])
                 break
         if chosen is None:
-            raise ValueError(f"no transition circle joins leg {j} to leg {j + 1}; "
-                             f"the corner at waypoint {j + 1} is too tight for R and psi_m")
+            raise ValueError(
+                f"no transition circle joins leg {j} to leg {j + 1}: the corner at waypoint "
+                f"{j + 1} (legs {lengths[j]:.0f} m and {lengths[j + 1]:.0f} m) is too tight "
+                f"for R = {spec.turn_radius_m} m and psi_m = {spec.max_deviation_rad:.3f} rad")
         k, b, t_ab = chosen
         arcs.extend(_arcs_from([*circles[: k + 1], (b, t_ab)], spec))
         first, entry = b, t_ab

@@ -7,7 +7,8 @@ flies. Each factory in `ATTACHMENT_FACTORIES` receives the simulation and the pa
 `RunOptions` and returns the attachments it wants (none when its options are absent); the
 MAVLink vehicle layer adds a factory that serves `options.mavlink` as `options.sysid`.
 
-Exit status: 0 when the run completed its duration, 2 on bad input (message on stderr, no
+Exit status: 0 when the run completed its duration (or an attachment ended it, e.g. a
+collision: report ended_by = "collision"), 2 on bad input (message on stderr, no
 traceback), 1 when the simulation itself failed, 130 / 143 when SIGINT / SIGTERM ended the
 run early. The report is written in every case but bad input.
 """
@@ -30,6 +31,7 @@ from sitl.mavlink_transport import DEFAULT_ENDPOINT, parse_endpoint_url
 from sitl.mavlink_vehicle import mavlink_attachments
 from sitl.report import TRUTH_LOG_FILE, write_report
 from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.sensor_streams import sensor_attachments
 from sitl.simulation import Simulation
 
 EXIT_OK = 0
@@ -59,7 +61,8 @@ class Attachment(Protocol):
 
 AttachmentFactory = Callable[[Simulation, RunOptions], Sequence[Attachment]]
 
-ATTACHMENT_FACTORIES: list[AttachmentFactory] = [mavlink_attachments]
+# The sensor streams come after the MAVLink layer: they send through its links.
+ATTACHMENT_FACTORIES: list[AttachmentFactory] = [mavlink_attachments, sensor_attachments]
 
 
 def build_attachments(sim: Simulation, options: RunOptions) -> list[Attachment]:
@@ -169,7 +172,7 @@ def fly(sim: Simulation, scenario: Scenario, options: RunOptions, stop_signal: l
     pacer.pace(sim.time_s)
     end_steps = round(scenario.duration_s / sim.control_period_s)
     while sim.clock.steps < end_steps:
-        if stop_signal:
+        if stop_signal or sim.stop_reason is not None:
             break
         sim.step()
         pacer.pace(sim.time_s)
@@ -178,6 +181,8 @@ def fly(sim: Simulation, scenario: Scenario, options: RunOptions, stop_signal: l
     progress.finish()
     if stop_signal:
         return ("sigint" if stop_signal[0] == signal.SIGINT else "sigterm"), pacer.wall_elapsed_s()
+    if sim.stop_reason is not None:
+        return sim.stop_reason, pacer.wall_elapsed_s()
     return "duration", pacer.wall_elapsed_s()
 
 

@@ -57,7 +57,7 @@ from sitl.mavlink_transport import (
     LoopbackConnection,
     parse_endpoint_url,
 )
-from sitl.mission import Mission, MissionItem, NavLoiterUnlimited
+from sitl.mission import DoJump, Mission, MissionItem, NavLoiterUnlimited
 from sitl.modes import FlightMode
 from sitl.simulation import Simulation
 from vision.frames import euler_from_quaternion
@@ -482,7 +482,33 @@ class MavlinkVehicle:
             upload.retries += 1
             self._request_item(upload)
 
+    def _on_guided_item(self, link: GcsLink, msg: Any) -> None:
+        """A MISSION_ITEM(_INT) with current = 2: ArduPlane's "fly to here" in GUIDED
+        (MAVProxy's `guided` command). Refused (MAV_MISSION_ERROR) in other modes, as
+        ArduPlane's handle_guided_request does."""
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.sim.mode != FlightMode.GUIDED:
+            self.counters["mavlink_rejected_mission_protocol"] += 1
+            self.statustext(mav.MAV_SEVERITY_WARNING, "Guided point needs GUIDED mode", link)
+            self._mission_ack(link, peer, mav.MAV_MISSION_ERROR)
+            return
+        try:
+            item = item_from_wire(WireItem.from_message(msg), self.origin)
+            if isinstance(item, DoJump):
+                raise MissionItemError(mav.MAV_MISSION_UNSUPPORTED, "a guided point needs a "
+                                       "position")
+            self.sim.set_guided_point(item.north_m, item.east_m, item.altitude_m)
+        except MissionItemError as exc:
+            self.counters["mavlink_rejected_mission_item"] += 1
+            self.statustext(mav.MAV_SEVERITY_WARNING, f"Guided point refused: {exc}", link)
+            self._mission_ack(link, peer, exc.result)
+            return
+        self._mission_ack(link, peer, mav.MAV_MISSION_ACCEPTED)
+
     def _on_mission_item(self, link: GcsLink, msg: Any) -> None:
+        if int(msg.current) == 2:
+            self._on_guided_item(link, msg)
+            return
         upload = self._upload
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if upload is None or upload.link is not link:
@@ -645,6 +671,11 @@ class MavlinkVehicle:
                                        frame: int | None) -> int:
         return self._cmd_request_message(
             link, (float(mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION), *p[1:]), frame)
+
+    def _cmd_get_home_position(self, link: GcsLink, p: tuple[float, ...],
+                               frame: int | None) -> int:
+        return self._cmd_request_message(
+            link, (float(mav.MAVLINK_MSG_ID_HOME_POSITION), *p[1:]), frame)
 
     def _cmd_set_message_interval(self, link: GcsLink, p: tuple[float, ...],
                                   frame: int | None) -> int:
@@ -833,6 +864,7 @@ class MavlinkVehicle:
         mav.MAV_CMD_DO_SET_MODE: _cmd_do_set_mode,
         mav.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
         mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _cmd_request_autopilot_version,
+        mav.MAV_CMD_GET_HOME_POSITION: _cmd_get_home_position,
         mav.MAV_CMD_SET_MESSAGE_INTERVAL: _cmd_set_message_interval,
         mav.MAV_CMD_GET_MESSAGE_INTERVAL: _cmd_get_message_interval,
         mav.MAV_CMD_DO_CHANGE_SPEED: _cmd_change_speed,

@@ -25,6 +25,16 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar, Union
 
 from sitl.parameters import ParameterTable
+from sitl.world import World
+from sitl.world_config import (
+    CamerasConfig,
+    CityConfig,
+    LaserConfig,
+    ObstacleConfig,
+    RadioLinkConfig,
+    TargetConfig,
+    WorldConfig,
+)
 
 T = TypeVar("T")
 
@@ -232,6 +242,13 @@ class Scenario:
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     parameters: dict[str, float] = field(default_factory=dict)
     gcs: GcsConfig | None = None
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
+    targets: list[TargetConfig] = field(default_factory=list)
+    city: CityConfig = field(default_factory=CityConfig)
+    # No [camera] / [laser] section: no camera / laser (old scenarios fly without sensors).
+    camera: CamerasConfig | None = None
+    laser: LaserConfig | None = None
+    link: RadioLinkConfig = field(default_factory=RadioLinkConfig)
 
     def __post_init__(self) -> None:
         if not self.name.strip():
@@ -253,6 +270,11 @@ class Scenario:
             raise ValueError(f"aircraft.airspeed_mps: {self.aircraft.airspeed_mps:g} outside "
                              f"AIRSPEED_MIN..AIRSPEED_MAX = {table['AIRSPEED_MIN']:g}.."
                              f"{table['AIRSPEED_MAX']:g}")
+
+    def world(self) -> World:
+        """The World of [[obstacles]], [city] and [[targets]] (`WorldConfig.to_world`)."""
+        return WorldConfig(obstacles=list(self.obstacles), targets=list(self.targets),
+                           city=self.city).to_world()
 
     def parameter_table(self) -> ParameterTable:
         """The parameters of this scenario: defaults, AIRSPEED_CRUISE = aircraft.airspeed_mps,

@@ -123,6 +123,8 @@ class Simulation:
         self._closest_m = [math.inf] * len(mission.items)
         # Figures the attachments add to report.json (the MAVLink layer's counters).
         self.report_extras: dict[str, object] = {}
+        # Set by `request_stop` (a collision): the run loop ends after the current step.
+        self.stop_reason: str | None = None
 
     # ----------------------------------------------------------------- reading
     @property
@@ -213,6 +215,14 @@ class Simulation:
         self.navigator.set_mission(mission, self.position)
         self._closest_m = [math.inf] * len(mission.items)
 
+    def request_stop(self, reason: str) -> None:
+        """Ask the run loop to end after this step (`run_until` and `sitl run` honour it);
+        the first reason given is kept, it becomes the report's ended_by."""
+        if not reason:
+            raise ValueError("request_stop: the reason must not be empty")
+        if self.stop_reason is None:
+            self.stop_reason = reason
+
     def add_step_hook(self, hook: StepHook) -> None:
         """Call `hook(time_s, state)` after every step (sensors, telemetry streams)."""
         self.step_hooks.append(hook)
@@ -256,7 +266,7 @@ class Simulation:
         _check_finite("run_until", time_s)
         end_steps = round(time_s / self.clock.period_s)
         while self.clock.steps < end_steps:
-            if should_stop is not None and should_stop():
+            if self.stop_reason is not None or (should_stop is not None and should_stop()):
                 return False
             self.step()
         return True

@@ -270,8 +270,12 @@ class LaserConfig:
 
 
 @dataclass(frozen=True)
-class LinkConfig:
-    """[link]: video and telemetry impairments (seed 3.5: 0.33 s video delay in simulation)."""
+class RadioLinkConfig:
+    """[link]: video and telemetry impairments (seed 3.5: 0.33 s video delay in simulation).
+
+    Named apart from `sitl.link_model.LinkConfig` (one direction of one DelayLine), which
+    `sitl.sensor_streams` builds from these fields; `LinkConfig` stays as an alias.
+    """
 
     video_delay_s: float = 0.33
     video_jitter_s: float = 0.0
@@ -284,6 +288,10 @@ class LinkConfig:
         _probability("link", self, "frame_drop", "packet_loss")
 
 
+LinkConfig = RadioLinkConfig
+"""Backwards-compatible name of `RadioLinkConfig`."""
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """The world and sensor sections of a scenario."""
@@ -293,7 +301,7 @@ class WorldConfig:
     city: CityConfig = field(default_factory=CityConfig)
     camera: CamerasConfig = field(default_factory=CamerasConfig)
     laser: LaserConfig = field(default_factory=LaserConfig)
-    link: LinkConfig = field(default_factory=LinkConfig)
+    link: RadioLinkConfig = field(default_factory=RadioLinkConfig)
     ground_down_m: float = 0.0
 
     def __post_init__(self) -> None:

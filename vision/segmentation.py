@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from vision.messages import Blob
+from vision.messages import Blob, Detection
 
 UInt8Array = NDArray[np.uint8]
 
@@ -164,3 +164,14 @@ def segmentation_mask(
     """The cleaned 0/255 mask the blobs are cut from (for IoU checks and display)."""
     cfg = config or SegmentationConfig()
     return clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
+
+
+def detect(
+    frame_bgr: UInt8Array,
+    capture_time_s: float,
+    roll_rad: float,
+    pitch_rad: float,
+    config: SegmentationConfig | None = None,
+) -> Detection:
+    """The blobs of one frame stamped with its capture time and the attitude at capture."""
+    return Detection(capture_time_s, segment(frame_bgr, config), roll_rad, pitch_rad)

@@ -110,6 +110,19 @@ async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> 
 
             await vehicle.set_mode("AUTO")
             assert vehicle.telemetry.mode_name == "AUTO"
+
+            assert t.position is not None
+            lat, lon = t.position.latitude_deg, t.position.longitude_deg
+            home = MissionItemInt.waypoint(lat, lon, 0.0)
+            square = [MissionItemInt.waypoint(lat + dn * 0.003, lon + de * 0.004, 120.0)
+                      for dn, de in ((1, 0), (1, 1), (0, 1))]
+            await vehicle.upload_mission([home, *square])
+            downloaded = await vehicle.download_mission()
+            assert [(i.command, i.x, i.y, i.z) for i in downloaded[1:]] == \
+                [(i.command, i.x, i.y, i.z) for i in square]
+            bad = MissionItemInt(mavlink2.MAV_CMD_NAV_WAYPOINT, x=950_000_000, y=0, z=100.0)
+            with pytest.raises(LinkError, match="MAV_MISSION_INVALID_PARAM5_X"):
+                await vehicle.upload_mission([home, bad])
             with pytest.raises(ValueError, match="unknown ArduPlane mode"):
                 await vehicle.set_mode("GUIDD")
 
@@ -146,8 +159,7 @@ class UdpRelay(asyncio.DatagramProtocol):
         self.uplink_commands: list[tuple[float, int]] = []
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.DatagramTransport)
-        self.transport = transport
+        self.transport = transport  # type: ignore[assignment]
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.cut or self.transport is None:
@@ -270,8 +282,12 @@ async def test_tcp_link_reconnects_after_the_vehicle_drops_the_connection() -> N
         async with LinkManager(config) as link:
             events = link.events()
             vehicle = await link.wait_vehicle(1, timeout_s=5.0)
+            await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=5.0)
             await events.wait_for(LinkEventKind.TRANSPORT_CLOSED, timeout_s=5.0)
             await events.wait_for(LinkEventKind.TRANSPORT_OPENED, timeout_s=5.0)
+            # A new connection may be a restarted vehicle: the rates are asked for again.
+            again = await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=5.0)
+            assert "1/1 accepted" in again.detail
             with vehicle.subscribe({"ATTITUDE"}) as sub:
                 await sub.get(3.0)
             assert link.counters.reconnects >= 1

@@ -25,6 +25,7 @@ from guidance.allocation_bruteforce import (
     count_assignments,
     minmax_bruteforce,
 )
+from guidance.separation import min_separation
 
 # Strong weights so that the collision and arrival terms move the optimum away from the min-max
 # one on these small instances (checked by test_weights_used_here_change_the_optimum).
@@ -325,6 +326,63 @@ def test_weighted_costs_cap_route_length_and_say_so():
         solve(AllocationProblem(one, targets, CostWeights.combined()))
     # Min-max alone has no such cap; with two vehicles every route stays within 9.
     assert solve(AllocationProblem(one, targets)).optimal
-    two = (*one, Vehicle("w", 900.0, 900.0, 0.0, 13.0))
-    r = solve(AllocationProblem(two, targets, CostWeights.combined()), max_nodes=2000)
-    assert max(len(route) for route in r.routes) <= 9
+    # A far second vehicle: unconstrained min-max would give all 10 to the near one.
+    two = (*one, Vehicle("w", 20_000.0, 0.0, 0.0, 13.0))
+    assert max(len(route) for route in solve(AllocationProblem(two, targets)).routes) == 10
+    for budget in (1, None):
+        r = solve(AllocationProblem(two, targets, CostWeights.combined()), max_nodes=budget)
+        assert max(len(route) for route in r.routes) == 9
+
+
+@pytest.mark.parametrize("cost", ["arrival", "combined"])
+def test_mixed_speeds_and_turn_radii_match_enumeration(cost):
+    rng = np.random.default_rng(31)
+    vehicles = tuple(
+        Vehicle(f"m{i}", *rng.uniform(0, 600, 2), rng.uniform(-3, 3), speed, radius)
+        for i, (speed, radius) in enumerate([(9.0, 15.0), (16.0, 60.0), (13.0, 30.0)])
+    )
+    targets = tuple(Target(f"t{j}", *rng.uniform(0, 600, 2)) for j in range(4))
+    problem = AllocationProblem(vehicles, targets, WEIGHTS[cost])
+    model = AllocationModel(problem)
+    _, parts = bruteforce(problem, model)
+    assert solve(problem, model=model).cost.total_m == pytest.approx(parts.total_m, rel=1e-9)
+    # The flown chains honour each vehicle's own radius and speed.
+    for v, route in enumerate(solve(problem).route_indices):
+        if route:
+            chain = model.route_chain(v, route)
+            assert all(p.turn_radius_m == vehicles[v].turn_radius_m for p in chain.paths)
+            times = np.array(model.arrival_times_s(v, route))
+            np.testing.assert_allclose(
+                chain.positions_at_times(times, vehicles[v].speed_mps),
+                model.target_xy[list(route)],
+                atol=1e-6,
+            )
+
+
+def test_single_target_has_no_arrival_pair_and_single_flyer_no_collision_pair():
+    problem = random_problem(3, 3, 1, CostWeights.combined())
+    r = solve(problem, metrics=True)
+    assert r.optimal and r.cost.arrival_m == 0.0 and r.cost.collision_m == 0.0
+    assert r.cost.min_arrival_gap_s == math.inf and r.cost.min_separation_m == math.inf
+    assert r.cost.minmax_m == pytest.approx(float(AllocationModel(problem).dist_vt.min()))
+
+
+def test_model_separation_lies_in_the_certified_bracket_of_the_flown_chains():
+    problem = random_problem(17, 3, 6, CostWeights.collision(1.0e8))
+    model = AllocationModel(problem)
+    routes = solve(problem, model=model).route_indices
+    flying = [v for v, r in enumerate(routes) if r]
+    brackets = []
+    for a, b in itertools.combinations(flying, 2):
+        res = min_separation(
+            model.route_chain(a, routes[a]), problem.vehicles[a].speed_mps,
+            model.route_chain(b, routes[b]), problem.vehicles[b].speed_mps,
+            step_s=problem.separation_step_s,
+        )
+        brackets.append(res)
+    assert len(brackets) >= 1
+    lower = min(r.lower_bound_m for r in brackets)
+    upper = min(r.distance_m for r in brackets)
+    sampled = model.min_separation_m(routes)
+    speed_sum = 2 * 13.0
+    assert lower - 1e-9 <= sampled <= upper + speed_sum * problem.separation_step_s / 2 + 1e-9

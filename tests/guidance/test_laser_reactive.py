@@ -4,6 +4,7 @@ elimination, tracking point vs a numerically flown bounded-turn-rate aircraft, T
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -41,6 +42,7 @@ def test_return_is_placed_along_body_x_in_the_world() -> None:
     ret = _ret(80.0, pitch=-0.2)
     got = locate_return(ret, SENSOR)
     assert got.status is ReturnStatus.ACCEPTED
+    assert got.point_ned is not None
     beam = rotation_ned_from_body(0.1, -0.2, 0.3) @ np.array([1.0, 0.0, 0.0])
     assert np.allclose(got.point_ned, np.array([10.0, -5.0, -40.0]) + 80.0 * beam)
 
@@ -75,7 +77,7 @@ def test_memory_keeps_only_obstacle_points_and_keeps_running() -> None:
 
 
 def test_config_refuses_z_l_below_three_turn_radii() -> None:
-    with pytest.raises(ValueError, match="Theorem 2.1.1"):
+    with pytest.raises(ValueError, match=r"Theorem 2\.1\.1"):
         ReactiveConfig(turn_radius_m=R, z_l_m=2.9 * R, z_w_m=35.0)
     with pytest.raises(ValueError, match="z_w_m"):
         ReactiveConfig(turn_radius_m=R, z_l_m=3 * R, z_w_m=float("nan"))
@@ -142,8 +144,8 @@ def test_corrected_eq_2_3_matches_the_circle_line_intersection(m: float, w2x: fl
         assert math.hypot(x, y) == pytest.approx(R, rel=1e-7)
 
 
-def _fly(pose: np.ndarray, rate_sign: float, stop, v: float = 15.0, dt: float = 0.002,
-         t_max: float = 120.0) -> np.ndarray:
+def _fly(pose: np.ndarray, rate_sign: float, stop: Callable[[np.ndarray], bool],
+         v: float = 15.0, dt: float = 0.002, t_max: float = 120.0) -> np.ndarray:
     """Integrate n' = V cos psi, e' = V sin psi, psi' = sign V / R (bounded turn rate),
     with the exact arc per step, until stop(pose) is true."""
     p = pose.astype(float).copy()

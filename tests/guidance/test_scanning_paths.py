@@ -3,6 +3,7 @@ ray casting against sitl.raycast, escapes, and refusal of designs outside the th
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ from hypothesis import strategies as st
 
 from guidance.scanning_paths import (
     ScanCircle,
+    ScanningPath,
     ScanSpec,
     backtrack_escape,
     choose_escape_heading,
@@ -33,7 +35,7 @@ def _spec(n: int = 2, psi_deg: float = 60.0, slack: float = 1.0) -> ScanSpec:
     return ScanSpec(R, psi, n, slack * scan_bounds(R, psi, n, 1.0).min_laser_range_m)
 
 
-def _dense(path, step_m: float = 0.05):
+def _dense(path: ScanningPath, step_m: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     s = np.arange(0.0, path.length_m, step_m)
     return s, path.poses_at_distances(s)
 
@@ -71,7 +73,7 @@ def test_consecutive_circles_touch_and_turn_opposite_ways(waypoints: list[list[f
 ])
 def test_path_is_continuous_in_heading_and_turns_at_radius_r(waypoints: list[list[float]]) -> None:
     path = scanning_path(np.array(waypoints), _spec())
-    s, poses = _dense(path)
+    _s, poses = _dense(path)
     step = np.diff(poses[:, :2], axis=0)
     dist = np.hypot(step[:, 0], step[:, 1])
     assert np.all(dist <= 0.05 + 1e-9)
@@ -132,7 +134,7 @@ def test_circles_after_a_corner_sit_on_the_new_leg() -> None:
     assert path.arcs[-1].end_ne[1] >= 400.0
 
 
-def _scan_fraction(path, arc_index: int, target: ScanCircle, laser_m: float) -> float:
+def _scan_fraction(path: ScanningPath, arc_index: int, target: ScanCircle, laser_m: float) -> float:
     ang = np.linspace(0.0, 2.0 * math.pi, 120, endpoint=False)
     pts = target.centre + R * np.column_stack([np.cos(ang), np.sin(ang)])
     world = World(obstacles=tuple(Cylinder(float(p[0]), float(p[1]), 0.2, 100.0) for p in pts))
@@ -271,3 +273,29 @@ def test_choose_escape_heading_refuses_an_incomplete_sweep() -> None:
 def test_escape_path_rejects_a_position_off_the_circle() -> None:
     with pytest.raises(ValueError, match="not on the circle"):
         escape_path(ScanCircle(0.0, 0.0, 1), np.array([0.0, 5.0]), 0.0, _spec(), 100.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 100_000),
+    psi=st.floats(0.8, 1.5),
+)
+def test_random_routes_with_legs_of_four_radii_give_a_tangent_continuous_path(
+    seed: int, psi: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    turns = rng.uniform(-2.8, 2.8, 4)
+    lengths = rng.uniform(4.0 * R, 12.0 * R, 5)
+    headings = np.concatenate([[rng.uniform(-math.pi, math.pi)], turns]).cumsum()
+    legs = lengths[:, None] * np.column_stack([np.cos(headings), np.sin(headings)])
+    wps = np.vstack([[0.0, 0.0], legs.cumsum(axis=0)])
+    path = scanning_path(wps, ScanSpec(R, psi, 1, 1e4))
+    for a, b in itertools.pairwise(path.arcs):
+        assert math.dist(a.end_ne, b.start_ne) < 1e-6
+        assert math.dist(a.circle.centre, b.circle.centre) == pytest.approx(2.0 * R)
+        heading_end = math.atan2(a.end_ne[1] - a.circle.east_m,
+                                 a.end_ne[0] - a.circle.north_m) + a.circle.direction * math.pi / 2
+        assert math.remainder(heading_end - b.start_heading_rad, 2 * math.pi) == pytest.approx(
+            0.0, abs=1e-9)
+    last = wps[-1] - wps[-2]
+    assert float((np.array(path.arcs[-1].end_ne) - wps[-1]) @ last) >= -1e-9

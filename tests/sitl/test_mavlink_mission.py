@@ -4,6 +4,7 @@ current, timeouts and retries) in-process; home stays at seq 0 as ArduPilot keep
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -50,7 +51,7 @@ def plan() -> list[mav.MAVLink_message]:
     ]
 
 
-def upload(v: InProcess, items: list[mav.MAVLink_message]) -> list[object]:
+def upload(v: InProcess, items: list[mav.MAVLink_message]) -> list[Any]:
     """Answer the vehicle's MISSION_REQUEST_INTs until it acknowledges."""
     got = v.exchange(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
     everything = list(got)
@@ -63,7 +64,7 @@ def upload(v: InProcess, items: list[mav.MAVLink_message]) -> list[object]:
     return everything
 
 
-def download(v: InProcess, legacy: bool = False) -> list[object]:
+def download(v: InProcess, legacy: bool = False) -> list[Any]:
     count = of_type(v.exchange(mav.MAVLink_mission_request_list_message(1, 1, 0)),
                     "MISSION_COUNT")[-1].count
     items = []
@@ -92,18 +93,18 @@ positions = st.tuples(st.floats(-20_000, 20_000), st.floats(-20_000, 20_000),
 def test_wire_round_trip_preserves_items_to_the_degE7_resolution(
         pos: tuple[float, float, float], kind: str, radius: float | None) -> None:
     n, e, alt = pos
-    item = {"wp": NavWaypoint(n, e, alt),
+    item: Any = {"wp": NavWaypoint(n, e, alt),
             "unlim": NavLoiterUnlimited(n, e, alt, radius),
             "turns": NavLoiterTurns(n, e, alt, 3.0, radius),
             "time": NavLoiterTime(n, e, alt, 20.0, radius)}[kind]
-    back = item_from_wire(wire_from_item(item, ORIGIN), ORIGIN)
+    back: Any = item_from_wire(wire_from_item(item, ORIGIN), ORIGIN)
     assert type(back) is type(item)
     # 1e-7 degree is 1.1 cm of latitude: rounding costs at most half of it per axis.
     assert back.north_m == pytest.approx(n, abs=0.01)
     assert back.east_m == pytest.approx(e, abs=0.01)
     assert back.altitude_m == pytest.approx(alt, rel=1e-6)
     if not isinstance(item, NavWaypoint):
-        assert back.radius_m == item.radius_m  # type: ignore[union-attr]
+        assert back.radius_m == item.radius_m
 
 
 def test_do_jump_targets_map_between_seq_and_index() -> None:
@@ -160,7 +161,7 @@ def test_upload_replaces_the_flown_mission_and_download_returns_it(v: InProcess)
     assert [a.type for a in of_type(got, "MISSION_ACK")] == [mav.MAV_MISSION_ACCEPTED]
     requested = [r.seq for r in of_type(got, "MISSION_REQUEST_INT")]
     assert requested == [0, 1, 2, 3, 4]
-    flown = v.sim.mission.items
+    flown: Any = v.sim.mission.items
     assert isinstance(flown[0], NavWaypoint) and flown[0].north_m == pytest.approx(400, abs=0.01)
     assert flown[1] == NavLoiterTurns(flown[1].north_m, flown[1].east_m, 120.0, 2.0, -60.0)
     assert isinstance(flown[2], NavLoiterTime) and flown[2].time_s == 10.0
@@ -277,3 +278,18 @@ def test_mission_messages_come_addressed_to_the_requesting_gcs(v: InProcess) -> 
     got = v.exchange(mav.MAVLink_mission_request_list_message(1, 1, 0))
     count = of_type(got, "MISSION_COUNT")[-1]
     assert (count.target_system, count.target_component) == (GCS_SYSID, GCS_COMPID)
+
+
+def test_guided_fly_to_item_moves_the_guided_point_in_guided_only(v: InProcess) -> None:
+    fly_to = item_int(0, mav.MAV_CMD_NAV_WAYPOINT, 250.0, -150.0, 80.0)
+    fly_to.current = 2
+    got = v.exchange(fly_to)
+    assert of_type(got, "MISSION_ACK")[-1].type == mav.MAV_MISSION_ERROR
+    assert v.sim.mode == FlightMode.AUTO
+    v.sim.set_mode(FlightMode.GUIDED)
+    got = v.exchange(fly_to)
+    assert of_type(got, "MISSION_ACK")[-1].type == mav.MAV_MISSION_ACCEPTED
+    g = v.sim.guided_point
+    assert g.north_m == pytest.approx(250.0, abs=0.02)
+    assert g.east_m == pytest.approx(-150.0, abs=0.02)
+    assert g.altitude_m == 80.0

@@ -4,6 +4,7 @@ commands, GUIDED attitude setpoints, the link model and bad input."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -27,8 +28,8 @@ def command_long(command: int, *params: float, target: int = 1) -> mav.MAVLink_m
     return mav.MAVLink_command_long_message(target, 1, command, 0, *p)
 
 
-def ack_of(messages: list[object], command: int) -> object:
-    acks = [m for m in of_type(messages, "COMMAND_ACK") if m.command == command]  # type: ignore[attr-defined]
+def ack_of(messages: list[Any], command: int) -> Any:
+    acks = [m for m in of_type(messages, "COMMAND_ACK") if m.command == command]
     assert acks, f"no COMMAND_ACK for {command}"
     return acks[-1]
 
@@ -41,8 +42,12 @@ def attitude_target(roll_rad: float, pitch_rad: float, type_mask: int = ATTITUDE
                                                    thrust)
 
 
-def texts(messages: list[object]) -> list[str]:
-    return [m.text for m in of_type(messages, "STATUSTEXT")]  # type: ignore[attr-defined]
+def texts(messages: list[Any]) -> list[str]:
+    return [m.text for m in of_type(messages, "STATUSTEXT")]
+
+
+def mode_of(v: InProcess) -> FlightMode:
+    return v.sim.mode
 
 
 @pytest.fixture
@@ -56,7 +61,7 @@ def test_heartbeat_carries_arduplane_identity_mode_and_armed_flag(v: InProcess) 
     assert len(beats) == 3  # at 0.02, 1.02 and 2.02 s
     hb = beats[-1]
     assert (hb.type, hb.autopilot) == (mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
-    assert hb.custom_mode == FlightMode.AUTO == 10
+    assert hb.custom_mode == 10  # ArduPlane AUTO
     assert hb.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
@@ -114,7 +119,7 @@ def test_request_message_sends_home_and_autopilot_version_once(v: InProcess) -> 
     assert ack_of(got, mav.MAV_CMD_REQUEST_MESSAGE).result == mav.MAV_RESULT_ACCEPTED
     home = of_type(got, "HOME_POSITION")
     assert len(home) == 1
-    north, east, down = ned_from_geodetic(v.vehicle.origin, math.radians(home[0].latitude / 1e7),
+    north, east, _ = ned_from_geodetic(v.vehicle.origin, math.radians(home[0].latitude / 1e7),
                                           math.radians(home[0].longitude / 1e7),
                                           home[0].altitude / 1000)
     assert north == pytest.approx(v.sim.home.north_m, abs=0.02)
@@ -144,7 +149,8 @@ def test_global_position_is_the_geodetic_image_of_the_ned_position(v: InProcess)
     for g, lp in pairs:
         n, e, d = ned_from_geodetic(v.vehicle.origin, math.radians(g.lat / 1e7),
                                     math.radians(g.lon / 1e7), g.alt / 1000)
-        assert (n, e) == (pytest.approx(lp.x, abs=0.02), pytest.approx(lp.y, abs=0.02))
+        assert n == pytest.approx(lp.x, abs=0.02)
+        assert e == pytest.approx(lp.y, abs=0.02)
         assert d == pytest.approx(lp.z, abs=0.002)
         assert g.relative_alt == pytest.approx(-lp.z * 1000, abs=1)
 
@@ -219,13 +225,13 @@ def test_guid_timeout_parameter_sets_the_setpoint_lifetime(v: InProcess) -> None
 def test_do_set_mode_and_set_mode_switch_modes_and_refuse_pilot_modes(v: InProcess) -> None:
     got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12))
     assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
-    assert v.sim.mode == FlightMode.LOITER
+    assert mode_of(v) == FlightMode.LOITER
     got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 0))
     assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_FAILED
-    assert v.sim.mode == FlightMode.LOITER and texts(got)
+    assert mode_of(v) == FlightMode.LOITER and texts(got)
     got = v.exchange(mav.MAVLink_set_mode_message(1, 1, 11))
     assert ack_of(got, mav.MAVLINK_MSG_ID_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
-    assert v.sim.mode == FlightMode.RTL
+    assert mode_of(v) == FlightMode.RTL
 
 
 def test_unknown_commands_are_unsupported(v: InProcess) -> None:
@@ -269,15 +275,16 @@ def test_do_reposition_loiters_at_the_point_and_needs_guided_or_the_flag(v: InPr
     got = v.exchange(mav.MAVLink_command_int_message(
         1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, x, y, 90.0))
     assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_FAILED
-    assert v.sim.mode == FlightMode.AUTO
+    assert mode_of(v) == FlightMode.AUTO
     got = v.exchange(mav.MAVLink_command_int_message(
         1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1,
         mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, x, y, 90.0))
     assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_ACCEPTED
-    assert v.sim.mode == FlightMode.GUIDED
+    assert mode_of(v) == FlightMode.GUIDED
     g = v.sim.guided_point
-    assert (g.north_m, g.east_m, g.altitude_m) == (pytest.approx(300.0, abs=0.05),
-                                                   pytest.approx(-200.0, abs=0.05), 90.0)
+    assert g.north_m == pytest.approx(300.0, abs=0.05)
+    assert g.east_m == pytest.approx(-200.0, abs=0.05)
+    assert g.altitude_m == 90.0
     got = v.exchange(mav.MAVLink_command_int_message(
         1, 1, frame, mav.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0, 95 * 10**7, y, 90.0))
     assert ack_of(got, mav.MAV_CMD_DO_REPOSITION).result == mav.MAV_RESULT_DENIED
@@ -341,7 +348,7 @@ def test_guided_setpoints_time_out_to_the_guided_loiter_and_auto_resumes(v: InPr
     assert v.sim.navigator.guided_active(v.sim.time_s)
     v.run(0.2)
     assert not v.sim.navigator.guided_active(v.sim.time_s)
-    assert v.sim.mode == FlightMode.GUIDED
+    assert mode_of(v) == FlightMode.GUIDED
     v.run(60.0)
     p = v.sim.position
     radius = v.sim.params.loiter_radius_m
@@ -349,7 +356,7 @@ def test_guided_setpoints_time_out_to_the_guided_loiter_and_auto_resumes(v: InPr
         radius, abs=10.0)
     got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 10))
     assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
-    assert v.sim.mode == FlightMode.AUTO and v.sim.current_item == item
+    assert mode_of(v) == FlightMode.AUTO and v.sim.current_item == item
 
 
 @pytest.mark.parametrize("q", [[math.nan, 0.0, 0.0, 0.0], [1.0, 0.2, 0.0, 0.0],
@@ -360,13 +367,13 @@ def test_bad_quaternions_are_refused_with_a_statustext(v: InProcess, q: list[flo
     assert v.sim.last_setpoint is None
     assert v.vehicle.counters["mavlink_rejected_attitude_target"] == 1
     assert any("quaternion" in t for t in texts(got))
-    assert v.sim.mode == FlightMode.GUIDED
+    assert mode_of(v) == FlightMode.GUIDED
 
 
 # ------------------------------------------------------------------ bad input
 def test_wrong_target_ids_are_ignored_and_counted(v: InProcess) -> None:
     got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12, target=9))
-    assert of_type(got, "COMMAND_ACK") == [] and v.sim.mode == FlightMode.AUTO
+    assert of_type(got, "COMMAND_ACK") == [] and mode_of(v) == FlightMode.AUTO
     v.exchange(mav.MAVLink_param_set_message(1, 77, b"ROLL_LIMIT_DEG", 30.0, 9))
     assert v.sim.params["ROLL_LIMIT_DEG"] == 45.0
     assert v.vehicle.counters["mavlink_rejected_wrong_target"] == 2
@@ -430,7 +437,7 @@ def test_link_delay_holds_telemetry_and_commands_on_the_sim_clock() -> None:
     assert v.sim.time_boot_ms - newest >= 500
     v.send(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 12))
     assert of_type(v.run(0.96), "COMMAND_ACK") == []
-    assert v.sim.mode == FlightMode.LOITER  # arrived after 0.5 s, answer still in flight
+    assert mode_of(v) == FlightMode.LOITER  # arrived after 0.5 s, answer still in flight
     assert of_type(v.run(0.1), "COMMAND_ACK")
 
 

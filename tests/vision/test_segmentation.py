@@ -174,3 +174,15 @@ def test_segmentation_matches_sitl_renderer_mask_for_every_red_obstacle() -> Non
                 labels[px[:, 1], px[:, 0]] = 255
         assert iou(labels, truth.astype(np.uint8)) > 0.95
     assert iou(mask, ((frame.mask == 2) | (frame.mask == 3)).astype(np.uint8)) > 0.95
+
+
+def test_detect_stamps_blobs_with_capture_time_and_attitude() -> None:
+    from vision.segmentation import detect
+
+    frame = np.full((60, 80, 3), 90, dtype=np.uint8)
+    cv2.rectangle(frame, (10, 10), (30, 40), (0, 0, 220), -1)
+    det = detect(frame, 12.5, 0.1, -0.05)
+    assert det.capture_time_s == 12.5 and det.roll_rad == 0.1 and det.pitch_rad == -0.05
+    assert len(det.blobs) == 1 and det.blobs[0].area_px == 21 * 31
+    with pytest.raises(ValueError, match="capture_time_s"):
+        detect(frame, float("nan"), 0.0, 0.0)

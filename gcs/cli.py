@@ -1,0 +1,226 @@
+"""The `gcs` command: ``gcs run``, ``gcs fly``, ``gcs replay`` (and whatever registers later).
+
+* ``gcs run --connect URL [--config gcs.toml] [--tlog FILE] [--steps ...] [--KEY VALUE ...]``
+  runs the daemon until SIGINT / SIGTERM (every config key is also a flag and a GCS_*
+  variable, gcs.config);
+* ``gcs fly --scenario S.toml [--speedup X] [--report-dir DIR]`` flies a scenario against a
+  SITL process (gcs.fly);
+* ``gcs replay FILE.tlog [--config C | --scenario S]`` re-runs a recording and checks that it
+  reproduces the logged setpoints (gcs.replay); without either option it reads the
+  gcs-config.json that `gcs fly` wrote beside the tlog.
+
+Subcommands live in `SUBCOMMANDS`; another package adds one with `register_subcommand` (the
+guidance engineers' ``gcs sweep``). Exit status: 0 done, 2 bad input (message on stderr, no
+traceback), 1 a replay that does not reproduce the log or a failed run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import math
+import os
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+class BadInput(Exception):
+    """An input problem: message on stderr, exit status 2."""
+
+
+@dataclass(frozen=True)
+class Subcommand:
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    handler: Callable[[argparse.Namespace, Mapping[str, str]], int]
+
+
+SUBCOMMANDS: dict[str, Subcommand] = {}
+
+
+def register_subcommand(name: str, help: str,
+                        configure: Callable[[argparse.ArgumentParser], None],
+                        handler: Callable[[argparse.Namespace, Mapping[str, str]], int]) -> None:
+    """Add ``gcs NAME``; `handler(args, environ)` returns the exit status (raise BadInput for
+    exit 2)."""
+    if name in SUBCOMMANDS:
+        raise ValueError(f"gcs subcommand {name!r} is already registered")
+    SUBCOMMANDS[name] = Subcommand(help, configure, handler)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def _speedup(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
+# -- gcs run ---------------------------------------------------------------------------------
+
+
+def _configure_run(parser: argparse.ArgumentParser) -> None:
+    from gcs.config import add_config_flags
+
+    parser.add_argument("--config", type=Path, default=None, help="TOML config file")
+    parser.add_argument("--steps", default=None, metavar="R,P,HOLD;...",
+                        help="step_response steps: roll deg, pitch deg, hold s; ...")
+    add_config_flags(parser)
+
+
+def _run_config(args: argparse.Namespace, environ: Mapping[str, str]) -> Any:
+    from gcs.behaviours.step_response import parse_steps
+    from gcs.config import ConfigError, flag_overrides, load_config
+
+    try:
+        flags = flag_overrides(args)
+        if args.steps is not None:
+            steps = parse_steps(args.steps)
+            flags["gcs.steps"] = [{"roll_deg": math.degrees(s.roll_rad),
+                                   "pitch_deg": math.degrees(s.pitch_rad), "hold_s": s.hold_s}
+                                  for s in steps]
+            flags.setdefault("gcs.behaviour", "step_response")
+        return load_config(args.config, environ, flags)
+    except (ConfigError, ValueError) as exc:
+        raise BadInput(str(exc)) from None
+
+
+def _run(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
+    from gcs.behaviours import create_behaviour
+    from gcs.daemon import Daemon, configure_logging
+
+    config = _run_config(args, environ)
+    try:
+        behaviour = create_behaviour(config.gcs)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    configure_logging(config.log_format)
+    daemon = Daemon(config, behaviour)
+    try:
+        asyncio.run(daemon.run())
+    except OSError as exc:
+        sys.stderr.write(f"gcs run: {exc}\n")
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+# -- gcs fly ---------------------------------------------------------------------------------
+
+
+def _configure_fly(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
+    parser.add_argument("--speedup", type=_speedup, default=1.0,
+                        help="simulation speed over wall time (> 0)")
+    parser.add_argument("--report-dir", type=Path, default=None,
+                        help="report folder (default reports/<scenario name>)")
+    parser.add_argument("--log-format", choices=("kv", "json"), default="kv")
+
+
+def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
+    from gcs.daemon import configure_logging
+    from gcs.fly import fly
+    from sitl.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise BadInput(str(exc)) from None
+    report_dir = args.report_dir or Path("reports") / scenario.name
+    try:
+        report_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"--report-dir {report_dir}: {exc.strerror}") from None
+    configure_logging(args.log_format)
+    try:
+        return asyncio.run(fly(args.scenario, scenario, args.speedup, report_dir, sys.stdout,
+                               sys.stderr))
+    except ValueError as exc:
+        raise BadInput(f"{args.scenario}: {exc}") from None
+
+
+# -- gcs replay ------------------------------------------------------------------------------
+
+
+def _configure_replay(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("tlog", type=Path, help="the daemon's .tlog")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--config", type=Path, default=None, help="daemon config (TOML/JSON)")
+    which.add_argument("--scenario", type=Path, default=None,
+                       help="scenario whose [gcs] table the flight used")
+
+
+def _replay(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
+    from gcs.config import ConfigError, build_config, load_config
+    from gcs.fly import CONFIG_FILE
+    from gcs.replay import replay_tlog
+    from sitl.scenario import ScenarioError, load_scenario
+
+    if not args.tlog.is_file():
+        raise BadInput(f"{args.tlog}: tlog not found")
+    try:
+        if args.scenario is not None:
+            scenario = load_scenario(args.scenario)
+            gcs = dataclasses.asdict(scenario.gcs) if scenario.gcs is not None else {}
+            config = build_config({"gcs": gcs}, source=str(args.scenario))
+        else:
+            path = args.config or args.tlog.parent / CONFIG_FILE
+            if not path.is_file():
+                raise BadInput(f"{path}: no config (give --config or --scenario)")
+            config = load_config(path, {}, {})
+        result = replay_tlog(args.tlog, config)
+    except (ConfigError, ScenarioError, ValueError) as exc:
+        raise BadInput(str(exc)) from None
+    print(f"replayed {result.messages_replayed} messages of {result.records} records: "
+          f"{result.setpoints_matched}/{result.setpoints_logged} logged setpoints reproduced "
+          f"({result.setpoints_reproduced} produced); mode commands logged "
+          f"{result.mode_commands_logged}, reproduced {result.mode_commands_reproduced}")
+    if not result.identical:
+        print(f"MISMATCH: {result.first_mismatch}")
+        return EXIT_FAILED
+    print("identical")
+    return EXIT_OK
+
+
+register_subcommand("run", "run the ground-station daemon", _configure_run, _run)
+register_subcommand("fly", "fly a scenario against a SITL process", _configure_fly, _fly)
+register_subcommand("replay", "re-run a recorded tlog and compare the setpoints",
+                    _configure_replay, _replay)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gcs", description="MAVLink ground-station companion service.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    for name, command in SUBCOMMANDS.items():
+        command.configure(sub.add_parser(name, help=command.help))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None, environ: Mapping[str, str] | None = None) -> int:
+    """Entry point of the `gcs` command and `python -m gcs`."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    env = os.environ if environ is None else environ
+    try:
+        parser = make_parser()
+        args = parser.parse_args(args_list)
+        if args.command is None:
+            raise BadInput(parser.format_usage().strip() + "\ngcs: error: expected a command: "
+                           + ", ".join(SUBCOMMANDS))
+        return SUBCOMMANDS[args.command].handler(args, env)
+    except BadInput as exc:
+        sys.stderr.write(f"{exc}\n")
+        return EXIT_BAD_INPUT

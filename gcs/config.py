@@ -1,0 +1,238 @@
+"""The configuration of `gcs run`: a TOML file, environment variables GCS_*, and flags.
+
+One schema, `DaemonConfig`, filled by the scenario loader's generic dataclass mapper
+(`sitl.scenario.load_dataclass`: types from the type hints, dataclass defaults, ranges from
+field metadata, unknown keys refused by name with the known ones listed). Its ``[gcs]``
+table is the scenario's own `sitl.scenario.GcsConfig`, so a scenario's ``[gcs]`` section and
+a daemon config say the same thing the same way.
+
+Every key is also settable, in increasing precedence, by
+
+* an environment variable: ``GCS_`` + the key path in upper case with dots as ``_``
+  (``GCS_CONNECT``, ``GCS_VISION_HFOV_DEG``, ``GCS_GCS_BEHAVIOUR``);
+* a flag: ``--`` + the key path with dots and underscores as ``-`` (``--connect``,
+  ``--vision-hfov-deg``, ``--gcs-behaviour``); `add_config_flags` adds them to a parser.
+
+Values from the environment and flags are read as TOML values (``60``, ``true``,
+``[{hold_s = 5, roll_deg = 20}]``); text that is not TOML is taken as a string, so
+``--connect udpin:127.0.0.1:14550`` needs no quotes. A list of strings (connect) may also be
+given comma-separated. An unknown GCS_* variable is refused by name like an unknown key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import difflib
+import tomllib
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from gcs.pipeline import PipelineConfig, VisionConfig
+from sitl.scenario import GcsConfig, ScenarioError, between, load_dataclass
+
+ENV_PREFIX = "GCS_"
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the key, variable or flag."""
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """The whole `gcs run` configuration (docs/gcs-daemon.md lists every key).
+
+    connect: link URLs (gcs.transport); the first carries the vehicle's commands.
+    tlog: record every packet sent and received there.
+    target_system: the vehicle's MAVLink system id.
+    exit_after_link_lost_s: stop the daemon when the vehicle has been silent this long
+        (0 = keep waiting, as a field daemon should).
+    """
+
+    connect: list[str] = field(default_factory=lambda: ["udpin:127.0.0.1:14550"])
+    tlog: str | None = None
+    target_system: int = field(default=1, metadata=between(1, 255))
+    log_format: Literal["kv", "json"] = "kv"
+    max_frame_age_s: float = field(default=1.0, metadata=between(0.0, 60.0, open_low=True))
+    mode_retry_s: float = field(default=2.0, metadata=between(0.0, 60.0, open_low=True))
+    link_timeout_s: float = field(default=3.0, metadata=between(0.0, 600.0, open_low=True))
+    exit_after_link_lost_s: float = field(default=0.0, metadata=between(0.0, None))
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    gcs: GcsConfig = field(default_factory=GcsConfig)
+
+    def __post_init__(self) -> None:
+        if not self.connect:
+            raise ValueError("connect: at least one link URL is needed")
+        from gcs.transport import parse_transport_url
+
+        for i, url in enumerate(self.connect):
+            try:
+                parse_transport_url(url)
+            except ValueError as exc:
+                raise ValueError(f"connect[{i}]: {exc}") from None
+
+    def pipeline_config(self) -> PipelineConfig:
+        return PipelineConfig(target_system=self.target_system,
+                              setpoint_rate_hz=self.gcs.setpoint_rate_hz,
+                              max_frame_age_s=self.max_frame_age_s,
+                              mode_retry_s=self.mode_retry_s, vision=self.vision)
+
+
+def config_keys(cls: type = DaemonConfig, prefix: str = "") -> dict[str, Any]:
+    """Every settable key path -> its type hint (sections flattened with dots)."""
+    keys: dict[str, Any] = {}
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        path = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+            keys.update(config_keys(hint, f"{path}."))
+        else:
+            keys[path] = hint
+    return keys
+
+
+def env_name(key: str) -> str:
+    return ENV_PREFIX + key.replace(".", "_").upper()
+
+
+def flag_name(key: str) -> str:
+    return "--" + key.replace(".", "-").replace("_", "-")
+
+
+def _dest(key: str) -> str:
+    return "cfg__" + key.replace(".", "__")
+
+
+def parse_value(text: str, hint: Any) -> Any:
+    """A flag or environment value: TOML if it parses, else the text (comma list for
+    list[str])."""
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    if typing.get_origin(hint) is list and isinstance(value, str):
+        args = typing.get_args(hint)
+        if args and args[0] is str:
+            return [v.strip() for v in value.split(",") if v.strip()]
+    if hint is str and not isinstance(value, str):
+        return text
+    return value
+
+
+def _set_path(data: dict[str, Any], key: str, value: Any, source: str) -> None:
+    node = data
+    parts = key.split(".")
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{source}: {part} is not a table in the config file")
+        node = child
+    node[parts[-1]] = value
+
+
+def env_overrides(environ: Mapping[str, str]) -> dict[str, Any]:
+    """key -> value from GCS_* variables; ConfigError naming an unknown variable."""
+    keys = config_keys()
+    by_env = {env_name(k): k for k in keys}
+    out: dict[str, Any] = {}
+    for name, text in environ.items():
+        if not name.startswith(ENV_PREFIX):
+            continue
+        key = by_env.get(name)
+        if key is None:
+            close = difflib.get_close_matches(name, list(by_env), n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise ConfigError(f"environment variable {name}: unknown setting{hint}; known: "
+                              f"{', '.join(sorted(by_env))}")
+        out[key] = parse_value(text, keys[key])
+    return out
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per config key (`flag_name`), default None (= not given)."""
+    group = parser.add_argument_group("configuration (each key of the config file)")
+    for key, hint in config_keys().items():
+        if key == "connect":
+            group.add_argument("--connect", action="append", dest=_dest(key), metavar="URL",
+                               help="link URL (repeatable), e.g. udpin:127.0.0.1:14550")
+        else:
+            group.add_argument(flag_name(key), dest=_dest(key), default=None, metavar="VALUE",
+                               help=f"{key} ({env_name(key)})")
+
+
+def flag_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    keys = config_keys()
+    out: dict[str, Any] = {}
+    for key, hint in keys.items():
+        value = getattr(args, _dest(key), None)
+        if value is None:
+            continue
+        if key == "connect":
+            urls: list[str] = []
+            for item in value:
+                urls.extend(parse_value(item, hint))
+            out[key] = urls
+        else:
+            out[key] = parse_value(value, hint)
+    return out
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The TOML (or JSON, as `gcs fly` writes it) table of a config file; ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read config file: {exc}") from None
+    if p.suffix == ".json":
+        import json
+
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{p}: malformed JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{p}: expected a JSON object")
+        return data
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: malformed TOML: {exc}") from None
+
+
+def build_config(file_data: Mapping[str, Any] | None = None,
+                 overrides: Sequence[Mapping[str, Any]] = (),
+                 source: str = "config") -> DaemonConfig:
+    """DaemonConfig from a file's table plus override layers (key path -> value)."""
+    data: dict[str, Any] = _deep_copy(dict(file_data or {}))
+    for layer in overrides:
+        for key, value in layer.items():
+            _set_path(data, key, value, key)
+    try:
+        return load_dataclass(DaemonConfig, data)
+    except ScenarioError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | Path | None, environ: Mapping[str, str],
+                flags: Mapping[str, Any]) -> DaemonConfig:
+    """File, then GCS_* variables, then flags."""
+    data = read_config_file(path) if path is not None else {}
+    return build_config(data, [env_overrides(environ), flags],
+                        source=str(path) if path is not None else "config")
+
+
+def config_as_dict(config: DaemonConfig) -> dict[str, Any]:
+    """A plain table that `build_config` turns back into the same DaemonConfig."""
+    data = dataclasses.asdict(config)
+    return {k: v for k, v in data.items() if v is not None}
+
+
+def _deep_copy(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in data.items()}

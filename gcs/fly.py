@@ -1,0 +1,170 @@
+"""`gcs fly`: a SITL process and the daemon, connected by MAVLink over UDP loopback, flying one
+scenario; then one report folder with the SITL's report.json merged with the daemon's figures.
+
+The daemon listens on ``udpin:127.0.0.1:PORT`` (a free port) and the SITL is started as
+``python -m sitl run --scenario S --mavlink udpout:127.0.0.1:PORT --speedup X --report-dir D``;
+the scenario's ``[gcs]`` table (sitl.scenario.GcsConfig) chooses the behaviour. The folder
+gets the SITL's files plus ``flight.tlog`` (the daemon's recording, for `gcs replay`) and
+``gcs-config.json`` (the daemon configuration it ran with, which `gcs replay` reads).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import json
+import math
+import signal
+import socket
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+from gcs.behaviours import create_behaviour
+from gcs.config import DaemonConfig, build_config, config_as_dict
+from gcs.daemon import Daemon
+from sitl.scenario import GcsConfig, Scenario
+
+TLOG_FILE = "flight.tlog"
+CONFIG_FILE = "gcs-config.json"
+REPORT_FILE = "report.json"
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
+    """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table)."""
+    gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
+    return build_config({"gcs": dataclasses.asdict(gcs)},
+                        [{"connect": [f"udpin:127.0.0.1:{port}"],
+                          "tlog": str(report_dir / TLOG_FILE)}], source="[gcs]")
+
+
+class _Progress:
+    def __init__(self, stream: TextIO, total_s: float) -> None:
+        self.stream = stream
+        self.enabled = stream.isatty()
+        self.total_s = total_s
+
+    def update(self, vehicle_s: float | None, setpoints: int) -> None:
+        if not self.enabled:
+            return
+        t = vehicle_s or 0.0
+        width = 30
+        filled = int(width * min(t / self.total_s, 1.0))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {t:7.1f}/"
+                          f"{self.total_s:.1f} s  setpoints {setpoints}")
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def merge_reports(report_dir: Path, daemon_report: dict[str, Any],
+                  sitl_status: int) -> dict[str, Any]:
+    """report.json of the SITL with the daemon's figures added (top level and under "gcs")."""
+    path = report_dir / REPORT_FILE
+    merged: dict[str, Any] = {}
+    if path.exists():
+        try:
+            merged = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            merged = {}
+    for key in ("setpoint_rate_hz", "loop_latency_ms_p99", "mode_switches", "frames_received",
+                "frames_dropped", "setpoints_sent"):
+        merged[key] = daemon_report[key]
+    merged["sitl_exit_status"] = sitl_status
+    merged["gcs"] = daemon_report
+    path.write_text(json.dumps(merged, indent=2, default=_json_default) + "\n",
+                    encoding="utf-8")
+    return merged
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return str(value)
+
+
+def summary_lines(report: dict[str, Any]) -> list[str]:
+    """The end-of-run summary for a human."""
+    rate = report.get("setpoint_rate_hz")
+    p99 = report.get("loop_latency_ms_p99")
+    lines = [
+        f"flight: {report.get('scenario', '?')} ended by {report.get('ended_by', '?')} "
+        f"(sitl exit {report.get('sitl_exit_status')})",
+        f"setpoints: {report['setpoints_sent']} at "
+        f"{'-' if rate is None else f'{rate:.1f}'} Hz; loop latency p99 "
+        f"{'-' if p99 is None else f'{p99:.2f}'} ms",
+        f"frames: {report['frames_received']} received, {report['frames_dropped']} dropped",
+        "mode switches: " + (", ".join(f"{e['kind']} {e['mode']} @ {e['time_s']:.1f} s"
+                                       for e in report["mode_switches"]) or "none"),
+    ]
+    steps = report.get("gcs", {}).get("behaviour_report", {}).get("steps", [])
+    for m in steps:
+        rise = "-" if m["rise_time_s"] is None else f"{m['rise_time_s']:.2f} s"
+        sse = ("-" if m["steady_state_error_rad"] is None
+               else f"{math.degrees(m['steady_state_error_rad']):+.2f} deg")
+        lines.append(f"  step {m['index']} {m['axis']}: {math.degrees(m['initial_rad']):+.1f} -> "
+                     f"{math.degrees(m['target_rad']):+.1f} deg, rise {rise}, overshoot "
+                     f"{m['overshoot_pct']:.1f} %, steady-state error {sse}")
+    return lines
+
+
+async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_dir: Path,
+              stdout: TextIO, stderr: TextIO) -> int:
+    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
+    port = free_udp_port()
+    config = fly_config(scenario, port, report_dir)
+    create_behaviour(config.gcs)  # a bad [gcs] table fails here, before anything starts
+    report_dir.mkdir(parents=True, exist_ok=True)
+    # A report left by an earlier run must not pass for this one's.
+    (report_dir / REPORT_FILE).unlink(missing_ok=True)
+    (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
+                                          encoding="utf-8")
+    daemon = Daemon(config)
+    daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
+    await daemon.wait_started()
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "sitl", "run", "--scenario", str(scenario_path), "--mavlink",
+        f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--report-dir",
+        str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
+    progress = _Progress(stderr, scenario.duration_s)
+    assert proc.stderr is not None
+    sitl_err = asyncio.create_task(proc.stderr.read())
+    try:
+        while proc.returncode is None:
+            if daemon_task.done():
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGINT)
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(proc.wait(), 0.25)
+            progress.update(daemon.pipeline.vehicle_time_s, daemon.pipeline.stats.setpoints_sent)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+        progress.finish()
+    sitl_status = proc.returncode if proc.returncode is not None else 1
+    text = (await sitl_err).decode("utf-8", "replace")
+    if text.strip():
+        stderr.write(text if text.endswith("\n") else text + "\n")
+    # The vehicle is gone: nothing to hand control back to.
+    daemon.handback_timeout_s = 0.0
+    daemon.request_stop("sitl_exit")
+    daemon_report = await daemon_task
+    merged = merge_reports(report_dir, daemon_report, sitl_status)
+    for line in summary_lines(merged):
+        stdout.write(line + "\n")
+    stdout.write(f"report: {report_dir / REPORT_FILE}\n")
+    if sitl_status == 0:
+        return 0
+    return 2 if sitl_status == 2 else sitl_status

@@ -1,0 +1,1 @@
+"""Camera, laser and collision streams attached to the SITL run loop (being written: issue 4)."""

@@ -1,0 +1,343 @@
+"""The MQTT bridge (gcs.mqtt) against a real Mosquitto started by the test itself."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import subprocess
+import sys
+import textwrap
+from collections.abc import AsyncIterator, Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import aiomqtt
+import pytest
+
+from gcs.mqtt import MqttBridge, MqttConfig, parse_mqtt_url
+from gcs.mqtt_commands import CommandRejected, OperatorCommand, TrackTarget
+from gcs.mqtt_messages import EventKind, Topics
+from gcs.vehicle_state import AttitudeSample, HeartbeatSample, Telemetry
+from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
+
+pytestmark = [
+    pytest.mark.external, pytest.mark.integration, pytest.mark.timeout(60),
+    pytest.mark.skipif(not mosquitto_available(),
+                       reason="needs /usr/sbin/mosquitto and mosquitto_passwd "
+                              "(Debian package mosquitto)"),
+]
+
+PREFIX = "t"
+TOPICS = Topics(PREFIX, "g1")
+
+
+def _config(url: str, **kw: Any) -> MqttConfig:
+    base: dict[str, Any] = {"prefix": PREFIX, "gcs_id": "g1", "backoff_initial_s": 0.1,
+                            "backoff_max_s": 0.4, "seed": 1, "keepalive_s": 5,
+                            "connect_timeout_s": 2.0}
+    base.update(kw)
+    return MqttConfig(url, **base)
+
+
+def _telemetry(system_id: int, t_ms: int) -> Telemetry:
+    return Telemetry(system_id, t_ms,
+                     heartbeat=HeartbeatSample(1, 3, 129, 15, 4),
+                     attitude=AttitudeSample(t_ms, 0.1, -0.05, 1.0, 0.0, 0.0, 0.0))
+
+
+class Operator:
+    """An operator's MQTT client recording every message it sees."""
+
+    def __init__(self, client: aiomqtt.Client) -> None:
+        self.client = client
+        self.messages: list[tuple[str, Any, bool]] = []
+
+    def on(self, leaf: str) -> list[Any]:
+        return [body for topic, body, _ in self.messages if topic.endswith(leaf)]
+
+    async def send(self, system_id: int | str, payload: bytes | str | dict[str, Any]) -> None:
+        raw = json.dumps(payload) if isinstance(payload, dict) else payload
+        await self.client.publish(f"{PREFIX}/vehicle/{system_id}/command", raw, qos=1)
+
+    async def wait(self, predicate: Callable[[], Any], timeout_s: float = 10.0) -> Any:
+        return await _wait(predicate, timeout_s)
+
+
+async def _wait(predicate: Callable[[], Any], timeout_s: float = 10.0) -> Any:
+    async def poll() -> Any:
+        while not (value := predicate()):
+            await asyncio.sleep(0.02)
+        return value
+    return await asyncio.wait_for(poll(), timeout_s)
+
+
+@contextlib.asynccontextmanager
+async def _operator(port: int, username: str | None = None,
+                    password: str | None = None) -> AsyncIterator[Operator]:
+    async with aiomqtt.Client("127.0.0.1", port, username=username, password=password,
+                              identifier=f"op-{username}-{id(object())}") as client:
+        operator = Operator(client)
+        await client.subscribe(f"{PREFIX}/#", qos=1)
+
+        async def collect() -> None:
+            async for msg in client.messages:
+                raw = bytes(msg.payload) if isinstance(msg.payload, bytes | bytearray) else b""
+                try:
+                    body = json.loads(raw)
+                except ValueError:
+                    body = raw
+                operator.messages.append((str(msg.topic), body, bool(msg.retain)))
+
+        task = asyncio.create_task(collect())
+        try:
+            yield operator
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+                await task
+
+
+@pytest.fixture
+def broker(tmp_path: Path) -> Iterator[MosquittoBroker]:
+    with MosquittoBroker(tmp_path) as running:
+        yield running
+
+
+def _handlers(calls: list[OperatorCommand]) -> dict[str, Any]:
+    async def track(cmd: OperatorCommand) -> dict[str, Any]:
+        calls.append(cmd)
+        assert isinstance(cmd.args, TrackTarget)
+        if cmd.args.target_id == 99:
+            raise CommandRejected("target 99 is not being estimated")
+        return {"tracking": cmd.args.target_id}
+
+    async def stop(cmd: OperatorCommand) -> dict[str, Any]:
+        calls.append(cmd)
+        return {"mode": cmd.args.fallback_mode or "LOITER"}
+
+    return {"track_target": track, "stop_behaviour": stop}
+
+
+async def test_telemetry_events_status_and_commands_round_trip(
+        broker: MosquittoBroker) -> None:
+    calls: list[OperatorCommand] = []
+    clock = {"t": 0}
+
+    def source() -> list[Telemetry]:
+        clock["t"] += 200
+        return [_telemetry(1, clock["t"]), _telemetry(2, clock["t"])]
+
+    async with _operator(broker.port) as op, \
+            MqttBridge(_config(broker.url), handlers=_handlers(calls),
+                       vehicles=lambda: (1, 2), telemetry_source=source) as bridge:
+        await bridge.wait_connected(10.0)
+        await op.wait(lambda: len(op.on("/1/telemetry")) >= 3 and op.on("/2/telemetry"))
+        sample = op.on("/1/telemetry")[-1]
+        assert sample["system_id"] == 1 and sample["mode"] == "GUIDED"
+        assert sample["roll_rad"] == pytest.approx(0.1) and sample["armed"] is True
+        status = [b for t, b, _ in op.messages if t == TOPICS.status]
+        assert status[-1]["online"] is True
+
+        bridge.publish_event(EventKind.LINK_LOST, 2, "silent for 3 s", silent_s=3.0)
+        bridge.publish_behaviour(1, "single_obstacle", {"radius_m": 40.0})
+        bridge.publish_setpoint(1, 0.2, 0.05, 17.0)
+        await op.wait(lambda: op.on("/2/events") and op.on("/1/behaviour")
+                      and op.on("/1/setpoint"))
+        event = op.on("/2/events")[0]
+        assert event["kind"] == "link_lost" and event["silent_s"] == 3.0
+        assert op.on("/1/behaviour")[0]["behaviour"] == "single_obstacle"
+
+        await op.send(1, {"id": "a1", "command": "track_target", "args": {"target_id": 4}})
+        await op.send(2, {"id": "a2", "command": "track_target", "args": {"target_id": 99}})
+        await op.send(2, {"id": "a3", "command": "upload_mission",
+                          "args": {"waypoints": [{"latitude_deg": 1.0, "longitude_deg": 2.0,
+                                                  "relative_altitude_m": 50.0}]}})
+        await op.wait(lambda: op.on("/1/reply") and len(op.on("/2/reply")) >= 2)
+        ok = op.on("/1/reply")[0]
+        assert ok == {**ok, "id": "a1", "accepted": True, "result": {"tracking": 4}}
+        replies = {r["id"]: r for r in op.on("/2/reply")}
+        assert replies["a2"]["accepted"] is False
+        assert replies["a2"]["reason"] == "target 99 is not being estimated"
+        assert "not available on this daemon" in replies["a3"]["reason"]
+        assert [c.request_id for c in calls] == ["a1", "a2"]
+    # A clean exit leaves a retained offline status behind.
+    async with _operator(broker.port) as late:
+        await late.wait(lambda: [b for t, b, r in late.messages if t == TOPICS.status and r])
+        retained = [b for t, b, r in late.messages if t == TOPICS.status and r][-1]
+        assert retained["online"] is False and retained["reason"] == "shutdown"
+        assert late.on("/1/behaviour")[-1]["active"] is True
+
+
+@pytest.mark.parametrize(("system_id", "payload", "fragment"), [
+    (1, b"{not json", "not valid JSON"),
+    (1, b'{"command": "stop_behaviour", "args": {"fallback_mode": "' + b"A" * 70000 + b'"}}',
+     "exceeds the limit"),
+    (1, b'{"id": "w", "command": "track_target", "args": {"target_id": "seven"}}',
+     "must be an integer"),
+    (1, b'{"id": "u", "command": "launch_missiles"}', "unknown command"),
+    (9, b'{"id": "v", "command": "stop_behaviour"}', "unknown vehicle 9"),
+    ("abc", b'{"command": "stop_behaviour"}', "does not name a vehicle"),
+])
+async def test_bad_commands_are_refused_with_a_reason_and_the_daemon_goes_on(
+        broker: MosquittoBroker, system_id: int | str, payload: bytes, fragment: str) -> None:
+    calls: list[OperatorCommand] = []
+    async with _operator(broker.port) as op, \
+            MqttBridge(_config(broker.url), handlers=_handlers(calls),
+                       vehicles=lambda: (1,)) as bridge:
+        await bridge.wait_connected(10.0)
+        await op.send(system_id, payload)
+        reply = (await op.wait(lambda: op.on(f"/{system_id}/reply")))[0]
+        assert reply["accepted"] is False and fragment in reply["reason"]
+        assert calls == []
+        await op.send(1, {"id": "after", "command": "stop_behaviour"})
+        await op.wait(lambda: [r for r in op.on("/1/reply") if r["id"] == "after"])
+        assert [c.request_id for c in calls] == ["after"]
+        assert bridge.stats.commands_refused == 1 and bridge.stats.commands_accepted == 1
+
+
+async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
+        broker: MosquittoBroker) -> None:
+    ticks = {"n": 0}
+
+    def source() -> list[Telemetry]:
+        ticks["n"] += 1
+        return [_telemetry(1, ticks["n"] * 200)]
+
+    # backoff_initial_s 0.3: the bridge's next attempt after the restart comes well after the
+    # operator below has subscribed, so it sees everything flushed from the queue.
+    config = _config(broker.url, queue_size=20, telemetry_rate_hz=20.0,
+                     backoff_initial_s=0.3, backoff_max_s=0.5)
+    async with MqttBridge(config, vehicles=lambda: (1,), telemetry_source=source) as bridge:
+        await bridge.wait_connected(10.0)
+        broker.stop()
+        await _wait(lambda: not bridge.connected)
+        before = ticks["n"]
+        for i in range(200):
+            bridge.publish_event(EventKind.FRAMES_DROPPED, 1, f"burst {i}", frames=i)
+            bridge.publish_setpoint(1, 0.0, 0.0)
+            assert bridge.queued() <= config.queue_size
+        await _wait(lambda: ticks["n"] > before + 5)  # sampling goes on without a broker
+        assert bridge.stats.dropped_queue_full == 200 - config.queue_size
+        assert bridge.stats.dropped_offline >= 200
+        await _wait(lambda: bridge.stats.connect_failures >= 2)
+        broker.start()
+        async with _operator(broker.port) as op:
+            await bridge.wait_connected(10.0)
+            await op.wait(lambda: len(op.on("/1/telemetry")) >= 2)
+            await op.wait(lambda: len(op.on("/1/events")) >= config.queue_size)
+        # The newest queued events survived the outage, in order; the oldest were dropped.
+        assert [e["frames"] for e in op.on("/1/events")] == list(range(180, 200))
+        assert bridge.stats.connects == 2 and bridge.queued() <= config.queue_size
+        assert bridge.stats.disconnects == 1
+
+
+async def test_last_will_reports_offline_when_the_daemon_dies(broker: MosquittoBroker,
+                                                              tmp_path: Path) -> None:
+    script = textwrap.dedent(f"""
+        import asyncio, sys
+        from gcs.mqtt import MqttBridge, MqttConfig
+        async def main():
+            cfg = MqttConfig({broker.url!r}, prefix={PREFIX!r}, gcs_id="g1", keepalive_s=5)
+            async with MqttBridge(cfg) as bridge:
+                await bridge.wait_connected(10)
+                print("up", flush=True)
+                await asyncio.sleep(60)
+        asyncio.run(main())
+    """)
+    async with _operator(broker.port) as op:
+        proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                                cwd=Path(__file__).resolve().parents[2])
+        try:
+            assert proc.stdout is not None
+            line = await asyncio.get_running_loop().run_in_executor(None, proc.stdout.readline)
+            assert line.strip() == b"up"
+            await op.wait(lambda: [b for t, b, _ in op.messages
+                                   if t == TOPICS.status and b["online"]])
+            proc.kill()
+            proc.wait(timeout=10)
+            offline = await op.wait(lambda: [b for t, b, _ in op.messages
+                                             if t == TOPICS.status and not b["online"]])
+            assert offline[-1]["reason"] == "connection lost"
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=10)
+            if proc.stdout is not None:
+                proc.stdout.close()
+
+
+ACL = textwrap.dedent(f"""
+    user daemon
+    topic readwrite {PREFIX}/#
+
+    user operator
+    topic read {PREFIX}/#
+    topic write {PREFIX}/vehicle/+/command
+
+    user viewer
+    topic read {PREFIX}/#
+""")
+
+
+async def test_acl_refuses_a_client_without_rights_and_bad_passwords(tmp_path: Path) -> None:
+    users = {"daemon": "d-secret", "operator": "o-secret", "viewer": "v-secret"}
+    calls: list[OperatorCommand] = []
+    with MosquittoBroker(tmp_path, users=users, acl=ACL) as broker:
+        config = _config(broker.url).with_environment(
+            {"GCS_MQTT_USERNAME": "daemon", "GCS_MQTT_PASSWORD": "d-secret"})
+        assert "d-secret" not in repr(config)
+        async with MqttBridge(config, handlers=_handlers(calls), vehicles=lambda: (1,)) as b, \
+                _operator(broker.port, "viewer", "v-secret") as viewer, \
+                _operator(broker.port, "operator", "o-secret") as operator:
+            await b.wait_connected(10.0)
+            await viewer.send(1, {"id": "from-viewer", "command": "stop_behaviour"})
+            await operator.send(1, {"id": "from-operator", "command": "stop_behaviour"})
+            await operator.wait(lambda: operator.on("/1/reply"))
+            assert [c.request_id for c in calls] == ["from-operator"]
+            assert [r["id"] for r in viewer.on("/1/reply")] == ["from-operator"]
+            assert b.stats.commands_received == 1
+
+        with pytest.raises(aiomqtt.MqttError):
+            async with _operator(broker.port, "operator", "wrong"):
+                pass
+        intruder = MqttBridge(_config(broker.url, username="daemon", password="wrong"))
+        async with intruder:
+            await _wait(lambda: intruder.stats.connect_failures >= 2)
+            assert not intruder.connected
+            assert "wrong" not in intruder.stats.last_error
+    assert "d-secret" not in broker.log() and "v-secret" not in broker.log()
+
+
+async def test_tls_broker_with_its_ca_connects_and_without_it_is_refused(
+        tmp_path: Path) -> None:
+    with MosquittoBroker(tmp_path, tls=True) as broker:
+        assert broker.certificate is not None
+        good = MqttBridge(_config(broker.tls_url, tls_ca_file=str(broker.certificate)),
+                          vehicles=lambda: (1,))
+        async with good:
+            await good.wait_connected(10.0)
+        untrusted = MqttBridge(_config(broker.tls_url))
+        async with untrusted:
+            await _wait(lambda: untrusted.stats.connect_failures >= 1)
+            assert not untrusted.connected
+            assert "CERTIFICATE" in untrusted.stats.last_error.upper()
+
+
+def test_urls_and_config_refuse_credentials_on_the_command_line() -> None:
+    assert parse_mqtt_url("mqtt://127.0.0.1").port == 1883
+    assert parse_mqtt_url("mqtts://broker.local").port == 8883
+    for bad, fragment in [("mqtt://u:p@127.0.0.1:1883", "credentials"),
+                          ("http://127.0.0.1:1883", "mqtt://"), ("mqtt://:1883", "host"),
+                          ("mqtt://127.0.0.1:99999", "port"), ("", "empty"),
+                          ("mqtt://127.0.0.1:1883/x", "path")]:
+        with pytest.raises(ValueError, match=fragment):
+            parse_mqtt_url(bad)
+    with pytest.raises(ValueError, match="mqtts"):
+        MqttConfig("mqtt://127.0.0.1:1883", tls_ca_file="ca.pem")
+    with pytest.raises(ValueError, match="telemetry_rate_hz"):
+        MqttConfig("mqtt://127.0.0.1:1883", telemetry_rate_hz=0.0)
+    config = MqttConfig("mqtt://127.0.0.1:1883", username="me", password="pw")
+    assert "pw" not in repr(config)
+    assert config.with_environment({"GCS_MQTT_PASSWORD": "other"}).password == "pw"
+    assert MqttConfig("mqtt://h:1").with_environment({}).username is None
