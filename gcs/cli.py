@@ -39,7 +39,7 @@ class BadInput(Exception):
 @dataclass(frozen=True)
 class Subcommand:
     help: str
-    configure: Callable[[argparse.ArgumentParser], None]
+    configure: Callable[[argparse.ArgumentParser], object]
     handler: Callable[[argparse.Namespace, Mapping[str, str]], int]
 
 
@@ -47,7 +47,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {}
 
 
 def register_subcommand(name: str, help: str,
-                        configure: Callable[[argparse.ArgumentParser], None],
+                        configure: Callable[[argparse.ArgumentParser], object],
                         handler: Callable[[argparse.Namespace, Mapping[str, str]], int]) -> None:
     """Add ``gcs NAME``; `handler(args, environ)` returns the exit status (raise BadInput for
     exit 2)."""

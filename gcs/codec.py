@@ -20,20 +20,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as MAVLinkMessage
+
+from sitl.mavlink_signing import SigningCounters, install_signing
 
 __all__ = ["GCS_COMPONENT_ID", "GCS_SYSTEM_ID", "CodecConfig", "CodecStats", "MAVLinkMessage",
            "MavlinkCodec", "SigningConfig", "raw_packet"]
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
-
-_SIGNING_EPOCH_S = 1_420_070_400.0
-"""1 Jan 2015 00:00 UTC, the origin of MAVLink 2 signing timestamps (units of 10 us)."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +46,7 @@ class SigningConfig:
         with a wrong signature are refused either way.
     """
 
-    secret_key: bytes
+    secret_key: bytes = field(repr=False)
     link_id: int = 0
     sign_outgoing: bool = True
     accept_unsigned: bool = False
@@ -96,19 +95,19 @@ class MavlinkCodec:
         self._mav = mavlink2.MAVLink(None, srcSystem=self.config.system_id,
                                      srcComponent=self.config.component_id)
         self._mav.robust_parsing = True
+        self.signing_counters: SigningCounters | None = None
+        """What the signature verifier refused and why (None without signing)."""
         if self.config.signing is not None:
             self._apply_signing(self.config.signing)
 
     def _apply_signing(self, signing: SigningConfig) -> None:
-        state = self._mav.signing
-        state.secret_key = signing.secret_key
-        state.link_id = signing.link_id
-        state.sign_outgoing = signing.sign_outgoing
-        # A signature timestamp must never go backwards across restarts: start from the wall
-        # clock, as the MAVLink signing specification asks.
-        state.timestamp = int((self._wall_clock() - _SIGNING_EPOCH_S) * 100_000)
-        if signing.accept_unsigned:
-            state.allow_unsigned_callback = _accept_any
+        # The strict verifier (signature checked before the replay state is touched, a clock
+        # that follows the wall clock, bounded streams, counted refusals): sitl.mavlink_signing.
+        self.signing_counters = install_signing(
+            self._mav, signing.secret_key, signing.link_id,
+            sign_outgoing=signing.sign_outgoing,
+            accept_unsigned=(lambda _msg_id: True) if signing.accept_unsigned else None,
+            wall_clock=self._wall_clock)
 
     def decode(self, data: bytes) -> list[MAVLinkMessage]:
         """The complete, valid messages in `data` (plus bytes kept from earlier calls).
@@ -153,10 +152,6 @@ class MavlinkCodec:
     def mav(self) -> Any:
         """pymavlink's MAVLink object, to build messages: ``codec.mav.heartbeat_encode(...)``."""
         return self._mav
-
-
-def _accept_any(_mav: Any, _msg_id: int) -> bool:
-    return True
 
 
 def raw_packet(msg: MAVLinkMessage) -> bytes:

@@ -155,7 +155,7 @@ def env_overrides(environ: Mapping[str, str]) -> dict[str, Any]:
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
     """One flag per config key (`flag_name`), default None (= not given)."""
     group = parser.add_argument_group("configuration (each key of the config file)")
-    for key, hint in config_keys().items():
+    for key in config_keys():
         if key == "connect":
             group.add_argument("--connect", action="append", dest=_dest(key), metavar="URL",
                                help="link URL (repeatable), e.g. udpin:127.0.0.1:14550")

@@ -163,7 +163,7 @@ class Daemon:
         if self._stop_reason:
             shared.stop.set()
         loop = asyncio.get_running_loop()
-        installed: list[int] = []
+        installed: list[signal.Signals] = []
         if install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
@@ -184,6 +184,8 @@ class Daemon:
                     tasks.append(group.create_task(self._consume(shared), name="pipeline"))
                     tasks.append(group.create_task(self._read_limits(), name="limits"))
                     tasks.append(group.create_task(self._watchdog(), name="watchdog"))
+                    if callable(getattr(self.behaviour, "take_mission", None)):
+                        tasks.append(group.create_task(self._missions(), name="missions"))
                     self._started.set()
                     await shared.stop.wait()
                     self.counters.stopped_by = self._stop_reason or "request"
@@ -278,6 +280,42 @@ class Daemon:
         log_event("limits", roll_max_rad=f"{lim.roll_max_rad:.4f}",
                   pitch_min_rad=f"{lim.pitch_min_rad:.4f}",
                   pitch_max_rad=f"{lim.pitch_max_rad:.4f}")
+
+    async def _missions(self) -> None:
+        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
+        the vehicle's mission once and hand it over, then upload whatever the behaviour asks
+        for, newest first, reporting each outcome back. Mission traffic goes over the link
+        directly (like the limits), so it is not in the tlog."""
+        behaviour: Any = self.behaviour
+        downloaded = False
+        while True:
+            vehicle = self.vehicle
+            if vehicle is None or not vehicle.alive:
+                await asyncio.sleep(0.05)
+                continue
+            if not downloaded:
+                try:
+                    items = await vehicle.download_mission()
+                except LinkError as exc:
+                    log_event("mission_download_failed", logging.WARNING, error=str(exc))
+                    await asyncio.sleep(0.2)
+                    continue
+                downloaded = True
+                behaviour.mission_downloaded(items)
+                log_event("mission_downloaded", items=len(items))
+            plan = behaviour.take_mission()
+            if plan is None:
+                await asyncio.sleep(0.02)
+                continue
+            error: str | None = None
+            try:
+                await vehicle.upload_mission(plan)
+            except LinkError as exc:
+                error = str(exc)
+            behaviour.mission_result(error)
+            log_event("mission_uploaded" if error is None else "mission_upload_failed",
+                      logging.INFO if error is None else logging.WARNING, items=len(plan),
+                      error=error or "")
 
     async def _watchdog(self) -> None:
         lost_since: float | None = None

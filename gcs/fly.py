@@ -25,6 +25,7 @@ from gcs.behaviours import create_behaviour
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.daemon import Daemon
 from sitl.scenario import GcsConfig, Scenario
+from sitl.video_sender import SIDE_CAMERA
 
 TLOG_FILE = "flight.tlog"
 CONFIG_FILE = "gcs-config.json"
@@ -41,9 +42,25 @@ def free_udp_port() -> int:
 def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
     """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table)."""
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
-    return build_config({"gcs": dataclasses.asdict(gcs)},
+    table: dict[str, Any] = {"gcs": dataclasses.asdict(gcs)}
+    vision = scenario_vision(scenario)
+    if vision is not None:
+        table["vision"] = vision
+    return build_config(table,
                         [{"connect": [f"udpin:127.0.0.1:{port}"],
                           "tlog": str(report_dir / TLOG_FILE)}], source="[gcs]")
+
+
+def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
+    """The [vision] table matching the scenario's camera when only the side camera is
+    enabled (camera_id 2, its mount and optics); None keeps the default front camera."""
+    cameras = scenario.camera
+    if cameras is None or cameras.front.enabled or not cameras.side.enabled:
+        return None
+    side = cameras.side
+    return {"camera_id": SIDE_CAMERA.camera_id, "width_px": side.width_px,
+            "height_px": side.height_px, "hfov_deg": side.hfov_deg,
+            "azimuth_deg": side.azimuth_deg, "depression_deg": side.depression_deg}
 
 
 class _Progress:
@@ -81,6 +98,10 @@ def merge_reports(report_dir: Path, daemon_report: dict[str, Any],
     for key in ("setpoint_rate_hz", "loop_latency_ms_p99", "mode_switches", "frames_received",
                 "frames_dropped", "setpoints_sent"):
         merged[key] = daemon_report[key]
+    # A behaviour's headline figures (its report's "report_fields") join the top level.
+    fields = daemon_report.get("behaviour_report", {}).get("report_fields", {})
+    if isinstance(fields, dict):
+        merged.update(fields)
     merged["sitl_exit_status"] = sitl_status
     merged["gcs"] = daemon_report
     path.write_text(json.dumps(merged, indent=2, default=_json_default) + "\n",
@@ -124,13 +145,16 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
     port = free_udp_port()
     config = fly_config(scenario, port, report_dir)
-    create_behaviour(config.gcs)  # a bad [gcs] table fails here, before anything starts
+    behaviour = create_behaviour(config.gcs)  # a bad [gcs] table fails here, first
+    use_scenario = getattr(behaviour, "use_scenario", None)
+    if callable(use_scenario):
+        use_scenario(scenario)  # a behaviour that needs the scenario's map or sensors
     report_dir.mkdir(parents=True, exist_ok=True)
     # A report left by an earlier run must not pass for this one's.
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
     (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
                                           encoding="utf-8")
-    daemon = Daemon(config)
+    daemon = Daemon(config, behaviour=behaviour)
     daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
     await daemon.wait_started()
     proc = await asyncio.create_subprocess_exec(
@@ -162,6 +186,9 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     daemon.request_stop("sitl_exit")
     daemon_report = await daemon_task
     merged = merge_reports(report_dir, daemon_report, sitl_status)
+    write_files = getattr(daemon.behaviour, "write_report_files", None)
+    if callable(write_files):
+        write_files(report_dir)
     for line in summary_lines(merged):
         stdout.write(line + "\n")
     stdout.write(f"report: {report_dir / REPORT_FILE}\n")

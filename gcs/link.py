@@ -910,16 +910,18 @@ class LinkManager:
         return sub
 
     def send(self, msg: MAVLinkMessage, address: Address = None) -> bool:
-        """Pack `msg` as the ground station, record it in the tlog and send it; False if the
-        transport dropped it (not connected, or full).
+        """Pack `msg` as the ground station and send it, recording it in the tlog if the
+        transport took it; False if the transport dropped it (not connected, or full).
 
         On a udpin link, `address` picks the peer (default: the last one heard from)."""
         packet = self.codec.encode(msg)
-        if self._tlog is not None:
-            self._tlog.write(packet)
         if address is not None and isinstance(self.transport, UdpTransport):
-            return self.transport.send_to(packet, address)
-        return self.transport.send(packet)
+            sent = self.transport.send_to(packet, address)
+        else:
+            sent = self.transport.send(packet)
+        if sent and self._tlog is not None:
+            self._tlog.write(packet)
+        return sent
 
     def broadcast(self, msg: MAVLinkMessage) -> bool:
         """Send `msg` (HEARTBEAT, TIMESYNC) once to every vehicle's address on a udpin link,
@@ -930,9 +932,9 @@ class LinkManager:
         if not addresses:
             return self.send(msg)
         packet = self.codec.encode(msg)
-        if self._tlog is not None:
-            self._tlog.write(packet)
         sent = [self.transport.send_to(packet, address) for address in sorted(addresses)]
+        if any(sent) and self._tlog is not None:
+            self._tlog.write(packet)
         return all(sent)
 
     def time_boot_ms(self) -> int:
@@ -981,7 +983,13 @@ class LinkManager:
                 await transport.close()
                 continue
             attempt = 0
-            self._on_bytes(data, address)
+            try:
+                self._on_bytes(data, address)
+            except Exception as exc:
+                # One bad message must not end the reader: count it and keep reading.
+                self.counters.task_errors += 1
+                self.counters.last_error = f"link:reader: {type(exc).__name__}: {exc}"
+                self._event(LinkEventKind.TASK_ERROR, None, self.counters.last_error)
 
     def _on_bytes(self, data: bytes, address: Address) -> None:
         now = self._now()

@@ -23,12 +23,18 @@ ahead of the telemetry (a camera on another clock) is dropped as `frames_future`
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.behaviours import Behaviour, BehaviourInputs
+from gcs.behaviours import (
+    Behaviour,
+    BehaviourInputs,
+    DistanceObservation,
+    FrameObservation,
+)
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
 from gcs.setpoints import ModeManager, SetpointSchedule, attitude_target, clamp_setpoint
@@ -38,7 +44,7 @@ from gcs.video_receiver import ReceivedFrame, ReceiverLimits, VideoReceiver
 from vision.camera import CameraSpec
 from vision.frames import euler_from_quaternion
 from vision.geometry import half_pixel_angle_rad, obstacle_edge_bearings
-from vision.messages import BearingMeasurement, InertialSample, RangeBearingEstimate
+from vision.messages import BearingMeasurement, Blob, InertialSample, RangeBearingEstimate
 from vision.oosm import OosmConfig, OosmEkf, Outcome
 from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
 from vision.segmentation import SegmentationConfig, SegmentationMode, segment
@@ -114,6 +120,7 @@ class VisionStage:
         self._segmentation = SegmentationConfig(mode=SegmentationMode.TARGET,
                                                 min_area_px=config.min_area_px)
         self._pixel_rad = 2.0 * half_pixel_angle_rad(self.spec)
+        self.last_blob: Blob | None = None
 
     def accepts(self, frame: ReceivedFrame) -> bool:
         return self.config.camera_id in (0, frame.camera_id)
@@ -127,6 +134,7 @@ class VisionStage:
                              f"vision expects {self.spec.width_px}x{self.spec.height_px}")
         roll, pitch, _ = euler_from_quaternion(frame.attitude_q)
         blobs = segment(frame.image, self._segmentation)
+        self.last_blob = blobs[0] if blobs else None
         if not blobs:
             return None
         left, right = obstacle_edge_bearings(self.spec, blobs[0].pixels_uv, roll, pitch)
@@ -196,6 +204,21 @@ class PipelineStats:
 _FUSED = (Outcome.FUSED, Outcome.INITIALISED)
 
 
+def frame_hook_kind(behaviour: object) -> str | None:
+    """How a behaviour's optional ``observe_frame`` hook is called, from its signature:
+    "raw" -- ``observe_frame(frame: ReceivedFrame, spec: CameraSpec)`` before the pipeline's
+    own vision, for every frame that passed the age checks (gcs.behaviours.avoidance);
+    "observation" -- ``observe_frame(observation: FrameObservation)`` after it, with the
+    largest red patch (gcs.behaviours.FrameObservation); None -- no hook. Exactly one call
+    per frame either way."""
+    hook = getattr(behaviour, "observe_frame", None)
+    if not callable(hook):
+        return None
+    params = [p for p in inspect.signature(hook).parameters.values()
+              if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return "raw" if len(params) >= 2 else "observation"
+
+
 class Pipeline:
     """Messages in, messages out, on the vehicle clock (module docstring)."""
 
@@ -217,6 +240,7 @@ class Pipeline:
         self._params: dict[str, float] = {}
         self._setpoint_times: list[list[float]] = []
         self._stopping = False
+        self._frame_hook = frame_hook_kind(behaviour)
 
     # -- input ---------------------------------------------------------------------------
 
@@ -235,6 +259,9 @@ class Pipeline:
             return out
         if kind == "PARAM_VALUE":
             self._on_param(msg)
+            return []
+        if kind == "DISTANCE_SENSOR":
+            self._on_distance(msg)
             return []
         try:
             changed = self.telemetry.update(msg)
@@ -270,6 +297,18 @@ class Pipeline:
                 except ValueError as exc:
                     self.stats.last_error = f"attitude limits refused: {exc}"
 
+    def _on_distance(self, msg: Any) -> None:
+        """Hand a DISTANCE_SENSOR reading to a behaviour with an ``observe_distance`` method."""
+        observe = getattr(self.behaviour, "observe_distance", None)
+        if observe is None:
+            return
+        max_m = msg.max_distance / 100.0
+        current_m = msg.current_distance / 100.0
+        no_return = current_m >= max_m or msg.signal_quality == 1
+        observe(DistanceObservation(msg.time_boot_ms / 1000.0, None if no_return else current_m,
+                                    msg.min_distance / 100.0, max_m, int(msg.orientation),
+                                    self.telemetry.snapshot()))
+
     def _on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
         self.stats.frames_received += 1
         if not self.vision.accepts(frame):
@@ -285,6 +324,10 @@ class Pipeline:
             if age < -self.config.max_frame_age_s:
                 self.stats.frames_future += 1
                 return []
+        # Behaviours that read the image themselves (gcs.behaviours.avoidance: every
+        # obstacle, not only the largest patch) get each frame that passed the age checks.
+        if self._frame_hook == "raw":
+            self.behaviour.observe_frame(frame, self.vision.spec)  # type: ignore[attr-defined]
         try:
             z = self.vision.process(frame)
         except ValueError as exc:
@@ -292,6 +335,7 @@ class Pipeline:
             self.stats.last_error = str(exc)
             return []
         self.stats.frames_processed += 1
+        self._observe(frame)
         if z is None:
             self.stats.frames_without_detection += 1
             self.latency.frame_unused()
@@ -304,6 +348,17 @@ class Pipeline:
                     else self.clock_map.local_s_from_time_boot_ms(frame.capture_time_boot_ms))
         self.latency.frame_received(local_s, captured)
         return self._tick(fresh=True)
+
+    def _observe(self, frame: ReceivedFrame) -> None:
+        """Hand the frame's detection to a behaviour with an ``observe_frame`` method."""
+        if self._frame_hook != "observation":
+            return
+        observe = self.behaviour.observe_frame  # type: ignore[attr-defined]
+        roll, pitch, yaw = euler_from_quaternion(frame.attitude_q)
+        pos = frame.position
+        observe(FrameObservation(frame.capture_time_boot_ms / 1000.0, self.vision.spec, roll,
+                                 pitch, yaw, pos.lat_rad, pos.lon_rad, pos.relative_alt_m,
+                                 self.vision.last_blob))
 
     # -- control -------------------------------------------------------------------------
 

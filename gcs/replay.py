@@ -45,7 +45,7 @@ class ReplayResult:
 
 
 def _fields(msg: Any) -> dict[str, Any]:
-    data = msg.to_dict()
+    data: dict[str, Any] = msg.to_dict()
     data.pop("mavpackettype", None)
     return data
 

@@ -1,11 +1,12 @@
 """`sitl run --scenario FILE.toml [--mavlink URL ...] [--speedup X] [--report-dir DIR]
-[--sysid N]`: fly a scenario, write the truth log and the report.
+[--sysid N] [--signing-key-file FILE]`: fly a scenario, write the truth log and the report.
 
 `run` builds the `Simulation`, then the *attachments* -- components started before and
 stopped after the run loop, which hook into the simulation (step hooks, commands) while it
 flies. Each factory in `ATTACHMENT_FACTORIES` receives the simulation and the parsed
 `RunOptions` and returns the attachments it wants (none when its options are absent); the
-MAVLink vehicle layer adds a factory that serves `options.mavlink` as `options.sysid`.
+MAVLink vehicle layer serves `options.mavlink` as `options.sysid`, and the sensor streams
+(`sitl.sensor_streams`: cameras, laser, collisions) send through it.
 
 Exit status: 0 when the run completed its duration (or an attachment ended it, e.g. a
 collision: report ended_by = "collision"), 2 on bad input (message on stderr, no
@@ -27,11 +28,11 @@ from types import FrameType
 from typing import Protocol, TextIO
 
 from sitl.clock import WallPacer
+from sitl.mavlink_signing import load_key_file
 from sitl.mavlink_transport import DEFAULT_ENDPOINT, parse_endpoint_url
-from sitl.mavlink_vehicle import mavlink_attachments
 from sitl.report import TRUTH_LOG_FILE, write_report
 from sitl.scenario import Scenario, ScenarioError, load_scenario
-from sitl.sensor_streams import sensor_attachments
+from sitl.sensor_streams import vehicle_attachments
 from sitl.simulation import Simulation
 
 EXIT_OK = 0
@@ -49,6 +50,7 @@ class RunOptions:
     speedup: float = 1.0
     report_dir: Path | None = None
     sysid: int = 1
+    signing_key_file: Path | None = None
 
 
 class Attachment(Protocol):
@@ -61,8 +63,9 @@ class Attachment(Protocol):
 
 AttachmentFactory = Callable[[Simulation, RunOptions], Sequence[Attachment]]
 
-# The sensor streams come after the MAVLink layer: they send through its links.
-ATTACHMENT_FACTORIES: list[AttachmentFactory] = [mavlink_attachments, sensor_attachments]
+# `vehicle_attachments` builds the MAVLink layer (`sitl.mavlink_vehicle.MavlinkServer`, with
+# the scenario's telemetry delay) and then the sensor streams that send through it.
+ATTACHMENT_FACTORIES: list[AttachmentFactory] = [vehicle_attachments]
 
 
 def build_attachments(sim: Simulation, options: RunOptions) -> list[Attachment]:
@@ -110,6 +113,15 @@ def _mavlink_url(text: str) -> str:
     return text
 
 
+def _signing_key_file(text: str) -> Path:
+    try:
+        load_key_file(text)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise argparse.ArgumentTypeError(f"{text}: {reason}") from None
+    return Path(text)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="sitl", description="Pure-Python SITL fixed-wing aircraft.")
     sub = parser.add_subparsers(dest="command")
@@ -125,6 +137,10 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--report-dir", type=Path, default=None,
                      help="report folder (default reports/<scenario name>)")
     run.add_argument("--sysid", type=_sysid, default=1, help="MAVLink system id (1..255)")
+    run.add_argument("--signing-key-file", type=_signing_key_file, default=None, metavar="FILE",
+                     help="MAVLink 2 signing key (64 hex characters or 32 bytes): sign "
+                          "everything, ignore unsigned messages but RADIO_STATUS "
+                          "(docs/signing.md)")
     return parser
 
 
@@ -135,7 +151,8 @@ def parse_run_options(argv: Sequence[str]) -> RunOptions:
     if args.command != "run":
         raise _BadInput(parser.format_usage().strip() + "\nsitl: error: expected a command: run")
     return RunOptions(scenario=args.scenario, mavlink=tuple(args.mavlink), speedup=args.speedup,
-                      report_dir=args.report_dir, sysid=args.sysid)
+                      report_dir=args.report_dir, sysid=args.sysid,
+                      signing_key_file=args.signing_key_file)
 
 
 class _Progress:

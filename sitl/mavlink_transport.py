@@ -21,7 +21,6 @@ only loop.
 
 from __future__ import annotations
 
-import errno
 import socket
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -253,14 +252,11 @@ class UdpConnection(Connection):
             return False
         try:
             self.sock.sendto(data, self.peer)
-        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+        except OSError:
+            # Full buffers, an unreachable peer, a refused port: a radio would lose the
+            # packet too, and the simulation must not stop for it.
             self.packets_dropped += 1
             return False
-        except OSError as exc:
-            if exc.errno in (errno.ENOBUFS, errno.EAGAIN):
-                self.packets_dropped += 1
-                return False
-            raise
         self.bytes_sent += len(data)
         return True
 

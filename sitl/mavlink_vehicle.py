@@ -50,6 +50,15 @@ from sitl.mavlink_mission import (
     wire_from_item,
 )
 from sitl.mavlink_params import DATA_STREAM_GROUPS, VehicleParameters
+from sitl.mavlink_signing import (
+    ARDUPILOT_UNSIGNED_ALLOWED,
+    SigningCounters,
+    accept_message_ids,
+    install_signing,
+    is_disable_key,
+    remove_signing,
+    signing_key_of,
+)
 from sitl.mavlink_transport import (
     Connection,
     Endpoint,
@@ -108,30 +117,59 @@ class StreamSchedule:
     """Per-endpoint overrides of the stream rates and when each message last went out."""
 
     interval_s: dict[int, float] = field(default_factory=dict)  # -1 = disabled
-    last_sent_s: dict[int, float] = field(default_factory=dict)
+    next_due_s: dict[int, float] = field(default_factory=dict)
 
 
 class GcsLink:
     """One ground station connection: parser, packers and the link model both ways."""
 
     def __init__(self, link_id: int, endpoint_index: int, connection: Connection,
-                 config: LinkConfig, system_id: int) -> None:
+                 config: LinkConfig, system_id: int, signing_key: bytes | None = None,
+                 signing_counters: SigningCounters | None = None) -> None:
         self.link_id = link_id
         self.endpoint_index = endpoint_index
         self.connection = connection
         self.system_id = system_id
-        self.parser = mav.MAVLink(None, srcSystem=system_id, srcComponent=1)
-        self.parser.robust_parsing = True
+        self.signing_key = signing_key
+        self.signing_counters = signing_counters if signing_counters is not None else \
+            SigningCounters()
         self._packers: dict[int, mav.MAVLink] = {}
+        self.parser = self.new_parser()
         self.uplink: DelayLine[Any] = DelayLine(
             dataclasses.replace(config, seed=config.seed * 1000 + 2 * link_id))
         self.downlink: DelayLine[bytes] = DelayLine(
             dataclasses.replace(config, seed=config.seed * 1000 + 2 * link_id + 1))
 
+    def new_parser(self) -> mav.MAVLink:
+        """A fresh robust parser of this link, verifying signatures when a key is set."""
+        parser = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=1)
+        parser.robust_parsing = True
+        self._secure(parser)
+        return parser
+
+    def _secure(self, obj: mav.MAVLink) -> None:
+        if self.signing_key is not None:
+            # As ArduPilot: everything signed but the radios' own RADIO_STATUS / RADIO.
+            install_signing(obj, self.signing_key, self.link_id % 256,
+                            accept_unsigned=accept_message_ids(ARDUPILOT_UNSIGNED_ALLOWED),
+                            counters=self.signing_counters)
+
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
+        """Sign and verify with `key` from now on, never signing with a timestamp below
+        `initial_timestamp` (None: signing off, accept everything)."""
+        self.signing_key = key
+        for obj in (self.parser, *self._packers.values()):
+            if key is None:
+                remove_signing(obj)
+            else:
+                self._secure(obj)
+                obj.signing.timestamp = initial_timestamp
+
     def pack(self, msg: mav.MAVLink_message, compid: int) -> bytes:
         packer = self._packers.get(compid)
         if packer is None:
             packer = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=compid)
+            self._secure(packer)
             self._packers[compid] = packer
         data = bytes(msg.pack(packer))
         packer.seq = (packer.seq + 1) % 256
@@ -160,7 +198,7 @@ class MavlinkVehicle:
                  endpoint_links: Sequence[LinkConfig] = (LinkConfig(),),
                  monotonic: Callable[[], float] = time.monotonic,
                  boot_unix_usec: int | None = None, request_retry_s: float = 1.0,
-                 upload_timeout_s: float = 8.0) -> None:
+                 upload_timeout_s: float = 8.0, signing_key: bytes | None = None) -> None:
         if not 1 <= system_id <= 255 or not 1 <= component_id <= 255:
             raise ValueError(f"system and component ids are 1..255, got {system_id}, "
                              f"{component_id}")
@@ -189,6 +227,13 @@ class MavlinkVehicle:
         self._last_heartbeat_s = -math.inf
         self._mode_changes_seen = len(sim.mode_changes)
         self._statustext_id = 0
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError("a MAVLink signing key must be exactly 32 bytes")
+        self.signing_key = signing_key
+        self.signing_counters = SigningCounters()
+        """What signature checking refused on every link (docs/signing.md)."""
+        self._repacker = mav.MAVLink(None)
+        self._after_ack: list[tuple[mav.MAVLink_message, GcsLink]] = []
 
     # ------------------------------------------------------------------ links
     @property
@@ -200,7 +245,8 @@ class MavlinkVehicle:
         if not 0 <= endpoint_index < len(self.endpoint_links):
             raise ValueError(f"endpoint index {endpoint_index} out of range")
         link = GcsLink(self._next_link_id, endpoint_index, connection,
-                       self.endpoint_links[endpoint_index], self.system_id)
+                       self.endpoint_links[endpoint_index], self.system_id,
+                       self.signing_key, self.signing_counters)
         self._next_link_id += 1
         self.links.append(link)
         return link
@@ -211,8 +257,7 @@ class MavlinkVehicle:
             messages = link.parser.parse_buffer(data) or []
         except Exception:  # a parser state pymavlink's robust mode still raises on
             self.counters["mavlink_rejected_bad_bytes"] += 1
-            link.parser = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=1)
-            link.parser.robust_parsing = True
+            link.parser = link.new_parser()
             return
         now = self.sim.time_s
         for msg in messages:
@@ -241,9 +286,38 @@ class MavlinkVehicle:
         every link, as one `DelayLine.push_group` each."""
         now = self.sim.time_s
         for target in self.links:
+            if target.signing_key is not None:
+                packets = [self._resign(target, p) for p in packets]
             kept = target.downlink.push_group(now, list(packets), [len(p) for p in packets])
             self.counters["mavlink_messages_sent"] += kept
             self.counters["mavlink_lost_downlink"] += len(packets) - kept
+
+    def _resign(self, link: GcsLink, packet: bytes) -> bytes:
+        """`packet` (packed unsigned by its component) packed again, signed, for `link`."""
+        msg = self._repacker.decode(bytearray(packet))
+        return link.pack(msg, msg.get_srcComponent())
+
+    def signing_report(self) -> dict[str, int]:
+        """The signing counters as ``signing_*`` report figures (empty without a key)."""
+        if self.signing_key is None and not self.signing_counters.refused:
+            return {}
+        c = self.signing_counters
+        return {f"signing_{name}": int(getattr(c, name)) for name in (
+            "accepted_signed", "accepted_unsigned", "refused_unsigned",
+            "refused_bad_signature", "refused_replay", "refused_stale_stream",
+            "refused_stream_table_full")}
+
+    def _on_setup_signing(self, link: GcsLink, msg: Any) -> None:
+        """SETUP_SIGNING: the key for every link at once (an all-zero key and timestamp: off),
+        as ArduPilot. Once signing is on, only a message signed with the current key gets
+        here (it is not on the unsigned list)."""
+        key = bytes(msg.secret_key)
+        if is_disable_key(key, msg.initial_timestamp):
+            self.signing_key = None
+        else:
+            self.signing_key = key
+        for target in self.links:
+            target.set_signing_key(self.signing_key, int(msg.initial_timestamp))
 
     def statustext(self, severity: int, text: str, link: GcsLink | None = None) -> None:
         """STATUSTEXT, split into 50-character chunks sharing an id when longer."""
@@ -319,9 +393,13 @@ class MavlinkVehicle:
                 interval = self._interval_s(index, msg_id)
                 if interval is None or msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
                     continue
-                if now - schedule.last_sent_s.get(msg_id, -math.inf) < interval - half_period:
+                due = schedule.next_due_s.get(msg_id, -math.inf)
+                if now < due - 1e-9:
                     continue
-                schedule.last_sent_s[msg_id] = now
+                # Due times advance by the interval, not from the send instant, so a rate
+                # that is no divisor of the control rate is still kept on average.
+                due += interval
+                schedule.next_due_s[msg_id] = due if due > now - half_period else now + interval
                 msg = self._build(msg_id)
                 if msg is not None:
                     for link in targets:
@@ -367,6 +445,7 @@ class MavlinkVehicle:
         try:
             handler(self, link, msg)
         except Exception as exc:  # the loop keeps flying whatever a handler met
+            self._after_ack.clear()
             self.counters["mavlink_rejected_handler_error"] += 1
             self.statustext(mav.MAV_SEVERITY_ERROR, f"{kind} failed: {exc}", link)
 
@@ -599,6 +678,10 @@ class MavlinkVehicle:
             self.counters["mavlink_rejected_command"] += 1
         self.send(mav.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                   msg.get_srcComponent()), link=link)
+        # Requested messages follow their ACK, as ArduPilot queues them.
+        for reply, target in self._after_ack:
+            self.send(reply, link=target)
+        self._after_ack.clear()
 
     def _on_command_long(self, link: GcsLink, msg: Any) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
@@ -664,7 +747,7 @@ class MavlinkVehicle:
         msg = self._build(int(msg_id))
         if msg is None:
             return int(mav.MAV_RESULT_FAILED)
-        self.send(msg, link=link)
+        self._after_ack.append((msg, link))
         return int(mav.MAV_RESULT_ACCEPTED)
 
     def _cmd_request_autopilot_version(self, link: GcsLink, p: tuple[float, ...],
@@ -685,6 +768,7 @@ class MavlinkVehicle:
         if int(msg_id) not in telemetry.BUILDERS:
             return int(mav.MAV_RESULT_FAILED)
         schedule = self.schedules[link.endpoint_index]
+        schedule.next_due_s.pop(int(msg_id), None)
         if interval_us == 0.0:
             schedule.interval_s.pop(int(msg_id), None)
         elif interval_us < 0.0:
@@ -704,7 +788,8 @@ class MavlinkVehicle:
         if int(msg_id) == mav.MAVLINK_MSG_ID_HEARTBEAT:
             interval = 1.0
         interval_us = -1 if interval is None else round(interval * 1e6)
-        self.send(mav.MAVLink_message_interval_message(int(msg_id), interval_us), link=link)
+        self._after_ack.append((mav.MAVLink_message_interval_message(int(msg_id), interval_us),
+                                link))
         return int(mav.MAV_RESULT_ACCEPTED)
 
     def _cmd_change_speed(self, link: GcsLink, p: tuple[float, ...], frame: int | None) -> int:
@@ -856,6 +941,7 @@ class MavlinkVehicle:
         "SET_ATTITUDE_TARGET": _on_set_attitude_target,
         "TIMESYNC": _on_timesync,
         "FILE_TRANSFER_PROTOCOL": _on_file_transfer_protocol,
+        "SETUP_SIGNING": _on_setup_signing,
     }
 
     _COMMANDS: ClassVar[dict[int, Callable[
@@ -885,7 +971,8 @@ class MavlinkServer:
     `MavlinkVehicle` after every simulation step."""
 
     def __init__(self, urls: Iterable[str | EndpointUrl], system_id: int = 1,
-                 origin: GeodeticOrigin = DEFAULT_ORIGIN) -> None:
+                 origin: GeodeticOrigin = DEFAULT_ORIGIN,
+                 signing_key: bytes | None = None) -> None:
         self.urls = [u if isinstance(u, EndpointUrl) else parse_endpoint_url(u) for u in urls]
         if not self.urls:
             raise ValueError("MavlinkServer needs at least one endpoint URL")
@@ -893,10 +980,12 @@ class MavlinkServer:
         self.origin = origin
         self.endpoints: list[Endpoint] = []
         self.vehicle: MavlinkVehicle | None = None
+        self.signing_key = signing_key
 
     def start(self, sim: Simulation) -> None:
         self.vehicle = MavlinkVehicle(sim, system_id=self.system_id, origin=self.origin,
-                                      endpoint_links=[u.link for u in self.urls])
+                                      endpoint_links=[u.link for u in self.urls],
+                                      signing_key=self.signing_key)
         try:
             self.endpoints = [Endpoint(url) for url in self.urls]
         except OSError as exc:
@@ -926,15 +1015,19 @@ class MavlinkServer:
             extras = getattr(sim, "report_extras", None)
             if isinstance(extras, dict):
                 extras.update(self.vehicle.counters)
+                extras.update(self.vehicle.signing_report())
         self.close()
 
 
 def mavlink_attachments(sim: Simulation, options: Any) -> list[MavlinkServer]:
-    """`sitl.cli` attachment factory: one MavlinkServer for all ``--mavlink`` URLs."""
+    """An attachment factory serving the MAVLink layer alone: one MavlinkServer for all
+    ``--mavlink`` URLs. (`sitl run` uses `sitl.sensor_streams.vehicle_attachments`, which
+    builds the same server with the scenario's telemetry delay, then the sensors.)"""
     urls = tuple(getattr(options, "mavlink", ()))
     if not urls:
         return []
-    return [MavlinkServer(urls, system_id=int(getattr(options, "sysid", 1)))]
+    return [MavlinkServer(urls, system_id=int(getattr(options, "sysid", 1)),
+                          signing_key=signing_key_of(options))]
 
 
 __all__ = [

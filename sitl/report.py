@@ -6,8 +6,14 @@ duration_s (simulated seconds flown), planned_duration_s, wall_time_s, real_time
 (simulated / wall seconds), speedup, waypoints_reached, waypoint_passes (time_s, index,
 distance_m), closest_approach_m (per mission item, null for DO_JUMP), max_cross_track_m
 (on straight legs in AUTO), mode_changes (time_s, from, to, reason), final_mode, truth_log,
-then whatever the attachments put in `Simulation.report_extras` (the MAVLink layer's
-mavlink_* counters).
+then whatever the attachments put in `Simulation.report_extras`: the MAVLink layer's
+mavlink_* counters; the sensor streams' collided, collision_time_s, min_clearance_m,
+frames_sent, frames_dropped, laser_samples, laser_returns, cameras (per camera), video_link
+(sitl/sensor_streams.py). ended_by is then also "collision" when the aircraft hit something.
+
+Images in `Simulation.report_images` (the camera snapshots at 25 / 50 / 75 % of the
+duration) are written as <name>.png; the ground track shows the scenario's obstacles and
+city (footprints) and the targets' start points.
 """
 
 from __future__ import annotations
@@ -17,15 +23,18 @@ import math
 from pathlib import Path
 from typing import Any
 
+import cv2
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.patches import Circle, Polygon
 
 from sitl.mission import DoJump
 from sitl.scenario import Scenario
 from sitl.simulation import Simulation
 from sitl.truth_log import read_truth_log
+from sitl.world import COLOR_RGB, Cylinder, World
 
 REPORT_FILE = "report.json"
 GROUND_TRACK_FILE = "ground_track.png"
@@ -66,11 +75,32 @@ def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_
     }
 
 
-def plot_ground_track(truth_log_path: Path, sim: Simulation, title: str, out_path: Path) -> None:
-    """East-north plot of the flown track with the mission's items and home."""
+def _draw_world(ax: Any, world: World) -> None:
+    """Obstacle footprints (filled in their colour) and target start points, east-north."""
+    for index, obstacle in enumerate(world.obstacles):
+        rgb = tuple(c / 255.0 for c in COLOR_RGB[obstacle.color])
+        label = "obstacles" if index == 0 else None
+        if isinstance(obstacle, Cylinder):
+            patch: Any = Circle((obstacle.east_m, obstacle.north_m), obstacle.radius_m)
+        else:
+            corners = obstacle.corners_ne()
+            patch = Polygon(corners[:, ::-1], closed=True)
+        patch.set(facecolor=rgb, edgecolor="k", lw=0.5, alpha=0.6, label=label, zorder=1)
+        ax.add_patch(patch)
+    if world.targets:
+        start = world.target_positions_ne(0.0)
+        ax.scatter(start[:, 1], start[:, 0], marker="x", color="tab:purple", zorder=3,
+                   label="targets (t = 0)")
+
+
+def plot_ground_track(truth_log_path: Path, sim: Simulation, title: str, out_path: Path,
+                      world: World | None = None) -> None:
+    """East-north plot of the flown track with the mission's items, home and the world."""
     log = read_truth_log(truth_log_path)
     fig, ax = plt.subplots(figsize=(7, 7))
     try:
+        if world is not None:
+            _draw_world(ax, world)
         if len(log):
             ax.plot(log["east_m"], log["north_m"], lw=1.0, color="tab:blue", label="flown")
         nav = [item for item in sim.mission.items if not isinstance(item, DoJump)]
@@ -108,5 +138,8 @@ def write_report(report_dir: Path, sim: Simulation, scenario: Scenario, wall_tim
     truth = report_dir / TRUTH_LOG_FILE
     if truth.exists():
         plot_ground_track(truth, sim, f"{scenario.name} ({scenario.aircraft.model})",
-                          report_dir / GROUND_TRACK_FILE)
+                          report_dir / GROUND_TRACK_FILE, scenario.world())
+    for name, image in getattr(sim, "report_images", {}).items():
+        if not cv2.imwrite(str(report_dir / f"{name}.png"), image):
+            raise ValueError(f"could not write the report image {name}.png")
     return report

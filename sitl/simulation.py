@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sitl.aircraft import AircraftBatch, KinematicState, StabilisedCommand
 from sitl.autopilot import AttitudeCommand, OuterLoopInput
@@ -123,6 +124,8 @@ class Simulation:
         self._closest_m = [math.inf] * len(mission.items)
         # Figures the attachments add to report.json (the MAVLink layer's counters).
         self.report_extras: dict[str, object] = {}
+        # Images the attachments add to the report folder, as <name>.png (camera snapshots).
+        self.report_images: dict[str, NDArray[np.uint8]] = {}
         # Set by `request_stop` (a collision): the run loop ends after the current step.
         self.stop_reason: str | None = None
 

@@ -25,7 +25,8 @@ from gcs.link import AttitudeLimits
 from gcs.vehicle_state import Telemetry
 from guidance.messages import AttitudeSetpoint
 from sitl.scenario import GcsConfig
-from vision.messages import RangeBearingEstimate
+from vision.camera import CameraSpec
+from vision.messages import Blob, RangeBearingEstimate
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,55 @@ class BehaviourInputs:
     telemetry: Telemetry
     estimate: RangeBearingEstimate | None
     limits: AttitudeLimits
+
+
+@dataclass(frozen=True)
+class FrameObservation:
+    """One camera frame the pipeline segmented, for a behaviour with an ``observe_frame``
+    method (optional: the pipeline calls it when present, for every processed frame).
+
+    capture_time_s: vehicle clock of the capture; camera: the optics the pipeline processed
+    it with; roll/pitch/yaw_rad: body attitude at capture; lat_rad, lon_rad, relative_alt_m:
+    position at capture (CAMERA_IMAGE_CAPTURED); blob: the largest red patch, None when the
+    frame shows none.
+    """
+
+    capture_time_s: float
+    camera: CameraSpec
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    lat_rad: float
+    lon_rad: float
+    relative_alt_m: float
+    blob: Blob | None
+
+
+@dataclass(frozen=True)
+class DistanceObservation:
+    """One DISTANCE_SENSOR reading, for a behaviour with an ``observe_distance`` method
+    (optional: the pipeline calls it when present, for every reading of the target system).
+
+    time_s: vehicle clock of the reading (time_boot_ms / 1000); range_m: the measured
+    distance, None when the sensor reports no return (current >= max_distance, or
+    signal_quality 1, MAVLink's "invalid signal"); min_range_m / max_range_m: the sensor's
+    limits; orientation: MAV_SENSOR_ORIENTATION (0 = forward, body x); telemetry: the
+    latest telemetry when the reading arrived (its pose is older than `time_s` by up to a
+    telemetry period).
+
+    Mission uploads: a behaviour with a ``take_mission`` method (returning a list of
+    `gcs.link.MissionItemInt`, item 0 = home, or None) has it polled by the daemon, which
+    uploads what it returns with the mission protocol and reports the outcome to
+    ``mission_result(error: str | None)``; before the first poll the daemon downloads the
+    vehicle's mission and hands it to ``mission_downloaded(items)``.
+    """
+
+    time_s: float
+    range_m: float | None
+    min_range_m: float
+    max_range_m: float
+    orientation: int
+    telemetry: Telemetry
 
 
 class Behaviour(Protocol):
@@ -118,6 +168,14 @@ def _register_builtins() -> None:
     from gcs.behaviours.step_response import StepResponseBehaviour
 
     register_behaviour("step_response", StepResponseBehaviour.from_config)
+
+    from gcs.behaviours.avoidance import BEHAVIOUR_CLASSES
+
+    for avoidance_name, avoidance_class in BEHAVIOUR_CLASSES.items():
+        register_behaviour(avoidance_name, avoidance_class)
+    from gcs.behaviours.tracking import TrackingBehaviour
+
+    register_behaviour("track_target", TrackingBehaviour.from_config)
 
 
 _register_builtins()

@@ -81,7 +81,7 @@ class MosquittoBroker:
             password_file = directory / "passwords"
             for index, (name, password) in enumerate(users.items()):
                 args = [MOSQUITTO_PASSWD, "-b"] + (["-c"] if index == 0 else [])
-                subprocess.run(args + [str(password_file), name, password], check=True,
+                subprocess.run([*args, str(password_file), name, password], check=True,
                                capture_output=True, timeout=30)
             lines += ["per_listener_settings false", "allow_anonymous false",
                       f"password_file {password_file}"]

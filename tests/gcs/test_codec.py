@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -122,7 +123,7 @@ def test_signed_link_round_trip_and_refusals() -> None:
     ({"system_id": 0}, "system_id"), ({"system_id": 256}, "system_id"),
     ({"component_id": -1}, "component_id"),
 ])
-def test_bad_codec_config_is_refused(kwargs: dict[str, int], words: str) -> None:
+def test_bad_codec_config_is_refused(kwargs: dict[str, Any], words: str) -> None:
     with pytest.raises(ValueError, match=words):
         CodecConfig(**kwargs)
 

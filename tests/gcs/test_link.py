@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import math
 import random
+import socket
 import subprocess
 import sys
 from collections.abc import AsyncIterator, Iterator
@@ -27,11 +29,13 @@ from gcs.link import (
     LinkEventKind,
     LinkManager,
     MissionItemInt,
+    Subscription,
     VehicleLink,
     backoff_delay_s,
 )
 from gcs.tlog import read_tlog
 from gcs.transport import UdpTransport
+from vision.frames import quaternion_from_euler
 
 ROOT = Path(__file__).resolve().parents[2]
 PEER = Path(__file__).with_name("mavlink_peer.py")
@@ -54,10 +58,24 @@ def process(args: list[str]) -> Iterator[subprocess.Popen[bytes]]:
             proc.stdout.close()
 
 
-def sitl(port: int, report_dir: Path, sysid: int = 1, speedup: float = 5.0) -> list[str]:
+def sitl(port: int, report_dir: Path, sysid: int = 1, speedup: float = 5.0,
+         options: str = "") -> list[str]:
     return [sys.executable, "-m", "sitl", "run", "--scenario", str(SCENARIO), "--mavlink",
-            f"udpout:127.0.0.1:{port}", "--speedup", str(speedup), "--sysid", str(sysid),
-            "--report-dir", str(report_dir)]
+            f"udpout:127.0.0.1:{port}{options}", "--speedup", str(speedup), "--sysid",
+            str(sysid), "--report-dir", str(report_dir)]
+
+
+async def found(link: LinkManager, proc: subprocess.Popen[bytes], system_id: int,
+                timeout_s: float = 20.0) -> VehicleLink:
+    """The vehicle once heard; on failure, the process's own output says why."""
+    try:
+        return await link.wait_vehicle(system_id, timeout_s=timeout_s)
+    except TimeoutError:
+        output = b""
+        if proc.poll() is not None and proc.stdout is not None:
+            output = proc.stdout.read()[-2000:]
+        raise AssertionError(f"system {system_id} never heard (exit {proc.poll()}): "
+                             f"{output.decode(errors='replace')}") from None
 
 
 def local_port(link: LinkManager) -> int:
@@ -78,8 +96,8 @@ async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> 
     tlog = tmp_path / "link.tlog"
     async with udp_link(tlog_path=tlog) as link:
         events = link.events()
-        with process(sitl(local_port(link), tmp_path / "sitl")):
-            vehicle = await link.wait_vehicle(1, timeout_s=20.0)
+        with process(sitl(local_port(link), tmp_path / "sitl")) as proc:
+            vehicle = await found(link, proc, 1)
             await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=10.0)
             assert all(r == mavlink2.MAV_RESULT_ACCEPTED for r in vehicle.stream_results.values())
             t = await vehicle.wait_telemetry(
@@ -142,9 +160,62 @@ async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> 
     while (msg := conn.recv_match()) is not None:
         theirs.append((msg.get_type(), msg.get_srcSystem(), raw_packet(msg)))
     assert [(a, b, c) for a, b, _, c in ours] == theirs
+    records = list(read_tlog(tlog))
+    beats = [r.timestamp_s for r in records
+             if r.msg.get_type() == "HEARTBEAT" and r.direction == "sent"]
+    gaps = sorted(b - a for a, b in itertools.pairwise(beats))
+    assert gaps and all(0.9 < gap < 1.3 for gap in gaps), gaps
+    targets = [r.msg for r in records if r.msg.get_type() == "SET_ATTITUDE_TARGET"]
+    expected_q = quaternion_from_euler(setpoint_rad, 0.0, 0.0)
+    assert targets and all(m.type_mask == 71 and m.target_system == 1 for m in targets)
+    assert list(targets[0].q) == pytest.approx(list(expected_q), abs=1e-6)
     kinds = {(kind, direction) for kind, _, direction, _ in ours}
     assert {("SET_ATTITUDE_TARGET", "sent"), ("HEARTBEAT", "sent"), ("ATTITUDE", "received"),
             ("PARAM_VALUE", "received"), ("COMMAND_ACK", "received")} <= kinds
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+async def test_parameters_and_modes_survive_a_lossy_link_by_retrying(tmp_path: Path) -> None:
+    tlog = tmp_path / "lossy.tlog"
+    async with udp_link(tlog_path=tlog, command_timeout_s=0.3, command_retries=12,
+                        message_rates_hz={"ATTITUDE": 10.0}) as link:
+        options = "?loss=0.3&seed=5"
+        with process(sitl(local_port(link), tmp_path / "sitl", options=options)) as proc:
+            vehicle = await found(link, proc, 1)
+            limits = await vehicle.read_attitude_limits()
+            assert limits.roll_max_rad > 0.0
+            await vehicle.set_mode("LOITER")
+            assert vehicle.telemetry.mode_name == "LOITER"
+    requests = [r for r in read_tlog(tlog) if r.msg.get_type() == "PARAM_REQUEST_READ"]
+    assert len(requests) >= 3 and all(r.direction == "sent" for r in requests)
+
+
+def free_port(kind: int) -> int:
+    probe = socket.socket(socket.AF_INET, kind)
+    probe.bind(("127.0.0.1", 0))
+    port = int(probe.getsockname()[1])
+    probe.close()
+    return port
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("ours, theirs, kind", [
+    ("udpout", "udpin", socket.SOCK_DGRAM), ("tcp", "tcpin", socket.SOCK_STREAM)])
+async def test_link_reaches_a_sitl_that_waits_to_be_spoken_to(
+        tmp_path: Path, ours: str, theirs: str, kind: int) -> None:
+    port = free_port(kind)
+    args = [sys.executable, "-m", "sitl", "run", "--scenario", str(SCENARIO), "--mavlink",
+            f"{theirs}:127.0.0.1:{port}", "--speedup", "5", "--report-dir", str(tmp_path)]
+    with process(args) as proc:
+        # The tcp link retries with backoff until the SITL listens; udpout's HEARTBEAT wakes
+        # the SITL's udpin.
+        config = LinkConfig(f"{ours}:127.0.0.1:{port}", seed=3, backoff_initial_s=0.2)
+        async with LinkManager(config) as link:
+            vehicle = await found(link, proc, 1)
+            snapshot = await vehicle.wait_telemetry(lambda t: t.attitude is not None, 5.0)
+            assert snapshot.system_id == 1
+            assert (await vehicle.read_parameters(["ROLL_LIMIT_DEG"]))["ROLL_LIMIT_DEG"] > 0
 
 
 class UdpRelay(asyncio.DatagramProtocol):
@@ -187,8 +258,8 @@ async def test_link_cut_for_five_seconds_is_lost_then_back_with_streams_re_reque
             lambda: UdpRelay(local_port(link)), local_addr=("127.0.0.1", 0))
         relay_port = relay_transport.get_extra_info("sockname")[1]
         try:
-            with process(sitl(relay_port, tmp_path / "sitl")):
-                vehicle = await link.wait_vehicle(1, timeout_s=20.0)
+            with process(sitl(relay_port, tmp_path / "sitl")) as proc:
+                vehicle = await found(link, proc, 1)
                 await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=10.0)
                 relay.cut = True
                 cut_at = loop.time()
@@ -216,10 +287,10 @@ async def test_link_cut_for_five_seconds_is_lost_then_back_with_streams_re_reque
 async def test_two_sitl_vehicles_on_one_manager_never_mix(tmp_path: Path) -> None:
     async with udp_link() as link:
         port = local_port(link)
-        with process(sitl(port, tmp_path / "a", sysid=1)), \
-                process(sitl(port, tmp_path / "b", sysid=2)):
-            one = await link.wait_vehicle(1, timeout_s=20.0)
-            two = await link.wait_vehicle(2, timeout_s=20.0)
+        with process(sitl(port, tmp_path / "a", sysid=1)) as proc_one, \
+                process(sitl(port, tmp_path / "b", sysid=2)) as proc_two:
+            one = await found(link, proc_one, 1)
+            two = await found(link, proc_two, 2)
             sub_one = one.subscribe()
             sub_two = two.subscribe()
             await two.set_mode("LOITER")
@@ -337,3 +408,19 @@ def test_mission_item_validation() -> None:
     with pytest.raises(ValueError, match="finite"):
         MissionItemInt(16, z=float("inf"))
     assert issubclass(LinkError, RuntimeError)
+
+
+async def test_subscription_is_bounded_drops_oldest_and_filters_types() -> None:
+    removed: list[Subscription] = []
+    sub = Subscription({"ATTITUDE"}, 3, removed.append)
+    codec = MavlinkCodec()
+    for i in range(5):
+        sub.put(codec.mav.attitude_encode(i, 0, 0, 0, 0, 0, 0))
+    assert sub.dropped == 2
+    assert [m.time_boot_ms for m in iter(sub.get_nowait, None)] == [2, 3, 4]
+    assert sub.wants("ATTITUDE") and not sub.wants("HEARTBEAT")
+    with pytest.raises(TimeoutError):
+        await sub.get(0.01)
+    sub.close()
+    sub.close()
+    assert removed == [sub]

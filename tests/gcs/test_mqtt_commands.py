@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from gcs.mqtt_commands import (
     MAX_MISSION_ITEMS,
-    CommandRegistry,
     CommandRejected,
     CommandReply,
     CommandSpec,
@@ -156,7 +155,8 @@ _json = st.recursive(
 @settings(max_examples=100, deadline=None)
 @given(body=st.fixed_dictionaries({"command": st.sampled_from(REGISTRY.names())},
                                   optional={"id": _json, "args": _json}))
-def test_any_json_is_either_a_valid_command_or_refused_with_a_reason(body: dict) -> None:
+def test_any_json_is_either_a_valid_command_or_refused_with_a_reason(
+        body: dict[str, object]) -> None:
     try:
         cmd = parse_command(_cmd(body), 5, REGISTRY)
     except CommandRejected as exc:

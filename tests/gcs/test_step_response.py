@@ -143,7 +143,7 @@ def test_behaviour_flies_the_sequence_then_hands_back_with_metrics() -> None:
 
 
 def test_unknown_gain_is_refused_by_name() -> None:
-    with pytest.raises(ValueError, match="gcs.gains.settle"):
+    with pytest.raises(ValueError, match=r"gcs\.gains\.settle"):
         create_behaviour(GcsConfig(behaviour="step_response", gains={"settle": 0.1},
                                    steps=[GcsStepConfig(hold_s=1.0)]))
     with pytest.raises(ValueError, match="did you mean 'step_response'"):

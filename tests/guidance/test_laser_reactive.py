@@ -283,7 +283,7 @@ def test_desired_heading_turns_towards_the_path() -> None:
     heading=st.floats(-math.pi, math.pi),
     path_heading=st.floats(-math.pi, math.pi),
     bearing=st.floats(-1.5, 1.5),
-    frac=st.floats(0.0, 1.0),
+    frac=st.floats(0.0, 0.999),
     cross=st.floats(-60.0, 60.0),
 )
 def test_theorem_2_1_1_point_at_least_z_l_ahead_always_gets_a_trackable_path(

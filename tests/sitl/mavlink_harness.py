@@ -128,9 +128,14 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
-def wait_for_tcp(port: int, timeout_s: float = 20.0) -> None:
+def wait_for_tcp(port: int, proc: subprocess.Popen[bytes] | None = None,
+                 timeout_s: float = 30.0) -> None:
+    """Until the SITL listens on `port`; fails at once, with its stderr, if it exited."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+            raise RuntimeError(f"the SITL exited with {proc.returncode}: {err}")
         try:
             with socket.create_connection(("127.0.0.1", port), timeout=0.5):
                 return

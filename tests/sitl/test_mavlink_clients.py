@@ -74,7 +74,7 @@ def test_mavproxy_connects_shows_mode_fetches_params_and_flies_a_mission(
         "2\t0\t3\t16\t0\t0\t0\t0\t-35.360000\t149.170000\t110.0\t1\n"
         "3\t0\t3\t17\t0\t0\t0\t0\t-35.363261\t149.170000\t120.0\t1\n")
     with sitl_process(tmp_path, [f"tcpin:127.0.0.1:{port}"], speedup=5.0) as sitl:
-        wait_for_tcp(port)
+        wait_for_tcp(port, sitl.proc)
         home = tmp_path / "home"
         home.mkdir()
         proc = subprocess.Popen(
@@ -103,7 +103,7 @@ def test_mavproxy_connects_shows_mode_fetches_params_and_flies_a_mission(
             mark = console.send("mode GUIDED")
             console.expect(r"Mode GUIDED", since=mark)
             mark = console.send("guided -35.3610 149.1660 120")
-            console.expect(r"MISSION_ACK: TYPE_MISSION: ACCEPTED", since=mark)
+            console.expect(r"COMMAND_ACK: DO_REPOSITION: ACCEPTED", since=mark)
             mark = console.send("mode AUTO")
             console.expect(r"Mode AUTO", since=mark)
         finally:

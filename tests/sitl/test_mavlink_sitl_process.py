@@ -60,6 +60,8 @@ class Gcs:
 
     def command(self, command: int, *params: float) -> Any:
         p = [*params, *([0.0] * (7 - len(params)))]
+        # An unread UDP socket buffer full of telemetry would drop the answer.
+        self.drain()
         self.m.mav.command_long_send(SYSID, 1, command, 0, *p)
         return self.wait("COMMAND_ACK", condition=lambda a: a.command == command)
 
@@ -80,7 +82,7 @@ def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[SitlProcess
     urls = [f"tcpin:127.0.0.1:{tcp_port}", f"udpout:127.0.0.1:{udp_port}",
             f"udpout:127.0.0.1:{slow_port}?delay=2.0"]
     with sitl_process(tmp, urls, speedup=SPEEDUP, model="6dof", sysid=SYSID) as proc:
-        wait_for_tcp(tcp_port)
+        wait_for_tcp(tcp_port, proc.proc)
         tcp = Gcs(f"tcp:127.0.0.1:{tcp_port}")
         yield proc, tcp, udp, slow
         for gcs in (tcp, udp, slow):
@@ -197,6 +199,37 @@ def test_delay_option_delays_only_its_own_link(sitl: Any) -> None:
     late = [m.time_boot_ms for m in slow.drain() if m.get_type() == "ATTITUDE"]
     assert fresh and late
     assert max(fresh) - max(late) == pytest.approx(2000, abs=700)
+
+
+def test_stream_requests_timesync_speed_and_clear_over_udp(sitl: Any) -> None:
+    _, _, udp, _ = sitl
+    assert udp.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 50_000).result == 0
+    udp.drain()
+    time.sleep(0.5)
+    stamps = sorted({m.time_boot_ms for m in udp.drain() if m.get_type() == "ATTITUDE"})
+    assert len(stamps) > 10
+    # 20 Hz of vehicle time, whatever the machine's load did to the wall-clock pace.
+    assert (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000) == pytest.approx(20, rel=0.1)
+    udp.m.mav.request_data_stream_send(SYSID, 1, mav.MAV_DATA_STREAM_EXTRA2, 0, 0)
+    udp.m.mav.param_request_read_send(SYSID, 1, b"SR1_EXTRA2", -1)
+    assert udp.wait("PARAM_VALUE", condition=lambda p: p.param_id == "SR1_EXTRA2"
+                    ).param_value == 0.0
+    assert udp.command(mav.MAV_CMD_REQUEST_MESSAGE, 148).result == 0
+    assert udp.wait("AUTOPILOT_VERSION").flight_sw_version >> 24 == 4
+    udp.m.mav.timesync_send(0, 987654321)
+    sync = udp.wait("TIMESYNC", condition=lambda t: t.ts1 == 987654321)
+    attitude = udp.wait("ATTITUDE")
+    assert abs(sync.tc1 / 1e6 - attitude.time_boot_ms) < 2000
+    assert udp.command(mav.MAV_CMD_DO_CHANGE_SPEED, 0, 22.0, -1).result == 0
+    assert udp.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert udp.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mav.MAV_RESULT_FAILED
+    udp.m.mav.param_request_read_send(SYSID, 1, b"AIRSPEED_CRUISE", -1)
+    assert udp.wait("PARAM_VALUE", condition=lambda p: p.param_id == "AIRSPEED_CRUISE"
+                    ).param_value == 22.0
+    udp.m.mav.mission_clear_all_send(SYSID, 1, 0)
+    assert udp.wait("MISSION_ACK").type == mav.MAV_MISSION_ACCEPTED
+    udp.m.mav.mission_request_list_send(SYSID, 1, 0)
+    assert udp.wait("MISSION_COUNT").count == 1  # home only
 
 
 def test_garbage_and_bad_requests_are_refused_and_counted(sitl: Any) -> None:

@@ -1,0 +1,50 @@
+# Mosquitto, the SITL aircraft and the ground-station daemon together (docs/container.md).
+#   docker/make-mosquitto-passwords.sh   (once, after writing docker/secrets/*.password)
+#   python -m gcs.signing keygen docker/secrets/signing.key
+#   docker compose up --build
+name: uav-gcs
+
+services:
+  mosquitto:
+    image: eclipse-mosquitto:2
+    volumes:
+      - ./docker/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
+      - ./docker/mosquitto.acl:/mosquitto/config/acl:ro
+      - ./docker/secrets/mosquitto-passwords:/mosquitto/config/passwords:ro
+    ports:
+      - "127.0.0.1:1883:1883"
+    restart: unless-stopped
+
+  sitl:
+    build: .
+    image: uav-gcs-companion:latest
+    entrypoint: ["sitl"]
+    command: ["run", "--scenario", "/opt/uav-gcs/examples/step_response.toml",
+              "--mavlink", "udpout:gcs:14550", "--speedup", "1",
+              "--signing-key-file", "/run/secrets/signing_key",
+              "--report-dir", "/tmp/report"]
+    secrets:
+      - signing_key
+
+  gcs:
+    image: uav-gcs-companion:latest
+    depends_on:
+      - mosquitto
+      - sitl
+    command: ["run", "--connect", "udpin:0.0.0.0:14550",
+              "--mqtt", "mqtt://mosquitto:1883",
+              "--signing-key-file", "/run/secrets/signing_key"]
+    environment:
+      GCS_MQTT_USERNAME: gcs
+      # The password is read from a file mounted as a secret, never from the command line.
+      GCS_MQTT_PASSWORD_FILE: /run/secrets/mqtt_password
+    secrets:
+      - signing_key
+      - mqtt_password
+    restart: unless-stopped
+
+secrets:
+  signing_key:
+    file: ./docker/secrets/signing.key
+  mqtt_password:
+    file: ./docker/secrets/gcs.password

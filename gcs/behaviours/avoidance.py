@@ -1,0 +1,609 @@
+"""Vision-based obstacle avoidance as daemon behaviours (seed chapter 3, issue 8).
+
+Four behaviours, registered in `gcs.behaviours`:
+
+* ``single_obstacle``: the roll law of seed 3.2 (eq 3.10/3.11) under
+  `guidance.single_obstacle.SingleObstacleSupervisor` (take command when an obstacle on the
+  path is in view within ``engage_range_m``, hand back once it has left the view and is past);
+* ``two_obstacles``: the backstepping law of seed 3.3 (eq 3.20) between the nearest obstacle
+  left and the nearest right of the path, both within range; a lone obstacle on the path
+  falls back to the single-obstacle supervisor;
+* ``avoid_2d``: seed Algorithm 1 (`guidance.decision_2d.decide_2d`) on a level scan line
+  built from the tracked obstacles;
+* ``avoid_3d``: seed Algorithm 2 (`guidance.decision_3d.decide_3d`) on scan lines at several
+  elevations, built from the tracked obstacles' vertical extents: pitch and roll setpoints.
+
+Inputs. The pipeline hands every received frame to `observe_frame` (an optional hook of the
+Behaviour protocol); `gcs.behaviours.obstacle_tracks` turns it into red patches with exact
+edge angles and runs one OOSM-EKF per obstacle, fed with the telemetry's inertial samples on
+every tick, so the laws see range and bearing *now*, not 0.33 s ago. Position comes from
+GLOBAL_POSITION_INT (flat earth around the first fix), heading from ATTITUDE.
+
+Tiers (seed Fig 3.1): this is the reactive tier; while it wants command the mission's
+setpoints are not flown. The mission course is latched when command is taken (the course
+over ground the mission was flying) and used for the "on the path" and "past it" tests.
+Range gate: ``engage_range_m`` (~70 m in the seed at 13 m/s) and ``ttc_s`` (time to
+collision range / V): either makes an obstacle on the path a threat; mode switches to GUIDED
+take up to one HEARTBEAT (1 s), which the defaults allow for.
+
+Fallbacks (never a NaN setpoint):
+* an obstacle that fills the view (both side edges cut by the border): maximum roll to the
+  latched side and ``climb_pitch_deg`` (supervisor FILLS_VIEW; Algorithm 1/2's NO_GAP);
+  with no track yet its range is taken as R / sin(half view), the farthest it can be;
+* flickering detections: the supervisor coasts on the remembered obstacle for
+  ``coast_timeout_s``; the scan-line behaviours keep command for ``hold_s`` after the last
+  blocked decision instead of chattering between modes;
+* any law raising ValueError (a geometry it refuses): wings level and climb, counted.
+
+Gains (the ``[gcs] gains`` table, degrees at this edge) are mapped onto the laws' frozen
+gains at configuration time; unknown names and gains that break the seed's constraints
+(eta_d outside the view, 3.22 for k1) are refused there, by name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from gcs.behaviours import BehaviourInputs
+from gcs.behaviours.obstacle_tracks import (
+    FrameObstacle,
+    ObstacleTracker,
+    TrackedObstacle,
+    TrackerConfig,
+    frame_obstacles,
+    ray_circle_depth_m,
+)
+from guidance.decision_2d import DecisionConfig, DecisionMode, ScanLine, decide_2d
+from guidance.decision_3d import Decision3DConfig, PitchGains, decide_3d
+from guidance.messages import AttitudeSetpoint, EdgeEstimate
+from guidance.single_obstacle import (
+    AvoidanceMode,
+    ObstacleSighting,
+    SingleObstacleGains,
+    SingleObstacleSupervisor,
+    SupervisorConfig,
+    SupervisorInput,
+    SupervisorState,
+)
+from guidance.two_obstacles import TwoObstacleGains, two_obstacle_command
+from sitl.scenario import GcsConfig
+from vision.camera import CameraSpec
+from vision.frames import euler_from_quaternion, wrap_pi
+from vision.geodesy import GeodeticOrigin, ned_from_geodetic
+from vision.messages import InertialSample
+
+_DEFAULTS: Mapping[str, float] = {
+    # camera (must match the [vision] table / the aircraft's forward camera)
+    "hfov_deg": 60.0, "width_px": 640.0, "height_px": 480.0, "min_area_px": 20.0,
+    # obstacles and tiers
+    "obstacle_radius_m": 5.0, "engage_range_m": 90.0, "ttc_s": 3.0,
+    "sighting_timeout_s": 0.8, "hold_s": 1.5,
+    # single obstacle (seed 3.2)
+    "k_per_s": 0.6, "edge_bearing_deg": 25.0, "roll_limit_deg": 40.0,
+    "clearance_m": 10.0, "safety_margin_m": 8.0, "release_margin_m": 5.0,
+    "coast_timeout_s": 2.0, "climb_pitch_deg": 12.0,
+    # two obstacles (seed 3.3)
+    "k1_per_s": 0.02, "k2_per_s": 0.6, "max_range_difference_m": 50.0,
+    "design_airspeed_mps": 20.0, "two_half_fov_deg": 40.0, "min_gap_m": 8.0,
+    # decision layers (seed 3.3.1)
+    "safe_distance_m": 70.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
+    "max_gap_bearing_deg": 28.0, "k3_per_s": 0.8, "max_climb_deg": 12.0, "max_dive_deg": 10.0,
+}
+
+
+@dataclass(frozen=True)
+class AvoidanceGains:
+    """The ``[gcs] gains`` of the avoidance behaviours, turned into the laws' frozen gains.
+
+    Building it validates everything: an unknown key, a non-finite value, eta_d outside the
+    camera's half view (seed 3.2), k1 breaking 3.22, a pseudo offset not above the minimum
+    gap, all raise ValueError naming the gain.
+    """
+
+    values: Mapping[str, float]
+    spec: CameraSpec = field(init=False)
+    supervisor: SupervisorConfig = field(init=False)
+    two: TwoObstacleGains = field(init=False)
+    plane: DecisionConfig = field(init=False)
+    pitch: PitchGains = field(init=False)
+    tracker: TrackerConfig = field(init=False)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.values) - set(_DEFAULTS))
+        if unknown:
+            raise ValueError(f"gcs.gains.{unknown[0]}: unknown avoidance gain (known: "
+                             f"{', '.join(sorted(_DEFAULTS))})")
+        v = {**_DEFAULTS, **{k: float(x) for k, x in self.values.items()}}
+        for key, value in v.items():
+            if not math.isfinite(value):
+                raise ValueError(f"gcs.gains.{key}: must be finite, got {value}")
+        for key in ("width_px", "height_px", "min_area_px"):
+            if v[key] != int(v[key]) or v[key] < 1:
+                raise ValueError(f"gcs.gains.{key}: must be a positive integer, got {v[key]}")
+        object.__setattr__(self, "values", v)
+
+        def build(keys: str, make: Any) -> Any:
+            try:
+                return make()
+            except ValueError as exc:
+                raise ValueError(f"gcs.gains ({keys}): {exc}") from None
+
+        spec = build("hfov_deg, width_px, height_px", lambda: CameraSpec(
+            int(v["width_px"]), int(v["height_px"]), math.radians(v["hfov_deg"]), 0.0, 0.0))
+        half_fov = 0.5 * spec.hfov_rad
+        if v["edge_bearing_deg"] >= math.degrees(half_fov):
+            raise ValueError(f"gcs.gains.edge_bearing_deg: eta_d = {v['edge_bearing_deg']} deg "
+                             f"must lie inside the half view ({math.degrees(half_fov):.1f} deg, "
+                             "seed 3.2): the held edge would leave the image")
+        single = build("k_per_s, edge_bearing_deg, roll_limit_deg", lambda: SingleObstacleGains(
+            k_per_s=v["k_per_s"], edge_bearing_rad=math.radians(v["edge_bearing_deg"]),
+            half_fov_rad=half_fov, roll_limit_rad=math.radians(v["roll_limit_deg"])))
+        supervisor = build("engage_range_m, clearance_m, ...", lambda: SupervisorConfig(
+            gains=single, engage_range_m=v["engage_range_m"], clearance_m=v["clearance_m"],
+            safety_margin_m=v["safety_margin_m"], release_margin_m=v["release_margin_m"],
+            coast_timeout_s=v["coast_timeout_s"], default_radius_m=v["obstacle_radius_m"],
+            climb_pitch_rad=math.radians(v["climb_pitch_deg"])))
+        two = build("k1_per_s, k2_per_s, max_range_difference_m, two_half_fov_deg",
+                    lambda: TwoObstacleGains(
+                        k1_per_s=v["k1_per_s"], k2_per_s=v["k2_per_s"],
+                        half_fov_rad=math.radians(v["two_half_fov_deg"]),
+                        max_range_difference_m=v["max_range_difference_m"],
+                        airspeed_mps=v["design_airspeed_mps"],
+                        roll_limit_rad=math.radians(v["roll_limit_deg"])))
+        plane = build("safe_distance_m, min_gap_m, ...", lambda: DecisionConfig(
+            safe_distance_m=v["safe_distance_m"], min_gap_m=v["min_gap_m"],
+            path_clearance_m=v["path_clearance_m"], pseudo_offset_m=v["pseudo_offset_m"],
+            max_gap_bearing_rad=math.radians(v["max_gap_bearing_deg"]),
+            roll_limit_rad=math.radians(v["roll_limit_deg"])))
+        pitch = build("k3_per_s, max_climb_deg, max_dive_deg", lambda: PitchGains(
+            k3_per_s=v["k3_per_s"], max_climb_rad=math.radians(v["max_climb_deg"]),
+            max_dive_rad=math.radians(v["max_dive_deg"])))
+        tracker = build("obstacle_radius_m", lambda: TrackerConfig(
+            object_radius_m=v["obstacle_radius_m"]))
+        for key in ("ttc_s", "sighting_timeout_s", "hold_s"):
+            if v[key] <= 0.0:
+                raise ValueError(f"gcs.gains.{key}: must be > 0, got {v[key]}")
+        for name, value in (("spec", spec), ("supervisor", supervisor), ("two", two),
+                            ("plane", plane), ("pitch", pitch), ("tracker", tracker)):
+            object.__setattr__(self, name, value)
+
+    def __getitem__(self, key: str) -> float:
+        return self.values[key]
+
+
+@dataclass(frozen=True)
+class _Own:
+    """The aircraft now, in the behaviour's local frame."""
+
+    time_s: float
+    north_m: float
+    east_m: float
+    altitude_m: float
+    yaw_rad: float
+    pitch_rad: float
+    course_rad: float
+    airspeed_mps: float
+
+
+class VisionAvoidance:
+    """Shared machinery of the four behaviours: tracking, own state, events, fallbacks.
+
+    Subclasses implement `_decide(own, tracks) -> (setpoint or None, reason)`; None means the
+    mission keeps (or gets back) control.
+    """
+
+    name = "vision_avoidance"
+
+    def __init__(self, config: GcsConfig) -> None:
+        if config.steps:
+            raise ValueError(f"behaviour {self.name!r} takes no steps")
+        self.gains = AvoidanceGains(dict(config.gains))
+        self.start_s = config.start_s
+        self.tracker = ObstacleTracker(self.gains.tracker, self.gains.spec)
+        self._origin: GeodeticOrigin | None = None
+        self._last_inertial_ms: int | None = None
+        self._decided_at: tuple[float, int] | None = None
+        self._frames = 0
+        self._setpoint: AttitudeSetpoint | None = None
+        self._reason = "no obstacle"
+        self._latched_course: float | None = None
+        self._event_start: float | None = None
+        self._event_reason = ""
+        self.events: list[dict[str, object]] = []
+        self.counts: dict[str, int] = {}
+        self.estimate_log: list[tuple[float, float, float]] = []
+        self.frame_errors = 0
+        self._last_frame_obstacles: list[FrameObstacle] = []
+
+    # -- Behaviour protocol ----------------------------------------------------------
+
+    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> None:
+        """A received camera frame (gcs.video_receiver.ReceivedFrame): its red patches go to
+        the tracker at the frame's capture time. A frame of the wrong size is counted."""
+        roll, pitch, _ = euler_from_quaternion(frame.attitude_q)
+        try:
+            obstacles = frame_obstacles(self.gains.spec, frame.image,
+                                        frame.capture_time_boot_ms / 1000.0, roll, pitch,
+                                        frame.position.relative_alt_m,
+                                        int(self.gains["min_area_px"]))
+        except ValueError:
+            self.frame_errors += 1
+            return
+        self._frames += 1
+        self.tracker.add_frame(obstacles)
+        self._last_frame_obstacles = obstacles
+
+    def wants_command(self, state: BehaviourInputs) -> bool:
+        self._update(state)
+        return self._setpoint is not None
+
+    def step(self, inputs: BehaviourInputs) -> AttitudeSetpoint | None:
+        self._update(inputs)
+        return self._setpoint
+
+    def hand_back(self, inputs: BehaviourInputs, reason: str) -> None:
+        self._close_event(inputs.time_s, reason)
+        self._reset_law()
+        self._latched_course = None
+        self._setpoint = None
+
+    def report(self) -> dict[str, object]:
+        return {"avoidance_events": list(self.events), "decisions": dict(self.counts),
+                "tracker": dict(self.tracker.outcomes), "frames_observed": self._frames,
+                "frame_errors": self.frame_errors,
+                "estimates": [list(e) for e in self.estimate_log]}
+
+    # -- shared --------------------------------------------------------------------
+
+    def _own(self, inputs: BehaviourInputs) -> _Own | None:
+        tel = inputs.telemetry
+        att, pos, air = tel.attitude, tel.position, tel.air_data
+        if att is None or pos is None or air is None or not air.airspeed_mps > 1.0:
+            return None
+        lat, lon = math.radians(pos.latitude_deg), math.radians(pos.longitude_deg)
+        if self._origin is None:
+            self._origin = GeodeticOrigin(lat, lon, 0.0)
+        north, east, _ = ned_from_geodetic(self._origin, lat, lon, 0.0)
+        vn, ve, _ = pos.velocity_ned_mps
+        course = math.atan2(ve, vn) if math.hypot(vn, ve) > 2.0 else att.yaw_rad
+        return _Own(inputs.time_s, north, east, pos.relative_altitude_m, att.yaw_rad,
+                    att.pitch_rad, course, air.airspeed_mps)
+
+    def _feed_inertial(self, inputs: BehaviourInputs) -> None:
+        tel = inputs.telemetry
+        att, air = tel.attitude, tel.air_data
+        if att is None or air is None or not air.airspeed_mps > 1.0:
+            return
+        if abs(att.roll_rad) >= math.pi / 2 or att.time_boot_ms == self._last_inertial_ms:
+            return
+        self._last_inertial_ms = att.time_boot_ms
+        wind_n, wind_e = (0.0, 0.0) if tel.wind is None else tel.wind.velocity_to_ned_mps
+        self.tracker.add_inertial(InertialSample(
+            att.time_boot_ms / 1000.0, air.airspeed_mps, att.roll_rad, heading_rad=att.yaw_rad,
+            pitch_rad=att.pitch_rad, wind_north_mps=wind_n, wind_east_mps=wind_e))
+
+    def _fresh(self, tracks: list[TrackedObstacle], now_s: float) -> list[TrackedObstacle]:
+        """Tracks whose obstacle was in the image recently (the camera still sees it)."""
+        limit = self.gains["sighting_timeout_s"]
+        return [t for t in tracks if now_s - t.last_seen_s <= limit]
+
+    def _threat_range_m(self, own: _Own) -> float:
+        """Engage range: engage_range_m, or ttc_s at the current airspeed if that is more."""
+        return max(self.gains["engage_range_m"], self.gains["ttc_s"] * own.airspeed_mps)
+
+    def _update(self, inputs: BehaviourInputs) -> None:
+        self._feed_inertial(inputs)
+        key = (inputs.time_s, self._frames)
+        if self._decided_at == key:
+            return
+        self._decided_at = key
+        own = self._own(inputs)
+        if own is None or inputs.time_s < self.start_s:
+            self._setpoint = None
+            return
+        tracks = self.tracker.tracks()
+        if tracks:
+            t = tracks[0]
+            self.estimate_log.append((t.time_s, t.range_m, t.bearing_rad))
+        try:
+            setpoint, reason = self._decide(own, tracks)
+        except ValueError as exc:
+            setpoint = AttitudeSetpoint(0.0, math.radians(self.gains["climb_pitch_deg"]),
+                                        inputs.time_s)
+            reason = f"law refused the geometry ({exc}): wings level and climb"
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        if setpoint is not None and self._event_start is None:
+            self._event_start = inputs.time_s
+            self._event_reason = reason
+        if setpoint is None and self._event_start is not None:
+            self._close_event(inputs.time_s, reason)
+        self._setpoint = setpoint
+        self._reason = reason
+
+    def _close_event(self, time_s: float, reason: str) -> None:
+        if self._event_start is None:
+            return
+        self.events.append({"start_s": self._event_start, "end_s": time_s,
+                            "behaviour": self.name, "start_reason": self._event_reason,
+                            "end_reason": reason})
+        self._event_start = None
+
+    def _course(self, own: _Own) -> float:
+        if self._latched_course is None:
+            return own.course_rad
+        return self._latched_course
+
+    def _reset_law(self) -> None:
+        """Forget the law's latched state (subclasses)."""
+
+    def _decide(self, own: _Own, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        raise ValueError(f"behaviour {self.name} has no decision rule")
+
+    # -- helpers for the subclasses ------------------------------------------------
+
+    def _on_path(self, own: _Own, track: TrackedObstacle, course: float, extra_m: float) -> bool:
+        """Ahead along `course` and passing within R + extra_m of the centre."""
+        rel = wrap_pi(own.yaw_rad + track.bearing_rad - course)
+        along = track.range_m * math.cos(rel)
+        lateral = abs(track.range_m * math.sin(rel))
+        return along > 0.0 and lateral < track.radius_m + extra_m
+
+    def _sighting(self, track: TrackedObstacle) -> ObstacleSighting:
+        half = 0.5 * self.gains.spec.hfov_rad
+        left, right = track.left_edge_rad, track.right_edge_rad
+        left_clipped = track.last.left_clipped or left <= -half
+        right_clipped = track.last.right_clipped or right >= half
+        lim = math.pi / 2 - 1e-3
+        return ObstacleSighting(track.tangent_range_m, max(left, -lim), min(right, lim),
+                                left_clipped, right_clipped)
+
+    def _fills_view_sighting(self, now_s: float) -> ObstacleSighting | None:
+        """A sighting for a patch that fills the image's width with no track behind it."""
+        big = [o for o in self._last_frame_obstacles if o.fills_width
+               and now_s - o.capture_time_s <= self.gains["sighting_timeout_s"]]
+        if not big:
+            return None
+        half = 0.5 * self.gains.spec.hfov_rad
+        radius = self.gains["obstacle_radius_m"]
+        range_m = radius / math.sin(half)
+        return ObstacleSighting(math.sqrt(max(range_m**2 - radius**2, 1.0)), -half, half,
+                                True, True)
+
+
+class SingleObstacleBehaviour(VisionAvoidance):
+    """``single_obstacle``: seed 3.2 under its take-command supervisor (module docstring)."""
+
+    name = "single_obstacle"
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self.supervisor = SingleObstacleSupervisor(self.gains.supervisor)
+        self.state = SupervisorState()
+
+    def _reset_law(self) -> None:
+        self.state = SupervisorState()
+
+    def _primary(self, own: _Own, tracks: list[TrackedObstacle]) -> ObstacleSighting | None:
+        half = 0.5 * self.gains.spec.hfov_rad
+        fresh = [t for t in self._fresh(tracks, own.time_s) if abs(t.bearing_rad) < half + 0.2]
+        if self.state.mode is not AvoidanceMode.MISSION:
+            # Keep holding the obstacle the supervisor latched: the one nearest its memory.
+            def miss(t: TrackedObstacle) -> float:
+                b = own.yaw_rad + t.bearing_rad
+                n = own.north_m + t.range_m * math.cos(b) - self.state.obstacle_north_m
+                e = own.east_m + t.range_m * math.sin(b) - self.state.obstacle_east_m
+                return math.hypot(n, e)
+
+            near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
+            if near:
+                return self._sighting(min(near, key=miss))
+            return self._fills_view_sighting(own.time_s)
+        course = self._course(own)
+        threats = [t for t in fresh if self._on_path(own, t, course, self.gains["clearance_m"])]
+        if threats:
+            return self._sighting(threats[0])
+        return self._fills_view_sighting(own.time_s)
+
+    def _decide(self, own: _Own, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        sighting = self._primary(own, tracks)
+        if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
+                and sighting.range_m > self._threat_range_m(own)):
+            sighting = None
+        # The supervisor's engage gate is engage_range_m; widen it to the TTC gate.
+        cfg = self.supervisor.config
+        gate = self._threat_range_m(own)
+        if abs(cfg.engage_range_m - gate) > 1.0:
+            self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
+        course = self._course(own)
+        inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
+                              own.airspeed_mps, course, sighting)
+        was_mission = self.state.mode is AvoidanceMode.MISSION
+        self.state, out = self.supervisor.step(self.state, inp)
+        if out.setpoint is None:
+            self._latched_course = None
+            return None, out.reason
+        if was_mission:
+            self._latched_course = course
+        return out.setpoint, out.reason
+
+
+class TwoObstaclesBehaviour(SingleObstacleBehaviour):
+    """``two_obstacles``: fly between the nearest obstacle left and right of the path with
+    the law of seed 3.3; a lone obstacle on the path goes to the single-obstacle supervisor."""
+
+    name = "two_obstacles"
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self._pair = False
+        self._pair_last_s = -math.inf
+
+    def _reset_law(self) -> None:
+        super()._reset_law()
+        self._pair = False
+
+    def _pair_tracks(self, own: _Own, tracks: list[TrackedObstacle]
+                     ) -> tuple[TrackedObstacle, TrackedObstacle] | None:
+        course = self._course(own)
+        gate = self._threat_range_m(own)
+        fresh = [t for t in self._fresh(tracks, own.time_s) if t.range_m <= gate]
+        left = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) < 0.0]
+        right = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) >= 0.0]
+        if not left or not right:
+            return None
+        a, b = left[0], right[0]
+        gap = _distance_between(a, b) - a.radius_m - b.radius_m
+        if gap < self.gains["min_gap_m"]:
+            return None
+        return a, b
+
+    def _decide(self, own: _Own, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        if self.state.mode is AvoidanceMode.MISSION:
+            pair = self._pair_tracks(own, tracks)
+            if pair is not None:
+                if not self._pair:
+                    self._latched_course = own.course_rad
+                self._pair = True
+                self._pair_last_s = own.time_s
+                left_ob, right_ob = pair
+                left = EdgeEstimate(left_ob.tangent_range_m, left_ob.right_edge_rad)
+                right = EdgeEstimate(right_ob.tangent_range_m, right_ob.left_edge_rad)
+                cmd = two_obstacle_command(left, right, self.gains.two)
+                self.last_two_command = cmd
+                reason = ("between two obstacles (3.22 clamp active)" if cmd.acos_clamped
+                          else "between two obstacles")
+                return AttitudeSetpoint(cmd.roll_rad, 0.0, own.time_s), reason
+            if self._pair:
+                # Both were in view; once one has left it the gap is being passed: hold
+                # wings level until hold_s has gone by, then hand back.
+                if own.time_s - self._pair_last_s <= self.gains["hold_s"]:
+                    return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
+                self._pair = False
+                self._latched_course = None
+                return None, "passed between the obstacles"
+        return super()._decide(own, tracks)
+
+
+def _distance_between(a: TrackedObstacle, b: TrackedObstacle) -> float:
+    ax, ay = a.range_m * math.cos(a.bearing_rad), a.range_m * math.sin(a.bearing_rad)
+    bx, by = b.range_m * math.cos(b.bearing_rad), b.range_m * math.sin(b.bearing_rad)
+    return math.hypot(ax - bx, ay - by)
+
+
+class Avoid2DBehaviour(VisionAvoidance):
+    """``avoid_2d``: seed Algorithm 1 on the level scan line of the tracked obstacles."""
+
+    name = "avoid_2d"
+    samples = 121
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self._blocked_last_s = -math.inf
+        self._last_setpoint: AttitudeSetpoint | None = None
+
+    def _reset_law(self) -> None:
+        self._blocked_last_s = -math.inf
+        self._last_setpoint = None
+
+    def _bearings(self) -> np.ndarray:
+        half = 0.5 * self.gains.spec.hfov_rad
+        return np.linspace(-half, half, self.samples)
+
+    def _line(self, tracks: list[TrackedObstacle], elevation_rad: float = 0.0,
+              own_altitude_m: float | None = None) -> ScanLine:
+        bearings = self._bearings()
+        depth = np.full(bearings.shape, np.inf)
+        for t in tracks:
+            if own_altitude_m is not None:
+                horizontal = max(t.range_m - t.radius_m, 1.0)
+                up = own_altitude_m + horizontal * math.tan(elevation_rad)
+                if not t.bottom_altitude_m <= up <= t.top_altitude_m:
+                    continue
+            depth = np.minimum(depth, ray_circle_depth_m(bearings, t.range_m, t.bearing_rad,
+                                                         t.radius_m))
+        return ScanLine(bearings, depth, elevation_rad)
+
+    def _hold(self, own: _Own, setpoint: AttitudeSetpoint | None, reason: str
+              ) -> tuple[AttitudeSetpoint | None, str]:
+        if setpoint is not None:
+            self._blocked_last_s = own.time_s
+            self._last_setpoint = setpoint
+            if self._latched_course is None:
+                self._latched_course = own.course_rad
+            return setpoint, reason
+        if self._last_setpoint is not None and own.time_s - self._blocked_last_s <= \
+                self.gains["hold_s"]:
+            # A flickering or just-passed obstacle: keep the last command briefly.
+            held = AttitudeSetpoint(self._last_setpoint.roll_rad, self._last_setpoint.pitch_rad,
+                                    own.time_s)
+            return held, "holding the last decision"
+        self._last_setpoint = None
+        self._latched_course = None
+        return None, reason
+
+    def _decide(self, own: _Own, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        fresh = self._fresh(tracks, own.time_s)
+        path = wrap_pi(self._course(own) - own.yaw_rad)
+        fill = self._fills_view_sighting(own.time_s)
+        if fill is not None:
+            return self._hold(own, AttitudeSetpoint(
+                math.radians(self.gains["roll_limit_deg"]),
+                math.radians(self.gains["climb_pitch_deg"]), own.time_s),
+                "obstacle fills the view: turn away and climb")
+        decision = decide_2d(self._line(fresh), path, self.gains.plane, self.gains.two)
+        if decision.mode is DecisionMode.MISSION or decision.roll_rad is None:
+            return self._hold(own, None, "path clear")
+        pitch = math.radians(self.gains["climb_pitch_deg"]) if decision.climb_requested else 0.0
+        reason = "flying the chosen gap" if decision.mode is DecisionMode.GAP else \
+            "no feasible gap: maximum roll and climb"
+        return self._hold(own, AttitudeSetpoint(decision.roll_rad, pitch, own.time_s), reason)
+
+
+class Avoid3DBehaviour(Avoid2DBehaviour):
+    """``avoid_3d``: seed Algorithm 2 over scan lines at several elevations (roll and pitch)."""
+
+    name = "avoid_3d"
+    elevations_deg = (-10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0, 12.0)
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self._last_time_s: float | None = None
+
+    def _decide(self, own: _Own, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        fresh = self._fresh(tracks, own.time_s)
+        fill = self._fills_view_sighting(own.time_s)
+        if fill is not None:
+            return self._hold(own, AttitudeSetpoint(
+                math.radians(self.gains["roll_limit_deg"]),
+                math.radians(self.gains["climb_pitch_deg"]), own.time_s),
+                "obstacle fills the view: turn away and climb")
+        lines = [self._line(fresh, math.radians(e), own.altitude_m) for e in self.elevations_deg]
+        path = wrap_pi(self._course(own) - own.yaw_rad)
+        dt = 0.04 if self._last_time_s is None else min(max(own.time_s - self._last_time_s,
+                                                            0.01), 0.2)
+        self._last_time_s = own.time_s
+        config = Decision3DConfig(plane=self.gains.plane, pitch=self.gains.pitch)
+        decision = decide_3d(lines, path, own.pitch_rad, own.airspeed_mps, dt, config,
+                             self.gains.two)
+        if decision.mode is DecisionMode.MISSION or decision.setpoint is None:
+            return self._hold(own, None, "path clear")
+        sp = decision.setpoint
+        reason = "flying the cheapest gap" if decision.mode is DecisionMode.GAP else \
+            "no feasible gap: maximum roll and climb"
+        return self._hold(own, AttitudeSetpoint(sp.roll_rad, sp.pitch_rad, own.time_s), reason)
+
+
+BEHAVIOUR_CLASSES: Mapping[str, type[VisionAvoidance]] = {
+    cls.name: cls for cls in (SingleObstacleBehaviour, TwoObstaclesBehaviour, Avoid2DBehaviour,
+                              Avoid3DBehaviour)
+}

@@ -1,0 +1,356 @@
+"""Camera frames to tracked obstacles: segmentation, exact edge angles, one OOSM-EKF per object.
+
+This is the vision front end the avoidance behaviours (`gcs.behaviours.avoidance`) share.
+
+1. `frame_obstacles`: every red patch of a frame (seed 3.6: "every red patch matters"), with
+   its left/right edge bearings and top/bottom elevations from the exact pixel rays (roll and
+   pitch removed, `vision.geometry.bearing_elevation_from_pixels`, seed eq 3.28-3.29 with the
+   erratum), and flags for the edges cut by the image border (a clipped edge's angle is the
+   border's, not the obstacle's).
+2. `ObstacleTracker`: one `vision.oosm.OosmEkf` per obstacle (seed 3.4.1, Alg. 4), fed with
+   the inertial samples of the telemetry and with each patch at its capture time, so the
+   0.33 s video delay is compensated exactly. Range is observable from the angular size of a
+   cylinder of known radius (`object_radius_m`, the red cloth columns of the seed's flights);
+   a patch with a clipped side is not a size measurement and is not fused (the track coasts
+   on its prediction). Patches are associated with tracks by the track's bearing history at
+   the patch's capture time. Vertical extent (top and bottom altitude of the obstacle) comes
+   from the elevations of unclipped top/bottom edges and the range; a clipped top is
+   unbounded (the obstacle is taken to reach up out of view).
+
+Everything here is pure: no clock, no I/O; times are the vehicle's (time_boot_ms / 1000).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vision.camera import CameraSpec
+from vision.frames import FloatArray, wrap_pi
+from vision.geometry import bearing_elevation_from_pixels
+from vision.messages import BearingMeasurement, Blob, InertialSample
+from vision.oosm import OosmConfig, OosmEkf, Outcome
+from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
+from vision.segmentation import SegmentationConfig, SegmentationMode, segment
+
+
+@dataclass(frozen=True)
+class FrameObstacle:
+    """One red patch of one frame: its extreme angles at capture, clipped flags, own altitude.
+
+    Bearings are horizontal, from the camera's azimuth, positive right; elevations are above
+    the horizontal. altitude_m is the aircraft's altitude above home at capture.
+    """
+
+    capture_time_s: float
+    left_rad: float
+    right_rad: float
+    bottom_elevation_rad: float
+    top_elevation_rad: float
+    left_clipped: bool
+    right_clipped: bool
+    bottom_clipped: bool
+    top_clipped: bool
+    altitude_m: float
+    area_px: int
+
+    def __post_init__(self) -> None:
+        for name in ("capture_time_s", "left_rad", "right_rad", "bottom_elevation_rad",
+                     "top_elevation_rad", "altitude_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"FrameObstacle.{name} must be finite, got {getattr(self, name)}")
+        if self.right_rad < self.left_rad:
+            raise ValueError("FrameObstacle needs left_rad <= right_rad")
+
+    @property
+    def fills_width(self) -> bool:
+        """Both side edges cut by the image border: no edge can be held."""
+        return self.left_clipped and self.right_clipped
+
+    @property
+    def mid_rad(self) -> float:
+        return 0.5 * (self.left_rad + self.right_rad)
+
+
+def blob_obstacle(spec: CameraSpec, blob: Blob, capture_time_s: float, roll_rad: float,
+                  pitch_rad: float, altitude_m: float) -> FrameObstacle:
+    """The `FrameObstacle` of one segmented blob (exact rays of its lit pixel centres)."""
+    bearings, elevations = bearing_elevation_from_pixels(spec, blob.pixels_uv, roll_rad,
+                                                         pitch_rad)
+    # The extreme lit pixel centres: the renderer fills faces about half a pixel wider than
+    # the silhouette (sitl.render), so no half-pixel correction is added here.
+    half_px = 0.0
+    x, y, w, h = blob.bbox_uvwh
+    return FrameObstacle(
+        capture_time_s=capture_time_s,
+        left_rad=float(np.min(bearings)) - half_px,
+        right_rad=float(np.max(bearings)) + half_px,
+        bottom_elevation_rad=float(np.min(elevations)) - half_px,
+        top_elevation_rad=float(np.max(elevations)) + half_px,
+        left_clipped=x <= 0,
+        right_clipped=x + w >= spec.width_px,
+        top_clipped=y <= 0,
+        bottom_clipped=y + h >= spec.height_px,
+        altitude_m=altitude_m,
+        area_px=blob.area_px,
+    )
+
+
+def frame_obstacles(spec: CameraSpec, image_bgr: np.ndarray, capture_time_s: float,
+                    roll_rad: float, pitch_rad: float, altitude_m: float,
+                    min_area_px: int = 20) -> list[FrameObstacle]:
+    """Every red patch of a BGR frame as a `FrameObstacle`, left to right.
+
+    ValueError when the frame's size is not the camera's (a mismatched [vision] table).
+    """
+    h, w = image_bgr.shape[:2]
+    if (w, h) != (spec.width_px, spec.height_px):
+        raise ValueError(f"frame is {w}x{h}, the avoidance camera is "
+                         f"{spec.width_px}x{spec.height_px}")
+    config = SegmentationConfig(mode=SegmentationMode.OBSTACLES, min_area_px=min_area_px)
+    return [blob_obstacle(spec, b, capture_time_s, roll_rad, pitch_rad, altitude_m)
+            for b in segment(image_bgr, config)]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker settings.
+
+    object_radius_m: radius of the obstacles (cylinders) whose angular size gives range.
+    gate_rad: a patch joins a track whose bearing at capture lies within its half width plus
+    this. drop_after_s: a track unseen this long is dropped. history_s: inertial samples kept
+    for starting a new track's filter at a late patch's capture time (> the video delay).
+    """
+
+    object_radius_m: float = 5.0
+    gate_rad: float = math.radians(6.0)
+    drop_after_s: float = 3.0
+    history_s: float = 2.0
+    pixel_noise_px: float = 1.0
+    lost_after_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
+                     "pixel_noise_px", "lost_after_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"TrackerConfig.{name} must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class TrackedObstacle:
+    """A tracked obstacle now: centre range and bearing (OOSM-EKF), radius and what was seen.
+
+    bearing_rad is heading-relative (the forward camera's azimuth is 0). top_altitude_m /
+    bottom_altitude_m: the obstacle's vertical extent above home (inf / -inf: unbounded).
+    last_seen_s: capture time of the newest patch; last: that patch.
+    """
+
+    track_id: int
+    time_s: float
+    range_m: float
+    bearing_rad: float
+    radius_m: float
+    range_std_m: float
+    last_seen_s: float
+    last: FrameObstacle
+    top_altitude_m: float
+    bottom_altitude_m: float
+
+    @property
+    def tangent_range_m(self) -> float:
+        """rho_hat = sqrt(rho^2 - R^2) (seed Fig 3.3), floored at 1 m inside the obstacle."""
+        return math.sqrt(max(self.range_m**2 - self.radius_m**2, 1.0))
+
+    @property
+    def half_angle_rad(self) -> float:
+        """asin(R / rho): half the angle the cylinder subtends (pi/2 inside it)."""
+        return math.asin(min(self.radius_m / self.range_m, 1.0))
+
+    @property
+    def left_edge_rad(self) -> float:
+        return wrap_pi(self.bearing_rad - self.half_angle_rad)
+
+    @property
+    def right_edge_rad(self) -> float:
+        return wrap_pi(self.bearing_rad + self.half_angle_rad)
+
+
+@dataclass
+class _Track:
+    track_id: int
+    filter: OosmEkf
+    last: FrameObstacle
+    last_seen_s: float
+    top_altitude_m: float = math.inf
+    bottom_altitude_m: float = -math.inf
+    bearing_history: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=64))
+
+    def bearing_at(self, time_s: float) -> float | None:
+        if not self.bearing_history:
+            return None
+        best = min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))
+        return best[1]
+
+
+class ObstacleTracker:
+    """Tracks of the obstacles in view (module docstring); pure, on the vehicle clock."""
+
+    def __init__(self, config: TrackerConfig, spec: CameraSpec) -> None:
+        self.config = config
+        self.spec = spec
+        self._pixel_rad = config.pixel_noise_px / spec.focal_px
+        self._samples: deque[InertialSample] = deque()
+        self._tracks: list[_Track] = []
+        self._next_id = 0
+        self.outcomes: dict[str, int] = {}
+
+    def _count(self, outcome: Outcome | str) -> None:
+        key = outcome.value if isinstance(outcome, Outcome) else outcome
+        self.outcomes[key] = self.outcomes.get(key, 0) + 1
+
+    def add_inertial(self, sample: InertialSample) -> None:
+        """The newest inertial sample (ignored unless strictly newer than the last one)."""
+        if self._samples and sample.time_s <= self._samples[-1].time_s:
+            return
+        self._samples.append(sample)
+        while self._samples and self._samples[0].time_s < sample.time_s - self.config.history_s:
+            self._samples.popleft()
+        for track in list(self._tracks):
+            track.filter.add_inertial(sample)
+            est = track.filter.estimate()
+            if est is None or sample.time_s - track.last_seen_s > self.config.drop_after_s:
+                self._tracks.remove(track)
+                self._count("track_dropped")
+                continue
+            track.bearing_history.append((est.time_s, est.bearing_rad))
+
+    def add_frame(self, obstacles: list[FrameObstacle]) -> None:
+        """The patches of one frame (all with the same capture time)."""
+        claimed: set[int] = set()
+        for ob in sorted(obstacles, key=lambda o: -o.area_px):
+            track = self._associate(ob, claimed)
+            if track is not None:
+                claimed.add(track.track_id)
+                self._update(track, ob)
+            elif not (ob.left_clipped or ob.right_clipped):
+                new = self._start(ob)
+                if new is not None:
+                    claimed.add(new.track_id)
+
+    def _associate(self, ob: FrameObstacle, claimed: set[int]) -> _Track | None:
+        best: tuple[float, _Track] | None = None
+        half = 0.5 * (ob.right_rad - ob.left_rad)
+        for track in self._tracks:
+            if track.track_id in claimed:
+                continue
+            bearing = track.bearing_at(ob.capture_time_s)
+            if bearing is None:
+                continue
+            # A clipped patch's middle is not the obstacle's: compare with its visible span.
+            if ob.left_rad - self.config.gate_rad <= bearing <= ob.right_rad + self.config.gate_rad:
+                miss = 0.0 if (ob.left_clipped or ob.right_clipped) else abs(bearing - ob.mid_rad)
+            else:
+                miss = abs(bearing - ob.mid_rad)
+                if miss > half + self.config.gate_rad:
+                    continue
+            if best is None or miss < best[0]:
+                best = (miss, track)
+        return None if best is None else best[1]
+
+    def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
+        if ob.left_clipped or ob.right_clipped:
+            return None
+        size = ob.right_rad - ob.left_rad
+        if not 0.0 < size < math.pi:
+            return None
+        return BearingMeasurement(
+            capture_time_s=ob.capture_time_s, bearing_rad=ob.mid_rad,
+            bearing_std_rad=self._pixel_rad, size_rad=size,
+            size_std_rad=math.sqrt(2.0) * self._pixel_rad)
+
+    def _new_filter(self) -> OosmEkf:
+        model = RelativeModel(object_radius_m=self.config.object_radius_m)
+        window = max(8, len(self._samples) + 4)
+        filt = OosmEkf(RangeBearingEkf(model),
+                       OosmConfig(window_samples=window, lost_after_s=self.config.lost_after_s,
+                                  max_abs_bearing_rad=math.radians(80.0)))
+        for sample in self._samples:
+            filt.add_inertial(sample)
+        return filt
+
+    def _start(self, ob: FrameObstacle) -> _Track | None:
+        z = self._measurement(ob)
+        if z is None or not self._samples:
+            return None
+        filt = self._new_filter()
+        outcome = filt.add_measurement(z)
+        self._count(outcome)
+        if outcome is not Outcome.INITIALISED or filt.estimate() is None:
+            return None
+        track = _Track(self._next_id, filt, ob, ob.capture_time_s)
+        self._next_id += 1
+        self._set_extent(track, ob)
+        est = filt.estimate()
+        assert est is not None
+        track.bearing_history.append((est.time_s, est.bearing_rad))
+        self._tracks.append(track)
+        self._count("track_started")
+        return track
+
+    def _update(self, track: _Track, ob: FrameObstacle) -> None:
+        track.last = ob
+        track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+        z = self._measurement(ob)
+        if z is not None:
+            self._count(track.filter.add_measurement(z))
+        else:
+            self._count("clipped_not_fused")
+        self._set_extent(track, ob)
+
+    def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:
+        est = track.filter.estimate()
+        if est is None:
+            return
+        rho = max(est.range_m - self.config.object_radius_m, 1.0)
+        if not ob.top_clipped:
+            track.top_altitude_m = ob.altitude_m + rho * math.tan(ob.top_elevation_rad)
+        else:
+            track.top_altitude_m = math.inf
+        if not ob.bottom_clipped:
+            track.bottom_altitude_m = ob.altitude_m + rho * math.tan(ob.bottom_elevation_rad)
+        else:
+            track.bottom_altitude_m = -math.inf
+
+    def tracks(self) -> list[TrackedObstacle]:
+        """Every live track at the filters' current time, nearest first."""
+        out: list[TrackedObstacle] = []
+        for track in self._tracks:
+            est = track.filter.estimate()
+            if est is None:
+                continue
+            out.append(TrackedObstacle(
+                track_id=track.track_id, time_s=est.time_s,
+                range_m=max(est.range_m, self.config.object_radius_m + 0.5),
+                bearing_rad=float(wrap_pi(est.bearing_rad)),
+                radius_m=self.config.object_radius_m, range_std_m=est.range_std_m,
+                last_seen_s=track.last_seen_s, last=track.last,
+                top_altitude_m=track.top_altitude_m, bottom_altitude_m=track.bottom_altitude_m))
+        out.sort(key=lambda t: t.range_m)
+        return out
+
+
+def ray_circle_depth_m(bearing_rad: FloatArray, centre_range_m: float, centre_bearing_rad: float,
+                       radius_m: float) -> FloatArray:
+    """Distance along each horizontal ray to a circle (inf where the ray misses it)."""
+    rel = np.asarray(bearing_rad, dtype=np.float64) - centre_bearing_rad
+    along = centre_range_m * np.cos(rel)
+    cross2 = (centre_range_m * np.sin(rel)) ** 2
+    inside = radius_m**2 - cross2
+    hit = (inside >= 0.0) & (along > 0.0)
+    depth = np.full(rel.shape, np.inf)
+    depth[hit] = np.maximum(along[hit] - np.sqrt(inside[hit]), 0.0)
+    return depth

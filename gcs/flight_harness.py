@@ -1,0 +1,245 @@
+"""One avoidance flight with the daemon's Pipeline in the loop, in one process, over MAVLink bytes.
+
+What runs (the same pieces as `gcs fly`, without sockets and subprocesses, so that a 100-run
+sweep fits on two cores):
+
+    Simulation (6-DOF or kinematic, scenario wind and gusts)
+      -> MavlinkVehicle (the SITL's MAVLink layer, over a LoopbackConnection: packed bytes)
+      -> pymavlink parser -> gcs.pipeline.Pipeline (telemetry, video receiver, vision, OOSM-EKF,
+         the behaviour, clamps, ModeManager) -> packed replies -> the vehicle's parser;
+    CameraRenderer (sitl.render, the scenario's [camera.front], pixel noise) -> JPEG ->
+      VideoSender's CAMERA_IMAGE_CAPTURED + ENCAPSULATED_DATA packets, held back by
+      [link] video_delay_s (and dropped with probability frame_drop) before the pipeline
+      receives them.
+
+Every byte the pipeline sees is MAVLink the SITL produced; the mode switches go through
+DO_SET_MODE and the HEARTBEAT. The clock is the simulation's; loop latency is measured on
+the wall clock (time.perf_counter) from the arrival of a frame to the setpoint it caused.
+
+Truth (for the report): the aircraft's state every step, and the world's exact geometry:
+collided (sphere of half the wing span against every obstacle), min_clearance_m, the true
+range/bearing of the obstacle each estimate refers to (range_rmse_m, bearing_rmse_rad).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.behaviours import create_behaviour
+from gcs.link import DEFAULT_MESSAGE_RATES_HZ, LIMIT_PARAMETERS
+from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig
+from sitl.link_model import LinkConfig
+from sitl.mavlink_transport import LoopbackConnection
+from sitl.mavlink_vehicle import MavlinkVehicle
+from sitl.render import CameraRenderer, RenderOptions
+from sitl.scenario import GcsConfig, Scenario
+from sitl.simulation import Simulation
+from sitl.video_sender import FRONT_CAMERA, VideoSender
+from sitl.world import Cylinder, World
+from sitl.world_config import FrontCameraConfig
+from vision.frames import wrap_pi
+
+AIRCRAFT_RADIUS_M = 1.5
+"""Half the Aerosonde's 2.9 m span: the sphere the collision test uses."""
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """The figures of one flight (the report's keys) and the truth arrays behind the plots."""
+
+    report: dict[str, Any]
+    truth: dict[str, np.ndarray]
+    estimates: np.ndarray
+
+
+def _camera(scenario: Scenario) -> FrontCameraConfig:
+    if scenario.camera is None or not scenario.camera.front.enabled:
+        raise ValueError("scenario has no enabled [camera.front]: the avoidance needs it")
+    return scenario.camera.front
+
+
+def _pack(parser: Any, msg: Any) -> bytes:
+    return bytes(msg.pack(parser))
+
+
+def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray],
+                         world: World) -> tuple[float | None, float | None, np.ndarray]:
+    """RMSE of (range, bearing) estimates vs the obstacle each one most likely refers to.
+
+    estimates rows: (time_s, range_m, bearing_rad) of the tracker's nearest obstacle centre.
+    The true obstacle is the cylinder whose true bearing is closest to the estimate (a wrong
+    association would show as a large error, not be hidden).
+    """
+    cylinders = [o for o in world.obstacles if isinstance(o, Cylinder)]
+    if estimates.size == 0 or not cylinders:
+        return None, None, np.empty((0, 3))
+    t = truth["time_s"]
+    idx = np.clip(np.searchsorted(t, estimates[:, 0]), 0, len(t) - 1)
+    n, e, yaw = truth["north_m"][idx], truth["east_m"][idx], truth["yaw_rad"][idx]
+    rows = []
+    for k in range(len(estimates)):
+        best = None
+        for c in cylinders:
+            dn, de = c.north_m - n[k], c.east_m - e[k]
+            rng = math.hypot(dn, de)
+            brg = wrap_pi(math.atan2(de, dn) - yaw[k])
+            err = abs(wrap_pi(brg - estimates[k, 2]))
+            if best is None or err < best[0]:
+                best = (err, rng, brg)
+        assert best is not None
+        rows.append((estimates[k, 0], best[1], best[2]))
+    true = np.asarray(rows)
+    range_rmse = float(np.sqrt(np.mean((estimates[:, 1] - true[:, 1]) ** 2)))
+    bearing_err = np.array([wrap_pi(a - b) for a, b in zip(estimates[:, 2], true[:, 2],
+                                                           strict=True)])
+    return range_rmse, float(np.sqrt(np.mean(bearing_err**2))), true
+
+
+def fly_in_process(scenario: Scenario, duration_s: float | None = None,
+                   report_dir: Path | None = None, plots: bool = True) -> FlightResult:
+    """Fly `scenario` with its [gcs] behaviour in the loop (module docstring); the report.
+
+    ValueError for a scenario that cannot be flown this way (no front camera, bad [gcs]).
+    """
+    gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
+    behaviour = create_behaviour(gcs)
+    cam = _camera(scenario)
+    spec = cam.to_spec()
+    world = scenario.world()
+    sim = Simulation.from_scenario(scenario)
+    vehicle = MavlinkVehicle(sim, endpoint_links=[LinkConfig()], boot_unix_usec=0)
+    conn = LoopbackConnection("gcs")
+    vehicle.add_connection(conn)
+    vision = VisionConfig(camera_id=FRONT_CAMERA.camera_id, width_px=cam.width_px,
+                          height_px=cam.height_px, hfov_deg=cam.hfov_deg,
+                          azimuth_deg=cam.azimuth_deg, depression_deg=cam.depression_deg)
+    pipeline = Pipeline(PipelineConfig(setpoint_rate_hz=gcs.setpoint_rate_hz, vision=vision),
+                        behaviour)
+    gcs_mav = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+    gcs_parser = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+    gcs_parser.robust_parsing = True
+    for name, rate in DEFAULT_MESSAGE_RATES_HZ.items():
+        msg_id = getattr(mav, f"MAVLINK_MSG_ID_{name}")
+        conn.inject(_pack(gcs_mav, mav.MAVLink_command_long_message(
+            1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / rate, 0, 0, 0, 0, 0)))
+    for name in LIMIT_PARAMETERS:
+        conn.inject(_pack(gcs_mav, mav.MAVLink_param_request_read_message(
+            1, 1, name.encode("ascii"), -1)))
+
+    renderer = CameraRenderer(world, spec, RenderOptions(noise_std=cam.noise,
+                                                         seed=scenario.seed))
+    sender = VideoSender(dataclasses.replace(FRONT_CAMERA, jpeg_quality=cam.jpeg_quality))
+    rng = np.random.default_rng(scenario.seed + 7919)
+    frame_period = 1.0 / cam.fps
+    next_frame_s = 0.0
+    video: deque[tuple[float, list[bytes]]] = deque()
+    delay_s = scenario.link.video_delay_s
+
+    end_s = scenario.duration_s if duration_s is None else duration_s
+    steps = round(end_s / sim.control_period_s)
+    cols: dict[str, list[float]] = {k: [] for k in ("time_s", "north_m", "east_m", "altitude_m",
+                                                    "yaw_rad", "roll_rad", "clearance_m")}
+    collided = False
+    collided_at: float | None = None
+    wall0 = time.perf_counter()
+    # Wall time from a frame's arrival (its packets) to the pipeline's answer: decode,
+    # segmentation, tracking, the law and the setpoint, i.e. the ground station's loop.
+    frame_loop_s: list[float] = []
+
+    def deliver(chunks: list[bytes]) -> None:
+        for chunk in chunks:
+            for msg in gcs_parser.parse_buffer(chunk) or []:
+                if isinstance(msg, mav.MAVLink_bad_data):
+                    continue
+                replies = pipeline.on_message(msg, time.perf_counter())
+                if replies:
+                    for reply in replies:
+                        conn.inject(_pack(gcs_mav, reply))
+                    pipeline.note_sent(replies, time.perf_counter())
+
+    for _ in range(steps):
+        sim.step()
+        vehicle.service()
+        now = sim.time_s
+        s = sim.state
+        pos = np.array([float(s.north_m[0]), float(s.east_m[0]), float(s.down_m[0])])
+        if now + 1e-9 >= next_frame_s:
+            next_frame_s += frame_period
+            if not rng.random() < scenario.link.frame_drop:
+                frame = renderer.render(pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
+                                        float(s.yaw_rad[0]), now, with_mask=False)
+                messages = sender.frame_messages(
+                    frame.image_bgr, sim.time_boot_ms, pos[0], pos[1], pos[2],
+                    float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
+                    vehicle.origin)
+                video.append((now + delay_s, sender.pack_all(messages)))
+        deliver(conn.take())
+        while video and video[0][0] <= now + 1e-9:
+            t0 = time.perf_counter()
+            deliver(video.popleft()[1])
+            frame_loop_s.append(time.perf_counter() - t0)
+        clearance = float(world.clearance_m(pos)[0]) if world.obstacles else math.inf
+        for key, value in (("time_s", now), ("north_m", pos[0]), ("east_m", pos[1]),
+                           ("altitude_m", -pos[2]), ("yaw_rad", float(s.yaw_rad[0])),
+                           ("roll_rad", float(s.roll_rad[0])), ("clearance_m", clearance)):
+            cols[key].append(float(value))
+        if world.collides(pos, AIRCRAFT_RADIUS_M):
+            collided, collided_at = True, now
+            break
+    wall = time.perf_counter() - wall0
+    truth = {k: np.asarray(v) for k, v in cols.items()}
+    brep = behaviour.report()
+    estimates = np.asarray(brep.pop("estimates", []), dtype=float).reshape(-1, 3)
+    range_rmse, bearing_rmse, _ = _truth_for_estimates(estimates, truth, world)
+    visited = {p.index for p in sim.passes}
+    n_items = len(sim.mission.items)
+    report: dict[str, Any] = {
+        "scenario": scenario.name,
+        "flight": "in-process: Simulation + MavlinkVehicle + Pipeline over MAVLink bytes",
+        "duration_s": sim.time_s,
+        "wall_time_s": wall,
+        "collided": collided,
+        "collided_at_s": collided_at,
+        "min_clearance_m": (float(np.min(truth["clearance_m"]))
+                            if truth["clearance_m"].size and world.obstacles else None),
+        "waypoints_reached": sim.waypoints_reached,
+        "mission_completed": len(visited) >= n_items,
+        "avoidance_events": brep.get("avoidance_events", []),
+        "range_rmse_m": range_rmse,
+        "bearing_rmse_rad": bearing_rmse,
+        "setpoint_rate_hz": pipeline.setpoint_rate_hz(),
+        "loop_latency_ms_p99": (float(np.percentile(frame_loop_s, 99) * 1e3)
+                                if frame_loop_s else None),
+        "setpoints_sent": pipeline.stats.setpoints_sent,
+        "frames_processed": pipeline.stats.frames_processed,
+        "mode_switches": pipeline.mode_events(),
+        "behaviour_report": brep,
+    }
+    if report_dir is not None:
+        report_dir.mkdir(parents=True, exist_ok=True)
+        (report_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n",
+                                                encoding="utf-8")
+        if plots:
+            from gcs.avoidance_plots import plot_estimates, plot_ground_track
+
+            plot_ground_track(truth, scenario, world, report, report_dir / "ground_track.png")
+            plot_estimates(estimates, truth, world, report_dir / "estimates.png")
+    return FlightResult(report, truth, estimates)
+
+
+def mission_completed(report: dict[str, Any]) -> bool:
+    """A flight's success: no collision and every mission item reached."""
+    return not report["collided"] and bool(report["mission_completed"])
