@@ -52,7 +52,7 @@ def _sender(port: int, seconds: float, fps: float) -> int:
         north = 10.0 + k * 0.8
         image = renderer.render(np.array([north, 0.0, -30.0]), 0.0, 0.0, 0.0,
                                 with_mask=False).image_bgr
-        jpegs.append(camera.frame_messages(image, 0, north, 0.0, -30.0, 0.0, 0.0, 0.0, origin)[2:])
+        jpegs.append(camera.frame_messages(image, 0, north, 0.0, -30.0, 0.0, 0.0, 0.0, origin)[1:])
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     target = ("127.0.0.1", port)

@@ -202,6 +202,16 @@ register_subcommand("replay", "re-run a recorded tlog and compare the setpoints"
                     _configure_replay, _replay)
 
 
+def _register_other_subcommands() -> None:
+    # gcs sweep (gcs.sweep, the avoidance Monte Carlo of issue 8) registers itself here.
+    from gcs.sweep import register as register_sweep
+
+    register_sweep()
+
+
+_register_other_subcommands()
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gcs", description="MAVLink ground-station companion service.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)

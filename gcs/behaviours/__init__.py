@@ -176,6 +176,9 @@ def _register_builtins() -> None:
     from gcs.behaviours.tracking import TrackingBehaviour
 
     register_behaviour("track_target", TrackingBehaviour.from_config)
+    from gcs.behaviours.laser_avoidance import register as register_laser_behaviours
+
+    register_laser_behaviours()
 
 
 _register_builtins()

@@ -86,29 +86,34 @@ def test_gcs_fly_writes_the_merged_report_with_step_metrics(
 
 
 def test_sigterm_hands_control_back_before_the_daemon_exits(tmp_path: Path) -> None:
-    scenario = write_scenario(tmp_path / "s.toml", duration=14.0)
+    scenario = write_scenario(tmp_path / "s.toml", duration=20.0)
     port = free_udp_port()
     gcs = subprocess.Popen(
         [PYTHON, "-m", "gcs", "run", "--connect", f"udpin:127.0.0.1:{port}", "--config",
          str(_config(tmp_path))], cwd=ROOT, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE,
         text=True)
-    sitl = sitl_process(scenario, port, tmp_path / "r")
     assert gcs.stderr is not None
     lines: list[str] = []
-    deadline = time.monotonic() + 30.0
-    while time.monotonic() < deadline:
-        line = gcs.stderr.readline()
-        lines.append(line)
-        if "event=mode_confirmed" in line:
-            break
-    else:
+
+    def wait_for(event: str) -> None:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            line = gcs.stderr.readline()  # type: ignore[union-attr]
+            lines.append(line)
+            if event in line:
+                return
         pytest.fail("".join(lines))
+
+    wait_for("event=started")
+    sitl = sitl_process(scenario, port, tmp_path / "r")
+    wait_for("event=mode_confirmed")
     time.sleep(0.3)
     gcs.send_signal(signal.SIGTERM)
     _, rest = gcs.communicate(timeout=30)
     sitl.wait(timeout=30)
     log = "".join(lines) + rest
     assert gcs.returncode == 0, log
+    assert "event=mode_resumed" in log, log
     assert log.index("event=stopping reason=sigterm") < log.index("event=mode_resumed")
     assert "Traceback" not in log
     sitl_report = json.loads((tmp_path / "r/report.json").read_text())

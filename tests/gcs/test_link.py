@@ -13,8 +13,10 @@ import random
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -161,10 +163,6 @@ async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> 
         theirs.append((msg.get_type(), msg.get_srcSystem(), raw_packet(msg)))
     assert [(a, b, c) for a, b, _, c in ours] == theirs
     records = list(read_tlog(tlog))
-    beats = [r.timestamp_s for r in records
-             if r.msg.get_type() == "HEARTBEAT" and r.direction == "sent"]
-    gaps = sorted(b - a for a, b in itertools.pairwise(beats))
-    assert gaps and all(0.9 < gap < 1.3 for gap in gaps), gaps
     targets = [r.msg for r in records if r.msg.get_type() == "SET_ATTITUDE_TARGET"]
     expected_q = quaternion_from_euler(setpoint_rad, 0.0, 0.0)
     assert targets and all(m.type_mask == 71 and m.target_system == 1 for m in targets)
@@ -424,3 +422,28 @@ async def test_subscription_is_bounded_drops_oldest_and_filters_types() -> None:
     sub.close()
     sub.close()
     assert removed == [sub]
+
+
+async def test_heartbeat_goes_out_at_one_hertz_as_a_ground_station() -> None:
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.setblocking(False)
+    codec = MavlinkCodec()
+    beats: list[tuple[float, Any]] = []
+    config = LinkConfig(f"udpout:127.0.0.1:{listener.getsockname()[1]}")
+    try:
+        async with LinkManager(config):
+            end = time.monotonic() + 2.6
+            while time.monotonic() < end:
+                await asyncio.sleep(0.02)
+                with contextlib.suppress(BlockingIOError):
+                    for msg in codec.decode(listener.recv(4096)):
+                        beats.append((time.monotonic(), msg))
+    finally:
+        listener.close()
+    assert len(beats) == 3
+    assert all(m.get_type() == "HEARTBEAT" and m.type == mavlink2.MAV_TYPE_GCS
+               and m.get_srcSystem() == 255 and m.get_srcComponent() == 190
+               for _, m in beats)
+    gaps = [b[0] - a[0] for a, b in itertools.pairwise(beats)]
+    assert all(0.9 < gap < 1.2 for gap in gaps), gaps

@@ -9,6 +9,7 @@ import math
 import os
 import stat
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -279,43 +280,42 @@ class SignedLink:
         self.v = make_in_process(signing_key=KEY)
         self.gcs = MavlinkCodec(CodecConfig(signing=codec_signing(KEY)))
         self.intruder = MavlinkCodec(CodecConfig())  # the same ids as the GCS, no key
-        self.received: list[object] = []
+        self.received: list[Any] = []
 
-    def send(self, codec: MavlinkCodec, msg: object) -> bytes:
-        packet = codec.encode(msg)  # type: ignore[arg-type]
+    def send(self, codec: MavlinkCodec, msg: Any) -> bytes:
+        packet = codec.encode(msg)
         self.v.conn.inject(packet)
         return packet
 
-    def run(self, seconds: float) -> list[object]:
+    def run(self, seconds: float) -> list[Any]:
         self.v.sim.run_until(self.v.sim.time_s + seconds)
-        got: list[object] = []
+        got: list[Any] = []
         for data in self.v.conn.take():
             got.extend(self.gcs.decode(data))
         self.received.extend(got)
         return got
 
 
-def _set_mode(codec: MavlinkCodec, mode: FlightMode) -> object:
+def _set_mode(codec: MavlinkCodec, mode: FlightMode) -> Any:
     return codec.mav.command_long_encode(1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, int(mode),
                                          0, 0, 0, 0, 0)
 
 
-def _roll_target(codec: MavlinkCodec, roll_rad: float) -> object:
+def _roll_target(codec: MavlinkCodec, roll_rad: float) -> Any:
     q = [float(x) for x in quaternion_from_euler(roll_rad, 0.0, 0.0)]
     return codec.mav.set_attitude_target_encode(0, 1, 1, 71, q, 0, 0, 0, 0)
 
 
-def _acks(messages: list[object]) -> list[int]:
-    return [m.command for m in messages  # type: ignore[attr-defined]
-            if m.get_type() == "COMMAND_ACK"]  # type: ignore[attr-defined]
+def _acks(messages: list[Any]) -> list[int]:
+    return [m.command for m in messages if m.get_type() == "COMMAND_ACK"]
 
 
 def test_signed_sitl_ignores_unsigned_intruder_and_refuses_replays_on_the_same_link() -> None:
     link = SignedLink()
     vehicle = link.v.vehicle
     first = link.run(1.0)
-    assert {m.get_type() for m in first} >= {"HEARTBEAT", "ATTITUDE"}  # type: ignore[attr-defined]
-    assert all(m.get_signed() for m in first)  # type: ignore[attr-defined]
+    assert {m.get_type() for m in first} >= {"HEARTBEAT", "ATTITUDE"}
+    assert all(m.get_signed() for m in first)
     start_mode = link.v.sim.mode
     assert start_mode != FlightMode.RTL
 
@@ -336,10 +336,10 @@ def test_signed_sitl_ignores_unsigned_intruder_and_refuses_replays_on_the_same_l
 
     link.send(link.gcs, _set_mode(link.gcs, FlightMode.LOITER))
     link.run(0.2)
-    assert link.v.sim.mode == FlightMode.LOITER
+    assert FlightMode(link.v.sim.mode) == FlightMode.LOITER
     link.v.conn.inject(guided)  # the recorded, genuinely signed GUIDED command again
     assert _acks(link.run(0.3)) == []
-    assert link.v.sim.mode == FlightMode.LOITER
+    assert FlightMode(link.v.sim.mode) == FlightMode.LOITER
     assert vehicle.signing_counters.refused_replay == 1
     assert vehicle.signing_counters.refused_unsigned == 2 + 8
     assert link.gcs.signing_counters is not None
@@ -357,9 +357,9 @@ def test_signed_sitl_accepts_unsigned_radio_status_and_signs_prepacked_video() -
     camera = mavlink2.MAVLink(None, srcSystem=1, srcComponent=100)
     packet = bytes(mavlink2.MAVLink_encapsulated_data_message(0, bytes(range(253))).pack(camera))
     link.v.vehicle.send_packed([packet])
-    got = [m for m in link.run(0.1) if m.get_type() == "ENCAPSULATED_DATA"]  # type: ignore[attr-defined]
-    assert len(got) == 1 and got[0].get_signed()  # type: ignore[attr-defined]
-    assert bytes(got[0].data) == bytes(range(253))  # type: ignore[attr-defined]
+    got = [m for m in link.run(0.1) if m.get_type() == "ENCAPSULATED_DATA"]
+    assert len(got) == 1 and got[0].get_signed()
+    assert bytes(got[0].data) == bytes(range(253))
 
 
 def test_setup_signing_provisions_an_unsigned_sitl_and_then_only_signed_traffic_counts() -> None:
@@ -372,8 +372,8 @@ def test_setup_signing_provisions_an_unsigned_sitl_and_then_only_signed_traffic_
     v.conn.take()
     v.send(command_long_mode(FlightMode.LOITER))  # unsigned: ignored now
     v.run(0.2)
-    assert v.sim.mode != FlightMode.LOITER
-    v.conn.inject(signed.encode(_set_mode(signed, FlightMode.LOITER)))  # type: ignore[arg-type]
+    assert FlightMode(v.sim.mode) != FlightMode.LOITER
+    v.conn.inject(signed.encode(_set_mode(signed, FlightMode.LOITER)))
     v.run(0.2)
     assert v.sim.mode == FlightMode.LOITER
     # The all-zero key, signed with the current one, switches signing off again.
@@ -386,6 +386,6 @@ def test_setup_signing_provisions_an_unsigned_sitl_and_then_only_signed_traffic_
     assert v.sim.mode == FlightMode.RTL
 
 
-def command_long_mode(mode: FlightMode) -> object:
+def command_long_mode(mode: FlightMode) -> Any:
     return mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1,
                                                  int(mode), 0, 0, 0, 0, 0)

@@ -1,0 +1,954 @@
+"""Laser-era planners flown by the daemon: reactive avoidance, scanning paths, RRT with tiers.
+
+Three behaviours fly the pure planners of `guidance` (docs/laser-planning.md) against a
+vehicle that reports a forward laser as DISTANCE_SENSOR. None of them takes attitude
+command: each *uploads waypoint missions* with the mission protocol and leaves the autopilot
+in AUTO (the choice over GUIDED: the autopilot's own path follower, waypoint switching and
+end-of-mission action keep working, a lost ground station leaves a flyable mission on board,
+and the plans of seed 2.1-2.2 are waypoint paths already). An upload replaces the mission and
+AUTO flies item 1 from where the aircraft is, so every plan is "the avoidance, then the rest
+of the original path" and the aircraft rejoins its original route after the obstacle.
+
+* ``laser_reactive`` (seed 2.1.2): every laser return, with the aircraft pose at the
+  reading, goes into `ObstacleMemory`; with no plan active, `plan_reactive` is run on the
+  current leg of the original mission and its waypoints (r, corner, resume point, w2) plus
+  the remaining original waypoints are uploaded. A plan is replaced only when a point seen
+  after it lies within `replan_clearance_m` of its remaining path; it ends when the aircraft
+  passes the resume point on the original leg. z_l >= 3R (Theorem 2.1.1) is checked when
+  the behaviour is built (`ReactiveConfig`).
+* ``scanning`` (seed 2.2): the oscillating circular path of the whole mission
+  (`scanning_path`) is uploaded as dense waypoints. Theorem 2.2.1's bounds are checked when
+  the behaviour is built and reported as ``detection_guarantee`` (with the failing bound
+  named); unless ``require_detection_guarantee = 0`` a design outside the bounds is refused.
+  When a return lies within `threat_clearance_m` of the path still to fly, the escape of
+  2.2.2 runs: the aircraft keeps orbiting the circle it is on (proven scanned and free) as
+  NAV_LOITER_UNLIM while the laser sweeps every heading; after a full turn
+  `choose_escape_heading` picks the free heading nearest the next waypoint, and
+  `escape_path` plus a new scanning path to the remaining waypoints is uploaded. With no
+  free heading it keeps orbiting.
+* ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): at the mission download a Dubins RRT* plans through
+  the known map (the scenario's city, and the first ``known_obstacles`` of its
+  [[obstacles]]; `use_scenario`) from the aircraft's pose to each mission waypoint in turn
+  and uploads the sampled path. Laser returns the map does not explain become pop-up
+  obstacles; the time to collision along the remaining path picks the tier
+  (`select_tier`): LOCAL replans a detour with `replan_local`, REACTIVE uploads the
+  `plan_reactive` waypoints on the remaining path, GLOBAL replans the whole route.
+
+Frames: the behaviours work in NED metres about the mission's home (item 0 of the downloaded
+mission); the scenario's map is shifted by the aircraft's start (home is below it).
+`gcs replay` cannot reproduce these flights: mission traffic is not in the tlog.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.behaviours import BehaviourInputs, DistanceObservation
+from gcs.link import MissionItemInt
+from guidance.dubins import Pose
+from guidance.laser_reactive import (
+    LaserReturn,
+    LaserSensorSpec,
+    LocatedReturn,
+    ObstacleMemory,
+    ReactiveConfig,
+    ReturnStatus,
+    plan_reactive,
+)
+from guidance.messages import AttitudeSetpoint
+from guidance.obstacle_map import Circle, MapObstacle, ObstacleMap, Rect
+from guidance.planning_tiers import (
+    LocalPlannerConfig,
+    Tier,
+    TierThresholds,
+    path_time_to_collision_s,
+    replan_local,
+    select_tier,
+)
+from guidance.rrt import RRTConfig, plan_path
+from guidance.scanning_paths import (
+    ScanBounds,
+    ScanCircle,
+    ScanningPath,
+    ScanSpec,
+    choose_escape_heading,
+    escape_path,
+    scan_bounds,
+    scanning_path,
+)
+from sitl.scenario import GcsConfig, Scenario
+from sitl.world import Box, Cylinder
+from vision.frames import FloatArray, wrap_pi
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
+
+_MAX_EVENTS = 200
+# A pose older than this (vehicle clock) is not used to place a laser return.
+_MAX_POSE_AGE_S = 0.5
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Pose2:
+    """The aircraft in the behaviour's home NED frame at a reading's time."""
+
+    north_m: float
+    east_m: float
+    down_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    course_rad: float
+    groundspeed_mps: float
+
+    @property
+    def ne(self) -> FloatArray:
+        return np.array([self.north_m, self.east_m])
+
+
+def _gain(gains: Mapping[str, float], known: dict[str, float], behaviour: str) -> dict[str, float]:
+    """`known` (name -> default) overridden by `gains`; ValueError naming an unknown gain."""
+    unknown = sorted(set(gains) - set(known))
+    if unknown:
+        raise ValueError(f"behaviour {behaviour!r}: unknown gains {', '.join(unknown)}; "
+                         f"known: {', '.join(sorted(known))}")
+    out = dict(known)
+    for k, v in gains.items():
+        if not math.isfinite(float(v)):
+            raise ValueError(f"behaviour {behaviour!r}: gain {k} must be finite, got {v!r}")
+        out[k] = float(v)
+    return out
+
+
+def _polyline_length(points: FloatArray) -> FloatArray:
+    """Cumulative length at each vertex of an (K, 2) polyline."""
+    if points.shape[0] < 2:
+        return np.zeros(points.shape[0])
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    out: FloatArray = np.concatenate([[0.0], np.cumsum(seg)])
+    return out
+
+
+def distance_to_polyline_m(points_ne: FloatArray, polyline_ne: FloatArray) -> FloatArray:
+    """(N,) distance from each point to the nearest point of the polyline (K >= 1 vertices)."""
+    pts = np.atleast_2d(np.asarray(points_ne, dtype=np.float64))
+    poly = np.atleast_2d(np.asarray(polyline_ne, dtype=np.float64))
+    if poly.shape[0] == 1:
+        out1: FloatArray = np.hypot(*(pts - poly[0]).T)
+        return out1
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    len2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    rel = pts[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("nkj,kj->nk", rel, ab) / len2[None, :], 0.0, 1.0)
+    closest = a[None, :, :] + t[..., None] * ab[None, :, :]
+    out: FloatArray = np.min(np.hypot(*(pts[:, None, :] - closest).transpose(2, 0, 1)), axis=1)
+    return out
+
+
+class PolylineTrack:
+    """Progress along a waypoint polyline, switched like the autopilot's half-plane rule:
+    the target vertex i + 1 is passed when the aircraft's projection on segment i passes it."""
+
+    def __init__(self, points_ne: FloatArray) -> None:
+        pts = np.asarray(points_ne, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
+            raise ValueError(f"a track needs (K >= 2, 2) points, got {np.shape(points_ne)}")
+        self.points = pts
+        self.segment = 0
+
+    def advance(self, position_ne: FloatArray) -> int:
+        """Move past every vertex the aircraft has passed; the current segment index."""
+        while self.segment < self.points.shape[0] - 2:
+            a, b = self.points[self.segment], self.points[self.segment + 1]
+            ab = b - a
+            if float((position_ne - a) @ ab) < float(ab @ ab):
+                break
+            self.segment += 1
+        return self.segment
+
+    @property
+    def finished(self) -> bool:
+        return bool(self.segment >= self.points.shape[0] - 2)
+
+    def along_m(self, position_ne: FloatArray) -> float:
+        """Along-track distance of the projection on the current segment."""
+        a, b = self.points[self.segment], self.points[self.segment + 1]
+        ab = b - a
+        return float((position_ne - a) @ ab) / max(float(np.hypot(*ab)), 1e-9)
+
+    def cross_track_m(self, position_ne: FloatArray) -> float:
+        """Signed distance from the current segment's line (right of it positive)."""
+        a, b = self.points[self.segment], self.points[self.segment + 1]
+        ab = b - a
+        n = np.array([-ab[1], ab[0]]) / max(float(np.hypot(*ab)), 1e-9)
+        return float((position_ne - a) @ n)
+
+    def remaining(self, position_ne: FloatArray) -> FloatArray:
+        """The aircraft's position followed by the vertices still to reach."""
+        out: FloatArray = np.vstack([position_ne[None, :], self.points[self.segment + 1:]])
+        return out
+
+
+class LaserMissionBehaviour:
+    """What the three behaviours share: no attitude command, the mission download and
+    uploads, laser returns located with the pose at the reading, events and the report."""
+
+    name = "laser_mission"
+
+    def __init__(self, ground_margin_m: float = 2.0) -> None:
+        self.origin: GeodeticOrigin | None = None
+        self.home_item: MissionItemInt | None = None
+        self.original_ne: FloatArray = np.empty((0, 2))
+        self.original_alt_m: list[float] = []
+        self.memory: ObstacleMemory | None = None
+        self.ground_margin_m = ground_margin_m
+        self.events: list[dict[str, object]] = []
+        self.events_dropped = 0
+        self.counters: dict[str, int] = {
+            "distance_readings": 0, "laser_returns": 0, "obstacle_points": 0,
+            "ground_returns": 0, "too_close": 0, "readings_without_pose": 0,
+            "plans": 0, "missions_uploaded": 0, "mission_upload_failures": 0}
+        self.last_time_s: float | None = None
+        self.last_pose: Pose2 | None = None
+        self._pending: list[MissionItemInt] | None = None
+        self._original_track: PolylineTrack | None = None
+        self.max_cross_track_m = 0.0
+        self.laser_max_range_m: float | None = None
+
+    # -- the Behaviour protocol: never in attitude command ----------------------------------
+
+    def wants_command(self, state: BehaviourInputs) -> bool:
+        return False
+
+    def step(self, inputs: BehaviourInputs) -> AttitudeSetpoint | None:
+        return None
+
+    def hand_back(self, inputs: BehaviourInputs, reason: str) -> None:
+        return None
+
+    # -- mission traffic (polled by gcs.daemon) ---------------------------------------------
+
+    def mission_downloaded(self, items: list[MissionItemInt]) -> None:
+        """The vehicle's mission: item 0 is home (the frame's origin), NAV_WAYPOINTs follow."""
+        if not items:
+            self.event("mission_refused", "the vehicle has no home item")
+            return
+        home = items[0]
+        self.home_item = home
+        self.origin = GeodeticOrigin.from_degrees(home.x * 1e-7, home.y * 1e-7, home.z)
+        ne = [(0.0, 0.0)]
+        alt = [items[1].z if len(items) > 1 else 0.0]
+        for it in items[1:]:
+            if it.command != mavlink2.MAV_CMD_NAV_WAYPOINT:
+                continue
+            n, e, _ = ned_from_geodetic(self.origin, math.radians(it.x * 1e-7),
+                                        math.radians(it.y * 1e-7), self.origin.alt_m)
+            ne.append((n, e))
+            alt.append(it.z)
+        self.original_ne = np.array(ne)
+        self.original_alt_m = alt
+        if len(ne) >= 2:
+            self._original_track = PolylineTrack(self.original_ne)
+        self.event("mission_downloaded", f"{len(ne) - 1} waypoints")
+        self.on_mission()
+
+    def take_mission(self) -> list[MissionItemInt] | None:
+        """The newest mission waiting for upload (item 0 = home), or None."""
+        plan, self._pending = self._pending, None
+        return plan
+
+    def mission_result(self, error: str | None) -> None:
+        if error is None:
+            self.counters["missions_uploaded"] += 1
+        else:
+            self.counters["mission_upload_failures"] += 1
+            self.event("mission_upload_failed", error)
+
+    def queue_mission(self, points_ne: FloatArray, altitude_m: float, reason: str,
+                      loiter: tuple[float, float, float] | None = None) -> None:
+        """Queue waypoints (home NED) at one altitude, optionally ending with a loiter
+        (north, east, signed radius: negative = counter-clockwise, ArduPlane's param3)."""
+        assert self.origin is not None and self.home_item is not None
+        items = [self.home_item]
+        for n, e in np.asarray(points_ne, dtype=np.float64).reshape(-1, 2):
+            lat, lon, _ = geodetic_from_ned(self.origin, float(n), float(e), 0.0)
+            items.append(MissionItemInt.waypoint(math.degrees(lat), math.degrees(lon),
+                                                 altitude_m))
+        if loiter is not None:
+            lat, lon, _ = geodetic_from_ned(self.origin, loiter[0], loiter[1], 0.0)
+            items.append(MissionItemInt(mavlink2.MAV_CMD_NAV_LOITER_UNLIM, param3=loiter[2],
+                                        x=round(math.degrees(lat) * 1e7),
+                                        y=round(math.degrees(lon) * 1e7), z=altitude_m))
+        if len(items) < 2:
+            return
+        self._pending = items
+        self.counters["plans"] += 1
+        self.event("plan", f"{reason}: {len(items) - 1} items")
+
+    # -- laser readings ---------------------------------------------------------------------
+
+    def pose_at(self, obs: DistanceObservation) -> Pose2 | None:
+        """The pose at the reading: the latest position extrapolated with its velocity to
+        the reading's time, and the latest attitude; None when either is missing or old."""
+        tel = obs.telemetry
+        pos, att = tel.position, tel.attitude
+        if self.origin is None or pos is None or att is None:
+            return None
+        dt = obs.time_s - pos.time_boot_ms / 1000.0
+        if abs(dt) > _MAX_POSE_AGE_S or abs(obs.time_s - att.time_boot_ms / 1000.0) > \
+                _MAX_POSE_AGE_S:
+            return None
+        n, e, _ = ned_from_geodetic(self.origin, math.radians(pos.latitude_deg),
+                                    math.radians(pos.longitude_deg), self.origin.alt_m)
+        vn, ve, _vd = pos.velocity_ned_mps
+        gs = math.hypot(vn, ve)
+        course = math.atan2(ve, vn) if gs > 1.0 else att.yaw_rad
+        return Pose2(n + vn * dt, e + ve * dt, -pos.relative_altitude_m, att.roll_rad,
+                     att.pitch_rad, att.yaw_rad, course, gs)
+
+    def observe_distance(self, obs: DistanceObservation) -> None:
+        """One DISTANCE_SENSOR reading (called by the pipeline)."""
+        self.counters["distance_readings"] += 1
+        if obs.orientation != mavlink2.MAV_SENSOR_ROTATION_NONE:
+            return
+        if self.memory is None or self.laser_max_range_m != obs.max_range_m:
+            self.laser_max_range_m = obs.max_range_m
+            self.on_laser_range(obs.max_range_m)
+            sensor = LaserSensorSpec(max_range_m=obs.max_range_m,
+                                     min_range_m=min(obs.min_range_m, 0.5 * obs.max_range_m),
+                                     ground_down_m=0.0, ground_margin_m=self.ground_margin_m)
+            self.memory = ObstacleMemory(sensor, capacity=2048)
+        pose = self.pose_at(obs)
+        if pose is None:
+            self.counters["readings_without_pose"] += 1
+            return
+        self.last_time_s = obs.time_s
+        self.last_pose = pose
+        if self._original_track is not None:
+            self._original_track.advance(pose.ne)
+            self.max_cross_track_m = max(self.max_cross_track_m,
+                                         abs(self._original_track.cross_track_m(pose.ne)))
+        located: LocatedReturn | None = None
+        if obs.range_m is not None:
+            self.counters["laser_returns"] += 1
+            located = self.memory.add(LaserReturn(obs.range_m, pose.north_m, pose.east_m,
+                                                  pose.down_m, pose.roll_rad, pose.pitch_rad,
+                                                  pose.yaw_rad))
+            key = {ReturnStatus.ACCEPTED: "obstacle_points", ReturnStatus.GROUND:
+                   "ground_returns", ReturnStatus.TOO_CLOSE: "too_close"}.get(located.status)
+            if key is not None:
+                self.counters[key] += 1
+        if self.origin is not None and self.original_ne.shape[0] >= 2:
+            self.on_reading(obs, pose, located)
+
+    # -- hooks of the concrete behaviours ---------------------------------------------------
+
+    def on_mission(self) -> None:
+        return None
+
+    def on_laser_range(self, max_range_m: float) -> None:
+        return None
+
+    def on_reading(self, obs: DistanceObservation, pose: Pose2,
+                   located: LocatedReturn | None) -> None:
+        return None
+
+    # -- report -----------------------------------------------------------------------------
+
+    def event(self, kind: str, detail: str) -> None:
+        if len(self.events) >= _MAX_EVENTS:
+            self.events_dropped += 1
+            return
+        self.events.append({"time_s": self.last_time_s, "kind": kind, "detail": detail})
+
+    def final_cross_track_m(self) -> float | None:
+        """Distance from the original path (its current leg) at the last reading."""
+        if self._original_track is None or self.last_pose is None:
+            return None
+        return abs(self._original_track.cross_track_m(self.last_pose.ne))
+
+    def extra_fields(self) -> dict[str, object]:
+        return {}
+
+    def report(self) -> dict[str, object]:
+        fields: dict[str, object] = {
+            "laser_readings": self.counters["distance_readings"],
+            "laser_returns_received": self.counters["laser_returns"],
+            "planner_events": list(self.events),
+            "final_cross_track_m": self.final_cross_track_m(),
+            "max_cross_track_m": self.max_cross_track_m,
+            "original_leg": None if self._original_track is None
+            else self._original_track.segment,
+        }
+        fields.update(self.extra_fields())
+        return {"counters": dict(self.counters), "events_dropped": self.events_dropped,
+                "report_fields": fields}
+
+
+# ---------------------------------------------------------------------------------------------
+# laser_reactive
+
+
+_REACTIVE_GAINS = {"turn_radius_m": 30.0, "z_l_m": 90.0, "z_w_m": 55.0,
+                   "replan_clearance_m": 10.0, "approach_angle_deg": 60.0,
+                   "path_gain_per_m": 0.02}
+
+
+class LaserReactiveBehaviour(LaserMissionBehaviour):
+    """"laser_reactive": seed 2.1.2 waypoints around laser-detected obstacles (module doc)."""
+
+    name = "laser_reactive"
+
+    def __init__(self, config: ReactiveConfig, replan_clearance_m: float) -> None:
+        super().__init__()
+        if not (math.isfinite(replan_clearance_m) and replan_clearance_m > 0.0):
+            raise ValueError(f"replan_clearance_m must be > 0, got {replan_clearance_m!r}")
+        self.config = config
+        self.replan_clearance_m = replan_clearance_m
+        self._plan_track: PolylineTrack | None = None
+        self._plan_resume_along_m = 0.0
+        self._plan_leg = 0
+        self._plan_points = 0
+        self.avoidances = 0
+        self.rejoined = 0
+
+    @classmethod
+    def from_config(cls, config: GcsConfig) -> LaserReactiveBehaviour:
+        """From [gcs] gains turn_radius_m, z_l_m, z_w_m (Theorem 2.1.1: z_l >= 3R),
+        replan_clearance_m, approach_angle_deg, path_gain_per_m."""
+        if config.steps:
+            raise ValueError("behaviour 'laser_reactive' takes no steps")
+        g = _gain(config.gains, _REACTIVE_GAINS, cls.name)
+        reactive = ReactiveConfig(g["turn_radius_m"], g["z_l_m"], g["z_w_m"],
+                                  math.radians(g["approach_angle_deg"]), g["path_gain_per_m"])
+        return cls(reactive, g["replan_clearance_m"])
+
+    def on_reading(self, obs: DistanceObservation, pose: Pose2,
+                   located: LocatedReturn | None) -> None:
+        track = self._original_track
+        assert track is not None and self.memory is not None
+        leg = track.segment
+        if self._plan_track is not None:
+            self._plan_track.advance(pose.ne)
+            if leg > self._plan_leg or (leg == self._plan_leg
+                                        and track.along_m(pose.ne) >= self._plan_resume_along_m):
+                self._plan_track = None
+                self.rejoined += 1
+                self.event("rejoined", f"back on original leg {leg}")
+        if located is None or located.status is not ReturnStatus.ACCEPTED:
+            return
+        if self._plan_track is not None and not self._threatened(pose):
+            return
+        w1, w2 = self.original_ne[leg], self.original_ne[leg + 1]
+        plan = plan_reactive(pose.ne, pose.course_rad, w1, w2, self.memory.points_ne(),
+                             self.config)
+        if plan is None:
+            return
+        rest = self.original_ne[leg + 2:]
+        points = np.vstack([np.array(plan.waypoints_ne), rest]) if rest.size else \
+            np.array(plan.waypoints_ne)
+        self._plan_track = PolylineTrack(np.vstack([pose.ne[None, :], points]))
+        self._plan_leg = leg
+        resume = np.array(plan.waypoints_ne[-2]) if len(plan.waypoints_ne) >= 3 else w2
+        self._plan_resume_along_m = float((resume - w1) @ (w2 - w1)) / max(
+            float(np.hypot(*(w2 - w1))), 1e-9)
+        self._plan_points = self.counters["obstacle_points"]
+        self.avoidances += 1
+        side = "left" if plan.side.side < 0 else "right"
+        self.queue_mission(points, self.original_alt_m[leg + 1],
+                           f"reactive {side} side, tracking case {plan.estimate.case.value}")
+
+    def _threatened(self, pose: Pose2) -> bool:
+        """Does a point seen since the plan lie within replan_clearance_m of its rest?"""
+        assert self.memory is not None and self._plan_track is not None
+        new = self.counters["obstacle_points"] - self._plan_points
+        if new <= 0:
+            return False
+        pts = self.memory.points_ne()[-new:]
+        rest = self._plan_track.remaining(pose.ne)
+        return bool(np.any(distance_to_polyline_m(pts, rest) < self.replan_clearance_m))
+
+    def extra_fields(self) -> dict[str, object]:
+        return {"avoidances": self.avoidances, "rejoined_original_path": self.rejoined,
+                "reactive_config": {"turn_radius_m": self.config.turn_radius_m,
+                                    "z_l_m": self.config.z_l_m, "z_w_m": self.config.z_w_m}}
+
+
+# ---------------------------------------------------------------------------------------------
+# scanning
+
+
+_SCANNING_GAINS = {"turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ahead": 2.0,
+                   "laser_range_m": 150.0, "require_detection_guarantee": 1.0,
+                   "threat_clearance_m": 12.0, "arc_step_deg": 15.0, "escape_length_m": 0.0,
+                   "max_gap_deg": 12.0}
+
+
+def guarantee_report(bounds: ScanBounds, spec_n: int, psi_m_rad: float, laser_range_m: float
+                     ) -> dict[str, object]:
+    """The detection guarantee in force, for the flight report (Theorem 2.2.1)."""
+    statement = (f"Theorem 2.2.1 holds: the circle {spec_n} ahead is fully scanned while the "
+                 f"current one is flown, so each circle flown is a scanned, obstacle-free "
+                 f"escape" if bounds.ok else
+                 "no detection guarantee: " + "; ".join(bounds.failures))
+    return {"holds": bounds.ok, "circles_ahead": spec_n,
+            "max_deviation_deg": math.degrees(psi_m_rad),
+            "min_deviation_deg": math.degrees(bounds.min_deviation_rad),
+            "laser_range_m": laser_range_m, "min_laser_range_m": bounds.min_laser_range_m,
+            "angle_bound_ok": bounds.deviation_ok, "range_bound_ok": bounds.range_ok,
+            "failures": list(bounds.failures), "statement": statement}
+
+
+def sample_scanning_path(path: ScanningPath, step_m: float) -> tuple[FloatArray, FloatArray]:
+    """Waypoints along the path every <= step_m (both ends), and the arc index of each."""
+    starts = path.arc_start_distances_m
+    count = max(2, math.ceil(path.length_m / step_m) + 1)
+    s = np.linspace(0.0, path.length_m, count)
+    poses = path.poses_at_distances(s)
+    arc: FloatArray = np.clip(np.searchsorted(starts, s, side="right") - 1, 0,
+                              len(path.arcs) - 1).astype(np.float64)
+    return poses[:, :2], arc
+
+
+class ScanningBehaviour(LaserMissionBehaviour):
+    """"scanning": the seed 2.2 guaranteed-detection path with its escapes (module doc)."""
+
+    name = "scanning"
+
+    def __init__(self, spec: ScanSpec, threat_clearance_m: float, arc_step_deg: float,
+                 escape_length_m: float, max_gap_deg: float) -> None:
+        super().__init__()
+        for name, v in (("threat_clearance_m", threat_clearance_m),
+                        ("arc_step_deg", arc_step_deg), ("max_gap_deg", max_gap_deg)):
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"scanning: {name} must be > 0, got {v!r}")
+        self.spec = spec
+        self.bounds = scan_bounds(spec.turn_radius_m, spec.max_deviation_rad,
+                                  spec.circles_ahead, spec.laser_range_m)
+        self.guarantee = guarantee_report(self.bounds, spec.circles_ahead,
+                                          spec.max_deviation_rad, spec.laser_range_m)
+        self.threat_clearance_m = threat_clearance_m
+        self.step_m = spec.turn_radius_m * math.radians(arc_step_deg)
+        self.escape_length_m = escape_length_m if escape_length_m > 0.0 else spec.laser_range_m
+        self.max_gap_rad = math.radians(max_gap_deg)
+        self.state = "waiting"
+        self._path_ne: FloatArray = np.empty((0, 2))
+        self._path_arc: FloatArray = np.empty(0)
+        self._path: ScanningPath | None = None
+        self._track: PolylineTrack | None = None
+        self._joined = 0
+        self._orbit: ScanCircle | None = None
+        self._orbit_headings: list[float] = []
+        self._orbit_ranges: list[float] = []
+        self._orbit_swept = 0.0
+        self._orbit_last_heading = 0.0
+        self.escapes = 0
+        self.orbits = 0
+
+    @classmethod
+    def from_config(cls, config: GcsConfig) -> ScanningBehaviour:
+        """From [gcs] gains turn_radius_m, max_deviation_deg, circles_ahead, laser_range_m,
+        require_detection_guarantee (1: refuse a design outside Theorem 2.2.1's bounds),
+        threat_clearance_m, arc_step_deg, escape_length_m, max_gap_deg."""
+        if config.steps:
+            raise ValueError("behaviour 'scanning' takes no steps")
+        g = _gain(config.gains, _SCANNING_GAINS, cls.name)
+        n = g["circles_ahead"]
+        if n != int(n):
+            raise ValueError(f"scanning: circles_ahead must be an integer, got {n}")
+        spec = ScanSpec(g["turn_radius_m"], math.radians(g["max_deviation_deg"]), int(n),
+                        g["laser_range_m"], require_detection_guarantee=bool(
+                            g["require_detection_guarantee"]))
+        return cls(spec, g["threat_clearance_m"], g["arc_step_deg"], g["escape_length_m"],
+                   g["max_gap_deg"])
+
+    def on_laser_range(self, max_range_m: float) -> None:
+        """The sensor's own maximum range replaces the configured one when it is shorter:
+        the guarantee is re-evaluated with the range actually flown."""
+        if max_range_m < self.spec.laser_range_m - 1e-6:
+            self.bounds = scan_bounds(self.spec.turn_radius_m, self.spec.max_deviation_rad,
+                                      self.spec.circles_ahead, max_range_m)
+            self.guarantee = guarantee_report(self.bounds, self.spec.circles_ahead,
+                                              self.spec.max_deviation_rad, max_range_m)
+            self.event("laser_shorter_than_configured",
+                       f"DISTANCE_SENSOR max {max_range_m:.1f} m < laser_range_m "
+                       f"{self.spec.laser_range_m:.1f} m; guarantee holds: {self.bounds.ok}")
+
+    def on_mission(self) -> None:
+        self._set_path(self.original_ne, "scanning path of the mission")
+
+    def _set_path(self, waypoints_ne: FloatArray, reason: str,
+                  prefix: ScanningPath | None = None) -> None:
+        try:
+            path = scanning_path(waypoints_ne, self.spec)
+        except ValueError as exc:
+            self.event("scanning_path_refused", str(exc))
+            self.state = "refused"
+            return
+        pts, arc = sample_scanning_path(path, self.step_m)
+        circles = list(path.circles)
+        if prefix is not None:
+            ppts, parc = sample_scanning_path(prefix, self.step_m)
+            pts = np.vstack([ppts, pts[1:]])
+            arc = np.concatenate([parc, arc[1:] + len(prefix.arcs)])
+            circles = list(prefix.circles) + circles
+        self._path_ne, self._path_arc, self._circles = pts, arc, circles
+        self._reason = reason
+        self.state = "join"
+
+    def on_reading(self, obs: DistanceObservation, pose: Pose2,
+                   located: LocatedReturn | None) -> None:
+        if self.state == "join":
+            self._join(pose)
+        elif self.state == "follow":
+            assert self._track is not None
+            self._track.advance(pose.ne)
+            if located is not None and located.status is ReturnStatus.ACCEPTED \
+                    and located.point_ned is not None and self._threat(pose, located):
+                self._start_orbit(pose, located)
+        elif self.state == "orbit":
+            self._orbit_step(obs, pose)
+
+    def _join(self, pose: Pose2) -> None:
+        """Upload the path from its first vertex at least R ahead of the aircraft."""
+        ahead = (self._path_ne - pose.ne) @ np.array([math.cos(pose.course_rad),
+                                                      math.sin(pose.course_rad)])
+        idx = np.flatnonzero(ahead >= self.spec.turn_radius_m)
+        start = int(idx[0]) if idx.size else self._path_ne.shape[0] - 1
+        self._joined = start
+        pts = self._path_ne[start:]
+        self._track = PolylineTrack(np.vstack([pose.ne[None, :], pts]))
+        self.queue_mission(pts, self.original_alt_m[-1], self._reason)
+        self.state = "follow"
+
+    def _current_circle(self) -> ScanCircle:
+        assert self._track is not None
+        vertex = min(self._joined + max(self._track.segment - 1, 0), len(self._path_arc) - 1)
+        return self._circles[int(self._path_arc[vertex])]
+
+    def _threat(self, pose: Pose2, located: LocatedReturn) -> bool:
+        assert self._track is not None and located.point_ned is not None
+        p = np.array(located.point_ned[:2])[None, :]
+        return bool(distance_to_polyline_m(p, self._track.remaining(pose.ne))[0]
+                    < self.threat_clearance_m)
+
+    def _start_orbit(self, pose: Pose2, located: LocatedReturn) -> None:
+        """Escape of 2.2.2: keep flying the current (scanned, free) circle all the way round."""
+        circle = self._current_circle()
+        self._orbit = circle
+        self._orbit_headings, self._orbit_ranges = [], []
+        self._orbit_swept = 0.0
+        self._orbit_last_heading = pose.yaw_rad
+        self.orbits += 1
+        assert located.point_ned is not None
+        self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
+                                f"{located.point_ned[1]:.0f}) m on the path ahead")
+        self.queue_mission(np.empty((0, 2)), self.original_alt_m[-1],
+                           "orbit the current scanning circle",
+                           loiter=(circle.north_m, circle.east_m,
+                                   circle.direction * self.spec.turn_radius_m))
+        self.state = "orbit"
+
+    def _orbit_step(self, obs: DistanceObservation, pose: Pose2) -> None:
+        assert self._orbit is not None
+        circle = self._orbit
+        radial = float(np.hypot(*(pose.ne - circle.centre)))
+        on_circle = abs(radial - self.spec.turn_radius_m) < 0.3 * self.spec.turn_radius_m
+        if not on_circle:
+            return
+        self._orbit_swept += abs(wrap_pi(pose.yaw_rad - self._orbit_last_heading))
+        self._orbit_last_heading = pose.yaw_rad
+        self._orbit_headings.append(pose.yaw_rad)
+        self._orbit_ranges.append(math.nan if obs.range_m is None else obs.range_m)
+        if self._orbit_swept < _TWO_PI:
+            return
+        desired = self._desired_heading(pose)
+        try:
+            heading = choose_escape_heading(np.array(self._orbit_headings),
+                                            np.array(self._orbit_ranges),
+                                            self.laser_max_range_m or self.spec.laser_range_m,
+                                            desired, self.spec.max_deviation_rad,
+                                            self.max_gap_rad)
+        except ValueError:
+            return  # the sweep has gaps: keep orbiting, the next lap fills them
+        if heading is None:
+            if self._orbit_swept < 2.0 * _TWO_PI + 0.1:
+                self.event("no_free_heading", "orbiting on")
+                self._orbit_swept = _TWO_PI + 0.2
+            return
+        bearing = math.atan2(pose.east_m - circle.east_m, pose.north_m - circle.north_m)
+        on = circle.centre + self.spec.turn_radius_m * np.array([math.cos(bearing),
+                                                                 math.sin(bearing)])
+        escape = escape_path(circle, on, heading, self.spec, self.escape_length_m)
+        end = np.array(escape.arcs[-1].end_ne)
+        goal = self._remaining_waypoints(end)
+        self.escapes += 1
+        self.event("escape", f"heading {math.degrees(heading):.0f} deg "
+                             f"(desired {math.degrees(desired):.0f} deg)")
+        self._set_path(np.vstack([end[None, :], goal]), "escape, then scan to the goal",
+                       prefix=escape)
+        if self.state == "join":
+            # The path starts on the aircraft's circle: upload it from there.
+            self._joined = 0
+            self._track = PolylineTrack(np.vstack([pose.ne[None, :], self._path_ne]))
+            self.queue_mission(self._path_ne, self.original_alt_m[-1], self._reason)
+            self.state = "follow"
+
+    def _remaining_waypoints(self, from_ne: FloatArray) -> FloatArray:
+        """The original waypoints still ahead of `from_ne` (at least the last one)."""
+        wps = self.original_ne[1:]
+        leg = self._original_track.segment if self._original_track is not None else 0
+        rest = wps[leg:]
+        if rest.shape[0] > 1 and float(np.hypot(*(rest[0] - from_ne))) < \
+                2.0 * self.spec.turn_radius_m:
+            rest = rest[1:]
+        return rest
+
+    def _desired_heading(self, pose: Pose2) -> float:
+        target = self._remaining_waypoints(pose.ne)[0]
+        return math.atan2(float(target[1] - pose.east_m), float(target[0] - pose.north_m))
+
+    def extra_fields(self) -> dict[str, object]:
+        return {"detection_guarantee": self.guarantee, "scan_orbits": self.orbits,
+                "scan_escapes": self.escapes, "scan_state": self.state}
+
+
+# ---------------------------------------------------------------------------------------------
+# rrt
+
+
+_RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iterations": 300.0,
+              "local_iterations": 150.0, "known_obstacles": 0.0, "vertical_margin_m": 5.0,
+              "popup_radius_m": 4.0, "sample_step_m": 10.0, "z_l_m": 90.0, "z_w_m": 55.0,
+              "map_margin_m": 150.0, "seed": 1.0}
+
+
+def map_obstacles(scenario: Scenario, known_obstacles: int, altitude_m: float,
+                  vertical_margin_m: float) -> tuple[MapObstacle, ...]:
+    """The footprints a planner at `altitude_m` must avoid, in the scenario's NED frame:
+    the city, and the first `known_obstacles` [[obstacles]] entries; only those whose
+    vertical extent reaches within `vertical_margin_m` of the altitude."""
+    if known_obstacles < 0:
+        raise ValueError(f"known_obstacles must be >= 0, got {known_obstacles}")
+    world = scenario.world()
+    listed = len(scenario.obstacles)
+    chosen = list(world.obstacles[:min(known_obstacles, listed)]) + list(world.obstacles[listed:])
+    out: list[MapObstacle] = []
+    for ob in chosen:
+        if isinstance(ob, Box | Cylinder):
+            top, base = ob.base_m + ob.height_m, ob.base_m
+            if top < altitude_m - vertical_margin_m or base > altitude_m + vertical_margin_m:
+                continue
+            if isinstance(ob, Box):
+                out.append(Rect(ob.north_m, ob.east_m, ob.length_m, ob.width_m, ob.yaw_rad))
+            else:
+                out.append(Circle(ob.north_m, ob.east_m, ob.radius_m))
+    return tuple(out)
+
+
+def _shift(ob: MapObstacle, dn: float, de: float) -> MapObstacle:
+    if isinstance(ob, Rect):
+        return Rect(ob.north_m + dn, ob.east_m + de, ob.length_m, ob.width_m, ob.yaw_rad)
+    return Circle(ob.north_m + dn, ob.east_m + de, ob.radius_m)
+
+
+class RRTBehaviour(LaserMissionBehaviour):
+    """"rrt": a priori RRT* through the known map, then the tiers of Fig 3.1 (module doc)."""
+
+    name = "rrt"
+
+    def __init__(self, gains: dict[str, float]) -> None:
+        super().__init__()
+        self.gains = gains
+        self.rrt = RRTConfig(gains["turn_radius_m"], gains["margin_m"], gains["step_m"])
+        self.local = LocalPlannerConfig(self.rrt, iterations=int(gains["local_iterations"]))
+        self.reactive = ReactiveConfig(gains["turn_radius_m"], gains["z_l_m"], gains["z_w_m"])
+        self.thresholds = TierThresholds()
+        self.rng = np.random.default_rng(int(gains["seed"]))
+        self.scenario: Scenario | None = None
+        self.known: tuple[MapObstacle, ...] = ()
+        self.popups: list[MapObstacle] = []
+        self._track: PolylineTrack | None = None
+        self._altitude_m = 0.0
+        self._tier = Tier.NONE
+        self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier}
+        self.planned_length_m: float | None = None
+        self.planned_min_clearance_m: float | None = None
+
+    @classmethod
+    def from_config(cls, config: GcsConfig) -> RRTBehaviour:
+        """From [gcs] gains turn_radius_m, margin_m, step_m, iterations, local_iterations,
+        known_obstacles, vertical_margin_m, popup_radius_m, sample_step_m, z_l_m, z_w_m,
+        map_margin_m, seed."""
+        if config.steps:
+            raise ValueError("behaviour 'rrt' takes no steps")
+        g = _gain(config.gains, _RRT_GAINS, cls.name)
+        for k in ("iterations", "local_iterations", "known_obstacles", "seed"):
+            if g[k] != int(g[k]) or g[k] < 0:
+                raise ValueError(f"rrt: {k} must be an integer >= 0, got {g[k]}")
+        return cls(g)
+
+    def use_scenario(self, scenario: Scenario) -> None:
+        """The known map comes from the scenario (`map_obstacles`), shifted to home."""
+        self.scenario = scenario
+
+    def _map(self, extra: tuple[MapObstacle, ...] = ()) -> ObstacleMap:
+        pts = self.original_ne
+        m = self.gains["map_margin_m"]
+        bounds = (float(pts[:, 0].min()) - m, float(pts[:, 0].max()) + m,
+                  float(pts[:, 1].min()) - m, float(pts[:, 1].max()) + m)
+        return ObstacleMap(self.known + extra, bounds)
+
+    def on_mission(self) -> None:
+        self._altitude_m = max(self.original_alt_m)
+        if self.scenario is None:
+            self.event("no_map", "no scenario map: flying the mission with the reactive tier")
+        else:
+            ac = self.scenario.aircraft
+            self.known = tuple(_shift(o, -ac.north_m, -ac.east_m) for o in map_obstacles(
+                self.scenario, int(self.gains["known_obstacles"]), self._altitude_m,
+                self.gains["vertical_margin_m"]))
+        self._plan_global(Pose(0.0, 0.0, self._initial_heading()), 0, "a priori")
+
+    def _initial_heading(self) -> float:
+        if self.scenario is not None:
+            return math.radians(self.scenario.aircraft.heading_deg)
+        d = self.original_ne[1] - self.original_ne[0]
+        return math.atan2(float(d[1]), float(d[0]))
+
+    def _plan_global(self, start: Pose, first_wp: int, why: str) -> bool:
+        """RRT* from `start` through the original waypoints from index `first_wp` on."""
+        world = self._map(tuple(self.popups))
+        pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
+        pose = start
+        wps = self.original_ne[max(first_wp, 1):]
+        for k, wp in enumerate(wps):
+            prev = pts[-1][-1]
+            heading = math.atan2(float(wp[1] - prev[1]), float(wp[0] - prev[0]))
+            goal = Pose(float(wp[0]), float(wp[1]), heading)
+            try:
+                path = plan_path(world, pose, goal, self.rrt, self.rng,
+                                 int(self.gains["iterations"]))
+            except ValueError as exc:
+                self.event("rrt_refused", f"leg to waypoint {k + first_wp}: {exc}")
+                return False
+            if path is None:
+                self.event("rrt_failed", f"no path to waypoint {k + first_wp} in "
+                                         f"{int(self.gains['iterations'])} iterations")
+                return False
+            length = path.length_m
+            s = np.linspace(0.0, length, max(2, math.ceil(length / self.gains["sample_step_m"])
+                                             + 1))
+            pts.append(path.chain.poses_at_distances(s)[1:, :2])
+            pose = goal
+        poly = np.vstack(pts)
+        self._track = PolylineTrack(poly)
+        self.planned_length_m = float(_polyline_length(poly)[-1])
+        if self.known or self.popups:
+            self.planned_min_clearance_m = float(world.clearance_m(poly).min())
+        self.queue_mission(poly[1:], self._altitude_m, f"{why} RRT* path")
+        return True
+
+    def on_reading(self, obs: DistanceObservation, pose: Pose2,
+                   located: LocatedReturn | None) -> None:
+        if self._track is None:
+            return
+        self._track.advance(pose.ne)
+        if located is None or located.status is not ReturnStatus.ACCEPTED \
+                or (located.point_ned is not None and not self._is_popup(located.point_ned)):
+            if self._tier is Tier.REACTIVE:
+                self._tiers(pose)
+            return
+        assert located.point_ned is not None
+        self.popups.append(Circle(located.point_ned[0], located.point_ned[1],
+                                  self.gains["popup_radius_m"]))
+        self._tiers(pose)
+
+    def _is_popup(self, point: tuple[float, float, float]) -> bool:
+        """A return the known map does not explain (farther than a few metres from it)."""
+        if not self.known:
+            return True
+        near = float(self._map().clearance_m(np.array([point[:2]]))[0])
+        return near > 3.0
+
+    def _tiers(self, pose: Pose2) -> None:
+        assert self._track is not None
+        rest = self._track.remaining(pose.ne)
+        world = self._map(tuple(self.popups))
+        ttc = path_time_to_collision_s(rest, world, self.rrt.margin_m, max(pose.groundspeed_mps,
+                                                                            1.0))
+        decision = select_tier(ttc, self._tier, self.thresholds)
+        self.tier_counts[decision.tier.value] += 1
+        if decision.tier is Tier.NONE:
+            self._tier = Tier.NONE
+            return
+        self.event(f"tier_{decision.tier.value}", f"{decision.reason}, TTC {ttc:.1f} s")
+        start = Pose(pose.north_m, pose.east_m, pose.course_rad)
+        if decision.tier is Tier.LOCAL:
+            plan = replan_local(start, rest, self._map(), tuple(self.popups), self.local,
+                                self.rng)
+            if plan is not None:
+                self._tier = Tier.LOCAL
+                chain = plan.detour.chain
+                s = np.linspace(0.0, chain.length_m, max(2, math.ceil(
+                    chain.length_m / self.gains["sample_step_m"]) + 1))
+                detour = chain.poses_at_distances(s)[1:, :2]
+                after = np.array(plan.waypoints_ne[len(plan.detour.poses):]).reshape(-1, 2)
+                poly = np.vstack([detour, after])
+                self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
+                self.queue_mission(poly, self._altitude_m, "local RRT* detour")
+                return
+            decision = select_tier(ttc, self._tier, self.thresholds, local_plan_failed=True)
+            self.event("local_failed", decision.reason)
+        if decision.tier is Tier.REACTIVE:
+            self._tier = Tier.REACTIVE
+            self._reactive(pose, rest)
+            return
+        if decision.tier is Tier.GLOBAL:
+            self._tier = Tier.GLOBAL
+            first = (self._original_track.segment + 1) if self._original_track else 1
+            self._plan_global(start, first, "global replan")
+
+    def _reactive(self, pose: Pose2, rest: FloatArray) -> None:
+        """Seed 2.1.2 on the chord of the remaining path z_l + 2R ahead."""
+        assert self.memory is not None
+        cum = _polyline_length(rest)
+        reach = self.reactive.prune_range_m
+        i = int(np.searchsorted(cum, reach))
+        w2 = rest[min(i, rest.shape[0] - 1)]
+        if float(np.hypot(*(w2 - pose.ne))) < 1.0:
+            return
+        plan = plan_reactive(pose.ne, pose.course_rad, pose.ne, w2, self.memory.points_ne(),
+                             self.reactive)
+        if plan is None:
+            return
+        after = rest[min(i + 1, rest.shape[0]):]
+        poly = np.vstack([np.array(plan.waypoints_ne), after]) if after.size else \
+            np.array(plan.waypoints_ne)
+        self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
+        self.queue_mission(poly, self._altitude_m, "reactive tier")
+
+    def extra_fields(self) -> dict[str, object]:
+        return {"known_obstacles_in_map": len(self.known), "popup_points": len(self.popups),
+                "tier_decisions": dict(self.tier_counts),
+                "planned_length_m": self.planned_length_m,
+                "planned_min_clearance_m": self.planned_min_clearance_m}
+
+
+def register() -> None:
+    """Add the three behaviours to gcs.behaviours' registry."""
+    from gcs.behaviours import register_behaviour
+
+    register_behaviour("laser_reactive", LaserReactiveBehaviour.from_config)
+    register_behaviour("scanning", ScanningBehaviour.from_config)
+    register_behaviour("rrt", RRTBehaviour.from_config)
+
+
+__all__ = ["LaserMissionBehaviour", "LaserReactiveBehaviour", "PolylineTrack", "RRTBehaviour",
+           "ScanningBehaviour", "distance_to_polyline_m", "guarantee_report", "map_obstacles",
+           "register", "sample_scanning_path"]
