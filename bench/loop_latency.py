@@ -33,6 +33,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 WIDTH, HEIGHT = 640, 480
+AIRSPEED_MPS = 13.0
+CAMERA_DELAY_S = 0.05
 
 
 def _sender(port: int, seconds: float, fps: float) -> int:
@@ -44,12 +46,14 @@ def _sender(port: int, seconds: float, fps: float) -> int:
 
     origin = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
     spec = CameraSpec(WIDTH, HEIGHT, math.radians(60.0), 0.0, 0.0)
-    world = World(obstacles=(Cylinder(100.0, 8.0, 5.0, 60.0),))
+    world = World(obstacles=(Cylinder(AIRSPEED_MPS * seconds + 30.0, 10.0, 5.0, 60.0),))
     renderer = CameraRenderer(world, spec)
     camera = VideoSender(FRONT_CAMERA, system_id=1)
+    # One frame per capture instant along the straight flight at AIRSPEED_MPS, so that the
+    # estimator sees a consistent approach (range falling, bearing opening) all along.
     jpegs = []
-    for k in range(30):
-        north = 10.0 + k * 0.8
+    for k in range(int(seconds * fps) + 1):
+        north = AIRSPEED_MPS * (k / fps - CAMERA_DELAY_S)
         image = renderer.render(np.array([north, 0.0, -30.0]), 0.0, 0.0, 0.0,
                                 with_mask=False).image_bgr
         jpegs.append(camera.frame_messages(image, 0, north, 0.0, -30.0, 0.0, 0.0, 0.0, origin)[1:])
@@ -63,6 +67,7 @@ def _sender(port: int, seconds: float, fps: float) -> int:
 
     from sitl.video_sender import CaptureInfo, camera_image_captured
 
+    print("ready", flush=True)
     start = time.monotonic()
     tick = 0
     next_frame = 0.0
@@ -71,7 +76,7 @@ def _sender(port: int, seconds: float, fps: float) -> int:
         t_ms = round(now * 1000)
         send(mavlink2.MAVLink_attitude_message(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         if tick % 5 == 0:
-            send(mavlink2.MAVLink_vfr_hud_message(13.0, 13.0, 0, 50, 30.0, 0.0))
+            send(mavlink2.MAVLink_vfr_hud_message(AIRSPEED_MPS, AIRSPEED_MPS, 0, 50, 30.0, 0.0))
         if tick % 10 == 0:
             send(mavlink2.MAVLink_heartbeat_message(
                 mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -82,9 +87,9 @@ def _sender(port: int, seconds: float, fps: float) -> int:
                 send(mavlink2.MAVLink_param_value_message(name.encode(), value, 9, 3, 0))
         if now >= next_frame:
             next_frame += 1.0 / fps
-            group = jpegs[index % len(jpegs)]
-            capture = CaptureInfo(max(t_ms - 50, 0), index, 10.0, 0.0, -30.0, 0.0, 0.0, 0.0,
-                                  origin)
+            group = jpegs[min(index, len(jpegs) - 1)]
+            capture = CaptureInfo(max(round(index * 1000 / fps - CAMERA_DELAY_S * 1000), 0),
+                                  index, 0.0, 0.0, -30.0, 0.0, 0.0, 0.0, origin)
             packets = camera.pack_all([camera_image_captured(FRONT_CAMERA, capture), *group])
             for packet in packets:
                 sock.sendto(packet, target)
@@ -106,13 +111,17 @@ async def _daemon(port: int, seconds: float, fps: float) -> dict[str, float | No
     task = asyncio.create_task(daemon.run(install_signal_handlers=False))
     await daemon.wait_started()
     sender = subprocess.Popen([sys.executable, __file__, "--sender", str(port), str(seconds),
-                               str(fps)], stdin=subprocess.DEVNULL)
+                               str(fps)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE)
+    assert sender.stdout is not None
+    # The sender renders and packs every frame first; the measurement starts after that.
+    await asyncio.to_thread(sender.stdout.readline)
     cpu0, wall0 = time.process_time(), time.monotonic()
     while sender.poll() is None:
         await asyncio.sleep(0.1)
     cpu1, wall1 = time.process_time(), time.monotonic()
     daemon.request_stop("bench")
     report = await task
+    sender.stdout.close()
     pipeline = report["pipeline"]
     return {"p50_ms": report["loop_latency_ms_p50"], "p99_ms": report["loop_latency_ms_p99"],
             "cpu_share": (cpu1 - cpu0) / (wall1 - wall0),

@@ -18,7 +18,8 @@ import time
 import numpy as np
 
 from sitl.city import CitySpec, generate_city
-from sitl.render import CameraRenderer, RenderOptions, encode_jpeg
+from sitl.render import CameraRenderer, RenderOptions
+from sitl.video_sender import encode_jpeg
 from sitl.world import Box, Cylinder, Target, World
 from vision.camera import CameraSpec
 

@@ -31,10 +31,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from gcs.mqtt import MqttConfig
 from gcs.pipeline import PipelineConfig, VisionConfig
+from sitl.mavlink_signing import key_from_hex, load_key_file
 from sitl.scenario import GcsConfig, ScenarioError, between, load_dataclass
 
 ENV_PREFIX = "GCS_"
+
+SECRET_KEYS = frozenset({"mqtt_username", "mqtt_password", "signing_key"})
+"""Keys settable from the file and the environment only: no flag (a command line is visible to
+every user of the machine), and never written back out by `config_as_dict`."""
 
 
 class ConfigError(ValueError):
@@ -60,6 +66,19 @@ class DaemonConfig:
     mode_retry_s: float = field(default=2.0, metadata=between(0.0, 60.0, open_low=True))
     link_timeout_s: float = field(default=3.0, metadata=between(0.0, 600.0, open_low=True))
     exit_after_link_lost_s: float = field(default=0.0, metadata=between(0.0, None))
+    mqtt: str | None = None
+    mqtt_username: str | None = None
+    mqtt_password: str | None = field(default=None, repr=False)
+    mqtt_password_file: str | None = None
+    mqtt_prefix: str = "uavgcs"
+    mqtt_gcs_id: str = "gcs"
+    mqtt_tls_ca_file: str | None = None
+    mqtt_tls_cert_file: str | None = None
+    mqtt_tls_key_file: str | None = None
+    mqtt_tls_insecure: bool = False
+    signing_key_file: str | None = None
+    signing_key: str | None = field(default=None, repr=False)
+    signing_link_id: int = field(default=0, metadata=between(0, 255))
     vision: VisionConfig = field(default_factory=VisionConfig)
     gcs: GcsConfig = field(default_factory=GcsConfig)
 
@@ -73,6 +92,44 @@ class DaemonConfig:
                 parse_transport_url(url)
             except ValueError as exc:
                 raise ValueError(f"connect[{i}]: {exc}") from None
+        if self.signing_key is not None and self.signing_key_file is not None:
+            raise ValueError("signing_key and signing_key_file: give one, not both")
+        if self.mqtt is not None:
+            self.mqtt_config()
+        self.signing_secret()
+
+    def mqtt_config(self) -> MqttConfig | None:
+        """The MQTT bridge's settings (docs/mqtt.md); None without ``mqtt``."""
+        if self.mqtt is None:
+            return None
+        password = self.mqtt_password
+        if password is None and self.mqtt_password_file is not None:
+            try:
+                password = Path(self.mqtt_password_file).read_text(encoding="utf-8").strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ValueError(f"mqtt_password_file {self.mqtt_password_file}: cannot "
+                                 f"read it: {exc}") from None
+        try:
+            return MqttConfig(self.mqtt, username=self.mqtt_username, password=password,
+                              tls_ca_file=self.mqtt_tls_ca_file,
+                              tls_cert_file=self.mqtt_tls_cert_file,
+                              tls_key_file=self.mqtt_tls_key_file,
+                              tls_insecure=self.mqtt_tls_insecure, prefix=self.mqtt_prefix,
+                              gcs_id=self.mqtt_gcs_id)
+        except ValueError as exc:
+            raise ValueError(f"mqtt: {exc}") from None
+
+    def signing_secret(self) -> bytes | None:
+        """The MAVLink signing key (docs/signing.md); None: no signing."""
+        if self.signing_key is not None:
+            return key_from_hex(self.signing_key, "signing_key")
+        if self.signing_key_file is not None:
+            try:
+                return load_key_file(self.signing_key_file)
+            except OSError as exc:
+                raise ValueError(f"signing_key_file {self.signing_key_file}: "
+                                 f"{exc.strerror or exc}") from None
+        return None
 
     def pipeline_config(self) -> PipelineConfig:
         return PipelineConfig(target_system=self.target_system,
@@ -156,6 +213,8 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
     """One flag per config key (`flag_name`), default None (= not given)."""
     group = parser.add_argument_group("configuration (each key of the config file)")
     for key in config_keys():
+        if key in SECRET_KEYS:
+            continue
         if key == "connect":
             group.add_argument("--connect", action="append", dest=_dest(key), metavar="URL",
                                help="link URL (repeatable), e.g. udpin:127.0.0.1:14550")
@@ -231,7 +290,7 @@ def load_config(path: str | Path | None, environ: Mapping[str, str],
 def config_as_dict(config: DaemonConfig) -> dict[str, Any]:
     """A plain table that `build_config` turns back into the same DaemonConfig."""
     data = dataclasses.asdict(config)
-    return {k: v for k, v in data.items() if v is not None}
+    return {k: v for k, v in data.items() if v is not None and k not in SECRET_KEYS}
 
 
 def _deep_copy(data: dict[str, Any]) -> dict[str, Any]:

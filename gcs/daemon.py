@@ -6,6 +6,8 @@
             pipeline       inbox -> Pipeline.on_message -> send -> tlog
             limits         PARAM_REQUEST_READ ROLL_LIMIT_DEG, PTCH_LIM_* until answered
             watchdog       link loss, stop conditions
+        with ``mqtt``: gcs.mqtt_daemon.DaemonMqtt (telemetry, events, operator commands;
+        never on the flight path); with a signing key every link signs and verifies
 
 The tlog (``--tlog``) is written by the pipeline task: every message the pipeline consumed,
 in the order it consumed them, and every message it sent, in the standard .tlog format
@@ -37,9 +39,10 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from gcs.behaviours import Behaviour, create_behaviour
-from gcs.codec import MAVLinkMessage, raw_packet
+from gcs.codec import CodecConfig, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
 from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, VehicleLink
+from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
 from gcs.tlog import TlogWriter
@@ -127,6 +130,7 @@ class Daemon:
         self._events_logged = 0
         self._tlog: TlogWriter | None = None
         self._started = asyncio.Event()
+        self.mqtt: DaemonMqtt | None = None
 
     # -- control -----------------------------------------------------------------------------
 
@@ -151,7 +155,10 @@ class Daemon:
     def _link_configs(self) -> list[LinkConfig]:
         rates = {"ATTITUDE": self.config.gcs.setpoint_rate_hz, "GLOBAL_POSITION_INT": 10.0,
                  "VFR_HUD": 10.0, "WIND": 2.0, "SYS_STATUS": 1.0}
-        return [LinkConfig(url=url, link_timeout_s=self.config.link_timeout_s,
+        key = self.config.signing_secret()
+        codec = CodecConfig(signing=None if key is None else SigningConfig(
+            key, link_id=self.config.signing_link_id))
+        return [LinkConfig(url=url, link_timeout_s=self.config.link_timeout_s, codec=codec,
                            message_rates_hz=rates if i == 0 else {},
                            allowed_system_ids=frozenset({self.config.target_system}))
                 for i, url in enumerate(self.config.connect)]
@@ -176,6 +183,11 @@ class Daemon:
                 for link_config in self._link_configs():
                     self.managers.append(await stack.enter_async_context(
                         LinkManager(link_config)))
+                mqtt_config = self.config.mqtt_config()
+                if mqtt_config is not None:
+                    # The broker is never on the flight path: the bridge only queues.
+                    self.mqtt = await stack.enter_async_context(
+                        DaemonMqtt(self, mqtt_config.with_environment()))
                 log_event("started", links=",".join(self.config.connect),
                           behaviour=self.behaviour.name, target_system=self.config.target_system)
                 async with asyncio.TaskGroup() as group:
@@ -216,10 +228,14 @@ class Daemon:
         while True:
             await shared.wake.wait()
             shared.wake.clear()
+            done = 0
             while shared.inbox:
                 msg = shared.inbox.popleft()
                 self._process(msg)
-            # Yield so the pumps and links run even under a flood.
+                done += 1
+                if done % 64 == 0:
+                    # Yield so the links (heartbeats, TIMESYNC, reading) run under a flood.
+                    await asyncio.sleep(0)
             await asyncio.sleep(0)
 
     def _process(self, msg: MAVLinkMessage) -> None:
@@ -249,6 +265,8 @@ class Daemon:
             if not manager.transport.send(packet):
                 self.counters.sends_failed += 1
         self.pipeline.note_sent(messages, self._now())
+        if self.mqtt is not None:
+            self.mqtt.on_sent(messages)
 
     def _log_new_events(self) -> None:
         events = self.pipeline.modes.events

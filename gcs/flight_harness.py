@@ -44,13 +44,17 @@ from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.scenario import GcsConfig, Scenario
 from sitl.simulation import Simulation
-from sitl.video_sender import FRONT_CAMERA, VideoSender
+from sitl.video_sender import FRONT_CAMERA, SIDE_CAMERA, CameraStream, VideoSender
 from sitl.world import Cylinder, World
-from sitl.world_config import FrontCameraConfig
+from sitl.world_config import CameraConfig
 from vision.frames import wrap_pi
 
 AIRCRAFT_RADIUS_M = 1.5
 """Half the Aerosonde's 2.9 m span: the sphere the collision test uses."""
+
+RMSE_MAX_RANGE_M = 100.0
+"""The estimate errors are reported within this range: the engage range and below, where
+the laws use them (seed 3.5 reports its errors over the avoidance manoeuvre)."""
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190
@@ -65,19 +69,27 @@ class FlightResult:
     estimates: np.ndarray
 
 
-def _camera(scenario: Scenario) -> FrontCameraConfig:
-    if scenario.camera is None or not scenario.camera.front.enabled:
+def _camera(scenario: Scenario) -> tuple[CameraConfig, CameraStream]:
+    """The camera the ground station processes: [camera.front], or [camera.side] when it is
+    the only one enabled (the target tracker's)."""
+    cams = scenario.camera
+    if cams is not None and not cams.front.enabled and cams.side.enabled:
+        return cams.side, SIDE_CAMERA
+    if cams is None or not cams.front.enabled:
         raise ValueError("scenario has no enabled [camera.front]: the avoidance needs it")
-    return scenario.camera.front
+    return cams.front, FRONT_CAMERA
 
 
 def _pack(parser: Any, msg: Any) -> bytes:
     return bytes(msg.pack(parser))
 
 
-def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray],
-                         world: World) -> tuple[float | None, float | None, np.ndarray]:
-    """RMSE of (range, bearing) estimates vs the obstacle each one most likely refers to.
+def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray], world: World,
+                         max_range_m: float = RMSE_MAX_RANGE_M
+                         ) -> tuple[float | None, float | None, np.ndarray]:
+    """RMSE of (range, bearing) estimates vs the obstacle each one most likely refers to,
+    over the estimates whose true range is at most max_range_m (where the laws act); the
+    per-estimate truth (time, range, bearing) of every estimate is returned for the plots.
 
     estimates rows: (time_s, range_m, bearing_rad) of the tracker's nearest obstacle centre.
     The true obstacle is the cylinder whose true bearing is closest to the estimate (a wrong
@@ -102,8 +114,11 @@ def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray],
         assert best is not None
         rows.append((estimates[k, 0], best[1], best[2]))
     true = np.asarray(rows)
-    range_rmse = float(np.sqrt(np.mean((estimates[:, 1] - true[:, 1]) ** 2)))
-    bearing_err = np.array([wrap_pi(a - b) for a, b in zip(estimates[:, 2], true[:, 2],
+    near = true[:, 1] <= max_range_m
+    if not np.any(near):
+        return None, None, true
+    range_rmse = float(np.sqrt(np.mean((estimates[near, 1] - true[near, 1]) ** 2)))
+    bearing_err = np.array([wrap_pi(a - b) for a, b in zip(estimates[near, 2], true[near, 2],
                                                            strict=True)])
     return range_rmse, float(np.sqrt(np.mean(bearing_err**2))), true
 
@@ -116,14 +131,14 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     """
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
     behaviour = create_behaviour(gcs)
-    cam = _camera(scenario)
+    cam, stream = _camera(scenario)
     spec = cam.to_spec()
     world = scenario.world()
     sim = Simulation.from_scenario(scenario)
     vehicle = MavlinkVehicle(sim, endpoint_links=[LinkConfig()], boot_unix_usec=0)
     conn = LoopbackConnection("gcs")
     vehicle.add_connection(conn)
-    vision = VisionConfig(camera_id=FRONT_CAMERA.camera_id, width_px=cam.width_px,
+    vision = VisionConfig(camera_id=stream.camera_id, width_px=cam.width_px,
                           height_px=cam.height_px, hfov_deg=cam.hfov_deg,
                           azimuth_deg=cam.azimuth_deg, depression_deg=cam.depression_deg)
     pipeline = Pipeline(PipelineConfig(setpoint_rate_hz=gcs.setpoint_rate_hz, vision=vision),
@@ -141,7 +156,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
 
     renderer = CameraRenderer(world, spec, RenderOptions(noise_std=cam.noise,
                                                          seed=scenario.seed))
-    sender = VideoSender(dataclasses.replace(FRONT_CAMERA, jpeg_quality=cam.jpeg_quality))
+    sender = VideoSender(dataclasses.replace(stream, jpeg_quality=cam.jpeg_quality))
     rng = np.random.default_rng(scenario.seed + 7919)
     frame_period = 1.0 / cam.fps
     next_frame_s = 0.0

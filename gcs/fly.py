@@ -143,6 +143,11 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_dir: Path,
               stdout: TextIO, stderr: TextIO) -> int:
     """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
+    if scenario.team:
+        # Several aircraft: `sitl team` and the task-allocation service (gcs.team_flight).
+        from gcs.team_flight import fly_team
+
+        return await fly_team(scenario_path, scenario, speedup, report_dir, stdout, stderr)
     port = free_udp_port()
     config = fly_config(scenario, port, report_dir)
     behaviour = create_behaviour(config.gcs)  # a bad [gcs] table fails here, first

@@ -12,7 +12,8 @@ closes the transport and the tlog. The tasks:
 * ``link:timesync``   -- TIMESYNC exchanges with every live vehicle (`gcs.timesync`);
 * ``link:tlog``       -- flushes the tlog once a second;
 * ``streams:<sysid>`` -- (short-lived) MAV_CMD_SET_MESSAGE_INTERVAL for the configured message
-  rates, when a vehicle is found and again each time it comes back after a loss.
+  rates, when a vehicle is found and again whenever it may have forgotten them: back after a
+  loss, heard again on a re-opened tcp/serial transport, or rebooted.
 
 Liveness counts ANY message of a vehicle (any component), not only its HEARTBEAT. Every
 system id has its own `VehicleLink` (telemetry, subscriptions, clock map, counters): the states
@@ -26,7 +27,8 @@ Per-vehicle protocols (`VehicleLink`): `command_long` (COMMAND_ACK, retries),
 `request_message_rates`, `read_parameters` (PARAM_REQUEST_READ with retries),
 `read_attitude_limits`, `set_mode` (MAV_CMD_DO_SET_MODE, confirmed by the HEARTBEAT's
 custom_mode, retried), `send_attitude_target` (SET_ATTITUDE_TARGET, type_mask 71),
-`upload_mission` (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK).
+`upload_mission` (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK),
+`download_mission`. docs/gcs-link.md is the guide.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ PLANE_MODES: Mapping[str, int] = MappingProxyType(
 
 _MAX_PENDING_TIMESYNC = 32
 _FAST_TIMESYNC_ROUNDS = 12
+_REBOOT_STEP_BACK_MS = 1000
+"""The autopilot's time_boot_ms going back by more than this means it restarted (one clock
+stamps all its messages, so reordering on the link cannot explain a full second)."""
 
 
 class LinkError(RuntimeError):
@@ -432,7 +437,7 @@ class VehicleLink:
         msg_type = msg.get_type()
         time_boot_ms = getattr(msg, "time_boot_ms", None)
         if isinstance(time_boot_ms, int) and component == AUTOPILOT_COMPONENT_ID:
-            if time_boot_ms + 5000 < self._last_time_boot_ms:
+            if time_boot_ms + _REBOOT_STEP_BACK_MS < self._last_time_boot_ms:
                 self.manager._event(LinkEventKind.VEHICLE_REBOOTED, self.system_id,
                                     f"time_boot_ms went back from {self._last_time_boot_ms} "
                                     f"to {time_boot_ms}")
@@ -795,6 +800,7 @@ class LinkManager:
         self._tasks: list[asyncio.Task[None]] = []
         self._group: asyncio.TaskGroup | None = None
         self._start_s = monotonic()
+        self._last_reopen_s = -math.inf
 
     # -- lifecycle --------------------------------------------------------------------------
 
@@ -1115,5 +1121,3 @@ class LinkManager:
                 and now - self._last_reopen_s > timeout):
             self._last_reopen_s = now
             self.start_task("link:reopen", self.transport.close())
-
-    _last_reopen_s = -math.inf

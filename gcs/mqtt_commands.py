@@ -309,6 +309,11 @@ def default_registry() -> CommandRegistry:
                                   "track an estimator's target_id or a ground position"))
     registry.register(CommandSpec("upload_mission", _parse_upload_mission,
                                   "replace the mission by a list of waypoints"))
+    # Task allocation (issue 11): its argument schemas live with the service.
+    from gcs.allocation_service import allocation_command_specs
+
+    for spec in allocation_command_specs():
+        registry.register(spec)
     return registry
 
 

@@ -29,6 +29,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from gcs.behaviours import (
     Behaviour,
     BehaviourInputs,
@@ -105,6 +107,28 @@ class PipelineConfig:
         SetpointSchedule(self.setpoint_rate_hz, self.max_setpoint_rate_hz)
 
 
+def row_extremes(pixels_uv: np.ndarray) -> np.ndarray:
+    """The leftmost and rightmost pixel of each row of a patch, (M, 2) as (u, v).
+
+    Along one image row the horizontal bearing of a pixel ray is monotonic in u (the rays of a
+    row span a plane through the camera centre; the bearing turns one way along it unless the
+    plane contains the vertical, i.e. unless the camera looks straight up or down), so the
+    patch's extreme bearings are at these pixels: the same result as all the pixels, from a
+    few hundred instead of tens of thousands.
+    """
+    uv = np.asarray(pixels_uv, dtype=np.float64)
+    if len(uv) < 3:
+        return uv
+    v = uv[:, 1]
+    if np.any(np.diff(v) < 0) or np.any(np.diff(uv[:, 0])[np.diff(v) == 0] < 0):
+        uv = uv[np.lexsort((uv[:, 0], v))]
+        v = uv[:, 1]
+    change = np.diff(v) != 0
+    first = np.concatenate(([True], change))
+    last = np.concatenate((change, [True]))
+    return uv[first | last]
+
+
 class VisionStage:
     """ReceivedFrame -> BearingMeasurement of the largest patch of red (seed 3.6, 4.6).
 
@@ -137,7 +161,8 @@ class VisionStage:
         self.last_blob = blobs[0] if blobs else None
         if not blobs:
             return None
-        left, right = obstacle_edge_bearings(self.spec, blobs[0].pixels_uv, roll, pitch)
+        left, right = obstacle_edge_bearings(self.spec, row_extremes(blobs[0].pixels_uv), roll,
+                                             pitch)
         size = right - left + self._pixel_rad
         radius = self.config.object_radius_m
         return BearingMeasurement(
@@ -240,6 +265,9 @@ class Pipeline:
         self._params: dict[str, float] = {}
         self._setpoint_times: list[list[float]] = []
         self._stopping = False
+        self.operator_hold = False
+        """Set by an operator's stop_behaviour (gcs.mqtt_daemon): the behaviour may not take
+        command, and lets go of it if it holds it, until cleared."""
         self._frame_hook = frame_hook_kind(behaviour)
 
     # -- input ---------------------------------------------------------------------------
@@ -347,7 +375,11 @@ class Pipeline:
         captured = (None if self.clock_map is None
                     else self.clock_map.local_s_from_time_boot_ms(frame.capture_time_boot_ms))
         self.latency.frame_received(local_s, captured)
-        return self._tick(fresh=True)
+        out = self._tick(fresh=True)
+        if not any(m.get_type() == "SET_ATTITUDE_TARGET" for m in out):
+            # Not in command, or the behaviour had nothing new: this frame closes no loop.
+            self.latency.frame_unused()
+        return out
 
     def _observe(self, frame: ReceivedFrame) -> None:
         """Hand the frame's detection to a behaviour with an ``observe_frame`` method."""
@@ -373,7 +405,8 @@ class Pipeline:
         inputs = self.inputs()
         if inputs is None:
             return []
-        wants = not self._stopping and self.behaviour.wants_command(inputs)
+        wants = (not self._stopping and not self.operator_hold
+                 and self.behaviour.wants_command(inputs))
         was_in_command = self.modes.in_command
         out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
         self.stats.mode_commands_sent += len(out)

@@ -118,7 +118,7 @@ def run_one(task: tuple[Scenario, float | None, float]) -> dict[str, Any]:
     except ValueError as exc:
         return {"name": scenario.name, "error": str(exc), "success": False}
     rep = result.report
-    due = max(waypoints_due(scenario, duration, margin_s), 1)
+    due = waypoints_due(scenario, duration, margin_s)
     return {
         "name": scenario.name, "collided": rep["collided"],
         "min_clearance_m": rep["min_clearance_m"],

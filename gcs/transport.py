@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import difflib
 import os
+import socket
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -191,6 +192,22 @@ class _DatagramProtocol(asyncio.DatagramProtocol):
         self.owner.stats.last_error = f"{type(exc).__name__}: {exc}"
 
 
+UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def _widen_receive_buffer(sock: socket.socket | None) -> None:
+    """Ask for a 4 MiB receive buffer (the kernel caps it at net.core.rmem_max).
+
+    A 640x480 frame arrives as some 100-150 datagrams in a burst; the default buffer
+    (~200 KiB, counted with per-datagram overhead) holds about one such burst, so a
+    daemon busy for a few milliseconds lost whole frames to missing chunks.
+    """
+    if sock is None:
+        return
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+
+
 class UdpTransport(Transport):
     """``udpin`` (bound, replying to the last sender) or ``udpout`` (fixed peer)."""
 
@@ -209,6 +226,7 @@ class UdpTransport(Transport):
             transport, _ = await loop.create_datagram_endpoint(
                 lambda: _DatagramProtocol(self), local_addr=("0.0.0.0", 0))
         self._transport = transport
+        _widen_receive_buffer(transport.get_extra_info("socket"))
         self._drain_stale()
         self._open = True
         self.stats.opens += 1
@@ -273,6 +291,7 @@ class TcpTransport(Transport):
         transport, _ = await loop.create_connection(
             lambda: _StreamProtocol(self), self.url.host, self.url.port)
         self._transport = transport
+        _widen_receive_buffer(transport.get_extra_info("socket"))
         self._drain_stale()
         self._open = True
         self.stats.opens += 1

@@ -1,11 +1,15 @@
-"""Constant-altitude decision layer: seed Algorithm 1 and the scan line of eq 3.23.
+"""Constant-altitude decision layer: seed Algorithm 1 on the scan line of eq 3.23.
 
 A scan line is the row of the depth map that looks at the aircraft's own altitude, with
-roll and pitch removed; it arrives here as depths per bearing. Algorithm 1: mark samples
-nearer than the safe distance d_min as obstacle, group them into obstacles, and act only
-if one of them is on the current path. Then insert pseudo-obstacles beside the outermost
-obstacles, and fly between the pair whose gap needs the smallest heading change and is
-wider than delta_d_hmin. The pair is handed to the two-obstacle law (seed 3.3).
+roll and pitch removed; it arrives here as depths per bearing. Its image geometry and the
+depth map it reads are vision's (`vision.scan.scan_line_rows`, `sample_scan_line`);
+`scan_line_from_samples` turns vision's samples into this layer's `ScanLine`.
+
+Algorithm 1: mark samples nearer than the safe distance d_min as obstacle, group them
+into obstacles, and act only if one of them is on the current path. Then insert
+pseudo-obstacles beside the outermost obstacles, and fly between the pair whose gap needs
+the smallest heading change and is wider than delta_d_hmin. The pair is handed to the
+two-obstacle law (seed 3.3).
 
 Deviations from the printed algorithm: line 10 compares eta_mi < eta_m, which would
 prefer any gap far to the left; the text asks for the smallest heading change, so the
@@ -26,45 +30,8 @@ import numpy as np
 
 from guidance.messages import EdgeEstimate, require_finite, require_positive
 from guidance.two_obstacles import TwoObstacleGains, two_obstacle_command
-from vision.camera import CameraSpec, rotation_camera_from_ned
 from vision.frames import FloatArray
-
-
-def scan_line_rows_eq_3_23(
-    width_px: int, height_px: int, vfov_rad: float, roll_rad: float, pitch_rad: float
-) -> FloatArray:
-    """Row y(x) of the level scan line for every column x, as printed in seed eq 3.23.
-
-    y = tan(phi) (x - S_x/2) + S_y/2 - theta S_y / phi_V cos(phi), with x counted from the
-    left column and y counted upward from the bottom row (the signs of roll and pitch in
-    the print only fit a y axis pointing up): image row v = (S_y - 1) - y. A small-angle
-    approximation of `level_scan_line_rows` (pitch offset theta S_y/phi_V vs f tan(theta)).
-    """
-    x = np.arange(width_px, dtype=np.float64)
-    rows: FloatArray = (
-        math.tan(roll_rad) * (x - width_px / 2.0)
-        + height_px / 2.0
-        - pitch_rad * height_px / vfov_rad * math.cos(roll_rad)
-    )
-    return rows
-
-
-def level_scan_line_rows(spec: CameraSpec, roll_rad: float, pitch_rad: float) -> FloatArray:
-    """Exact row, per column, whose ray is horizontal in NED (the aircraft's altitude).
-
-    The down component of R_ned_from_cam K^-1 [u, v, 1] is linear in (u, v), so the level
-    line is a straight line in the image; it needs the camera's ray not to be vertical.
-    Rows may fall outside [0, height_px) when the horizon is out of the frame.
-    """
-    r_ned_from_cam = rotation_camera_from_ned(spec, roll_rad, pitch_rad, 0.0).T
-    down = r_ned_from_cam[2, :]
-    if abs(down[1]) < 1e-9:
-        raise ValueError("the level scan line is vertical in the image (roll near 90 deg)")
-    f = spec.focal_px
-    cx, cy = spec.principal_point_px
-    u = np.arange(spec.width_px, dtype=np.float64)
-    rows: FloatArray = cy - f * (down[0] * (u - cx) / f + down[2]) / down[1]
-    return rows
+from vision.scan import SampledScanLine
 
 
 @dataclass(frozen=True)
@@ -72,8 +39,8 @@ class ScanLine:
     """Depths (m) per bearing (rad, ascending, positive right) along one scan line.
 
     np.inf means no return; NaN (invalid depth pixels) is read as no return too. Negative
-    depths are refused. elevation_rad is the line's angle above the optical axis (the
-    3-D layer's eta_theta); 0 for the level line.
+    depths are refused. elevation_rad is the line's angle above the horizontal (the 3-D
+    layer's theta_mi; its eta_theta is elevation_rad - pitch); 0 for the level line.
     """
 
     bearings_rad: FloatArray
@@ -97,6 +64,17 @@ class ScanLine:
         require_finite("elevation_rad", self.elevation_rad)
         object.__setattr__(self, "bearings_rad", b)
         object.__setattr__(self, "depths_m", np.where(np.isnan(d), np.inf, d))
+
+
+def scan_line_from_samples(samples: SampledScanLine) -> ScanLine:
+    """This layer's `ScanLine` from the depths vision sampled along a scan line of the image.
+
+    `vision.scan.sample_scan_line` reads a depth map along the exact eq 3.23 line and
+    gives each sample's bearing; its elevation offset becomes elevation_rad. ScanLine's
+    ValueError comes through when fewer than two samples lie in the frame, or when the
+    bearings do not ascend left to right (a camera rolled past 90 deg).
+    """
+    return ScanLine(samples.bearing_rad, samples.depth_m, samples.elevation_offset_rad)
 
 
 @dataclass(frozen=True)

@@ -141,6 +141,18 @@ def make_parser() -> argparse.ArgumentParser:
                      help="MAVLink 2 signing key (64 hex characters or 32 bytes): sign "
                           "everything, ignore unsigned messages but RADIO_STATUS "
                           "(docs/signing.md)")
+    team = sub.add_parser("team", help="fly every [[team]] member of a scenario (sitl.team)")
+    team.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
+    team.add_argument("--mavlink", action="append", default=[], metavar="URL",
+                      type=_mavlink_url,
+                      help="MAVLink endpoint of every member (repeatable): udpout as is, "
+                           "tcpin / udpin on PORT + member index")
+    team.add_argument("--speedup", type=_speedup, default=1.0,
+                      help="simulation speed over wall time; 0 = as fast as possible")
+    team.add_argument("--report-dir", type=Path, default=None,
+                      help="report folder (default reports/<scenario name>)")
+    team.add_argument("--signing-key-file", type=_signing_key_file, default=None,
+                      metavar="FILE", help="MAVLink 2 signing key shared by the members")
     return parser
 
 
@@ -149,7 +161,8 @@ def parse_run_options(argv: Sequence[str]) -> RunOptions:
     parser = make_parser()
     args = parser.parse_args(list(argv))
     if args.command != "run":
-        raise _BadInput(parser.format_usage().strip() + "\nsitl: error: expected a command: run")
+        raise _BadInput(parser.format_usage().strip()
+                        + "\nsitl: error: expected a command: run, team")
     return RunOptions(scenario=args.scenario, mavlink=tuple(args.mavlink), speedup=args.speedup,
                       report_dir=args.report_dir, sysid=args.sysid,
                       signing_key_file=args.signing_key_file)
@@ -256,10 +269,38 @@ def run(options: RunOptions, stderr: TextIO) -> int:
     return status
 
 
+def run_team_command(argv: Sequence[str], stderr: TextIO) -> int:
+    """`sitl team`: every [[team]] member in one process (sitl.team); the exit status."""
+    from sitl.team import run_team, with_member
+
+    args = make_parser().parse_args(list(argv))
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise _BadInput(str(exc)) from None
+    if not scenario.team:
+        raise _BadInput(f"{args.scenario}: no [[team]] table: `sitl team` needs one "
+                        f"(use `sitl run` for one aircraft)")
+    report_dir = args.report_dir or Path("reports") / scenario.name
+    try:
+        report_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _BadInput(f"--report-dir {report_dir}: {exc.strerror}") from None
+    base = RunOptions(scenario=args.scenario, speedup=args.speedup, report_dir=report_dir,
+                      signing_key_file=args.signing_key_file)
+    try:
+        return run_team(args.scenario, scenario, tuple(args.mavlink), args.speedup, report_dir,
+                        stderr, lambda k, member, urls: with_member(base, member, urls))
+    except ValueError as exc:
+        raise _BadInput(f"{args.scenario}: {exc}") from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `sitl` command and `python -m sitl`."""
     args = sys.argv[1:] if argv is None else argv
     try:
+        if list(args[:1]) == ["team"]:
+            return run_team_command(args, sys.stderr)
         return run(parse_run_options(args), sys.stderr)
     except _BadInput as exc:
         sys.stderr.write(f"{exc}\n")

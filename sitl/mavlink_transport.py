@@ -21,6 +21,7 @@ only loop.
 
 from __future__ import annotations
 
+import contextlib
 import socket
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -40,6 +41,20 @@ _RECV_BYTES = 65536
 _MAX_READS_PER_POLL = 64
 
 _QUERY_KEYS = {"delay": "delay_s", "jitter": "jitter_s", "loss": "packet_loss", "seed": "seed"}
+
+
+UDP_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def _widen_buffers(sock: socket.socket) -> None:
+    """Ask for 4 MiB send and receive buffers (capped by the kernel's rmem/wmem_max).
+
+    A camera frame leaves as a burst of 100-150 datagrams; the default buffers hold about
+    one burst, so a busy peer lost chunks and the receiver dropped whole frames.
+    """
+    for option in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, option, UDP_BUFFER_BYTES)
 
 
 @dataclass(frozen=True)
@@ -285,10 +300,12 @@ class Endpoint:
             self._server = server
         elif url.kind == "udpin":
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            _widen_buffers(sock)
             sock.bind((url.host, url.port))
             self._pending.append(UdpConnection(sock, str(url), None, follow_sender=True))
         else:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            _widen_buffers(sock)
             sock.bind(("127.0.0.1" if url.host.startswith("127.") else "0.0.0.0", 0))
             self._pending.append(UdpConnection(sock, str(url), (url.host, url.port),
                                                follow_sender=False))

@@ -488,6 +488,15 @@ class MavlinkVehicle:
         self.send(mav.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type),
                   link=link)
 
+    def _refused_mission_type(self, link: GcsLink, peer: tuple[int, int], msg: Any) -> bool:
+        """Refuse (counted, MAV_MISSION_UNSUPPORTED) a transfer of a fence or rally list."""
+        mission_type = getattr(msg, "mission_type", 0)
+        if mission_type == mav.MAV_MISSION_TYPE_MISSION:
+            return False
+        self.counters["mavlink_rejected_mission_protocol"] += 1
+        self._mission_ack(link, peer, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+        return True
+
     def _on_mission_request_list(self, link: GcsLink, msg: Any) -> None:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         mission_type = getattr(msg, "mission_type", 0)
@@ -497,10 +506,7 @@ class MavlinkVehicle:
 
     def _on_mission_request(self, link: GcsLink, msg: Any) -> None:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        mission_type = getattr(msg, "mission_type", 0)
-        if mission_type != mav.MAV_MISSION_TYPE_MISSION:
-            self.counters["mavlink_rejected_mission_protocol"] += 1
-            self._mission_ack(link, peer, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+        if self._refused_mission_type(link, peer, msg):
             return
         if self._upload is not None and self._upload.link is link:
             return  # a GCS echo during our own upload: not a download request
@@ -517,10 +523,7 @@ class MavlinkVehicle:
 
     def _on_mission_count(self, link: GcsLink, msg: Any) -> None:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        mission_type = getattr(msg, "mission_type", 0)
-        if mission_type != mav.MAV_MISSION_TYPE_MISSION:
-            self.counters["mavlink_rejected_mission_protocol"] += 1
-            self._mission_ack(link, peer, mav.MAV_MISSION_UNSUPPORTED, mission_type)
+        if self._refused_mission_type(link, peer, msg):
             return
         if self._upload is not None and self._upload.link is not link:
             self.counters["mavlink_rejected_mission_protocol"] += 1

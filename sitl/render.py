@@ -61,9 +61,17 @@ _SCALE = float(1 << _SHIFT)
 # Faces are clipped to the image grown by this many pixels: cv2.fillPoly misplaces the
 # edges of polygons that reach far outside the image (by ~1.5 px at 40 px outside).
 _CLIP_MARGIN_PX = 1.0
-# Ground texture levels: the coarse one is 4x coarser and spans 8 x 8 texture periods.
+# Ground texture levels: the fine one spans 3 x 3 texture periods around the camera, the
+# coarse one is 4x coarser and spans 8 x 8 periods.
+_FINE_TILES = 3
 _COARSE_FACTOR = 4
 _COARSE_TILES = 8
+# The fine level is used where a pixel's step along the ground is under this many fine
+# texels, and at most this fraction of a texture period away (so it stays on the tiles).
+_FINE_MAX_STEP_TEXELS = 3.0
+_FINE_MAX_RANGE_PERIODS = 0.5
+# Sky and haze are sampled every this many pixels and upsampled.
+_LOW_RES_STEP_PX = 8
 
 _HORIZON_BGR = np.array([214.0, 204.0, 196.0])
 _ZENITH_BGR = np.array([185.0, 135.0, 95.0])
@@ -221,6 +229,23 @@ def ground_texture(size_px: int, seed: int) -> UInt8Array:
     return texture
 
 
+@functools.lru_cache(maxsize=4)
+def _ground_levels(size_px: int, seed: int) -> tuple[UInt8Array, UInt8Array]:
+    """The two tiled levels of `ground_texture` the renderer warps: fine (_FINE_TILES
+    periods across) and coarse (pre-filtered by INTER_AREA, _COARSE_TILES periods across).
+
+    cv2 warps fast only inside the source image (BORDER_WRAP is ~8x slower), hence the
+    pre-tiling; shared, read-only, by every renderer of one texture.
+    """
+    texture = ground_texture(size_px, seed)
+    coarse = cv2.resize(texture, (size_px // _COARSE_FACTOR,) * 2, interpolation=cv2.INTER_AREA)
+    fine_tiled = np.ascontiguousarray(np.tile(texture, (_FINE_TILES, _FINE_TILES, 1)))
+    coarse_tiled = np.ascontiguousarray(np.tile(coarse, (_COARSE_TILES, _COARSE_TILES, 1)))
+    fine_tiled.setflags(write=False)
+    coarse_tiled.setflags(write=False)
+    return fine_tiled, coarse_tiled
+
+
 def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
     """Sutherland-Hodgman: the part of a convex polygon (k, 3) where planes @ [p, 1] >= 0."""
     for plane in planes:
@@ -323,30 +348,36 @@ class CameraRenderer:
         self._meshes = [_obstacle_mesh(ob, g, opts.cylinder_segments) for ob in world.obstacles]
         self._r_cb = spec.rotation_camera_from_body()
         self._planes_between: dict[tuple[int, int], tuple[FloatArray, float] | None] = {}
-        # cv2 warps fast only inside the source image (BORDER_WRAP is ~8x slower), so the
-        # periodic texture is pre-tiled: a fine level of 2 x 2 periods around the camera
-        # over a coarse, pre-filtered level of 8 x 8 periods (which also stops far aliasing).
-        texture = ground_texture(opts.ground_texture_px, opts.seed)
+        fine, coarse = _ground_levels(opts.ground_texture_px, opts.seed)
+        self._fine_texel_m = opts.ground_m_per_px
         self._period_m = opts.ground_texture_px * opts.ground_m_per_px
-        coarse = cv2.resize(texture, (opts.ground_texture_px // _COARSE_FACTOR,) * 2,
-                            interpolation=cv2.INTER_AREA)
+        # Each level: tiled texture, metres per texel, tiles across, and the texel-centre
+        # offset (in fine texels) that keeps the coarse texels on the fine ones.
         self._levels = (
-            (np.ascontiguousarray(np.tile(coarse, (_COARSE_TILES, _COARSE_TILES, 1))),
-             opts.ground_m_per_px * _COARSE_FACTOR, _COARSE_TILES),
-            (np.ascontiguousarray(np.tile(texture, (2, 2, 1))), opts.ground_m_per_px, 2),
+            (fine, opts.ground_m_per_px, _FINE_TILES, 0.0),
+            (coarse, opts.ground_m_per_px * _COARSE_FACTOR, _COARSE_TILES,
+             0.5 * (_COARSE_FACTOR - 1)),
         )
-        mean = texture.reshape(-1, 3).mean(axis=0)
+        mean = ground_texture(opts.ground_texture_px, opts.seed).reshape(-1, 3).mean(axis=0)
         self._ground_mean = (float(mean[0]), float(mean[1]), float(mean[2]))
         w, h = spec.width_px, spec.height_px
         f = spec.focal_px
         cx, cy = spec.principal_point_px
-        self._xn = ((np.arange(w) - cx) / f).astype(np.float32)
-        self._yn = ((np.arange(h) - cy) / f).astype(np.float32)
-        self._inv_norm = (
-            1.0 / np.sqrt(self._xn[None, :] ** 2 + self._yn[:, None] ** 2 + 1.0)
-        ).astype(np.float32)
-        self._x_map = np.ascontiguousarray(np.broadcast_to(self._xn[None, :], (h, w)))
-        self._y_map = np.ascontiguousarray(np.broadcast_to(self._yn[:, None], (h, w)))
+        self._intrinsics = spec.intrinsics()
+        self._xn = ((np.arange(w) - cx) / f).astype(float)
+        self._yn = ((np.arange(h) - cy) / f).astype(float)
+        # The sky and the haze are smooth in the image: they are computed on a grid of about
+        # one sample per _LOW_RES_STEP_PX pixels and upsampled by cv2.resize (INTER_LINEAR),
+        # whose sample i sits at full-resolution coordinate (i + 0.5) W / w_low - 0.5.
+        w_low = max(2, math.ceil(w / _LOW_RES_STEP_PX))
+        h_low = max(2, math.ceil(h / _LOW_RES_STEP_PX))
+        x_low = ((np.arange(w_low) + 0.5) * (w / w_low) - 0.5 - cx) / f
+        y_low = ((np.arange(h_low) + 0.5) * (h / h_low) - 0.5 - cy) / f
+        inv_norm = 1.0 / np.sqrt(x_low[None, :] ** 2 + y_low[:, None] ** 2 + 1.0)
+        self._x_low = x_low[None, :] * inv_norm
+        self._y_low = y_low[:, None] * inv_norm
+        self._z_low = inv_norm
+        self._ground_rows_buffer = np.empty((h, w, 3), dtype=np.uint8)
         gx = ((w - 1) / 2.0 + _CLIP_MARGIN_PX) / f
         gy = ((h - 1) / 2.0 + _CLIP_MARGIN_PX) / f
         self._planes = np.array(
@@ -358,14 +389,6 @@ class CameraRenderer:
                 [0.0, 1.0, gy, 0.0],
             ]
         )
-        level = np.linspace(0.0, 1.0, 128)
-        sky = _HORIZON_BGR + (_ZENITH_BGR - _HORIZON_BGR) * np.sqrt(level)[:, None]
-        lut = np.empty((256, 1, 3), dtype=np.uint8)
-        lut[:128, 0, :] = np.clip(sky[::-1], 0, 255).astype(np.uint8)
-        lut[128:, 0, :] = _HORIZON_BGR.astype(np.uint8)
-        self._background_lut = lut
-        # Bin centres of the quantised down-component s of the unit ray (finer near the horizon).
-        self._ground_s = (((np.arange(128) + 0.5) / 127.99) ** 2).astype(float)
         self._noise_bank: list[tuple[UInt8Array, UInt8Array]] = []
         self._rng = np.random.default_rng(opts.seed)
         if opts.noise_std > 0.0:
@@ -426,48 +449,109 @@ class CameraRenderer:
     def _background(
         self, cam: FloatArray, r_cn: FloatArray, with_mask: bool
     ) -> tuple[UInt8Array, UInt16Array | None]:
+        """Sky, hazy ground and (if asked) the ground/sky mask.
+
+        With s the NED down-component of a pixel's unit ray and d = h / s the distance to
+        the ground along it, the frame is G w + B: G the warped ground texture, w =
+        exp(-d / haze_distance_m) on ground nearer than far_m (0 elsewhere) and B the
+        horizon colour times 1 - w on the ground and the sky gradient (horizon to zenith
+        with sqrt(-s)) above the horizon. w and B are smooth, so they come from a coarse
+        grid (cv2.resize); only the frame's rows that see ground are warped and blended.
+        """
         spec, opts = self.spec, self.options
-        height_m = max(self.world.ground.down_m - float(cam[2]), 1e-3)
+        w_px, h_px = spec.width_px, spec.height_px
+        ground_down_m = self.world.ground.down_m
+        height_m = max(ground_down_m - float(cam[2]), 1e-3)
         a, b, c = (float(v) for v in r_cn[:, 2])
-        # s: NED down-component of each pixel's unit ray (> 0: the ray meets the ground).
-        # Quantised as sign(s) sqrt|s| for resolution near the horizon; cv2 rounds, so the
-        # 127.5 offset puts every s > 0 in 128..255 and every s < 0 in 0..127.
-        s = cv2.multiply(cv2.addWeighted(self._x_map, a, self._y_map, b, c), self._inv_norm)
-        signed_root = cv2.divide(s, cv2.pow(cv2.multiply(s, s), 0.25))
-        index = cv2.addWeighted(signed_root, 127.99, signed_root, 0.0, 127.5, dtype=cv2.CV_8U)
-        index3 = cv2.merge([index, index, index])
-        background = cv2.LUT(index3, self._background_lut)
-        distance = height_m / self._ground_s
-        weight = np.where(distance < opts.far_m, np.exp(-distance / opts.haze_distance_m), 0.0)
-        weight_lut = np.zeros(256, dtype=np.uint8)
-        weight_lut[128:] = np.round(255.0 * weight).astype(np.uint8)
-        w_tex = cv2.LUT(index, weight_lut).astype(np.float32) * np.float32(1.0 / 255.0)
-        ground_rows = np.flatnonzero(index.max(axis=1) >= 128)
-        ground = np.empty_like(background)
+        s = a * self._x_low + b * self._y_low + c * self._z_low
+        ground = s > 0.0
+        distance = height_m / np.where(ground, s, 1.0)
+        weight = np.where(ground & (distance < opts.far_m),
+                          np.exp(-distance / opts.haze_distance_m), 0.0)
+        sky_level = np.sqrt(np.maximum(-s, 0.0))[..., None]
+        base = np.where(
+            ground[..., None],
+            _HORIZON_BGR * (1.0 - weight[..., None]),
+            _HORIZON_BGR + (_ZENITH_BGR - _HORIZON_BGR) * sky_level,
+        )
+        image = cv2.resize(np.round(base).astype(np.uint8), (w_px, h_px),
+                           interpolation=cv2.INTER_LINEAR)
+        # Row v sees ground iff the down-component a x + b y + c is > 0 at an end of the row.
+        row_max = max(a * float(self._xn[0]), a * float(self._xn[-1])) + b * self._yn + c
+        ground_rows = np.flatnonzero(row_max > 0.0)
         if len(ground_rows):
-            top = int(ground_rows[0])
-            # Only the rows from the highest ground pixel down are warped.
-            shift_rows = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -top], [0.0, 0.0, 1.0]])
-            roi = ground[top:]
-            period = self._period_m
-            for k, (texture, scale, tiles) in enumerate(self._levels):
-                # Texture origin on the period grid, putting the camera in the middle period.
-                n0 = math.floor((cam[0] - (0.5 * tiles - 0.5) * period) / period) * period
-                e0 = math.floor((cam[1] - (0.5 * tiles - 0.5) * period) / period) * period
-                t = r_cn @ (np.array([n0, e0, self.world.ground.down_m]) - cam)
-                homography = shift_rows @ spec.intrinsics() @ np.column_stack(
-                    [r_cn[:, 1] * scale, r_cn[:, 0] * scale, t]
-                )
-                cv2.warpPerspective(
-                    texture, homography, (spec.width_px, spec.height_px - top), dst=roi,
-                    # The coarse level is pre-filtered and hazy: nearest sampling is enough.
-                    flags=cv2.INTER_NEAREST if k == 0 else cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT if k == 0 else cv2.BORDER_TRANSPARENT,
-                    borderValue=self._ground_mean,
-                )
-        image = cv2.blendLinear(ground, background, w_tex, 1.0 - w_tex)
-        mask = (index >= 128).astype(np.uint16) * np.uint16(GROUND_ID) if with_mask else None
+            top, bottom = int(ground_rows[0]), int(ground_rows[-1]) + 1
+            texture_rows = self._ground_rows_buffer[top:bottom]
+            self._warp_ground(texture_rows, top, bottom, cam, r_cn, height_m)
+            weight_full = cv2.resize(np.round(255.0 * weight).astype(np.uint8), (w_px, h_px),
+                                     interpolation=cv2.INTER_LINEAR)[top:bottom]
+            hazed = cv2.multiply(texture_rows, cv2.merge([weight_full] * 3), scale=1.0 / 255.0)
+            roi = image[top:bottom]
+            cv2.add(hazed, roi, dst=roi)
+        mask = self._ground_mask(a, b, c) if with_mask else None
         return np.asarray(image, dtype=np.uint8), mask
+
+    def _warp_ground(
+        self, out: UInt8Array, top: int, bottom: int, cam: FloatArray, r_cn: FloatArray,
+        height_m: float,
+    ) -> None:
+        """The ground texture in frame rows top..bottom-1, by the ground-plane homography
+        H = K [r1 r2 t]: the fine level on the rows below the one whose centre pixel is
+        where a pixel step reaches _FINE_MAX_STEP_TEXELS fine texels, the coarse level above.
+
+        Along the centre column the ground step of a pixel grows as d^2 / (f h), so the fine
+        level ends at d = sqrt(step f h) (and within _FINE_MAX_RANGE_PERIODS of a period).
+        """
+        spec = self.spec
+        f = spec.focal_px
+        d_fine = min(math.sqrt(_FINE_MAX_STEP_TEXELS * self._fine_texel_m * f * height_m),
+                     _FINE_MAX_RANGE_PERIODS * self._period_m)
+        # Down-component of the centre column's unit rays; fine rows are those nearer than
+        # d_fine, from the bottom of the frame up.
+        b, c = float(r_cn[1, 2]), float(r_cn[2, 2])
+        yn = self._yn[top:bottom]
+        s_centre = (b * yn + c) / np.sqrt(yn * yn + 1.0)
+        far_rows = np.flatnonzero(s_centre * d_fine <= height_m)
+        split = top + (int(far_rows[-1]) + 1 if len(far_rows) else 0)
+        period = self._period_m
+        ground_down_m = self.world.ground.down_m
+        bands = ((self._levels[1], top, split), (self._levels[0], split, bottom))
+        for (texture, texel_m, tiles, centre_offset), r0, r1 in bands:
+            if r1 <= r0:
+                continue
+            # Texture origin on the period grid with the camera in the middle of the tiles.
+            n0 = math.floor(float(cam[0]) / period - 0.5 * tiles + 0.5) * period
+            e0 = math.floor(float(cam[1]) / period - 0.5 * tiles + 0.5) * period
+            offset = centre_offset * self._fine_texel_m
+            t = r_cn @ (np.array([n0 + offset, e0 + offset, ground_down_m]) - cam)
+            shift_rows = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(r0)], [0.0, 0.0, 1.0]])
+            homography = shift_rows @ self._intrinsics @ np.column_stack(
+                [r_cn[:, 1] * texel_m, r_cn[:, 0] * texel_m, t]
+            )
+            cv2.warpPerspective(
+                texture, homography, (spec.width_px, r1 - r0), dst=out[r0 - top : r1 - top],
+                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                borderValue=self._ground_mean,
+            )
+
+    def _ground_mask(self, a: float, b: float, c: float) -> UInt16Array:
+        """SKY_ID / GROUND_ID by pixel centre: ground where the ray's down-component
+        a x + b y + c > 0, a half-plane of the image filled as one polygon."""
+        spec = self.spec
+        w_px, h_px = spec.width_px, spec.height_px
+        mask = np.zeros((h_px, w_px), dtype=np.uint16)
+        f = spec.focal_px
+        cx, cy = spec.principal_point_px
+        frame = np.array([[-0.5, -0.5, 0.0], [w_px - 0.5, -0.5, 0.0],
+                          [w_px - 0.5, h_px - 0.5, 0.0], [-0.5, h_px - 0.5, 0.0]])
+        half_plane = np.array([[a, b, 0.0, c * f - a * cx - b * cy]])
+        poly = _clip_polygon(frame, half_plane)
+        if len(poly) >= 3:
+            pts = np.round(poly[:, :2] * _SCALE).astype(np.int32)
+            exact = _pixel_centre_polygon(pts, w_px, h_px)
+            if exact is not None:
+                cv2.fillPoly(mask, [exact], GROUND_ID, cv2.LINE_8, _SHIFT)
+        return mask
 
     def _separating_plane(self, a: int, b: int) -> tuple[FloatArray, float] | None:
         """A plane n.p = d with obstacle a on the side n.p <= d and b beyond (None: they touch)."""
@@ -695,16 +779,6 @@ def raycast_mask(
         )
         ids = np.where(inside, FIRST_OBJECT_ID + len(world.obstacles) + j, ids)
     return np.asarray(ids.reshape(spec.height_px, spec.width_px).astype(np.uint16))
-
-
-def encode_jpeg(image_bgr: UInt8Array, quality: int = 80) -> bytes:
-    """JPEG bytes of a BGR frame (what the video link carries)."""
-    if not 1 <= quality <= 100:
-        raise ValueError(f"JPEG quality must be in [1, 100], got {quality}")
-    ok, buf = cv2.imencode(".jpg", image_bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return bytes(buf.tobytes())
 
 
 def camera_position_ned(position_ned: FloatArray, roll_rad: float, pitch_rad: float,

@@ -229,6 +229,68 @@ class GcsConfig:
 
 
 @dataclass(frozen=True)
+class TeamMemberConfig:
+    """[[team]]: one aircraft of a team (`sitl team`): its name (report subfolder), MAVLink
+    system id and start pose; altitude_m None = aircraft.altitude_m. Every member flies the
+    [aircraft] model and parameters, and the [[waypoints]] shifted by its start offset from
+    [aircraft] (so a loiter over the base start becomes a loiter over its own start)."""
+
+    name: str
+    system_id: int = field(metadata=between(1, 255))
+    north_m: float = 0.0
+    east_m: float = 0.0
+    heading_deg: float = field(default=0.0, metadata=between(-360.0, 360.0))
+    altitude_m: float | None = field(default=None, metadata=between(0.0, 10000.0,
+                                                                      open_low=True))
+
+    def __post_init__(self) -> None:
+        if not self.name.strip() or any(c in self.name for c in "/\\\0"):
+            raise ValueError(f"name: must be non-empty without path separators, "
+                             f"got {self.name!r}")
+
+
+@dataclass(frozen=True)
+class AllocationTargetConfig:
+    """[[allocation.targets]]: a point to visit, NED metres from the simulation origin."""
+
+    id: str
+    north_m: float
+    east_m: float
+
+    def __post_init__(self) -> None:
+        if not self.id.strip():
+            raise ValueError("id: must not be empty")
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """[allocation]: the task allocation a team flight asks the ground station for
+    (gcs.allocation_service; docs/task-allocation.md). cost picks the seed's cost function
+    (eq 5.1, 5.12-5.14) with its beta / gamma unless beta_m3 / gamma_m_s2 override them;
+    separation_margin_m is the closest two aircraft may come (checked in the report);
+    visit_radius_m how near counts as a visit. The SITL only reads targets and
+    visit_radius_m, for the team report."""
+
+    targets: list[AllocationTargetConfig]
+    cost: Literal["minmax", "collision", "arrival", "combined"] = "combined"
+    beta_m3: float | None = field(default=None, metadata=between(0.0, None))
+    gamma_m_s2: float | None = field(default=None, metadata=between(0.0, None))
+    time_limit_s: float = field(default=1.0, metadata=between(0.0, 30.0, open_low=True))
+    turn_radius_m: float = field(default=40.0, metadata=between(1.0, 1000.0))
+    separation_margin_m: float = field(default=30.0, metadata=between(0.0, None))
+    visit_radius_m: float = field(default=20.0, metadata=between(1.0, 1000.0))
+    end_after_s: float = field(default=10.0, metadata=between(0.0, None))
+
+    def __post_init__(self) -> None:
+        if not self.targets:
+            raise ValueError("targets: the allocation needs at least one target")
+        ids = [t.id for t in self.targets]
+        dupes = sorted({i for i in ids if ids.count(i) > 1})
+        if dupes:
+            raise ValueError(f"targets: duplicate ids {dupes}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """The whole scenario file. Later sections are added here as fields with defaults."""
 
@@ -249,8 +311,17 @@ class Scenario:
     camera: CamerasConfig | None = None
     laser: LaserConfig | None = None
     link: RadioLinkConfig = field(default_factory=RadioLinkConfig)
+    # [[team]]: fly several aircraft (`sitl team`); empty = one aircraft.
+    team: list[TeamMemberConfig] = field(default_factory=list)
+    allocation: AllocationConfig | None = None
 
     def __post_init__(self) -> None:
+        names = [m.name for m in self.team]
+        ids = [m.system_id for m in self.team]
+        for what, dupes in (("name", sorted({n for n in names if names.count(n) > 1})),
+                            ("system_id", sorted({i for i in ids if ids.count(i) > 1}))):
+            if dupes:
+                raise ValueError(f"team: duplicate {what} {dupes}")
         if not self.name.strip():
             raise ValueError("name: must not be empty")
         if any(c in self.name for c in "/\\\0"):
@@ -280,6 +351,21 @@ class Scenario:
         """The parameters of this scenario: defaults, AIRSPEED_CRUISE = aircraft.airspeed_mps,
         then [parameters]."""
         return ParameterTable({"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **self.parameters})
+
+
+def team_member_scenario(scenario: Scenario, member: TeamMemberConfig) -> Scenario:
+    """The one-aircraft scenario member `member` of `scenario`'s team flies: [aircraft] at the
+    member's start pose, [[waypoints]] shifted by the member's offset, name "<name>-<member>",
+    no [[team]]."""
+    base = scenario.aircraft
+    dn, de = member.north_m - base.north_m, member.east_m - base.east_m
+    altitude = base.altitude_m if member.altitude_m is None else member.altitude_m
+    aircraft = dataclasses.replace(base, north_m=member.north_m, east_m=member.east_m,
+                                   heading_deg=member.heading_deg, altitude_m=altitude)
+    waypoints = [dataclasses.replace(w, north_m=w.north_m + dn, east_m=w.east_m + de)
+                 for w in scenario.waypoints]
+    return dataclasses.replace(scenario, name=f"{scenario.name}-{member.name}",
+                               aircraft=aircraft, waypoints=waypoints, team=[])
 
 
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:

@@ -53,6 +53,8 @@ from gcs.behaviours import BehaviourInputs
 from gcs.behaviours.obstacle_tracks import (
     FrameObstacle,
     ObstacleTracker,
+    OverheadSolution,
+    ParallaxRanger,
     TrackedObstacle,
     TrackerConfig,
     frame_obstacles,
@@ -88,7 +90,7 @@ _DEFAULTS: Mapping[str, float] = {
     "clearance_m": 10.0, "safety_margin_m": 8.0, "release_margin_m": 5.0,
     "coast_timeout_s": 2.0, "climb_pitch_deg": 12.0,
     # two obstacles (seed 3.3)
-    "k1_per_s": 0.02, "k2_per_s": 0.6, "max_range_difference_m": 50.0,
+    "k1_per_s": 0.001, "k2_per_s": 0.6, "max_range_difference_m": 50.0,
     "design_airspeed_mps": 20.0, "two_half_fov_deg": 40.0, "min_gap_m": 8.0,
     # decision layers (seed 3.3.1)
     "safe_distance_m": 70.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
@@ -453,7 +455,11 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
                      ) -> tuple[TrackedObstacle, TrackedObstacle] | None:
         course = self._course(own)
         gate = self._threat_range_m(own)
-        fresh = [t for t in self._fresh(tracks, own.time_s) if t.range_m <= gate]
+        # Once engaged, an obstacle that has left the view is flown on its OOSM-EKF
+        # prediction (the track lives lost_after_s without a measurement): at an acute
+        # approach the nearer post leaves the image before the gap is reached.
+        live = tracks if self._pair else self._fresh(tracks, own.time_s)
+        fresh = [t for t in live if t.range_m <= gate]
         left = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) < 0.0]
         right = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) >= 0.0]
         if not left or not right:
@@ -569,25 +575,83 @@ class Avoid2DBehaviour(VisionAvoidance):
 
 
 class Avoid3DBehaviour(Avoid2DBehaviour):
-    """``avoid_3d``: seed Algorithm 2 over scan lines at several elevations (roll and pitch)."""
+    """``avoid_3d``: seed Algorithm 2 over scan lines at several elevations (roll and pitch).
+
+    Besides the tracked cylinders, an obstacle spanning the image's width with its bottom
+    edge in view (an overpass deck, Fig 3.19) is ranged by `ParallaxRanger` and enters every
+    line whose ray at the deck's range passes within `vertical_margin_m` of its height band;
+    only a patch clipped on all four sides triggers the fill-the-view fallback.
+    """
 
     name = "avoid_3d"
-    elevations_deg = (-10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0, 12.0)
+    elevations_deg = (-12.5, -10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0, 12.5)
 
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)
         self._last_time_s: float | None = None
+        self.ranger = ParallaxRanger()
+        self._axis: tuple[float, float] | None = None
+        self._own_now: _Own | None = None
+        self.deck: OverheadSolution | None = None
+
+    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> None:
+        super().observe_frame(frame, spec)
+        if self._origin is None or self._own_now is None:
+            return
+        wide = [o for o in self._last_frame_obstacles if o.fills_width and not o.bottom_clipped]
+        if not wide:
+            return
+        ob = max(wide, key=lambda o: o.area_px)
+        if self._axis is None:
+            c = self._own_now.course_rad
+            self._axis = (math.cos(c), math.sin(c))
+        pos = frame.position
+        north, east, _ = ned_from_geodetic(self._origin, pos.lat_rad, pos.lon_rad, 0.0)
+        along = north * self._axis[0] + east * self._axis[1]
+        self.ranger.add(ob.capture_time_s, along, pos.relative_alt_m, ob.bottom_elevation_rad,
+                        None if ob.top_clipped else ob.top_elevation_rad)
+
+    def _deck_range_m(self, own: _Own) -> float | None:
+        last = self.ranger.last_time_s
+        if self._axis is None or last is None or own.time_s - last > 2.0 * self.gains["hold_s"]:
+            self.deck = None
+            return None
+        solution = self.ranger.solve()
+        if solution is not None:
+            self.deck = solution
+        if self.deck is None:
+            return None
+        along = own.north_m * self._axis[0] + own.east_m * self._axis[1]
+        return self.deck.along_m - along
+
+    def _lines(self, own: _Own, fresh: list[TrackedObstacle]) -> list[ScanLine]:
+        lines = [self._line(fresh, math.radians(e), own.altitude_m) for e in self.elevations_deg]
+        deck_range = self._deck_range_m(own)
+        if deck_range is None or self.deck is None or deck_range <= 0.0:
+            return lines
+        margin = self.gains["vertical_margin_m"]
+        out = []
+        for line in lines:
+            up = own.altitude_m + deck_range * math.tan(line.elevation_rad)
+            if self.deck.bottom_m - margin <= up <= self.deck.top_m + margin:
+                depth = np.minimum(line.depths_m, deck_range)
+                line = ScanLine(line.bearings_rad, depth, line.elevation_rad)
+            out.append(line)
+        return out
 
     def _decide(self, own: _Own, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
+        self._own_now = own
         fresh = self._fresh(tracks, own.time_s)
-        fill = self._fills_view_sighting(own.time_s)
-        if fill is not None:
+        boxed = [o for o in self._last_frame_obstacles if o.fills_width and o.top_clipped
+                 and o.bottom_clipped
+                 and own.time_s - o.capture_time_s <= self.gains["sighting_timeout_s"]]
+        if boxed:
             return self._hold(own, AttitudeSetpoint(
                 math.radians(self.gains["roll_limit_deg"]),
                 math.radians(self.gains["climb_pitch_deg"]), own.time_s),
                 "obstacle fills the view: turn away and climb")
-        lines = [self._line(fresh, math.radians(e), own.altitude_m) for e in self.elevations_deg]
+        lines = self._lines(own, fresh)
         path = wrap_pi(self._course(own) - own.yaw_rad)
         dt = 0.04 if self._last_time_s is None else min(max(own.time_s - self._last_time_s,
                                                             0.01), 0.2)

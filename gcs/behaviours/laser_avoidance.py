@@ -50,7 +50,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.behaviours import BehaviourInputs, DistanceObservation
 from gcs.link import MissionItemInt
-from guidance.dubins import Pose
+from guidance.dubins import DubinsChain, Pose
 from guidance.laser_reactive import (
     LaserReturn,
     LaserSensorSpec,
@@ -72,12 +72,12 @@ from guidance.planning_tiers import (
 )
 from guidance.rrt import RRTConfig, plan_path
 from guidance.scanning_paths import (
+    ScanArc,
     ScanBounds,
     ScanCircle,
     ScanningPath,
     ScanSpec,
     choose_escape_heading,
-    escape_path,
     scan_bounds,
     scanning_path,
 )
@@ -219,6 +219,9 @@ class LaserMissionBehaviour:
         self._original_track: PolylineTrack | None = None
         self.max_cross_track_m = 0.0
         self.laser_max_range_m: float | None = None
+        self.upload_delay_s = 0.5
+        self._queued_at_s: float | None = None
+        self._measure_delay = False
 
     # -- the Behaviour protocol: never in attitude command ----------------------------------
 
@@ -265,30 +268,44 @@ class LaserMissionBehaviour:
     def mission_result(self, error: str | None) -> None:
         if error is None:
             self.counters["missions_uploaded"] += 1
+            self._measure_delay = self._queued_at_s is not None
         else:
             self.counters["mission_upload_failures"] += 1
             self.event("mission_upload_failed", error)
 
-    def queue_mission(self, points_ne: FloatArray, altitude_m: float, reason: str,
-                      loiter: tuple[float, float, float] | None = None) -> None:
-        """Queue waypoints (home NED) at one altitude, optionally ending with a loiter
-        (north, east, signed radius: negative = counter-clockwise, ArduPlane's param3)."""
-        assert self.origin is not None and self.home_item is not None
-        items = [self.home_item]
-        for n, e in np.asarray(points_ne, dtype=np.float64).reshape(-1, 2):
-            lat, lon, _ = geodetic_from_ned(self.origin, float(n), float(e), 0.0)
-            items.append(MissionItemInt.waypoint(math.degrees(lat), math.degrees(lon),
-                                                 altitude_m))
-        if loiter is not None:
-            lat, lon, _ = geodetic_from_ned(self.origin, loiter[0], loiter[1], 0.0)
-            items.append(MissionItemInt(mavlink2.MAV_CMD_NAV_LOITER_UNLIM, param3=loiter[2],
-                                        x=round(math.degrees(lat) * 1e7),
-                                        y=round(math.degrees(lon) * 1e7), z=altitude_m))
-        if len(items) < 2:
+    def waypoint_item(self, north_m: float, east_m: float, altitude_m: float) -> MissionItemInt:
+        """A NAV_WAYPOINT at a home-NED point, altitude above home."""
+        assert self.origin is not None
+        lat, lon, _ = geodetic_from_ned(self.origin, north_m, east_m, 0.0)
+        return MissionItemInt.waypoint(math.degrees(lat), math.degrees(lon), altitude_m)
+
+    def loiter_item(self, north_m: float, east_m: float, altitude_m: float,
+                    signed_radius_m: float, turns: float | None = None) -> MissionItemInt:
+        """NAV_LOITER_TURNS (`turns` given) or NAV_LOITER_UNLIM about a home-NED centre;
+        the radius is signed as ArduPlane's param3: positive clockwise (a right turn)."""
+        assert self.origin is not None
+        lat, lon, _ = geodetic_from_ned(self.origin, north_m, east_m, 0.0)
+        command = (mavlink2.MAV_CMD_NAV_LOITER_UNLIM if turns is None
+                   else mavlink2.MAV_CMD_NAV_LOITER_TURNS)
+        return MissionItemInt(command, param1=0.0 if turns is None else turns,
+                              param3=signed_radius_m, x=round(math.degrees(lat) * 1e7),
+                              y=round(math.degrees(lon) * 1e7), z=altitude_m)
+
+    def queue_items(self, items: list[MissionItemInt], reason: str) -> None:
+        """Queue a mission (home is put in front) for the daemon to upload."""
+        assert self.home_item is not None
+        if not items:
             return
-        self._pending = items
+        self._pending = [self.home_item, *items]
+        self._queued_at_s = self.last_time_s
         self.counters["plans"] += 1
-        self.event("plan", f"{reason}: {len(items) - 1} items")
+        self.event("plan", f"{reason}: {len(items)} items")
+
+    def queue_mission(self, points_ne: FloatArray, altitude_m: float, reason: str) -> None:
+        """Queue waypoints (home NED) at one altitude."""
+        self.queue_items([self.waypoint_item(float(n), float(e), altitude_m)
+                          for n, e in np.asarray(points_ne, dtype=np.float64).reshape(-1, 2)],
+                         reason)
 
     # -- laser readings ---------------------------------------------------------------------
 
@@ -329,6 +346,13 @@ class LaserMissionBehaviour:
             return
         self.last_time_s = obs.time_s
         self.last_pose = pose
+        if self._measure_delay and self._queued_at_s is not None:
+            # Vehicle time from planning to the first reading after the upload's ACK: an
+            # upper bound of when the vehicle started flying the new mission.
+            delay = obs.time_s - self._queued_at_s
+            self.upload_delay_s = delay if self.counters["missions_uploaded"] <= 1 else \
+                0.5 * (self.upload_delay_s + delay)
+            self._measure_delay = False
         if self._original_track is not None:
             self._original_track.advance(pose.ne)
             self.max_cross_track_m = max(self.max_cross_track_m,
@@ -384,6 +408,7 @@ class LaserMissionBehaviour:
             "max_cross_track_m": self.max_cross_track_m,
             "original_leg": None if self._original_track is None
             else self._original_track.segment,
+            "mission_upload_delay_s": self.upload_delay_s,
         }
         fields.update(self.extra_fields())
         return {"counters": dict(self.counters), "events_dropped": self.events_dropped,
@@ -516,7 +541,14 @@ def sample_scanning_path(path: ScanningPath, step_m: float) -> tuple[FloatArray,
 
 
 class ScanningBehaviour(LaserMissionBehaviour):
-    """"scanning": the seed 2.2 guaranteed-detection path with its escapes (module doc)."""
+    """"scanning": the seed 2.2 guaranteed-detection path with its escapes (module doc).
+
+    Each arc of the path is uploaded as NAV_LOITER_TURNS about its circle's centre (radius
+    +/- R by turn direction, turns = sweep / 2 pi): consecutive circles touch at the switch
+    point, so the aircraft is on the next circle when an arc's angle is complete. (Dense
+    waypoints do not work: a straight-line follower with half-plane switching on 8 m legs
+    flies straight through the weave and the laser never sweeps.)
+    """
 
     name = "scanning"
 
@@ -537,11 +569,12 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self.escape_length_m = escape_length_m if escape_length_m > 0.0 else spec.laser_range_m
         self.max_gap_rad = math.radians(max_gap_deg)
         self.state = "waiting"
+        self._arcs: list[ScanArc] = []
         self._path_ne: FloatArray = np.empty((0, 2))
         self._path_arc: FloatArray = np.empty(0)
-        self._path: ScanningPath | None = None
-        self._track: PolylineTrack | None = None
-        self._joined = 0
+        self._reason = ""
+        self._final_ne: FloatArray = np.zeros(2)
+        self._arc_index = 0
         self._orbit: ScanCircle | None = None
         self._orbit_headings: list[float] = []
         self._orbit_ranges: list[float] = []
@@ -554,7 +587,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
     def from_config(cls, config: GcsConfig) -> ScanningBehaviour:
         """From [gcs] gains turn_radius_m, max_deviation_deg, circles_ahead, laser_range_m,
         require_detection_guarantee (1: refuse a design outside Theorem 2.2.1's bounds),
-        threat_clearance_m, arc_step_deg, escape_length_m, max_gap_deg."""
+        threat_clearance_m, arc_step_deg (threat-check sampling), escape_length_m,
+        max_gap_deg (largest heading gap an orbit sweep may leave)."""
         if config.steps:
             raise ValueError("behaviour 'scanning' takes no steps")
         g = _gain(config.gains, _SCANNING_GAINS, cls.name)
@@ -580,66 +614,87 @@ class ScanningBehaviour(LaserMissionBehaviour):
                        f"{self.spec.laser_range_m:.1f} m; guarantee holds: {self.bounds.ok}")
 
     def on_mission(self) -> None:
-        self._set_path(self.original_ne, "scanning path of the mission")
+        if self._set_path(self.original_ne, "scanning path of the mission"):
+            self.state = "join"
 
-    def _set_path(self, waypoints_ne: FloatArray, reason: str,
-                  prefix: ScanningPath | None = None) -> None:
+    def _set_path(self, waypoints_ne: FloatArray, reason: str) -> bool:
+        """The arcs to fly: the scanning path of `waypoints_ne`."""
         try:
             path = scanning_path(waypoints_ne, self.spec)
         except ValueError as exc:
             self.event("scanning_path_refused", str(exc))
-            self.state = "refused"
-            return
-        pts, arc = sample_scanning_path(path, self.step_m)
-        circles = list(path.circles)
-        if prefix is not None:
-            ppts, parc = sample_scanning_path(prefix, self.step_m)
-            pts = np.vstack([ppts, pts[1:]])
-            arc = np.concatenate([parc, arc[1:] + len(prefix.arcs)])
-            circles = list(prefix.circles) + circles
-        self._path_ne, self._path_arc, self._circles = pts, arc, circles
+            return False
+        self._arcs = [a for a in path.arcs if a.sweep_rad > 1e-3]
+        whole = ScanningPath(self.spec, tuple(self._arcs))
+        self._path_ne, self._path_arc = sample_scanning_path(whole, self.step_m)
         self._reason = reason
-        self.state = "join"
+        self._final_ne = np.asarray(waypoints_ne, dtype=np.float64)[-1]
+        return True
+
+    def _arc_items(self, first: int, lead_in: bool) -> list[MissionItemInt]:
+        alt = self.original_alt_m[-1]
+        items = []
+        if lead_in:
+            a0 = self._arcs[first]
+            items.append(self.waypoint_item(a0.start_ne[0], a0.start_ne[1], alt))
+        for a in self._arcs[first:]:
+            items.append(self.loiter_item(a.circle.north_m, a.circle.east_m, alt,
+                                          a.circle.direction * a.radius_m,
+                                          turns=a.sweep_rad / _TWO_PI))
+        items.append(self.waypoint_item(float(self._final_ne[0]), float(self._final_ne[1]),
+                                        alt))
+        return items
 
     def on_reading(self, obs: DistanceObservation, pose: Pose2,
                    located: LocatedReturn | None) -> None:
         if self.state == "join":
             self._join(pose)
         elif self.state == "follow":
-            assert self._track is not None
-            self._track.advance(pose.ne)
+            self._advance(pose)
             if located is not None and located.status is ReturnStatus.ACCEPTED \
                     and located.point_ned is not None and self._threat(pose, located):
                 self._start_orbit(pose, located)
         elif self.state == "orbit":
             self._orbit_step(obs, pose)
+        elif self.state == "escape":
+            self._escape_step(pose)
 
     def _join(self, pose: Pose2) -> None:
-        """Upload the path from its first vertex at least R ahead of the aircraft."""
-        ahead = (self._path_ne - pose.ne) @ np.array([math.cos(pose.course_rad),
-                                                      math.sin(pose.course_rad)])
-        idx = np.flatnonzero(ahead >= self.spec.turn_radius_m)
-        start = int(idx[0]) if idx.size else self._path_ne.shape[0] - 1
-        self._joined = start
-        pts = self._path_ne[start:]
-        self._track = PolylineTrack(np.vstack([pose.ne[None, :], pts]))
-        self.queue_mission(pts, self.original_alt_m[-1], self._reason)
+        """Upload the path from the first arc starting at least R ahead of the aircraft."""
+        d = np.array([math.cos(pose.course_rad), math.sin(pose.course_rad)])
+        first = next((k for k, a in enumerate(self._arcs)
+                      if float((np.array(a.start_ne) - pose.ne) @ d) >= self.spec.turn_radius_m),
+                     len(self._arcs) - 1)
+        self._arc_index = first
+        self.queue_items(self._arc_items(first, lead_in=True), self._reason)
         self.state = "follow"
 
-    def _current_circle(self) -> ScanCircle:
-        assert self._track is not None
-        vertex = min(self._joined + max(self._track.segment - 1, 0), len(self._path_arc) - 1)
-        return self._circles[int(self._path_arc[vertex])]
+    def _advance(self, pose: Pose2) -> None:
+        """Move to the next arc once the aircraft has passed the current one's end."""
+        while self._arc_index < len(self._arcs) - 1:
+            a = self._arcs[self._arc_index]
+            end = np.array(a.end_ne)
+            heading = a.start_heading_rad + a.circle.direction * a.sweep_rad
+            d = np.array([math.cos(heading), math.sin(heading)])
+            rel = pose.ne - end
+            if float(rel @ d) < 0.0 or float(np.hypot(*rel)) > self.spec.turn_radius_m:
+                return
+            self._arc_index += 1
+
+    def _remaining_path(self, pose: Pose2) -> FloatArray:
+        rest = self._path_ne[self._path_arc >= self._arc_index]
+        out: FloatArray = np.vstack([pose.ne[None, :], rest])
+        return out
 
     def _threat(self, pose: Pose2, located: LocatedReturn) -> bool:
-        assert self._track is not None and located.point_ned is not None
+        assert located.point_ned is not None
         p = np.array(located.point_ned[:2])[None, :]
-        return bool(distance_to_polyline_m(p, self._track.remaining(pose.ne))[0]
+        return bool(distance_to_polyline_m(p, self._remaining_path(pose))[0]
                     < self.threat_clearance_m)
 
     def _start_orbit(self, pose: Pose2, located: LocatedReturn) -> None:
         """Escape of 2.2.2: keep flying the current (scanned, free) circle all the way round."""
-        circle = self._current_circle()
+        circle = self._arcs[self._arc_index].circle
         self._orbit = circle
         self._orbit_headings, self._orbit_ranges = [], []
         self._orbit_swept = 0.0
@@ -647,19 +702,19 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self.orbits += 1
         assert located.point_ned is not None
         self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
-                                f"{located.point_ned[1]:.0f}) m on the path ahead")
-        self.queue_mission(np.empty((0, 2)), self.original_alt_m[-1],
-                           "orbit the current scanning circle",
-                           loiter=(circle.north_m, circle.east_m,
-                                   circle.direction * self.spec.turn_radius_m))
+                                f"{located.point_ned[1]:.0f}) m near the path ahead")
+        self.queue_items([self.loiter_item(circle.north_m, circle.east_m,
+                                           self.original_alt_m[-1],
+                                           circle.direction * self.spec.turn_radius_m)],
+                         "orbit the current scanning circle")
         self.state = "orbit"
 
     def _orbit_step(self, obs: DistanceObservation, pose: Pose2) -> None:
         assert self._orbit is not None
         circle = self._orbit
         radial = float(np.hypot(*(pose.ne - circle.centre)))
-        on_circle = abs(radial - self.spec.turn_radius_m) < 0.3 * self.spec.turn_radius_m
-        if not on_circle:
+        if abs(radial - self.spec.turn_radius_m) > 0.3 * self.spec.turn_radius_m:
+            self._orbit_last_heading = pose.yaw_rad
             return
         self._orbit_swept += abs(wrap_pi(pose.yaw_rad - self._orbit_last_heading))
         self._orbit_last_heading = pose.yaw_rad
@@ -668,36 +723,84 @@ class ScanningBehaviour(LaserMissionBehaviour):
         if self._orbit_swept < _TWO_PI:
             return
         desired = self._desired_heading(pose)
+        # A heading is free when nothing answers within the range the theorem needs to have
+        # scanned the new leg's next n circles (sqrt(c^2 + 2Rc)).
+        clear_m = min(self.bounds.min_laser_range_m,
+                      self.laser_max_range_m or self.spec.laser_range_m)
         try:
             heading = choose_escape_heading(np.array(self._orbit_headings),
-                                            np.array(self._orbit_ranges),
-                                            self.laser_max_range_m or self.spec.laser_range_m,
-                                            desired, self.spec.max_deviation_rad,
-                                            self.max_gap_rad)
+                                            np.array(self._orbit_ranges), clear_m, desired,
+                                            self.spec.max_deviation_rad, self.max_gap_rad)
         except ValueError:
             return  # the sweep has gaps: keep orbiting, the next lap fills them
         if heading is None:
-            if self._orbit_swept < 2.0 * _TWO_PI + 0.1:
+            if self._orbit_swept < _TWO_PI + 0.5:
                 self.event("no_free_heading", "orbiting on")
-                self._orbit_swept = _TWO_PI + 0.2
+            self._orbit_headings, self._orbit_ranges = [], []
+            self._orbit_swept = 0.0
             return
-        bearing = math.atan2(pose.east_m - circle.east_m, pose.north_m - circle.north_m)
-        on = circle.centre + self.spec.turn_radius_m * np.array([math.cos(bearing),
-                                                                 math.sin(bearing)])
-        escape = escape_path(circle, on, heading, self.spec, self.escape_length_m)
-        end = np.array(escape.arcs[-1].end_ne)
-        goal = self._remaining_waypoints(end)
+        if not self._escape_along(pose, circle, heading):
+            return  # keep orbiting the free circle
         self.escapes += 1
         self.event("escape", f"heading {math.degrees(heading):.0f} deg "
                              f"(desired {math.degrees(desired):.0f} deg)")
-        self._set_path(np.vstack([end[None, :], goal]), "escape, then scan to the goal",
-                       prefix=escape)
-        if self.state == "join":
-            # The path starts on the aircraft's circle: upload it from there.
-            self._joined = 0
-            self._track = PolylineTrack(np.vstack([pose.ne[None, :], self._path_ne]))
-            self.queue_mission(self._path_ne, self.original_alt_m[-1], self._reason)
-            self.state = "follow"
+        self.state = "escape"
+
+    def _escape_step(self, pose: Pose2) -> None:
+        """Upload the escape when the orbit is 15-75 deg (after the upload delay) before the
+        point where it leaves the circle: the first item is a waypoint there (a chord a few
+        metres inside the arc), so the loiter arcs that follow start where they should."""
+        assert self._orbit is not None
+        circle = self._orbit
+        exit_ne = np.array(self._arcs[0].end_ne)
+        b_now = math.atan2(pose.east_m - circle.east_m, pose.north_m - circle.north_m)
+        b_exit = math.atan2(exit_ne[1] - circle.east_m, exit_ne[0] - circle.north_m)
+        remaining = (circle.direction * (b_exit - b_now)) % _TWO_PI
+        lag = self.upload_delay_s * max(pose.groundspeed_mps, 1.0) / self.spec.turn_radius_m
+        if not math.radians(15.0) <= remaining - lag <= math.radians(75.0):
+            return
+        self._arc_index = 0
+        alt = self.original_alt_m[-1]
+        items = [self.waypoint_item(float(exit_ne[0]), float(exit_ne[1]), alt),
+                 *self._arc_items(1, lead_in=False)]
+        self.queue_items(items, self._reason)
+        self.state = "follow"
+
+    def _escape_along(self, pose: Pose2, circle: ScanCircle, heading: float) -> bool:
+        """The path from the orbit: a scanning leg along `heading` whose first circle is the
+        orbit circle (`escape_path`'s construction), escape_length_m long, then on to the
+        remaining waypoints with a Theorem 2.2.2 transition at the corner. Its first arc is
+        cut to start where the aircraft is on the circle."""
+        r = self.spec
+        d = np.array([math.cos(heading), math.sin(heading)])
+        right = np.array([-math.sin(heading), math.cos(heading)])
+        start = (circle.centre - 0.5 * r.centre_spacing_m * d
+                 - circle.direction * r.cross_offset_m * right)
+        mid = start + self.escape_length_m * d
+        goal = self._remaining_waypoints(mid)
+        candidates = [np.vstack([start, mid, goal]), np.vstack([start, mid])]
+        for wps in candidates:
+            try:
+                path = scanning_path(wps, r, first_direction=circle.direction)
+            except ValueError:
+                continue
+            first = path.arcs[0]
+            bearing = math.atan2(pose.east_m - circle.east_m, pose.north_m - circle.north_m)
+            on = circle.centre + r.turn_radius_m * np.array([math.cos(bearing),
+                                                             math.sin(bearing)])
+            end_bearing = math.atan2(first.end_ne[1] - circle.east_m,
+                                     first.end_ne[0] - circle.north_m)
+            sweep = (circle.direction * (end_bearing - bearing)) % _TWO_PI
+            cut = ScanArc(first.circle, (float(on[0]), float(on[1])), sweep, r.turn_radius_m)
+            self._arcs = [a for a in (cut, *path.arcs[1:]) if a.sweep_rad > 1e-3]
+            whole = ScanningPath(r, tuple(self._arcs))
+            self._path_ne, self._path_arc = sample_scanning_path(whole, self.step_m)
+            self._final_ne = wps[-1]
+            self._reason = "escape, then scan to the goal"
+            self._arc_index = 0
+            return True
+        self.event("escape_refused", "no scanning path along the free heading")
+        return False
 
     def _remaining_waypoints(self, from_ne: FloatArray) -> FloatArray:
         """The original waypoints still ahead of `from_ne` (at least the last one)."""
@@ -722,10 +825,10 @@ class ScanningBehaviour(LaserMissionBehaviour):
 # rrt
 
 
-_RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iterations": 300.0,
+_RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iterations": 200.0,
               "local_iterations": 150.0, "known_obstacles": 0.0, "vertical_margin_m": 5.0,
               "popup_radius_m": 4.0, "sample_step_m": 10.0, "z_l_m": 90.0, "z_w_m": 55.0,
-              "map_margin_m": 150.0, "seed": 1.0}
+              "map_margin_m": 150.0, "first_lead_s": 6.0, "seed": 1.0}
 
 
 def map_obstacles(scenario: Scenario, known_obstacles: int, altitude_m: float,
@@ -757,8 +860,49 @@ def _shift(ob: MapObstacle, dn: float, de: float) -> MapObstacle:
     return Circle(ob.north_m + dn, ob.east_m + de, ob.radius_m)
 
 
+def simplify_polyline(points_ne: FloatArray, tolerance_m: float) -> FloatArray:
+    """Ramer-Douglas-Peucker: the fewest vertices (ends kept) within tolerance_m of all."""
+    pts = np.asarray(points_ne, dtype=np.float64)
+    if pts.shape[0] <= 2:
+        return pts
+    keep = np.zeros(pts.shape[0], dtype=bool)
+    keep[[0, -1]] = True
+    stack = [(0, pts.shape[0] - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j <= i + 1:
+            continue
+        d = distance_to_polyline_m(pts[i + 1:j], pts[[i, j]])
+        k = int(np.argmax(d))
+        if d[k] > tolerance_m:
+            m = i + 1 + k
+            keep[m] = True
+            stack.extend([(i, m), (m, j)])
+    out: FloatArray = pts[keep]
+    return out
+
+
+def point_along(polyline_ne: FloatArray, distance_m: float) -> tuple[Pose, int]:
+    """The pose `distance_m` along a polyline (clipped to its end) and the index of the
+    first vertex after it."""
+    cum = _polyline_length(polyline_ne)
+    s = min(max(distance_m, 0.0), float(cum[-1]))
+    i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(cum) - 2))
+    a, b = polyline_ne[i], polyline_ne[i + 1]
+    seg = max(float(cum[i + 1] - cum[i]), 1e-9)
+    p = a + (s - float(cum[i])) / seg * (b - a)
+    return Pose(float(p[0]), float(p[1]), math.atan2(float(b[1] - a[1]),
+                                                     float(b[0] - a[0]))), i + 1
+
+
 class RRTBehaviour(LaserMissionBehaviour):
-    """"rrt": a priori RRT* through the known map, then the tiers of Fig 3.1 (module doc)."""
+    """"rrt": a priori RRT* through the known map, then the tiers of Fig 3.1 (module doc).
+
+    Planning runs inside the daemon's loop and the upload takes a few round trips, so every
+    global or local plan starts where the aircraft will be when the plan reaches it: the
+    point of the path being flown the measured plan-and-upload delay ahead (first_lead_s
+    before anything is measured), which is also the new mission's first waypoint.
+    """
 
     name = "rrt"
 
@@ -776,6 +920,7 @@ class RRTBehaviour(LaserMissionBehaviour):
         self._track: PolylineTrack | None = None
         self._altitude_m = 0.0
         self._tier = Tier.NONE
+        self._need_plan = False
         self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier}
         self.planned_length_m: float | None = None
         self.planned_min_clearance_m: float | None = None
@@ -783,14 +928,17 @@ class RRTBehaviour(LaserMissionBehaviour):
     @classmethod
     def from_config(cls, config: GcsConfig) -> RRTBehaviour:
         """From [gcs] gains turn_radius_m, margin_m, step_m, iterations, local_iterations,
-        known_obstacles, vertical_margin_m, popup_radius_m, sample_step_m, z_l_m, z_w_m,
-        map_margin_m, seed."""
+        known_obstacles, vertical_margin_m, popup_radius_m, sample_step_m, z_l_m, z_w_m
+        (reactive tier; z_l >= 3R), map_margin_m, first_lead_s, seed."""
         if config.steps:
             raise ValueError("behaviour 'rrt' takes no steps")
         g = _gain(config.gains, _RRT_GAINS, cls.name)
         for k in ("iterations", "local_iterations", "known_obstacles", "seed"):
             if g[k] != int(g[k]) or g[k] < 0:
                 raise ValueError(f"rrt: {k} must be an integer >= 0, got {g[k]}")
+        for k in ("popup_radius_m", "sample_step_m", "first_lead_s"):
+            if not g[k] > 0.0:
+                raise ValueError(f"rrt: {k} must be > 0, got {g[k]}")
         return cls(g)
 
     def use_scenario(self, scenario: Scenario) -> None:
@@ -807,67 +955,94 @@ class RRTBehaviour(LaserMissionBehaviour):
     def on_mission(self) -> None:
         self._altitude_m = max(self.original_alt_m)
         if self.scenario is None:
-            self.event("no_map", "no scenario map: flying the mission with the reactive tier")
+            self.event("no_map", "no scenario map: planning around laser returns only")
         else:
             ac = self.scenario.aircraft
             self.known = tuple(_shift(o, -ac.north_m, -ac.east_m) for o in map_obstacles(
                 self.scenario, int(self.gains["known_obstacles"]), self._altitude_m,
                 self.gains["vertical_margin_m"]))
-        self._plan_global(Pose(0.0, 0.0, self._initial_heading()), 0, "a priori")
+        self._need_plan = True
 
-    def _initial_heading(self) -> float:
-        if self.scenario is not None:
-            return math.radians(self.scenario.aircraft.heading_deg)
-        d = self.original_ne[1] - self.original_ne[0]
-        return math.atan2(float(d[1]), float(d[0]))
+    def _lead(self, pose: Pose2, path_ne: FloatArray) -> tuple[Pose, int]:
+        """Where the aircraft will be on `path_ne` (first vertex = aircraft) after the
+        plan-and-upload delay, and the index of the next vertex. Before the first upload the
+        delay is first_lead_s; after it, the measured one, but at most R of travel: a replan
+        must not start past the threat it answers (the first, long mission overstates it)."""
+        v = max(pose.groundspeed_mps, 1.0)
+        if self.counters["missions_uploaded"] == 0:
+            lead_m = self.gains["first_lead_s"] * v
+        else:
+            lead_m = min(self.upload_delay_s * v, self.rrt.turn_radius_m)
+        return point_along(path_ne, lead_m)
 
-    def _plan_global(self, start: Pose, first_wp: int, why: str) -> bool:
-        """RRT* from `start` through the original waypoints from index `first_wp` on."""
+    def _plan_global(self, pose: Pose2, why: str) -> bool:
+        """RRT* from the lead point through the original waypoints still ahead."""
+        track = self._original_track
+        assert track is not None
+        if self._track is not None:
+            ahead = self._track.remaining(pose.ne)
+        else:
+            ahead = track.remaining(pose.ne)
+            if ahead.shape[0] < 2:
+                return False
+            # Straight on along the course first: the aircraft flies its old mission meanwhile.
+            d = np.array([math.cos(pose.course_rad), math.sin(pose.course_rad)])
+            ahead = np.vstack([pose.ne, pose.ne + 1000.0 * d])
+        start, _ = self._lead(pose, ahead)
         world = self._map(tuple(self.popups))
         pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
-        pose = start
-        wps = self.original_ne[max(first_wp, 1):]
-        for k, wp in enumerate(wps):
+        at = start
+        for k, wp in enumerate(self.original_ne[track.segment + 1:]):
             prev = pts[-1][-1]
             heading = math.atan2(float(wp[1] - prev[1]), float(wp[0] - prev[0]))
             goal = Pose(float(wp[0]), float(wp[1]), heading)
             try:
-                path = plan_path(world, pose, goal, self.rrt, self.rng,
+                path = plan_path(world, at, goal, self.rrt, self.rng,
                                  int(self.gains["iterations"]))
             except ValueError as exc:
-                self.event("rrt_refused", f"leg to waypoint {k + first_wp}: {exc}")
+                self.event("rrt_refused", f"leg to waypoint {track.segment + 1 + k}: {exc}")
                 return False
             if path is None:
-                self.event("rrt_failed", f"no path to waypoint {k + first_wp} in "
+                self.event("rrt_failed", f"no path to waypoint {track.segment + 1 + k} in "
                                          f"{int(self.gains['iterations'])} iterations")
                 return False
-            length = path.length_m
-            s = np.linspace(0.0, length, max(2, math.ceil(length / self.gains["sample_step_m"])
-                                             + 1))
-            pts.append(path.chain.poses_at_distances(s)[1:, :2])
-            pose = goal
+            pts.append(self._sample(path.chain))
+            at = goal
         poly = np.vstack(pts)
-        self._track = PolylineTrack(poly)
+        self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
         self.planned_length_m = float(_polyline_length(poly)[-1])
         if self.known or self.popups:
             self.planned_min_clearance_m = float(world.clearance_m(poly).min())
-        self.queue_mission(poly[1:], self._altitude_m, f"{why} RRT* path")
+        self.queue_mission(poly, self._altitude_m, f"{why} RRT* path")
         return True
+
+    def _sample(self, chain: DubinsChain) -> FloatArray:
+        """Waypoints along a Dubins chain, its start excluded: samples every <= sample_step_m,
+        thinned where the path is straight (`simplify_polyline`, 0.5 m), so a mission carries
+        arcs and not the vertices of long straight legs (each item costs an upload round
+        trip)."""
+        n = max(2, math.ceil(chain.length_m / self.gains["sample_step_m"]) + 1)
+        dense = chain.poses_at_distances(np.linspace(0.0, chain.length_m, n))[:, :2]
+        out: FloatArray = simplify_polyline(dense, 0.5)[1:]
+        return out
 
     def on_reading(self, obs: DistanceObservation, pose: Pose2,
                    located: LocatedReturn | None) -> None:
+        if self._need_plan:
+            self._need_plan = False
+            self._plan_global(pose, "a priori")
+            return
         if self._track is None:
             return
         self._track.advance(pose.ne)
-        if located is None or located.status is not ReturnStatus.ACCEPTED \
-                or (located.point_ned is not None and not self._is_popup(located.point_ned)):
-            if self._tier is Tier.REACTIVE:
-                self._tiers(pose)
-            return
-        assert located.point_ned is not None
-        self.popups.append(Circle(located.point_ned[0], located.point_ned[1],
-                                  self.gains["popup_radius_m"]))
-        self._tiers(pose)
+        popup = (located is not None and located.status is ReturnStatus.ACCEPTED
+                 and located.point_ned is not None and self._is_popup(located.point_ned))
+        if popup:
+            assert located is not None and located.point_ned is not None
+            self.popups.append(Circle(located.point_ned[0], located.point_ned[1],
+                                      self.gains["popup_radius_m"]))
+        if popup or self._tier is not Tier.NONE:
+            self._tiers(pose)
 
     def _is_popup(self, point: tuple[float, float, float]) -> bool:
         """A return the known map does not explain (farther than a few metres from it)."""
@@ -880,26 +1055,26 @@ class RRTBehaviour(LaserMissionBehaviour):
         assert self._track is not None
         rest = self._track.remaining(pose.ne)
         world = self._map(tuple(self.popups))
-        ttc = path_time_to_collision_s(rest, world, self.rrt.margin_m, max(pose.groundspeed_mps,
-                                                                            1.0))
+        ttc = path_time_to_collision_s(rest, world, self.rrt.margin_m,
+                                       max(pose.groundspeed_mps, 1.0))
         decision = select_tier(ttc, self._tier, self.thresholds)
         self.tier_counts[decision.tier.value] += 1
         if decision.tier is Tier.NONE:
             self._tier = Tier.NONE
             return
+        if decision.tier is self._tier and decision.tier is not Tier.REACTIVE:
+            return  # that tier's plan is being flown; a new threat re-enters through TTC
         self.event(f"tier_{decision.tier.value}", f"{decision.reason}, TTC {ttc:.1f} s")
-        start = Pose(pose.north_m, pose.east_m, pose.course_rad)
         if decision.tier is Tier.LOCAL:
-            plan = replan_local(start, rest, self._map(), tuple(self.popups), self.local,
-                                self.rng)
+            start, nxt = self._lead(pose, rest)
+            path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
+            plan = replan_local(start, path, self._map(), tuple(self.popups), self.local,
+                                self.rng) if path.shape[0] >= 2 else None
             if plan is not None:
                 self._tier = Tier.LOCAL
-                chain = plan.detour.chain
-                s = np.linspace(0.0, chain.length_m, max(2, math.ceil(
-                    chain.length_m / self.gains["sample_step_m"]) + 1))
-                detour = chain.poses_at_distances(s)[1:, :2]
+                detour = self._sample(plan.detour.chain)
                 after = np.array(plan.waypoints_ne[len(plan.detour.poses):]).reshape(-1, 2)
-                poly = np.vstack([detour, after])
+                poly = np.vstack([[start.north_m, start.east_m], detour, after])
                 self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
                 self.queue_mission(poly, self._altitude_m, "local RRT* detour")
                 return
@@ -911,15 +1086,13 @@ class RRTBehaviour(LaserMissionBehaviour):
             return
         if decision.tier is Tier.GLOBAL:
             self._tier = Tier.GLOBAL
-            first = (self._original_track.segment + 1) if self._original_track else 1
-            self._plan_global(start, first, "global replan")
+            self._plan_global(pose, "global replan")
 
     def _reactive(self, pose: Pose2, rest: FloatArray) -> None:
         """Seed 2.1.2 on the chord of the remaining path z_l + 2R ahead."""
         assert self.memory is not None
         cum = _polyline_length(rest)
-        reach = self.reactive.prune_range_m
-        i = int(np.searchsorted(cum, reach))
+        i = int(np.searchsorted(cum, self.reactive.prune_range_m))
         w2 = rest[min(i, rest.shape[0] - 1)]
         if float(np.hypot(*(w2 - pose.ne))) < 1.0:
             return

@@ -277,7 +277,7 @@ class ObstacleTracker:
         window = max(8, len(self._samples) + 4)
         filt = OosmEkf(RangeBearingEkf(model),
                        OosmConfig(window_samples=window, lost_after_s=self.config.lost_after_s,
-                                  max_abs_bearing_rad=math.radians(80.0)))
+                                  max_abs_bearing_rad=math.radians(89.0)))
         for sample in self._samples:
             filt.add_inertial(sample)
         return filt
@@ -354,3 +354,82 @@ def ray_circle_depth_m(bearing_rad: FloatArray, centre_range_m: float, centre_be
     depth = np.full(rel.shape, np.inf)
     depth[hit] = np.maximum(along[hit] - np.sqrt(inside[hit]), 0.0)
     return depth
+
+
+@dataclass(frozen=True)
+class OverheadSolution:
+    """A wide obstacle across the path (a deck): where it is along the course, its heights.
+
+    along_m: the position of its near face along the course axis; bottom_m / top_m: its
+    bottom and top altitude above home (top inf when the top was clipped); baseline_m: the
+    distance flown over the observations used.
+    """
+
+    along_m: float
+    bottom_m: float
+    top_m: float
+    baseline_m: float
+    observations: int
+
+
+class ParallaxRanger:
+    """Range of an obstacle too wide for its angular size to mean anything (an overpass deck
+    spanning the image), from the motion parallax of its bottom edge.
+
+    The edge is a horizontal line at unknown along-course position X and altitude H; an
+    observation at along-course s_k, altitude h_k sees it at elevation e_k, so
+    tan(e_k) (X - s_k) = H - h_k, i.e. tan(e_k) X - H = tan(e_k) s_k - h_k: linear least
+    squares in (X, H) over the window. The same with the top edge gives its altitude once X
+    is known. Needs `min_baseline_m` of flight and elevations that change.
+    """
+
+    def __init__(self, window_s: float = 4.0, min_baseline_m: float = 15.0,
+                 min_observations: int = 6) -> None:
+        if not (window_s > 0.0 and min_baseline_m > 0.0 and min_observations >= 2):
+            raise ValueError("ParallaxRanger needs window_s > 0, min_baseline_m > 0 and "
+                             "min_observations >= 2")
+        self.window_s = window_s
+        self.min_baseline_m = min_baseline_m
+        self.min_observations = min_observations
+        self._obs: deque[tuple[float, float, float, float, float | None]] = deque()
+
+    def add(self, time_s: float, along_m: float, altitude_m: float, bottom_elevation_rad: float,
+            top_elevation_rad: float | None) -> None:
+        """One observation of the edge(s); non-finite values are refused."""
+        values = (time_s, along_m, altitude_m, bottom_elevation_rad)
+        if not all(math.isfinite(v) for v in values) or (
+                top_elevation_rad is not None and not math.isfinite(top_elevation_rad)):
+            raise ValueError("ParallaxRanger.add needs finite values")
+        self._obs.append((time_s, along_m, altitude_m, bottom_elevation_rad, top_elevation_rad))
+        while self._obs and self._obs[0][0] < time_s - self.window_s:
+            self._obs.popleft()
+
+    def clear(self) -> None:
+        self._obs.clear()
+
+    @property
+    def last_time_s(self) -> float | None:
+        return self._obs[-1][0] if self._obs else None
+
+    def solve(self) -> OverheadSolution | None:
+        """The least-squares (X, H) (None: too few observations, too short a baseline, an
+        ill-conditioned or behind-the-aircraft solution)."""
+        if len(self._obs) < self.min_observations:
+            return None
+        obs = np.asarray([o[:4] for o in self._obs], dtype=np.float64)
+        s, h, tan_e = obs[:, 1], obs[:, 2], np.tan(obs[:, 3])
+        baseline = float(np.max(s) - np.min(s))
+        if baseline < self.min_baseline_m:
+            return None
+        a = np.column_stack([tan_e, -np.ones_like(tan_e)])
+        b = tan_e * s - h
+        if np.linalg.cond(a) > 1e6:
+            return None
+        (x, bottom), *_ = np.linalg.lstsq(a, b, rcond=None)
+        if not (math.isfinite(x) and math.isfinite(bottom)) or x <= float(s[-1]):
+            return None
+        tops = [o for o in self._obs if o[4] is not None]
+        top = math.inf
+        if tops:
+            top = float(np.median([o[2] + (x - o[1]) * math.tan(o[4]) for o in tops]))
+        return OverheadSolution(float(x), float(bottom), top, baseline, len(self._obs))

@@ -42,6 +42,7 @@ docs/target-tracking.md ("Flying it with the daemon") explains them.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass, replace
@@ -94,6 +95,7 @@ GAIN_DEFAULTS: dict[str, float] = {
     "camera_width_px": 640.0,
     "camera_height_px": 480.0,
     "camera_depression_deg": 30.0,
+    "view_margin_deg": 3.0,  # kept clear of the top and bottom of the view (roll lag, delay)
     "allow_unsafe": 0.0,  # 1: fly a configuration the checker refuses
     "require_guarantee": 0.0,  # 1: also refuse unless Theorem 4.3.2 holds in full
     "on_command": 0.0,  # 1: wait for an operator command instead of start_s
@@ -111,12 +113,15 @@ GAIN_DEFAULTS: dict[str, float] = {
 }
 _BOOLEAN_GAINS = ("discrete_nu", "allow_unsafe", "require_guarantee", "on_command",
                   "use_wind_message")
-STANDOFF_MARGIN = 1.2
-"""Auto standoff: this factor over the smallest range at which the settled orbit holds."""
 MAX_BEARING_FOR_LAW_RAD = math.radians(80.0)
 """Beyond this bearing the target is (nearly) off the camera's side: search instead."""
 WIND_WINDOW_S = 30.0
 MIN_HEIGHT_M = 5.0
+LOST_FRAMES = 3
+"""Frames without the target (after ``lost_after_s``) that make it lost, not a video gap."""
+MEASURE_AFTER_S = 2.0
+"""The measured roll is reported from this long after taking command (the autopilot's own
+GUIDED-entry transient comes before the first setpoint)."""
 RECORD_PERIOD_S = 0.2
 
 
@@ -238,6 +243,14 @@ class WindEstimator:
 # -- configuration --------------------------------------------------------------------------
 
 
+@functools.lru_cache(maxsize=64)
+def _steady_minimum_standoff_m(gains: TrackingGains, limits: TrackingLimits,
+                               airspeed_mps: float, wind_mps: float) -> float | None:
+    """`minimum_standoff_m` of the settled orbit (a pure function of frozen inputs, and a
+    scan of a thousand checks: memoised, so a sweep or a restart pays for it once)."""
+    return minimum_standoff_m(gains, limits, airspeed_mps, wind_mps, steady_orbit_only=True)
+
+
 @dataclass(frozen=True)
 class TrackingDesignSummary:
     """What the configuration check concluded: the standoff used, the steady-orbit verdict
@@ -309,6 +322,13 @@ class TrackingBehaviourConfig:
             limits = TrackingLimits.from_camera(
                 camera, math.radians(v["eta_bar_deg"]), math.radians(v["phi_bar_deg"]),
                 v["design_altitude_m"])
+            margin = math.radians(v["view_margin_deg"])
+            if not 0.0 <= margin < limits.vertical_half_fov_rad:
+                raise ValueError(f"gcs.gains.view_margin_deg: must lie in [0, "
+                                 f"{math.degrees(limits.vertical_half_fov_rad):.1f}) deg (half "
+                                 f"the vertical view), got {v['view_margin_deg']:g}")
+            limits = replace(limits,
+                             vertical_half_fov_rad=limits.vertical_half_fov_rad - margin)
         except ValueError as exc:
             raise ValueError(f"track_target: {exc}") from None
         return cls(gains, limits, camera, v["design_airspeed_mps"], v["design_wind_mps"],
@@ -326,29 +346,31 @@ class TrackingBehaviourConfig:
                             f"{va:g} m/s, no orbit exists (Theorem 4.3.3)")
         standoff = self.values["standoff_m"]
         if standoff < 0.0:
-            found = minimum_standoff_m(self.gains, self.limits, va, min(vw, 0.999 * va),
-                                       steady_orbit_only=True)
+            found = _steady_minimum_standoff_m(self.gains, self.limits, va,
+                                               min(vw, 0.999 * va))
             if found is None:
                 refusals.append("steady orbit: no range up to 100 km lets the settled orbit "
                                 "keep the target in the vertical view within the roll limit "
                                 "(eq 4.18-4.23 with eta_bar = 0)")
                 standoff = 10.0 * self.limits.altitude_m
             else:
-                standoff = STANDOFF_MARGIN * found
+                # The middle (geometric) of the eta = 0 orbit's range band through `found`:
+                # nu drives the mean range there, so the orbit swings about it both ways.
+                standoff = found * math.sqrt(
+                    (va + min(vw, 0.999 * va)) / (va - min(vw, 0.999 * va)))
         elif standoff == 0.0:
             standoff = self.limits.altitude_m  # the seed's "minimise rho": check at rho = h
-        # The band is the eta = 0 orbit of Theorem 4.3.3 through the standoff, the same band
-        # `minimum_standoff_m` searches with: rho (Va + Vw cos) is constant along it.
+        # The band is the eta = 0 orbit of Theorem 4.3.3 centred (geometrically) on the
+        # standoff: rho (Va + Vw cos) is constant along it, so rho_max / rho_min = ratio.
         vw_c = min(vw, 0.999 * va)
         ratio = (va + vw_c) / (va - vw_c)
+        rho_min, rho_max = standoff / math.sqrt(ratio), standoff * math.sqrt(ratio)
         steady = check_tracking_design(TrackingDesign(
             gains=self.gains, limits=replace(self.limits, bearing_limit_rad=0.0),
-            airspeed_mps=va, wind_speed_mps=vw_c, rho_min_m=standoff,
-            rho_max_m=standoff * ratio))
+            airspeed_mps=va, wind_speed_mps=vw_c, rho_min_m=rho_min, rho_max_m=rho_max))
         full_design = TrackingDesign(
             gains=self.gains, limits=self.limits, airspeed_mps=va, wind_speed_mps=vw_c,
-            rho_min_m=standoff, rho_max_m=standoff * ratio,
-            target_speed_mps=self.design_target_speed_mps)
+            rho_min_m=rho_min, rho_max_m=rho_max, target_speed_mps=self.design_target_speed_mps)
         full = check_tracking_design(full_design)
         speed_bound = max_target_speed_mps(full_design)
         if not steady.in_view_guaranteed:
@@ -424,6 +446,9 @@ class TrackingBehaviour:
         self.ended_by: str | None = None
         self.origin: GeodeticOrigin | None = None
         self.first_seen_s: float | None = None
+        self.capture_s: float | None = None
+        self.frames_missed = 0
+        self.command_since_s: float | None = None
         self.last_seen_s: float | None = None
         self.losses = 0
         self.reacquisitions = 0
@@ -479,9 +504,12 @@ class TrackingBehaviour:
                 and math.isclose(obs.camera.azimuth_rad, expected.azimuth_rad, abs_tol=1e-6)
                 and (obs.camera.width_px, obs.camera.height_px)
                 == (expected.width_px, expected.height_px))
-        if self.first_seen_s is not None and obs.capture_time_s >= self.first_seen_s:
+        after_capture = self.capture_s is not None and obs.capture_time_s >= self.capture_s
+        if after_capture:
             self.frames_after_capture += 1
         if obs.blob is None:
+            if self.last_seen_s is not None and obs.capture_time_s > self.last_seen_s:
+                self.frames_missed += 1
             return
         if self.origin is None:
             self.origin = GeodeticOrigin(obs.lat_rad, obs.lon_rad, 0.0)
@@ -499,10 +527,11 @@ class TrackingBehaviour:
         self.track.add(obs.capture_time_s, point[0], point[1])
         if self.first_seen_s is None:
             self.first_seen_s = obs.capture_time_s
-            self.frames_after_capture = 1
-        self.frames_seen_after_capture += 1
+        if after_capture:
+            self.frames_seen_after_capture += 1
         if self.last_seen_s is None or obs.capture_time_s > self.last_seen_s:
             self.last_seen_s = obs.capture_time_s
+            self.frames_missed = 0
         self.image_track.append((obs.capture_time_s, u, v))
 
     # -- Behaviour protocol -----------------------------------------------------------------
@@ -527,6 +556,7 @@ class TrackingBehaviour:
         t = inputs.time_s
         if not self._in_command:
             self._in_command = True
+            self.command_since_s = t
             self.altitude.engage(pos.relative_altitude_m, att.pitch_rad)
         if self.origin is None:
             self.origin = GeodeticOrigin(math.radians(pos.latitude_deg),
@@ -545,11 +575,23 @@ class TrackingBehaviour:
             self._count(self.fallbacks, "too_low")
         elif wind.speed_mps >= airspeed:
             self._count(self.fallbacks, "wind_exceeds_airspeed")
-        elif self._seen_recently(t) and not self.track.empty:
+        elif not self.track.empty:
+            # Seen recently: track. Lost: the same law about the last known position (moved
+            # on with the last velocity for `lost_after_s` more), an orbit that compensates
+            # the wind and keeps the camera on where the target was.
+            seen = self._seen_recently(t)
+            assert self.last_seen_s is not None
+            horizon = t if seen else min(t, self.last_seen_s + 2.0 * self.lost_after_s)
             try:
-                roll, status, rho, eta, target = self._track(t, aircraft, att.yaw_rad,
-                                                             airspeed, wind, limits)
-                phase = "tracking"
+                roll, status, rho, eta, target = self._track(horizon, t, aircraft,
+                                                             att.yaw_rad, airspeed, wind,
+                                                             limits)
+                if seen:
+                    phase = "tracking"
+                    if self.capture_s is None:
+                        self.capture_s = t
+                else:
+                    status = "search_orbit"
             except ValueError as exc:
                 self._count(self.fallbacks, "law_error: " + str(exc).split(":")[0][:60])
                 roll = None
@@ -579,6 +621,7 @@ class TrackingBehaviour:
             "phase": self.phase,
             "design": self.design.as_dict(),
             "first_seen_s": self.first_seen_s,
+            "capture_s": self.capture_s,
             "losses": self.losses,
             "reacquisitions": self.reacquisitions,
             "frames_observed": self.frames_total,
@@ -615,7 +658,7 @@ class TrackingBehaviour:
         rel_n, rel_e = data[:, 1] - data[:, 3], data[:, 2] - data[:, 4]
         ranges = np.hypot(rel_n, rel_e)
         out["min_range_m"] = float(ranges.min())
-        start = (self.first_seen_s or 0.0) + self.config.values["settle_s"]
+        start = (self.capture_s or 0.0) + self.config.values["settle_s"]
         late = data[:, 0] >= start
         if np.count_nonzero(late) >= 10:
             out["orbit_mean_range_m"] = float(ranges[late].mean())
@@ -637,9 +680,18 @@ class TrackingBehaviour:
 
     # -- internals --------------------------------------------------------------------------
 
+    @property
+    def lost_after_s(self) -> float:
+        return self.config.values["lost_after_s"]
+
     def _seen_recently(self, time_s: float) -> bool:
-        return (self.last_seen_s is not None
-                and time_s - self.last_seen_s <= self.config.values["lost_after_s"])
+        """Seen within ``lost_after_s``, or since then no frame has shown its absence: a gap
+        in the video (frames lost on the radio) is coasted through on the prediction."""
+        if self.last_seen_s is None:
+            return False
+        if time_s - self.last_seen_s <= self.lost_after_s:
+            return True
+        return self.frames_missed < LOST_FRAMES
 
     def _transition(self, phase: str) -> None:
         if phase == self.phase:
@@ -676,7 +728,9 @@ class TrackingBehaviour:
     def _note_telemetry(self, inputs: BehaviourInputs) -> None:
         tel = inputs.telemetry
         assert tel.attitude is not None and tel.position is not None and tel.air_data is not None
-        if tel.attitude.time_boot_ms > self._last_attitude_ms:
+        since = self.command_since_s
+        if (tel.attitude.time_boot_ms > self._last_attitude_ms and since is not None
+                and inputs.time_s - since >= MEASURE_AFTER_S):
             self._last_attitude_ms = tel.attitude.time_boot_ms
             self.measured_roll_max_rad = max(self.measured_roll_max_rad,
                                              abs(tel.attitude.roll_rad))
@@ -687,10 +741,12 @@ class TrackingBehaviour:
                 self.wind_estimator.add(tel.position.time_boot_ms / 1000.0, vn, ve,
                                         tel.air_data.airspeed_mps)
 
-    def _track(self, time_s: float, aircraft: tuple[float, float], heading_rad: float,
-               airspeed_mps: float, wind: WindNE, limits: TrackingLimits
+    def _track(self, target_time_s: float, time_s: float, aircraft: tuple[float, float],
+               heading_rad: float, airspeed_mps: float, wind: WindNE, limits: TrackingLimits
                ) -> tuple[float | None, str, float, float, tuple[float, float]]:
-        target, velocity = self.track.estimate(time_s)
+        target, velocity = self.track.estimate(target_time_s)
+        if target_time_s < time_s:
+            velocity = STILL  # a lost target's position is frozen, not moved on
         rho, eta = relative_geometry(aircraft, heading_rad, target)
         if abs(eta) > MAX_BEARING_FOR_LAW_RAD:
             self._count(self.fallbacks, "target_off_the_side")

@@ -7,8 +7,9 @@
 It sends HEARTBEAT (ArduPlane AUTO) and ATTITUDE at 10 Hz and answers COMMAND_LONG with
 COMMAND_ACK(ACCEPTED). With ``--garbage`` it interleaves random bytes, truncated packets and
 packets with a broken CRC into the stream. ``--change-sysid-after`` renumbers the vehicle
-(as a SYSID_THISMAV change does). With tcpin, ``--drop-after`` closes each accepted
-connection after S seconds (the server keeps listening), like an autopilot's TCP port reset.
+(as a SYSID_THISMAV change does); ``--reboot-after`` restarts its time_boot_ms at 0. With
+tcpin, ``--drop-after`` closes each accepted connection after S seconds (the server keeps
+listening), like an autopilot's TCP port reset.
 Prints ``READY <port>`` once its socket is up.
 """
 
@@ -32,6 +33,7 @@ def main() -> int:
     parser.add_argument("--change-sysid-after", type=float, default=None)
     parser.add_argument("--new-sysid", type=int, default=7)
     parser.add_argument("--drop-after", type=float, default=None)
+    parser.add_argument("--reboot-after", type=float, default=None)
     parser.add_argument("--duration", type=float, default=30.0)
     args = parser.parse_args()
     kind, host, port_text = args.url.split(":")
@@ -75,12 +77,17 @@ def main() -> int:
     connected_at = start
     next_tick = start
     renumbered = False
+    boot = start
+    rebooted = False
     while time.monotonic() - start < args.duration:
         now = time.monotonic()
         if (args.change_sysid_after is not None and not renumbered
                 and now - start > args.change_sysid_after):
             mav.srcSystem = args.new_sysid
             renumbered = True
+        if args.reboot_after is not None and not rebooted and now - start > args.reboot_after:
+            boot = now
+            rebooted = True
         if server is not None and conn is None:
             readable, _, _ = select.select([server], [], [], 0.05)
             if readable:
@@ -94,7 +101,7 @@ def main() -> int:
             continue
         if now >= next_tick:
             next_tick += 0.1
-            boot_ms = int((now - start) * 1000)
+            boot_ms = int((now - boot) * 1000)
             send(mav.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING,
                                       mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                       mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10,

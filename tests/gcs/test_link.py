@@ -10,6 +10,7 @@ import contextlib
 import itertools
 import math
 import random
+import signal
 import socket
 import subprocess
 import sys
@@ -198,6 +199,7 @@ def free_port(kind: int) -> int:
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 @pytest.mark.parametrize("ours, theirs, kind", [
     ("udpout", "udpin", socket.SOCK_DGRAM), ("tcp", "tcpin", socket.SOCK_STREAM)])
 async def test_link_reaches_a_sitl_that_waits_to_be_spoken_to(
@@ -326,6 +328,22 @@ async def test_garbage_and_renumbered_vehicle_are_counted_and_the_link_keeps_run
 
 
 @pytest.mark.integration
+async def test_vehicle_reboot_is_detected_and_streams_are_requested_again() -> None:
+    async with udp_link(message_rates_hz={"ATTITUDE": 10.0}) as link:
+        events = link.events()
+        args = [sys.executable, str(PEER), f"udpout:127.0.0.1:{local_port(link)}",
+                "--reboot-after", "1.8", "--duration", "5"]
+        with process(args):
+            await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=10.0)
+            rebooted = await events.wait_for(LinkEventKind.VEHICLE_REBOOTED, 1, timeout_s=5.0)
+            assert "went back" in rebooted.detail
+            again = await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=5.0)
+            assert "1/1 accepted" in again.detail
+            vehicle = link.vehicle(1)
+            assert vehicle is not None and vehicle.alive and vehicle.counters.lost_events == 0
+
+
+@pytest.mark.integration
 async def test_refused_system_id_is_reported_once_and_ignored() -> None:
     async with udp_link(allowed_system_ids=frozenset({3})) as link:
         events = link.events()
@@ -360,6 +378,31 @@ async def test_tcp_link_reconnects_after_the_vehicle_drops_the_connection() -> N
             with vehicle.subscribe({"ATTITUDE"}) as sub:
                 await sub.get(3.0)
             assert link.counters.reconnects >= 1
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+async def test_tcp_link_to_a_frozen_vehicle_is_reopened_and_streams_re_requested() -> None:
+    with process([sys.executable, str(PEER), "tcpin:127.0.0.1:0", "--duration", "15"]) as peer:
+        assert peer.stdout is not None
+        port = int((await asyncio.to_thread(peer.stdout.readline)).split()[1])
+        config = LinkConfig(f"tcp:127.0.0.1:{port}", seed=4, link_timeout_s=1.0,
+                            backoff_initial_s=0.1, message_rates_hz={"ATTITUDE": 10.0})
+        async with LinkManager(config) as link:
+            events = link.events()
+            vehicle = await link.wait_vehicle(1, timeout_s=5.0)
+            await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=5.0)
+            peer.send_signal(signal.SIGSTOP)  # the vehicle freezes; its socket stays open
+            try:
+                await events.wait_for(LinkEventKind.LINK_LOST, 1, timeout_s=3.0)
+                await events.wait_for(LinkEventKind.TRANSPORT_CLOSED, timeout_s=3.0)
+                await events.wait_for(LinkEventKind.TRANSPORT_OPENED, timeout_s=3.0)
+            finally:
+                peer.send_signal(signal.SIGCONT)
+            await events.wait_for(LinkEventKind.LINK_BACK, 1, timeout_s=5.0)
+            again = await events.wait_for(LinkEventKind.STREAMS_REQUESTED, 1, timeout_s=5.0)
+            assert "1/1 accepted" in again.detail
+            assert vehicle.alive and link.counters.reconnects >= 1
 
 
 async def test_udpin_on_a_busy_port_and_bad_urls_are_refused_clearly() -> None:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import contextlib
 import json
+import shutil
+import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -14,11 +18,17 @@ from typing import Any
 
 import aiomqtt
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.config import ConfigError, add_config_flags, build_config, config_as_dict, env_overrides
+from gcs.daemon import Daemon
+from gcs.fly import free_udp_port
 from gcs.mqtt import MqttBridge, MqttConfig, parse_mqtt_url
 from gcs.mqtt_commands import CommandRejected, OperatorCommand, TrackTarget
 from gcs.mqtt_messages import EventKind, Topics
+from gcs.signing import write_key_file
 from gcs.vehicle_state import AttitudeSample, HeartbeatSample, Telemetry
+from tests.gcs.conftest import write_scenario
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 
 pytestmark = [
@@ -309,6 +319,8 @@ async def test_acl_refuses_a_client_without_rights_and_bad_passwords(tmp_path: P
     assert "d-secret" not in broker.log() and "v-secret" not in broker.log()
 
 
+@pytest.mark.skipif(shutil.which("openssl") is None,
+                    reason="the TLS broker's certificate is made with the openssl program")
 async def test_tls_broker_with_its_ca_connects_and_without_it_is_refused(
         tmp_path: Path) -> None:
     with MosquittoBroker(tmp_path, tls=True) as broker:
@@ -341,3 +353,151 @@ def test_urls_and_config_refuse_credentials_on_the_command_line() -> None:
     assert "pw" not in repr(config)
     assert config.with_environment({"GCS_MQTT_PASSWORD": "other"}).password == "pw"
     assert MqttConfig("mqtt://h:1").with_environment({}).username is None
+
+
+# ----------------------------------------------- the daemon, a signed SITL and a real broker
+def _intruder_packets() -> list[bytes]:
+    intruder = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    rtl = intruder.command_long_encode(1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 11,
+                                       0, 0, 0, 0, 0)
+    level = intruder.set_attitude_target_encode(0, 1, 1, 71, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0)
+    return [bytes(rtl.pack(intruder)), bytes(level.pack(intruder))]
+
+
+async def test_daemon_flies_signed_sitl_through_a_broker_restart_and_obeys_operator(
+        broker: MosquittoBroker, tmp_path: Path) -> None:
+    key_file = tmp_path / "fleet.key"
+    write_key_file(key_file, bytes(range(1, 33)))
+    scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
+    port = free_udp_port()
+    config = build_config(
+        {"gcs": {"behaviour": "step_response", "start_s": 2.0,
+                 "steps": [{"roll_deg": 15.0, "hold_s": 600.0}]}},
+        [{"connect": [f"udpin:127.0.0.1:{port}"], "mqtt": broker.url, "mqtt_prefix": PREFIX,
+          "mqtt_gcs_id": "g1", "signing_key_file": str(key_file)}])
+    daemon = Daemon(config)
+    run = asyncio.create_task(daemon.run(install_signal_handlers=False))
+    await daemon.wait_started()
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
+         f"udpout:127.0.0.1:{port}", "--speedup", "4", "--report-dir", str(tmp_path / "r"),
+         "--signing-key-file", str(key_file)],
+        cwd=Path(__file__).resolve().parents[2], stdin=subprocess.DEVNULL,
+        stderr=subprocess.PIPE)
+    try:
+        async with _operator(broker.port) as op:
+            await _wait(lambda: daemon.pipeline.modes.in_command, 40.0)
+            await op.wait(lambda: [t for t in op.on("/1/telemetry") if t.get("mode") == "GUIDED"]
+                          and op.on("/1/setpoint"), 20.0)
+            await op.wait(lambda: [e for e in op.on("/1/events")
+                                   if e["kind"] == "mode_switch" and e["mode"] == "GUIDED"])
+            assert daemon.mqtt is not None
+            bridge = daemon.mqtt.bridge
+
+            # An unsigned intruder on the same link: the SITL's own UDP port.
+            transport = daemon.managers[0].transport
+            sitl_address = getattr(transport, "peer", None)
+            assert sitl_address is not None
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rogue:
+                for packet in _intruder_packets() * 3:
+                    rogue.sendto(packet, sitl_address)
+
+            broker.stop()
+            await _wait(lambda: not bridge.connected)
+            sent_before = daemon.pipeline.stats.setpoints_sent
+            vehicle_time_before = daemon.pipeline.vehicle_time_s or 0.0
+            await _wait(lambda: (daemon.pipeline.vehicle_time_s or 0.0)
+                        > vehicle_time_before + 4.0, 30.0)
+            # The flight went on without the broker: still in command, setpoints streaming.
+            assert daemon.pipeline.modes.in_command
+            assert daemon.pipeline.stats.setpoints_sent > sent_before + 20
+            assert bridge.queued() <= bridge.config.queue_size
+            assert bridge.stats.dropped_offline > 0
+        broker.start()
+        async with _operator(broker.port) as op:
+            await bridge.wait_connected(20.0)
+            await op.wait(lambda: op.on("/1/telemetry"), 20.0)
+
+            def events(kind: str) -> list[Any]:
+                return [e for e in op.on("/1/events") if e["kind"] == kind]
+
+            def reply(request_id: str) -> Any:
+                return next((r for r in op.on("/1/reply") if r["id"] == request_id), None)
+
+            # The pilot takes the aircraft (a mode switch the daemon did not ask for).
+            vehicle = daemon.vehicle
+            assert vehicle is not None
+            await vehicle.set_mode("LOITER")
+            await op.wait(lambda: events("override_start"), 20.0)
+            assert not daemon.pipeline.modes.in_command
+            # The step response is one-shot: once overridden it cannot be started again.
+            await op.send(1, {"id": "start-1", "command": "start_behaviour",
+                              "args": {"behaviour": "step_response"}})
+            again = await op.wait(lambda: reply("start-1"), 20.0)
+            assert again["accepted"] is False and "finished" in again["reason"]
+            # The operator stops it for good and sends the aircraft back to its mission.
+            await op.send(1, {"id": "stop-1", "command": "stop_behaviour",
+                              "args": {"fallback_mode": "AUTO"}})
+            stopped = await op.wait(lambda: reply("stop-1"), 30.0)
+            assert stopped["accepted"] is True and stopped["result"]["mode"] == "AUTO"
+            await op.wait(lambda: [t for t in op.on("/1/telemetry")[-3:]
+                                   if t.get("mode") == "AUTO"], 30.0)
+            await op.send(1, {"id": "bad", "command": "start_behaviour",
+                              "args": {"behaviour": "orbit"}})
+            bad = await op.wait(lambda: reply("bad"))
+            assert bad["accepted"] is False and "not loaded" in bad["reason"]
+            behaviour = op.on("/1/behaviour")[-1]
+            assert behaviour["active"] is False and behaviour["state"]["operator_hold"] is True
+            assert bridge.stats.connects == 2
+        daemon.request_stop("test")
+        report = await asyncio.wait_for(run, 30.0)
+    finally:
+        if not run.done():
+            daemon.request_stop("test")
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(run, 30.0)
+        if sitl.poll() is None:
+            sitl.send_signal(signal.SIGINT)
+        sitl.wait(timeout=30)
+        if sitl.stderr is not None:
+            sitl.stderr.close()
+    assert report["daemon"]["pipeline_errors"] == 0
+    counters = daemon.managers[0].codec.signing_counters
+    assert counters is not None and counters.accepted_signed > 100 and counters.refused == 0
+    sitl_report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert sitl_report["signing_refused_unsigned"] >= 6
+    assert sitl_report["signing_accepted_signed"] > 100
+    changes = [(c["from"], c["to"]) for c in sitl_report["mode_changes"]]
+    # Never RTL: the intruder's commands were ignored.
+    assert changes == [("AUTO", "GUIDED"), ("GUIDED", "LOITER"), ("LOITER", "AUTO")]
+
+
+def test_daemon_config_takes_secrets_from_file_and_environment_never_flags(
+        tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser)
+    flags = {a for action in parser._actions for a in action.option_strings}
+    assert {"--mqtt", "--mqtt-password-file", "--signing-key-file"} <= flags
+    assert not {"--mqtt-password", "--mqtt-username", "--signing-key"} & flags
+
+    password_file = tmp_path / "pw"
+    password_file.write_text("s3cret\n")
+    env = env_overrides({"GCS_MQTT": "mqtt://127.0.0.1:1883", "GCS_MQTT_USERNAME": "gcs",
+                         "GCS_MQTT_PASSWORD_FILE": str(password_file),
+                         "GCS_SIGNING_KEY": "ab" * 32})
+    config = build_config({}, [env])
+    mqtt = config.mqtt_config()
+    assert mqtt is not None and mqtt.username == "gcs" and mqtt.password == "s3cret"
+    assert config.signing_secret() == bytes([0xAB]) * 32
+    assert "ab" * 32 not in repr(config) and "s3cret" not in repr(mqtt)
+    table = config_as_dict(config)
+    assert "signing_key" not in table and "mqtt_username" not in table
+    assert table["mqtt"] == "mqtt://127.0.0.1:1883"
+
+    with pytest.raises(ConfigError, match="credentials"):
+        build_config({"mqtt": "mqtt://u:p@127.0.0.1:1883"})
+    with pytest.raises(ConfigError, match="signing_key"):
+        build_config({"signing_key": "00"})
+    with pytest.raises(ConfigError, match="mqtt_password_file"):
+        build_config({"mqtt": "mqtt://127.0.0.1:1883",
+                      "mqtt_password_file": str(tmp_path / "missing")})

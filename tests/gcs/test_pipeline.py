@@ -5,13 +5,17 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs.behaviours import IdleBehaviour, create_behaviour
 from gcs.codec import MavlinkCodec
-from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig
+from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig, row_extremes
 from sitl.scenario import GcsConfig, GcsStepConfig
 from tests.gcs.synthetic_vehicle import SyntheticVehicle, roll_of
+from vision.geometry import obstacle_edge_bearings
 
 STEPS = GcsConfig(behaviour="step_response", start_s=1.0,
                   steps=[GcsStepConfig(hold_s=2.0, roll_deg=60.0)])
@@ -153,3 +157,21 @@ def test_the_same_messages_give_the_same_setpoints_byte_for_byte() -> None:
 
     a, b = run(), run()
     assert len(a) > 20 and _wire(a) == _wire(b)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), roll=st.floats(-0.8, 0.8), pitch=st.floats(-0.4, 0.4))
+def test_row_extremes_give_the_same_edge_bearings_as_every_pixel(seed: int, roll: float,
+                                                                 pitch: float) -> None:
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((120, 160), dtype=np.uint8)
+    for _ in range(3):
+        u, v = rng.integers(0, 150), rng.integers(0, 110)
+        mask[v:v + rng.integers(2, 40), u:u + rng.integers(2, 40)] = 255
+    rows, cols = np.nonzero(mask)
+    pixels = np.column_stack([cols, rows]).astype(float)
+    spec = VisionConfig(width_px=160, height_px=120).spec()
+    shuffled = pixels[rng.permutation(len(pixels))]
+    exact = obstacle_edge_bearings(spec, pixels, roll, pitch)
+    assert obstacle_edge_bearings(spec, row_extremes(pixels), roll, pitch) == exact
+    assert obstacle_edge_bearings(spec, row_extremes(shuffled), roll, pitch) == exact

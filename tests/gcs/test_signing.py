@@ -389,3 +389,23 @@ def test_setup_signing_provisions_an_unsigned_sitl_and_then_only_signed_traffic_
 def command_long_mode(mode: FlightMode) -> Any:
     return mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1,
                                                  int(mode), 0, 0, 0, 0, 0)
+
+
+def test_sitl_cli_refuses_a_bad_signing_key_file_as_bad_input(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sitl.cli import main as sitl_main
+    from sitl.cli import parse_run_options
+
+    bad = tmp_path / "bad.key"
+    bad.write_text("deadbeef" * 3)
+    scenario = Path(__file__).resolve().parents[2] / "examples" / "square.toml"
+    for path in (bad, tmp_path / "missing.key"):
+        status = sitl_main(["run", "--scenario", str(scenario), "--signing-key-file", str(path)])
+        err = capsys.readouterr().err
+        assert status == 2 and "--signing-key-file" in err and str(path) in err
+        assert "deadbeef" not in err
+    good = tmp_path / "good.key"
+    write_key_file(good, KEY)
+    options = parse_run_options(["run", "--scenario", str(scenario),
+                                 "--signing-key-file", str(good)])
+    assert options.signing_key_file == good

@@ -16,12 +16,14 @@ from guidance.decision_2d import (
     decide_2d,
     find_obstacles,
     gaps_between,
-    level_scan_line_rows,
-    scan_line_rows_eq_3_23,
+    scan_line_from_samples,
     with_pseudo_obstacles,
 )
 from guidance.two_obstacles import TwoObstacleGains
-from vision.camera import CameraSpec, pixel_ray_ned
+from vision.camera import CameraSpec
+from vision.geometry import bearing_elevation_from_pixels
+from vision.scan import depth_map_from_blobs, sample_scan_line
+from vision.segmentation import segment
 
 BEARINGS = np.linspace(-0.5, 0.5, 201)
 CONFIG = DecisionConfig()
@@ -157,20 +159,50 @@ def test_decision_always_finite_and_within_limits(
         assert abs(decision.gap.midpoint_bearing_rad) <= CONFIG.max_gap_bearing_rad
 
 
-@pytest.mark.parametrize(("roll", "pitch"), [(0.0, 0.0), (0.3, 0.1), (-0.5, -0.15)])
-def test_level_scan_line_rays_are_horizontal(roll: float, pitch: float) -> None:
-    spec = CameraSpec()
-    rows = level_scan_line_rows(spec, roll, pitch)
-    for u in (0, spec.width_px // 3, spec.width_px - 1):
-        ray = pixel_ray_ned(spec, float(u), float(rows[u]), roll, pitch, 0.7)
-        assert ray[2] == pytest.approx(0.0, abs=1e-12)
+SPEC = CameraSpec(640, 480, math.radians(60.0))
 
 
-def test_eq_3_23_approximates_exact_scan_line_at_small_angles() -> None:
-    spec = CameraSpec()
-    roll, pitch = 0.03, 0.02
-    exact = level_scan_line_rows(spec, roll, pitch)
-    printed = scan_line_rows_eq_3_23(spec.width_px, spec.height_px, spec.vfov_rad, roll, pitch)
-    # the print counts rows upward from the bottom; ours count down from the top
-    assert np.max(np.abs(exact - ((spec.height_px - 1) - printed))) < 1.0
-    assert np.mean(np.diff(exact)) == pytest.approx(-np.mean(np.diff(printed)), rel=0.05)
+def _wall_depth_map(range_m: float, half_width_rad: float, centre_rad: float) -> np.ndarray:
+    """Depth map of a wall range_m away over |bearing - centre| < half_width, to 0.2 rad up."""
+    vv, uu = np.mgrid[0 : SPEC.height_px, 0 : SPEC.width_px]
+    pixels = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    bearing, elevation = (a.reshape(vv.shape) for a in bearing_elevation_from_pixels(
+        SPEC, pixels, 0.0, 0.0))
+    inside = (np.abs(bearing - centre_rad) < half_width_rad) & (elevation < 0.2)
+    return np.where(inside, range_m, np.inf)
+
+
+def test_sampled_scan_line_obstacles_are_runs_of_near_pixels() -> None:
+    line = scan_line_from_samples(sample_scan_line(_wall_depth_map(50.0, 0.05, 0.0), SPEC, 0, 0))
+    obstacles = find_obstacles(line, 70.0)
+    assert len(obstacles) == 1
+    assert obstacles[0].nearest_m == 50.0
+    assert obstacles[0].left.bearing_rad == pytest.approx(-0.05, abs=2 / SPEC.focal_px)
+    assert obstacles[0].right.bearing_rad == pytest.approx(0.05, abs=2 / SPEC.focal_px)
+    assert find_obstacles(line, 40.0) == []
+    off_path = sample_scan_line(_wall_depth_map(40.0, 0.05, 0.4), SPEC, 0.0, 0.0)
+    assert decide_2d(scan_line_from_samples(off_path), 0.0, CONFIG, LAW).mode is (
+        DecisionMode.MISSION
+    )
+
+
+def test_scan_line_out_of_the_frame_is_refused() -> None:
+    # pitched up past half the vertical field of view: the level line is below the image
+    samples = sample_scan_line(np.full((480, 640), np.inf), SPEC, 0.0, 0.6)
+    assert samples.depth_m.size == 0
+    with pytest.raises(ValueError, match="length >= 2"):
+        scan_line_from_samples(samples)
+
+
+def test_rendered_obstacle_right_of_centre_is_passed_on_the_left() -> None:
+    render = pytest.importorskip("sitl.render")
+    world_mod = pytest.importorskip("sitl.world")
+    world = world_mod.World(obstacles=(
+        world_mod.Cylinder(north_m=45.0, east_m=1.0, radius_m=3.0, height_m=80.0),))
+    frame = render.CameraRenderer(world, SPEC).render(np.array([0.0, 0.0, -20.0]), 0.0, 0.0, 0.0)
+    depth = depth_map_from_blobs(SPEC, segment(frame.image_bgr), (45.0,))
+    line = scan_line_from_samples(sample_scan_line(depth, SPEC, 0.0, 0.0))
+    decision = decide_2d(line, 0.0, CONFIG, LAW)
+    assert decision.mode is DecisionMode.GAP and decision.gap is not None
+    assert decision.gap.midpoint_bearing_rad < 0.0
+    assert decision.roll_rad is not None and decision.roll_rad < 0.0

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from guidance.decision_2d import DecisionMode, ScanLine
+from guidance.decision_2d import DecisionMode, ScanLine, scan_line_from_samples
 from guidance.decision_3d import (
     Decision3DConfig,
     PitchGains,
@@ -19,6 +19,9 @@ from guidance.decision_3d import (
     pitch_setpoint_rad,
 )
 from guidance.two_obstacles import TwoObstacleGains
+from vision.camera import CameraSpec
+from vision.geometry import bearing_elevation_from_pixels
+from vision.scan import sample_scan_line
 
 V = 13.0
 GAINS = PitchGains(k3_per_s=0.8, max_climb_rad=math.radians(60.0), max_dive_rad=math.radians(60.0))
@@ -143,6 +146,30 @@ def test_no_feasible_gap_returns_max_roll_and_max_climb() -> None:
     assert decision.setpoint is not None
     assert decision.setpoint.pitch_rad == CONFIG.pitch.max_climb_rad
     assert abs(decision.setpoint.roll_rad) == CONFIG.plane.roll_limit_rad
+
+
+def test_low_wall_in_the_depth_map_is_climbed_unless_the_climb_limit_forces_a_detour() -> None:
+    spec = CameraSpec(640, 480, math.radians(60.0))
+    vv, uu = np.mgrid[0 : spec.height_px, 0 : spec.width_px]
+    pixels = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    bearing, elevation = (a.reshape(vv.shape) for a in bearing_elevation_from_pixels(
+        spec, pixels, 0.0, 0.0))
+    # 40 m away, 0.2 rad either side of the axis, its top 3 deg above the horizon
+    depth = np.where((np.abs(bearing) < 0.2) & (elevation < math.radians(3.0)), 40.0, np.inf)
+    lines = [
+        scan_line_from_samples(sample_scan_line(depth, spec, 0.0, 0.0, math.radians(e)))
+        for e in (-5.0, 0.0, 5.0, 10.0)
+    ]
+    climb = decide_3d(lines, 0.0, 0.0, V, 0.1, CONFIG, LAW)
+    assert climb.mode is DecisionMode.GAP and climb.setpoint is not None
+    assert climb.line_elevation_rad == pytest.approx(math.radians(5.0))
+    assert climb.cost == pytest.approx(2 * math.radians(5.0))
+    assert climb.setpoint.pitch_rad > 0.0
+    limited = Decision3DConfig(pitch=PitchGains(max_climb_rad=math.radians(4.0)))
+    detour = decide_3d(lines, 0.0, 0.0, V, 0.1, limited, LAW)
+    assert detour.mode is DecisionMode.GAP and detour.gap is not None
+    assert detour.line_elevation_rad == 0.0
+    assert abs(detour.gap.midpoint_bearing_rad) > 0.2  # round the wall's side
 
 
 def test_bad_pitch_gains_and_empty_input_are_refused() -> None:

@@ -272,6 +272,9 @@ def test_fence_and_rally_types_are_empty_and_uploads_refused(v: InProcess) -> No
     assert of_type(got, "MISSION_COUNT")[-1].count == 0
     got = v.exchange(mav.MAVLink_mission_count_message(1, 1, 3, 2))
     assert of_type(got, "MISSION_ACK")[-1].type == mav.MAV_MISSION_UNSUPPORTED
+    got = v.exchange(mav.MAVLink_mission_request_int_message(1, 1, 0, 1))
+    assert of_type(got, "MISSION_ACK")[-1].type == mav.MAV_MISSION_UNSUPPORTED
+    assert not of_type(got, "MISSION_ITEM_INT")
 
 
 def test_mission_messages_come_addressed_to_the_requesting_gcs(v: InProcess) -> None:

@@ -16,9 +16,9 @@ from sitl.render import (
     SKY_ID,
     CameraRenderer,
     RenderOptions,
-    encode_jpeg,
     raycast_mask,
 )
+from sitl.video_sender import encode_jpeg
 from sitl.world import Box, Cylinder, Target, World
 from vision.camera import CameraSpec, project_points_ned
 

@@ -1,4 +1,4 @@
-"""Scan lines (eq 3.23, re-derived) and the gap choice of Algorithms 1 and 2."""
+"""Scan lines (eq 3.23, re-derived) and the depth maps they read (Algorithms 1 and 2)."""
 
 from __future__ import annotations
 
@@ -9,20 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vision.camera import CameraSpec, project_points_ned
+from vision.camera import CameraSpec, pixel_ray_ned, project_points_ned
 from vision.geometry import bearing_elevation_from_pixels
 from vision.scan import (
-    DecisionKind,
-    GapConfig,
-    ScanObstacle,
-    candidate_gaps,
-    decide_constant_altitude,
-    decide_variable_altitude,
     depth_from_time_to_collision,
     depth_map_from_blobs,
-    obstacles_on_line,
     sample_scan_line,
     scan_line_rows,
+    scan_line_rows_eq_3_23,
 )
 from vision.segmentation import segment
 
@@ -66,62 +60,23 @@ def test_forward_camera_scan_line_closed_form_corrects_eq_3_23(
     np.testing.assert_allclose(scan_line_rows(SPEC, roll, pitch, eps), closed, atol=1e-6)
 
 
-def wall_depth(range_m: float, half_width_rad: float, top_elev_rad: float,
-               centre_rad: float = 0.0) -> np.ndarray:
-    depth = np.full((480, 640), np.inf)
-    inside = (np.abs(BEARING - centre_rad) < half_width_rad) & (top_elev_rad > ELEVATION)
-    depth[inside] = range_m
-    return depth
+@pytest.mark.parametrize(("roll", "pitch"), [(0.0, 0.0), (0.3, 0.1), (-0.5, -0.15)])
+def test_level_scan_line_rays_are_horizontal(roll: float, pitch: float) -> None:
+    spec = CameraSpec()
+    rows = scan_line_rows(spec, roll, pitch)
+    for u in (0, spec.width_px // 3, spec.width_px - 1):
+        ray = pixel_ray_ned(spec, float(u), float(rows[u]), roll, pitch, 0.7)
+        assert ray[2] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_clear_path_returns_clear() -> None:
-    depth = wall_depth(40.0, 0.05, 0.1, centre_rad=0.4)  # off to the right, out of the corridor
-    assert decide_constant_altitude(depth, SPEC, 0.0, 0.0, GapConfig()).kind is DecisionKind.CLEAR
-
-
-def test_algorithm_1_chooses_the_feasible_gap_with_smallest_heading_change() -> None:
-    depth = wall_depth(50.0, 0.06, 0.2, centre_rad=-0.02)
-    depth = np.minimum(depth, wall_depth(50.0, 0.05, 0.2, centre_rad=0.25))
-    cfg = GapConfig(min_separation_m=6.0)
-    decision = decide_constant_altitude(depth, SPEC, 0.0, 0.0, cfg)
-    assert decision.kind is DecisionKind.AVOID and decision.gap is not None
-    scan = sample_scan_line(depth, SPEC, 0.0, 0.0)
-    gaps = candidate_gaps(obstacles_on_line(scan, cfg.safe_distance_m), cfg)
-    feasible = [g for g in gaps if g.width_m > cfg.min_separation_m]
-    assert len(gaps) == 3
-    assert decision.gap.cost == min(abs(g.midpoint_bearing_rad) for g in feasible)
-    # The gap between the two obstacles (about 0.17 rad, 8.5 m) beats going round the outside.
-    assert decision.gap.left.right_bearing_rad == pytest.approx(0.04, abs=0.005)
-    assert decision.gap.right.left_bearing_rad == pytest.approx(0.20, abs=0.005)
-
-
-def test_algorithm_1_rejects_a_gap_narrower_than_the_minimum_separation() -> None:
-    depth = np.minimum(wall_depth(50.0, 0.06, 0.2, -0.02), wall_depth(50.0, 0.05, 0.2, 0.12))
-    decision = decide_constant_altitude(depth, SPEC, 0.0, 0.0, GapConfig(min_separation_m=6.0))
-    assert decision.gap is not None
-    assert decision.gap.width_m > 6.0
-    assert decision.gap.left.right_bearing_rad != pytest.approx(0.04, abs=0.005)
-
-
-def test_algorithm_2_climbs_over_a_low_wide_wall_and_detours_when_climb_is_limited() -> None:
-    depth = wall_depth(40.0, 0.6, math.radians(3.0))
-    offsets = (math.radians(-5.0), math.radians(5.0), math.radians(10.0))
-    climb = decide_variable_altitude(depth, SPEC, 0.0, 0.0, offsets, GapConfig())
-    assert climb.kind is DecisionKind.AVOID and climb.gap is not None
-    assert climb.gap.elevation_offset_rad == pytest.approx(math.radians(5.0))
-    assert climb.gap.cost == pytest.approx(2 * math.radians(5.0))
-    limited = decide_variable_altitude(
-        depth, SPEC, 0.0, 0.0, offsets, GapConfig(max_pitch_change_rad=math.radians(4.0))
-    )
-    assert limited.gap is not None and limited.gap.elevation_offset_rad == 0.0
-    assert abs(limited.gap.midpoint_bearing_rad) > 0.6
-
-
-def test_algorithm_2_reports_no_gap_when_everything_is_blocked() -> None:
-    depth = np.full((480, 640), 30.0)
-    cfg = GapConfig(pseudo_offset_m=4.0, min_separation_m=8.0)
-    decision = decide_variable_altitude(depth, SPEC, 0.0, 0.0, (0.05, 0.1), cfg)
-    assert decision.kind is DecisionKind.NO_GAP
+def test_eq_3_23_approximates_exact_scan_line_at_small_angles() -> None:
+    spec = CameraSpec()
+    roll, pitch = 0.03, 0.02
+    exact = scan_line_rows(spec, roll, pitch)
+    printed = scan_line_rows_eq_3_23(spec.width_px, spec.height_px, spec.vfov_rad, roll, pitch)
+    # the print counts rows upward from the bottom; ours count down from the top
+    assert np.max(np.abs(exact - ((spec.height_px - 1) - printed))) < 1.0
+    assert np.mean(np.diff(exact)) == pytest.approx(-np.mean(np.diff(printed)), rel=0.05)
 
 
 def test_depth_map_from_rendered_detections_and_time_to_collision_round_trip() -> None:
@@ -132,22 +87,16 @@ def test_depth_map_from_rendered_detections_and_time_to_collision_round_trip() -
     frame = render.CameraRenderer(world, SPEC).render(np.array([0.0, 0.0, -20.0]), 0.0, 0.0, 0.0)
     blobs = segment(frame.image_bgr)
     depth = depth_map_from_blobs(SPEC, blobs, (45.0,))
-    decision = decide_constant_altitude(depth, SPEC, 0.0, 0.0, GapConfig())
-    assert decision.kind is DecisionKind.AVOID and decision.gap is not None
-    assert decision.gap.midpoint_bearing_rad < 0  # the obstacle is right of centre: go left
+    near = sample_scan_line(depth, SPEC, 0.0, 0.0)
+    hit = np.isfinite(near.depth_m)
+    assert np.all(near.depth_m[hit] == 45.0)
+    # the cylinder (1 m right of the axis, 3 m radius) spans the centre, more of it right
+    assert near.bearing_rad[hit].min() < 0.0 < near.bearing_rad[hit].max()
+    assert near.bearing_rad[hit].mean() > 0.0
     ttc = np.where(np.isfinite(depth), depth / (13.0 * np.cos(BEARING)), np.inf)
     back = depth_from_time_to_collision(ttc, 13.0, SPEC, 0.0, 0.0)
     np.testing.assert_allclose(back[np.isfinite(depth)], 45.0)
     assert np.all(np.isinf(back[~np.isfinite(depth)]))
-
-
-def test_obstacles_on_line_are_runs_of_near_samples() -> None:
-    depth = wall_depth(50.0, 0.05, 0.2, 0.0)
-    obs = obstacles_on_line(sample_scan_line(depth, SPEC, 0.0, 0.0), 70.0)
-    assert len(obs) == 1 and isinstance(obs[0], ScanObstacle)
-    assert obs[0].range_m == 50.0
-    assert obs[0].left_bearing_rad == pytest.approx(-0.05, abs=2 / SPEC.focal_px)
-    assert obstacles_on_line(sample_scan_line(depth, SPEC, 0.0, 0.0), 40.0) == []
 
 
 def test_bad_scan_inputs_raise_value_error() -> None:

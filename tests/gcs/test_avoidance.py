@@ -1,0 +1,311 @@
+"""The avoidance behaviours (gcs.behaviours.avoidance) and their vision front end.
+
+Three levels: the gains mapping (refused at configuration, by name); the behaviour driven
+directly with frames rendered by the SITL renderer from a kinematic aircraft (fallbacks,
+flicker, never a NaN setpoint, the OOSM-EKF tracks against truth); and whole flights with
+the daemon's Pipeline in the loop (gcs.flight_harness: 6-DOF, delayed video, gusts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs.behaviours import BehaviourInputs, create_behaviour
+from gcs.behaviours.avoidance import AvoidanceGains, SingleObstacleBehaviour
+from gcs.behaviours.obstacle_tracks import frame_obstacles, ray_circle_depth_m
+from gcs.flight_harness import fly_in_process
+from gcs.link import AttitudeLimits
+from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
+from gcs.video_receiver import CapturePosition, ReceivedFrame
+from sitl.render import CameraRenderer, RenderOptions
+from sitl.scenario import GcsConfig, load_scenario
+from sitl.world import Cylinder, World
+from vision.camera import CameraSpec
+from vision.frames import quaternion_from_euler, wrap_pi
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+SPEC = CameraSpec(160, 120, math.radians(60.0), 0.0, 0.0)
+GAINS = {"width_px": 160.0, "height_px": 120.0, "hfov_deg": 60.0, "obstacle_radius_m": 5.0}
+ORIGIN = GeodeticOrigin(math.radians(-35.36), math.radians(149.16), 0.0)
+LIMITS = AttitudeLimits(math.radians(45.0), math.radians(20.0), math.radians(-25.0))
+
+
+# -- configuration -------------------------------------------------------------------------
+
+
+def test_unknown_gain_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="gcs.gains.k_per_sec: unknown avoidance gain"):
+        AvoidanceGains({"k_per_sec": 1.0})
+
+
+def test_edge_bearing_outside_the_half_view_is_refused() -> None:
+    with pytest.raises(ValueError, match="edge_bearing_deg.*inside the half view"):
+        AvoidanceGains({"hfov_deg": 40.0, "edge_bearing_deg": 25.0})
+
+
+def test_k1_breaking_constraint_3_22_is_refused() -> None:
+    # cos(40 deg) + 0.1 * 50 / 20 = 1.016 >= 1
+    with pytest.raises(ValueError, match="3.22"):
+        AvoidanceGains({"k1_per_s": 0.1})
+    AvoidanceGains({"k1_per_s": 0.001})
+    AvoidanceGains({"k1_per_s": 0.01})
+    AvoidanceGains({"k1_per_s": 0.02})
+
+
+@pytest.mark.parametrize("gain", ["k_per_s", "roll_limit_deg", "engage_range_m", "ttc_s",
+                                  "obstacle_radius_m", "k3_per_s"])
+def test_non_positive_gains_are_refused_naming_the_law(gain: str) -> None:
+    with pytest.raises(ValueError, match="gcs.gains"):
+        AvoidanceGains({gain: 0.0})
+
+
+def test_non_integer_image_size_is_refused() -> None:
+    with pytest.raises(ValueError, match="gcs.gains.width_px"):
+        AvoidanceGains({"width_px": 320.5})
+
+
+@pytest.mark.parametrize("name", ["single_obstacle", "two_obstacles", "avoid_2d", "avoid_3d"])
+def test_behaviours_are_registered_and_refuse_steps(name: str) -> None:
+    behaviour = create_behaviour(GcsConfig(behaviour=name, gains=dict(GAINS)))
+    assert behaviour.name == name
+    from sitl.scenario import GcsStepConfig
+
+    with pytest.raises(ValueError, match="takes no steps"):
+        create_behaviour(GcsConfig(behaviour=name, steps=[GcsStepConfig(hold_s=1.0)]))
+
+
+# -- vision front end ----------------------------------------------------------------------
+
+
+def _tangent_bearings(north: float, east: float, yaw: float, cyl: Cylinder) -> tuple[float, float]:
+    dn, de = cyl.north_m - north, cyl.east_m - east
+    rng = math.hypot(dn, de)
+    centre = wrap_pi(math.atan2(de, dn) - yaw)
+    half = math.asin(cyl.radius_m / rng)
+    return centre - half, centre + half
+
+
+@pytest.mark.parametrize("roll_deg", [0.0, 20.0, -30.0])
+def test_frame_edges_match_the_true_tangent_bearings(roll_deg: float) -> None:
+    cyl = Cylinder(60.0, 4.0, 5.0, 80.0)
+    renderer = CameraRenderer(World(obstacles=(cyl,)), SPEC)
+    roll = math.radians(roll_deg)
+    frame = renderer.render(np.array([0.0, 0.0, -40.0]), roll, 0.02, 0.05, with_mask=False)
+    obstacles = frame_obstacles(SPEC, frame.image_bgr, 1.0, roll, 0.02, 40.0)
+    assert len(obstacles) == 1
+    left, right = _tangent_bearings(0.0, 0.0, 0.05, cyl)
+    pixel = SPEC.hfov_rad / SPEC.width_px
+    assert obstacles[0].left_rad == pytest.approx(left, abs=1.5 * pixel)
+    assert obstacles[0].right_rad == pytest.approx(right, abs=1.5 * pixel)
+    assert not (obstacles[0].left_clipped or obstacles[0].right_clipped)
+    # 80 m tall from the ground, seen from 40 m at 60 m: top and bottom leave the image
+    assert obstacles[0].top_clipped and obstacles[0].bottom_clipped
+
+
+def test_a_frame_of_the_wrong_size_is_refused() -> None:
+    with pytest.raises(ValueError, match="160x120"):
+        frame_obstacles(SPEC, np.zeros((240, 320, 3), np.uint8), 0.0, 0.0, 0.0, 40.0)
+
+
+def test_ray_circle_depth_is_the_distance_to_the_surface() -> None:
+    depth = ray_circle_depth_m(np.array([0.0, 0.5, -0.5]), 50.0, 0.0, 5.0)
+    assert depth[0] == pytest.approx(45.0)
+    assert math.isinf(depth[1]) and math.isinf(depth[2])
+
+
+# -- the behaviour driven with rendered frames ----------------------------------------------
+
+
+@dataclasses.dataclass
+class _Kinematic:
+    """A coordinated-turn aircraft at constant airspeed and altitude, flying the behaviour's
+    roll (or straight when the mission has the aircraft)."""
+
+    north_m: float = 0.0
+    east_m: float = 0.0
+    yaw_rad: float = 0.0
+    roll_rad: float = 0.0
+    airspeed_mps: float = 22.0
+    altitude_m: float = 40.0
+
+    def step(self, roll_cmd: float | None, dt: float) -> None:
+        target = 0.0 if roll_cmd is None else roll_cmd
+        self.roll_rad += (target - self.roll_rad) * min(dt / 0.3, 1.0)
+        self.yaw_rad = wrap_pi(self.yaw_rad + 9.80665 / self.airspeed_mps
+                               * math.tan(self.roll_rad) * dt)
+        self.north_m += self.airspeed_mps * math.cos(self.yaw_rad) * dt
+        self.east_m += self.airspeed_mps * math.sin(self.yaw_rad) * dt
+
+    def inputs(self, time_s: float) -> BehaviourInputs:
+        ms = round(time_s * 1000.0)
+        lat, lon, _ = geodetic_from_ned(ORIGIN, self.north_m, self.east_m, -self.altitude_m)
+        v = (self.airspeed_mps * math.cos(self.yaw_rad), self.airspeed_mps *
+             math.sin(self.yaw_rad), 0.0)
+        tel = Telemetry(
+            1, ms, attitude=AttitudeSample(ms, self.roll_rad, 0.0, self.yaw_rad, 0.0, 0.0, 0.0),
+            position=PositionSample(ms, math.degrees(lat), math.degrees(lon), self.altitude_m,
+                                    self.altitude_m, v, self.yaw_rad),
+            air_data=AirDataSample(ms, self.airspeed_mps, self.airspeed_mps, 0.0, 50,
+                                   self.altitude_m))
+        return BehaviourInputs(time_s, tel, None, LIMITS)
+
+    def frame(self, image: np.ndarray, time_s: float, index: int) -> ReceivedFrame:
+        lat, lon, alt = geodetic_from_ned(ORIGIN, self.north_m, self.east_m, -self.altitude_m)
+        return ReceivedFrame(1, 100, 1, index, round(time_s * 1000.0),
+                             CapturePosition(lat, lon, alt, self.altitude_m),
+                             quaternion_from_euler(self.roll_rad, 0.0, self.yaw_rad),
+                             image, b"", time_s)
+
+
+def _fly(behaviour: SingleObstacleBehaviour, world: World, duration_s: float,
+         delay_s: float = 0.33, drop: list[bool] | None = None,
+         image_override: np.ndarray | None = None) -> tuple[_Kinematic, list[float], list[
+             tuple[float, float]]]:
+    """Closed loop: aircraft, renderer (15 fps, delayed), behaviour at 50 Hz."""
+    ac = _Kinematic()
+    renderer = CameraRenderer(world, SPEC, RenderOptions(noise_std=2.0, seed=1))
+    queue: list[tuple[float, ReceivedFrame]] = []
+    clearances: list[float] = []
+    setpoints: list[tuple[float, float]] = []
+    dt, frame_dt, next_frame = 0.02, 1.0 / 15.0, 0.0
+    index = 0
+    for k in range(round(duration_s / dt)):
+        t = k * dt
+        if t + 1e-9 >= next_frame:
+            next_frame += frame_dt
+            if drop is None or not drop[index % len(drop)]:
+                image = image_override if image_override is not None else renderer.render(
+                    np.array([ac.north_m, ac.east_m, -ac.altitude_m]), ac.roll_rad, 0.0,
+                    ac.yaw_rad, with_mask=False).image_bgr
+                queue.append((t + delay_s, ac.frame(image, t, index)))
+            index += 1
+        while queue and queue[0][0] <= t + 1e-9:
+            behaviour.observe_frame(queue.pop(0)[1])
+        inputs = ac.inputs(t)
+        sp = behaviour.step(inputs) if behaviour.wants_command(inputs) else None
+        if sp is not None:
+            assert math.isfinite(sp.roll_rad) and math.isfinite(sp.pitch_rad)
+            assert abs(sp.roll_rad) < math.pi / 2 and abs(sp.pitch_rad) < math.pi / 2
+            setpoints.append((sp.roll_rad, sp.pitch_rad))
+        ac.step(None if sp is None else sp.roll_rad, dt)
+        clearances.append(float(world.clearance_m(
+            np.array([ac.north_m, ac.east_m, -ac.altitude_m]))[0]))
+    return ac, clearances, setpoints
+
+
+def _single(**gains: float) -> SingleObstacleBehaviour:
+    b = create_behaviour(GcsConfig(behaviour="single_obstacle", gains={**GAINS, **gains}))
+    assert isinstance(b, SingleObstacleBehaviour)
+    return b
+
+
+def test_single_obstacle_on_the_path_is_avoided_with_the_margin_and_handed_back() -> None:
+    world = World(obstacles=(Cylinder(150.0, 1.0, 5.0, 80.0),))
+    behaviour = _single(safety_margin_m=8.0)
+    ac, clearances, setpoints = _fly(behaviour, world, 12.0)
+    assert setpoints, "the behaviour never took command"
+    assert min(clearances) > 0.5 * 8.0
+    events = behaviour.report()["avoidance_events"]
+    assert isinstance(events, list) and len(events) >= 1
+    assert events[0]["end_reason"] == "passed the obstacle"
+    assert ac.north_m > 200.0  # past it
+
+
+def test_obstacle_off_the_path_never_takes_command() -> None:
+    world = World(obstacles=(Cylinder(150.0, 45.0, 5.0, 80.0),))
+    behaviour = _single()
+    _, _, setpoints = _fly(behaviour, world, 8.0)
+    assert setpoints == []
+
+
+def test_oosm_track_range_and_bearing_match_truth_within_the_engage_range() -> None:
+    cyl = Cylinder(200.0, 3.0, 5.0, 80.0)
+    behaviour = _single(engage_range_m=1.0, ttc_s=0.01)  # watch only: never engages
+    ac = _Kinematic()
+    _fly(behaviour, World(obstacles=(cyl,)), 6.0)
+    est = np.asarray(behaviour.estimate_log)
+    assert est.size
+    # The straight flight's truth at each estimate time.
+    north = 22.0 * est[:, 0]
+    true_range = np.hypot(cyl.north_m - north, cyl.east_m - ac.east_m)
+    true_bearing = np.arctan2(cyl.east_m - ac.east_m, cyl.north_m - north)
+    near = true_range < 100.0
+    assert np.count_nonzero(near) > 20
+    assert np.sqrt(np.mean((est[near, 1] - true_range[near]) ** 2)) < 4.0
+    assert np.sqrt(np.mean((est[near, 2] - true_bearing[near]) ** 2)) < 0.02
+
+
+def test_obstacle_filling_the_view_gives_the_turn_and_climb_fallback() -> None:
+    red = np.zeros((SPEC.height_px, SPEC.width_px, 3), np.uint8)
+    red[:, :] = (30, 30, 200)  # BGR red, every pixel
+    behaviour = _single(climb_pitch_deg=12.0, roll_limit_deg=40.0)
+    _, _, setpoints = _fly(behaviour, World(), 2.0, image_override=red)
+    assert setpoints
+    roll, pitch = setpoints[-1]
+    assert abs(roll) == pytest.approx(math.radians(40.0))
+    assert pitch == pytest.approx(math.radians(12.0))
+    assert behaviour.state.mode.value == "fills_view"
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.lists(st.booleans(), min_size=3, max_size=12), st.floats(120.0, 200.0),
+       st.floats(-6.0, 6.0))
+def test_flickering_detections_never_give_nan_nor_a_collision(
+        drops: list[bool], north: float, east: float) -> None:
+    if all(drops):
+        drops = [*drops, False]
+    world = World(obstacles=(Cylinder(north, east, 5.0, 80.0),))
+    behaviour = _single()
+    _, clearances, _ = _fly(behaviour, world, 10.0, drop=drops)
+    assert min(clearances) > 1.5
+
+
+# -- flights with the daemon pipeline in the loop -------------------------------------------
+
+
+def _short(path: Path, duration_s: float, **changes: object) -> object:
+    scenario = load_scenario(path)
+    return dataclasses.replace(scenario, duration_s=duration_s, **changes)
+
+
+def test_single_obstacle_flight_through_the_pipeline_clears_the_obstacle() -> None:
+    scenario = load_scenario(EXAMPLES / "single_obstacles.toml")
+    result = fly_in_process(scenario, duration_s=26.0, plots=False)
+    rep = result.report
+    assert not rep["collided"]
+    assert rep["min_clearance_m"] > 4.0
+    assert rep["waypoints_reached"] >= 1
+    assert len(rep["avoidance_events"]) >= 1
+    assert rep["setpoint_rate_hz"] is not None and rep["setpoint_rate_hz"] > 10.0
+    assert rep["range_rmse_m"] is not None and rep["range_rmse_m"] < 8.0
+    assert rep["bearing_rmse_rad"] is not None and rep["bearing_rmse_rad"] < 0.05
+    kinds = [m["kind"] for m in rep["mode_switches"]]
+    assert "confirmed" in kinds and "handback" in kinds
+
+
+def test_two_obstacles_flight_passes_between_the_posts(tmp_path: Path) -> None:
+    scenario = load_scenario(EXAMPLES / "two_obstacles.toml")
+    result = fly_in_process(scenario, duration_s=22.0, report_dir=tmp_path)
+    rep = result.report
+    assert not rep["collided"]
+    t = result.truth
+    # Where the track crosses the line joining the posts it is between them.
+    posts = [(o.north_m, o.east_m) for o in scenario.obstacles]
+    (n1, e1), (n2, e2) = posts
+    side = (t["north_m"] - n1) * (e2 - e1) - (t["east_m"] - e1) * (n2 - n1)
+    crossing = np.nonzero(np.diff(np.sign(side)) != 0)[0]
+    assert crossing.size >= 1
+    k = crossing[0]
+    along = ((t["north_m"][k] - n1) * (n2 - n1) + (t["east_m"][k] - e1) * (e2 - e1)) / (
+        (n2 - n1) ** 2 + (e2 - e1) ** 2)
+    assert 0.0 < along < 1.0
+    assert (tmp_path / "ground_track.png").is_file() and (tmp_path / "estimates.png").is_file()
+    assert (tmp_path / "report.json").is_file()
