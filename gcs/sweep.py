@@ -223,6 +223,11 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
 
     try:
         scenario = load_scenario(args.scenario)
+        if scenario.gcs is not None and scenario.gcs.behaviour == "track_target":
+            # Target tracking sweeps the wind, not the obstacles (gcs.tracking_sweep).
+            from gcs.tracking_sweep import handle_tracking_sweep
+
+            return handle_tracking_sweep(args, scenario)
         gains = dict(parse_gain(g) for g in args.gain)
         options = SweepOptions(runs=args.runs, duration_s=args.duration, gains=gains,
                                max_wind_mps=args.max_wind, base_seed=args.seed)

@@ -992,7 +992,16 @@ class RRTBehaviour(LaserMissionBehaviour):
         world = self._map(tuple(self.popups))
         pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
         at = start
-        for k, wp in enumerate(self.original_ne[track.segment + 1:]):
+        targets = self.original_ne[track.segment + 1:]
+        tail = np.empty((0, 2))
+        if self._track is not None and targets.shape[0] > 1:
+            # A replan goes to the next waypoint only and keeps the plan beyond it: the
+            # daemon plans inside its loop, and the aircraft flies on meanwhile.
+            rest = self._track.remaining(pose.ne)
+            near = int(np.argmin(np.hypot(*(rest - targets[0]).T)))
+            tail = rest[near + 1:]
+            targets = targets[:1]
+        for k, wp in enumerate(targets):
             prev = pts[-1][-1]
             heading = math.atan2(float(wp[1] - prev[1]), float(wp[0] - prev[0]))
             goal = Pose(float(wp[0]), float(wp[1]), heading)
@@ -1008,7 +1017,7 @@ class RRTBehaviour(LaserMissionBehaviour):
                 return False
             pts.append(self._sample(path.chain))
             at = goal
-        poly = np.vstack(pts)
+        poly = np.vstack([*pts, tail])
         self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
         self.planned_length_m = float(_polyline_length(poly)[-1])
         if self.known or self.popups:

@@ -428,8 +428,6 @@ class ParallaxRanger:
         (x, bottom), *_ = np.linalg.lstsq(a, b, rcond=None)
         if not (math.isfinite(x) and math.isfinite(bottom)) or x <= float(s[-1]):
             return None
-        tops = [o for o in self._obs if o[4] is not None]
-        top = math.inf
-        if tops:
-            top = float(np.median([o[2] + (x - o[1]) * math.tan(o[4]) for o in tops]))
+        tops = [o[2] + (x - o[1]) * math.tan(o[4]) for o in self._obs if o[4] is not None]
+        top = float(np.median(tops)) if tops else math.inf
         return OverheadSolution(float(x), float(bottom), top, baseline, len(self._obs))

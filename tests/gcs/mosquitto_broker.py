@@ -14,6 +14,7 @@ import contextlib
 import getpass
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -133,6 +134,16 @@ class MosquittoBroker:
         if self._process.stderr is not None:
             self._process.stderr.close()
         self._process = None
+
+    def pause(self) -> None:
+        """Freeze the broker (SIGSTOP): connections stay open, nothing is answered -- a
+        broker that has become very slow."""
+        if self._process is not None:
+            self._process.send_signal(signal.SIGSTOP)
+
+    def resume(self) -> None:
+        if self._process is not None:
+            self._process.send_signal(signal.SIGCONT)
 
     def log(self) -> str:
         return self.log_path.read_text() if self.log_path.exists() else ""

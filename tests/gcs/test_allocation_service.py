@@ -115,7 +115,7 @@ def test_non_finite_poses_never_reach_the_solver(number: bytes) -> None:
     payload = (b'{"command": "allocate", "args": {"vehicles": [{"system_id": 1, "north_m": '
                + number + b', "east_m": 0, "heading_deg": 0, "speed_mps": 13}], '
                b'"targets": [{"id": "a", "north_m": 1, "east_m": 2}]}}')
-    with pytest.raises(CommandRejected, match="finite|not allowed|not valid JSON"):
+    with pytest.raises(CommandRejected, match=r"finite|not allowed|not valid JSON"):
         parse_command(payload, 1, default_registry())
 
 
@@ -397,7 +397,9 @@ async def test_allocation_over_mqtt_uploads_routes_adds_a_target_and_replans_on_
                 assigned = [t for a in result["assignment"] for t in a["targets"]]
                 assert sorted(assigned) == sorted(by_id)
                 for share in result["assignment"]:
-                    items = await manager.vehicle(share["system_id"]).download_mission()
+                    link = manager.vehicle(share["system_id"])
+                    assert link is not None
+                    items = await link.download_mission()
                     assert len(items) == len(share["targets"]) + 2  # home + route + loiter
                     flown = [ned_from_geodetic(DEFAULT_ORIGIN, math.radians(i.x * 1e-7),
                                                math.radians(i.y * 1e-7), 0.0)[:2]

@@ -242,6 +242,32 @@ async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
         assert bridge.stats.disconnects == 1
 
 
+async def test_a_frozen_broker_never_blocks_the_publisher_and_service_resumes(
+        broker: MosquittoBroker) -> None:
+    ticks = {"n": 0}
+
+    def source() -> list[Telemetry]:
+        ticks["n"] += 1
+        return [_telemetry(1, ticks["n"] * 100)]
+
+    config = _config(broker.url, queue_size=50, telemetry_rate_hz=20.0, publish_timeout_s=0.3,
+                     keepalive_s=1)
+    async with MqttBridge(config, vehicles=lambda: (1,), telemetry_source=source) as bridge:
+        await bridge.wait_connected(10.0)
+        broker.pause()
+        try:
+            for i in range(500):
+                bridge.publish_event(EventKind.MODE_SWITCH, 1, f"{i}")
+                assert bridge.queued() <= config.queue_size
+            before = ticks["n"]
+            await _wait(lambda: ticks["n"] > before + 10)
+        finally:
+            broker.resume()
+        async with _operator(broker.port) as op:
+            await op.wait(lambda: len(op.on("/1/telemetry")) >= 2, 20.0)
+        assert bridge.stats.dropped_queue_full > 0
+
+
 async def test_last_will_reports_offline_when_the_daemon_dies(broker: MosquittoBroker,
                                                               tmp_path: Path) -> None:
     script = textwrap.dedent(f"""

@@ -53,7 +53,7 @@ def test_closest_approach_counts_altitude_and_needs_two_tracks() -> None:
 def test_closest_approach_equals_brute_force_over_equal_time_samples(seed: int,
                                                                      n: int) -> None:
     rng = np.random.default_rng(seed)
-    t = np.arange(40) * DT
+    t = np.arange(40, dtype=np.float64) * DT
     tracks = [Track(f"v{k}", t, *np.cumsum(rng.normal(0, 5, (3, 40)), axis=1)) for k in range(n)]
     brute = min(
         float(np.min(np.linalg.norm(
@@ -66,7 +66,7 @@ def test_closest_approach_equals_brute_force_over_equal_time_samples(seed: int,
 def test_path_length_of_a_sampled_circle_approaches_its_circumference() -> None:
     radius, n = 40.0, 2000
     phase = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    track = Track("o", np.arange(n + 1) * DT, radius * np.cos(phase), radius * np.sin(phase),
+    track = Track("o", np.arange(n + 1, dtype=np.float64) * DT, radius * np.cos(phase), radius * np.sin(phase),
                   np.zeros(n + 1))
     length = path_length_m(track)
     # Chords of a circle: 2 n R sin(pi / n), below the circumference by O(1/n^2).
