@@ -6,8 +6,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 REPORT_DIR ?= reports/demo
+SCENARIO ?= examples/single_obstacles.toml
+SPEEDUP ?= 4
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint clean mosquitto
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -22,7 +24,7 @@ mosquitto:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mosquitto >/dev/null)
 
 demo: $(STAMP)
-	$(BIN)/sitl run --scenario examples/square.toml --speedup 0 --report-dir $(REPORT_DIR)
+	$(BIN)/gcs fly --scenario $(SCENARIO) --speedup $(SPEEDUP) --report-dir $(REPORT_DIR)
 
 test: $(STAMP) mosquitto
 	$(BIN)/python -m ruff check .

@@ -40,6 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.link import LinkError, LinkEventKind, LinkManager, MissionItemInt
 from gcs.mqtt_commands import CommandRejected, CommandSpec, OperatorCommand
 from gcs.mqtt_commands import _Args as CommandArgs  # the registry's argument reader type
+from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID
 from guidance.allocation import (
     MAX_TARGETS,
     AllocationModel,
@@ -50,6 +51,7 @@ from guidance.allocation import (
     Vehicle,
     solve,
 )
+from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
 log = logging.getLogger("gcs.allocation")
@@ -58,7 +60,7 @@ __all__ = [
     "MAX_TIME_LIMIT_S", "MAX_VEHICLES", "AddTargetArgs", "AllocateArgs", "AllocationPlan",
     "AllocationRequest", "AllocationService", "Fleet", "LinkFleet", "PlannedRoute",
     "VehiclePose", "allocation_command_specs", "cost_weights", "plan_allocation",
-    "plan_payload", "route_mission",
+    "plan_payload", "route_mission", "serve_allocation",
 ]
 
 MAX_TIME_LIMIT_S = 30.0
@@ -451,7 +453,11 @@ class LinkFleet:
             raise LinkError(f"system {system_id} is unknown")
         await vehicle.upload_mission(items)
         result = await vehicle.command_long(mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT, [1.0])
-        if result != mavlink2.MAV_RESULT_ACCEPTED:
+        if result == mavlink2.MAV_RESULT_UNSUPPORTED:
+            # Autopilots older than the command (ArduPilot < 4.4) take the message instead.
+            vehicle.send(vehicle.manager.codec.mav.mission_set_current_encode(
+                system_id, AUTOPILOT_COMPONENT_ID, 1))
+        elif result != mavlink2.MAV_RESULT_ACCEPTED:
             raise LinkError(f"system {system_id} refused DO_SET_MISSION_CURRENT ({result})")
         heartbeat = vehicle.telemetry.heartbeat
         if heartbeat is None or heartbeat.mode_name != "AUTO":
@@ -708,3 +714,23 @@ class AllocationService:
     def close(self) -> None:
         """Let the worker thread go (a running solve finishes on its own)."""
         self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+def serve_allocation(bridge: Any, managers: Sequence[LinkManager],
+                     origin: GeodeticOrigin = DEFAULT_ORIGIN,
+                     visit_radius_m: float = 20.0) -> asyncio.Task[None]:
+    """Serve ``allocate`` / ``add_target`` on `bridge` (an entered `MqttBridge`) over the
+    vehicles of `managers`; the returned task watches the links (visits, losses) until it
+    is cancelled, then lets the solver thread go. The daemon's MQTT side calls this."""
+    service = AllocationService(LinkFleet(managers, origin), origin,
+                                visit_radius_m=visit_radius_m)
+    service.attach(bridge)
+
+    async def watch() -> None:
+        try:
+            await service.run(managers)
+        finally:
+            service.close()
+
+    task = asyncio.create_task(watch(), name="allocation:watch")
+    return task

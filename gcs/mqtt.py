@@ -15,8 +15,9 @@ daemon. A session runs three tasks in one `asyncio.TaskGroup`:
 The broker is never on the flight-critical path: every ``publish_*`` method is synchronous
 and never blocks -- it puts the message in a bounded queue and returns. While disconnected,
 volatile messages (telemetry, detections, estimates, setpoints) are dropped at once and
-counted; the others (events, behaviour, replies) wait in the queue, whose oldest entries are
-dropped and counted when it is full. Inbound messages are bounded by aiomqtt's queue
+counted (so are those still queued when the connection drops); the others (events,
+behaviour, replies) wait in the queue, whose oldest entries are dropped and counted when it
+is full. Inbound messages are bounded by aiomqtt's queue
 (`max_queued_incoming_messages`) and at most `max_concurrent_commands` run at once.
 
 Status: ``<prefix>/gcs/<id>/status`` is retained; it says online after each connect, offline
@@ -372,6 +373,12 @@ class MqttBridge:
         self._queue.append(_Outgoing(topic, payload, qos, retain, volatile))
         self._wakeup.set()
 
+    def _drop_volatile(self) -> None:
+        """Forget queued telemetry-like messages: stale by the time a new session is up."""
+        kept = [item for item in self._queue if not item.volatile]
+        self.stats.dropped_offline += len(self._queue) - len(kept)
+        self._queue = deque(kept)
+
     def _status(self, online: bool, reason: str) -> bytes:
         return json_bytes(status_payload(online, self.config.gcs_id,
                                          self._wall() if online or reason else None, reason))
@@ -413,6 +420,7 @@ class MqttBridge:
                 self._connected = False
                 self._connected_event.clear()
                 self._client = None
+                self._drop_volatile()
             delay = backoff_delay_s(attempt, config.backoff_initial_s, config.backoff_max_s,
                                     config.backoff_jitter, self._rng)
             attempt += 1

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = [
-    "MAX_COMMAND_BYTES", "MAX_MISSION_ITEMS", "CommandRegistry", "CommandRejected",
+    "MAX_COMMAND_BYTES", "MAX_MISSION_ITEMS", "CommandArgs", "CommandRegistry", "CommandRejected",
     "CommandReply", "CommandSpec", "MissionWaypoint", "OperatorCommand", "StartBehaviour",
     "StopBehaviour", "TrackTarget", "UploadMission", "default_registry", "parse_command",
     "reply_payload",
@@ -135,9 +135,10 @@ def _check_lat_lon(latitude_deg: float, longitude_deg: float) -> None:
 
 
 # ----------------------------------------------------------------------- field readers
-class _Args:
-    """Typed access to one command's ``args`` object; every read names the field on error,
-    and `done` refuses keys nobody read (a misspelt optional field is an error, not a no-op).
+class CommandArgs:
+    """Typed access to one command's ``args`` object, what a `CommandSpec` parser receives:
+    every read names the field on error, and `done` refuses keys nobody read (a misspelt
+    optional field is an error, not a no-op).
     """
 
     def __init__(self, raw: Mapping[str, Any], where: str) -> None:
@@ -203,6 +204,10 @@ class _Args:
             raise ValueError(f"{self._where}: unknown field(s) {', '.join(map(repr, extra))}")
 
 
+_Args = CommandArgs
+"""The reader's former private name, kept for parsers written against it."""
+
+
 def _kind(value: object) -> str:
     if value is None:
         return "null"
@@ -217,20 +222,20 @@ def _required(value: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- the commands
-def _parse_start_behaviour(args: _Args) -> StartBehaviour:
+def _parse_start_behaviour(args: CommandArgs) -> StartBehaviour:
     name = _required(args.string("behaviour"))
     params = args.obj("params", required=False)
     args.done()
     return StartBehaviour(name, dict(params or {}))
 
 
-def _parse_stop_behaviour(args: _Args) -> StopBehaviour:
+def _parse_stop_behaviour(args: CommandArgs) -> StopBehaviour:
     mode = args.string("fallback_mode", required=False, max_len=16)
     args.done()
     return StopBehaviour(mode.upper() if mode is not None else None)
 
 
-def _parse_track_target(args: _Args) -> TrackTarget:
+def _parse_track_target(args: CommandArgs) -> TrackTarget:
     target = args.integer("target_id", required=False)
     lat = args.number("latitude_deg", required=False)
     lon = args.number("longitude_deg", required=False)
@@ -238,7 +243,7 @@ def _parse_track_target(args: _Args) -> TrackTarget:
     return TrackTarget(target, lat, lon)
 
 
-def _parse_upload_mission(args: _Args) -> UploadMission:
+def _parse_upload_mission(args: CommandArgs) -> UploadMission:
     raw_items = _required(args.array("waypoints"))
     args.done()
     if not 1 <= len(raw_items) <= MAX_MISSION_ITEMS:
@@ -249,7 +254,7 @@ def _parse_upload_mission(args: _Args) -> UploadMission:
         where = f"args.waypoints[{index}]"
         if not isinstance(raw, dict):
             raise ValueError(f"{where} must be an object, got {_kind(raw)}")
-        item = _Args(raw, where)
+        item = CommandArgs(raw, where)
         lat = _required(item.number("latitude_deg"))
         lon = _required(item.number("longitude_deg"))
         alt = _required(item.number("relative_altitude_m"))
@@ -266,7 +271,7 @@ class CommandSpec:
     """One command: its name, the parser of its ``args`` and what it does (for docs/help)."""
 
     name: str
-    parse_args: Callable[[_Args], Any]
+    parse_args: Callable[[CommandArgs], Any]
     summary: str
 
     def __post_init__(self) -> None:
@@ -376,7 +381,7 @@ def parse_command(payload: bytes, system_id: int, registry: CommandRegistry,
         raise CommandRejected(f"field 'args' must be an object, got {_kind(raw_args)}",
                               request_id, name)
     try:
-        args = spec.parse_args(_Args(raw_args, "args"))
+        args = spec.parse_args(CommandArgs(raw_args, "args"))
     except ValueError as exc:
         raise CommandRejected(str(exc), request_id, name) from None
     return OperatorCommand(system_id, name, args, request_id)

@@ -87,6 +87,10 @@ class DaemonMqtt:
 
     async def __aenter__(self) -> DaemonMqtt:
         await self.bridge.__aenter__()
+        # Task allocation (issue 11): "allocate" / "add_target" over the daemon's links.
+        from gcs.allocation_service import serve_allocation
+
+        self._tasks.append(serve_allocation(self.bridge, self.daemon.managers))
         for index, manager in enumerate(self.daemon.managers):
             self._tasks.append(asyncio.create_task(self._link_events(manager),
                                                    name=f"mqtt:link-events:{index}"))

@@ -8,6 +8,10 @@ flies. Each factory in `ATTACHMENT_FACTORIES` receives the simulation and the pa
 MAVLink vehicle layer serves `options.mavlink` as `options.sysid`, and the sensor streams
 (`sitl.sensor_streams`: cameras, laser, collisions) send through it.
 
+`sitl team --scenario FILE.toml [--mavlink URL ...] [--speedup X] [--report-dir DIR]` flies
+every [[team]] member of a scenario in one process, each with its own system id
+(`sitl.team`, docs/task-allocation.md).
+
 Exit status: 0 when the run completed its duration (or an attachment ended it, e.g. a
 collision: report ended_by = "collision"), 2 on bad input (message on stderr, no
 traceback), 1 when the simulation itself failed, 130 / 143 when SIGINT / SIGTERM ended the

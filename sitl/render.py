@@ -23,10 +23,10 @@ then obstacle i -> FIRST_OBJECT_ID + i and target j -> FIRST_OBJECT_ID + len(obs
 For convex objects the silhouette is the convex hull of the projected clipped front
 faces. `raycast_mask` computes the same mask exactly, pixel by pixel (slow: for tests).
 The mask follows the pixel-centre rule (a pixel belongs to an object if the ray through
-its centre hits it first): cv2.fillPoly fills from round(left edge) to round(right edge),
-so each silhouette is eroded by half a pixel sideways and clipped to its pixel-centre
-rows before it is filled (`_pixel_centre_polygon`). The image's faces are filled by
-cv2's rule, about half a pixel wider on each side.
+its centre hits it first): each silhouette (and the ground's half-plane) is filled by its
+exact span on every pixel-centre row (`_fill_pixel_centres`), not by cv2.fillPoly, which
+rounds span ends and smears near-horizontal edges along a row. The image's faces are
+filled by cv2's rule, about half a pixel wider on each side.
 
 Painter's order comes from the separating plane of each pair of overlapping convex
 objects (exact for objects that do not touch); objects that interpenetrate fall back to
@@ -61,15 +61,17 @@ _SCALE = float(1 << _SHIFT)
 # Faces are clipped to the image grown by this many pixels: cv2.fillPoly misplaces the
 # edges of polygons that reach far outside the image (by ~1.5 px at 40 px outside).
 _CLIP_MARGIN_PX = 1.0
-# Ground texture levels: the fine one spans 3 x 3 texture periods around the camera, the
-# coarse one is 4x coarser and spans 8 x 8 periods.
-_FINE_TILES = 3
+# Ground texture levels, fine to coarse: (texels per texture period as a fraction of
+# ground_texture_px, periods tiled across). The coarse levels are pre-filtered (INTER_AREA)
+# and small, so their warps stay in cache: a far ground row jumps across the texture.
+_GROUND_LEVELS = ((1, 2), (4, 3), (16, 8), (64, 16))
 _COARSE_FACTOR = 4
-_COARSE_TILES = 8
-# The fine level is used where a pixel's step along the ground is under this many fine
-# texels, and at most this fraction of a texture period away (so it stays on the tiles).
-_FINE_MAX_STEP_TEXELS = 3.0
-_FINE_MAX_RANGE_PERIODS = 0.5
+# A level is used on the frame rows where a pixel's footprint on the ground (geometric
+# mean of its steps along and across the line of sight) is under this many of its texels
+# (finer levels first), and that stay on its tiles.
+_MAX_FOOTPRINT_TEXELS = 2.0
+# Relative brightness noise of each texel of every ground texture level.
+_GRAIN_STD = 0.07
 # Sky and haze are sampled every this many pixels and upsampled.
 _LOW_RES_STEP_PX = 8
 
@@ -219,7 +221,7 @@ def ground_texture(size_px: int, seed: int) -> UInt8Array:
         return np.asarray((x - x.mean()) / (x.std() + 1e-12), dtype=float)
 
     soil_mix = 1.0 / (1.0 + np.exp(-2.0 * field(2.2)))
-    brightness = 1.0 + 0.12 * field(1.3) + 0.07 * rng.standard_normal((size_px, size_px))
+    brightness = 1.0 + 0.12 * field(1.3) + _GRAIN_STD * rng.standard_normal((size_px, size_px))
     grass = np.array([55.0, 115.0, 80.0])
     soil = np.array([60.0, 95.0, 125.0])
     bgr = grass * (1.0 - soil_mix[..., None]) + soil * soil_mix[..., None]
@@ -229,21 +231,43 @@ def ground_texture(size_px: int, seed: int) -> UInt8Array:
     return texture
 
 
+@dataclass(frozen=True)
+class _GroundLevel:
+    texture: UInt8Array  # tiled, read-only
+    texel_m: float
+    tiles: int
+    centre_offset_texels: float  # texel-centre shift, in fine texels, onto the fine grid
+    reach_m: float  # least distance from the camera to the edge of the tiles
+
+
 @functools.lru_cache(maxsize=4)
-def _ground_levels(size_px: int, seed: int) -> tuple[UInt8Array, UInt8Array]:
-    """The two tiled levels of `ground_texture` the renderer warps: fine (_FINE_TILES
-    periods across) and coarse (pre-filtered by INTER_AREA, _COARSE_TILES periods across).
+def _ground_levels(size_px: int, seed: int, m_per_px: float) -> tuple[_GroundLevel, ...]:
+    """The tiled levels of `ground_texture` the renderer warps, fine to coarse.
 
     cv2 warps fast only inside the source image (BORDER_WRAP is ~8x slower), hence the
     pre-tiling; shared, read-only, by every renderer of one texture.
     """
     texture = ground_texture(size_px, seed)
-    coarse = cv2.resize(texture, (size_px // _COARSE_FACTOR,) * 2, interpolation=cv2.INTER_AREA)
-    fine_tiled = np.ascontiguousarray(np.tile(texture, (_FINE_TILES, _FINE_TILES, 1)))
-    coarse_tiled = np.ascontiguousarray(np.tile(coarse, (_COARSE_TILES, _COARSE_TILES, 1)))
-    fine_tiled.setflags(write=False)
-    coarse_tiled.setflags(write=False)
-    return fine_tiled, coarse_tiled
+    rng = np.random.default_rng([seed, 1])
+    period_m = size_px * m_per_px
+    levels = []
+    for factor, tiles in _GROUND_LEVELS:
+        tile_px = max(4, size_px // factor)
+        if tile_px == size_px:
+            tile = texture
+        else:
+            # Averaging removes the texels' grain; each coarse level gets its own back, so
+            # distant ground keeps pixel-scale contrast (as real fields do) instead of
+            # fading to a flat colour.
+            area = cv2.resize(texture, (tile_px, tile_px), interpolation=cv2.INTER_AREA)
+            grain = 1.0 + _GRAIN_STD * rng.standard_normal((tile_px, tile_px, 1))
+            tile = np.clip(area * grain, 0.0, 255.0).astype(np.uint8)
+        tiled = np.ascontiguousarray(np.tile(tile, (tiles, tiles, 1)))
+        tiled.setflags(write=False)
+        ratio = size_px / tile_px
+        levels.append(_GroundLevel(tiled, period_m / tile_px, tiles, 0.5 * (ratio - 1.0),
+                                   (0.5 * tiles - 0.5) * period_m))
+    return tuple(levels)
 
 
 def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
@@ -269,71 +293,77 @@ def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
     return poly
 
 
-def _pixel_centre_polygon(
-    pts_fixed: NDArray[np.int32], width_px: int, height_px: int
-) -> NDArray[np.int32] | None:
-    """A convex polygon (fixed point, 1/16 px) that cv2.fillPoly fills exactly where the
-    original covers pixel centres (None: it covers none, or is under a pixel wide).
+def _fill_pixel_centres(mask: UInt16Array, poly_px: FloatArray, value: int) -> None:
+    """Set `value` on the pixels whose centres lie in a convex polygon (k, 2) of pixel
+    coordinates (boundary included): per pixel-centre row, the columns ceil(x_left) ..
+    floor(x_right) of the polygon's exact span on that row.
 
-    cv2.fillPoly fills rows round(y_min)..round(y_max) and, on each, columns
-    round(x_left)..round(x_right). Eroding the polygon by half a pixel sideways (each edge
-    moved in by 0.5 |n_x|) turns that into ceil(x_left)..floor(x_right), and clipping it to
-    the rows between its first and last pixel-centre row fixes the rows. It is also clipped
-    to the box of pixel centres, which changes no coverage but keeps cv2 inside the image.
+    cv2.fillPoly cannot do this: it rounds the span ends, and a near-horizontal edge fills
+    its whole run on the row its y rounds to.
     """
-    p = pts_fixed.astype(float) / _SCALE
-    keep = np.any(p != np.roll(p, -1, axis=0), axis=1)
-    p = p[keep]
-    if len(p) < 3:
-        return None
-    nxt = np.roll(p, -1, axis=0)
-    area = 0.5 * float(np.sum(p[:, 0] * nxt[:, 1] - nxt[:, 0] * p[:, 1]))
-    if abs(area) < 1e-9:
-        return None
-    edge = nxt - p
-    sign = 1.0 if area > 0.0 else -1.0
-    normal = sign * np.column_stack([edge[:, 1], -edge[:, 0]])
-    normal /= np.linalg.norm(normal, axis=1)[:, None]
-    offset = np.einsum("ij,ij->i", normal, p) - 0.5 * np.abs(normal[:, 0])
-    # The eroded polygon is the intersection of the moved edge half-planes. Its vertex i
-    # joins moved lines i-1 and i; an edge that comes out reversed has been eaten by its
-    # neighbours, so its line is dropped and the vertices recomputed.
-    for _ in range(len(normal)):
-        if len(normal) < 3:
-            return None
-        n0, c0 = np.roll(normal, 1, axis=0), np.roll(offset, 1)
-        det = n0[:, 0] * normal[:, 1] - n0[:, 1] * normal[:, 0]
-        parallel = np.abs(det) < 1e-9
-        if parallel.any():
-            keep = ~parallel
-            normal, offset = normal[keep], offset[keep]
-            continue
-        x = (c0 * normal[:, 1] - offset * n0[:, 1]) / det
-        y = (n0[:, 0] * offset - normal[:, 0] * c0) / det
-        q = np.column_stack([x, y])
-        direction = sign * np.column_stack([-normal[:, 1], normal[:, 0]])
-        reversed_edge = np.einsum("ij,ij->i", np.roll(q, -1, axis=0) - q, direction) < 0.0
-        if not reversed_edge.any():
-            break
-        normal, offset = normal[~reversed_edge], offset[~reversed_edge]
-    else:
-        return None
-    top = max(math.ceil(float(q[:, 1].min())), 0)
-    bottom = min(math.floor(float(q[:, 1].max())), height_px - 1)
-    if top > bottom:
-        return None
-    planes = np.array(
-        [[0.0, 1.0, 0.0, -float(top)], [0.0, -1.0, 0.0, float(bottom)],
-         [1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, float(width_px - 1)]]
-    )
-    band = _clip_polygon(np.column_stack([q, np.zeros(len(q))]), planes)
-    if len(band) == 0:
-        return None
-    if len(band) < 3:
-        # One row of pixel centres: the clipped polygon is its span on that row.
-        lo, hi = float(band[:, 0].min()), float(band[:, 0].max())
-        band = np.array([[lo, top, 0.0], [hi, top, 0.0], [hi, top, 0.0]])
-    return np.round(band[:, :2] * _SCALE).astype(np.int32)
+    h_px, w_px = mask.shape
+    if len(poly_px) < 3:
+        return
+    y_lo = max(math.ceil(float(poly_px[:, 1].min())), 0)
+    y_hi = min(math.floor(float(poly_px[:, 1].max())), h_px - 1)
+    if y_lo > y_hi:
+        return
+    rows = np.arange(y_lo, y_hi + 1, dtype=float)[:, None]
+    p0, p1 = poly_px, np.roll(poly_px, -1, axis=0)
+    dy = p1[:, 1] - p0[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (rows - p0[:, 1]) / dy
+    crossing = (t >= 0.0) & (t <= 1.0) & (dy != 0.0)
+    x = p0[:, 0] + np.where(crossing, t, 0.0) * (p1[:, 0] - p0[:, 0])
+    # A horizontal edge on a row contributes both its ends.
+    flat = (dy == 0.0) & (p0[:, 1] == rows)
+    lo_candidates = np.where(crossing, x, np.inf)
+    hi_candidates = np.where(crossing, x, -np.inf)
+    lo_candidates = np.minimum(lo_candidates, np.where(flat, np.minimum(p0[:, 0], p1[:, 0]),
+                                                       np.inf))
+    hi_candidates = np.maximum(hi_candidates, np.where(flat, np.maximum(p0[:, 0], p1[:, 0]),
+                                                       -np.inf))
+    left = np.maximum(np.ceil(lo_candidates.min(axis=1)), 0.0)
+    right = np.minimum(np.floor(hi_candidates.max(axis=1)), w_px - 1.0)
+    for row, c0, c1 in zip(range(y_lo, y_hi + 1), left.tolist(), right.tolist()):
+        if c0 <= c1:
+            mask[row, int(c0) : int(c1) + 1] = value
+
+
+class _ObstacleDistances:
+    """`World.obstacle_distances_m` from one point to every obstacle, vectorised over the
+    obstacles (the same signed distances: negative inside)."""
+
+    def __init__(self, world: World) -> None:
+        obstacles = world.obstacles
+        g = world.ground.down_m
+        self._north = np.array([ob.north_m for ob in obstacles], dtype=float)
+        self._east = np.array([ob.east_m for ob in obstacles], dtype=float)
+        self._is_box = np.array([isinstance(ob, Box) for ob in obstacles], dtype=bool)
+        yaw = np.array([ob.yaw_rad if isinstance(ob, Box) else 0.0 for ob in obstacles])
+        self._cos, self._sin = np.cos(yaw), np.sin(yaw)
+        # Half extents along / across the box (a cylinder: its radius, and no second axis).
+        self._half_a = np.array([0.5 * ob.length_m if isinstance(ob, Box) else ob.radius_m
+                                 for ob in obstacles], dtype=float)
+        self._half_b = np.array([0.5 * ob.width_m if isinstance(ob, Box) else 0.0
+                                 for ob in obstacles], dtype=float)
+        self._mid_down = np.array([g - (ob.base_m + 0.5 * ob.height_m) for ob in obstacles],
+                                  dtype=float)
+        self._half_h = np.array([0.5 * ob.height_m for ob in obstacles], dtype=float)
+
+    def signed_distance_m(self, point_ned: FloatArray) -> FloatArray:
+        """(M,) signed distance from one NED point to each obstacle's surface."""
+        dn = float(point_ned[0]) - self._north
+        de = float(point_ned[1]) - self._east
+        along = self._cos * dn + self._sin * de
+        across = self._cos * de - self._sin * dn
+        qa = np.where(self._is_box, np.abs(along), np.hypot(dn, de)) - self._half_a
+        qb = np.where(self._is_box, np.abs(across) - self._half_b, -np.inf)
+        qv = np.abs(self._mid_down - float(point_ned[2])) - self._half_h
+        outside = np.sqrt(np.maximum(qa, 0.0) ** 2 + np.maximum(qb, 0.0) ** 2
+                          + np.maximum(qv, 0.0) ** 2)
+        inside = np.minimum(np.maximum(np.maximum(qa, qb), qv), 0.0)
+        return np.asarray(outside + inside, dtype=float)
 
 
 class CameraRenderer:
@@ -346,18 +376,17 @@ class CameraRenderer:
         opts = self.options
         g = world.ground.down_m
         self._meshes = [_obstacle_mesh(ob, g, opts.cylinder_segments) for ob in world.obstacles]
+        self._distances = _ObstacleDistances(world)
+        counts = [len(m.vertices) for m in self._meshes]
+        self._vertex_ends = np.cumsum(counts, dtype=np.int64)
+        self._vertex_starts = self._vertex_ends - np.asarray(counts, dtype=np.int64)
+        self._all_vertices = (np.vstack([m.vertices for m in self._meshes]) if self._meshes
+                              else np.empty((0, 3)))
         self._r_cb = spec.rotation_camera_from_body()
         self._planes_between: dict[tuple[int, int], tuple[FloatArray, float] | None] = {}
-        fine, coarse = _ground_levels(opts.ground_texture_px, opts.seed)
+        self._levels = _ground_levels(opts.ground_texture_px, opts.seed, opts.ground_m_per_px)
         self._fine_texel_m = opts.ground_m_per_px
         self._period_m = opts.ground_texture_px * opts.ground_m_per_px
-        # Each level: tiled texture, metres per texel, tiles across, and the texel-centre
-        # offset (in fine texels) that keeps the coarse texels on the fine ones.
-        self._levels = (
-            (fine, opts.ground_m_per_px, _FINE_TILES, 0.0),
-            (coarse, opts.ground_m_per_px * _COARSE_FACTOR, _COARSE_TILES,
-             0.5 * (_COARSE_FACTOR - 1)),
-        )
         mean = ground_texture(opts.ground_texture_px, opts.seed).reshape(-1, 3).mean(axis=0)
         self._ground_mean = (float(mean[0]), float(mean[1]), float(mean[2]))
         w, h = spec.width_px, spec.height_px
@@ -373,11 +402,16 @@ class CameraRenderer:
         h_low = max(2, math.ceil(h / _LOW_RES_STEP_PX))
         x_low = ((np.arange(w_low) + 0.5) * (w / w_low) - 0.5 - cx) / f
         y_low = ((np.arange(h_low) + 0.5) * (h / h_low) - 0.5 - cy) / f
-        inv_norm = 1.0 / np.sqrt(x_low[None, :] ** 2 + y_low[:, None] ** 2 + 1.0)
-        self._x_low = x_low[None, :] * inv_norm
-        self._y_low = y_low[:, None] * inv_norm
-        self._z_low = inv_norm
-        self._ground_rows_buffer = np.empty((h, w, 3), dtype=np.uint8)
+        rays = np.stack(np.broadcast_arrays(x_low[None, :], y_low[:, None], 1.0), axis=-1)
+        self._rays_low = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).reshape(-1, 3)
+        self._low_shape = (h_low, w_low, 3)
+        # base = (1 - w) horizon + sqrt(-s) (zenith - horizon), as one product per frame.
+        self._haze_terms = np.zeros((h_low * w_low, 2))
+        self._haze_colours = np.vstack([_HORIZON_BGR, _ZENITH_BGR - _HORIZON_BGR])
+        self._texture_buffer = np.empty((h, w, 3), dtype=np.uint8)
+        self._row_end_inv_norm = 1.0 / np.sqrt(float(self._xn[0]) ** 2 + self._yn ** 2 + 1.0)
+        self._weight_buffer = np.empty((h, w), dtype=np.uint8)
+        self._weight3_buffer = np.empty((h, w, 3), dtype=np.uint8)
         gx = ((w - 1) / 2.0 + _CLIP_MARGIN_PX) / f
         gy = ((h - 1) / 2.0 + _CLIP_MARGIN_PX) / f
         self._planes = np.array(
@@ -427,14 +461,18 @@ class CameraRenderer:
         for j, target in enumerate(self.world.targets):
             self._draw_target(image, mask, j, target, cam, r_cn, time_s)
         visible: dict[int, tuple[FloatArray, FloatArray]] = {}
-        distances = self.world.obstacle_distances_m(cam)[0] if self.world.obstacles else []
-        for i, mesh in enumerate(self._meshes):
-            if distances[i] > self.options.far_m:
-                continue
-            cam_verts = (mesh.vertices - cam) @ r_cn.T
-            side = cam_verts @ self._planes[:, :3].T + self._planes[:, 3]
-            if not np.any(np.all(side < 0.0, axis=0)):
-                visible[i] = (cam_verts, side)
+        distances: FloatArray | list[float] = []
+        if self._meshes:
+            distances = self._distances.signed_distance_m(cam)
+            # All obstacles' vertices in one product; an obstacle all outside one plane of
+            # the view volume (or beyond the far plane) is not drawn.
+            cam_verts_all = (self._all_vertices - cam) @ r_cn.T
+            side_all = cam_verts_all @ self._planes[:, :3].T + self._planes[:, 3]
+            culled = np.logical_and.reduceat(side_all < 0.0, self._vertex_starts, axis=0)
+            drawn = ~culled.any(axis=1) & (distances <= self.options.far_m)
+            for i in np.flatnonzero(drawn).tolist():
+                lo, hi = self._vertex_starts[i], self._vertex_ends[i]
+                visible[i] = (cam_verts_all[lo:hi], side_all[lo:hi])
         for i in self._paint_order(cam, visible, distances):
             cam_verts, side = visible[i]
             self._draw_mesh(image, mask, self.obstacle_id(i), self._meshes[i], cam, cam_verts,
@@ -443,7 +481,8 @@ class CameraRenderer:
             image = self._motion_blur(image, roll_rad, pitch_rad, yaw_rad, body_rates_radps)
         if self._noise_bank:
             pos, neg = self._noise_bank[int(self._rng.integers(len(self._noise_bank)))]
-            image = np.asarray(cv2.subtract(cv2.add(image, pos), neg), dtype=np.uint8)
+            cv2.add(image, pos, dst=image)
+            cv2.subtract(image, neg, dst=image)
         return RenderedFrame(image_bgr=image, mask=mask, time_s=time_s)
 
     def _background(
@@ -460,34 +499,32 @@ class CameraRenderer:
         """
         spec, opts = self.spec, self.options
         w_px, h_px = spec.width_px, spec.height_px
-        ground_down_m = self.world.ground.down_m
-        height_m = max(ground_down_m - float(cam[2]), 1e-3)
+        height_m = max(self.world.ground.down_m - float(cam[2]), 1e-3)
         a, b, c = (float(v) for v in r_cn[:, 2])
-        s = a * self._x_low + b * self._y_low + c * self._z_low
-        ground = s > 0.0
-        distance = height_m / np.where(ground, s, 1.0)
-        weight = np.where(ground & (distance < opts.far_m),
-                          np.exp(-distance / opts.haze_distance_m), 0.0)
-        sky_level = np.sqrt(np.maximum(-s, 0.0))[..., None]
-        base = np.where(
-            ground[..., None],
-            _HORIZON_BGR * (1.0 - weight[..., None]),
-            _HORIZON_BGR + (_ZENITH_BGR - _HORIZON_BGR) * sky_level,
-        )
-        image = cv2.resize(np.round(base).astype(np.uint8), (w_px, h_px),
+        s = self._rays_low @ r_cn[:, 2]
+        # Sky samples (s <= 0) get an infinite distance, hence no ground weight.
+        distance = height_m / np.maximum(s, 1e-12)
+        weight = np.exp(distance * (-1.0 / opts.haze_distance_m)) * (distance < opts.far_m)
+        self._haze_terms[:, 0] = 1.0 - weight
+        self._haze_terms[:, 1] = np.sqrt(np.maximum(-s, 0.0))
+        base = (self._haze_terms @ self._haze_colours + 0.5).astype(np.uint8)
+        image = cv2.resize(base.reshape(self._low_shape), (w_px, h_px),
                            interpolation=cv2.INTER_LINEAR)
         # Row v sees ground iff the down-component a x + b y + c is > 0 at an end of the row.
         row_max = max(a * float(self._xn[0]), a * float(self._xn[-1])) + b * self._yn + c
         ground_rows = np.flatnonzero(row_max > 0.0)
         if len(ground_rows):
             top, bottom = int(ground_rows[0]), int(ground_rows[-1]) + 1
-            texture_rows = self._ground_rows_buffer[top:bottom]
+            texture_rows = self._texture_buffer[top:bottom]
             self._warp_ground(texture_rows, top, bottom, cam, r_cn, height_m)
-            weight_full = cv2.resize(np.round(255.0 * weight).astype(np.uint8), (w_px, h_px),
-                                     interpolation=cv2.INTER_LINEAR)[top:bottom]
-            hazed = cv2.multiply(texture_rows, cv2.merge([weight_full] * 3), scale=1.0 / 255.0)
+            weight_u8 = (255.0 * weight + 0.5).astype(np.uint8).reshape(self._low_shape[:2])
+            cv2.resize(weight_u8, (w_px, h_px), dst=self._weight_buffer,
+                       interpolation=cv2.INTER_LINEAR)
+            weight_rows = self._weight3_buffer[top:bottom]
+            cv2.merge([self._weight_buffer[top:bottom]] * 3, dst=weight_rows)
+            cv2.multiply(texture_rows, weight_rows, dst=texture_rows, scale=1.0 / 255.0)
             roi = image[top:bottom]
-            cv2.add(hazed, roi, dst=roi)
+            cv2.add(texture_rows, roi, dst=roi)
         mask = self._ground_mask(a, b, c) if with_mask else None
         return np.asarray(image, dtype=np.uint8), mask
 
@@ -496,43 +533,51 @@ class CameraRenderer:
         height_m: float,
     ) -> None:
         """The ground texture in frame rows top..bottom-1, by the ground-plane homography
-        H = K [r1 r2 t]: the fine level on the rows below the one whose centre pixel is
-        where a pixel step reaches _FINE_MAX_STEP_TEXELS fine texels, the coarse level above.
-
-        Along the centre column the ground step of a pixel grows as d^2 / (f h), so the fine
-        level ends at d = sqrt(step f h) (and within _FINE_MAX_RANGE_PERIODS of a period).
+        H = K [r1 r2 t], in bands of rows: level k (fine first, from the bottom of the frame
+        up) on the rows whose farthest pixel is nearer than the edge of its tiles and than
+        d_k = (n T_k f sqrt(h))^(2/3), where the pixel footprint reaches n texels: at slant
+        distance d a pixel steps d / f across the line of sight and d^2 / (f h) along it.
         """
         spec = self.spec
         f = spec.focal_px
-        d_fine = min(math.sqrt(_FINE_MAX_STEP_TEXELS * self._fine_texel_m * f * height_m),
-                     _FINE_MAX_RANGE_PERIODS * self._period_m)
-        # Down-component of the centre column's unit rays; fine rows are those nearer than
-        # d_fine, from the bottom of the frame up.
-        b, c = float(r_cn[1, 2]), float(r_cn[2, 2])
+        a, b, c = (float(v) for v in r_cn[:, 2])
         yn = self._yn[top:bottom]
-        s_centre = (b * yn + c) / np.sqrt(yn * yn + 1.0)
-        far_rows = np.flatnonzero(s_centre * d_fine <= height_m)
-        split = top + (int(far_rows[-1]) + 1 if len(far_rows) else 0)
+        # Down-component of the unit rays at both ends of each row: the row's farthest pixel.
+        s_far = np.minimum(
+            (a * float(self._xn[0]) + b * yn + c) * self._row_end_inv_norm[top:bottom],
+            (a * float(self._xn[-1]) + b * yn + c) * self._row_end_inv_norm[top:bottom],
+        )
         period = self._period_m
         ground_down_m = self.world.ground.down_m
-        bands = ((self._levels[1], top, split), (self._levels[0], split, bottom))
-        for (texture, texel_m, tiles, centre_offset), r0, r1 in bands:
-            if r1 <= r0:
-                continue
+        r1 = bottom
+        for k, level in enumerate(self._levels):
+            if r1 <= top:
+                break
+            if k == len(self._levels) - 1:
+                r0 = top
+            else:
+                d_max = min((_MAX_FOOTPRINT_TEXELS * level.texel_m * f * math.sqrt(height_m))
+                            ** (2.0 / 3.0), level.reach_m)
+                too_far = np.flatnonzero(s_far[: r1 - top] * d_max <= height_m)
+                r0 = top + (int(too_far[-1]) + 1 if len(too_far) else 0)
+                if r0 >= r1:
+                    continue
+            tiles = level.tiles
             # Texture origin on the period grid with the camera in the middle of the tiles.
             n0 = math.floor(float(cam[0]) / period - 0.5 * tiles + 0.5) * period
             e0 = math.floor(float(cam[1]) / period - 0.5 * tiles + 0.5) * period
-            offset = centre_offset * self._fine_texel_m
+            offset = level.centre_offset_texels * self._fine_texel_m
             t = r_cn @ (np.array([n0 + offset, e0 + offset, ground_down_m]) - cam)
             shift_rows = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(r0)], [0.0, 0.0, 1.0]])
             homography = shift_rows @ self._intrinsics @ np.column_stack(
-                [r_cn[:, 1] * texel_m, r_cn[:, 0] * texel_m, t]
+                [r_cn[:, 1] * level.texel_m, r_cn[:, 0] * level.texel_m, t]
             )
             cv2.warpPerspective(
-                texture, homography, (spec.width_px, r1 - r0), dst=out[r0 - top : r1 - top],
-                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                borderValue=self._ground_mean,
+                level.texture, homography, (spec.width_px, r1 - r0),
+                dst=out[r0 - top : r1 - top], flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT, borderValue=self._ground_mean,
             )
+            r1 = r0
 
     def _ground_mask(self, a: float, b: float, c: float) -> UInt16Array:
         """SKY_ID / GROUND_ID by pixel centre: ground where the ray's down-component
@@ -546,11 +591,7 @@ class CameraRenderer:
                           [w_px - 0.5, h_px - 0.5, 0.0], [-0.5, h_px - 0.5, 0.0]])
         half_plane = np.array([[a, b, 0.0, c * f - a * cx - b * cy]])
         poly = _clip_polygon(frame, half_plane)
-        if len(poly) >= 3:
-            pts = np.round(poly[:, :2] * _SCALE).astype(np.int32)
-            exact = _pixel_centre_polygon(pts, w_px, h_px)
-            if exact is not None:
-                cv2.fillPoly(mask, [exact], GROUND_ID, cv2.LINE_8, _SHIFT)
+        _fill_pixel_centres(mask, poly[:, :2], GROUND_ID)
         return mask
 
     def _separating_plane(self, a: int, b: int) -> tuple[FloatArray, float] | None:
@@ -677,12 +718,8 @@ class CameraRenderer:
             cv2.fillPoly(image, [pts], mesh.colors_bgr[k], cv2.LINE_8, _SHIFT)
             outline.append(pts)
         if mask is not None and outline:
-            hull = _pixel_centre_polygon(
-                np.asarray(cv2.convexHull(np.vstack(outline)), dtype=np.int32).reshape(-1, 2),
-                self.spec.width_px, self.spec.height_px,
-            )
-            if hull is not None:
-                cv2.fillPoly(mask, [hull], object_id, cv2.LINE_8, _SHIFT)
+            hull = np.asarray(cv2.convexHull(np.vstack(outline)), dtype=float).reshape(-1, 2)
+            _fill_pixel_centres(mask, hull / _SCALE, object_id)
 
     def _draw_target(
         self,
@@ -709,12 +746,8 @@ class CameraRenderer:
         pts = self._project(poly)
         color = _shade_bgr(target.color, np.array([0.0, 0.0, -1.0]))
         cv2.fillPoly(image, [pts], color, cv2.LINE_8, _SHIFT)
-        exact = (
-            _pixel_centre_polygon(pts, self.spec.width_px, self.spec.height_px)
-            if mask is not None else None
-        )
-        if mask is not None and exact is not None:
-            cv2.fillPoly(mask, [exact], self.target_id(index), cv2.LINE_8, _SHIFT)
+        if mask is not None:
+            _fill_pixel_centres(mask, pts.astype(float) / _SCALE, self.target_id(index))
 
     def _motion_blur(
         self,

@@ -12,10 +12,10 @@ there tells them apart by system id and source port); ``tcpin`` / ``udpin`` URLs
 PORT + k for member k (in [[team]] order), so each member has its own port.
 
 Report folder: one subfolder per member (its truth.csv, report.json, ground_track.png, as
-`sitl run` writes them), and report.json of the team: members, ended_by, and the
-`sitl.team_report.team_figures` (min_separation_m, flight_distance_m per member,
-targets_visited
-and arrival gaps over [allocation] targets, when the scenario has them). A member whose
+`sitl run` writes them), team_track.png (every ground track and the targets), and
+report.json of the team: members, ended_by, and the `sitl.team_report.team_figures`
+(min_separation_m, flight_distance_m per member, targets_visited and arrival gaps over the
+[allocation] targets, when the scenario has them). A member whose
 simulation asks to stop (a collision) stops stepping; the others fly on. Exit status as
 `sitl run`: 0 completed, 2 bad input, 1 failed, 130 / 143 on SIGINT / SIGTERM.
 """
@@ -31,6 +31,11 @@ from pathlib import Path
 from types import FrameType
 from typing import Any, TextIO
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
 from sitl.clock import WallPacer
 from sitl.mavlink_transport import parse_endpoint_url
 from sitl.report import REPORT_FILE, TRUTH_LOG_FILE, write_report
@@ -42,6 +47,7 @@ from sitl.truth_log import read_truth_log
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+TEAM_TRACK_FILE = "team_track.png"
 
 
 def member_url(url: str, index: int) -> str:
@@ -68,6 +74,27 @@ class _Member:
     ended_by: str = "duration"
 
 
+def plot_team_tracks(tracks: list[Track], targets: dict[str, tuple[float, float]],
+                     title: str, path: Path) -> None:
+    """Every member's ground track (east right, north up), its start, and the targets."""
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for track in tracks:
+        (line,) = ax.plot(track.east_m, track.north_m, lw=1.2, label=track.name)
+        if track.time_s.size:
+            ax.plot(track.east_m[0], track.north_m[0], "o", color=line.get_color())
+    for target_id, (north, east) in targets.items():
+        ax.plot(east, north, "kx")
+        ax.annotate(target_id, (east, north), textcoords="offset points", xytext=(4, 4))
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title)
+    ax.legend(loc="best")
+    ax.grid(True, alpha=0.3)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
 def team_report(report_dir: Path, scenario: Scenario, members: list[dict[str, Any]],
                 ended_by: str, wall_s: float, speedup: float) -> dict[str, Any]:
     """report.json of the team run, figures computed from the members' truth logs."""
@@ -81,6 +108,9 @@ def team_report(report_dir: Path, scenario: Scenario, members: list[dict[str, An
     alloc = scenario.allocation
     targets = {t.id: (t.north_m, t.east_m) for t in alloc.targets} if alloc else {}
     radius = alloc.visit_radius_m if alloc else 1.0
+    if tracks:
+        plot_team_tracks(tracks, targets, f"{scenario.name}: {len(tracks)} aircraft",
+                         report_dir / TEAM_TRACK_FILE)
     return {
         "scenario": scenario.name,
         "model": scenario.aircraft.model,

@@ -28,9 +28,21 @@ Va (cos psi, sin psi) + (w_n, w_e) (wind blowing TO), and a static object:
 
 Discretisation: explicit Euler sub-steps of at most ``max_step_s``; the transition Jacobian
 is the exact Jacobian of that discrete map (product of I + A dt), so the filter is a
-consistent EKF of the discrete model. The covariance algebra is filterpy's
-(`filterpy.kalman.predict` / `update`, Joseph form); `predict` and `update` are pure
-functions of (x, P, ...) so the OOSM replay (vision.oosm) can call them again.
+consistent EKF of the discrete model. `predict` and `update` are pure functions of
+(x, P, ...) so the OOSM replay (vision.oosm) can call them again.
+
+Covariance algebra. The reference is filterpy's (`filterpy.kalman.predict` / `update`,
+Joseph form), used as is for two or more objects and when ``use_filterpy=True``. For the
+single-object filter -- the one the ground station runs, and which the OOSM replay calls
+dozens of times per late measurement -- `predict` and `update` take a closed-form path over
+plain floats (2x2 products, scalar-measurement Joseph updates), about 10x cheaper than the
+numpy/filterpy calls whose per-call overhead dwarfs a 2x2 product. The update processes the
+rows of z one at a time: with the diagonal R used here, sequential scalar updates with the
+rows linearised at the prior give the same posterior as the batch update, and the sum of
+the normalised sequential innovations nu_i^2 / s_i is the batch Mahalanobis distance
+y' S^-1 y used by the gate. Tests check the fast path against filterpy to 1e-12 (relative
+to the covariance's scale) over random states, covariances, inputs and measurements
+(tests/vision/test_range_bearing_ekf.py).
 """
 
 from __future__ import annotations
@@ -121,6 +133,17 @@ def closing_crossing(
     return np.array(cs), np.array(ss)
 
 
+def _closing_crossing_single(
+    eta: float, u: InertialSample, camera_azimuth_rad: float
+) -> tuple[float, float]:
+    """`closing_crossing` of one object, as floats."""
+    look = camera_azimuth_rad + eta
+    los = u.heading_rad + look
+    cl, sl = math.cos(los), math.sin(los)
+    return (u.airspeed_mps * math.cos(look) + u.wind_north_mps * cl + u.wind_east_mps * sl,
+            u.airspeed_mps * math.sin(look) + u.wind_north_mps * sl - u.wind_east_mps * cl)
+
+
 def _derivative_and_jacobian(
     x: FloatArray, u: InertialSample, model: RelativeModel
 ) -> tuple[FloatArray, FloatArray]:
@@ -167,6 +190,83 @@ def discrete_transition(
     return xk, f_total
 
 
+def _wrap_float(angle: float) -> float:
+    # The same float operations as _wrap, so both paths wrap identically.
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+_Cov2 = tuple[float, float, float, float]  # (P00, P01, P10, P11)
+
+
+def _predict_single(
+    rho: float, eta: float, p: _Cov2, u: InertialSample, dt_s: float, model: RelativeModel,
+    q_range: float, q_bearing: float,
+) -> tuple[float, float, _Cov2]:
+    """Closed-form single-object prediction: `discrete_transition` and filterpy's
+    F P F' + Q, written out for the 2x2 case with floats (same model, same sub-steps)."""
+    steps = max(1, math.ceil(dt_s / model.max_step_s - 1e-9))
+    h = dt_s / steps
+    va, wn, we = u.airspeed_mps, u.wind_north_mps, u.wind_east_mps
+    psi, psi_dot, az = u.heading_rad, u.turn_rate_radps, model.camera_azimuth_rad
+    # F_total, accumulated as F_step @ F_total.
+    f00, f01, f10, f11 = 1.0, 0.0, 0.0, 1.0
+    for _ in range(steps):
+        look = az + eta
+        los = psi + look
+        cl, sl = math.cos(los), math.sin(los)
+        c = va * math.cos(look) + wn * cl + we * sl
+        s = va * math.sin(look) + wn * sl - we * cl
+        a01 = s * h
+        a10 = -s / (rho * rho) * h
+        a11 = 1.0 + c / rho * h
+        rho, eta = rho + -c * h, _wrap_float(eta + (s / rho - psi_dot) * h)
+        f00, f01, f10, f11 = (
+            f00 + a01 * f10, f01 + a01 * f11, a10 * f00 + a11 * f10, a10 * f01 + a11 * f11,
+        )
+    p00, p01, p10, p11 = p
+    # (F P) F' + Q, the order filterpy multiplies in.
+    g00, g01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11
+    g10, g11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+    return rho, eta, (
+        g00 * f00 + g01 * f01 + q_range * dt_s, g00 * f10 + g01 * f11,
+        g10 * f00 + g11 * f01, g10 * f10 + g11 * f11 + q_bearing * dt_s,
+    )
+
+
+def _update_single(
+    rho: float, eta: float, p: _Cov2, rows: list[tuple[float, float, float, float]],
+) -> tuple[float, float, _Cov2, float]:
+    """Sequential scalar Joseph updates of (rho, eta, P) with measurement rows
+    (h_rho, h_eta, innovation at the prior, variance); returns the posterior and the
+    Mahalanobis distance squared of the whole measurement (see the module docstring)."""
+    p00, p01, p10, p11 = p
+    d_rho = d_eta = 0.0  # posterior minus prior
+    d2 = 0.0
+    for h0, h1, y, r in rows:
+        ph0 = p00 * h0 + p01 * h1  # P H'
+        ph1 = p10 * h0 + p11 * h1
+        s = h0 * (p00 * h0 + p10 * h1) + h1 * (p01 * h0 + p11 * h1) + r  # H P H' + R
+        k0, k1 = ph0 / s, ph1 / s
+        nu = y - (h0 * d_rho + h1 * d_eta)
+        d2 += nu * nu / s
+        d_rho += k0 * nu
+        d_eta += k1 * nu
+        # Joseph form (I - K H) P (I - K H)' + K R K'.
+        a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+        b00, b01 = a00 * p00 + a01 * p10, a00 * p01 + a01 * p11
+        b10, b11 = a10 * p00 + a11 * p10, a10 * p01 + a11 * p11
+        p00 = b00 * a00 + b01 * a01 + k0 * r * k0
+        p01 = b00 * a10 + b01 * a11 + k0 * r * k1
+        p10 = b10 * a00 + b11 * a01 + k1 * r * k0
+        p11 = b10 * a10 + b11 * a11 + k1 * r * k1
+    return rho + d_rho, _wrap_float(eta + d_eta), (p00, p01, p10, p11), d2
+
+
+def _cov2(P: FloatArray) -> _Cov2:
+    (p00, p01), (p10, p11) = P.tolist()
+    return float(p00), float(p01), float(p10), float(p11)
+
+
 @lru_cache(maxsize=64)
 def gate_threshold(probability: float, dof: int) -> float:
     """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate."""
@@ -183,11 +283,16 @@ class UpdateResult:
 
 @dataclass(frozen=True)
 class RangeBearingEkf:
-    """The functional EKF core: a frozen configuration with pure predict / update methods."""
+    """The functional EKF core: a frozen configuration with pure predict / update methods.
+
+    use_filterpy: run filterpy's covariance algebra even for one object (the reference the
+    closed-form single-object path is tested against; module docstring).
+    """
 
     model: RelativeModel = RelativeModel()
     noise: NoiseModel = NoiseModel()
     gate_probability: float = 0.9973
+    use_filterpy: bool = False
 
     def __post_init__(self) -> None:
         if not (0.0 < self.gate_probability < 1.0):
@@ -205,6 +310,8 @@ class RangeBearingEkf:
             raise ValueError(f"dt must be finite and >= 0, got {dt_s}")
         if dt_s == 0.0:
             return x, P
+        if self.model.n_objects == 1 and not self.use_filterpy:
+            return self._predict_fast(x, P, u, dt_s)
         x_new, f = discrete_transition(x, u, dt_s, self.model)
         q = np.zeros((self.model.dim_x, self.model.dim_x))
         q[0::2, 0::2] = np.eye(self.model.n_objects) * self.noise.range_psd_m2ps * dt_s
@@ -215,6 +322,22 @@ class RangeBearingEkf:
         if not math.isfinite(float(x_new.sum()) + float(p_new.sum())):
             raise ValueError("prediction is not finite")
         return x_new, np.asarray(p_new, dtype=np.float64)
+
+    def _predict_fast(
+        self, x: FloatArray, P: FloatArray, u: InertialSample, dt_s: float
+    ) -> tuple[FloatArray, FloatArray]:
+        try:
+            rho, eta, p = _predict_single(
+                float(x[0]), float(x[1]), _cov2(P), u, dt_s, self.model,
+                self.noise.range_psd_m2ps, self.noise.bearing_psd_rad2ps,
+            )
+        except (ArithmeticError, ValueError) as exc:  # 1/rho at rho = 0, cos(inf), ...
+            raise ValueError("prediction is not finite") from exc
+        if rho < self.model.min_range_m:
+            raise ValueError(f"range estimate fell below {self.model.min_range_m} m")
+        if not math.isfinite(rho + eta + p[0] + p[1] + p[2] + p[3]):
+            raise ValueError("prediction is not finite")
+        return np.array([rho, eta]), np.array([[p[0], p[1]], [p[2], p[3]]])
 
     def measurement_model(
         self, x: FloatArray, z: BearingMeasurement, u: InertialSample
@@ -267,6 +390,8 @@ class RangeBearingEkf:
     ) -> UpdateResult:
         """Correct (x, P) with z; reject it (x, P unchanged) if its Mahalanobis distance
         y' S^-1 y exceeds the chi-square quantile gate_probability for dim(z) dof."""
+        if self.model.n_objects == 1 and not self.use_filterpy:
+            return self._update_fast(x, P, z, u)
         y, h_mat, r_mat, _ = self.measurement_model(x, z, u)
         s_mat = h_mat @ P @ h_mat.T + r_mat
         d2 = float(y @ np.linalg.solve(s_mat, y))
@@ -284,6 +409,38 @@ class RangeBearingEkf:
         ):
             return UpdateResult(x, P, False, d2)
         return UpdateResult(x_new, p_new, True, d2)
+
+    def _update_fast(
+        self, x: FloatArray, P: FloatArray, z: BearingMeasurement, u: InertialSample
+    ) -> UpdateResult:
+        if z.object_index >= 1:
+            raise ValueError(f"object_index {z.object_index} out of range for 1 objects")
+        rho, eta = float(x[0]), float(x[1])
+        # Rows (dh/drho, dh/deta, innovation, variance) in measurement_model's order.
+        rows: list[tuple[float, float, float, float]] = []
+        if z.bearing_rate_radps is not None:
+            c, s = _closing_crossing_single(eta, u, self.model.camera_azimuth_rad)
+            rows.append((-s / rho**2, c / rho,
+                         z.bearing_rate_radps - (s / rho - u.turn_rate_radps),
+                         z.bearing_rate_std_radps**2))
+        rows.append((0.0, 1.0, _wrap_float(z.bearing_rad - eta), z.bearing_std_rad**2))
+        radius = self.model.object_radius_m
+        if z.size_rad is not None and radius is not None and rho > radius:
+            rows.append((-2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius)), 0.0,
+                         z.size_rad - 2.0 * math.asin(radius / rho), z.size_std_rad**2))
+        try:
+            rho_new, eta_new, p, d2 = _update_single(rho, eta, _cov2(P), rows)
+        except ArithmeticError:  # a zero innovation variance: nothing sensible to fuse
+            return UpdateResult(x, P, False, math.inf)
+        if not math.isfinite(d2) or d2 > gate_threshold(self.gate_probability, len(rows)):
+            return UpdateResult(x, P, False, d2)
+        if (
+            not math.isfinite(rho_new + eta_new + p[0] + p[1] + p[2] + p[3])
+            or rho_new < self.model.min_range_m
+        ):
+            return UpdateResult(x, P, False, d2)
+        return UpdateResult(np.array([rho_new, eta_new]),
+                            np.array([[p[0], p[1]], [p[2], p[3]]]), True, d2)
 
     def initial_state(
         self, measurements: list[BearingMeasurement]

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vision.frames import FloatArray
 from vision.messages import Blob, Detection
 
 UInt8Array = NDArray[np.uint8]
@@ -109,53 +110,111 @@ def clean_mask(mask: UInt8Array, opening_kernel_px: int) -> UInt8Array:
     return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), dtype=np.uint8)
 
 
-def blobs_from_mask(mask: UInt8Array, min_area_px: int = 1) -> tuple[Blob, ...]:
-    """8-connected components of a 0/255 mask with area >= min_area_px, ordered left to right."""
-    if mask.ndim != 2 or mask.size == 0:
-        raise ValueError(f"mask must be a non-empty 2-D array, got shape {mask.shape}")
+def _labelled_components(
+    mask: UInt8Array,
+) -> tuple[int, NDArray[np.int32], NDArray[np.int32], FloatArray, int, int]:
+    """Connected components of the mask's foreground bounding box (the rest is background).
+
+    Labelling only the bounding rectangle of the lit pixels gives the same components,
+    areas and bounding boxes as labelling the whole frame (everything outside is zero),
+    at a fraction of the cost when the red objects cover a small part of the frame. The
+    rectangle's origin is rounded down to even coordinates so Grana's 2x2 blocks fall on
+    the same pixels as in the full frame. Returns (count, labels of the rectangle, stats
+    in frame coordinates, centroids in frame coordinates, x0, y0).
+    """
+    x, y, w, h = cv2.boundingRect(mask)
+    if w == 0 or h == 0:
+        return 1, np.zeros((0, 0), np.int32), np.zeros((1, 5), np.int32), np.zeros((1, 2)), 0, 0
+    x0, y0 = x & ~1, y & ~1
+    roi = mask[y0 : y + h, x0 : x + w]
     # Grana's block-based labelling: same labels, about 2x faster than the default here.
     count, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
-        mask, 8, cv2.CV_32S, cv2.CCL_GRANA
+        roi, 8, cv2.CV_32S, cv2.CCL_GRANA
     )
-    blobs: list[Blob] = []
-    for label in range(1, count):
-        area = int(stats[label, cv2.CC_STAT_AREA])
-        if area < min_area_px:
-            continue
-        x = int(stats[label, cv2.CC_STAT_LEFT])
-        y = int(stats[label, cv2.CC_STAT_TOP])
-        w = int(stats[label, cv2.CC_STAT_WIDTH])
-        h = int(stats[label, cv2.CC_STAT_HEIGHT])
-        rows, cols = np.nonzero(labels[y : y + h, x : x + w] == label)
-        pixels = np.column_stack([cols + x, rows + y]).astype(np.float64)
-        blobs.append(
-            Blob(
-                label=label,
-                area_px=area,
-                centroid_uv=(float(centroids[label, 0]), float(centroids[label, 1])),
-                bbox_uvwh=(x, y, w, h),
-                left_col=x,
-                right_col=x + w - 1,
-                pixels_uv=pixels,
-            )
-        )
-    blobs.sort(key=lambda b: (b.left_col, b.centroid_uv[0]))
-    return tuple(blobs)
+    stats = np.asarray(stats, dtype=np.int32)
+    stats[:, cv2.CC_STAT_LEFT] += x0
+    stats[:, cv2.CC_STAT_TOP] += y0
+    # Centroid = coordinate sum / area; the sums are exact integers, so recover them from
+    # the rectangle's centroids and add the offset before dividing: the same double as a
+    # full-frame labelling computes, not one rounded twice.
+    areas = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    sums = np.rint(np.asarray(centroids, dtype=np.float64) * areas[:, None])
+    centroids = (sums + np.array([x0, y0], dtype=np.float64) * areas[:, None]) / np.maximum(
+        areas, 1.0
+    )[:, None]
+    return count, np.asarray(labels, dtype=np.int32), stats, centroids, x0, y0
+
+
+def _blob(
+    label: int,
+    labels: NDArray[np.int32],
+    stats: NDArray[np.int32],
+    centroids: FloatArray,
+    x0: int,
+    y0: int,
+) -> Blob:
+    x = int(stats[label, cv2.CC_STAT_LEFT])
+    y = int(stats[label, cv2.CC_STAT_TOP])
+    w = int(stats[label, cv2.CC_STAT_WIDTH])
+    h = int(stats[label, cv2.CC_STAT_HEIGHT])
+    sub = labels[y - y0 : y - y0 + h, x - x0 : x - x0 + w]
+    # findNonZero lists (u, v) in row-major order, the order np.nonzero gives, in one pass.
+    # (Not cv2.compare with a Python int: OpenCV's bindings read the int as a 4-vector
+    # when the array has 4 or fewer elements.)
+    points = cv2.findNonZero(np.equal(sub, label).view(np.uint8))
+    pixels = points.reshape(-1, 2) + np.array([x, y], dtype=np.float64)
+    return Blob(
+        label=label,
+        area_px=int(stats[label, cv2.CC_STAT_AREA]),
+        centroid_uv=(float(centroids[label, 0]), float(centroids[label, 1])),
+        bbox_uvwh=(x, y, w, h),
+        left_col=x,
+        right_col=x + w - 1,
+        pixels_uv=pixels,
+    )
+
+
+def _kept_labels(count: int, stats: NDArray[np.int32], centroids: FloatArray,
+                 min_area_px: int) -> list[int]:
+    """Labels of the components with area >= min_area_px, ordered left to right (ties: by
+    centroid column, then label)."""
+    kept = [label for label in range(1, count)
+            if int(stats[label, cv2.CC_STAT_AREA]) >= min_area_px]
+    kept.sort(key=lambda lb: (int(stats[lb, cv2.CC_STAT_LEFT]), float(centroids[lb, 0])))
+    return kept
+
+
+def blobs_from_mask(mask: UInt8Array, min_area_px: int = 1) -> tuple[Blob, ...]:
+    """8-connected components of a 0/255 mask with area >= min_area_px, ordered left to right.
+
+    ``Blob.label`` is the component's label in this call's labelling (an identifier within
+    the frame, not stable across frames).
+    """
+    if mask.ndim != 2 or mask.size == 0:
+        raise ValueError(f"mask must be a non-empty 2-D array, got shape {mask.shape}")
+    count, labels, stats, centroids, x0, y0 = _labelled_components(mask)
+    return tuple(_blob(lb, labels, stats, centroids, x0, y0)
+                 for lb in _kept_labels(count, stats, centroids, min_area_px))
 
 
 def segment(frame_bgr: UInt8Array, config: SegmentationConfig | None = None) -> tuple[Blob, ...]:
     """Blobs of the configured colour in a BGR frame.
 
     OBSTACLES mode: every blob with area >= min_area_px, ordered left to right by left column.
-    TARGET mode: at most one blob, the largest (ties: the leftmost).
+    TARGET mode: at most one blob, the largest (ties: the leftmost). Only that blob's pixel
+    list is built (the others' would be thrown away).
     """
     cfg = config or SegmentationConfig()
     mask = clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
-    blobs = blobs_from_mask(mask, cfg.min_area_px)
-    if cfg.mode is SegmentationMode.TARGET and blobs:
-        largest = max(blobs, key=lambda b: (b.area_px, -b.left_col))
-        return (largest,)
-    return blobs
+    count, labels, stats, centroids, x0, y0 = _labelled_components(mask)
+    kept = _kept_labels(count, stats, centroids, cfg.min_area_px)
+    if cfg.mode is SegmentationMode.TARGET:
+        if not kept:
+            return ()
+        largest = max(kept, key=lambda lb: (int(stats[lb, cv2.CC_STAT_AREA]),
+                                            -int(stats[lb, cv2.CC_STAT_LEFT])))
+        return (_blob(largest, labels, stats, centroids, x0, y0),)
+    return tuple(_blob(lb, labels, stats, centroids, x0, y0) for lb in kept)
 
 
 def segmentation_mask(

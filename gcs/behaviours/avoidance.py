@@ -95,6 +95,7 @@ _DEFAULTS: Mapping[str, float] = {
     # decision layers (seed 3.3.1)
     "safe_distance_m": 70.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
     "max_gap_bearing_deg": 28.0, "k3_per_s": 0.8, "max_climb_deg": 12.0, "max_dive_deg": 10.0,
+    "vertical_margin_m": 6.0,
 }
 
 
@@ -167,7 +168,7 @@ class AvoidanceGains:
             max_dive_rad=math.radians(v["max_dive_deg"])))
         tracker = build("obstacle_radius_m", lambda: TrackerConfig(
             object_radius_m=v["obstacle_radius_m"]))
-        for key in ("ttc_s", "sighting_timeout_s", "hold_s"):
+        for key in ("ttc_s", "sighting_timeout_s", "hold_s", "vertical_margin_m"):
             if v[key] <= 0.0:
                 raise ValueError(f"gcs.gains.{key}: must be > 0, got {v[key]}")
         for name, value in (("spec", spec), ("supervisor", supervisor), ("two", two),
@@ -577,8 +578,8 @@ class Avoid2DBehaviour(VisionAvoidance):
 class Avoid3DBehaviour(Avoid2DBehaviour):
     """``avoid_3d``: seed Algorithm 2 over scan lines at several elevations (roll and pitch).
 
-    Besides the tracked cylinders, an obstacle spanning the image's width with its bottom
-    edge in view (an overpass deck, Fig 3.19) is ranged by `ParallaxRanger` and enters every
+    Besides the tracked cylinders, a patch wider than tall with its bottom edge in view (an
+    overpass deck, Fig 3.19) is ranged by `ParallaxRanger` and enters every
     line whose ray at the deck's range passes within `vertical_margin_m` of its height band;
     only a patch clipped on all four sides triggers the fill-the-view fallback.
     """
@@ -598,7 +599,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         super().observe_frame(frame, spec)
         if self._origin is None or self._own_now is None:
             return
-        wide = [o for o in self._last_frame_obstacles if o.fills_width and not o.bottom_clipped]
+        wide = [o for o in self._last_frame_obstacles if not o.upright]
         if not wide:
             return
         ob = max(wide, key=lambda o: o.area_px)

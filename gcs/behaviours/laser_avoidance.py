@@ -963,19 +963,19 @@ class RRTBehaviour(LaserMissionBehaviour):
                 self.gains["vertical_margin_m"]))
         self._need_plan = True
 
-    def _lead(self, pose: Pose2, path_ne: FloatArray) -> tuple[Pose, int]:
-        """Where the aircraft will be on `path_ne` (first vertex = aircraft) after the
-        plan-and-upload delay, and the index of the next vertex. Before the first upload the
-        delay is first_lead_s; after it, the measured one, but at most R of travel: a replan
-        must not start past the threat it answers (the first, long mission overstates it)."""
+    def _lead(self, pose: Pose2, path_ne: FloatArray, ttc_s: float = math.inf
+              ) -> tuple[Pose, int]:
+        """Where the aircraft will be on `path_ne` (first vertex = aircraft) when the plan
+        reaches it, and the index of the next vertex: first_lead_s of travel before any
+        upload, then the measured plan-and-upload delay (an upper bound: a first waypoint the
+        aircraft has already passed would turn it back), but never more than half the time
+        to collision, so a replan starts before the threat it answers."""
         v = max(pose.groundspeed_mps, 1.0)
-        if self.counters["missions_uploaded"] == 0:
-            lead_m = self.gains["first_lead_s"] * v
-        else:
-            lead_m = min(self.upload_delay_s * v, self.rrt.turn_radius_m)
-        return point_along(path_ne, lead_m)
+        lead_s = (self.gains["first_lead_s"] if self.counters["missions_uploaded"] == 0
+                  else max(self.upload_delay_s, 1.0))
+        return point_along(path_ne, min(lead_s, 0.5 * ttc_s) * v)
 
-    def _plan_global(self, pose: Pose2, why: str) -> bool:
+    def _plan_global(self, pose: Pose2, why: str, ttc_s: float = math.inf) -> bool:
         """RRT* from the lead point through the original waypoints still ahead."""
         track = self._original_track
         assert track is not None
@@ -988,7 +988,7 @@ class RRTBehaviour(LaserMissionBehaviour):
             # Straight on along the course first: the aircraft flies its old mission meanwhile.
             d = np.array([math.cos(pose.course_rad), math.sin(pose.course_rad)])
             ahead = np.vstack([pose.ne, pose.ne + 1000.0 * d])
-        start, _ = self._lead(pose, ahead)
+        start, _ = self._lead(pose, ahead, ttc_s)
         world = self._map(tuple(self.popups))
         pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
         at = start
@@ -1075,7 +1075,7 @@ class RRTBehaviour(LaserMissionBehaviour):
             return  # that tier's plan is being flown; a new threat re-enters through TTC
         self.event(f"tier_{decision.tier.value}", f"{decision.reason}, TTC {ttc:.1f} s")
         if decision.tier is Tier.LOCAL:
-            start, nxt = self._lead(pose, rest)
+            start, nxt = self._lead(pose, rest, ttc)
             path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
             plan = replan_local(start, path, self._map(), tuple(self.popups), self.local,
                                 self.rng) if path.shape[0] >= 2 else None
@@ -1095,7 +1095,7 @@ class RRTBehaviour(LaserMissionBehaviour):
             return
         if decision.tier is Tier.GLOBAL:
             self._tier = Tier.GLOBAL
-            self._plan_global(pose, "global replan")
+            self._plan_global(pose, "global replan", ttc)
 
     def _reactive(self, pose: Pose2, rest: FloatArray) -> None:
         """Seed 2.1.2 on the chord of the remaining path z_l + 2R ahead."""

@@ -71,6 +71,14 @@ class FrameObstacle:
         return self.left_clipped and self.right_clipped
 
     @property
+    def upright(self) -> bool:
+        """Taller than wide, or cut at the top or bottom: may be a standing cylinder. A wide,
+        short patch (a deck, a far wall) is not, and its angular size gives no range."""
+        if self.top_clipped or self.bottom_clipped:
+            return True
+        return self.top_elevation_rad - self.bottom_elevation_rad >= self.right_rad - self.left_rad
+
+    @property
     def mid_rad(self) -> float:
         return 0.5 * (self.left_rad + self.right_rad)
 
@@ -236,7 +244,7 @@ class ObstacleTracker:
             if track is not None:
                 claimed.add(track.track_id)
                 self._update(track, ob)
-            elif not (ob.left_clipped or ob.right_clipped):
+            elif not (ob.left_clipped or ob.right_clipped) and ob.upright:
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
@@ -262,7 +270,7 @@ class ObstacleTracker:
         return None if best is None else best[1]
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
-        if ob.left_clipped or ob.right_clipped:
+        if ob.left_clipped or ob.right_clipped or not ob.upright:
             return None
         size = ob.right_rad - ob.left_rad
         if not 0.0 < size < math.pi:
@@ -383,7 +391,7 @@ class ParallaxRanger:
     is known. Needs `min_baseline_m` of flight and elevations that change.
     """
 
-    def __init__(self, window_s: float = 4.0, min_baseline_m: float = 15.0,
+    def __init__(self, window_s: float = 6.0, min_baseline_m: float = 15.0,
                  min_observations: int = 6) -> None:
         if not (window_s > 0.0 and min_baseline_m > 0.0 and min_observations >= 2):
             raise ValueError("ParallaxRanger needs window_s > 0, min_baseline_m > 0 and "

@@ -109,7 +109,7 @@ GAIN_DEFAULTS: dict[str, float] = {
     "altitude_kp": 0.015,  # rad / m
     "altitude_ki": 0.002,  # rad / (m s)
     "altitude_kd": 0.03,  # rad / (m / s)
-    "pitch_limit_deg": 12.0,
+    "pitch_limit_deg": 25.0,  # the vehicle's PTCH_LIM_* clamp it further
 }
 _BOOLEAN_GAINS = ("discrete_nu", "allow_unsafe", "require_guarantee", "on_command",
                   "use_wind_message")
@@ -123,6 +123,9 @@ MEASURE_AFTER_S = 2.0
 """The measured roll is reported from this long after taking command (the autopilot's own
 GUIDED-entry transient comes before the first setpoint)."""
 RECORD_PERIOD_S = 0.2
+MAX_RECORDS = 40_000
+"""Recorded samples and image positions kept for the figures (over 2 h at 5 Hz): a daemon
+that runs for days keeps the latest."""
 
 
 class UnsafeTrackingConfig(ValueError):
@@ -460,8 +463,8 @@ class TrackingBehaviour:
         self.roll_limit_violations = 0
         self.measured_roll_max_rad = 0.0
         self.wind_source = "none"
-        self.image_track: list[tuple[float, float, float]] = []
-        self.samples: list[tuple[float, ...]] = []
+        self.image_track: deque[tuple[float, float, float]] = deque(maxlen=MAX_RECORDS)
+        self.samples: deque[tuple[float, ...]] = deque(maxlen=MAX_RECORDS)
         self._last_record_s = -math.inf
         self._last_attitude_ms = -1
         self._last_position_ms = -1
@@ -492,7 +495,14 @@ class TrackingBehaviour:
     # -- frames -----------------------------------------------------------------------------
 
     def observe_frame(self, obs: FrameObservation) -> None:
-        """One processed frame: count it and geolocate its detection."""
+        """One processed frame: count it and geolocate its detection (a frame whose pose
+        cannot be used is counted under fallbacks, never raised into the pipeline)."""
+        try:
+            self._observe(obs)
+        except ValueError as exc:
+            self._count(self.fallbacks, "bad_frame: " + str(exc)[:60])
+
+    def _observe(self, obs: FrameObservation) -> None:
         self.frames_total += 1
         if self.camera is None:
             self.camera = obs.camera

@@ -23,6 +23,8 @@ from typing import Any
 
 import aiomqtt
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.allocation_service import (
@@ -119,6 +121,24 @@ def test_non_finite_poses_never_reach_the_solver(number: bytes) -> None:
         parse_command(payload, 1, default_registry())
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.sampled_from("abcdef"), min_size=1, max_size=8),
+       st.lists(st.integers(1, 6), min_size=1, max_size=5))
+def test_request_is_refused_exactly_when_an_id_repeats(names: list[str], ids: list[int]) -> None:
+    args = {"vehicles": [_vehicle(i, 10.0 * k) for k, i in enumerate(ids)],
+            "targets": [{"id": n, "north_m": 100.0 + 10.0 * k, "east_m": 0.0}
+                        for k, n in enumerate(names)]}
+    repeated = len(set(names)) < len(names) or len(set(ids)) < len(ids)
+    try:
+        cmd = parse_command(_allocate(args), 1, default_registry())
+    except CommandRejected as exc:
+        assert repeated and "duplicate" in exc.reason
+    else:
+        assert not repeated
+        assert [t.id for t in cmd.args.request.targets] == names
+        assert [v.system_id for v in cmd.args.request.vehicles] == ids
+
+
 def test_add_target_command_is_registered_and_validated() -> None:
     registry = default_registry()
     assert {"allocate", "add_target"} <= set(registry.names())
@@ -188,7 +208,8 @@ def test_route_mission_flies_through_the_targets_and_loiters_over_the_last() -> 
 
 async def test_solver_runs_off_the_event_loop_within_its_time_limit() -> None:
     service = AllocationService(LinkFleet([], DEFAULT_ORIGIN), DEFAULT_ORIGIN)
-    # 16 targets with every cost term: far from provable in 1 s, so the limit ends it.
+    # 16 targets with every cost term: over a second of work in the thread (Held-Karp
+    # tables of 2^16 sets, every Dubins leg, the search), whichever way the search ends.
     request = replace_time(_request(16), 1.0)
     stalls: list[float] = []
     stop = asyncio.Event()
@@ -212,7 +233,7 @@ async def test_solver_runs_off_the_event_loop_within_its_time_limit() -> None:
     assert plan.result.stop_reason in ("time_limit", "optimal")
     assert sorted(t for r in plan.routes for t in r.target_ids) == sorted(
         t.id for t in request.targets)
-    # A solve on the loop would stall it for the whole second.
+    # The same solve on the loop would stall it for all of that time.
     assert len(stalls) > 20 and max(stalls) < 0.5
     with pytest.raises(ValueError, match="send 'allocate' first"):
         await service.add_target(Target("x", 1.0, 1.0))
@@ -221,6 +242,16 @@ async def test_solver_runs_off_the_event_loop_within_its_time_limit() -> None:
 
 def replace_time(request: AllocationRequest, time_limit_s: float) -> AllocationRequest:
     return AllocationRequest(request.vehicles, request.targets, request.weights, time_limit_s)
+
+
+def test_gcs_fly_refuses_a_team_without_allocation_targets(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs.cli import main
+
+    path = tmp_path / "team.toml"
+    path.write_text(TEAM_SCENARIO.format(north=0.0, east=0.0) + TEAM_TABLES)
+    assert main(["fly", "--scenario", str(path), "--report-dir", str(tmp_path / "r")]) == 2
+    assert "needs an [allocation] table" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- integration

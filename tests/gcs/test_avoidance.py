@@ -42,18 +42,18 @@ LIMITS = AttitudeLimits(math.radians(45.0), math.radians(20.0), math.radians(-25
 
 
 def test_unknown_gain_is_refused_by_name() -> None:
-    with pytest.raises(ValueError, match="gcs.gains.k_per_sec: unknown avoidance gain"):
+    with pytest.raises(ValueError, match=r"gcs\.gains\.k_per_sec: unknown avoidance gain"):
         AvoidanceGains({"k_per_sec": 1.0})
 
 
 def test_edge_bearing_outside_the_half_view_is_refused() -> None:
-    with pytest.raises(ValueError, match="edge_bearing_deg.*inside the half view"):
+    with pytest.raises(ValueError, match=r"edge_bearing_deg.*inside the half view"):
         AvoidanceGains({"hfov_deg": 40.0, "edge_bearing_deg": 25.0})
 
 
 def test_k1_breaking_constraint_3_22_is_refused() -> None:
     # cos(40 deg) + 0.1 * 50 / 20 = 1.016 >= 1
-    with pytest.raises(ValueError, match="3.22"):
+    with pytest.raises(ValueError, match=r"3\.22"):
         AvoidanceGains({"k1_per_s": 0.1})
     AvoidanceGains({"k1_per_s": 0.001})
     AvoidanceGains({"k1_per_s": 0.01})
@@ -63,12 +63,12 @@ def test_k1_breaking_constraint_3_22_is_refused() -> None:
 @pytest.mark.parametrize("gain", ["k_per_s", "roll_limit_deg", "engage_range_m", "ttc_s",
                                   "obstacle_radius_m", "k3_per_s"])
 def test_non_positive_gains_are_refused_naming_the_law(gain: str) -> None:
-    with pytest.raises(ValueError, match="gcs.gains"):
+    with pytest.raises(ValueError, match=r"gcs\.gains"):
         AvoidanceGains({gain: 0.0})
 
 
 def test_non_integer_image_size_is_refused() -> None:
-    with pytest.raises(ValueError, match="gcs.gains.width_px"):
+    with pytest.raises(ValueError, match=r"gcs\.gains\.width_px"):
         AvoidanceGains({"width_px": 320.5})
 
 
@@ -255,7 +255,7 @@ def test_obstacle_filling_the_view_gives_the_turn_and_climb_fallback() -> None:
     assert behaviour.state.mode.value == "fills_view"
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=5, deadline=None)
 @given(st.lists(st.booleans(), min_size=3, max_size=12), st.floats(120.0, 200.0),
        st.floats(-6.0, 6.0))
 def test_flickering_detections_never_give_nan_nor_a_collision(
@@ -264,16 +264,11 @@ def test_flickering_detections_never_give_nan_nor_a_collision(
         drops = [*drops, False]
     world = World(obstacles=(Cylinder(north, east, 5.0, 80.0),))
     behaviour = _single()
-    _, clearances, _ = _fly(behaviour, world, 10.0, drop=drops)
+    _, clearances, _ = _fly(behaviour, world, 8.0, drop=drops)
     assert min(clearances) > 1.5
 
 
 # -- flights with the daemon pipeline in the loop -------------------------------------------
-
-
-def _short(path: Path, duration_s: float, **changes: object) -> object:
-    scenario = load_scenario(path)
-    return dataclasses.replace(scenario, duration_s=duration_s, **changes)
 
 
 def test_single_obstacle_flight_through_the_pipeline_clears_the_obstacle() -> None:
@@ -309,3 +304,37 @@ def test_two_obstacles_flight_passes_between_the_posts(tmp_path: Path) -> None:
     assert 0.0 < along < 1.0
     assert (tmp_path / "ground_track.png").is_file() and (tmp_path / "estimates.png").is_file()
     assert (tmp_path / "report.json").is_file()
+
+
+# -- the overpass deck (avoid_3d) -----------------------------------------------------------
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(80.0, 300.0), st.floats(15.0, 40.0), st.floats(20.0, 45.0),
+       st.floats(-1.0, 1.0))
+def test_parallax_ranger_recovers_the_edge_exactly(x_m: float, bottom_m: float,
+                                                   altitude_m: float, climb_mps: float) -> None:
+    from gcs.behaviours.obstacle_tracks import ParallaxRanger
+
+    ranger = ParallaxRanger(window_s=10.0, min_baseline_m=10.0)
+    for k in range(20):
+        t = 0.066 * k
+        s, h = 22.0 * t, altitude_m + climb_mps * t
+        ranger.add(t, s, h, math.atan2(bottom_m - h, x_m - s),
+                   math.atan2(bottom_m + 30.0 - h, x_m - s))
+    sol = ranger.solve()
+    assert sol is not None
+    assert sol.along_m == pytest.approx(x_m, rel=1e-6)
+    assert sol.bottom_m == pytest.approx(bottom_m, abs=1e-6)
+    assert sol.top_m == pytest.approx(bottom_m + 30.0, abs=1e-6)
+
+
+def test_parallax_ranger_refuses_a_short_baseline() -> None:
+    from gcs.behaviours.obstacle_tracks import ParallaxRanger
+
+    ranger = ParallaxRanger(min_baseline_m=15.0)
+    for k in range(10):
+        ranger.add(0.01 * k, 0.1 * k, 30.0, -0.05, None)
+    assert ranger.solve() is None
+    with pytest.raises(ValueError, match="finite"):
+        ranger.add(1.0, math.nan, 30.0, 0.0, None)

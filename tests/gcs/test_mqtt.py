@@ -214,10 +214,8 @@ async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
         ticks["n"] += 1
         return [_telemetry(1, ticks["n"] * 200)]
 
-    # backoff_initial_s 0.3: the bridge's next attempt after the restart comes well after the
-    # operator below has subscribed, so it sees everything flushed from the queue.
     config = _config(broker.url, queue_size=20, telemetry_rate_hz=20.0,
-                     backoff_initial_s=0.3, backoff_max_s=0.5)
+                     backoff_initial_s=0.3, backoff_max_s=1.0)
     async with MqttBridge(config, vehicles=lambda: (1,), telemetry_source=source) as bridge:
         await bridge.wait_connected(10.0)
         broker.stop()
@@ -230,7 +228,11 @@ async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
         await _wait(lambda: ticks["n"] > before + 5)  # sampling goes on without a broker
         assert bridge.stats.dropped_queue_full == 200 - config.queue_size
         assert bridge.stats.dropped_offline >= 200
-        await _wait(lambda: bridge.stats.connect_failures >= 2)
+        # From the third failure on the bridge waits at least 0.75 s (1.0 s - 25 %): restart
+        # right after a failure, so the operator has subscribed before the bridge is back.
+        await _wait(lambda: bridge.stats.connect_failures >= 3)
+        failures = bridge.stats.connect_failures
+        await _wait(lambda: bridge.stats.connect_failures > failures)
         broker.start()
         async with _operator(broker.port) as op:
             await bridge.wait_connected(10.0)

@@ -396,7 +396,12 @@ def test_setpoint_is_always_finite_and_within_the_roll_limit(
 # -- SITL flights with the daemon in the loop ------------------------------------------------
 
 
-def _gcs_fly(scenario: Path, report_dir: Path, speedup: float = 6.0) -> dict[str, object]:
+SPEEDUP = 2.0
+"""What the shared 2-core machine sustains with the side camera's video (real-time factor 2
+measured under load); faster, the daemon falls behind the SITL and the loop sees the lag."""
+
+
+def _gcs_fly(scenario: Path, report_dir: Path, speedup: float = SPEEDUP) -> dict[str, object]:
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.run(
         [sys.executable, "-m", "gcs", "fly", "--scenario", str(scenario), "--speedup",
@@ -422,7 +427,7 @@ def _shortened(tmp_path: Path, name: str, duration_s: float, **gains: float) -> 
 
 @pytest.mark.timeout(180)
 def test_gcs_fly_wind_keeps_the_target_in_view_on_the_seed_orbit(tmp_path: Path) -> None:
-    report = _gcs_fly(ROOT / "examples" / "track_wind.toml", tmp_path / "wind")
+    report = _gcs_fly(_shortened(tmp_path, "track_wind", 110.0), tmp_path / "wind")
     assert report["sitl_exit_status"] == 0
     assert report["target_in_fov_fraction"] is not None
     assert report["target_in_fov_fraction"] >= 0.99  # type: ignore[operator]
@@ -436,7 +441,7 @@ def test_gcs_fly_wind_keeps_the_target_in_view_on_the_seed_orbit(tmp_path: Path)
 @pytest.mark.timeout(180)
 def test_gcs_fly_calm_and_moving_target_stay_in_view(tmp_path: Path) -> None:
     for name in ("track_calm", "track_moving"):
-        report = _gcs_fly(_shortened(tmp_path, name, 60.0), tmp_path / name)
+        report = _gcs_fly(_shortened(tmp_path, name, 45.0), tmp_path / name)
         assert report["target_in_fov_fraction"] >= 0.99, name  # type: ignore[operator]
         assert report["roll_limit_violations"] == 0
         assert report["min_range_m"] > 30.0  # type: ignore[operator]

@@ -124,6 +124,7 @@ east_m = 219.0
     assert dist["a"] == pytest.approx(dist["b"], rel=1e-9)
     assert dist["a"] == pytest.approx(13.0 * 4.0, rel=0.02)
     assert report["targets_visited"] == 1 and report["target_visits"][0]["vehicle"] == "b"
+    assert (report_dir / "team_track.png").stat().st_size > 0
     for name in ("a", "b"):
         member = json.loads((report_dir / name / "report.json").read_text())
         assert member["scenario"] == f"pair-{name}"

@@ -66,8 +66,8 @@ def test_closest_approach_equals_brute_force_over_equal_time_samples(seed: int,
 def test_path_length_of_a_sampled_circle_approaches_its_circumference() -> None:
     radius, n = 40.0, 2000
     phase = np.linspace(0.0, 2.0 * math.pi, n + 1)
-    track = Track("o", np.arange(n + 1, dtype=np.float64) * DT, radius * np.cos(phase), radius * np.sin(phase),
-                  np.zeros(n + 1))
+    times = np.arange(n + 1, dtype=np.float64) * DT
+    track = Track("o", times, radius * np.cos(phase), radius * np.sin(phase), np.zeros(n + 1))
     length = path_length_m(track)
     # Chords of a circle: 2 n R sin(pi / n), below the circumference by O(1/n^2).
     assert length == pytest.approx(2.0 * n * radius * math.sin(math.pi / n), rel=1e-12)

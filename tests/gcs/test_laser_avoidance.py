@@ -1,0 +1,395 @@
+"""The laser behaviours (gcs/behaviours/laser_avoidance.py): configuration checks of Theorems
+2.1.1 and 2.2.1, the pipeline's DISTANCE_SENSOR hook, the missions each planner uploads, and
+the three example scenarios flown with `gcs fly` against a SITL process."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.behaviours import DistanceObservation, create_behaviour
+from gcs.behaviours.laser_avoidance import (
+    LaserReactiveBehaviour,
+    PolylineTrack,
+    ScanningBehaviour,
+    distance_to_polyline_m,
+    map_obstacles,
+    simplify_polyline,
+)
+from gcs.codec import MavlinkCodec
+from gcs.link import MissionItemInt
+from gcs.pipeline import Pipeline, PipelineConfig
+from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
+from guidance.obstacle_map import Rect
+from sitl.scenario import GcsConfig, load_scenario
+from tests.gcs.conftest import PYTHON, ROOT
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
+
+HOME = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
+ALT_M = 40.0
+
+
+# -- helpers -------------------------------------------------------------------------------
+
+
+def _item(north_m: float, east_m: float) -> MissionItemInt:
+    lat, lon, _ = geodetic_from_ned(HOME, north_m, east_m, 0.0)
+    return MissionItemInt.waypoint(math.degrees(lat), math.degrees(lon), ALT_M)
+
+
+def _home() -> MissionItemInt:
+    return MissionItemInt(mavlink2.MAV_CMD_NAV_WAYPOINT, x=round(math.degrees(HOME.lat_rad) * 1e7),
+                          y=round(math.degrees(HOME.lon_rad) * 1e7), z=HOME.alt_m)
+
+
+def _ne(item: MissionItemInt) -> tuple[float, float]:
+    n, e, _ = ned_from_geodetic(HOME, math.radians(item.x * 1e-7), math.radians(item.y * 1e-7),
+                                HOME.alt_m)
+    return n, e
+
+
+def _reading(t_s: float, north_m: float, east_m: float, yaw_rad: float,
+             range_m: float | None, speed_mps: float = 13.0) -> DistanceObservation:
+    """A forward laser reading with the telemetry of an aircraft at (north, east), level."""
+    lat, lon, _ = geodetic_from_ned(HOME, north_m, east_m, -ALT_M)
+    t_ms = round(t_s * 1000)
+    pos = PositionSample(t_ms, math.degrees(lat), math.degrees(lon), HOME.alt_m + ALT_M, ALT_M,
+                         (speed_mps * math.cos(yaw_rad), speed_mps * math.sin(yaw_rad), 0.0),
+                         yaw_rad)
+    att = AttitudeSample(t_ms, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0)
+    tel = Telemetry(1, t_ms, attitude=att, position=pos)
+    return DistanceObservation(t_s, range_m, 0.2, 150.0, 0, tel)
+
+
+def _reactive(**gains: float) -> LaserReactiveBehaviour:
+    b = create_behaviour(GcsConfig(behaviour="laser_reactive", gains=gains))
+    assert isinstance(b, LaserReactiveBehaviour)
+    return b
+
+
+def _scanning(**gains: float) -> ScanningBehaviour:
+    b = create_behaviour(GcsConfig(behaviour="scanning", gains=gains))
+    assert isinstance(b, ScanningBehaviour)
+    return b
+
+
+# -- configuration: the theorems' conditions -----------------------------------------------
+
+
+def test_z_l_below_3R_is_refused_when_the_behaviour_is_built() -> None:
+    with pytest.raises(ValueError, match=r"Theorem 2\.1\.1"):
+        _reactive(turn_radius_m=30.0, z_l_m=80.0, z_w_m=55.0)
+    assert _reactive(turn_radius_m=30.0, z_l_m=90.0, z_w_m=55.0).config.z_l_m == 90.0
+
+
+def test_gcs_fly_refuses_z_l_below_3R_before_starting_the_sitl(tmp_path: Path) -> None:
+    text = (ROOT / "examples/building.toml").read_text(encoding="utf-8")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("z_l_m = 90.0", "z_l_m = 60.0"), encoding="utf-8")
+    done = subprocess.run([PYTHON, "-m", "gcs", "fly", "--scenario", str(bad), "--report-dir",
+                           str(tmp_path / "r")], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2
+    assert "z_l >= 3R" in done.stderr
+    assert not (tmp_path / "r" / "report.json").exists()
+
+
+def test_unknown_gain_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="z_x_m"):
+        _reactive(z_x_m=1.0)
+
+
+@pytest.mark.parametrize(("gains", "bound"), [
+    ({"max_deviation_deg": 40.0, "circles_ahead": 2}, "angle bound"),
+    ({"max_deviation_deg": 50.0, "circles_ahead": 2, "laser_range_m": 100.0}, "range bound"),
+])
+def test_scanning_design_outside_theorem_2_2_1_is_refused_naming_the_bound(
+        gains: dict[str, float], bound: str) -> None:
+    with pytest.raises(ValueError, match=bound):
+        _scanning(**gains)
+
+
+def test_scanning_without_the_guarantee_reports_which_bound_fails() -> None:
+    b = _scanning(max_deviation_deg=50.0, circles_ahead=2, laser_range_m=100.0,
+                  require_detection_guarantee=0)
+    g = b.report()["report_fields"]["detection_guarantee"]  # type: ignore[index]
+    assert g["holds"] is False and g["angle_bound_ok"] is True and g["range_bound_ok"] is False
+    assert g["min_laser_range_m"] > 100.0
+    assert "range bound" in g["failures"][0]
+
+
+def test_a_shorter_sensor_than_configured_withdraws_the_guarantee() -> None:
+    b = _scanning(max_deviation_deg=50.0, circles_ahead=2, laser_range_m=150.0)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    obs = _reading(1.0, 0.0, 0.0, 0.0, None)
+    b.observe_distance(DistanceObservation(obs.time_s, None, 0.2, 110.0, 0, obs.telemetry))
+    g = b.report()["report_fields"]["detection_guarantee"]  # type: ignore[index]
+    assert g["holds"] is False and g["laser_range_m"] == 110.0
+
+
+# -- the pipeline hook ---------------------------------------------------------------------
+
+
+class _Recorder:
+    name = "recorder"
+
+    def __init__(self) -> None:
+        self.seen: list[DistanceObservation] = []
+
+    def wants_command(self, state: Any) -> bool:
+        return False
+
+    def step(self, inputs: Any) -> None:
+        return None
+
+    def hand_back(self, inputs: Any, reason: str) -> None:
+        return None
+
+    def report(self) -> dict[str, object]:
+        return {}
+
+    def observe_distance(self, obs: DistanceObservation) -> None:
+        self.seen.append(obs)
+
+
+def _decoded(msg: Any) -> Any:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    (out,) = MavlinkCodec().decode(bytes(msg.pack(mav)))
+    return out
+
+
+def test_pipeline_hands_distance_sensor_readings_to_the_behaviour() -> None:
+    rec = _Recorder()
+    pipeline = Pipeline(PipelineConfig(), rec)
+    for current, quality in ((8734, 100), (15000, 1)):
+        msg = mavlink2.MAVLink_distance_sensor_message(
+            1500, 20, 15000, current, mavlink2.MAV_DISTANCE_SENSOR_LASER, 0,
+            mavlink2.MAV_SENSOR_ROTATION_NONE, 1, signal_quality=quality)
+        assert pipeline.on_message(_decoded(msg)) == []
+    hit, miss = rec.seen
+    assert hit.range_m == pytest.approx(87.34) and hit.max_range_m == 150.0
+    assert hit.time_s == pytest.approx(1.5) and hit.orientation == 0
+    assert miss.range_m is None
+
+
+# -- laser_reactive: the uploaded plan -------------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(along=st.floats(100.0, 149.0), lateral=st.floats(-20.0, 20.0))
+def test_reactive_upload_goes_round_the_point_and_ends_on_the_original_path(
+        along: float, lateral: float) -> None:
+    """One return ahead: the uploaded path ends at the original waypoint and keeps from the
+    point at least z_w z_l / sqrt(z_l^2 + (z_w + |lateral|)^2): the distance to the leg
+    from the corner (z_w beside the point) back to the resume point on the original path
+    (z_l past it, |lateral| to the far side at worst); the triangle side before the corner
+    is farther, z_w z_l / sqrt(z_l^2 + z_w^2)."""
+    b = _reactive(turn_radius_m=30.0, z_l_m=90.0, z_w_m=55.0)
+    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    assert b.take_mission() is None
+    point = np.array([100.0 + along, lateral])
+    rng_m = float(np.hypot(along, lateral))
+    # The beam is along the heading, so aim the aircraft at the point.
+    yaw = math.atan2(lateral, along)
+    b.observe_distance(_reading(10.0, 100.0, 0.0, yaw, rng_m))
+    items = b.take_mission()
+    assert items is not None and items[0] == _home()
+    path = np.array([(100.0, 0.0), *(_ne(i) for i in items[1:])])
+    assert np.allclose(path[-1], (1200.0, 0.0), atol=0.01)
+    bound = 55.0 * 90.0 / math.hypot(90.0, 55.0 + abs(lateral))
+    # 0.02 m: waypoints travel as degE7 (about 1 cm).
+    assert distance_to_polyline_m(point[None, :], path)[0] >= bound - 0.02
+    # The resume point lies on the original path, z_l past the point.
+    assert abs(path[-2, 1]) < 0.01 and path[-2, 0] == pytest.approx(point[0] + 90.0, abs=0.5)
+
+
+def test_reactive_keeps_its_plan_until_a_new_point_threatens_it() -> None:
+    b = _reactive()
+    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    b.observe_distance(_reading(10.0, 100.0, 0.0, 0.0, 149.0))
+    assert b.take_mission() is not None
+    b.observe_distance(_reading(10.3, 104.0, 0.0, 0.0, 145.0))  # the same point again
+    assert b.take_mission() is None
+    fields = b.report()["report_fields"]
+    assert fields["avoidances"] == 1  # type: ignore[index]
+
+
+# -- scanning: the uploaded path and the escape -----------------------------------------------
+
+
+def test_scanning_mission_is_a_chain_of_touching_circles_flown_alternately() -> None:
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+    items = b.take_mission()
+    assert items is not None
+    loiters = [i for i in items[1:] if i.command == mavlink2.MAV_CMD_NAV_LOITER_TURNS]
+    assert items[1].command == mavlink2.MAV_CMD_NAV_WAYPOINT
+    assert items[-1].command == mavlink2.MAV_CMD_NAV_WAYPOINT
+    assert np.allclose(_ne(items[-1]), (600.0, 0.0), atol=0.01)
+    centres = np.array([_ne(i) for i in loiters])
+    gaps = np.hypot(*np.diff(centres, axis=0).T)
+    assert np.allclose(gaps, 60.0, atol=0.05)
+    signs = np.sign([i.param3 for i in loiters])
+    assert np.all(signs[1:] == -signs[:-1]) and np.all(np.abs([i.param3 for i in loiters]) == 30.0)
+    # Interior arcs sweep 2 psi_m (heading within psi_d +/- psi_m).
+    assert np.allclose([i.param1 for i in loiters[1:-1]], 100.0 / 360.0, atol=1e-6)
+    # The first arc starts R ahead of the aircraft, where the lead-in waypoint is.
+    assert _ne(items[1])[0] >= 5.0 + 30.0 - 1e-6
+
+
+def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touching_one() -> None:
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+    assert b.take_mission() is not None
+    arc = b._arcs[b._arc_index]
+    start = np.array(arc.start_ne)
+    # A return on the path ahead (an obstacle on a later circle), the beam aimed at it.
+    target = b._path_ne[np.argmin(np.abs(np.hypot(*(b._path_ne - start).T) - 100.0))]
+    aim = target - start
+    b.observe_distance(_reading(2.0, start[0], start[1], math.atan2(aim[1], aim[0]),
+                                float(np.hypot(*aim))))
+    orbit_items = b.take_mission()
+    assert orbit_items is not None and len(orbit_items) == 2
+    loiter = orbit_items[1]
+    assert loiter.command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+    centre = np.array(_ne(loiter))
+    assert np.allclose(centre, arc.circle.centre, atol=0.05)
+    assert loiter.param3 == arc.circle.direction * 30.0
+    # Fly the orbit: nothing answers, so the free heading nearest the goal (north) is chosen.
+    bearing0 = math.atan2(*(start - centre)[::-1])
+    t = 2.0
+    items = None
+    for k in range(1, 120):
+        t += 0.33
+        bearing = bearing0 + arc.circle.direction * k * math.radians(9.0)
+        pos = centre + 30.0 * np.array([math.cos(bearing), math.sin(bearing)])
+        b.observe_distance(_reading(t, pos[0], pos[1],
+                                    bearing + arc.circle.direction * 0.5 * math.pi, None))
+        items = b.take_mission()
+        if items is not None:
+            break
+    assert items is not None, "no escape uploaded after a free orbit"
+    kinds = [i.command for i in items[1:]]
+    assert kinds[0] == mavlink2.MAV_CMD_NAV_WAYPOINT
+    exit_pt = np.array(_ne(items[1]))
+    assert abs(float(np.hypot(*(exit_pt - centre))) - 30.0) < 0.05
+    first = items[2]
+    assert first.command == mavlink2.MAV_CMD_NAV_LOITER_TURNS
+    assert float(np.hypot(*(np.array(_ne(first)) - centre))) == pytest.approx(60.0, abs=0.05)
+    report = b.report()["report_fields"]
+    assert report["scan_orbits"] == 1 and report["scan_escapes"] == 1  # type: ignore[index]
+
+
+# -- geometry helpers --------------------------------------------------------------------
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_distance_to_polyline_matches_dense_sampling(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    poly = rng.uniform(-50, 50, (int(rng.integers(2, 6)), 2))
+    pts = rng.uniform(-80, 80, (20, 2))
+    s = np.linspace(0.0, 1.0, 4001)
+    dense = np.vstack([a + s[:, None] * (b - a) for a, b in itertools.pairwise(poly)])
+    brute = np.min(np.hypot(*(pts[:, None, :] - dense[None, :, :]).transpose(2, 0, 1)), axis=1)
+    got = distance_to_polyline_m(pts, poly)
+    assert np.all(got <= brute + 1e-9) and np.all(brute - got < 0.05)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), tol=st.floats(0.1, 5.0))
+def test_simplified_polyline_stays_within_its_tolerance(seed: int, tol: float) -> None:
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.normal(0.0, 3.0, (40, 2)), axis=0)
+    out = simplify_polyline(pts, tol)
+    assert np.allclose(out[0], pts[0]) and np.allclose(out[-1], pts[-1])
+    assert np.all(distance_to_polyline_m(pts, out) <= tol + 1e-9)
+
+
+def test_track_passes_vertices_by_half_plane_and_reports_cross_track() -> None:
+    track = PolylineTrack(np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]]))
+    assert track.advance(np.array([50.0, 3.0])) == 0
+    assert track.cross_track_m(np.array([50.0, 3.0])) == pytest.approx(3.0)
+    assert track.advance(np.array([101.0, 10.0])) == 1
+    assert track.cross_track_m(np.array([101.0, 10.0])) == pytest.approx(-1.0)
+
+
+def test_rrt_map_holds_the_city_and_only_the_known_obstacles() -> None:
+    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
+    city_only = map_obstacles(scenario, 0, 35.0, 5.0)
+    with_box = map_obstacles(scenario, 1, 35.0, 5.0)
+    assert len(city_only) == 9 and len(with_box) == 10
+    assert all(isinstance(o, Rect) for o in with_box)
+    assert map_obstacles(scenario, 0, 80.0, 5.0) == ()  # above every roof
+
+
+# -- the example scenarios flown with `gcs fly` ------------------------------------------------
+
+# Speedups the 2-core machine sustains with the daemon in the loop; the RRT plans inside the
+# daemon's loop (about 0.5 s of wall time), so its scenario flies slower.
+FLIGHTS = {"building": 8.0, "city_laser": 8.0, "rrt_city": 2.5}
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[int, dict[str, Any]]]:
+    """The three scenarios flown concurrently: name -> (exit status, merged report)."""
+    base = tmp_path_factory.mktemp("laser")
+    procs = {name: subprocess.Popen(
+        [PYTHON, "-m", "gcs", "fly", "--scenario", str(ROOT / f"examples/{name}.toml"),
+         "--speedup", str(speedup), "--report-dir", str(base / name)], cwd=ROOT,
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for name, speedup in FLIGHTS.items()}
+    out = {}
+    for name, proc in procs.items():
+        status = proc.wait(timeout=170)
+        report = json.loads((base / name / "report.json").read_text(encoding="utf-8"))
+        out[name] = (status, report)
+    return out
+
+
+def test_building_is_avoided_and_the_original_path_rejoined(
+        flights: dict[str, tuple[int, dict[str, Any]]]) -> None:
+    status, r = flights["building"]
+    assert status == 0 and r["ended_by"] == "duration"
+    assert r["collided"] is False and r["min_clearance_m"] > 5.0
+    assert r["avoidances"] >= 1 and r["rejoined_original_path"] >= 1
+    assert r["max_cross_track_m"] > 30.0  # it did leave the path...
+    assert r["final_cross_track_m"] < 3.0  # ...and is back on it
+    assert r["laser_returns"] > 0 and r["laser_returns_received"] > 0
+    assert any(e["kind"] == "plan" for e in r["planner_events"])
+
+
+def test_city_scanning_flight_keeps_clear_with_the_guarantee_in_force(
+        flights: dict[str, tuple[int, dict[str, Any]]]) -> None:
+    status, r = flights["city_laser"]
+    assert status == 0 and r["collided"] is False
+    g = r["detection_guarantee"]
+    assert g["holds"] is True and g["failures"] == []
+    assert g["min_deviation_deg"] == pytest.approx(45.0)  # n = 2: the corrected angle bound
+    assert r["scan_orbits"] >= 1 and r["scan_escapes"] >= 1
+    kinds = [e["kind"] for e in r["planner_events"]]
+    assert kinds.index("detection") < kinds.index("escape")
+
+
+def test_rrt_plans_through_the_known_city_and_replans_round_the_popup(
+        flights: dict[str, tuple[int, dict[str, Any]]]) -> None:
+    status, r = flights["rrt_city"]
+    assert status == 0 and r["collided"] is False and r["min_clearance_m"] > 5.0
+    assert r["known_obstacles_in_map"] == 9
+    assert r["popup_points"] >= 1
+    tiers = r["tier_decisions"]
+    assert tiers["local"] + tiers["global"] + tiers["reactive"] >= 1
+    plans = [e for e in r["planner_events"] if e["kind"] == "plan"]
+    assert plans[0]["detail"].startswith("a priori RRT*") and len(plans) >= 2
