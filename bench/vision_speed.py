@@ -6,6 +6,10 @@
 * OOSM-EKF cost of one fused measurement that is as old as the window allows, for windows
   of 10, 33 and 100 inertial samples: restore + update + replay of the whole window.
 
+Times are process CPU time (time.process_time), not wall time: the machine is shared, and a
+descheduled process's wall time measures the other processes, not this code. OpenCV runs
+single-threaded here, so its CPU time is its latency.
+
     .venv/bin/python bench/vision_speed.py [--json]
 """
 
@@ -45,10 +49,10 @@ def segmentation_fps(width: int, height: int, batches: int = 7, per_batch: int =
     segment(frame)
     best = math.inf
     for _ in range(batches):
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(per_batch):
             segment(frame)
-        best = min(best, (time.perf_counter() - start) / per_batch)
+        best = min(best, (time.process_time() - start) / per_batch)
     return 1.0 / best
 
 
@@ -59,11 +63,11 @@ def ekf_step_us(repeats: int = 500, batches: int = 7) -> float:
     z = BearingMeasurement(0.0, 0.1, 0.002, bearing_rate_radps=0.01, size_rad=0.067)
     best = math.inf
     for _ in range(batches):
-        start = time.perf_counter()
+        start = time.process_time()
         for _ in range(repeats):
             xp, pp = ekf.predict(x, p, u, 1 / 30)
             ekf.update(xp, pp, z, u)
-        best = min(best, (time.perf_counter() - start) / repeats)
+        best = min(best, (time.process_time() - start) / repeats)
     return best * 1e6
 
 
@@ -81,9 +85,9 @@ def oosm_fuse_us(window: int, repeats: int = 40) -> float:
             f.add_inertial(InertialSample(k * dt, 13.0, 0.05, heading_rad=0.01 * k))
         # Captured between the first two snapshots still in the window: replays it all.
         z = BearingMeasurement((2 + 0.5) * dt + 1e-9 * r, 0.05, 0.002, size_rad=0.02)
-        start = time.perf_counter()
+        start = time.process_time()
         f.add_measurement(z)
-        costs.append(time.perf_counter() - start)
+        costs.append(time.process_time() - start)
     return float(np.median(costs)) * 1e6
 
 

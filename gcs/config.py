@@ -15,8 +15,9 @@ Every key is also settable, in increasing precedence, by
 
 Values from the environment and flags are read as TOML values (``60``, ``true``,
 ``[{hold_s = 5, roll_deg = 20}]``); text that is not TOML is taken as a string, so
-``--connect udpin:127.0.0.1:14550`` needs no quotes. A list of strings (connect) may also be
-given comma-separated. An unknown GCS_* variable is refused by name like an unknown key.
+``--connect udpin:127.0.0.1:14550`` needs no quotes. A list of strings (connect) or of
+integers (system_ids) may also be given comma-separated, and a single integer stands for a list
+of one. An unknown GCS_* variable is refused by name like an unknown key.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import argparse
 import dataclasses
 import difflib
 import tomllib
+import types
 import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,7 +55,10 @@ class DaemonConfig:
 
     connect: link URLs (gcs.transport); the first carries the vehicle's commands.
     tlog: record every packet sent and received there.
-    target_system: the vehicle's MAVLink system id.
+    target_system: the vehicle's MAVLink system id (when `system_ids` is not given).
+    system_ids: the vehicles to serve, by MAVLink system id, each with its own pipeline and
+        behaviour (gcs.daemon); None (the default) serves `target_system` alone; ``"any"``
+        (held as the empty list) serves every vehicle the links accept, in the order heard.
     exit_after_link_lost_s: stop the daemon when the vehicle has been silent this long
         (0 = keep waiting, as a field daemon should).
     """
@@ -61,6 +66,7 @@ class DaemonConfig:
     connect: list[str] = field(default_factory=lambda: ["udpin:127.0.0.1:14550"])
     tlog: str | None = None
     target_system: int = field(default=1, metadata=between(1, 255))
+    system_ids: list[int] | None = None
     log_format: Literal["kv", "json"] = "kv"
     max_frame_age_s: float = field(default=1.0, metadata=between(0.0, 60.0, open_low=True))
     mode_retry_s: float = field(default=2.0, metadata=between(0.0, 60.0, open_low=True))
@@ -92,6 +98,13 @@ class DaemonConfig:
                 parse_transport_url(url)
             except ValueError as exc:
                 raise ValueError(f"connect[{i}]: {exc}") from None
+        if self.system_ids is not None:
+            bad = [s for s in self.system_ids if not 1 <= s <= 255]
+            if bad:
+                raise ValueError(f"system_ids: each must be 1..255, got {bad}")
+            repeated = sorted({s for s in self.system_ids if self.system_ids.count(s) > 1})
+            if repeated:
+                raise ValueError(f"system_ids: {repeated} given more than once")
         if self.signing_key is not None and self.signing_key_file is not None:
             raise ValueError("signing_key and signing_key_file: give one, not both")
         if self.mqtt is not None:
@@ -131,8 +144,18 @@ class DaemonConfig:
                                  f"{exc.strerror or exc}") from None
         return None
 
-    def pipeline_config(self) -> PipelineConfig:
-        return PipelineConfig(target_system=self.target_system,
+    def vehicle_ids(self) -> tuple[int, ...] | None:
+        """The system ids served, in order (the first is the primary vehicle); None: any."""
+        if self.system_ids is None:
+            return (self.target_system,)
+        return tuple(self.system_ids) if self.system_ids else None
+
+    def pipeline_config(self, system_id: int | None = None) -> PipelineConfig:
+        """The pipeline of vehicle `system_id` (default: the primary vehicle)."""
+        if system_id is None:
+            ids = self.vehicle_ids()
+            system_id = ids[0] if ids else self.target_system
+        return PipelineConfig(target_system=system_id,
                               setpoint_rate_hz=self.gcs.setpoint_rate_hz,
                               max_frame_age_s=self.max_frame_age_s,
                               mode_retry_s=self.mode_retry_s, vision=self.vision)
@@ -165,16 +188,27 @@ def _dest(key: str) -> str:
 
 
 def parse_value(text: str, hint: Any) -> Any:
-    """A flag or environment value: TOML if it parses, else the text (comma list for
-    list[str])."""
+    """A flag or environment value: TOML if it parses, else the text (a comma list for
+    list[str] and list[int]; one integer for list[int] is a list of one)."""
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         value = text
-    if typing.get_origin(hint) is list and isinstance(value, str):
-        args = typing.get_args(hint)
-        if args and args[0] is str:
+    inner = hint
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        inner = options[0] if len(options) == 1 else hint
+    if typing.get_origin(inner) is list:
+        args = typing.get_args(inner)
+        if args and args[0] is str and isinstance(value, str):
             return [v.strip() for v in value.split(",") if v.strip()]
+        if args and args[0] is int:
+            if isinstance(value, int) and not isinstance(value, bool):
+                return [value]
+            if isinstance(value, str) and "," in value:
+                parts = [v.strip() for v in value.split(",") if v.strip()]
+                if all(p.isdigit() for p in parts):
+                    return [int(p) for p in parts]
     if hint is str and not isinstance(value, str):
         return text
     return value
@@ -273,6 +307,12 @@ def build_config(file_data: Mapping[str, Any] | None = None,
     for layer in overrides:
         for key, value in layer.items():
             _set_path(data, key, value, key)
+    ids = data.get("system_ids")
+    if isinstance(ids, str):
+        if ids.strip().lower() != "any":
+            raise ConfigError(f"{source}: system_ids: expected an array of system ids "
+                              f"(1..255) or \"any\", got {ids!r}")
+        data["system_ids"] = []
     try:
         return load_dataclass(DaemonConfig, data)
     except ScenarioError as exc:
@@ -290,6 +330,8 @@ def load_config(path: str | Path | None, environ: Mapping[str, str],
 def config_as_dict(config: DaemonConfig) -> dict[str, Any]:
     """A plain table that `build_config` turns back into the same DaemonConfig."""
     data = dataclasses.asdict(config)
+    if config.system_ids == []:
+        data["system_ids"] = "any"
     return {k: v for k, v in data.items() if v is not None and k not in SECRET_KEYS}
 
 

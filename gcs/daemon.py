@@ -1,13 +1,24 @@
-"""The ground-station daemon: a thin asyncio shell around `gcs.pipeline.Pipeline`.
+"""The ground-station daemon: a thin asyncio shell around `gcs.pipeline.Pipeline`, one per
+vehicle served.
 
     async with LinkManager(url) for each --connect URL:        (gcs.link: heartbeats,
         TaskGroup:                                              liveness, TIMESYNC, streams)
-            link:pump:<i>  link subscription -> one bounded inbox (oldest dropped, counted)
-            pipeline       inbox -> Pipeline.on_message -> send -> tlog
-            limits         PARAM_REQUEST_READ ROLL_LIMIT_DEG, PTCH_LIM_* until answered
-            watchdog       link loss, stop conditions
+            link:pump:<i>   link subscription -> one bounded inbox (oldest dropped, counted)
+            pipeline        inbox -> by source system id -> that vehicle's Pipeline.on_message
+                            -> send to that vehicle -> tlog
+            limits:<sysid>  PARAM_REQUEST_READ ROLL_LIMIT_DEG, PTCH_LIM_* until answered
+            watchdog        link loss, stop conditions
         with ``mqtt``: gcs.mqtt_daemon.DaemonMqtt (telemetry, events, operator commands;
         never on the flight path); with a signing key every link signs and verifies
+
+Vehicles (`DaemonConfig.system_ids`): each served system id has a `VehicleSession` of its
+own -- a Pipeline (telemetry, video receiver, estimator, ModeManager, setpoint schedule,
+latency tracker) and a Behaviour -- fed only that system's messages, so no state is shared
+between vehicles. Its messages go back over the first link that has heard it, at its own
+address on a udpin link. By default the daemon serves `target_system` alone, exactly as a
+single-vehicle daemon; with ``system_ids = "any"`` a session is opened for each vehicle the
+links accept, when its first message arrives. `report` keeps the single-vehicle format for
+one vehicle and is keyed by system id for several.
 
 The tlog (``--tlog``) is written by the pipeline task: every message the pipeline consumed,
 in the order it consumed them, and every message it sent, in the standard .tlog format
@@ -15,8 +26,8 @@ in the order it consumed them, and every message it sent, in the standard .tlog 
 even when the inbox overflowed. The links' own housekeeping (heartbeats, TIMESYNC, parameter
 and stream requests) is not part of it.
 
-SIGINT / SIGTERM (or `request_stop`) shut down cleanly: the pipeline hands control back to the
-autopilot first (DO_SET_MODE AUTO, retried on the vehicle clock until the HEARTBEAT shows a
+SIGINT / SIGTERM (or `request_stop`) shut down cleanly: every pipeline hands control back to
+its autopilot first (DO_SET_MODE AUTO, retried on the vehicle clock until the HEARTBEAT shows a
 mode other than GUIDED, at most `handback_timeout_s` of wall time), then the tasks are
 cancelled and the links closed. No exception in a message ends the loop: it is counted,
 logged, and the next message is processed.
@@ -46,6 +57,7 @@ from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
 from gcs.tlog import TlogWriter
+from gcs.transport import UdpTransport
 
 log = logging.getLogger("gcs.daemon")
 
@@ -99,6 +111,7 @@ class DaemonCounters:
     inbox_dropped: int = 0
     pipeline_errors: int = 0
     sends_failed: int = 0
+    other_systems: int = 0
     last_error: str = ""
     limits_read: bool = False
     stopped_by: str = ""
@@ -112,25 +125,112 @@ class _Shared:
     wake: asyncio.Event = field(default_factory=asyncio.Event)
 
 
+@dataclass
+class VehicleSession:
+    """Everything the daemon keeps for one vehicle: its pipeline and behaviour (nothing of it
+    is shared with another vehicle's session)."""
+
+    system_id: int
+    behaviour: Behaviour
+    pipeline: Pipeline
+    limits_read: bool = False
+    handed_back: bool | None = None
+    events_logged: int = 0
+
+
+BehaviourFactory = Callable[[int], Behaviour]
+"""system id -> a new behaviour for that vehicle."""
+
+
 class Daemon:
-    """One ground-station session over the configured links (module docstring)."""
+    """One ground-station session over the configured links and vehicles (module docstring).
+
+    `behaviour`, when given, is the primary vehicle's (the first of `config.vehicle_ids()`, or
+    the first heard with ``system_ids = "any"``); every other vehicle gets its own from
+    `behaviour_factory` (default: `create_behaviour(config.gcs)`).
+    """
 
     def __init__(self, config: DaemonConfig, behaviour: Behaviour | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 handback_timeout_s: float = 3.0) -> None:
+                 handback_timeout_s: float = 3.0,
+                 behaviour_factory: BehaviourFactory | None = None) -> None:
         self.config = config
-        self.behaviour = behaviour if behaviour is not None else create_behaviour(config.gcs)
-        self.pipeline = Pipeline(config.pipeline_config(), self.behaviour)
+        self._factory: BehaviourFactory = (
+            behaviour_factory if behaviour_factory is not None
+            else lambda _system_id: create_behaviour(config.gcs))
+        self.sessions: dict[int, VehicleSession] = {}
+        self._fixed_ids = config.vehicle_ids()
+        first = behaviour if behaviour is not None else self._factory(
+            self._fixed_ids[0] if self._fixed_ids else config.target_system)
+        self._first_behaviour: Behaviour | None = first
+        self._group: asyncio.TaskGroup | None = None
+        for system_id in self._fixed_ids or ():
+            self._open_session(system_id)
         self.counters = DaemonCounters()
         self.managers: list[LinkManager] = []
         self.handback_timeout_s = handback_timeout_s
         self._now = monotonic
         self._shared: _Shared | None = None
         self._stop_reason = ""
-        self._events_logged = 0
         self._tlog: TlogWriter | None = None
         self._started = asyncio.Event()
+        self._session_tasks: list[asyncio.Task[None]] = []
         self.mqtt: DaemonMqtt | None = None
+
+    # -- vehicles ----------------------------------------------------------------------------
+
+    def _open_session(self, system_id: int) -> VehicleSession:
+        behaviour = self._first_behaviour
+        self._first_behaviour = None
+        if behaviour is None:
+            behaviour = self._factory(system_id)
+        session = VehicleSession(system_id, behaviour,
+                                 Pipeline(self.config.pipeline_config(system_id), behaviour))
+        self.sessions[system_id] = session
+        if self._group is not None:
+            self._start_session_tasks(session)
+        return session
+
+    def session(self, system_id: int) -> VehicleSession | None:
+        """The session of vehicle `system_id` (None: not served, or not heard yet)."""
+        return self.sessions.get(system_id)
+
+    @property
+    def primary(self) -> VehicleSession | None:
+        """The first vehicle's session (None before any is heard with ``"any"``)."""
+        return next(iter(self.sessions.values()), None)
+
+    @property
+    def behaviour(self) -> Behaviour:
+        """The primary vehicle's behaviour (the one every vehicle runs a copy of)."""
+        primary = self.primary
+        if primary is not None:
+            return primary.behaviour
+        assert self._first_behaviour is not None
+        return self._first_behaviour
+
+    @property
+    def pipeline(self) -> Pipeline:
+        """The primary vehicle's pipeline; LookupError before any vehicle is heard with
+        ``system_ids = "any"``."""
+        primary = self.primary
+        if primary is None:
+            raise LookupError("no vehicle has been heard yet (system_ids = any)")
+        return primary.pipeline
+
+    def vehicle_link(self, system_id: int) -> VehicleLink | None:
+        """The link state of `system_id`: from the first link that has heard it."""
+        for manager in self.managers:
+            vehicle = manager.vehicle(system_id)
+            if vehicle is not None:
+                return vehicle
+        return None
+
+    @property
+    def vehicle(self) -> VehicleLink | None:
+        """The primary vehicle's link state (None: not heard yet)."""
+        primary = self.primary
+        return None if primary is None else self.vehicle_link(primary.system_id)
 
     # -- control -----------------------------------------------------------------------------
 
@@ -144,12 +244,6 @@ class Daemon:
     async def wait_started(self) -> None:
         await self._started.wait()
 
-    @property
-    def vehicle(self) -> VehicleLink | None:
-        if not self.managers:
-            return None
-        return self.managers[0].vehicle(self.config.target_system)
-
     # -- run ---------------------------------------------------------------------------------
 
     def _link_configs(self) -> list[LinkConfig]:
@@ -158,9 +252,10 @@ class Daemon:
         key = self.config.signing_secret()
         codec = CodecConfig(signing=None if key is None else SigningConfig(
             key, link_id=self.config.signing_link_id))
+        allowed = None if self._fixed_ids is None else frozenset(self._fixed_ids)
         return [LinkConfig(url=url, link_timeout_s=self.config.link_timeout_s, codec=codec,
                            message_rates_hz=rates if i == 0 else {},
-                           allowed_system_ids=frozenset({self.config.target_system}))
+                           allowed_system_ids=allowed)
                 for i, url in enumerate(self.config.connect)]
 
     async def run(self, install_signal_handlers: bool = True) -> dict[str, Any]:
@@ -188,24 +283,27 @@ class Daemon:
                     # The broker is never on the flight path: the bridge only queues.
                     self.mqtt = await stack.enter_async_context(
                         DaemonMqtt(self, mqtt_config.with_environment()))
+                ids = "any" if self._fixed_ids is None else ",".join(map(str, self._fixed_ids))
                 log_event("started", links=",".join(self.config.connect),
-                          behaviour=self.behaviour.name, target_system=self.config.target_system)
+                          behaviour=self.behaviour.name, target_system=ids)
                 async with asyncio.TaskGroup() as group:
+                    self._group = group
                     tasks = [group.create_task(self._pump(i, m, shared), name=f"link:pump:{i}")
                              for i, m in enumerate(self.managers)]
                     tasks.append(group.create_task(self._consume(shared), name="pipeline"))
-                    tasks.append(group.create_task(self._read_limits(), name="limits"))
                     tasks.append(group.create_task(self._watchdog(), name="watchdog"))
-                    if callable(getattr(self.behaviour, "take_mission", None)):
-                        tasks.append(group.create_task(self._missions(), name="missions"))
+                    for session in self.sessions.values():
+                        self._start_session_tasks(session)
                     self._started.set()
                     await shared.stop.wait()
                     self.counters.stopped_by = self._stop_reason or "request"
                     log_event("stopping", reason=self.counters.stopped_by)
-                    await self._hand_back(shared)
-                    for task in tasks:
+                    await self._hand_back_all()
+                    for task in tasks + self._session_tasks:
                         task.cancel()
+                self._group = None
         finally:
+            self._group = None
             for sig in installed:
                 loop.remove_signal_handler(sig)
             if self._tlog is not None:
@@ -215,6 +313,15 @@ class Daemon:
                   frames_received=report["frames_received"],
                   frames_dropped=report["frames_dropped"])
         return report
+
+    def _start_session_tasks(self, session: VehicleSession) -> None:
+        assert self._group is not None
+        sid = session.system_id
+        self._session_tasks.append(self._group.create_task(self._read_limits(session),
+                                                           name=f"limits:{sid}"))
+        if callable(getattr(session.behaviour, "take_mission", None)):
+            self._session_tasks.append(self._group.create_task(self._missions(session),
+                                                               name=f"missions:{sid}"))
 
     async def _pump(self, index: int, manager: LinkManager, shared: _Shared) -> None:
         with manager.subscribe_all(maxsize=INBOX_SIZE) as sub:
@@ -239,75 +346,96 @@ class Daemon:
             await asyncio.sleep(0)
 
     def _process(self, msg: MAVLinkMessage) -> None:
-        vehicle = self.vehicle
+        system_id = msg.get_srcSystem()
+        session = self.sessions.get(system_id)
+        if session is None:
+            if self._fixed_ids is not None:
+                # The links refuse other systems; one that slipped through is not ours.
+                self.counters.other_systems += 1
+                return
+            session = self._open_session(system_id)
+            log_event("vehicle_added", system_id=system_id, behaviour=session.behaviour.name)
+        vehicle = self.vehicle_link(system_id)
         if vehicle is not None:
-            self.pipeline.clock_map = vehicle.clock_map
+            session.pipeline.clock_map = vehicle.clock_map
         try:
             if self._tlog is not None:
                 self._tlog.write(raw_packet(msg))
-            out = self.pipeline.on_message(msg, self._now())
+            out = session.pipeline.on_message(msg, self._now())
         except Exception as exc:  # one bad message must never end the daemon
             self.counters.pipeline_errors += 1
             self.counters.last_error = f"{type(exc).__name__}: {exc}"
             log_event("pipeline_error", logging.WARNING, error=self.counters.last_error,
-                      message=msg.get_type())
+                      message=msg.get_type(), system_id=system_id)
             return
         if out:
-            self._send(out)
-        self._log_new_events()
+            self._send(session, out)
+        self._log_new_events(session)
 
-    def _send(self, messages: list[MAVLinkMessage]) -> None:
-        manager = self.managers[0]
+    def _send(self, session: VehicleSession, messages: list[MAVLinkMessage]) -> None:
+        """Send `messages` to `session`'s vehicle: over the first link that has heard it (the
+        first link before any has), at its own address on a udpin link."""
+        vehicle = self.vehicle_link(session.system_id)
+        manager = vehicle.manager if vehicle is not None else self.managers[0]
+        transport = manager.transport
+        address = (vehicle.address if vehicle is not None and isinstance(transport, UdpTransport)
+                   and transport.url.kind == "udpin" else None)
         for msg in messages:
             packet = manager.codec.encode(msg)
             if self._tlog is not None:
                 self._tlog.write(packet)
-            if not manager.transport.send(packet):
+            sent = (transport.send_to(packet, address) if address is not None
+                    and isinstance(transport, UdpTransport) else transport.send(packet))
+            if not sent:
                 self.counters.sends_failed += 1
-        self.pipeline.note_sent(messages, self._now())
+        session.pipeline.note_sent(messages, self._now())
         if self.mqtt is not None:
             self.mqtt.on_sent(messages)
 
-    def _log_new_events(self) -> None:
-        events = self.pipeline.modes.events
-        while self._events_logged < len(events):
-            e = events[self._events_logged]
-            self._events_logged += 1
+    def _log_new_events(self, session: VehicleSession) -> None:
+        events = session.pipeline.modes.events
+        while session.events_logged < len(events):
+            e = events[session.events_logged]
+            session.events_logged += 1
             log_event("mode_" + e.kind, mode=e.mode, vehicle_time_s=f"{e.time_s:.3f}",
-                      detail=e.detail)
+                      detail=e.detail, system_id=session.system_id)
 
-    async def _read_limits(self) -> None:
-        """Ask for the attitude limits until the pipeline has them (the answers reach the
-        pipeline through the message stream, so a replay sees them too)."""
-        while self.pipeline.limits is None:
-            vehicle = self.vehicle
+    async def _read_limits(self, session: VehicleSession) -> None:
+        """Ask vehicle `session` for its attitude limits until its pipeline has them (the
+        answers reach the pipeline through the message stream, so a replay sees them too)."""
+        pipeline = session.pipeline
+        while pipeline.limits is None:
+            vehicle = self.vehicle_link(session.system_id)
             if vehicle is None:
                 await asyncio.sleep(0.1)
                 continue
             try:
                 await vehicle.read_parameters(LIMIT_PARAMETERS)
             except LinkError as exc:
-                log_event("limits_unavailable", logging.WARNING, error=str(exc))
+                log_event("limits_unavailable", logging.WARNING, error=str(exc),
+                          system_id=session.system_id)
             # The pipeline consumes the PARAM_VALUE answers shortly after the link did.
             for _ in range(20):
-                if self.pipeline.limits is not None:
+                if pipeline.limits is not None:
                     break
                 await asyncio.sleep(0.05)
-        self.counters.limits_read = True
-        lim = self.pipeline.limits
+        session.limits_read = True
+        self.counters.limits_read = all(s.limits_read for s in self.sessions.values())
+        lim = pipeline.limits
         log_event("limits", roll_max_rad=f"{lim.roll_max_rad:.4f}",
                   pitch_min_rad=f"{lim.pitch_min_rad:.4f}",
-                  pitch_max_rad=f"{lim.pitch_max_rad:.4f}")
+                  pitch_max_rad=f"{lim.pitch_max_rad:.4f}", system_id=session.system_id)
 
-    async def _missions(self) -> None:
+    async def _missions(self, session: VehicleSession) -> None:
         """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
         the vehicle's mission once and hand it over, then upload whatever the behaviour asks
         for, newest first, reporting each outcome back. Mission traffic goes over the link
         directly (like the limits), so it is not in the tlog."""
-        behaviour: Any = self.behaviour
+        behaviour: Any = session.behaviour
+        sid = session.system_id
         downloaded = False
         while True:
-            vehicle = self.vehicle
+            vehicle = self.vehicle_link(sid)
             if vehicle is None or not vehicle.alive:
                 await asyncio.sleep(0.05)
                 continue
@@ -315,12 +443,13 @@ class Daemon:
                 try:
                     items = await vehicle.download_mission()
                 except LinkError as exc:
-                    log_event("mission_download_failed", logging.WARNING, error=str(exc))
+                    log_event("mission_download_failed", logging.WARNING, error=str(exc),
+                              system_id=sid)
                     await asyncio.sleep(0.2)
                     continue
                 downloaded = True
                 behaviour.mission_downloaded(items)
-                log_event("mission_downloaded", items=len(items))
+                log_event("mission_downloaded", items=len(items), system_id=sid)
             plan = behaviour.take_mission()
             if plan is None:
                 await asyncio.sleep(0.02)
@@ -333,18 +462,18 @@ class Daemon:
             behaviour.mission_result(error)
             log_event("mission_uploaded" if error is None else "mission_upload_failed",
                       logging.INFO if error is None else logging.WARNING, items=len(plan),
-                      error=error or "")
+                      error=error or "", system_id=sid)
 
     async def _watchdog(self) -> None:
+        """Stop with ``link_lost`` once every vehicle heard has been silent for
+        `exit_after_link_lost_s` (one vehicle lost among several keeps the daemon serving the
+        others)."""
         lost_since: float | None = None
         while True:
             await asyncio.sleep(0.1)
-            vehicle = self.vehicle
-            alive = vehicle is not None and vehicle.alive
-            if alive:
+            vehicles = [v for sid in self.sessions if (v := self.vehicle_link(sid)) is not None]
+            if not vehicles or any(v.alive for v in vehicles):
                 lost_since = None
-                continue
-            if vehicle is None:
                 continue
             now = self._now()
             lost_since = lost_since if lost_since is not None else now
@@ -353,37 +482,46 @@ class Daemon:
                 self.request_stop("link_lost")
                 return
 
-    async def _hand_back(self, shared: _Shared) -> None:
-        out = self.pipeline.release("shutdown")
+    async def _hand_back_all(self) -> None:
+        sessions = list(self.sessions.values())
+        await asyncio.gather(*(self._hand_back(s) for s in sessions))
+        outcomes = [s.handed_back for s in sessions if s.handed_back is not None]
+        self.counters.handed_back = all(outcomes) if outcomes else None
+
+    async def _hand_back(self, session: VehicleSession) -> None:
+        out = session.pipeline.release("shutdown")
         if not out:
             return
-        vehicle = self.vehicle
+        vehicle = self.vehicle_link(session.system_id)
         if vehicle is None or not vehicle.alive:
-            self.counters.handed_back = False
-            log_event("handback_skipped", logging.WARNING, reason="vehicle not reachable")
+            session.handed_back = False
+            log_event("handback_skipped", logging.WARNING, reason="vehicle not reachable",
+                      system_id=session.system_id)
             return
-        self._send(out)
-        self._log_new_events()
+        self._send(session, out)
+        self._log_new_events(session)
         deadline = self._now() + self.handback_timeout_s
         while self._now() < deadline:
-            if self.pipeline.modes.state is CommandState.AUTOPILOT:
-                self.counters.handed_back = True
+            if session.pipeline.modes.state is CommandState.AUTOPILOT:
+                session.handed_back = True
                 return
             await asyncio.sleep(0.02)
-        self.counters.handed_back = False
-        log_event("handback_unconfirmed", logging.WARNING, timeout_s=self.handback_timeout_s)
+        session.handed_back = False
+        log_event("handback_unconfirmed", logging.WARNING, timeout_s=self.handback_timeout_s,
+                  system_id=session.system_id)
 
     # -- figures -----------------------------------------------------------------------------
 
-    def report(self) -> dict[str, Any]:
-        """The daemon's figures for the flight report."""
-        p = self.pipeline
+    def vehicle_report(self, session: VehicleSession) -> dict[str, Any]:
+        """One vehicle's figures (the flight report of a single-vehicle daemon, without the
+        daemon's own counters)."""
+        p = session.pipeline
         lat = p.latency.summary()
         rx = p.receiver.stats
         dropped = (p.stats.frames_stale + p.stats.frames_future + rx.frames_dropped
                    + rx.handshakes_refused)
         return {
-            "behaviour": self.behaviour.name,
+            "behaviour": session.behaviour.name,
             "setpoint_rate_hz": p.setpoint_rate_hz(),
             "setpoints_sent": p.stats.setpoints_sent,
             "loop_latency_ms_p50": lat.received_to_sent_ms["p50"],
@@ -396,6 +534,29 @@ class Daemon:
             "pipeline": asdict(p.stats),
             "video_receiver": asdict(rx),
             "estimator_outcomes": dict(p.estimator.outcomes),
+            "limits_read": session.limits_read,
+            "handed_back": session.handed_back,
+            "behaviour_report": session.behaviour.report(),
+        }
+
+    def report(self) -> dict[str, Any]:
+        """The daemon's figures for the flight report: with one vehicle, its figures plus
+        ``daemon`` (the counters); with several (or none yet), ``vehicles`` = system id (as
+        text, as JSON keys are) -> that vehicle's figures, their totals (``setpoints_sent``,
+        ``frames_received``, ``frames_dropped``), ``system_ids`` and ``daemon``."""
+        sessions = list(self.sessions.values())
+        if len(sessions) == 1:
+            single = self.vehicle_report(sessions[0])
+            del single["limits_read"], single["handed_back"]
+            single["daemon"] = asdict(self.counters)
+            return single
+        vehicles = {str(s.system_id): self.vehicle_report(s) for s in sessions}
+        return {
+            "behaviour": self.behaviour.name,
+            "system_ids": [s.system_id for s in sessions],
+            "setpoints_sent": sum(v["setpoints_sent"] for v in vehicles.values()),
+            "frames_received": sum(v["frames_received"] for v in vehicles.values()),
+            "frames_dropped": sum(v["frames_dropped"] for v in vehicles.values()),
+            "vehicles": vehicles,
             "daemon": asdict(self.counters),
-            "behaviour_report": self.behaviour.report(),
         }

@@ -8,6 +8,10 @@ is configured. It owns one `gcs.mqtt.MqttBridge` and two tasks of its own:
   pilot override start and end), the latest detection and estimate when they changed, the
   active behaviour when it changed, frames dropped and signature refusals (as deltas).
 
+With several vehicles (`DaemonConfig.system_ids`) all of this is per vehicle: each is in the
+known-vehicles list once heard, its events come from its own pipeline under its own system id,
+and a command acts on the session of the system id it was addressed to.
+
 Setpoints are published as they are sent (`on_sent`, called by the daemon). Everything here
 reads the daemon's state and never blocks the flight loop: the bridge's publish methods only
 queue.
@@ -52,7 +56,7 @@ from gcs.setpoints import CommandState
 from vision.frames import euler_from_quaternion
 
 if TYPE_CHECKING:
-    from gcs.daemon import Daemon
+    from gcs.daemon import Daemon, VehicleSession
 
 __all__ = ["DaemonMqtt"]
 
@@ -61,6 +65,18 @@ _LINK_EVENTS = {LinkEventKind.LINK_LOST: EventKind.LINK_LOST,
                 LinkEventKind.VEHICLE_FOUND: EventKind.LINK_BACK}
 _SAMPLE_PERIOD_S = 0.2
 _HANDBACK_WAIT_S = 10.0
+
+
+@dataclasses.dataclass
+class _Seen:
+    """What the sampler has already published for one vehicle."""
+
+    mode_events: int = 0
+    overridden: bool = False
+    blob: object = None
+    estimate: object = None
+    behaviour: tuple[str, bool, str] | None = None
+    frames_dropped: int = 0
 
 
 class DaemonMqtt:
@@ -77,12 +93,7 @@ class DaemonMqtt:
             vehicles=self._known_vehicles,
             telemetry_source=self._telemetry)
         self._tasks: list[asyncio.Task[None]] = []
-        self._mode_events_seen = 0
-        self._overridden = False
-        self._last_blob: object = None
-        self._last_estimate: object = None
-        self._last_behaviour: tuple[str, bool, str] | None = None
-        self._frames_dropped = 0
+        self._seen: dict[int, _Seen] = {}
         self._signing_refused = 0
 
     async def __aenter__(self) -> DaemonMqtt:
@@ -111,7 +122,13 @@ class DaemonMqtt:
 
     # ------------------------------------------------------------------- sources
     def _known_vehicles(self) -> list[int]:
-        return [self.daemon.config.target_system] if self.daemon.vehicle is not None else []
+        return [sid for sid in self.daemon.sessions if self.daemon.vehicle_link(sid) is not None]
+
+    def _session(self, system_id: int) -> VehicleSession:
+        session = self.daemon.session(system_id)
+        if session is None:
+            raise CommandRejected(f"vehicle {system_id} is not served by this daemon")
+        return session
 
     def _telemetry(self) -> list[Any]:
         return [v.telemetry for m in self.daemon.managers for v in m.vehicles.values()]
@@ -144,64 +161,69 @@ class DaemonMqtt:
 
     def _sample(self) -> None:
         daemon = self.daemon
-        pipeline = daemon.pipeline
-        system_id = daemon.config.target_system
+        for session in list(daemon.sessions.values()):
+            self._sample_vehicle(session, self._seen.setdefault(session.system_id, _Seen()))
+        primary = daemon.primary
+        refused = sum(c.refused for m in daemon.managers
+                      if (c := m.codec.signing_counters) is not None)
+        if refused > self._signing_refused and primary is not None:
+            self.bridge.publish_event(EventKind.SIGNING_REFUSED, primary.system_id,
+                                      "vehicle-side packets refused by signature checks",
+                                      packets_refused=refused - self._signing_refused,
+                                      packets_refused_total=refused)
+            self._signing_refused = refused
+
+    def _sample_vehicle(self, session: VehicleSession, seen: _Seen) -> None:
+        pipeline = session.pipeline
+        system_id = session.system_id
         events = pipeline.modes.events
-        for event in events[self._mode_events_seen:]:
-            self._publish_mode_event(system_id, event)
-        self._mode_events_seen = len(events)
+        for event in events[seen.mode_events:]:
+            self._publish_mode_event(system_id, seen, event)
+        seen.mode_events = len(events)
 
         blob = pipeline.vision.last_blob
-        if blob is not None and blob is not self._last_blob:
+        if blob is not None and blob is not seen.blob:
             self.bridge.publish_detections(system_id, {"detections": [{
                 "area_px": blob.area_px, "centroid_uv_px": list(blob.centroid_uv),
                 "bbox_uvwh_px": list(blob.bbox_uvwh)}],
                 "vehicle_time_s": pipeline.vehicle_time_s})
-        self._last_blob = blob
+        seen.blob = blob
         estimate = pipeline.estimator.estimate()
-        if estimate is not None and estimate is not self._last_estimate:
+        if estimate is not None and estimate is not seen.estimate:
             self.bridge.publish_estimates(system_id, {"estimates": [{
                 "object_index": estimate.object_index, "time_s": estimate.time_s,
                 "range_m": estimate.range_m, "bearing_rad": estimate.bearing_rad,
                 "range_std_m": estimate.range_std_m}]})
-        self._last_estimate = estimate
+        seen.estimate = estimate
 
         state = pipeline.modes.state
-        behaviour = (daemon.behaviour.name, bool(pipeline.operator_hold), str(state))
-        if behaviour != self._last_behaviour:
-            active = daemon.behaviour.name != "none" and not pipeline.operator_hold
-            self.bridge.publish_behaviour(system_id, daemon.behaviour.name if active else None,
-                                          {"loaded": daemon.behaviour.name,
+        name = session.behaviour.name
+        behaviour = (name, bool(pipeline.operator_hold), str(state))
+        if behaviour != seen.behaviour:
+            active = name != "none" and not pipeline.operator_hold
+            self.bridge.publish_behaviour(system_id, name if active else None,
+                                          {"loaded": name,
                                            "command_state": str(state),
                                            "operator_hold": bool(pipeline.operator_hold)})
-            self._last_behaviour = behaviour
+            seen.behaviour = behaviour
 
-        report = daemon.report()
-        dropped = int(report["frames_dropped"])
-        if dropped > self._frames_dropped:
+        dropped = int(self.daemon.vehicle_report(session)["frames_dropped"])
+        if dropped > seen.frames_dropped:
             self.bridge.publish_event(EventKind.FRAMES_DROPPED, system_id,
-                                      f"{dropped - self._frames_dropped} more frames dropped",
-                                      frames_dropped=dropped - self._frames_dropped,
+                                      f"{dropped - seen.frames_dropped} more frames dropped",
+                                      frames_dropped=dropped - seen.frames_dropped,
                                       frames_dropped_total=dropped)
-        self._frames_dropped = dropped
-        refused = sum(c.refused for m in daemon.managers
-                      if (c := m.codec.signing_counters) is not None)
-        if refused > self._signing_refused:
-            self.bridge.publish_event(EventKind.SIGNING_REFUSED, system_id,
-                                      "vehicle-side packets refused by signature checks",
-                                      packets_refused=refused - self._signing_refused,
-                                      packets_refused_total=refused)
-        self._signing_refused = refused
+        seen.frames_dropped = dropped
 
-    def _publish_mode_event(self, system_id: int, event: Any) -> None:
+    def _publish_mode_event(self, system_id: int, seen: _Seen, event: Any) -> None:
         fields = {"mode": event.mode, "mode_event": event.kind, "vehicle_time_s": event.time_s}
         if event.kind == "override":
-            self._overridden = True
+            seen.overridden = True
             self.bridge.publish_event(EventKind.OVERRIDE_START, system_id, event.detail,
                                       **fields)
             return
-        if event.kind == "confirmed" and self._overridden:
-            self._overridden = False
+        if event.kind == "confirmed" and seen.overridden:
+            seen.overridden = False
             self.bridge.publish_event(EventKind.OVERRIDE_END, system_id,
                                       "the ground station has command again", **fields)
         if event.kind in ("confirmed", "resumed", "refused", "handback"):
@@ -210,13 +232,14 @@ class DaemonMqtt:
     # ------------------------------------------------------------------ commands
     async def _stop_behaviour(self, command: OperatorCommand) -> Mapping[str, Any]:
         args: StopBehaviour = command.args
-        pipeline = self.daemon.pipeline
+        session = self._session(command.system_id)
+        pipeline = session.pipeline
         pipeline.operator_hold = True
         self.bridge.publish_event(EventKind.BEHAVIOUR_STOPPED, command.system_id,
-                                  "stopped by an operator", behaviour=self.daemon.behaviour.name)
+                                  "stopped by an operator", behaviour=session.behaviour.name)
         if args.fallback_mode is None:
             return {"operator_hold": True, "command_state": str(pipeline.modes.state)}
-        vehicle = self.daemon.vehicle
+        vehicle = self.daemon.vehicle_link(command.system_id)
         if vehicle is None:
             raise CommandRejected("the vehicle is not connected")
         waited_s = 0.0
@@ -231,7 +254,8 @@ class DaemonMqtt:
 
     async def _start_behaviour(self, command: OperatorCommand) -> Mapping[str, Any]:
         args: StartBehaviour = command.args
-        loaded = self.daemon.behaviour.name
+        session = self._session(command.system_id)
+        loaded = session.behaviour.name
         if args.behaviour != loaded:
             raise CommandRejected(f"behaviour {args.behaviour!r} is not loaded; this daemon "
                                   f"runs {loaded!r} (start it with --gcs-behaviour "
@@ -240,23 +264,24 @@ class DaemonMqtt:
             raise CommandRejected("behaviour params are fixed at start-up (config [gcs] gains)")
         if loaded == "none":
             raise CommandRejected("behaviour 'none' never takes command")
-        if getattr(self.daemon.behaviour, "finished", False):
-            ended = getattr(self.daemon.behaviour, "ended_by", "") or "done"
+        if getattr(session.behaviour, "finished", False):
+            ended = getattr(session.behaviour, "ended_by", "") or "done"
             raise CommandRejected(f"behaviour {loaded!r} has finished ({ended}) and runs once "
                                   f"per daemon start")
-        self.daemon.pipeline.operator_hold = False
+        pipeline = session.pipeline
+        pipeline.operator_hold = False
         self.bridge.publish_event(EventKind.BEHAVIOUR_STARTED, command.system_id,
                                   "started by an operator", behaviour=loaded)
-        pipeline = self.daemon.pipeline
         inputs = pipeline.inputs()
-        wants = inputs is not None and bool(self.daemon.behaviour.wants_command(inputs))
+        wants = inputs is not None and bool(session.behaviour.wants_command(inputs))
         return {"behaviour": loaded, "command_state": str(pipeline.modes.state),
                 "wants_command": wants}
 
     async def _track_target(self, command: OperatorCommand) -> Mapping[str, Any]:
-        hook = getattr(self.daemon.behaviour, "track_target", None)
+        session = self._session(command.system_id)
+        hook = getattr(session.behaviour, "track_target", None)
         if not callable(hook):
-            raise CommandRejected(f"the active behaviour {self.daemon.behaviour.name!r} does "
+            raise CommandRejected(f"the active behaviour {session.behaviour.name!r} does "
                                   f"not take targets")
         try:
             result = hook(command.args)
@@ -266,7 +291,7 @@ class DaemonMqtt:
 
     async def _upload_mission(self, command: OperatorCommand) -> Mapping[str, Any]:
         args: UploadMission = command.args
-        vehicle = self.daemon.vehicle
+        vehicle = self.daemon.vehicle_link(command.system_id)
         if vehicle is None:
             raise CommandRejected("the vehicle is not connected")
         position = vehicle.telemetry.position

@@ -6,6 +6,11 @@ message it sent (gcs.daemon). The pipeline is a deterministic function of that m
 sequence on the vehicle clock (gcs.pipeline), so the replayed SET_ATTITUDE_TARGET messages
 must equal the logged ones field for field after the same MAVLink encoding (float32); any
 difference is a bug or a different configuration, and `first_mismatch` says where.
+
+A daemon serving several vehicles (`DaemonConfig.system_ids`) ran one pipeline per vehicle,
+each fed only that vehicle's messages; the replay does the same (with ``"any"``, a pipeline per
+source system in the order the log first shows it) and compares each vehicle's setpoints --
+those whose target_system is that vehicle -- with its own reproduced ones.
 """
 
 from __future__ import annotations
@@ -54,38 +59,56 @@ def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
     """Replay `path` through a Pipeline built from `config` (see the module docstring)."""
     stats = TlogReadStats()
     gcs_id = CodecConfig().system_id
-    pipeline = Pipeline(config.pipeline_config(), create_behaviour(config.gcs))
+    fixed = config.vehicle_ids()
+    pipelines: dict[int, Pipeline] = {
+        sid: Pipeline(config.pipeline_config(sid), create_behaviour(config.gcs))
+        for sid in fixed or ()}
     # The reproduced messages go through the same encoding as the live ones did.
     packer = MavlinkCodec(CodecConfig(system_id=gcs_id))
     unpacker = MavlinkCodec(CodecConfig(system_id=gcs_id))
-    logged: list[Any] = []
-    reproduced: list[Any] = []
+    logged: dict[int, list[Any]] = {}
+    reproduced: dict[int, list[Any]] = {}
     modes_logged = modes_reproduced = replayed = 0
     for record in read_tlog(path, gcs_system_id=gcs_id, stats=stats):
         msg = record.msg
         if record.direction == "sent":
             if msg.get_type() == SETPOINT:
-                logged.append(msg)
+                logged.setdefault(msg.target_system, []).append(msg)
             elif msg.get_type() == MODE_COMMAND:
                 modes_logged += 1
             continue
         replayed += 1
+        source = msg.get_srcSystem()
+        pipeline = pipelines.get(source)
+        if pipeline is None:
+            if fixed is not None:
+                continue  # the live daemon did not serve it either
+            pipeline = pipelines[source] = Pipeline(config.pipeline_config(source),
+                                                    create_behaviour(config.gcs))
         for out in pipeline.on_message(msg, record.timestamp_s):
             if out.get_type() == SETPOINT:
                 decoded = unpacker.decode(packer.encode(out))
-                reproduced.extend(decoded)
+                reproduced.setdefault(out.target_system, []).extend(decoded)
             elif out.get_type() == MODE_COMMAND:
                 modes_reproduced += 1
+    several = len(set(logged) | set(reproduced) | set(pipelines)) > 1
     matched = 0
     first: str | None = None
-    for i, (a, b) in enumerate(zip(logged, reproduced, strict=False)):
-        fa, fb = _fields(a), _fields(b)
-        if fa != fb:
-            first = f"setpoint {i}: logged {fa} but replay gave {fb}"
-            break
-        matched += 1
-    if first is None and len(logged) != len(reproduced):
-        first = (f"the log has {len(logged)} setpoints, the replay produced "
-                 f"{len(reproduced)}")
-    return ReplayResult(stats.records, replayed, len(logged), len(reproduced), matched,
+    for sid in sorted(set(logged) | set(reproduced)):
+        mine, theirs = logged.get(sid, []), reproduced.get(sid, [])
+        where = f"vehicle {sid} " if several else ""
+        found: str | None = None
+        for i, (a, b) in enumerate(zip(mine, theirs, strict=False)):
+            fa, fb = _fields(a), _fields(b)
+            if fa != fb:
+                found = f"{where}setpoint {i}: logged {fa} but replay gave {fb}"
+                break
+            matched += 1
+        if found is None and len(mine) != len(theirs):
+            found = (f"the log has {len(mine)} setpoints{' for ' + where.strip() if where else ''}"
+                     f", the replay produced {len(theirs)}")
+        first = first or found
+    n_logged = sum(len(v) for v in logged.values())
+    n_reproduced = sum(len(v) for v in reproduced.values())
+    return ReplayResult(stats.records, replayed, n_logged, n_reproduced, matched,
                         modes_logged, modes_reproduced, first, stats.bad_records)

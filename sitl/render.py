@@ -5,9 +5,12 @@ size, extrinsics from the mount azimuth and depression), so the renderer and the
 ground-station vision share one geometry. A frame is drawn as:
 
 1. background: sky gradient above the horizon; below it a tileable procedural ground
-   texture warped by the ground-plane homography H = K [r1 r2 t] (cv2.warpPerspective
-   of a fine level near the camera over a coarse pre-filtered level), fading into the
-   horizon haze with distance;
+   texture warped by the ground-plane homography H = K [r1 r2 t], fading into the
+   horizon haze with distance. Each pixel is warped once (cv2.warpPerspective, bilinear),
+   from one of four tiled levels of the texture chosen per band of rows by the pixel
+   footprint on the ground (fine near the camera, pre-filtered and small far away, so
+   the warps stay in cache); sky and haze are smooth, so they are computed on a coarse
+   grid, upsampled, and blended as image = texture x weight + base in 8-bit arithmetic;
 2. ground targets (flat squares on the ground), then obstacles far to near (painter's
    algorithm, see below); each obstacle is a convex polygon mesh whose front faces
    are filled with a shade set by a fixed sun, so neighbouring faces differ;
@@ -141,6 +144,19 @@ class _Mesh:
     colors_bgr: tuple[tuple[int, int, int], ...] = field(default=())
 
 
+@dataclass(frozen=True)
+class _MeshView:
+    """One obstacle as this frame sees it."""
+
+    cam_verts: FloatArray  # (V, 3) camera frame
+    outside: NDArray[np.bool_]  # (V, planes): vertex outside each plane of the view volume
+    vertex_inside: NDArray[np.bool_]  # (V,) inside them all
+    projected: NDArray[np.int32]  # (V, 2) fixed point (valid where vertex_inside)
+    facing: list[int]  # faces turned to the camera
+    box: tuple[float, float, float, float]  # screen box (infinite if it crosses the near plane)
+    distance_m: float
+
+
 def _shade_bgr(color: str, normal: FloatArray) -> tuple[int, int, int]:
     r, g, b = COLOR_RGB[color]
     k = _AMBIENT + (1.0 - _AMBIENT) * max(0.0, float(normal @ _TO_SUN_NED))
@@ -272,25 +288,31 @@ def _ground_levels(size_px: int, seed: int, m_per_px: float) -> tuple[_GroundLev
 
 def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
     """Sutherland-Hodgman: the part of a convex polygon (k, 3) where planes @ [p, 1] >= 0."""
-    for plane in planes:
-        if len(poly) < 3:
+    # Plain floats: the polygons are a handful of vertices, where numpy's per-call cost
+    # would dominate.
+    pts: list[list[float]] = poly.tolist()
+    for nx, ny, nz, d in planes.tolist():
+        if len(pts) < 3:
             break
-        dist = poly @ plane[:3] + plane[3]
-        inside = dist >= 0.0
-        if inside.all():
+        dist = [nx * x + ny * y + nz * z + d for x, y, z in pts]
+        if min(dist) >= 0.0:
             continue
-        if not inside.any():
+        if max(dist) < 0.0:
             return np.empty((0, 3))
-        out = []
-        for i in range(len(poly)):
-            j = (i + 1) % len(poly)
-            if inside[i]:
-                out.append(poly[i])
-            if inside[i] != inside[j]:
-                t = dist[i] / (dist[i] - dist[j])
-                out.append(poly[i] + t * (poly[j] - poly[i]))
-        poly = np.asarray(out)
-    return poly
+        out: list[list[float]] = []
+        k = len(pts)
+        for i in range(k):
+            j = i + 1 if i + 1 < k else 0
+            di, dj = dist[i], dist[j]
+            if di >= 0.0:
+                out.append(pts[i])
+            if (di >= 0.0) != (dj >= 0.0):
+                t = di / (di - dj)
+                pi, pj = pts[i], pts[j]
+                out.append([pi[0] + t * (pj[0] - pi[0]), pi[1] + t * (pj[1] - pi[1]),
+                            pi[2] + t * (pj[2] - pi[2])])
+        pts = out
+    return np.array(pts, dtype=float).reshape(-1, 3)
 
 
 def _fill_pixel_centres(mask: UInt16Array, poly_px: FloatArray, value: int) -> None:
@@ -325,7 +347,7 @@ def _fill_pixel_centres(mask: UInt16Array, poly_px: FloatArray, value: int) -> N
                                                        -np.inf))
     left = np.maximum(np.ceil(lo_candidates.min(axis=1)), 0.0)
     right = np.minimum(np.floor(hi_candidates.max(axis=1)), w_px - 1.0)
-    for row, c0, c1 in zip(range(y_lo, y_hi + 1), left.tolist(), right.tolist()):
+    for row, c0, c1 in zip(range(y_lo, y_hi + 1), left.tolist(), right.tolist(), strict=True):
         if c0 <= c1:
             mask[row, int(c0) : int(c1) + 1] = value
 
@@ -367,7 +389,11 @@ class _ObstacleDistances:
 
 
 class CameraRenderer:
-    """Renders one camera of the world; build once per camera, call `render` per frame."""
+    """Renders one camera of the world; build once per camera, call `render` per frame.
+
+    It keeps per-frame scratch buffers, so one renderer is used by one thread at a time;
+    every returned image is a new array.
+    """
 
     def __init__(self, world: World, spec: CameraSpec, options: RenderOptions | None = None):
         self.world = world
@@ -382,6 +408,13 @@ class CameraRenderer:
         self._vertex_starts = self._vertex_ends - np.asarray(counts, dtype=np.int64)
         self._all_vertices = (np.vstack([m.vertices for m in self._meshes]) if self._meshes
                               else np.empty((0, 3)))
+        face_counts = [len(m.faces) for m in self._meshes]
+        self._face_ends = np.cumsum(face_counts, dtype=np.int64)
+        self._face_starts = self._face_ends - np.asarray(face_counts, dtype=np.int64)
+        self._all_normals = (np.vstack([m.normals for m in self._meshes]) if self._meshes
+                             else np.empty((0, 3)))
+        self._all_anchors = (np.vstack([m.anchors for m in self._meshes]) if self._meshes
+                             else np.empty((0, 3)))
         self._r_cb = spec.rotation_camera_from_body()
         self._planes_between: dict[tuple[int, int], tuple[FloatArray, float] | None] = {}
         self._levels = _ground_levels(opts.ground_texture_px, opts.seed, opts.ground_m_per_px)
@@ -460,23 +493,9 @@ class CameraRenderer:
         image, mask = self._background(cam, r_cn, with_mask)
         for j, target in enumerate(self.world.targets):
             self._draw_target(image, mask, j, target, cam, r_cn, time_s)
-        visible: dict[int, tuple[FloatArray, FloatArray]] = {}
-        distances: FloatArray | list[float] = []
-        if self._meshes:
-            distances = self._distances.signed_distance_m(cam)
-            # All obstacles' vertices in one product; an obstacle all outside one plane of
-            # the view volume (or beyond the far plane) is not drawn.
-            cam_verts_all = (self._all_vertices - cam) @ r_cn.T
-            side_all = cam_verts_all @ self._planes[:, :3].T + self._planes[:, 3]
-            culled = np.logical_and.reduceat(side_all < 0.0, self._vertex_starts, axis=0)
-            drawn = ~culled.any(axis=1) & (distances <= self.options.far_m)
-            for i in np.flatnonzero(drawn).tolist():
-                lo, hi = self._vertex_starts[i], self._vertex_ends[i]
-                visible[i] = (cam_verts_all[lo:hi], side_all[lo:hi])
-        for i in self._paint_order(cam, visible, distances):
-            cam_verts, side = visible[i]
-            self._draw_mesh(image, mask, self.obstacle_id(i), self._meshes[i], cam, cam_verts,
-                            side)
+        visible = self._visible_meshes(cam, r_cn)
+        for i in self._paint_order(cam, visible):
+            self._draw_mesh(image, mask, self.obstacle_id(i), self._meshes[i], visible[i])
         if self.options.exposure_s > 0.0 and body_rates_radps is not None:
             image = self._motion_blur(image, roll_rad, pitch_rad, yaw_rad, body_rates_radps)
         if self._noise_bank:
@@ -484,6 +503,45 @@ class CameraRenderer:
             cv2.add(image, pos, dst=image)
             cv2.subtract(image, neg, dst=image)
         return RenderedFrame(image_bgr=image, mask=mask, time_s=time_s)
+
+    def _visible_meshes(self, cam: FloatArray, r_cn: FloatArray) -> dict[int, _MeshView]:
+        """The obstacles to draw (not all outside one plane of the view volume, nearer than
+        far_m), with their vertices in the camera frame and projected, from one product
+        over every obstacle's vertices and faces."""
+        if not self._meshes:
+            return {}
+        distances = self._distances.signed_distance_m(cam)
+        cam_verts = (self._all_vertices - cam) @ r_cn.T
+        side = cam_verts @ self._planes[:, :3].T + self._planes[:, 3]
+        outside = side < 0.0
+        culled = np.logical_and.reduceat(outside, self._vertex_starts, axis=0).any(axis=1)
+        drawn = np.flatnonzero(~culled & (distances <= self.options.far_m))
+        if len(drawn) == 0:
+            return {}
+        vertex_inside = ~outside.any(axis=1)
+        in_front = ~outside[:, 0]
+        f = self.spec.focal_px
+        cx, cy = self.spec.principal_point_px
+        depth = np.where(in_front, cam_verts[:, 2], 1.0)
+        uv = np.column_stack([cx + f * cam_verts[:, 0] / depth, cy + f * cam_verts[:, 1] / depth])
+        projected = np.round(uv * _SCALE).astype(np.int32)
+        facing = np.einsum("ij,ij->i", self._all_normals, self._all_anchors - cam) < 0.0
+        views = {}
+        for i in drawn.tolist():
+            lo, hi = int(self._vertex_starts[i]), int(self._vertex_ends[i])
+            if in_front[lo:hi].all():
+                box = (float(uv[lo:hi, 0].min()), float(uv[lo:hi, 1].min()),
+                       float(uv[lo:hi, 0].max()), float(uv[lo:hi, 1].max()))
+            else:
+                box = (-math.inf, -math.inf, math.inf, math.inf)
+            f_lo, f_hi = int(self._face_starts[i]), int(self._face_ends[i])
+            views[i] = _MeshView(
+                cam_verts=cam_verts[lo:hi], outside=outside[lo:hi],
+                vertex_inside=vertex_inside[lo:hi], projected=projected[lo:hi],
+                facing=np.flatnonzero(facing[f_lo:f_hi]).tolist(), box=box,
+                distance_m=float(distances[i]),
+            )
+        return views
 
     def _background(
         self, cam: FloatArray, r_cn: FloatArray, with_mask: bool
@@ -629,12 +687,7 @@ class CameraRenderer:
         self._planes_between[key] = plane
         return plane
 
-    def _paint_order(
-        self,
-        cam: FloatArray,
-        visible: dict[int, tuple[FloatArray, FloatArray]],
-        distances: FloatArray | list[float],
-    ) -> list[int]:
+    def _paint_order(self, cam: FloatArray, visible: dict[int, _MeshView]) -> list[int]:
         """Far-to-near order of the visible obstacles.
 
         Two separated convex objects are ordered by the side of their separating plane the
@@ -642,35 +695,23 @@ class CameraRenderer:
         only pairs whose screen boxes overlap are compared, and cycles or touching objects
         fall back to the distance order.
         """
-        ids = sorted(visible, key=lambda k: -float(distances[k]))
+        ids = sorted(visible, key=lambda k: -visible[k].distance_m)
         if len(ids) < 2:
             return ids
-        f = self.spec.focal_px
-        cx, cy = self.spec.principal_point_px
-        boxes = {}
-        for i in ids:
-            verts, side = visible[i]
-            if np.any(side[:, 0] < 0.0):
-                boxes[i] = (-np.inf, -np.inf, np.inf, np.inf)
-                continue
-            u = cx + f * verts[:, 0] / verts[:, 2]
-            v = cy + f * verts[:, 1] / verts[:, 2]
-            boxes[i] = (float(u.min()), float(v.min()), float(u.max()), float(v.max()))
         behind: dict[int, set[int]] = {i: set() for i in ids}  # i -> objects in front of i
-        for x, i in enumerate(ids):
-            bi = boxes[i]
-            for j in ids[x + 1 :]:
-                bj = boxes[j]
-                if bi[2] < bj[0] or bj[2] < bi[0] or bi[3] < bj[1] or bj[3] < bi[1]:
-                    continue
-                plane = self._separating_plane(i, j)
-                if plane is None:
-                    continue
-                i_in_front = float(plane[0] @ cam) < plane[1]
-                if i_in_front:
-                    behind[j].add(i)
-                else:
-                    behind[i].add(j)
+        b = np.array([visible[i].box for i in ids])
+        apart = ((b[:, None, 2] < b[None, :, 0]) | (b[None, :, 2] < b[:, None, 0])
+                 | (b[:, None, 3] < b[None, :, 1]) | (b[None, :, 3] < b[:, None, 1]))
+        for x, y in np.argwhere(np.triu(~apart, 1)).tolist():
+            i, j = ids[x], ids[y]
+            plane = self._separating_plane(i, j)
+            if plane is None:
+                continue
+            i_in_front = float(plane[0] @ cam) < plane[1]
+            if i_in_front:
+                behind[j].add(i)
+            else:
+                behind[i].add(j)
         blockers = {i: 0 for i in ids}  # number of objects i must be drawn after
         for i in ids:
             for j in behind[i]:
@@ -699,19 +740,18 @@ class CameraRenderer:
         mask: UInt16Array | None,
         object_id: int,
         mesh: _Mesh,
-        cam: FloatArray,
-        cam_verts: FloatArray,
-        side: FloatArray,
+        view: _MeshView,
     ) -> None:
-        needs_clip = bool(np.any(side < 0.0))
-        facing = np.einsum("ij,ij->i", mesh.normals, mesh.anchors - cam) < 0.0
-        projected = None if needs_clip else self._project(cam_verts)
+        # Only the planes some vertex is outside of can cut a face; a face with all its
+        # vertices inside is drawn from the projected vertices as it is.
+        cutting = self._planes[view.outside.any(axis=0)]
         outline = []
-        for k in np.flatnonzero(facing):
-            if projected is not None:
-                pts = projected[mesh.faces[k]]
+        for k in view.facing:
+            face = mesh.faces[k]
+            if view.vertex_inside[face].all():
+                pts = view.projected[face]
             else:
-                poly = _clip_polygon(cam_verts[mesh.faces[k]], self._planes)
+                poly = _clip_polygon(view.cam_verts[face], cutting)
                 if len(poly) < 3:
                     continue
                 pts = self._project(poly)

@@ -41,6 +41,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -78,8 +79,9 @@ class OosmConfig:
                 raise ValueError(f"OosmConfig.{name} must be finite and > 0, got {value}")
 
 
-@dataclass(frozen=True)
-class _Snapshot:
+class _Snapshot(NamedTuple):
+    # A NamedTuple, not a frozen dataclass: one is made per replayed sample, and building a
+    # frozen dataclass costs as much as a third of the closed-form prediction.
     time_s: float
     x: FloatArray
     P: FloatArray

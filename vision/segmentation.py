@@ -110,28 +110,73 @@ def clean_mask(mask: UInt8Array, opening_kernel_px: int) -> UInt8Array:
     return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), dtype=np.uint8)
 
 
+def _clean_mask_window(
+    frame_bgr: UInt8Array, cfg: SegmentationConfig
+) -> tuple[UInt8Array, int, int]:
+    """The cleaned mask (colour_mask + clean_mask) of the frame, as a window (mask, x0, y0)
+    outside which the whole-frame cleaned mask is zero; x0 and y0 are even.
+
+    With an opening of kernel k >= 2 every surviving pixel lies in a fully lit k x k square,
+    and every such square holds a pixel of the even-even lattice; a surviving pixel is
+    within 2(k-1) (Chebyshev) of a lit lattice pixel (k-1 to the square's structuring
+    neighbour, k-1 across the square). So a threshold of a quarter of the pixels -- the
+    lattice, sampled, not averaged: each sample is exactly the full-resolution pixel --
+    bounds where anything can survive. The full-resolution threshold and opening then run
+    on that box plus the opening's reach of 2(k-1) (erosion then dilation), which makes the
+    window's opening equal to the whole frame's on the box, bit for bit. No opening (k <= 1)
+    means a single pixel can survive: then the whole frame is thresholded.
+    """
+    _check_frame(frame_bgr)
+    k = cfg.opening_kernel_px
+    rows, cols = frame_bgr.shape[:2]
+    if k <= 1:
+        return colour_mask(frame_bgr, cfg.colour), 0, 0
+    if rows % 2 == 0 and cols % 2 == 0:
+        # Nearest-neighbour halving with fx = fy = 0.5 samples exactly the even-even pixels
+        # (source index 2 i), several times faster than numpy's strided copy.
+        sampled = cv2.resize(frame_bgr, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_NEAREST)
+    else:
+        sampled = np.ascontiguousarray(frame_bgr[::2, ::2])
+    lattice = colour_mask(np.asarray(sampled, dtype=np.uint8), cfg.colour)
+    lx, ly, lw, lh = cv2.boundingRect(lattice)
+    if lw == 0 or lh == 0:
+        return np.zeros((0, 0), dtype=np.uint8), 0, 0
+    near, reach = 2 * (k - 1), 2 * (k - 1)
+    bx0 = max(2 * lx - near, 0) & ~1
+    by0 = max(2 * ly - near, 0) & ~1
+    bx1 = min(2 * (lx + lw - 1) + near + 1, cols)
+    by1 = min(2 * (ly + lh - 1) + near + 1, rows)
+    wx0, wy0 = max(bx0 - reach, 0), max(by0 - reach, 0)
+    wx1, wy1 = min(bx1 + reach, cols), min(by1 + reach, rows)
+    opened = clean_mask(colour_mask(frame_bgr[wy0:wy1, wx0:wx1], cfg.colour), k)
+    return opened[by0 - wy0 : by1 - wy0, bx0 - wx0 : bx1 - wx0], bx0, by0
+
+
 def _labelled_components(
-    mask: UInt8Array,
+    mask: UInt8Array, mask_x0: int = 0, mask_y0: int = 0
 ) -> tuple[int, NDArray[np.int32], NDArray[np.int32], FloatArray, int, int]:
-    """Connected components of the mask's foreground bounding box (the rest is background).
+    """Connected components of the foreground bounding box of a mask window placed at
+    (mask_x0, mask_y0) (even) in the frame; everything outside the window is background.
 
     Labelling only the bounding rectangle of the lit pixels gives the same components,
     areas and bounding boxes as labelling the whole frame (everything outside is zero),
     at a fraction of the cost when the red objects cover a small part of the frame. The
-    rectangle's origin is rounded down to even coordinates so Grana's 2x2 blocks fall on
-    the same pixels as in the full frame. Returns (count, labels of the rectangle, stats
-    in frame coordinates, centroids in frame coordinates, x0, y0).
+    rectangle's origin is rounded down to even frame coordinates so Grana's 2x2 blocks fall
+    on the same pixels as in the full frame. Returns (count, labels of the rectangle, stats
+    in frame coordinates, centroids in frame coordinates, x0, y0 of the rectangle).
     """
+    if mask.size == 0:
+        return 1, np.zeros((0, 0), np.int32), np.zeros((1, 5), np.int32), np.zeros((1, 2)), 0, 0
     x, y, w, h = cv2.boundingRect(mask)
     if w == 0 or h == 0:
         return 1, np.zeros((0, 0), np.int32), np.zeros((1, 5), np.int32), np.zeros((1, 2)), 0, 0
-    x0, y0 = x & ~1, y & ~1
-    roi = mask[y0 : y + h, x0 : x + w]
+    x0, y0 = (mask_x0 + x) & ~1, (mask_y0 + y) & ~1
+    roi = mask[y0 - mask_y0 : y + h, x0 - mask_x0 : x + w]
     # Grana's block-based labelling: same labels, about 2x faster than the default here.
-    count, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+    count, labels, raw_stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
         roi, 8, cv2.CV_32S, cv2.CCL_GRANA
     )
-    stats = np.asarray(stats, dtype=np.int32)
+    stats: NDArray[np.int32] = np.asarray(raw_stats, dtype=np.int32)
     stats[:, cv2.CC_STAT_LEFT] += x0
     stats[:, cv2.CC_STAT_TOP] += y0
     # Centroid = coordinate sum / area; the sums are exact integers, so recover them from
@@ -162,7 +207,8 @@ def _blob(
     # (Not cv2.compare with a Python int: OpenCV's bindings read the int as a 4-vector
     # when the array has 4 or fewer elements.)
     points = cv2.findNonZero(np.equal(sub, label).view(np.uint8))
-    pixels = points.reshape(-1, 2) + np.array([x, y], dtype=np.float64)
+    pixels: FloatArray = np.add(np.asarray(points, dtype=np.int32).reshape(-1, 2),
+                                np.array([x, y], dtype=np.float64), dtype=np.float64)
     return Blob(
         label=label,
         area_px=int(stats[label, cv2.CC_STAT_AREA]),
@@ -192,7 +238,7 @@ def blobs_from_mask(mask: UInt8Array, min_area_px: int = 1) -> tuple[Blob, ...]:
     """
     if mask.ndim != 2 or mask.size == 0:
         raise ValueError(f"mask must be a non-empty 2-D array, got shape {mask.shape}")
-    count, labels, stats, centroids, x0, y0 = _labelled_components(mask)
+    count, labels, stats, centroids, x0, y0 = _labelled_components(mask, 0, 0)
     return tuple(_blob(lb, labels, stats, centroids, x0, y0)
                  for lb in _kept_labels(count, stats, centroids, min_area_px))
 
@@ -205,8 +251,8 @@ def segment(frame_bgr: UInt8Array, config: SegmentationConfig | None = None) -> 
     list is built (the others' would be thrown away).
     """
     cfg = config or SegmentationConfig()
-    mask = clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
-    count, labels, stats, centroids, x0, y0 = _labelled_components(mask)
+    window, wx0, wy0 = _clean_mask_window(frame_bgr, cfg)
+    count, labels, stats, centroids, x0, y0 = _labelled_components(window, wx0, wy0)
     kept = _kept_labels(count, stats, centroids, cfg.min_area_px)
     if cfg.mode is SegmentationMode.TARGET:
         if not kept:
@@ -220,9 +266,13 @@ def segment(frame_bgr: UInt8Array, config: SegmentationConfig | None = None) -> 
 def segmentation_mask(
     frame_bgr: UInt8Array, config: SegmentationConfig | None = None
 ) -> UInt8Array:
-    """The cleaned 0/255 mask the blobs are cut from (for IoU checks and display)."""
+    """The cleaned 0/255 mask the blobs are cut from (for IoU checks and display): equal to
+    ``clean_mask(colour_mask(frame, colour), opening_kernel_px)``, computed as `segment` does."""
     cfg = config or SegmentationConfig()
-    return clean_mask(colour_mask(frame_bgr, cfg.colour), cfg.opening_kernel_px)
+    window, x0, y0 = _clean_mask_window(frame_bgr, cfg)
+    mask = np.zeros(frame_bgr.shape[:2], dtype=np.uint8)
+    mask[y0 : y0 + window.shape[0], x0 : x0 + window.shape[1]] = window
+    return mask
 
 
 def detect(

@@ -61,7 +61,7 @@ from gcs.behaviours.obstacle_tracks import (
     ray_circle_depth_m,
 )
 from guidance.decision_2d import DecisionConfig, DecisionMode, ScanLine, decide_2d
-from guidance.decision_3d import Decision3DConfig, PitchGains, decide_3d
+from guidance.decision_3d import Decision3DConfig, PitchGains, decide_3d, pitch_rate_radps
 from guidance.messages import AttitudeSetpoint, EdgeEstimate
 from guidance.single_obstacle import (
     AvoidanceMode,
@@ -191,6 +191,7 @@ class _Own:
     pitch_rad: float
     course_rad: float
     airspeed_mps: float
+    flight_path_rad: float
 
 
 class VisionAvoidance:
@@ -274,8 +275,9 @@ class VisionAvoidance:
         north, east, _ = ned_from_geodetic(self._origin, lat, lon, 0.0)
         vn, ve, _ = pos.velocity_ned_mps
         course = math.atan2(ve, vn) if math.hypot(vn, ve) > 2.0 else att.yaw_rad
+        gamma = math.asin(max(-1.0, min(1.0, air.climb_rate_mps / air.airspeed_mps)))
         return _Own(inputs.time_s, north, east, pos.relative_altitude_m, att.yaw_rad,
-                    att.pitch_rad, course, air.airspeed_mps)
+                    att.pitch_rad, course, air.airspeed_mps, gamma)
 
     def _feed_inertial(self, inputs: BehaviourInputs) -> None:
         tel = inputs.telemetry
@@ -594,6 +596,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self._axis: tuple[float, float] | None = None
         self._own_now: _Own | None = None
         self.deck: OverheadSolution | None = None
+        self._gamma_cmd: float | None = None
 
     def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> None:
         super().observe_frame(frame, spec)
@@ -611,6 +614,10 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         along = north * self._axis[0] + east * self._axis[1]
         self.ranger.add(ob.capture_time_s, along, pos.relative_alt_m, ob.bottom_elevation_rad,
                         None if ob.top_clipped else ob.top_elevation_rad)
+
+    def _reset_law(self) -> None:
+        super()._reset_law()
+        self._gamma_cmd = None
 
     def _deck_range_m(self, own: _Own) -> float | None:
         last = self.ranger.last_time_s
@@ -657,15 +664,45 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         dt = 0.04 if self._last_time_s is None else min(max(own.time_s - self._last_time_s,
                                                             0.01), 0.2)
         self._last_time_s = own.time_s
+        deck_range = self._deck_range_m(own)
+        if (self._gamma_cmd is not None and self.deck is not None and deck_range is not None
+                and deck_range < 2.0 * own.airspeed_mps
+                and own.altitude_m < self.deck.bottom_m):
+            # Committed under the deck: its margin band now blocks every line, and the
+            # seed's no-gap fallback (climb) would fly into it. Hold the flight path.
+            pitch = self._gamma_cmd + own.pitch_rad - own.flight_path_rad
+            return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2),
+                                                    own.time_s),
+                              "committed under the overhead obstacle: holding the flight path")
         config = Decision3DConfig(plane=self.gains.plane, pitch=self.gains.pitch)
-        decision = decide_3d(lines, path, own.pitch_rad, own.airspeed_mps, dt, config,
+        # alpha is not ~0 on the Aerosonde (about 8 deg nose up in level flight): the law's
+        # vertical angle is taken from the flight path, not the nose (seed 3.3.1 assumes
+        # they coincide), and the pitch setpoint adds the current alpha back.
+        decision = decide_3d(lines, path, own.flight_path_rad, own.airspeed_mps, dt, config,
                              self.gains.two)
         if decision.mode is DecisionMode.MISSION or decision.setpoint is None:
+            self._gamma_cmd = None
             return self._hold(own, None, "path clear")
         sp = decision.setpoint
-        reason = "flying the cheapest gap" if decision.mode is DecisionMode.GAP else \
-            "no feasible gap: maximum roll and climb"
-        return self._hold(own, AttitudeSetpoint(sp.roll_rad, sp.pitch_rad, own.time_s), reason)
+        if decision.mode is not DecisionMode.GAP or decision.eta_theta_rad is None \
+                or decision.gap is None:
+            self._gamma_cmd = None
+            return self._hold(own, AttitudeSetpoint(sp.roll_rad, sp.pitch_rad, own.time_s),
+                              "no feasible gap: maximum roll and climb")
+        # Eq 3.26 is a pitch *rate*: integrate it into a commanded flight-path angle that
+        # persists between ticks (integrating from the measured angle each tick would
+        # leave the command within rate x dt of the aircraft and never get there).
+        if self._gamma_cmd is None:
+            self._gamma_cmd = own.flight_path_rad
+        rate = pitch_rate_radps(decision.gap.midpoint_range_m, decision.eta_theta_rad,
+                                own.airspeed_mps, self.gains.pitch)
+        limits = self.gains.pitch
+        self._gamma_cmd = min(max(self._gamma_cmd + rate * dt, -limits.max_dive_rad),
+                              limits.max_climb_rad)
+        alpha = own.pitch_rad - own.flight_path_rad
+        pitch = min(max(self._gamma_cmd + alpha, -1.2), 1.2)
+        return self._hold(own, AttitudeSetpoint(sp.roll_rad, pitch, own.time_s),
+                          "flying the cheapest gap")
 
 
 BEHAVIOUR_CLASSES: Mapping[str, type[VisionAvoidance]] = {

@@ -17,22 +17,23 @@ of the original path" and the aircraft rejoins its original route after the obst
   passes the resume point on the original leg. z_l >= 3R (Theorem 2.1.1) is checked when
   the behaviour is built (`ReactiveConfig`).
 * ``scanning`` (seed 2.2): the oscillating circular path of the whole mission
-  (`scanning_path`) is uploaded as dense waypoints. Theorem 2.2.1's bounds are checked when
-  the behaviour is built and reported as ``detection_guarantee`` (with the failing bound
-  named); unless ``require_detection_guarantee = 0`` a design outside the bounds is refused.
-  When a return lies within `threat_clearance_m` of the path still to fly, the escape of
-  2.2.2 runs: the aircraft keeps orbiting the circle it is on (proven scanned and free) as
-  NAV_LOITER_UNLIM while the laser sweeps every heading; after a full turn
-  `choose_escape_heading` picks the free heading nearest the next waypoint, and
-  `escape_path` plus a new scanning path to the remaining waypoints is uploaded. With no
-  free heading it keeps orbiting.
-* ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): at the mission download a Dubins RRT* plans through
-  the known map (the scenario's city, and the first ``known_obstacles`` of its
-  [[obstacles]]; `use_scenario`) from the aircraft's pose to each mission waypoint in turn
-  and uploads the sampled path. Laser returns the map does not explain become pop-up
-  obstacles; the time to collision along the remaining path picks the tier
-  (`select_tier`): LOCAL replans a detour with `replan_local`, REACTIVE uploads the
-  `plan_reactive` waypoints on the remaining path, GLOBAL replans the whole route.
+  (`scanning_path`) is uploaded arc by arc as NAV_LOITER_TURNS about each circle's centre
+  (`ScanningBehaviour`). Theorem 2.2.1's bounds (with the even-n angle bound of
+  `scan_bounds`) are checked when the behaviour is built and reported as
+  ``detection_guarantee`` with the failing bound named; unless
+  ``require_detection_guarantee = 0`` a design outside them is refused. When a return lies
+  within `threat_clearance_m` of the path still to fly, the escape of 2.2.2 runs: the
+  aircraft orbits the circle it is on (scanned, so free) as NAV_LOITER_UNLIM while the laser
+  sweeps every heading; after a full turn `choose_escape_heading` picks the free heading
+  nearest the next waypoint, and a scanning leg along it (its first circle the orbit circle)
+  then on to the remaining waypoints is uploaded. With no free heading it keeps orbiting.
+* ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): a Dubins RRT* plans through the known map (the
+  scenario's city, and the first ``known_obstacles`` of its [[obstacles]]; `use_scenario`)
+  through each mission waypoint in turn and uploads the sampled path. Laser returns the map
+  does not explain become pop-up obstacles; the time to collision along the remaining path
+  picks the tier (`select_tier`): LOCAL replans a detour with `replan_local`, REACTIVE
+  uploads the `plan_reactive` waypoints on the remaining path, GLOBAL replans to the next
+  waypoint.
 
 Frames: the behaviours work in NED metres about the mission's home (item 0 of the downloaded
 mission); the scenario's map is shifted by the aircraft's start (home is below it).
@@ -473,6 +474,7 @@ class LaserReactiveBehaviour(LaserMissionBehaviour):
         plan = plan_reactive(pose.ne, pose.course_rad, w1, w2, self.memory.points_ne(),
                              self.config)
         if plan is None:
+            self.counters["no_trackable_side"] = self.counters.get("no_trackable_side", 0) + 1
             return
         rest = self.original_ne[leg + 2:]
         points = np.vstack([np.array(plan.waypoints_ne), rest]) if rest.size else \

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from gcs.behaviours import BehaviourInputs, create_behaviour
@@ -316,6 +316,8 @@ def test_parallax_ranger_recovers_the_edge_exactly(x_m: float, bottom_m: float,
                                                    altitude_m: float, climb_mps: float) -> None:
     from gcs.behaviours.obstacle_tracks import ParallaxRanger
 
+    # An edge at the aircraft's own height stays on the horizon: no parallax to range it.
+    assume(abs(bottom_m - altitude_m) > 3.0)
     ranger = ParallaxRanger(window_s=10.0, min_baseline_m=10.0)
     for k in range(20):
         t = 0.066 * k
@@ -329,12 +331,45 @@ def test_parallax_ranger_recovers_the_edge_exactly(x_m: float, bottom_m: float,
     assert sol.top_m == pytest.approx(bottom_m + 30.0, abs=1e-6)
 
 
-def test_parallax_ranger_refuses_a_short_baseline() -> None:
+def test_parallax_ranger_refuses_a_short_baseline_and_an_edge_on_the_horizon() -> None:
     from gcs.behaviours.obstacle_tracks import ParallaxRanger
 
+    level = ParallaxRanger(min_baseline_m=15.0)
+    for k in range(10):
+        level.add(0.1 * k, 2.2 * k, 30.0, 0.0, None)
+    assert level.solve() is None
     ranger = ParallaxRanger(min_baseline_m=15.0)
     for k in range(10):
         ranger.add(0.01 * k, 0.1 * k, 30.0, -0.05, None)
     assert ranger.solve() is None
     with pytest.raises(ValueError, match="finite"):
         ranger.add(1.0, math.nan, 30.0, 0.0, None)
+
+
+def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
+                   deck_along_m: float = 400.0, own_along_m: float = 250.0) -> tuple[str, float]:
+    """avoid_3d's first command for a deck ranged from exact parallax observations."""
+    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+
+    b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
+        **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
+        "max_climb_deg": 14.0}))
+    assert isinstance(b, Avoid3DBehaviour)
+    b._axis = (1.0, 0.0)
+    for k in range(20):
+        s = own_along_m - 22.0 * 0.066 * (19 - k)
+        b.ranger.add(0.066 * k, s, altitude_m, math.atan2(bottom_m - altitude_m, deck_along_m - s),
+                     math.atan2(top_m - altitude_m, deck_along_m - s))
+    own = _Own(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
+    setpoint, reason = b._decide(own, [])
+    assert setpoint is not None
+    return reason, setpoint.pitch_rad - math.radians(8.0)
+
+
+def test_avoid_3d_dives_under_a_tall_deck_and_climbs_over_a_low_one() -> None:
+    # Fig 3.19: climbing over 64 m costs more than diving under 24 m.
+    reason, pitch_change = _deck_decision(bottom_m=24.0, top_m=64.0)
+    assert reason == "flying the cheapest gap" and pitch_change < 0.0
+    # A low deck (bottom 12 m): no room below with the margin, over the top is cheaper.
+    reason, pitch_change = _deck_decision(bottom_m=12.0, top_m=44.0)
+    assert reason == "flying the cheapest gap" and pitch_change > 0.0

@@ -21,6 +21,7 @@ from gcs.behaviours import DistanceObservation, create_behaviour
 from gcs.behaviours.laser_avoidance import (
     LaserReactiveBehaviour,
     PolylineTrack,
+    RRTBehaviour,
     ScanningBehaviour,
     distance_to_polyline_m,
     map_obstacles,
@@ -393,3 +394,28 @@ def test_rrt_plans_through_the_known_city_and_replans_round_the_popup(
     assert tiers["local"] + tiers["global"] + tiers["reactive"] >= 1
     plans = [e for e in r["planner_events"] if e["kind"] == "plan"]
     assert plans[0]["detail"].startswith("a priori RRT*") and len(plans) >= 2
+
+
+def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_margin() -> None:
+    b = create_behaviour(GcsConfig(behaviour="rrt", gains={"seed": 3}))
+    assert isinstance(b, RRTBehaviour)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 0.0, 0.0, 0.0, None))
+    first = b.take_mission()
+    assert first is not None  # the a priori plan: a straight line on an empty map
+    assert all(abs(_ne(i)[1]) < 0.05 for i in first[1:])
+    b.mission_result(None)
+    b.observe_distance(_reading(2.0, 13.0, 0.0, 0.0, None))
+    # A return 80 m ahead: TTC about (80 - 4 - 12) / 13 = 4.9 s, the local tier's horizon.
+    b.observe_distance(_reading(8.0, 100.0, 0.0, 0.0, 80.0))
+    items = b.take_mission()
+    assert items is not None
+    fields = b.report()["report_fields"]
+    assert fields["tier_decisions"]["local"] == 1  # type: ignore[index]
+    path = np.array([_ne(i) for i in items[1:]])
+    assert path[0, 0] > 100.0  # the plan starts ahead of the aircraft (the lead point)
+    s = np.linspace(0.0, 1.0, 50)
+    dense = np.vstack([a + s[:, None] * (c - a) for a, c in itertools.pairwise(path)])
+    # 4 m pop-up circle + 12 m margin, less the chord of the thinned Dubins samples.
+    assert distance_to_polyline_m(np.array([[180.0, 0.0]]), dense)[0] >= 16.0 - 1.0
+    assert np.allclose(path[-1], (600.0, 0.0), atol=0.05)

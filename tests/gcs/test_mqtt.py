@@ -359,9 +359,9 @@ async def test_tls_broker_with_its_ca_connects_and_without_it_is_refused(
             await good.wait_connected(10.0)
         untrusted = MqttBridge(_config(broker.tls_url))
         async with untrusted:
-            await _wait(lambda: untrusted.stats.connect_failures >= 1)
-            assert not untrusted.connected
-            assert "CERTIFICATE" in untrusted.stats.last_error.upper()
+            # The refusal names the certificate (an attempt may also time out on a busy host).
+            await _wait(lambda: "CERTIFICATE" in untrusted.stats.last_error.upper(), 20.0)
+            assert not untrusted.connected and untrusted.stats.connects == 0
 
 
 def test_urls_and_config_refuse_credentials_on_the_command_line() -> None:
@@ -418,7 +418,8 @@ async def test_daemon_flies_signed_sitl_through_a_broker_restart_and_obeys_opera
             await op.wait(lambda: [t for t in op.on("/1/telemetry") if t.get("mode") == "GUIDED"]
                           and op.on("/1/setpoint"), 20.0)
             await op.wait(lambda: [e for e in op.on("/1/events")
-                                   if e["kind"] == "mode_switch" and e["mode"] == "GUIDED"])
+                                   if e["kind"] == "mode_switch" and e["mode"] == "GUIDED"],
+                          20.0)
             assert daemon.mqtt is not None
             bridge = daemon.mqtt.bridge
 

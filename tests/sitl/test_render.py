@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from sitl.render import (
@@ -116,6 +116,8 @@ def _mask_disagreement_off_edges(
     st.floats(-60.0, 120.0), st.floats(-60.0, 60.0), st.floats(-80.0, -2.0),
     st.floats(-0.8, 0.8), st.floats(-1.3, 0.5), st.floats(-math.pi, math.pi),
 )
+# A target seen at a grazing angle: a sliver a few pixels high with near-horizontal edges.
+@example(0.0, -15.0, -2.0, 0.25, 0.0, 0.0)
 def test_rendered_mask_matches_ray_cast_mask_from_random_poses(
     north: float, east: float, down: float, roll: float, pitch: float, yaw: float
 ) -> None:
@@ -229,3 +231,68 @@ def test_camera_offset_rotates_with_the_body() -> None:
     p = camera_position_ned(np.array([1.0, 2.0, -30.0]), 0.0, 0.0, math.pi / 2,
                             np.array([0.5, 0.0, 0.1]))
     assert p == pytest.approx([1.0, 2.5, -29.9])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-100.0, 250.0), st.floats(-100.0, 100.0), st.floats(-90.0, 5.0))
+def test_vectorised_obstacle_distances_match_the_world(
+    north: float, east: float, down: float
+) -> None:
+    from sitl.render import _ObstacleDistances
+
+    point = np.array([north, east, down])
+    expected = SCENE.obstacle_distances_m(point)[0]
+    assert _ObstacleDistances(SCENE).signed_distance_m(point) == pytest.approx(
+        expected, abs=1e-9
+    )
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.floats(-15.0, 55.0), st.floats(-15.0, 45.0)), min_size=3,
+                max_size=8), st.floats(0.0, 1.0))
+def test_pixel_centre_fill_covers_exactly_the_centres_inside_the_polygon(
+    points: list[tuple[float, float]], squash: float
+) -> None:
+    from sitl.render import _fill_pixel_centres
+
+    pts = np.array(points, dtype=np.float64)
+    pts[:, 1] = 20.0 + (pts[:, 1] - 20.0) * squash  # down to slivers and flat polygons
+    hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(float)
+    mask = np.zeros((30, 40), dtype=np.uint16)
+    _fill_pixel_centres(mask, hull, 7)
+    vv, uu = np.mgrid[0:30, 0:40]
+    centres = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
+    if len(hull) < 3:
+        assert not mask.any()
+        return
+    edge = np.roll(hull, -1, axis=0) - hull
+    cross = (edge[None, :, 0] * (centres[:, None, 1] - hull[None, :, 1])
+             - edge[None, :, 1] * (centres[:, None, 0] - hull[None, :, 0]))
+    orientation = np.sign(np.sum(hull[:, 0] * np.roll(hull[:, 1], -1)
+                                 - np.roll(hull[:, 0], -1) * hull[:, 1]))
+    if orientation == 0:
+        return
+    signed = cross * orientation
+    # Centres within 1e-6 px of an edge may go either way.
+    sure_in = np.all(signed > 1e-6 * np.linalg.norm(edge, axis=1), axis=1).reshape(30, 40)
+    sure_out = np.any(signed < -1e-6 * np.linalg.norm(edge, axis=1), axis=1).reshape(30, 40)
+    assert np.all(mask[sure_in] == 7)
+    assert np.all(mask[sure_out] == 0)
+
+
+def test_ground_is_textured_near_the_camera_and_fades_into_the_horizon_haze() -> None:
+    renderer = CameraRenderer(World(), SPEC)
+    frame = renderer.render(np.array([0.0, 0.0, -30.0]), 0.0, 0.0, 0.0, with_mask=False)
+    assert frame.mask is None
+    image = frame.image_bgr.astype(float)
+    gray = image.mean(axis=2)
+    near = gray[400:]
+    # Grass and soil grain: pixel-to-pixel contrast near the camera, not a flat fill.
+    assert np.abs(np.diff(near, axis=1)).mean() > 2.0
+    assert near.std() > 4.0
+    # Just below the horizon (ground ~3 km away, past far_m) the ground is the haze colour.
+    horizon_bgr = np.array([214.0, 204.0, 196.0])
+    assert np.abs(image[242:244].reshape(-1, 3).mean(axis=0) - horizon_bgr).max() < 12.0
+    # Haze brightens the ground steadily towards the horizon.
+    bands = [gray[r : r + 20].mean() for r in (440, 360, 300, 260)]
+    assert bands == sorted(bands)

@@ -260,3 +260,62 @@ def test_side_camera_target_filter_converges_while_orbiting_in_wind() -> None:
             errors.append(abs(x[0] - tr[0]))
     assert max(errors) < 0.1 * tr[0]
     assert abs(x[1] - tr[1]) < 0.01
+
+
+def _close_at_scale(fast: np.ndarray, ref: np.ndarray, tol: float = 1e-12) -> None:
+    """Equal to `tol` relative to the array's largest entry (a covariance mixes m^2 and
+    rad^2 entries: an absolute tolerance would be meaningless for one or the other)."""
+    scale = max(float(np.max(np.abs(ref))), 1e-300)
+    np.testing.assert_allclose(fast, ref, rtol=0.0, atol=tol * scale)
+
+
+covariance_s = st.tuples(st.floats(0.5, 40.0), st.floats(1e-3, 0.2), st.floats(-0.9, 0.9))
+
+
+def _covariance(params: tuple[float, float, float]) -> np.ndarray:
+    range_std, bearing_std, corr = params
+    off = corr * range_std * bearing_std
+    return np.array([[range_std**2, off], [off, bearing_std**2]])
+
+
+@settings(max_examples=100, deadline=None)
+@given(rho=st.floats(10.0, 300.0), eta=eta_s, cov=covariance_s, wn=wind_s, we=wind_s,
+       psi=st.floats(-3, 3), roll=st.floats(-0.6, 0.6), rate=st.none() | st.floats(-0.5, 0.5),
+       side=st.booleans(), dt=st.floats(1e-3, 0.2))
+def test_closed_form_prediction_equals_filterpy(
+    rho: float, eta: float, cov: tuple[float, float, float], wn: float, we: float, psi: float,
+    roll: float, rate: float | None, side: bool, dt: float,
+) -> None:
+    model = RelativeModel(camera_azimuth_rad=math.pi / 2 if side else 0.0, object_radius_m=2.0)
+    fast, ref = RangeBearingEkf(model), RangeBearingEkf(model, use_filterpy=True)
+    u = InertialSample(0.0, 13.0, roll, heading_rad=psi, heading_rate_radps=rate,
+                       wind_north_mps=wn, wind_east_mps=we)
+    x, p = np.array([rho, eta]), _covariance(cov)
+    xf, pf = fast.predict(x, p, u, dt)
+    xr, pr = ref.predict(x, p, u, dt)
+    _close_at_scale(xf, xr)
+    _close_at_scale(pf, pr)
+
+
+@settings(max_examples=100, deadline=None)
+@given(rho=st.floats(10.0, 300.0), eta=eta_s, cov=covariance_s, wn=wind_s, we=wind_s,
+       psi=st.floats(-3, 3), side=st.booleans(), bearing_error=st.floats(-0.3, 0.3),
+       rate=st.none() | st.floats(-0.5, 0.5), size=st.none() | st.floats(0.005, 0.3),
+       stds=st.tuples(st.floats(1e-3, 0.05), st.floats(1e-3, 0.1), st.floats(1e-3, 0.02)))
+def test_closed_form_update_equals_filterpy(
+    rho: float, eta: float, cov: tuple[float, float, float], wn: float, we: float, psi: float,
+    side: bool, bearing_error: float, rate: float | None, size: float | None,
+    stds: tuple[float, float, float],
+) -> None:
+    model = RelativeModel(camera_azimuth_rad=math.pi / 2 if side else 0.0, object_radius_m=2.0)
+    fast, ref = RangeBearingEkf(model), RangeBearingEkf(model, use_filterpy=True)
+    u = InertialSample(0.0, 13.0, 0.1, heading_rad=psi, wind_north_mps=wn, wind_east_mps=we)
+    z = BearingMeasurement(0.0, math.remainder(eta + bearing_error, 2 * math.pi), stds[0],
+                           bearing_rate_radps=rate, bearing_rate_std_radps=stds[1],
+                           size_rad=size, size_std_rad=stds[2])
+    x, p = np.array([rho, eta]), _covariance(cov)
+    rf, rr = fast.update(x, p, z, u), ref.update(x, p, z, u)
+    assert rf.mahalanobis_sq == pytest.approx(rr.mahalanobis_sq, rel=1e-9)
+    assert rf.accepted == rr.accepted
+    _close_at_scale(rf.x, rr.x)
+    _close_at_scale(rf.P, rr.P)

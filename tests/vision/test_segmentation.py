@@ -16,6 +16,7 @@ from vision.segmentation import (
     ColourThreshold,
     SegmentationConfig,
     SegmentationMode,
+    clean_mask,
     colour_mask,
     segment,
     segmentation_mask,
@@ -186,3 +187,63 @@ def test_detect_stamps_blobs_with_capture_time_and_attitude() -> None:
     assert len(det.blobs) == 1 and det.blobs[0].area_px == 21 * 31
     with pytest.raises(ValueError, match="capture_time_s"):
         detect(frame, float("nan"), 0.0, 0.0)
+
+
+def _random_red_frame(seed: int, rows: int, cols: int, speckle: float) -> np.ndarray:
+    """Noisy background, red speckle and red ellipses partly outside the frame."""
+    rng = np.random.default_rng(seed)
+    frame = rng.integers(0, 256, (rows, cols, 3), dtype=np.uint8)
+    frame[rng.random((rows, cols)) < 0.6] = (60, 120, 60)
+    frame[rng.random((rows, cols)) < speckle] = (0, 0, 230)
+    for _ in range(int(rng.integers(0, 7))):
+        centre = (int(rng.integers(-5, cols + 5)), int(rng.integers(-5, rows + 5)))
+        axes = (int(rng.integers(0, 20)), int(rng.integers(0, 20)))
+        cv2.ellipse(frame, centre, axes, float(rng.uniform(0, 180)), 0, 360,
+                    (20, 20, int(rng.integers(150, 256))), -1)
+    return frame
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 90), st.integers(1, 90), st.floats(0.0, 0.1),
+       st.sampled_from([0, 1, 2, 3, 4, 5]))
+def test_windowed_mask_equals_whole_frame_threshold_and_opening(
+    seed: int, rows: int, cols: int, speckle: float, kernel: int
+) -> None:
+    """segmentation_mask thresholds only a window found on the even-pixel lattice; it must be
+    the whole frame's colour_mask + opening, pixel for pixel."""
+    frame = _random_red_frame(seed, rows, cols, speckle)
+    cfg = SegmentationConfig(opening_kernel_px=kernel)
+    expected = clean_mask(colour_mask(frame, RED), kernel)
+    np.testing.assert_array_equal(segmentation_mask(frame, cfg), expected)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 90), st.integers(1, 90), st.floats(0.0, 0.1),
+       st.sampled_from([0, 3, 5]), st.integers(1, 25), st.sampled_from(list(SegmentationMode)))
+def test_segment_equals_whole_frame_connected_components(
+    seed: int, rows: int, cols: int, speckle: float, kernel: int, min_area: int,
+    mode: SegmentationMode,
+) -> None:
+    """The windowed labelling gives the blobs of labelling the whole cleaned mask: the same
+    areas, boxes, centroids and pixels, in the same order."""
+    frame = _random_red_frame(seed, rows, cols, speckle)
+    mask = clean_mask(colour_mask(frame, RED), kernel)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    expected = []
+    for label in range(1, count):
+        x, y, w, h, area = (int(v) for v in stats[label])
+        if area >= min_area:
+            rows_, cols_ = np.nonzero(labels == label)
+            expected.append((x, float(centroids[label, 0]), float(centroids[label, 1]), area,
+                             (x, y, w, h), np.column_stack([cols_, rows_]).astype(float)))
+    expected.sort(key=lambda e: (e[0], e[1]))
+    if mode is SegmentationMode.TARGET and expected:
+        expected = [max(expected, key=lambda e: (e[3], -e[0]))]
+    blobs = segment(frame, SegmentationConfig(mode=mode, min_area_px=min_area,
+                                              opening_kernel_px=kernel))
+    assert len(blobs) == len(expected)
+    for blob, (x, cu, cv, area, box, pixels) in zip(blobs, expected, strict=True):
+        assert (blob.left_col, blob.area_px, blob.bbox_uvwh) == (x, area, box)
+        assert blob.right_col == box[0] + box[2] - 1
+        assert blob.centroid_uv == pytest.approx((cu, cv), abs=1e-9)
+        np.testing.assert_array_equal(blob.pixels_uv, pixels)

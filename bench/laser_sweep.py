@@ -1,0 +1,226 @@
+"""Sweep of the "scanning" behaviour over random cities: is there a collision in any run where
+Theorem 2.2.1's bounds hold?
+
+    .venv/bin/python bench/laser_sweep.py [--scenario examples/city_laser.toml] [--runs 100]
+                                          [--workers 2] [--json]
+
+Each run is behaviour-in-the-loop, in one process: the SITL `Simulation` of the scenario
+(kinematic model), a `sitl.laser.LaserRangefinder` on the true pose, and the ground station's
+`ScanningBehaviour` fed each reading as `DistanceObservation` with the telemetry the vehicle
+would send; every mission the behaviour queues is converted with the vehicle's own wire
+conversion (`sitl.mavlink_mission.item_from_wire`) and applied `--upload-delay` seconds of
+sim time later, standing in for the mission protocol (the MAVLink bytes themselves are what
+`gcs fly` and tests/gcs/test_laser_avoidance.py exercise). Collisions are judged on the true
+geometry with the sphere of half the wing span, as `sitl run` does.
+
+Run i: city seed base + i, start moved up to 20 m east or west; designs cycle through
+(psi_m, n, L) = (50 deg, 2, 150 m) twice (bounds hold), (40 deg, 2, 150 m) (angle bound fails)
+and (50 deg, 2, 100 m) (range bound fails), flown with require_detection_guarantee = 0.
+
+A collision is also classified: "beam" when the obstacle hit reaches above the flight level
+(the laser could see it: inside the theorem's 2-D model) or "roof" when its top lies within
+the collision radius below the aircraft (the horizontal beam passes over it: outside the
+theorem, which is a statement about the flight plane).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gcs.behaviours import DistanceObservation, create_behaviour  # noqa: E402
+from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
+from gcs.link import MissionItemInt  # noqa: E402
+from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry  # noqa: E402
+from sitl.laser import LaserRangefinder  # noqa: E402
+from sitl.mavlink_mission import WireItem, item_from_wire, wire_from_item  # noqa: E402
+from sitl.mavlink_vehicle import DEFAULT_ORIGIN  # noqa: E402
+from sitl.mission import Mission  # noqa: E402
+from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
+from sitl.sensor_streams import half_span_m  # noqa: E402
+from sitl.simulation import Simulation  # noqa: E402
+from sitl.world import Box, Cylinder  # noqa: E402
+from vision.geodesy import geodetic_from_ned  # noqa: E402
+
+DESIGNS = ((50.0, 2, 150.0), (50.0, 2, 150.0), (40.0, 2, 150.0), (50.0, 2, 100.0))
+
+
+def run_variant(scenario: Scenario, index: int, base_seed: int) -> Scenario:
+    """Run `index`'s city, start and design (module docstring)."""
+    rng = np.random.default_rng([base_seed, index])
+    psi, n, laser_m = DESIGNS[index % len(DESIGNS)]
+    city = dataclasses.replace(scenario.city, seed=base_seed + index)
+    aircraft = dataclasses.replace(scenario.aircraft,
+                                   east_m=scenario.aircraft.east_m + rng.uniform(-20.0, 20.0))
+    waypoints = [dataclasses.replace(w, east_m=aircraft.east_m) for w in scenario.waypoints]
+    assert scenario.laser is not None and scenario.gcs is not None
+    laser = dataclasses.replace(scenario.laser, range_m=laser_m)
+    gains = {**scenario.gcs.gains, "max_deviation_deg": psi, "circles_ahead": float(n),
+             "laser_range_m": laser_m, "require_detection_guarantee": 0.0}
+    gcs = dataclasses.replace(scenario.gcs, gains=gains)
+    return dataclasses.replace(scenario, city=city, aircraft=aircraft, waypoints=waypoints,
+                               laser=laser, gcs=gcs, seed=base_seed + index)
+
+
+def _home_item(sim: Simulation) -> MissionItemInt:
+    home = sim.home
+    lat, lon, _ = geodetic_from_ned(DEFAULT_ORIGIN, home.north_m, home.east_m, 0.0)
+    return MissionItemInt(16, x=round(math.degrees(lat) * 1e7), y=round(math.degrees(lon) * 1e7),
+                          z=DEFAULT_ORIGIN.alt_m)
+
+
+def _telemetry(sim: Simulation) -> Telemetry:
+    s = sim.state
+    t_ms = sim.time_boot_ms
+    lat, lon, alt = geodetic_from_ned(DEFAULT_ORIGIN, float(s.north_m[0]), float(s.east_m[0]),
+                                      float(s.down_m[0]))
+    v = s.velocity_ned_mps[0]
+    pos = PositionSample(t_ms, math.degrees(lat), math.degrees(lon), alt, -float(s.down_m[0]),
+                         (float(v[0]), float(v[1]), float(v[2])), float(s.yaw_rad[0]))
+    att = AttitudeSample(t_ms, float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
+                         0.0, 0.0, 0.0)
+    return Telemetry(1, t_ms, attitude=att, position=pos)
+
+
+def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
+    """One run: the figures of the module docstring."""
+    scenario, upload_delay_s = task
+    assert scenario.gcs is not None and scenario.laser is not None
+    behaviour = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
+    assert isinstance(behaviour, ScanningBehaviour)
+    sim = Simulation.from_scenario(scenario)
+    world = scenario.world()
+    spec = scenario.laser.to_spec()
+    laser = LaserRangefinder(world, spec, seed=scenario.seed)
+    radius = half_span_m(sim)
+    home = _home_item(sim)
+    behaviour.mission_downloaded([home, *(_wire_to_int(wire_from_item(i, DEFAULT_ORIGIN))
+                                          for i in sim.mission.items)])
+    pending: list[tuple[float, list[MissionItemInt]]] = []
+    altitude = scenario.aircraft.altitude_m
+    collided, hit = False, ""
+    min_clearance = math.inf
+    steps = round(scenario.duration_s / sim.control_period_s)
+    for _ in range(steps):
+        sim.step()
+        s = sim.state
+        t = sim.time_s
+        pos = np.array([float(s.north_m[0]), float(s.east_m[0]), float(s.down_m[0])])
+        clearance = float(world.clearance_m(pos[None, :])[0]) - radius
+        min_clearance = min(min_clearance, clearance)
+        if world.collides(pos, radius, include_ground=False):
+            collided = True
+            hit = _classify(world, pos, altitude, radius)
+            break
+        reading = laser.step(t, pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
+                             float(s.yaw_rad[0]))
+        if reading is not None:
+            behaviour.observe_distance(DistanceObservation(
+                t, reading.range_m, spec.min_range_m, spec.range_m, 0, _telemetry(sim)))
+            items = behaviour.take_mission()
+            if items is not None:
+                pending.append((t + upload_delay_s, items))
+        while pending and pending[0][0] <= t:
+            _, items = pending.pop(0)
+            sim.set_mission(Mission(tuple(item_from_wire(_int_to_wire(i), DEFAULT_ORIGIN)
+                                          for i in items[1:]), sim.mission.end_action))
+            behaviour.mission_result(None)
+    g = behaviour.guarantee
+    return {"seed": scenario.seed, "collided": collided, "hit": hit,
+            "min_clearance_m": min_clearance, "guarantee_holds": bool(g["holds"]),
+            "failures": g["failures"], "orbits": behaviour.orbits,
+            "escapes": behaviour.escapes, "laser_returns": behaviour.counters["laser_returns"]}
+
+
+def _classify(world: Any, pos: np.ndarray, altitude_m: float, radius_m: float) -> str:
+    best, tops = math.inf, 0.0
+    for ob in world.obstacles:
+        if isinstance(ob, Box | Cylinder):
+            d = float(type(world)(obstacles=(ob,)).clearance_m(pos[None, :])[0])
+            if d < best:
+                best, tops = d, ob.base_m + ob.height_m
+    return "beam" if tops > altitude_m else "roof"
+
+
+def _wire_to_int(w: WireItem) -> MissionItemInt:
+    return MissionItemInt(w.command, w.frame, w.param1, w.param2, w.param3, w.param4, w.x, w.y,
+                          w.z, w.autocontinue)
+
+
+def _int_to_wire(i: MissionItemInt) -> WireItem:
+    return WireItem(i.command, i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
+                    i.autocontinue)
+
+
+def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Collision counts split by whether the guarantee held, and clearance percentiles."""
+    held = [r for r in results if r["guarantee_holds"]]
+    not_held = [r for r in results if not r["guarantee_holds"]]
+
+    def count(rs: list[dict[str, Any]], kind: str | None = None) -> int:
+        return sum(1 for r in rs if r["collided"] and (kind is None or r["hit"] == kind))
+
+    clear = np.array([r["min_clearance_m"] for r in held if not r["collided"]])
+    return {
+        "runs": len(results),
+        "runs_guarantee_held": len(held),
+        "collisions_guarantee_held": count(held),
+        "collisions_guarantee_held_beam": count(held, "beam"),
+        "collisions_guarantee_held_roof": count(held, "roof"),
+        "runs_guarantee_failed": len(not_held),
+        "collisions_guarantee_failed": count(not_held),
+        "clearance_m_p5_guarantee_held": float(np.percentile(clear, 5)) if clear.size else None,
+        "clearance_m_p50_guarantee_held": float(np.percentile(clear, 50)) if clear.size else None,
+        "orbits_mean": float(np.mean([r["orbits"] for r in results])),
+        "escapes_mean": float(np.mean([r["escapes"] for r in results])),
+        "detection_guarantee": "Theorem 2.2.1 with the even-n angle bound of "
+                               "guidance.scanning_paths.scan_bounds: n = 2, psi_m = 50 deg > "
+                               "45 deg, L = 150 m >= 126.2 m",
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", type=Path, default=ROOT / "examples/city_laser.toml")
+    parser.add_argument("--runs", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--upload-delay", type=float, default=1.0,
+                        help="sim seconds from plan to mission applied")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if args.runs < 1 or args.workers < 0 or not args.upload_delay >= 0.0:
+        parser.error("--runs must be >= 1, --workers >= 0, --upload-delay >= 0")
+    scenario = load_scenario(args.scenario)
+    tasks = [(run_variant(scenario, i, args.seed), args.upload_delay) for i in range(args.runs)]
+    t0 = time.perf_counter()
+    if args.workers == 0:
+        results = [fly_one(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(args.workers) as pool:
+            results = list(pool.map(fly_one, tasks))
+    figures = summarise(results)
+    figures["wall_s"] = time.perf_counter() - t0
+    figures["failed_seeds_guarantee_held"] = [r["seed"] for r in results
+                                              if r["guarantee_holds"] and r["collided"]]
+    for k, v in figures.items():
+        print(f"{k}: {v}")
+    if args.json:
+        print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
