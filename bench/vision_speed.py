@@ -2,6 +2,8 @@
 
 * segmentation (HSV threshold + opening + connected components + blob extraction) on a
   synthetic frame with three red obstacles, single OpenCV thread, at 640x480 and 1280x720;
+* the daemon's vision path, gcs.pipeline.VisionStage.process, on JPEG round-tripped SITL
+  renders of a red cylinder (the frames of bench/loop_latency.py), single OpenCV thread;
 * EKF predict + update of the functional core (one inertial step and one camera update);
 * OOSM-EKF cost of one fused measurement that is as old as the window allows, for windows
   of 10, 33 and 100 inertial samples: restore + update + replay of the whole window.
@@ -56,6 +58,46 @@ def segmentation_fps(width: int, height: int, batches: int = 7, per_batch: int =
     return 1.0 / best
 
 
+def daemon_vision_frames(width: int = 640, height: int = 480) -> list[np.ndarray]:
+    """JPEG round-tripped SITL renders of a red cylinder 40-70 m ahead under a little roll and
+    pitch: the frames the daemon's VisionStage sees in bench/loop_latency.py."""
+    from sitl.render import CameraRenderer
+    from sitl.world import Cylinder, World
+    from vision.camera import CameraSpec
+
+    spec = CameraSpec(width, height, math.radians(60.0), 0.0, 0.0)
+    renderer = CameraRenderer(World(obstacles=(Cylinder(110.0, 10.0, 5.0, 60.0),)), spec)
+    frames = []
+    for north in (40.0, 55.0, 70.0):
+        image = renderer.render(np.array([north, 0.0, -30.0]), 0.05, 0.02, 0.0,
+                                with_mask=False).image_bgr
+        _, jpeg = cv2.imencode(".jpg", image)
+        frames.append(np.asarray(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), dtype=np.uint8))
+    return frames
+
+
+def vision_stage_ms(batches: int = 7, per_batch: int = 30) -> float:
+    """CPU ms per frame of the daemon's vision path, gcs.pipeline.VisionStage.process
+    (segmentation of the largest red patch + its edge bearings), best batch."""
+    from gcs.pipeline import VisionConfig, VisionStage
+    from gcs.video_receiver import CapturePosition, ReceivedFrame
+
+    stage = VisionStage(VisionConfig(object_radius_m=5.0))
+    frames = [ReceivedFrame(1, 100, 1, k, 1000 * k, CapturePosition(0.0, 0.0, 30.0, 30.0),
+                            np.array([1.0, 0.0, 0.0, 0.0]), image, b"", 0.0)
+              for k, image in enumerate(daemon_vision_frames())]
+    for frame in frames:
+        if stage.process(frame) is None:
+            raise RuntimeError("the bench frame has no detection")
+    best = math.inf
+    for _ in range(batches):
+        start = time.process_time()
+        for k in range(per_batch):
+            stage.process(frames[k % len(frames)])
+        best = min(best, (time.process_time() - start) / per_batch)
+    return best * 1e3
+
+
 def ekf_step_us(repeats: int = 500, batches: int = 7) -> float:
     ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
     x, p = np.array([60.0, 0.1]), np.diag([4.0, 1e-4])
@@ -98,10 +140,12 @@ def main() -> None:
     cv2.setNumThreads(1)
     fps_vga = segmentation_fps(640, 480)
     fps_hd = segmentation_fps(1280, 720)
+    stage_ms = vision_stage_ms()
     step = ekf_step_us()
     oosm = {w: oosm_fuse_us(w) for w in (10, 33, 100)}
     print(f"segmentation 640x480:  {fps_vga:8.1f} fps (1 thread; reference ~490 fps)")
     print(f"segmentation 1280x720: {fps_hd:8.1f} fps (1 thread)")
+    print(f"daemon VisionStage:    {stage_ms:8.3f} ms per 640x480 frame (1 thread)")
     print(f"EKF predict + update:  {step:8.1f} us (reference ~23 us)")
     for w, us in oosm.items():
         print(f"OOSM fuse, window {w:3d}: {us:8.1f} us per fused measurement "
@@ -110,6 +154,7 @@ def main() -> None:
         print(json.dumps({
             "segmentation_fps_640x480": fps_vga,
             "segmentation_fps_1280x720": fps_hd,
+            "vision_stage_ms_640x480": stage_ms,
             "ekf_predict_update_us": step,
             "oosm_fuse_us": {str(w): us for w, us in oosm.items()},
             "oosm_fuse_us_per_sample_w33": oosm[33] / 33,

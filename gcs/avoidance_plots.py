@@ -90,3 +90,30 @@ def plot_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray], world: W
         plt.close(fig)
 
 
+
+
+def plot_altitude_profile(truth: dict[str, np.ndarray], world: World, out_path: Path) -> None:
+    """Altitude against distance flown, with the height band of every box the track passes
+    under or through (seed Fig 3.19: diving under an overpass)."""
+    dist = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(truth["north_m"]),
+                                                     np.diff(truth["east_m"])))])
+    fig, ax = plt.subplots(figsize=(8, 4))
+    try:
+        ax.plot(dist, truth["altitude_m"], color="tab:blue", lw=1.0, label="flown altitude")
+        for ob in world.obstacles:
+            if not isinstance(ob, Box):
+                continue
+            mid = -(ob.base_m + 0.5 * ob.height_m) + world.ground.down_m
+            pts = np.column_stack([truth["north_m"], truth["east_m"],
+                                   np.full(dist.shape, mid)])
+            inside = ob.signed_distance_m(pts, world.ground.down_m) <= 0.0
+            if np.any(inside):
+                ax.fill_between(dist, ob.base_m, ob.base_m + ob.height_m, where=inside,
+                                color="tab:orange", alpha=0.5, label="overhead obstacle")
+        ax.set_xlabel("distance flown (m)")
+        ax.set_ylabel("altitude (m)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        fig.savefig(out_path, dpi=100)
+    finally:
+        plt.close(fig)

@@ -248,10 +248,15 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
         (report_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n",
                                                 encoding="utf-8")
         if plots:
-            from gcs.avoidance_plots import plot_estimates, plot_ground_track
+            from gcs.avoidance_plots import (
+                plot_altitude_profile,
+                plot_estimates,
+                plot_ground_track,
+            )
 
             plot_ground_track(truth, scenario, world, report, report_dir / "ground_track.png")
             plot_estimates(estimates, truth, world, report_dir / "estimates.png")
+            plot_altitude_profile(truth, world, report_dir / "altitude_profile.png")
     return FlightResult(report, truth, estimates)
 
 

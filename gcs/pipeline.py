@@ -119,14 +119,19 @@ def row_extremes(pixels_uv: np.ndarray) -> np.ndarray:
     uv = np.asarray(pixels_uv, dtype=np.float64)
     if len(uv) < 3:
         return uv
-    v = uv[:, 1]
-    if np.any(np.diff(v) < 0) or np.any(np.diff(uv[:, 0])[np.diff(v) == 0] < 0):
-        uv = uv[np.lexsort((uv[:, 0], v))]
-        v = uv[:, 1]
-    change = np.diff(v) != 0
-    first = np.concatenate(([True], change))
-    last = np.concatenate((change, [True]))
-    return uv[first | last]
+    # Contiguous column copies: numpy's diffs over the strided (N, 2) columns cost twice as
+    # much, and this runs on every pixel of every frame.
+    u, v = uv[:, 0].copy(), uv[:, 1].copy()
+    dv = v[1:] - v[:-1]
+    if (dv < 0).any() or ((u[1:] < u[:-1]) & (dv == 0)).any():
+        uv = uv[np.lexsort((uv[:, 0], uv[:, 1]))]
+        v = uv[:, 1].copy()
+        dv = v[1:] - v[:-1]
+    change = dv != 0
+    keep = np.empty(len(uv), dtype=bool)  # first or last pixel of its row
+    keep[0] = keep[-1] = True
+    keep[1:-1] = change[:-1] | change[1:]
+    return uv[np.flatnonzero(keep)]
 
 
 class VisionStage:

@@ -132,21 +132,39 @@ def run_one(task: tuple[Scenario, float | None, float]) -> dict[str, Any]:
 
 
 def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, scheduler: str | None,
-              workers: int) -> list[Any]:
+              workers: int, on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
     """[func(item) for item in items] on Dask: a local process cluster, an existing
-    scheduler, or (workers 0) in this process."""
+    scheduler, or (workers 0) in this process. on_result(index, result) is called as each
+    task finishes (in completion order), so a long campaign leaves its results behind."""
     if workers < 0:
         raise ValueError(f"--workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
-        return [func(item) for item in items]
+        out = []
+        for i, item in enumerate(items):
+            out.append(func(item))
+            if on_result is not None:
+                on_result(i, out[-1])
+        return out
     distributed: Any = importlib.import_module("dask.distributed")
+
+    def gather(client: Any) -> list[Any]:
+        futures = client.map(func, list(items), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(futures)
+        for future in distributed.as_completed(futures):
+            i = index[future.key]
+            results[i] = future.result()
+            if on_result is not None:
+                on_result(i, results[i])
+        return results
+
     if scheduler is not None:
         with distributed.Client(scheduler) as client:
-            return list(client.gather(client.map(func, list(items), pure=False)))
+            return gather(client)
     with (distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address=None) as cluster,
           distributed.Client(cluster) as client):
-        return list(client.gather(client.map(func, list(items), pure=False)))
+        return gather(client)
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -178,11 +196,20 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def sweep(scenario: Scenario, options: SweepOptions, *, scheduler: str | None = None,
-          workers: int = 2) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Fly the sweep; (summary, per-run results)."""
+          workers: int = 2, runs_file: Path | None = None
+          ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Fly the sweep; (summary, per-run results). With runs_file, every finished run is
+    appended to it as one JSON line at once (``summarise`` of a partial file is valid)."""
     tasks = [(randomised_scenario(scenario, i, options), options.duration_s,
               options.due_margin_s) for i in range(options.runs)]
-    results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers)
+
+    def record(index: int, result: Any) -> None:
+        if runs_file is not None:
+            with runs_file.open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps({"index": index, **result}) + "\n")
+
+    results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
+                        on_result=record)
     return summarise(results), results
 
 
@@ -214,7 +241,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-wind", type=float, default=5.0, help="max wind speed, m/s")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
     parser.add_argument("--report-dir", type=Path, default=None,
-                        help="write sweep.json (summary and runs) here")
+                        help="write runs.jsonl (as runs finish) and sweep.json here")
 
 
 def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
@@ -238,7 +265,13 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     except (ScenarioError, ValueError) as exc:
         raise BadInput(str(exc)) from None
     workers = args.workers if args.workers is not None else max(1, os.cpu_count() or 1)
-    summary, results = sweep(scenario, options, scheduler=args.scheduler, workers=workers)
+    runs_file = None
+    if args.report_dir is not None:
+        args.report_dir.mkdir(parents=True, exist_ok=True)
+        runs_file = args.report_dir / "runs.jsonl"
+        runs_file.unlink(missing_ok=True)
+    summary, results = sweep(scenario, options, scheduler=args.scheduler, workers=workers,
+                             runs_file=runs_file)
     summary = {"scenario": scenario.name, "duration_s": args.duration or scenario.duration_s,
                "gains_override": gains, **summary}
     if args.report_dir is not None:

@@ -64,9 +64,9 @@ _SCALE = float(1 << _SHIFT)
 # Faces are clipped to the image grown by this many pixels: cv2.fillPoly misplaces the
 # edges of polygons that reach far outside the image (by ~1.5 px at 40 px outside).
 _CLIP_MARGIN_PX = 1.0
-# Ground texture levels, fine to coarse: (texels per texture period as a fraction of
-# ground_texture_px, periods tiled across). The coarse levels are pre-filtered (INTER_AREA)
-# and small, so their warps stay in cache: a far ground row jumps across the texture.
+# Ground texture levels, fine to coarse: (downsampling factor of the texture, periods tiled
+# across). The coarse levels are pre-filtered (INTER_AREA) and small, so their warps stay
+# in cache: a row of far ground jumps across the texture.
 _GROUND_LEVELS = ((1, 2), (4, 3), (16, 8), (64, 16))
 _COARSE_FACTOR = 4
 # A level is used on the frame rows where a pixel's footprint on the ground (geometric
@@ -106,6 +106,9 @@ class RenderOptions:
     noise_std: float = 0.0
     exposure_s: float = 0.0
     seed: int = 0
+    # Seed of the ground texture (None: `seed`); the cameras of one world share one so they
+    # see the same ground, each with its own sensor noise from `seed`.
+    texture_seed: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("near_m", "far_m", "haze_distance_m", "ground_m_per_px"):
@@ -408,6 +411,11 @@ class CameraRenderer:
         self._vertex_starts = self._vertex_ends - np.asarray(counts, dtype=np.int64)
         self._all_vertices = (np.vstack([m.vertices for m in self._meshes]) if self._meshes
                               else np.empty((0, 3)))
+        # Each mesh's faces as rows of vertex indices (padded by repeating the last one).
+        self._face_padded = [
+            np.array([np.pad(face, (0, max(len(g) for g in m.faces) - len(face)), mode="edge")
+                      for face in m.faces]) for m in self._meshes
+        ]
         face_counts = [len(m.faces) for m in self._meshes]
         self._face_ends = np.cumsum(face_counts, dtype=np.int64)
         self._face_starts = self._face_ends - np.asarray(face_counts, dtype=np.int64)
@@ -417,10 +425,11 @@ class CameraRenderer:
                              else np.empty((0, 3)))
         self._r_cb = spec.rotation_camera_from_body()
         self._planes_between: dict[tuple[int, int], tuple[FloatArray, float] | None] = {}
-        self._levels = _ground_levels(opts.ground_texture_px, opts.seed, opts.ground_m_per_px)
+        texture_seed = opts.seed if opts.texture_seed is None else opts.texture_seed
+        self._levels = _ground_levels(opts.ground_texture_px, texture_seed, opts.ground_m_per_px)
         self._fine_texel_m = opts.ground_m_per_px
         self._period_m = opts.ground_texture_px * opts.ground_m_per_px
-        mean = ground_texture(opts.ground_texture_px, opts.seed).reshape(-1, 3).mean(axis=0)
+        mean = ground_texture(opts.ground_texture_px, texture_seed).reshape(-1, 3).mean(axis=0)
         self._ground_mean = (float(mean[0]), float(mean[1]), float(mean[2]))
         w, h = spec.width_px, spec.height_px
         f = spec.focal_px
@@ -495,7 +504,7 @@ class CameraRenderer:
             self._draw_target(image, mask, j, target, cam, r_cn, time_s)
         visible = self._visible_meshes(cam, r_cn)
         for i in self._paint_order(cam, visible):
-            self._draw_mesh(image, mask, self.obstacle_id(i), self._meshes[i], visible[i])
+            self._draw_mesh(image, mask, i, visible[i])
         if self.options.exposure_s > 0.0 and body_rates_radps is not None:
             image = self._motion_blur(image, roll_rad, pitch_rad, yaw_rad, body_rates_radps)
         if self._noise_bank:
@@ -738,17 +747,19 @@ class CameraRenderer:
         self,
         image: UInt8Array,
         mask: UInt16Array | None,
-        object_id: int,
-        mesh: _Mesh,
+        index: int,
         view: _MeshView,
     ) -> None:
+        mesh = self._meshes[index]
         # Only the planes some vertex is outside of can cut a face; a face with all its
         # vertices inside is drawn from the projected vertices as it is.
         cutting = self._planes[view.outside.any(axis=0)]
         outline = []
+        face_inside = view.vertex_inside[self._face_padded[index]]
+        whole = face_inside.all(axis=1).tolist()
         for k in view.facing:
             face = mesh.faces[k]
-            if view.vertex_inside[face].all():
+            if whole[k]:
                 pts = view.projected[face]
             else:
                 poly = _clip_polygon(view.cam_verts[face], cutting)
@@ -759,7 +770,7 @@ class CameraRenderer:
             outline.append(pts)
         if mask is not None and outline:
             hull = np.asarray(cv2.convexHull(np.vstack(outline)), dtype=float).reshape(-1, 2)
-            _fill_pixel_centres(mask, hull / _SCALE, object_id)
+            _fill_pixel_centres(mask, hull / _SCALE, self.obstacle_id(index))
 
     def _draw_target(
         self,

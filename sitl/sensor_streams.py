@@ -161,12 +161,16 @@ class CameraChannel:
     """One camera: renderer, MAVLink sender, frame and heartbeat schedules, snapshots."""
 
     def __init__(self, name: str, world: World, config: CameraConfig, stream: CameraStream,
-                 system_id: int, seed: int, snapshot_times_s: Sequence[float] = ()) -> None:
+                 system_id: int, seed: int, snapshot_times_s: Sequence[float] = (),
+                 texture_seed: int | None = None) -> None:
         self.name = name
         self.config = config
         self.spec = config.to_spec()
+        # texture_seed: the ground texture, shared by the cameras of one world (they see the
+        # same ground); seed: this camera's sensor noise.
         self.renderer = CameraRenderer(world, self.spec,
-                                       RenderOptions(noise_std=config.noise, seed=seed))
+                                       RenderOptions(noise_std=config.noise, seed=seed,
+                                                     texture_seed=texture_seed))
         self.sender = VideoSender(dataclasses.replace(stream, jpeg_quality=config.jpeg_quality),
                                   system_id)
         self.frames = RateSampler(config.fps)
@@ -252,7 +256,8 @@ class SensorStreams:
                 if config.enabled:
                     self.cameras.append(CameraChannel(
                         name, world, config, stream, system_id,
-                        seed=scenario.seed * 16 + index, snapshot_times_s=snapshots))
+                        seed=scenario.seed * 16 + index, snapshot_times_s=snapshots,
+                        texture_seed=scenario.seed))
         self.laser_spec: LaserSpec | None = None
         self.laser: LaserRangefinder | None = None
         if scenario.laser is not None and scenario.laser.enabled:

@@ -6,6 +6,15 @@ Pipeline: BGR -> HSV, threshold (the hue of red wraps around 0, so a colour is a
 hue intervals), a morphological opening to drop speckle, 8-connected components, and one
 `Blob` per component with its centroid, bounding box, area, edge columns and pixels.
 
+Cost. A red object covers a small part of a frame, so `segment` thresholds a quarter of the
+pixels (the even-even lattice) first, and thresholds, opens and labels at full resolution
+only a window around what it found; only the blobs it returns get their pixel lists. The
+result is the whole-frame computation's, pixel for pixel (the argument is in
+`_clean_mask_window`; tests/vision/test_segmentation.py checks it against a whole-frame
+threshold, opening and labelling on random frames). On the daemon's 640x480 frames of one
+red cylinder that is 1.7x less CPU single-threaded and 2.4x with OpenCV's default threads,
+whose parallel whole-frame labelling was the largest cost (bench/vision_speed.py).
+
 Frames are OpenCV's uint8 BGR arrays, (H, W, 3). Bad frames (empty, wrong shape or dtype)
 are a ValueError; a black or saturated frame is valid and simply has no red in it.
 """
@@ -207,8 +216,10 @@ def _blob(
     # (Not cv2.compare with a Python int: OpenCV's bindings read the int as a 4-vector
     # when the array has 4 or fewer elements.)
     points = cv2.findNonZero(np.equal(sub, label).view(np.uint8))
-    pixels: FloatArray = np.add(np.asarray(points, dtype=np.int32).reshape(-1, 2),
-                                np.array([x, y], dtype=np.float64), dtype=np.float64)
+    pixels: FloatArray = np.asarray(points, dtype=np.int32).reshape(-1, 2).astype(np.float64)
+    # Column by column: numpy broadcasts a (2,) offset over (N, 2) rows several times slower.
+    pixels[:, 0] += x
+    pixels[:, 1] += y
     return Blob(
         label=label,
         area_px=int(stats[label, cv2.CC_STAT_AREA]),

@@ -114,10 +114,15 @@ GAIN_DEFAULTS: dict[str, float] = {
 _BOOLEAN_GAINS = ("discrete_nu", "allow_unsafe", "require_guarantee", "on_command",
                   "use_wind_message")
 MAX_BEARING_FOR_LAW_RAD = math.radians(80.0)
-"""Beyond this bearing the target is (nearly) off the camera's side: search instead."""
+"""Beyond this bearing the target is (nearly) off the camera's side: approach instead."""
+APPROACH_FACTOR = 2.5
+"""A known target point beyond this many standoffs is approached head-on first."""
+APPROACH_GAIN_PER_S = 0.4
 WIND_WINDOW_S = 30.0
 MIN_HEIGHT_M = 5.0
 LOST_FRAMES = 3
+VIDEO_GAP_LIMIT_S = 10.0
+"""A video gap longer than this is a loss too: the prediction is not trusted further."""
 """Frames without the target (after ``lost_after_s``) that make it lost, not a video gap."""
 MEASURE_AFTER_S = 2.0
 """The measured roll is reported from this long after taking command (the autopilot's own
@@ -469,6 +474,8 @@ class TrackingBehaviour:
         self._last_attitude_ms = -1
         self._last_position_ms = -1
         self._in_command = False
+        self._clock_s = 0.0
+        self.search_point_ne: tuple[float, float] | None = None
 
     @classmethod
     def from_config(cls, config: GcsConfig) -> TrackingBehaviour:
@@ -491,6 +498,29 @@ class TrackingBehaviour:
         """Operator command: give the aircraft back to the autopilot."""
         self.stopped = True
         self.ended_by = "operator"
+
+    def track_target(self, args: Any) -> dict[str, object]:
+        """The MQTT ``track_target`` command (gcs.mqtt_daemon hands its `TrackTarget` here):
+        arm tracking now. ``target_id`` 0 is the largest red patch, the only target this
+        behaviour follows; a latitude / longitude is where to loiter and search (the law
+        orbits it) until the camera sees the target. ValueError for anything else."""
+        target_id = getattr(args, "target_id", None)
+        lat = getattr(args, "latitude_deg", None)
+        lon = getattr(args, "longitude_deg", None)
+        if target_id is not None and target_id != 0:
+            raise ValueError(f"track_target follows target_id 0 (the largest red patch) only, "
+                             f"got {target_id}")
+        if lat is not None and lon is not None:
+            if not (math.isfinite(lat) and math.isfinite(lon)):
+                raise ValueError("track_target: latitude and longitude must be finite")
+            if self.origin is None:
+                self.origin = GeodeticOrigin.from_degrees(lat, lon, 0.0)
+            north, east, _ = ned_from_geodetic(self.origin, math.radians(lat),
+                                               math.radians(lon), 0.0)
+            self.search_point_ne = (north, east)
+        self.start_tracking(self._clock_s)
+        return {"behaviour": self.name, "armed_s": self._clock_s,
+                "search_point_ne_m": self.search_point_ne}
 
     # -- frames -----------------------------------------------------------------------------
 
@@ -548,6 +578,7 @@ class TrackingBehaviour:
 
     def wants_command(self, state: BehaviourInputs) -> bool:
         t = state.time_s
+        self._clock_s = max(self._clock_s, t)
         if self.stopped or self.armed_s is None or t < self.armed_s:
             return False
         if self.camera_mismatch:
@@ -556,7 +587,8 @@ class TrackingBehaviour:
         if self._seen_recently(t):
             return True
         timeout = self.config.values["acquire_timeout_s"]
-        return self.first_seen_s is not None or t - self.armed_s >= timeout
+        return (self.first_seen_s is not None or self.search_point_ne is not None
+                or t - self.armed_s >= timeout)
 
     def step(self, inputs: BehaviourInputs) -> AttitudeSetpoint | None:
         tel = inputs.telemetry
@@ -585,10 +617,21 @@ class TrackingBehaviour:
             self._count(self.fallbacks, "too_low")
         elif wind.speed_mps >= airspeed:
             self._count(self.fallbacks, "wind_exceeds_airspeed")
+        elif self.track.empty and self.search_point_ne is not None:
+            # The operator's search point: orbit it, the camera on it, until the target shows.
+            try:
+                roll, status, rho, eta, target = self._track(
+                    t, t, aircraft, att.yaw_rad, airspeed, wind, limits,
+                    fixed_target=self.search_point_ne)
+                status = "search_point"
+            except ValueError as exc:
+                self._count(self.fallbacks, "law_error: " + str(exc).split(":")[0][:60])
+                roll = None
         elif not self.track.empty:
             # Seen recently: track. Lost: the same law about the last known position (moved
-            # on with the last velocity for `lost_after_s` more), an orbit that compensates
-            # the wind and keeps the camera on where the target was.
+            # on with its last velocity up to 2 lost_after_s past the last sighting, then
+            # frozen), an orbit that compensates the wind and keeps the camera on where the
+            # target was.
             seen = self._seen_recently(t)
             assert self.last_seen_s is not None
             horizon = t if seen else min(t, self.last_seen_s + 2.0 * self.lost_after_s)
@@ -699,9 +742,10 @@ class TrackingBehaviour:
         in the video (frames lost on the radio) is coasted through on the prediction."""
         if self.last_seen_s is None:
             return False
-        if time_s - self.last_seen_s <= self.lost_after_s:
+        since = time_s - self.last_seen_s
+        if since <= self.lost_after_s:
             return True
-        return self.frames_missed < LOST_FRAMES
+        return self.frames_missed < LOST_FRAMES and since <= VIDEO_GAP_LIMIT_S
 
     def _transition(self, phase: str) -> None:
         if phase == self.phase:
@@ -752,15 +796,22 @@ class TrackingBehaviour:
                                         tel.air_data.airspeed_mps)
 
     def _track(self, target_time_s: float, time_s: float, aircraft: tuple[float, float],
-               heading_rad: float, airspeed_mps: float, wind: WindNE, limits: TrackingLimits
+               heading_rad: float, airspeed_mps: float, wind: WindNE, limits: TrackingLimits,
+               fixed_target: tuple[float, float] | None = None
                ) -> tuple[float | None, str, float, float, tuple[float, float]]:
-        target, velocity = self.track.estimate(target_time_s)
+        if fixed_target is not None:
+            target, velocity = fixed_target, STILL
+        else:
+            target, velocity = self.track.estimate(target_time_s)
         if target_time_s < time_s:
             velocity = STILL  # a lost target's position is frozen, not moved on
         rho, eta = relative_geometry(aircraft, heading_rad, target)
-        if abs(eta) > MAX_BEARING_FOR_LAW_RAD:
-            self._count(self.fallbacks, "target_off_the_side")
-            return None, "off_side", rho, eta, target
+        # Far away before the first capture (a search point, a first sighting at long
+        # range): approach; once tracking, the law's own range drive brings it in.
+        far = self.capture_s is None and rho > APPROACH_FACTOR * self.design.standoff_m
+        if abs(eta) > MAX_BEARING_FOR_LAW_RAD or far:
+            return (self._approach_roll(rho, eta, airspeed_mps, limits), "approach", rho, eta,
+                    target)
         state = TrackingState(range_m=rho, bearing_rad=eta, heading_rad=heading_rad,
                               airspeed_mps=airspeed_mps, wind=wind, target_velocity=velocity)
         command = track_target(state, self.gains, limits)
@@ -770,6 +821,18 @@ class TrackingBehaviour:
                 lower - 1e-9 <= roll <= upper + 1e-9):
             self.roll_limit_violations += 1
         return roll, command.status.value, rho, eta, target
+
+    def _approach_roll(self, rho: float, eta: float, airspeed_mps: float,
+                       limits: TrackingLimits) -> float:
+        """Bring a known target point onto the right wing from wherever it is: head for it
+        while far (beyond APPROACH_FACTOR standoffs), then turn to put it abeam (eta = 0); a
+        coordinated turn at heading rate APPROACH_GAIN x the heading error, within phi_bar."""
+        # Heading error to the goal line of sight, from eta (LOS = psi + pi/2 + eta).
+        far = self.capture_s is None and rho > APPROACH_FACTOR * self.design.standoff_m
+        error = eta + 0.5 * math.pi if far else eta
+        error = wrap_pi(error)
+        roll = math.atan(airspeed_mps * APPROACH_GAIN_PER_S * error / limits.gravity_mps2)
+        return max(-limits.roll_limit_rad, min(limits.roll_limit_rad, roll))
 
     def _record(self, time_s: float, aircraft: tuple[float, float],
                 target: tuple[float, float] | None, rho: float | None, eta: float | None,

@@ -12,15 +12,20 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import json
+import math
 import subprocess
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import aiomqtt
 import pytest
 
+from gcs.allocation_service import LinkFleet
 from gcs.config import (
     ConfigError,
     add_config_flags,
@@ -34,8 +39,10 @@ from gcs.daemon import Daemon
 from gcs.fly import free_udp_port
 from gcs.replay import replay_tlog
 from gcs.tlog import read_tlog
+from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.scenario import load_scenario
 from tests.gcs.conftest import PYTHON, ROOT
+from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 
 SCENARIO = ROOT / "examples/step_response.toml"
 SPEEDUP = 5.0
@@ -113,6 +120,8 @@ def test_any_opens_no_session_until_a_vehicle_is_heard() -> None:
     with pytest.raises(LookupError, match="no vehicle has been heard"):
         _ = daemon.pipeline
     assert daemon.behaviour.name == "none"
+    report = daemon.report()
+    assert report["vehicles"] == {} and report["setpoints_sent"] == 0
 
 
 # -- two SITL vehicles on one daemon ---------------------------------------------------------
@@ -207,3 +216,130 @@ def test_two_sitl_vehicles_on_one_daemon_are_served_apart(tmp_path: Path) -> Non
     # Replayed as one vehicle, the other's setpoints cannot be reproduced.
     alone = replay_tlog(tlog, dataclasses.replace(config, system_ids=[1]))
     assert not alone.identical and alone.setpoints_matched == sent[1]
+
+
+# -- MQTT and the allocation service over the daemon's vehicles (issue 11) -------------------
+
+_LOITER_SCENARIO = """
+name = "two_vehicles_{sysid}"
+duration_s = 120
+seed = {sysid}
+[aircraft]
+model = "kinematic"
+airspeed_mps = 13.0
+altitude_m = 70.0
+east_m = {east}
+[mission]
+end_action = "loiter"
+[[waypoints]]
+north_m = 0.0
+east_m = {east}
+altitude_m = 70.0
+action = "loiter_unlimited"
+"""
+_PREFIX = "two"
+
+
+@pytest.fixture
+def broker(tmp_path: Path) -> Iterator[MosquittoBroker]:
+    with MosquittoBroker(tmp_path) as running:
+        yield running
+
+
+async def _until(predicate: Callable[[], Any], timeout_s: float) -> Any:
+    async def poll() -> Any:
+        while not (value := predicate()):
+            await asyncio.sleep(0.05)
+        return value
+    return await asyncio.wait_for(poll(), timeout_s)
+
+
+@pytest.mark.skipif(not mosquitto_available(), reason="needs /usr/sbin/mosquitto")
+def test_any_vehicle_daemon_lists_both_over_mqtt_and_allocates_a_route_to_each(
+        broker: MosquittoBroker, tmp_path: Path) -> None:
+    port = free_udp_port()
+    config = build_config({}, [{"connect": [f"udpin:127.0.0.1:{port}"], "system_ids": "any",
+                                "mqtt": broker.url, "mqtt_prefix": _PREFIX,
+                                "mqtt_gcs_id": "g2"}])
+    daemon = Daemon(config, handback_timeout_s=0.0)
+    targets = [{"id": f"t{k}", "north_m": 2500.0 + 150.0 * k, "east_m": 200.0 * (k - 1)}
+               for k in range(3)]
+
+    async def session() -> tuple[dict[str, Any], dict[int, int], list[tuple[str, Any]]]:
+        task = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        await daemon.wait_started()
+        procs = []
+        for sysid, east in ((1, -300.0), (2, 300.0)):
+            path = tmp_path / f"v{sysid}.toml"
+            path.write_text(_LOITER_SCENARIO.format(sysid=sysid, east=east))
+            procs.append(subprocess.Popen(
+                [PYTHON, "-m", "sitl", "run", "--scenario", str(path), "--mavlink",
+                 f"udpout:127.0.0.1:{port}", "--sysid", str(sysid), "--speedup", "3",
+                 "--report-dir", str(tmp_path / f"r{sysid}")],
+                cwd=ROOT, stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        seen: list[tuple[str, Any]] = []
+        try:
+            async with aiomqtt.Client("127.0.0.1", broker.port, identifier="op2") as client:
+                await client.subscribe(f"{_PREFIX}/#", qos=1)
+
+                async def collect() -> None:
+                    with contextlib.suppress(aiomqtt.MqttError):
+                        async for msg in client.messages:
+                            raw = (msg.payload if isinstance(msg.payload, bytes | bytearray)
+                                   else b"")
+                            with contextlib.suppress(ValueError):
+                                seen.append((str(msg.topic), json.loads(bytes(raw))))
+
+                collector = asyncio.create_task(collect())
+
+                def reply(rid: str) -> Any:
+                    return next((b for t, b in seen if t.endswith("/reply")
+                                 and b.get("id") == rid), None)
+
+                fleet = LinkFleet(daemon.managers, DEFAULT_ORIGIN)
+                await _until(lambda: all(fleet.position(s) for s in (1, 2)), 30.0)
+                await client.publish(f"{_PREFIX}/vehicle/5/command", json.dumps(
+                    {"id": "u1", "command": "stop_behaviour", "args": {}}), qos=1)
+                unknown = await _until(lambda: reply("u1"), 10.0)
+                vehicles = []
+                for sid in (1, 2):
+                    pos = fleet.position(sid)
+                    assert pos is not None
+                    north, east, heading = pos[:3]
+                    vehicles.append({"system_id": sid, "north_m": north, "east_m": east,
+                                     "heading_deg": math.degrees(heading), "speed_mps": 13.0})
+                await client.publish(f"{_PREFIX}/vehicle/2/command", json.dumps(
+                    {"id": "a1", "command": "allocate", "args": {
+                        "vehicles": vehicles, "targets": targets, "time_limit_s": 1.0}}),
+                    qos=1)
+                allocated = await _until(lambda: reply("a1"), 20.0)
+                items = {}
+                for sid in (1, 2):
+                    link = daemon.vehicle_link(sid)
+                    assert link is not None
+                    items[sid] = len(await link.download_mission())
+                collector.cancel()
+                with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+                    await collector
+        finally:
+            for p in procs:
+                p.kill()
+                p.wait(timeout=10)
+            daemon.request_stop("test")
+            report = await task
+        assert "known: [1, 2]" in unknown["reason"], unknown
+        return {"allocated": allocated, "report": report}, items, seen
+
+    out, items, seen = asyncio.run(session())
+    allocated, report = out["allocated"], out["report"]
+    assert allocated["accepted"], allocated
+    result = allocated["result"]
+    assert result["uploads"] == {"1": "ok", "2": "ok"}
+    shares = {a["system_id"]: a["targets"] for a in result["assignment"]}
+    assert sorted(t for ts in shares.values() for t in ts) == ["t0", "t1", "t2"]
+    for sid in (1, 2):
+        # Each vehicle flies its own route: home + its targets + the final loiter.
+        assert items[sid] == len(shares.get(sid, [])) + 2
+        assert any(t == f"{_PREFIX}/vehicle/{sid}/telemetry" for t, _ in seen)
+    assert sorted(report["system_ids"]) == [1, 2]
+    assert set(report["vehicles"]) == {"1", "2"}

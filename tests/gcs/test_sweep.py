@@ -95,7 +95,7 @@ def test_sweep_refuses_gains_breaking_the_seed_constraints() -> None:
 def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "gcs", "sweep", "--scenario", str(SINGLE), "--runs", "2",
-         "--workers", "2", "--duration", "20", "--json", "--report-dir", str(tmp_path)],
+         "--workers", "2", "--duration", "13", "--json", "--report-dir", str(tmp_path)],
         capture_output=True, text=True, timeout=170, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -33,7 +33,7 @@ from guidance.target_tracking import search_roll_rad
 from guidance.tracking_kinematics import GRAVITY_MPS2, WindNE
 from sitl.scenario import GcsConfig, GcsStepConfig, load_scenario
 from vision.camera import CameraSpec, project_points_ned
-from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 from vision.messages import Blob
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -368,6 +368,26 @@ def test_on_command_waits_for_the_operator() -> None:
     assert not b.wants_command(inputs)
 
 
+def test_operator_search_point_is_orbited_until_the_target_is_acquired() -> None:
+    from gcs.mqtt_commands import TrackTarget
+
+    b = behaviour(on_command=1.0)
+    # 400 m north of the target, heading north: the target is behind, out of the camera.
+    plane = _Plane(400.0, 0.0, 0.0, 0.0, 13.0, WindNE(0.0, 0.0))
+    lat, lon, _ = geodetic_from_ned(ORIGIN, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="target_id 0"):
+        b.track_target(TrackTarget(target_id=3))
+    reply = b.track_target(TrackTarget(latitude_deg=math.degrees(lat),
+                                       longitude_deg=math.degrees(lon)))
+    assert reply["armed_s"] == 0.0
+    _fly(b, plane, 90.0)
+    assert b.status_counts.get("search_point", 0) > 0
+    assert b.capture_s is not None and b.phase == "tracking"
+    target, _ = b.track.estimate(90.0)
+    north, east, _ = ned_from_geodetic(b.origin, lat, lon, 0.0)  # type: ignore[arg-type]
+    assert math.hypot(target[0] - north, target[1] - east) < 2.0
+
+
 @settings(max_examples=40, deadline=None)
 @given(airspeed=st.floats(0.0, 40.0), wind=st.floats(0.0, 40.0),
        wind_from=st.floats(-math.pi, math.pi), height=st.floats(-20.0, 400.0),
@@ -432,8 +452,10 @@ def test_gcs_fly_wind_keeps_the_target_in_view_on_the_seed_orbit(tmp_path: Path)
     assert report["target_in_fov_fraction"] is not None
     assert report["target_in_fov_fraction"] >= 0.99  # type: ignore[operator]
     assert report["roll_limit_violations"] == 0
+    # eta_bar = 30 deg lets nu round the orbit off: below the eta = 0 ellipse's Vw / Va
+    # (Theorem 4.3.3), as in the seed's Fig 4.12 (0.33).
     ecc = report["orbit_eccentricity"]
-    assert ecc is not None and 0.2 < ecc < 0.42  # type: ignore[operator]
+    assert ecc is not None and 0.1 < ecc < 5.0 / 13.0  # type: ignore[operator]
     assert (tmp_path / "wind" / "tracking_orbit.png").is_file()
     assert (tmp_path / "wind" / "tracking_image_plane.png").is_file()
 
