@@ -24,6 +24,7 @@ from typing import Any, TextIO
 from gcs.behaviours import create_behaviour
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.daemon import Daemon
+from sitl.report import report_json
 from sitl.scenario import GcsConfig, Scenario
 from sitl.video_sender import SIDE_CAMERA
 
@@ -104,15 +105,9 @@ def merge_reports(report_dir: Path, daemon_report: dict[str, Any],
         merged.update(fields)
     merged["sitl_exit_status"] = sitl_status
     merged["gcs"] = daemon_report
-    path.write_text(json.dumps(merged, indent=2, default=_json_default) + "\n",
-                    encoding="utf-8")
+    path.write_text(report_json(merged), encoding="utf-8")
     return merged
 
-
-def _json_default(value: object) -> object:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)
 
 
 def summary_lines(report: dict[str, Any]) -> list[str]:

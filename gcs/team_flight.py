@@ -22,7 +22,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import math
 import signal
 import sys
 from pathlib import Path
@@ -39,7 +38,7 @@ from gcs.fly import REPORT_FILE, TLOG_FILE, free_udp_port
 from gcs.link import LinkConfig, LinkManager
 from guidance.allocation import Target
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
-from sitl.report import TRUTH_LOG_FILE
+from sitl.report import TRUTH_LOG_FILE, report_json
 from sitl.scenario import Scenario
 from sitl.team_report import Track, path_length_m
 from sitl.truth_log import read_truth_log
@@ -123,15 +122,9 @@ def merge_team_report(report_dir: Path, scenario: Scenario, service: AllocationS
     merged["distance_m"] = route
     merged["allocation_started_s"] = upload_time_s
     merged["sitl_exit_status"] = sitl_status
-    path.write_text(json.dumps(merged, indent=2, default=_json_default) + "\n",
-                    encoding="utf-8")
+    path.write_text(report_json(merged), encoding="utf-8")
     return merged
 
-
-def _json_default(value: object) -> object:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)
 
 
 def summary_lines(report: dict[str, Any]) -> list[str]:

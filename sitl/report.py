@@ -45,6 +45,28 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _json_ready(value: Any) -> Any:
+    """`value` with every non-finite float replaced by None (JSON has no NaN or Infinity)."""
+    if isinstance(value, float):
+        return _finite_or_none(value)
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if value is None or isinstance(value, str | int | bool):
+        return value
+    return str(value)
+
+
+def report_json(report: dict[str, Any]) -> str:
+    """A report as strict JSON text: non-finite numbers become null, other objects strings.
+
+    The one encoder of every report.json the SITL and the ground station write, so that
+    json.loads in any language reads them (Python's default writes NaN and Infinity).
+    """
+    return json.dumps(_json_ready(report), indent=2, allow_nan=False) + "\n"
+
+
 def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_by: str,
                  speedup: float) -> dict[str, Any]:
     """The figures of a run, as a JSON-ready dict."""
@@ -134,7 +156,7 @@ def write_report(report_dir: Path, sim: Simulation, scenario: Scenario, wall_tim
     there); returns the report dict."""
     report_dir.mkdir(parents=True, exist_ok=True)
     report = build_report(sim, scenario, wall_time_s, ended_by, speedup)
-    (report_dir / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    (report_dir / REPORT_FILE).write_text(report_json(report), encoding="utf-8")
     truth = report_dir / TRUTH_LOG_FILE
     if truth.exists():
         plot_ground_track(truth, sim, f"{scenario.name} ({scenario.aircraft.model})",

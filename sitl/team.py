@@ -22,8 +22,6 @@ simulation asks to stop (a collision) stops stepping; the others fly on. Exit st
 
 from __future__ import annotations
 
-import json
-import math
 import signal
 import time
 from dataclasses import dataclass, replace
@@ -38,7 +36,7 @@ import matplotlib.pyplot as plt
 
 from sitl.clock import WallPacer
 from sitl.mavlink_transport import parse_endpoint_url
-from sitl.report import REPORT_FILE, TRUTH_LOG_FILE, write_report
+from sitl.report import REPORT_FILE, TRUTH_LOG_FILE, report_json, write_report
 from sitl.scenario import Scenario, TeamMemberConfig, team_member_scenario
 from sitl.simulation import Simulation
 from sitl.team_report import Track, team_figures
@@ -203,15 +201,9 @@ def run_team(scenario_path: Path, scenario: Scenario, urls: tuple[str, ...], spe
                           "duration_s": m.sim.time_s,
                           "report": f"{m.config.name}/{REPORT_FILE}"})
     report = team_report(report_dir, scenario, summaries, ended_by, wall_s, speedup)
-    (report_dir / REPORT_FILE).write_text(json.dumps(report, indent=2, default=_json_default)
-                                          + "\n", encoding="utf-8")
+    (report_dir / REPORT_FILE).write_text(report_json(report), encoding="utf-8")
     return status
 
-
-def _json_default(value: object) -> object:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return str(value)
 
 
 def with_member(options: Any, member: TeamMemberConfig, urls: tuple[str, ...]) -> Any:

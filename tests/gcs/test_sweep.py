@@ -104,4 +104,6 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
     assert summary["success_rate"] == 1.0
     saved = json.loads((tmp_path / "sweep.json").read_text())
     assert len(saved["runs"]) == 2
+    streamed = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
+    assert sorted(r["index"] for r in streamed) == [0, 1]
     assert all(r["waypoints_due"] == 0 or r["success"] for r in saved["runs"])
