@@ -117,3 +117,31 @@ def plot_altitude_profile(truth: dict[str, np.ndarray], world: World, out_path: 
         fig.savefig(out_path, dpi=100)
     finally:
         plt.close(fig)
+
+
+def write_truth_figures(report_dir: Path, scenario: Scenario, estimates: np.ndarray) -> None:
+    """For a `gcs fly` report folder: range_rmse_m and bearing_rmse_rad (the behaviour's
+    estimates against the SITL truth log and the scenario's world) added to report.json, and
+    avoidance_track.png, estimates.png, altitude_profile.png. A folder without a truth log
+    or report is left as it is."""
+    import json
+
+    from gcs.flight_harness import _truth_for_estimates
+    from sitl.report import report_json
+    from sitl.truth_log import read_truth_log
+
+    truth_path, report_path = report_dir / "truth.csv", report_dir / "report.json"
+    if not truth_path.is_file() or not report_path.is_file():
+        return
+    log = read_truth_log(truth_path)
+    truth = {k: np.asarray(log[k], dtype=float) for k in ("time_s", "north_m", "east_m",
+                                                           "altitude_m", "yaw_rad")}
+    world = scenario.world()
+    range_rmse, bearing_rmse, _ = _truth_for_estimates(estimates, truth, world)
+    report = json.loads(report_path.read_text(encoding="utf-8"))
+    report["range_rmse_m"] = range_rmse
+    report["bearing_rmse_rad"] = bearing_rmse
+    report_path.write_text(report_json(report), encoding="utf-8")
+    plot_ground_track(truth, scenario, world, report, report_dir / "avoidance_track.png")
+    plot_estimates(estimates, truth, world, report_dir / "estimates.png")
+    plot_altitude_profile(truth, world, report_dir / "altitude_profile.png")

@@ -447,7 +447,10 @@ class CameraRenderer:
         rays = np.stack(np.broadcast_arrays(x_low[None, :], y_low[:, None], 1.0), axis=-1)
         self._rays_low = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).reshape(-1, 3)
         self._low_shape = (h_low, w_low, 3)
-        # base = (1 - w) horizon + sqrt(-s) (zenith - horizon), as one product per frame.
+        # base = (1 - w) horizon + level (zenith - horizon), one product per frame. The sky
+        # level ~ (-s)^(1/4) is softened over the first pixels above the horizon, where its
+        # infinite slope would make the interpolated horizon band wavy.
+        self._sky_softening = 0.25 * _LOW_RES_STEP_PX / f
         self._haze_terms = np.zeros((h_low * w_low, 2))
         self._haze_colours = np.vstack([_HORIZON_BGR, _ZENITH_BGR - _HORIZON_BGR])
         self._texture_buffer = np.empty((h, w, 3), dtype=np.uint8)
@@ -561,8 +564,9 @@ class CameraRenderer:
         the ground along it, the frame is G w + B: G the warped ground texture, w =
         exp(-d / haze_distance_m) on ground nearer than far_m (0 elsewhere) and B the
         horizon colour times 1 - w on the ground and the sky gradient (horizon to zenith
-        with sqrt(-s)) above the horizon. w and B are smooth, so they come from a coarse
-        grid (cv2.resize); only the frame's rows that see ground are warped and blended.
+        with about (-s)^(1/4), pale only near the horizon) above it. w and B are smooth, so they
+        come from a coarse grid (cv2.resize); only the rows that see ground are warped and
+        blended.
         """
         spec, opts = self.spec, self.options
         w_px, h_px = spec.width_px, spec.height_px
@@ -573,7 +577,9 @@ class CameraRenderer:
         distance = height_m / np.maximum(s, 1e-12)
         weight = np.exp(distance * (-1.0 / opts.haze_distance_m)) * (distance < opts.far_m)
         self._haze_terms[:, 0] = 1.0 - weight
-        self._haze_terms[:, 1] = np.sqrt(np.maximum(-s, 0.0))
+        eps = self._sky_softening
+        self._haze_terms[:, 1] = ((np.maximum(-s, 0.0) + eps) ** 0.25 - eps ** 0.25) / (
+            (1.0 + eps) ** 0.25 - eps ** 0.25)
         base = (self._haze_terms @ self._haze_colours + 0.5).astype(np.uint8)
         image = cv2.resize(base.reshape(self._low_shape), (w_px, h_px),
                            interpolation=cv2.INTER_LINEAR)

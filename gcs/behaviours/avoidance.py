@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -256,8 +257,24 @@ class VisionAvoidance:
         self._latched_course = None
         self._setpoint = None
 
+    def use_scenario(self, scenario: Any) -> None:
+        """`gcs fly` hands over the scenario: its world is the truth of `write_report_files`."""
+        self._scenario = scenario
+
+    def write_report_files(self, report_dir: Path) -> None:
+        """After a `gcs fly`: estimate errors against the SITL truth log and the world
+        (range_rmse_m, bearing_rmse_rad into report.json) and the flight's plots."""
+        scenario = getattr(self, "_scenario", None)
+        if scenario is None:
+            return
+        from gcs.avoidance_plots import write_truth_figures
+
+        write_truth_figures(report_dir, scenario, np.asarray(
+            self.estimate_log, dtype=float).reshape(-1, 3))
+
     def report(self) -> dict[str, object]:
-        return {"avoidance_events": list(self.events), "decisions": dict(self.counts),
+        return {"report_fields": {"avoidance_events": list(self.events)},
+                "avoidance_events": list(self.events), "decisions": dict(self.counts),
                 "tracker": dict(self.tracker.outcomes), "frames_observed": self._frames,
                 "frame_errors": self.frame_errors,
                 "estimates": [list(e) for e in self.estimate_log]}

@@ -281,19 +281,34 @@ def test_flickering_detections_never_give_nan_nor_a_collision(
 # -- flights with the daemon pipeline in the loop -------------------------------------------
 
 
-def test_single_obstacle_flight_through_the_pipeline_clears_the_obstacle() -> None:
-    scenario = load_scenario(EXAMPLES / "single_obstacles.toml")
-    # The obstacle stands 250 m ahead (11 s at 22 m/s): 16 s covers the pass and hand-back.
-    result = fly_in_process(scenario, duration_s=16.0, plots=False)
-    rep = result.report
-    assert not rep["collided"]
+def test_gcs_fly_single_obstacle_clears_it_and_reports_the_estimates(tmp_path: Path) -> None:
+    """`gcs fly` as a subprocess: SITL process (6-DOF, camera, 0.33 s video, gusts) and the
+    daemon over UDP loopback; the obstacle stands 250 m ahead (11 s at 22 m/s)."""
+    import json
+    import subprocess
+    import sys
+
+    text = (EXAMPLES / "single_obstacles.toml").read_text(encoding="utf-8")
+    scenario = tmp_path / "single15.toml"
+    scenario.write_text(text.replace("duration_s = 110", "duration_s = 15"), encoding="utf-8")
+    out = tmp_path / "report"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", "--scenario", str(scenario),
+                           "--speedup", "2", "--report-dir", str(out)],
+                          capture_output=True, text=True, timeout=170,
+                          cwd=EXAMPLES.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["collided"] is False
     assert rep["min_clearance_m"] > 4.0
-    assert len(rep["avoidance_events"]) >= 1
+    events = rep["avoidance_events"]
+    assert len(events) >= 1 and events[0]["end_s"] > events[0]["start_s"]
     assert rep["setpoint_rate_hz"] is not None and rep["setpoint_rate_hz"] > 10.0
     assert rep["range_rmse_m"] is not None and rep["range_rmse_m"] < 8.0
     assert rep["bearing_rmse_rad"] is not None and rep["bearing_rmse_rad"] < 0.05
     kinds = [m["kind"] for m in rep["mode_switches"]]
     assert "confirmed" in kinds and "handback" in kinds
+    for name in ("avoidance_track.png", "estimates.png", "altitude_profile.png"):
+        assert (out / name).is_file()
 
 
 def test_two_obstacles_flight_passes_between_the_posts(tmp_path: Path) -> None:
