@@ -29,7 +29,7 @@ demo: $(STAMP)
 test: $(STAMP) mosquitto
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m mypy gcs vision guidance sitl
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=20
 
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .

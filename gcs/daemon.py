@@ -49,8 +49,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from gcs.behaviour_switch import BehaviourSwitch, apply_switch, switch_messages
 from gcs.behaviours import Behaviour, create_behaviour
-from gcs.codec import CodecConfig, MAVLinkMessage, SigningConfig, raw_packet
+from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
 from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, VehicleLink
 from gcs.mqtt_daemon import DaemonMqtt
@@ -58,6 +59,7 @@ from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
 from gcs.tlog import TlogWriter
 from gcs.transport import UdpTransport
+from sitl.scenario import GcsConfig
 
 log = logging.getLogger("gcs.daemon")
 
@@ -136,6 +138,7 @@ class VehicleSession:
     limits_read: bool = False
     handed_back: bool | None = None
     events_logged: int = 0
+    missions_started: bool = False
 
 
 BehaviourFactory = Callable[[int], Behaviour]
@@ -176,6 +179,10 @@ class Daemon:
         self._started = asyncio.Event()
         self._session_tasks: list[asyncio.Task[None]] = []
         self.mqtt: DaemonMqtt | None = None
+        # Behaviour switches are recorded in the tlog as the ground station's own messages,
+        # encoded apart from the links (their sequence numbers stay the links' own).
+        self._record_codec = MavlinkCodec(CodecConfig())
+        self._switch_records = 0
 
     # -- vehicles ----------------------------------------------------------------------------
 
@@ -243,6 +250,39 @@ class Daemon:
 
     async def wait_started(self) -> None:
         await self._started.wait()
+
+    def switch_behaviour(self, system_id: int, gcs: GcsConfig | None, operator_hold: bool,
+                         reason: str) -> Behaviour | None:
+        """Give vehicle `system_id` the behaviour `gcs` names (None: keep its behaviour) and
+        the operator hold `operator_hold`, now: the old behaviour is handed back (AUTO) if it
+        was streaming, the switch is recorded in the tlog where it happens in the message
+        sequence (gcs.behaviour_switch), so a replay reproduces it. The new behaviour (None
+        when kept); LookupError for a vehicle not served, ValueError (nothing changed) for a
+        behaviour the registry cannot build from `gcs`."""
+        session = self.sessions.get(system_id)
+        if session is None:
+            raise LookupError(f"vehicle {system_id} is not served by this daemon")
+        behaviour = None if gcs is None else create_behaviour(gcs)
+        switch = BehaviourSwitch(system_id, gcs, operator_hold, reason)
+        if self._tlog is not None:
+            self._switch_records = self._switch_records % 0xFFFF + 1
+            for msg in switch_messages(switch, self._switch_records):
+                self._tlog.write(self._record_codec.encode(msg))
+        old = session.behaviour.name
+        out = apply_switch(session.pipeline, switch, behaviour)
+        if behaviour is not None:
+            session.behaviour = behaviour
+        log_event("behaviour_switch", old=old, new=session.behaviour.name,
+                  operator_hold=operator_hold, reason=reason, system_id=system_id)
+        if out:
+            self._send(session, out)
+        self._log_new_events(session)
+        if (behaviour is not None and self._group is not None and not session.missions_started
+                and callable(getattr(behaviour, "take_mission", None))):
+            session.missions_started = True
+            self._session_tasks.append(self._group.create_task(self._missions(session),
+                                                               name=f"missions:{system_id}"))
+        return behaviour
 
     # -- run ---------------------------------------------------------------------------------
 
@@ -320,6 +360,7 @@ class Daemon:
         self._session_tasks.append(self._group.create_task(self._read_limits(session),
                                                            name=f"limits:{sid}"))
         if callable(getattr(session.behaviour, "take_mission", None)):
+            session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{sid}"))
 
@@ -430,26 +471,32 @@ class Daemon:
         """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
         the vehicle's mission once and hand it over, then upload whatever the behaviour asks
         for, newest first, reporting each outcome back. Mission traffic goes over the link
-        directly (like the limits), so it is not in the tlog."""
-        behaviour: Any = session.behaviour
+        directly (like the limits), so it is not in the tlog. A behaviour switched in at run
+        time (`switch_behaviour`) is served from then on, with the mission downloaded once."""
         sid = session.system_id
-        downloaded = False
+        downloaded: list[Any] | None = None
+        served: object = None
         while True:
+            behaviour: Any = session.behaviour
+            if not callable(getattr(behaviour, "take_mission", None)):
+                await asyncio.sleep(0.05)
+                continue
             vehicle = self.vehicle_link(sid)
             if vehicle is None or not vehicle.alive:
                 await asyncio.sleep(0.05)
                 continue
-            if not downloaded:
+            if downloaded is None:
                 try:
-                    items = await vehicle.download_mission()
+                    downloaded = await vehicle.download_mission()
                 except LinkError as exc:
                     log_event("mission_download_failed", logging.WARNING, error=str(exc),
                               system_id=sid)
                     await asyncio.sleep(0.2)
                     continue
-                downloaded = True
-                behaviour.mission_downloaded(items)
-                log_event("mission_downloaded", items=len(items), system_id=sid)
+                log_event("mission_downloaded", items=len(downloaded), system_id=sid)
+            if served is not behaviour:
+                served = behaviour
+                behaviour.mission_downloaded(downloaded)
             plan = behaviour.take_mission()
             if plan is None:
                 await asyncio.sleep(0.02)

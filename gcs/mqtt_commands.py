@@ -23,11 +23,12 @@ import json
 import math
 import re
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
-    "MAX_COMMAND_BYTES", "MAX_MISSION_ITEMS", "CommandArgs", "CommandRegistry", "CommandRejected",
+    "MAX_BEHAVIOUR_STEPS", "MAX_COMMAND_BYTES", "MAX_MISSION_ITEMS", "BehaviourStep",
+    "CommandArgs", "CommandRegistry", "CommandRejected",
     "CommandReply", "CommandSpec", "MissionWaypoint", "OperatorCommand", "StartBehaviour",
     "StopBehaviour", "TrackTarget", "UploadMission", "default_registry", "parse_command",
     "reply_payload",
@@ -55,18 +56,53 @@ class CommandRejected(ValueError):
 
 
 # ------------------------------------------------------------------------- argument types
+MAX_BEHAVIOUR_STEPS = 100
+"""Most scripted steps a start_behaviour may carry (they go into the tlog's switch record)."""
+
+
+@dataclass(frozen=True)
+class BehaviourStep:
+    """One scripted setpoint of a started behaviour (the ``[[gcs.steps]]`` table's keys)."""
+
+    hold_s: float
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.hold_s <= 3600.0:
+            raise ValueError(f"hold_s must be in (0, 3600], got {self.hold_s}")
+        if not -80.0 <= self.roll_deg <= 80.0:
+            raise ValueError(f"roll_deg must be in [-80, 80], got {self.roll_deg}")
+        if not -45.0 <= self.pitch_deg <= 45.0:
+            raise ValueError(f"pitch_deg must be in [-45, 45], got {self.pitch_deg}")
+
+
 @dataclass(frozen=True)
 class StartBehaviour:
-    """Start behaviour `behaviour` (a name the daemon's behaviour registry knows) with
-    `params` (behaviour-specific, checked by the behaviour itself)."""
+    """Start behaviour `behaviour` (a name the daemon's behaviour registry knows), built
+    from `gains` (its named numbers, the ``[gcs] gains`` table), `steps` (``[[gcs.steps]]``)
+    and `start_s` (vehicle time from which it may take command; None: at once), all checked
+    by the behaviour's own factory. `params` is the earlier name of `gains`."""
 
     behaviour: str
     params: Mapping[str, Any]
+    gains: Mapping[str, float] = field(default_factory=dict)
+    steps: tuple[BehaviourStep, ...] = ()
+    start_s: float | None = None
 
     def __post_init__(self) -> None:
         if not _NAME_PATTERN.match(self.behaviour):
             raise ValueError(f"behaviour name {self.behaviour!r} must be lower_snake_case, "
                              f"1..64 characters")
+        if len(self.steps) > MAX_BEHAVIOUR_STEPS:
+            raise ValueError(f"at most {MAX_BEHAVIOUR_STEPS} steps, got {len(self.steps)}")
+        if self.start_s is not None and not 0.0 <= self.start_s <= 1e6:
+            raise ValueError(f"start_s must be in [0, 1e6] s, got {self.start_s}")
+
+    @property
+    def has_arguments(self) -> bool:
+        """True when the command says how to build the behaviour (not just its name)."""
+        return bool(self.params or self.gains or self.steps) or self.start_s is not None
 
 
 @dataclass(frozen=True)
@@ -225,8 +261,32 @@ def _required(value: Any) -> Any:
 def _parse_start_behaviour(args: CommandArgs) -> StartBehaviour:
     name = _required(args.string("behaviour"))
     params = args.obj("params", required=False)
+    raw_gains = args.obj("gains", required=False) or {}
+    raw_steps = args.array("steps", required=False) or []
+    start_s = args.number("start_s", required=False)
     args.done()
-    return StartBehaviour(name, dict(params or {}))
+    if params and raw_gains:
+        raise ValueError("args: give gains, or params (its earlier name), not both")
+    gains = CommandArgs(raw_gains, "args.gains")
+    checked = {str(key): _required(gains.number(str(key))) for key in raw_gains}
+    if len(raw_steps) > MAX_BEHAVIOUR_STEPS:
+        raise ValueError(f"args.steps: at most {MAX_BEHAVIOUR_STEPS} steps, "
+                         f"got {len(raw_steps)}")
+    steps = []
+    for index, raw in enumerate(raw_steps):
+        where = f"args.steps[{index}]"
+        if not isinstance(raw, dict):
+            raise ValueError(f"{where} must be an object, got {_kind(raw)}")
+        item = CommandArgs(raw, where)
+        hold = _required(item.number("hold_s"))
+        roll = item.number("roll_deg", required=False)
+        pitch = item.number("pitch_deg", required=False)
+        item.done()
+        try:
+            steps.append(BehaviourStep(hold, roll or 0.0, pitch or 0.0))
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+    return StartBehaviour(name, dict(params or {}), checked, tuple(steps), start_s)
 
 
 def _parse_stop_behaviour(args: CommandArgs) -> StopBehaviour:
@@ -307,7 +367,7 @@ def default_registry() -> CommandRegistry:
     """A fresh registry with the operator commands of the daemon."""
     registry = CommandRegistry()
     registry.register(CommandSpec("start_behaviour", _parse_start_behaviour,
-                                  "start a guidance behaviour by name, with its params"))
+                                  "start a guidance behaviour by name, with its gains and steps"))
     registry.register(CommandSpec("stop_behaviour", _parse_stop_behaviour,
                                   "stop the active behaviour, optionally into fallback_mode"))
     registry.register(CommandSpec("track_target", _parse_track_target,

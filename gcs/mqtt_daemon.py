@@ -16,15 +16,20 @@ Setpoints are published as they are sent (`on_sent`, called by the daemon). Ever
 reads the daemon's state and never blocks the flight loop: the bridge's publish methods only
 queue.
 
-Operator commands (`gcs.mqtt_commands`) act through the pipeline's operator hold
-(`Pipeline.operator_hold`), so the pipeline's own mode logic does the switching:
+Operator commands (`gcs.mqtt_commands`) switch behaviours per vehicle at run time through
+`Daemon.switch_behaviour` (recorded in the tlog, `gcs.behaviour_switch`, so a replay is exact)
+and the pipeline's operator hold (`Pipeline.operator_hold`); the pipeline's own mode logic
+does the mode switching:
 
-* ``stop_behaviour`` -- hold: the behaviour lets go and the pipeline hands back to AUTO;
-  with ``fallback_mode`` the vehicle is then switched to that mode (confirmed);
-* ``start_behaviour`` -- release the hold for the behaviour this daemon runs (behaviours
-  are built at start-up; another name is refused with the one that is loaded, and so is a
-  behaviour that has ``finished``, like the one-shot step response); the reply says whether
-  the behaviour wants command now;
+* ``stop_behaviour`` -- the active behaviour is handed back (AUTO, if it was streaming),
+  the idle one ('none') installed and the hold set; with ``fallback_mode`` the vehicle is
+  then switched to that mode (confirmed);
+* ``start_behaviour`` -- a new instance of the named behaviour, built from the registry with
+  the command's ``gains``, ``steps`` and ``start_s`` (refused with the factory's reason), is
+  installed in place of the current one (handed back first if it was in command), and the
+  hold released; the same name as the running, unfinished behaviour and no arguments only
+  releases the hold. A one-shot behaviour that has finished (step_response) is started again
+  as a new instance from the command's arguments. The reply says whether it wants command;
 * ``track_target`` -- handed to the behaviour's optional ``track_target(args)`` hook, refused
   when the active behaviour has none;
 * ``upload_mission`` -- uploaded with the mission protocol (item 0, home, is the vehicle's
@@ -36,12 +41,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import difflib
 from collections.abc import Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gcs.behaviour_switch import gcs_config
+from gcs.behaviours import BEHAVIOURS, behaviour_names
 from gcs.link import LinkError, LinkEventKind, MissionItemInt
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_commands import (
@@ -53,6 +61,7 @@ from gcs.mqtt_commands import (
 )
 from gcs.mqtt_messages import EventKind
 from gcs.setpoints import CommandState
+from sitl.scenario import GcsConfig
 from vision.frames import euler_from_quaternion
 
 if TYPE_CHECKING:
@@ -234,11 +243,16 @@ class DaemonMqtt:
         args: StopBehaviour = command.args
         session = self._session(command.system_id)
         pipeline = session.pipeline
-        pipeline.operator_hold = True
+        stopped = session.behaviour.name
+        # The active behaviour is handed back (AUTO) and the idle one installed; the hold
+        # stays set until a start_behaviour, as before run-time switching existed.
+        self.daemon.switch_behaviour(command.system_id, self._gcs_config("none"), True,
+                                     "operator stop")
         self.bridge.publish_event(EventKind.BEHAVIOUR_STOPPED, command.system_id,
-                                  "stopped by an operator", behaviour=session.behaviour.name)
+                                  "stopped by an operator", behaviour=stopped)
         if args.fallback_mode is None:
-            return {"operator_hold": True, "command_state": str(pipeline.modes.state)}
+            return {"operator_hold": True, "stopped": stopped,
+                    "command_state": str(pipeline.modes.state)}
         vehicle = self.daemon.vehicle_link(command.system_id)
         if vehicle is None:
             raise CommandRejected("the vehicle is not connected")
@@ -250,31 +264,53 @@ class DaemonMqtt:
             await vehicle.set_mode(args.fallback_mode)
         except (LinkError, ValueError) as exc:
             raise CommandRejected(f"fallback mode {args.fallback_mode}: {exc}") from None
-        return {"operator_hold": True, "mode": args.fallback_mode}
+        return {"operator_hold": True, "stopped": stopped, "mode": args.fallback_mode}
+
+    def _gcs_config(self, name: str, args: StartBehaviour | None = None) -> GcsConfig:
+        """The `GcsConfig` a started behaviour is built from: the command's gains, steps and
+        start_s (0: at once); the setpoint rate is the daemon's. ValueError naming the bad
+        argument."""
+        gains = {} if args is None else dict(args.gains or args.params)
+        steps = [] if args is None else [dataclasses.asdict(s) for s in args.steps]
+        start_s = 0.0 if args is None or args.start_s is None else args.start_s
+        return gcs_config(name, gains, steps, start_s,
+                          self.daemon.config.gcs.setpoint_rate_hz, where="args")
 
     async def _start_behaviour(self, command: OperatorCommand) -> Mapping[str, Any]:
         args: StartBehaviour = command.args
         session = self._session(command.system_id)
-        loaded = session.behaviour.name
-        if args.behaviour != loaded:
-            raise CommandRejected(f"behaviour {args.behaviour!r} is not loaded; this daemon "
-                                  f"runs {loaded!r} (start it with --gcs-behaviour "
-                                  f"{args.behaviour})")
-        if args.params:
-            raise CommandRejected("behaviour params are fixed at start-up (config [gcs] gains)")
-        if loaded == "none":
-            raise CommandRejected("behaviour 'none' never takes command")
-        if getattr(session.behaviour, "finished", False):
-            ended = getattr(session.behaviour, "ended_by", "") or "done"
-            raise CommandRejected(f"behaviour {loaded!r} has finished ({ended}) and runs once "
-                                  f"per daemon start")
-        pipeline = session.pipeline
-        pipeline.operator_hold = False
+        loaded = session.behaviour
+        name = args.behaviour
+        finished = bool(getattr(loaded, "finished", False))
+        if name == "none":
+            raise CommandRejected("behaviour 'none' never takes command (stop_behaviour "
+                                  "hands back)")
+        if name not in BEHAVIOURS:
+            close = difflib.get_close_matches(name, list(BEHAVIOURS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise CommandRejected(f"behaviour {name!r} is not loaded: no such behaviour in "
+                                  f"the registry{hint}; known: {', '.join(behaviour_names())}")
+        resume = name == loaded.name and not args.has_arguments and not finished
+        try:
+            if resume:
+                # The running instance goes on: only the operator hold is released.
+                self.daemon.switch_behaviour(command.system_id, None, False, "operator start")
+            else:
+                self.daemon.switch_behaviour(command.system_id, self._gcs_config(name, args),
+                                             False, f"operator start {name}")
+        except ValueError as exc:
+            if name == loaded.name and finished:
+                ended = getattr(loaded, "ended_by", "") or "done"
+                raise CommandRejected(f"behaviour {name!r} has finished ({ended}); a new run "
+                                      f"is built from the command's arguments: {exc}") from None
+            raise CommandRejected(f"behaviour {name!r} refused: {exc}") from None
         self.bridge.publish_event(EventKind.BEHAVIOUR_STARTED, command.system_id,
-                                  "started by an operator", behaviour=loaded)
+                                  "started by an operator", behaviour=name)
+        pipeline = session.pipeline
         inputs = pipeline.inputs()
         wants = inputs is not None and bool(session.behaviour.wants_command(inputs))
-        return {"behaviour": loaded, "command_state": str(pipeline.modes.state),
+        return {"behaviour": name, "replaced": None if resume else loaded.name,
+                "new_instance": not resume, "command_state": str(pipeline.modes.state),
                 "wants_command": wants}
 
     async def _track_target(self, command: OperatorCommand) -> Mapping[str, Any]:

@@ -39,7 +39,14 @@ from gcs.behaviours import (
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
-from gcs.setpoints import ModeManager, SetpointSchedule, attitude_target, clamp_setpoint
+from gcs.setpoints import (
+    GUIDED,
+    CommandState,
+    ModeManager,
+    SetpointSchedule,
+    attitude_target,
+    clamp_setpoint,
+)
 from gcs.timesync import ClockMap
 from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID, Telemetry, TelemetryBuilder
 from gcs.video_receiver import ReceivedFrame, ReceiverLimits, VideoReceiver
@@ -410,18 +417,9 @@ class Pipeline:
         inputs = self.inputs()
         if inputs is None:
             return []
-        wants = (not self._stopping and not self.operator_hold
-                 and self.behaviour.wants_command(inputs))
-        was_in_command = self.modes.in_command
-        out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
-        self.stats.mode_commands_sent += len(out)
-        for event in events:
-            if event.kind in ("override", "handback") and was_in_command:
-                self.behaviour.hand_back(inputs, event.kind)
-            if event.kind == "confirmed":
-                self.schedule.reset()
-                self._setpoint_times.append([])
-        if setpoints and self.modes.in_command and self.schedule.due(inputs.time_s, fresh):
+        out, taking = self._update_modes(inputs)
+        if ((setpoints or taking) and self.streaming
+                and self.schedule.due(inputs.time_s, fresh)):
             setpoint = self.behaviour.step(inputs)
             if setpoint is not None:
                 clamped = clamp_setpoint(setpoint, inputs.limits)
@@ -429,6 +427,60 @@ class Pipeline:
                 out.append(attitude_target(clamped, t_ms, self.config.target_system))
                 self.stats.setpoints_sent += 1
                 self._setpoint_times[-1].append(inputs.time_s)
+            elif getattr(self.behaviour, "finished", False):
+                # A one-shot behaviour that ended in this step hands back on this tick, not
+                # on the next one (which may be a HEARTBEAT a setpoint period later).
+                out.extend(self._update_modes(inputs)[0])
+        return out
+
+    def _update_modes(self, inputs: BehaviourInputs) -> tuple[list[Any], bool]:
+        """Advance the ModeManager: (mode commands to send, whether GUIDED was just asked)."""
+        wants = (not self._stopping and not self.operator_hold
+                 and self.behaviour.wants_command(inputs))
+        was_in_command = self.modes.in_command
+        out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
+        self.stats.mode_commands_sent += len(out)
+        taking = False
+        for event in events:
+            if event.kind in ("override", "handback") and was_in_command:
+                self.behaviour.hand_back(inputs, event.kind)
+            if (event.kind == "request" and event.mode == GUIDED
+                    and event.detail != "retry"):
+                # The stream starts with the GUIDED request, not its confirmation: ArduPlane
+                # ignores attitude targets outside GUIDED, so the early ones are harmless,
+                # and the one sent right behind DO_SET_MODE is there the moment the mode
+                # changes -- no guided loiter in the ~1 s before the HEARTBEAT confirms it.
+                taking = True
+                self.schedule.reset()
+                self._setpoint_times.append([])
+        return out, taking
+
+    @property
+    def streaming(self) -> bool:
+        """True while setpoints stream: GUIDED requested (not yet confirmed) or in command."""
+        return self.modes.state in (CommandState.REQUESTING, CommandState.IN_COMMAND)
+
+    def replace_behaviour(self, behaviour: Behaviour, reason: str = "operator") -> list[Any]:
+        """Install `behaviour` in place of the current one, now (vehicle time); the messages
+        to send (DO_SET_MODE AUTO when the old one held or was taking command).
+
+        The old behaviour gets ``hand_back(inputs, reason)`` if it was streaming setpoints;
+        the mode manager requests AUTO and the new behaviour may take command (GUIDED) once
+        the HEARTBEAT shows the autopilot back in its own mode. Deterministic: a function of
+        the messages consumed so far, so `gcs replay` reproduces the switch when the tlog
+        records where it happened (gcs.behaviour_switch).
+        """
+        t = self.vehicle_time_s or 0.0
+        was_streaming = self.streaming
+        out: list[Any] = []
+        if was_streaming:
+            out, _ = self.modes.release(t, reason)
+        inputs = self.inputs()
+        if was_streaming and inputs is not None:
+            self.behaviour.hand_back(inputs, reason)
+        self.stats.mode_commands_sent += len(out)
+        self.behaviour = behaviour
+        self._frame_hook = frame_hook_kind(behaviour)
         return out
 
     def release(self, reason: str = "shutdown") -> list[Any]:

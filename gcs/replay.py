@@ -11,6 +11,11 @@ A daemon serving several vehicles (`DaemonConfig.system_ids`) ran one pipeline p
 each fed only that vehicle's messages; the replay does the same (with ``"any"``, a pipeline per
 source system in the order the log first shows it) and compares each vehicle's setpoints --
 those whose target_system is that vehicle -- with its own reproduced ones.
+
+Behaviour switches by an operator (start_behaviour / stop_behaviour over MQTT) are in the
+log as the ground station's own STATUSTEXT records (gcs.behaviour_switch) at the point of the
+message sequence where the live daemon made them; the replay applies each one to its
+vehicle's pipeline there, through the same `apply_switch`, so setpoints match across it.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gcs.behaviour_switch import SwitchAssembler, apply_switch
 from gcs.behaviours import create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec
 from gcs.config import DaemonConfig
@@ -69,23 +75,34 @@ def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
     logged: dict[int, list[Any]] = {}
     reproduced: dict[int, list[Any]] = {}
     modes_logged = modes_reproduced = replayed = 0
+    switches = SwitchAssembler()
     for record in read_tlog(path, gcs_system_id=gcs_id, stats=stats):
         msg = record.msg
+        answers: list[Any] = []
         if record.direction == "sent":
             if msg.get_type() == SETPOINT:
                 logged.setdefault(msg.target_system, []).append(msg)
             elif msg.get_type() == MODE_COMMAND:
                 modes_logged += 1
-            continue
-        replayed += 1
-        source = msg.get_srcSystem()
-        pipeline = pipelines.get(source)
-        if pipeline is None:
-            if fixed is not None:
-                continue  # the live daemon did not serve it either
-            pipeline = pipelines[source] = Pipeline(config.pipeline_config(source),
-                                                    create_behaviour(config.gcs))
-        for out in pipeline.on_message(msg, record.timestamp_s):
+            switch = switches.feed(msg)
+            if switch is None:
+                continue
+            pipeline = pipelines.get(switch.system_id)
+            if pipeline is None:
+                pipeline = pipelines[switch.system_id] = Pipeline(
+                    config.pipeline_config(switch.system_id), create_behaviour(config.gcs))
+            answers = apply_switch(pipeline, switch)
+        else:
+            replayed += 1
+            source = msg.get_srcSystem()
+            pipeline = pipelines.get(source)
+            if pipeline is None:
+                if fixed is not None:
+                    continue  # the live daemon did not serve it either
+                pipeline = pipelines[source] = Pipeline(config.pipeline_config(source),
+                                                        create_behaviour(config.gcs))
+            answers = pipeline.on_message(msg, record.timestamp_s)
+        for out in answers:
             if out.get_type() == SETPOINT:
                 decoded = unpacker.decode(packer.encode(out))
                 reproduced.setdefault(out.target_system, []).extend(decoded)

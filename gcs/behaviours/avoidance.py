@@ -203,6 +203,9 @@ class VisionAvoidance:
     """
 
     name = "vision_avoidance"
+    # The lateral laws (3.2, 3.3, Alg. 1) say nothing about pitch: their pitch is read as a
+    # flight-path angle (0 = hold the altitude at take-command, > 0 = the climb fallback).
+    pitch_is_flight_path = True
 
     def __init__(self, config: GcsConfig) -> None:
         if config.steps:
@@ -224,6 +227,9 @@ class VisionAvoidance:
         self.estimate_log: list[tuple[float, float, float]] = []
         self.frame_errors = 0
         self._last_frame_obstacles: list[FrameObstacle] = []
+        self._hold_altitude_m: float | None = None
+        self._alpha_rad: float | None = None
+        self._alpha_time_s: float | None = None
 
     # -- Behaviour protocol ----------------------------------------------------------
 
@@ -338,6 +344,12 @@ class VisionAvoidance:
             setpoint = AttitudeSetpoint(0.0, math.radians(self.gains["climb_pitch_deg"]),
                                         inputs.time_s)
             reason = f"law refused the geometry ({exc}): wings level and climb"
+        self._track_alpha(own)
+        if setpoint is None:
+            self._hold_altitude_m = None
+        elif self.pitch_is_flight_path:
+            setpoint = AttitudeSetpoint(setpoint.roll_rad, self._pitch_for(own, setpoint.pitch_rad),
+                                        setpoint.time_s)
         self.counts[reason] = self.counts.get(reason, 0) + 1
         if setpoint is not None and self._event_start is None:
             self._event_start = inputs.time_s
@@ -346,6 +358,32 @@ class VisionAvoidance:
             self._close_event(inputs.time_s, reason)
         self._setpoint = setpoint
         self._reason = reason
+
+    def _track_alpha(self, own: _Own) -> None:
+        """Low-passed angle of attack, pitch - flight-path angle (1 s time constant: gusts)."""
+        alpha = min(max(own.pitch_rad - own.flight_path_rad, -0.1), 0.3)
+        if self._alpha_rad is None or self._alpha_time_s is None:
+            self._alpha_rad = alpha
+        else:
+            dt = min(max(own.time_s - self._alpha_time_s, 0.0), 1.0)
+            self._alpha_rad += (alpha - self._alpha_rad) * dt
+        self._alpha_time_s = own.time_s
+
+    def _pitch_for(self, own: _Own, flight_path_rad: float) -> float:
+        """Pitch setpoint flying `flight_path_rad` (0: hold the altitude of take-command).
+
+        The autopilot holds pitch, not altitude, in GUIDED: a pitch of 0 would descend at
+        the angle of attack (about 8 deg on the Aerosonde), so the angle of attack is added.
+        """
+        if flight_path_rad == 0.0:
+            if self._hold_altitude_m is None:
+                self._hold_altitude_m = own.altitude_m
+            gamma = min(max(0.08 * (self._hold_altitude_m - own.altitude_m), -0.1), 0.1)
+        else:
+            self._hold_altitude_m = None
+            gamma = flight_path_rad
+        alpha = self._alpha_rad if self._alpha_rad is not None else 0.0
+        return min(max(gamma + alpha, -1.2), 1.2)
 
     def _close_event(self, time_s: float, reason: str) -> None:
         if self._event_start is None:
@@ -458,30 +496,36 @@ class SingleObstacleBehaviour(VisionAvoidance):
 
 class TwoObstaclesBehaviour(SingleObstacleBehaviour):
     """``two_obstacles``: fly between the nearest obstacle left and right of the path with
-    the law of seed 3.3; a lone obstacle on the path goes to the single-obstacle supervisor."""
+    the law of seed 3.3; a lone obstacle on the path goes to the single-obstacle supervisor.
+
+    The pair's centres are remembered in the local frame while it is tracked: at an acute
+    approach the nearer post leaves the image (and its track is lost) before the gap is
+    reached, and the law then flies the remembered positions seen from the aircraft now.
+    Command is handed back `hold_s` after the aircraft is past both posts along the latched
+    course (or when the pair has not been tracked for twice `coast_timeout_s`).
+    """
 
     name = "two_obstacles"
 
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)
-        self._pair = False
+        self._memory: tuple[tuple[float, float], tuple[float, float]] | None = None
         self._pair_last_s = -math.inf
+        self._passed_s: float | None = None
 
     def _reset_law(self) -> None:
         super()._reset_law()
-        self._pair = False
+        self._memory = None
+        self._passed_s = None
 
     def _pair_tracks(self, own: _Own, tracks: list[TrackedObstacle]
                      ) -> tuple[TrackedObstacle, TrackedObstacle] | None:
         course = self._course(own)
         gate = self._threat_range_m(own)
-        # Once engaged, an obstacle that has left the view is flown on its OOSM-EKF
-        # prediction (the track lives lost_after_s without a measurement): at an acute
-        # approach the nearer post leaves the image before the gap is reached.
-        live = tracks if self._pair else self._fresh(tracks, own.time_s)
-        fresh = [t for t in live if t.range_m <= gate]
-        left = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) < 0.0]
-        right = [t for t in fresh if wrap_pi(own.yaw_rad + t.bearing_rad - course) >= 0.0]
+        live = tracks if self._memory is not None else self._fresh(tracks, own.time_s)
+        near = [t for t in live if t.range_m <= gate]
+        left = [t for t in near if wrap_pi(own.yaw_rad + t.bearing_rad - course) < 0.0]
+        right = [t for t in near if wrap_pi(own.yaw_rad + t.bearing_rad - course) >= 0.0]
         if not left or not right:
             return None
         a, b = left[0], right[0]
@@ -490,32 +534,74 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
             return None
         return a, b
 
+    @staticmethod
+    def _world(own: _Own, t: TrackedObstacle) -> tuple[float, float]:
+        b = own.yaw_rad + t.bearing_rad
+        return own.north_m + t.range_m * math.cos(b), own.east_m + t.range_m * math.sin(b)
+
+    def _past(self, own: _Own) -> bool:
+        """Beyond both remembered posts (plus their radius and 5 m) along the latched course."""
+        if self._memory is None:
+            return False
+        c = self._course(own)
+        un, ue = math.cos(c), math.sin(c)
+        radius = self.gains["obstacle_radius_m"]
+        ahead = max((n - own.north_m) * un + (e - own.east_m) * ue for n, e in self._memory)
+        return ahead < -(radius + 5.0)
+
+    def _law(self, own: _Own, left: EdgeEstimate, right: EdgeEstimate, note: str
+             ) -> tuple[AttitudeSetpoint, str]:
+        cmd = two_obstacle_command(left, right, self.gains.two)
+        self.last_two_command = cmd
+        reason = f"between two obstacles{note}" + (" (3.22 clamp active)" if cmd.acos_clamped
+                                                   else "")
+        return AttitudeSetpoint(cmd.roll_rad, 0.0, own.time_s), reason
+
+    def _remembered_edges(self, own: _Own) -> tuple[EdgeEstimate, EdgeEstimate] | None:
+        assert self._memory is not None
+        radius = self.gains["obstacle_radius_m"]
+        edges = []
+        for (n, e), sign in zip(self._memory, (1.0, -1.0), strict=True):
+            rng = math.hypot(n - own.north_m, e - own.east_m)
+            if rng <= radius + 1.0:
+                return None
+            centre = wrap_pi(math.atan2(e - own.east_m, n - own.north_m) - own.yaw_rad)
+            edge = wrap_pi(centre + sign * math.asin(radius / rng))
+            edges.append(EdgeEstimate(math.sqrt(rng**2 - radius**2), edge))
+        return edges[0], edges[1]
+
     def _decide(self, own: _Own, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
-        if self.state.mode is AvoidanceMode.MISSION:
-            pair = self._pair_tracks(own, tracks)
-            if pair is not None:
-                if not self._pair:
-                    self._latched_course = own.course_rad
-                self._pair = True
-                self._pair_last_s = own.time_s
-                left_ob, right_ob = pair
-                left = EdgeEstimate(left_ob.tangent_range_m, left_ob.right_edge_rad)
-                right = EdgeEstimate(right_ob.tangent_range_m, right_ob.left_edge_rad)
-                cmd = two_obstacle_command(left, right, self.gains.two)
-                self.last_two_command = cmd
-                reason = ("between two obstacles (3.22 clamp active)" if cmd.acos_clamped
-                          else "between two obstacles")
-                return AttitudeSetpoint(cmd.roll_rad, 0.0, own.time_s), reason
-            if self._pair:
-                # Both were in view; once one has left it the gap is being passed: hold
-                # wings level until hold_s has gone by, then hand back.
-                if own.time_s - self._pair_last_s <= self.gains["hold_s"]:
-                    return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
-                self._pair = False
-                self._latched_course = None
-                return None, "passed between the obstacles"
-        return super()._decide(own, tracks)
+        if self.state.mode is not AvoidanceMode.MISSION:
+            return super()._decide(own, tracks)
+        pair = self._pair_tracks(own, tracks) if self._passed_s is None else None
+        if pair is not None:
+            if self._memory is None:
+                self._latched_course = own.course_rad
+            self._memory = (self._world(own, pair[0]), self._world(own, pair[1]))
+            self._pair_last_s = own.time_s
+        if self._memory is None:
+            return super()._decide(own, tracks)
+        if self._passed_s is None and self._past(own):
+            self._passed_s = own.time_s
+        if self._passed_s is not None:
+            if own.time_s - self._passed_s <= self.gains["hold_s"]:
+                return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
+            self._reset_law()
+            self._latched_course = None
+            return None, "passed between the obstacles"
+        if own.time_s - self._pair_last_s > 2.0 * self.gains["coast_timeout_s"]:
+            self._reset_law()
+            self._latched_course = None
+            return None, "pair lost beyond the coast timeout"
+        if pair is not None:
+            left_ob, right_ob = pair
+            return self._law(own, EdgeEstimate(left_ob.tangent_range_m, left_ob.right_edge_rad),
+                             EdgeEstimate(right_ob.tangent_range_m, right_ob.left_edge_rad), "")
+        edges = self._remembered_edges(own)
+        if edges is None:
+            return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
+        return self._law(own, edges[0], edges[1], " (remembered)")
 
 
 def _distance_between(a: TrackedObstacle, b: TrackedObstacle) -> float:
@@ -604,6 +690,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
     """
 
     name = "avoid_3d"
+    pitch_is_flight_path = False
     elevations_deg = (-12.5, -10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0, 12.5)
 
     def __init__(self, config: GcsConfig) -> None:
