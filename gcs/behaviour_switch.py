@@ -10,6 +10,8 @@ system id, so `gcs.tlog.read_tlog` files them as sent; never put on a link):
 
 * the text is one JSON object (ASCII) prefixed with `SWITCH_TAG`, cut into 50-character
   STATUSTEXT chunks, all with the same nonzero ``id`` and ``chunk_seq`` 0, 1, ...;
+* the daemon's shutdown hand-back (`Pipeline.release`) is recorded the same way
+  (``release`` true), so a replay stops streaming where the flight did;
 * the last chunk is shorter than 50 characters (a space pads a text of a multiple of 50,
   which JSON ignores), so a reader knows where the record ends.
 
@@ -42,12 +44,15 @@ MAX_CHUNKS = 256
 @dataclass(frozen=True)
 class BehaviourSwitch:
     """Vehicle `system_id`'s pipeline gets behaviour `gcs` (None: keeps its behaviour) and
-    operator hold `operator_hold`; `reason` is passed to the old behaviour's hand_back."""
+    operator hold `operator_hold`; `reason` is passed to the old behaviour's hand_back.
+    `release`: the daemon's shutdown instead (`Pipeline.release(reason)`: hand back now and
+    never take command again), recorded so a replay stops streaming where the flight did."""
 
     system_id: int
     gcs: GcsConfig | None
     operator_hold: bool
     reason: str
+    release: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.system_id <= 255:
@@ -58,7 +63,7 @@ class BehaviourSwitch:
     def to_json(self) -> str:
         """The switch as one line of ASCII JSON (the tlog record's body)."""
         body = {"system_id": self.system_id, "operator_hold": self.operator_hold,
-                "reason": self.reason,
+                "reason": self.reason, "release": self.release,
                 "gcs": None if self.gcs is None else dataclasses.asdict(self.gcs)}
         return json.dumps(body, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
 
@@ -69,17 +74,17 @@ class BehaviourSwitch:
             body = json.loads(text)
         except ValueError as exc:
             raise ValueError(f"behaviour switch record is not JSON: {exc}") from None
-        if not isinstance(body, dict) or set(body) != {"system_id", "operator_hold", "reason",
-                                                       "gcs"}:
-            raise ValueError("behaviour switch record needs exactly system_id, "
-                             "operator_hold, reason and gcs")
+        keys = {"system_id", "operator_hold", "reason", "release", "gcs"}
+        if not isinstance(body, dict) or set(body) != keys:
+            raise ValueError(f"behaviour switch record needs exactly {', '.join(sorted(keys))}")
         sid, hold, reason = body["system_id"], body["operator_hold"], body["reason"]
+        release = body["release"]
         if (not isinstance(sid, int) or isinstance(sid, bool) or not isinstance(hold, bool)
-                or not isinstance(reason, str)):
+                or not isinstance(reason, str) or not isinstance(release, bool)):
             raise ValueError("behaviour switch record: system_id must be an integer, "
-                             "operator_hold a boolean, reason a string")
+                             "operator_hold and release booleans, reason a string")
         gcs = None if body["gcs"] is None else load_dataclass(GcsConfig, body["gcs"], "gcs")
-        return cls(sid, gcs, hold, reason)
+        return cls(sid, gcs, hold, reason, release)
 
 
 def gcs_config(behaviour: str, gains: dict[str, float] | None = None,
@@ -160,6 +165,8 @@ def apply_switch(pipeline: Pipeline, switch: BehaviourSwitch,
     """Apply `switch` to `pipeline` now; the messages to send. `behaviour` is the one built
     from ``switch.gcs`` when the caller built it already (the daemon validates the command
     with it); otherwise it is built here (the replay)."""
+    if switch.release:
+        return pipeline.release(switch.reason)
     pipeline.operator_hold = switch.operator_hold
     if switch.gcs is None:
         return []

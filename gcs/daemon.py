@@ -209,7 +209,7 @@ class Daemon:
 
     @property
     def behaviour(self) -> Behaviour:
-        """The primary vehicle's behaviour (the one every vehicle runs a copy of)."""
+        """The primary vehicle's behaviour now (operators may switch it, `switch_behaviour`)."""
         primary = self.primary
         if primary is not None:
             return primary.behaviour
@@ -264,10 +264,7 @@ class Daemon:
             raise LookupError(f"vehicle {system_id} is not served by this daemon")
         behaviour = None if gcs is None else create_behaviour(gcs)
         switch = BehaviourSwitch(system_id, gcs, operator_hold, reason)
-        if self._tlog is not None:
-            self._switch_records = self._switch_records % 0xFFFF + 1
-            for msg in switch_messages(switch, self._switch_records):
-                self._tlog.write(self._record_codec.encode(msg))
+        self._record_switch(switch)
         old = session.behaviour.name
         out = apply_switch(session.pipeline, switch, behaviour)
         if behaviour is not None:
@@ -283,6 +280,13 @@ class Daemon:
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{system_id}"))
         return behaviour
+
+    def _record_switch(self, switch: BehaviourSwitch) -> None:
+        """Write `switch` into the tlog, here in the message sequence (gcs.behaviour_switch)."""
+        if self._tlog is not None:
+            self._switch_records = self._switch_records % 0xFFFF + 1
+            for msg in switch_messages(switch, self._switch_records):
+                self._tlog.write(self._record_codec.encode(msg))
 
     # -- run ---------------------------------------------------------------------------------
 
@@ -536,7 +540,10 @@ class Daemon:
         self.counters.handed_back = all(outcomes) if outcomes else None
 
     async def _hand_back(self, session: VehicleSession) -> None:
-        out = session.pipeline.release("shutdown")
+        switch = BehaviourSwitch(session.system_id, None, session.pipeline.operator_hold,
+                                 "shutdown", release=True)
+        self._record_switch(switch)
+        out = apply_switch(session.pipeline, switch)
         if not out:
             return
         vehicle = self.vehicle_link(session.system_id)

@@ -366,8 +366,19 @@ class Pipeline:
                 return []
         # Behaviours that read the image themselves (gcs.behaviours.avoidance: every
         # obstacle, not only the largest patch) get each frame that passed the age checks.
-        if self._frame_hook == "raw":
-            self.behaviour.observe_frame(frame, self.vision.spec)  # type: ignore[attr-defined]
+        # A raw hook returning True has consumed the frame (its own vision and estimates):
+        # the pipeline's vision stage is skipped and the frame drives a fresh tick, whose
+        # setpoint closes the frame's latency loop.
+        if self._frame_hook == "raw" and self.behaviour.observe_frame(  # type: ignore[attr-defined]
+                frame, self.vision.spec) is True:
+            self.stats.frames_processed += 1
+            captured = (None if self.clock_map is None else
+                        self.clock_map.local_s_from_time_boot_ms(frame.capture_time_boot_ms))
+            self.latency.frame_received(local_s, captured)
+            out = self._tick(fresh=True)
+            if not any(m.get_type() == "SET_ATTITUDE_TARGET" for m in out):
+                self.latency.frame_unused()
+            return out
         try:
             z = self.vision.process(frame)
         except ValueError as exc:

@@ -233,9 +233,10 @@ class VisionAvoidance:
 
     # -- Behaviour protocol ----------------------------------------------------------
 
-    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> None:
+    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
         """A received camera frame (gcs.video_receiver.ReceivedFrame): its red patches go to
-        the tracker at the frame's capture time. A frame of the wrong size is counted."""
+        the tracker at the frame's capture time. True: consumed (the pipeline skips its own
+        vision and ticks); False: a frame of the wrong size, counted."""
         roll, pitch, _ = euler_from_quaternion(frame.attitude_q)
         try:
             obstacles = frame_obstacles(self.gains.spec, frame.image,
@@ -244,10 +245,11 @@ class VisionAvoidance:
                                         int(self.gains["min_area_px"]))
         except ValueError:
             self.frame_errors += 1
-            return
+            return False
         self._frames += 1
         self.tracker.add_frame(obstacles)
         self._last_frame_obstacles = obstacles
+        return True
 
     def wants_command(self, state: BehaviourInputs) -> bool:
         self._update(state)
@@ -572,11 +574,15 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
 
     def _decide(self, own: _Own, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
-        if self.state.mode is not AvoidanceMode.MISSION:
-            return super()._decide(own, tracks)
         pair = self._pair_tracks(own, tracks) if self._passed_s is None else None
+        if self.state.mode is not AvoidanceMode.MISSION:
+            if pair is None:
+                return super()._decide(own, tracks)
+            # A second obstacle has come into range beside the one being avoided: the
+            # single-obstacle pass would turn toward it; the gap between them is the way.
+            self.state = SupervisorState()
         if pair is not None:
-            if self._memory is None:
+            if self._memory is None and self._latched_course is None:
                 self._latched_course = own.course_rad
             self._memory = (self._world(own, pair[0]), self._world(own, pair[1]))
             self._pair_last_s = own.time_s
@@ -702,13 +708,14 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
 
-    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> None:
-        super().observe_frame(frame, spec)
+    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
+        if not super().observe_frame(frame, spec):
+            return False
         if self._origin is None or self._own_now is None:
-            return
+            return True
         wide = [o for o in self._last_frame_obstacles if not o.upright]
         if not wide:
-            return
+            return True
         ob = max(wide, key=lambda o: o.area_px)
         if self._axis is None:
             c = self._own_now.course_rad
@@ -718,6 +725,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         along = north * self._axis[0] + east * self._axis[1]
         self.ranger.add(ob.capture_time_s, along, pos.relative_alt_m, ob.bottom_elevation_rad,
                         None if ob.top_clipped else ob.top_elevation_rad)
+        return True
 
     def _reset_law(self) -> None:
         super()._reset_law()
@@ -769,12 +777,17 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
                                                             0.01), 0.2)
         self._last_time_s = own.time_s
         deck_range = self._deck_range_m(own)
-        if (self._gamma_cmd is not None and self.deck is not None and deck_range is not None
-                and deck_range < 2.0 * own.airspeed_mps
-                and own.altitude_m < self.deck.bottom_m):
-            # Committed under the deck: its margin band now blocks every line, and the
-            # seed's no-gap fallback (climb) would fly into it. Hold the flight path.
-            pitch = self._gamma_cmd + own.pitch_rad - own.flight_path_rad
+        if (self._gamma_cmd is not None and self._gamma_cmd < 0.0 and self.deck is not None
+                and deck_range is not None and deck_range < 3.0 * own.airspeed_mps
+                and own.altitude_m < self.deck.top_m):
+            # Committed to the dive under the deck: close in, its margin band blocks every
+            # line, and the seed's no-gap fallback (climb) would fly into it. Hold the
+            # flight path being flown, levelling off vertical_margin_m below the deck.
+            target_m = self.deck.bottom_m - self.gains["vertical_margin_m"]
+            self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m), self._gamma_cmd,
+                                      -self.gains.pitch.max_dive_rad), 0.05)
+            alpha = self._alpha_rad if self._alpha_rad is not None else 0.0
+            pitch = self._gamma_cmd + alpha
             return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2),
                                                     own.time_s),
                               "committed under the overhead obstacle: holding the flight path")

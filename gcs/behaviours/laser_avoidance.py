@@ -577,6 +577,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self._reason = ""
         self._final_ne: FloatArray = np.zeros(2)
         self._arc_index = 0
+        self._corners: list[int] = []
         self._orbit: ScanCircle | None = None
         self._orbit_headings: list[float] = []
         self._orbit_ranges: list[float] = []
@@ -627,11 +628,22 @@ class ScanningBehaviour(LaserMissionBehaviour):
             self.event("scanning_path_refused", str(exc))
             return False
         self._arcs = [a for a in path.arcs if a.sweep_rad > 1e-3]
+        self._mark_corners()
         whole = ScanningPath(self.spec, tuple(self._arcs))
         self._path_ne, self._path_arc = sample_scanning_path(whole, self.step_m)
         self._reason = reason
         self._final_ne = np.asarray(waypoints_ne, dtype=np.float64)[-1]
         return True
+
+    def _mark_corners(self) -> None:
+        """Arcs (after the first) whose sweep is not the regular 2 psi_m: the corner
+        transitions of Theorem 2.2.2. Theorem 2.2.1 covers straight legs only: flying the
+        old leg does not scan the transition circle and the new leg's first circles (the
+        beam looks along the old heading), so the aircraft orbit-scans before each corner."""
+        regular = 2.0 * self.spec.max_deviation_rad
+        self._corners = sorted(k for k, a in enumerate(self._arcs)
+                               if k >= 1 and abs(a.sweep_rad - regular) > 1e-6
+                               and k < len(self._arcs) - 1)
 
     def _arc_items(self, first: int, lead_in: bool) -> list[MissionItemInt]:
         alt = self.original_alt_m[-1]
@@ -656,6 +668,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
             if located is not None and located.status is ReturnStatus.ACCEPTED \
                     and located.point_ned is not None and self._threat(pose, located):
                 self._start_orbit(pose, located)
+            elif any(0 <= c - self._arc_index <= 1 for c in self._corners):
+                self._start_orbit(pose, None)
         elif self.state == "orbit":
             self._orbit_step(obs, pose)
         elif self.state == "escape":
@@ -694,17 +708,27 @@ class ScanningBehaviour(LaserMissionBehaviour):
         return bool(distance_to_polyline_m(p, self._remaining_path(pose))[0]
                     < self.threat_clearance_m)
 
-    def _start_orbit(self, pose: Pose2, located: LocatedReturn) -> None:
-        """Escape of 2.2.2: keep flying the current (scanned, free) circle all the way round."""
-        circle = self._arcs[self._arc_index].circle
+    def _start_orbit(self, pose: Pose2, located: LocatedReturn | None) -> None:
+        """Escape of 2.2.2: keep flying the current (scanned, free) circle all the way round.
+
+        The circle is the one the aircraft is on: of the arcs around the tracked one, that
+        with the smallest radial error (the tracked index can be one arc off near a switch
+        point, and loitering on a circle the aircraft is not on would fly it across
+        unscanned ground)."""
+        lo = max(self._arc_index - 1, 0)
+        near = self._arcs[lo:self._arc_index + 2]
+        errors = [abs(float(np.hypot(*(pose.ne - a.circle.centre))) - a.radius_m) for a in near]
+        circle = near[int(np.argmin(errors))].circle
         self._orbit = circle
         self._orbit_headings, self._orbit_ranges = [], []
         self._orbit_swept = 0.0
         self._orbit_last_heading = pose.yaw_rad
         self.orbits += 1
-        assert located.point_ned is not None
-        self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
-                                f"{located.point_ned[1]:.0f}) m near the path ahead")
+        if located is None or located.point_ned is None:
+            self.event("corner_scan", "orbit-scan before the corner transition")
+        else:
+            self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
+                                    f"{located.point_ned[1]:.0f}) m near the path ahead")
         self.queue_items([self.loiter_item(circle.north_m, circle.east_m,
                                            self.original_alt_m[-1],
                                            circle.direction * self.spec.turn_radius_m)],
@@ -780,7 +804,12 @@ class ScanningBehaviour(LaserMissionBehaviour):
                  - circle.direction * r.cross_offset_m * right)
         mid = start + self.escape_length_m * d
         goal = self._remaining_waypoints(mid)
+        to_goal = goal[0] - start
         candidates = [np.vstack([start, mid, goal]), np.vstack([start, mid])]
+        if abs(wrap_pi(math.atan2(float(to_goal[1]), float(to_goal[0])) - heading)) < \
+                math.radians(10.0) and float(np.hypot(*to_goal)) > self.escape_length_m:
+            # The free heading points at the goal: one straight leg, no corner to scan.
+            candidates.insert(0, np.vstack([start, goal]))
         for wps in candidates:
             try:
                 path = scanning_path(wps, r, first_direction=circle.direction)
@@ -795,6 +824,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
             sweep = (circle.direction * (end_bearing - bearing)) % _TWO_PI
             cut = ScanArc(first.circle, (float(on[0]), float(on[1])), sweep, r.turn_radius_m)
             self._arcs = [a for a in (cut, *path.arcs[1:]) if a.sweep_rad > 1e-3]
+            self._mark_corners()
             whole = ScanningPath(r, tuple(self._arcs))
             self._path_ne, self._path_arc = sample_scanning_path(whole, self.step_m)
             self._final_ne = wps[-1]

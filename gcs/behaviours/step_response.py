@@ -20,6 +20,9 @@ target r, with the response normalised as n(t) = (y(t) - y0) / (r - y0):
 
 The step's start is the vehicle time the behaviour first commanded it, so link delay and the
 autopilot's command latency are part of the rise time, as they are for a guidance law.
+The first step's setpoint streams from the GUIDED request on (gcs.pipeline), but the holds are
+timed from the first tick the HEARTBEAT shows GUIDED, so a lost or late mode request does not
+shorten the first step.
 """
 
 from __future__ import annotations
@@ -200,6 +203,14 @@ class StepResponseBehaviour:
         t = inputs.time_s
         self._record(inputs)
         if self._t0 is None:
+            if self._current < 0:
+                self._open_step(0, t, inputs)
+            mode = inputs.telemetry.mode_name
+            if mode is not None and mode != "GUIDED":
+                # Stepped from the GUIDED request on (gcs.pipeline streams before the
+                # HEARTBEAT confirms it); the holds are timed from the confirmed GUIDED, so a
+                # lost or late request does not eat into the first step.
+                return AttitudeSetpoint(self._target[0], self._target[1], t)
             self._t0 = t
         k = int(np.searchsorted(self._ends, t - self._t0, side="right"))
         if k != self._current:

@@ -255,7 +255,11 @@ def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touchi
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     arc = b._arcs[b._arc_index]
-    start = np.array(arc.start_ne)
+    # The aircraft half way along its current arc (a switch point lies on two circles).
+    c0 = arc.circle.centre
+    b_start = math.atan2(arc.start_ne[1] - c0[1], arc.start_ne[0] - c0[0])
+    b_mid = b_start + arc.circle.direction * 0.5 * arc.sweep_rad
+    start = c0 + 30.0 * np.array([math.cos(b_mid), math.sin(b_mid)])
     # A return on the path ahead (an obstacle on a later circle), the beam aimed at it.
     target = b._path_ne[np.argmin(np.abs(np.hypot(*(b._path_ne - start).T) - 100.0))]
     aim = target - start
@@ -269,7 +273,7 @@ def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touchi
     assert np.allclose(centre, arc.circle.centre, atol=0.05)
     assert loiter.param3 == arc.circle.direction * 30.0
     # Fly the orbit: nothing answers, so the free heading nearest the goal (north) is chosen.
-    bearing0 = math.atan2(*(start - centre)[::-1])
+    bearing0 = b_mid
     t = 2.0
     items = None
     for k in range(1, 120):
@@ -419,3 +423,27 @@ def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_mar
     # 4 m pop-up circle + 12 m margin, less the chord of the thinned Dubins samples.
     assert distance_to_polyline_m(np.array([[180.0, 0.0]]), dense)[0] >= 16.0 - 1.0
     assert np.allclose(path[-1], (600.0, 0.0), atol=0.05)
+
+
+def test_scanning_orbit_scans_before_a_corner_transition() -> None:
+    """Theorem 2.2.1 covers straight legs: before the transition circle of a corner the
+    aircraft orbits the last (scanned) circle of the old leg and sweeps the new heading."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([_home(), _item(400.0, 0.0), _item(400.0, 400.0)])
+    b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+    assert b.take_mission() is not None
+    corner = b._corners[0]
+    t = 1.0
+    queued = None
+    for arc in b._arcs[b._arc_index:corner + 1]:
+        end = np.array(arc.end_ne)
+        heading = arc.start_heading_rad + arc.circle.direction * arc.sweep_rad
+        pos = end + np.array([math.cos(heading), math.sin(heading)])
+        t += 2.0
+        b.observe_distance(_reading(t, pos[0], pos[1], heading, None))
+        queued = b.take_mission()
+        if queued is not None:
+            break
+    assert queued is not None and queued[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+    assert b._arc_index >= corner - 1
+    assert any(e["kind"] == "corner_scan" for e in b.events)

@@ -1,0 +1,171 @@
+"""Operator behaviour switches over a real Mosquitto broker with a real SITL process: a daemon
+started with behaviour 'none' is told to run step_response, takes GUIDED and streams, is
+stopped back to AUTO, restarted with a new instance; bad names and gains are refused with the
+reason; the SITL's roll follows from the first instant of GUIDED (no guided-loiter excursion);
+the tlog replays identically across the switches."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.config import build_config
+from gcs.daemon import Daemon
+from gcs.fly import free_udp_port
+from gcs.replay import replay_tlog
+from gcs.setpoints import CommandState
+from gcs.tlog import read_tlog
+from tests.gcs.conftest import write_scenario
+from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
+from tests.gcs.synthetic_vehicle import roll_of
+from tests.gcs.test_mqtt import PREFIX, _operator, _wait
+
+pytestmark = [
+    pytest.mark.external, pytest.mark.integration, pytest.mark.timeout(90),
+    pytest.mark.skipif(not mosquitto_available(),
+                       reason="needs /usr/sbin/mosquitto and mosquitto_passwd "
+                              "(Debian package mosquitto)"),
+]
+
+FOLLOW_MARGIN_RAD = math.radians(4.0)
+"""How far outside [roll at takeover, setpoint] the roll may go right after takeover (the
+SITL's roll loop settles without overshoot; its guided loiter would bank to ROLL_LIMIT_DEG,
+35 deg in this scenario)."""
+
+
+def _takeover_excursions(tlog: Path, window_s: float = 2.0) -> list[float]:
+    """For each GUIDED request of the flight: how far (rad) the vehicle's roll left the band
+    between its roll at the request and the first setpoint after it, over `window_s` of
+    vehicle time from the request (the mode changes a link delay after it)."""
+    attitude: list[tuple[float, float]] = []
+    takeovers: list[tuple[float, float]] = []
+    request_s: float | None = None
+    for record in read_tlog(tlog):
+        msg = record.msg
+        if record.direction == "received" and msg.get_type() == "ATTITUDE":
+            attitude.append((msg.time_boot_ms / 1000.0, float(msg.roll)))
+        elif (record.direction == "sent" and msg.get_type() == "COMMAND_LONG"
+              and int(msg.param2) == 15 and msg.confirmation == 0 and attitude):
+            request_s = attitude[-1][0]  # a first DO_SET_MODE GUIDED, not a retry
+        elif (record.direction == "sent" and msg.get_type() == "SET_ATTITUDE_TARGET"
+              and request_s is not None):
+            takeovers.append((request_s, roll_of(msg)))
+            request_s = None
+    out = []
+    for t0, target in takeovers:
+        roll0 = [r for t, r in attitude if t <= t0][-1]
+        low, high = min(roll0, target), max(roll0, target)
+        window = [r for t, r in attitude if t0 <= t <= t0 + window_s]
+        assert len(window) > 10
+        out.append(max(max(low - r, r - high, 0.0) for r in window))
+    return out
+
+
+async def test_operator_switches_behaviours_on_a_sitl_through_mosquitto(
+        tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
+    port = free_udp_port()
+    tlog = tmp_path / "flight.tlog"
+    with MosquittoBroker(tmp_path) as broker:
+        config = build_config(
+            {"gcs": {"behaviour": "none"}},
+            [{"connect": [f"udpin:127.0.0.1:{port}"], "tlog": str(tlog), "mqtt": broker.url,
+              "mqtt_prefix": PREFIX, "mqtt_gcs_id": "g1"}])
+        daemon = Daemon(config)
+        run = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        await daemon.wait_started()
+        sitl = subprocess.Popen(
+            [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
+             f"udpout:127.0.0.1:{port}", "--speedup", "4", "--report-dir", str(tmp_path / "r")],
+            cwd=Path(__file__).resolve().parents[2], stdin=subprocess.DEVNULL,
+            stderr=subprocess.PIPE)
+        try:
+            async with _operator(broker.port) as op:
+                def reply(request_id: str) -> Any:
+                    return next((r for r in op.on("/1/reply") if r["id"] == request_id), None)
+
+                async def ask(request_id: str, args: dict[str, Any],
+                              command: str = "start_behaviour") -> Any:
+                    await op.send(1, {"id": request_id, "command": command, "args": args})
+                    return await op.wait(lambda: reply(request_id), 20.0)
+
+                await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
+                await op.wait(lambda: op.on("/1/telemetry"), 20.0)
+                pipeline = daemon.pipeline
+
+                bad = await ask("bad-name", {"behaviour": "orbit"})
+                assert bad["accepted"] is False
+                assert "orbit" in bad["reason"] and "step_response" in bad["reason"]
+                bad = await ask("bad-gain", {"behaviour": "step_response",
+                                             "gains": {"k_psi": 2.0},
+                                             "steps": [{"roll_deg": 10, "hold_s": 5}]})
+                assert bad["accepted"] is False and "unknown gain" in bad["reason"]
+                bad = await ask("bad-steps", {"behaviour": "step_response"})
+                assert bad["accepted"] is False and "at least one step" in bad["reason"]
+                assert daemon.behaviour.name == "none"
+                assert pipeline.modes.state is CommandState.AUTOPILOT
+
+                started = await ask("start-1", {"behaviour": "step_response",
+                                                "steps": [{"roll_deg": 10, "hold_s": 600}]})
+                assert started["accepted"] is True, started
+                assert started["result"]["replaced"] == "none"
+                assert started["result"]["new_instance"] is True
+                await _wait(lambda: pipeline.modes.in_command, 20.0)
+                await op.wait(lambda: [t for t in op.on("/1/telemetry")
+                                       if t.get("mode") == "GUIDED"], 20.0)
+                streamed = pipeline.stats.setpoints_sent
+                t_guided = pipeline.vehicle_time_s or 0.0
+                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_guided + 3.0, 20.0)
+                assert pipeline.stats.setpoints_sent > streamed + 50
+                assert op.on("/1/setpoint")
+
+                stopped = await ask("stop-1", {}, "stop_behaviour")
+                assert stopped["accepted"] is True
+                assert stopped["result"]["stopped"] == "step_response"
+                await _wait(lambda: pipeline.modes.state is CommandState.AUTOPILOT, 20.0)
+                await op.wait(lambda: [t for t in op.on("/1/telemetry")[-3:]
+                                       if t.get("mode") == "AUTO"], 20.0)
+                assert daemon.behaviour.name == "none"
+                first = daemon.vehicle_report(daemon.sessions[1])
+                assert first["behaviour"] == "none"
+
+                again = await ask("start-2", {"behaviour": "step_response",
+                                              "steps": [{"roll_deg": -10, "hold_s": 600}]})
+                assert again["accepted"] is True and again["result"]["new_instance"] is True
+                await _wait(lambda: pipeline.modes.in_command, 20.0)
+                t_again = pipeline.vehicle_time_s or 0.0
+                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_again + 2.5, 20.0)
+                assert daemon.behaviour.name == "step_response"
+            daemon.request_stop("test")
+            report = await asyncio.wait_for(run, 30.0)
+        finally:
+            if not run.done():
+                daemon.request_stop("test")
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(run, 30.0)
+            if sitl.poll() is None:
+                sitl.send_signal(signal.SIGINT)
+            sitl.wait(timeout=30)
+            if sitl.stderr is not None:
+                sitl.stderr.close()
+    assert report["daemon"]["pipeline_errors"] == 0 and report["daemon"]["handed_back"]
+    sitl_report = json.loads((tmp_path / "r" / "report.json").read_text())
+    changes = [(c["from"], c["to"]) for c in sitl_report["mode_changes"]]
+    assert changes == [("AUTO", "GUIDED"), ("GUIDED", "AUTO")] * 2
+    # The setpoint is there when GUIDED begins: the roll heads for it at once.
+    excursions = _takeover_excursions(tlog)
+    assert len(excursions) == 2
+    assert max(excursions) < FOLLOW_MARGIN_RAD, [math.degrees(e) for e in excursions]
+    # The switches are in the tlog, so the replay reproduces every setpoint across them.
+    result = replay_tlog(tlog, config)
+    assert result.identical, result.first_mismatch
+    assert result.setpoints_logged > 100
