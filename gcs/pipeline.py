@@ -367,8 +367,9 @@ class Pipeline:
         # Behaviours that read the image themselves (gcs.behaviours.avoidance: every
         # obstacle, not only the largest patch) get each frame that passed the age checks.
         # A raw hook returning True has consumed the frame (its own vision and estimates):
-        # the pipeline's vision stage is skipped and the frame drives a fresh tick, whose
-        # setpoint closes the frame's latency loop.
+        # the pipeline's vision stage is skipped and the frame drives a fresh tick; the
+        # next setpoint sent (this tick's, or the next ATTITUDE tick's when the schedule
+        # has just sent one) closes the frame's latency loop.
         if self._frame_hook == "raw" and self.behaviour.observe_frame(  # type: ignore[attr-defined]
                 frame, self.vision.spec) is True:
             self.stats.frames_processed += 1
@@ -376,7 +377,7 @@ class Pipeline:
                         self.clock_map.local_s_from_time_boot_ms(frame.capture_time_boot_ms))
             self.latency.frame_received(local_s, captured)
             out = self._tick(fresh=True)
-            if not any(m.get_type() == "SET_ATTITUDE_TARGET" for m in out):
+            if not self.modes.in_command:
                 self.latency.frame_unused()
             return out
         try:
