@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 REPORT_DIR ?= reports/demo
 SCENARIO ?= examples/single_obstacles.toml
-SPEEDUP ?= 4
+SPEEDUP ?= 2
 
 .PHONY: venv demo test lint clean mosquitto
 
