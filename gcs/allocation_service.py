@@ -380,9 +380,9 @@ def plan_payload(plan: AllocationPlan) -> dict[str, Any]:
 
 def route_mission(targets: Sequence[tuple[float, float]], altitude_m: float,
                   origin: GeodeticOrigin, here: tuple[float, float]) -> list[MissionItemInt]:
-    """Mission items (seq 0 = home placeholder, which ArduPilot ignores) flying through
-    `targets` (NED m) at `altitude_m` above home, then loitering over the last one; an empty
-    route loiters over `here` (the vehicle's position)."""
+    """Mission items flying through `targets` (NED m) at `altitude_m` above home, then
+    loitering over the last one; an empty route loiters over `here` (the vehicle's position).
+    Seq 0 is the home slot, which ArduPilot fills with its own home."""
     def lat_lon(north: float, east: float) -> tuple[float, float]:
         lat, lon, _ = geodetic_from_ned(origin, north, east, 0.0)
         return math.degrees(lat), math.degrees(lon)
