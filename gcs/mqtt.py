@@ -497,15 +497,24 @@ class MqttBridge:
         while source is not None:
             await asyncio.sleep(period_s)
             try:
-                for telemetry in source():
+                samples = list(source())
+            except Exception as exc:
+                self._count_telemetry_error(exc)
+                continue
+            # One vehicle whose snapshot cannot be published must not silence the others.
+            for telemetry in samples:
+                try:
                     if self._last_telemetry.get(telemetry.system_id) is telemetry:
                         continue
                     self._last_telemetry[telemetry.system_id] = telemetry
                     self.publish_telemetry(telemetry)
-            except Exception as exc:
-                self.stats.task_errors += 1
-                self.stats.last_error = _describe(exc)
-                log.exception("MQTT telemetry sampling failed")
+                except Exception as exc:
+                    self._count_telemetry_error(exc)
+
+    def _count_telemetry_error(self, exc: Exception) -> None:
+        self.stats.task_errors += 1
+        self.stats.last_error = _describe(exc)
+        log.exception("MQTT telemetry sampling failed")
 
     # -------------------------------------------------------------------- commands
     def _on_command_message(self, topic: str, payload: Any) -> None:

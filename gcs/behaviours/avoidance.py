@@ -707,6 +707,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self._own_now: _Own | None = None
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
+        self._committed = False
 
     def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
         if not super().observe_frame(frame, spec):
@@ -730,10 +731,15 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
     def _reset_law(self) -> None:
         super()._reset_law()
         self._gamma_cmd = None
+        self._committed = False
 
     def _deck_range_m(self, own: _Own) -> float | None:
         last = self.ranger.last_time_s
-        if self._axis is None or last is None or own.time_s - last > 2.0 * self.gains["hold_s"]:
+        stale = last is None or own.time_s - last > 2.0 * self.gains["hold_s"]
+        # Committed under the deck, its edge may leave the view (or stop changing) close in:
+        # the last solution still says where the deck is, and forgetting it would hand the
+        # aircraft back to a mission that climbs into it.
+        if self._axis is None or (stale and not (self._committed and self.deck is not None)):
             self.deck = None
             return None
         solution = self.ranger.solve()
@@ -777,16 +783,24 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
                                                             0.01), 0.2)
         self._last_time_s = own.time_s
         deck_range = self._deck_range_m(own)
-        if (self._gamma_cmd is not None and self._gamma_cmd < 0.0 and self.deck is not None
-                and deck_range is not None and deck_range < 3.0 * own.airspeed_mps
-                and own.altitude_m < self.deck.top_m):
+        if (self.deck is not None and deck_range is not None
+                and deck_range > -own.airspeed_mps * self.gains["hold_s"]
+                and deck_range < 3.0 * own.airspeed_mps and own.altitude_m < self.deck.top_m
+                and (self._committed or (self._gamma_cmd is not None and self._gamma_cmd < 0.0)
+                     or own.altitude_m < self.deck.bottom_m)):
             # Committed to the dive under the deck: close in, its margin band blocks every
-            # line, and the seed's no-gap fallback (climb) would fly into it. Hold the
-            # flight path being flown, levelling off vertical_margin_m below the deck.
+            # line, and the seed's no-gap fallback (climb) would fly into it; from below its
+            # bottom within 3 s no climb clears its top either. Fly to vertical_margin_m below
+            # the deck on altitude feedback (both ways: the pull-out of the dive leaves the
+            # aircraft climbing) until a hold_s flight past its near face.
+            self._committed = True
             target_m = self.deck.bottom_m - self.gains["vertical_margin_m"]
-            self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m), self._gamma_cmd,
+            self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m),
                                       -self.gains.pitch.max_dive_rad), 0.05)
-            alpha = self._alpha_rad if self._alpha_rad is not None else 0.0
+            # The current pitch - flight path, as in the gap law below: the low-passed alpha
+            # is inflated by the pull-out (pitch leads the flight path) and would hold the
+            # climb; this way the pitch setpoint moves by the flight-path error.
+            alpha = own.pitch_rad - own.flight_path_rad
             pitch = self._gamma_cmd + alpha
             return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2),
                                                     own.time_s),

@@ -398,3 +398,53 @@ def test_avoid_3d_dives_under_a_tall_deck_and_climbs_over_a_low_one() -> None:
     # A low deck (bottom 12 m): no room below with the margin, over the top is cheaper.
     reason, pitch_change = _deck_decision(bottom_m=12.0, top_m=44.0)
     assert reason == "flying the cheapest gap" and pitch_change > 0.0
+
+
+def _ranged_deck_behaviour(bottom_m: float = 24.0, top_m: float = 64.0,
+                           deck_along_m: float = 400.0) -> object:
+    """avoid_3d with a deck ranged from exact parallax observations at 40 m, ending at
+    along-course 250 m and time 1.254 s."""
+    from gcs.behaviours.avoidance import Avoid3DBehaviour
+
+    b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
+        **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
+        "max_climb_deg": 14.0}))
+    assert isinstance(b, Avoid3DBehaviour)
+    b._axis = (1.0, 0.0)
+    for k in range(20):
+        s = 250.0 - 22.0 * 0.066 * (19 - k)
+        b.ranger.add(0.066 * k, s, 40.0, math.atan2(bottom_m - 40.0, deck_along_m - s),
+                     math.atan2(top_m - 40.0, deck_along_m - s))
+    return b
+
+
+def test_avoid_3d_under_the_deck_pushes_a_pull_out_climb_back_down() -> None:
+    # Close in below the deck's bottom and climbing 5 deg after pulling out of the dive
+    # (alpha 8 deg): the commanded flight path must point down toward the level below the
+    # deck, not hold the climb into its bottom.
+    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+
+    b = _ranged_deck_behaviour()
+    assert isinstance(b, Avoid3DBehaviour)
+    pitch, gamma = math.radians(13.0), math.radians(5.0)
+    own = _Own(1.3, 350.0, 0.0, 20.0, 0.0, pitch, 0.0, 22.0, gamma)
+    setpoint, reason = b._decide(own, [])
+    assert setpoint is not None and reason.startswith("committed under the overhead obstacle")
+    assert setpoint.pitch_rad - (pitch - gamma) < 0.0
+
+
+def test_avoid_3d_keeps_the_deck_while_committed_and_releases_past_it() -> None:
+    # The deck's edge unseen for longer than 2 hold_s while under it: the last solution is
+    # kept (forgetting it handed the aircraft to a mission climbing into it); a hold_s
+    # flight past its near face releases the commitment.
+    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+
+    b = _ranged_deck_behaviour()
+    assert isinstance(b, Avoid3DBehaviour)
+    level = math.radians(8.0)
+    _, reason = b._decide(_Own(1.3, 350.0, 0.0, 20.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    assert reason.startswith("committed under the overhead obstacle")
+    _, reason = b._decide(_Own(5.5, 390.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    assert reason.startswith("committed under the overhead obstacle")
+    _, reason = b._decide(_Own(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    assert not reason.startswith("committed under the overhead obstacle")

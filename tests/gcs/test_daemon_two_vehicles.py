@@ -318,6 +318,12 @@ def test_any_vehicle_daemon_lists_both_over_mqtt_and_allocates_a_route_to_each(
                     link = daemon.vehicle_link(sid)
                     assert link is not None
                     items[sid] = len(await link.download_mission())
+                # Telemetry goes out at 5 Hz per vehicle; give both a fair window on a busy box
+                # (the assertion below still fails if one vehicle is never published).
+                with contextlib.suppress(TimeoutError):
+                    await _until(lambda: all(
+                        any(t == f"{_PREFIX}/vehicle/{sid}/telemetry" for t, _ in seen)
+                        for sid in (1, 2)), 10.0)
                 collector.cancel()
                 with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
                     await collector
