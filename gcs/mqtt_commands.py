@@ -273,11 +273,7 @@ def _parse_start_behaviour(args: CommandArgs) -> StartBehaviour:
         raise ValueError(f"args.steps: at most {MAX_BEHAVIOUR_STEPS} steps, "
                          f"got {len(raw_steps)}")
     steps = []
-    for index, raw in enumerate(raw_steps):
-        where = f"args.steps[{index}]"
-        if not isinstance(raw, dict):
-            raise ValueError(f"{where} must be an object, got {_kind(raw)}")
-        item = CommandArgs(raw, where)
+    for where, item in _object_items(raw_steps, "args.steps"):
         hold = _required(item.number("hold_s"))
         roll = item.number("roll_deg", required=False)
         pitch = item.number("pitch_deg", required=False)
@@ -287,6 +283,15 @@ def _parse_start_behaviour(args: CommandArgs) -> StartBehaviour:
         except ValueError as exc:
             raise ValueError(f"{where}: {exc}") from None
     return StartBehaviour(name, dict(params or {}), checked, tuple(steps), start_s)
+
+
+def _object_items(raw_items: list[Any], where: str) -> Iterator[tuple[str, CommandArgs]]:
+    """Each element of a JSON array of objects, with its path for error messages."""
+    for index, raw in enumerate(raw_items):
+        here = f"{where}[{index}]"
+        if not isinstance(raw, dict):
+            raise ValueError(f"{here} must be an object, got {_kind(raw)}")
+        yield here, CommandArgs(raw, here)
 
 
 def _parse_stop_behaviour(args: CommandArgs) -> StopBehaviour:
@@ -310,11 +315,7 @@ def _parse_upload_mission(args: CommandArgs) -> UploadMission:
         raise ValueError(f"a mission needs 1..{MAX_MISSION_ITEMS} waypoints, "
                          f"got {len(raw_items)}")
     waypoints = []
-    for index, raw in enumerate(raw_items):
-        where = f"args.waypoints[{index}]"
-        if not isinstance(raw, dict):
-            raise ValueError(f"{where} must be an object, got {_kind(raw)}")
-        item = CommandArgs(raw, where)
+    for where, item in _object_items(raw_items, "args.waypoints"):
         lat = _required(item.number("latitude_deg"))
         lon = _required(item.number("longitude_deg"))
         alt = _required(item.number("relative_altitude_m"))

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.gcs.mosquitto_broker import MosquittoBroker
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -73,3 +76,10 @@ def flown_step_response(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path,
          "--speedup", "10", "--report-dir", str(report_dir)], cwd=ROOT, capture_output=True,
         text=True, timeout=90)
     return report_dir, done.returncode, done.stdout
+
+
+@pytest.fixture
+def broker(tmp_path: Path) -> Iterator[MosquittoBroker]:
+    """A Mosquitto of the test's own on a free loopback port, stopped afterwards."""
+    with MosquittoBroker(tmp_path) as running:
+        yield running

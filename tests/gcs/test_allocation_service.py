@@ -17,7 +17,7 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
 
@@ -336,12 +336,6 @@ async def _operator(port: int) -> AsyncIterator[Operator]:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
                 await task
-
-
-@pytest.fixture
-def broker(tmp_path: Path) -> Iterator[MosquittoBroker]:
-    with MosquittoBroker(tmp_path) as running:
-        yield running
 
 
 def _spawn(args: list[str]) -> subprocess.Popen[bytes]:

@@ -18,7 +18,7 @@ import json
 import math
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -238,12 +238,6 @@ altitude_m = 70.0
 action = "loiter_unlimited"
 """
 _PREFIX = "two"
-
-
-@pytest.fixture
-def broker(tmp_path: Path) -> Iterator[MosquittoBroker]:
-    with MosquittoBroker(tmp_path) as running:
-        yield running
 
 
 async def _until(predicate: Callable[[], Any], timeout_s: float) -> Any:
