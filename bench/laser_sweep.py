@@ -17,10 +17,22 @@ Run i: city seed base + i, start moved up to 20 m east or west; designs cycle th
 (psi_m, n, L) = (50 deg, 2, 150 m) twice (bounds hold), (40 deg, 2, 150 m) (angle bound fails)
 and (50 deg, 2, 100 m) (range bound fails), flown with require_detection_guarantee = 0.
 
+The behaviour is given the run's scenario (`use_scenario`), so its detection guarantee also
+checks the vertical assumption (no obstacle top in the band around the flight level,
+guidance.scanning_paths.VerticalClearance) against the city flown. Each run is classified by
+the guarantee in force: "held", or the failing conditions ("angle", "range", "vertical",
+joined by "+"), and a run outside the guarantee keeps its reason in `guarantee_reasons`.
+The scenario's [city] no_roof_from_m / no_roof_to_m generate cities that meet the vertical
+assumption.
+
 A collision is also classified: "beam" when the obstacle hit reaches above the flight level
-(the laser could see it: inside the theorem's 2-D model) or "roof" when its top lies within
-the collision radius below the aircraft (the horizontal beam passes over it: outside the
-theorem, which is a statement about the flight plane).
+(the laser could see it: inside the theorem's 2-D model) or "roof" when its top lies below
+it (the horizontal beam passes over it).
+
+"progress" is the fraction of the start-to-goal distance covered by the end of the run, and
+"reached_goal" counts runs that end within 2R of the goal. Each orbit takes 2 pi R / V = 14.5 s
+of the scenario's 110 s, so most runs are still on their way when they end; a run that orbits
+on because no free escape exists is safe but does not arrive.
 """
 
 from __future__ import annotations
@@ -100,6 +112,7 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
     assert scenario.gcs is not None and scenario.laser is not None
     behaviour = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
     assert isinstance(behaviour, ScanningBehaviour)
+    behaviour.use_scenario(scenario)
     sim = Simulation.from_scenario(scenario)
     world = scenario.world()
     spec = scenario.laser.to_spec()
@@ -138,10 +151,28 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
                                           for i in items[1:]), sim.mission.end_action))
             behaviour.mission_result(None)
     g = behaviour.guarantee
+    goal = scenario.waypoints[-1]
+    s = sim.state
+    to_goal = math.hypot(float(s.north_m[0]) - goal.north_m, float(s.east_m[0]) - goal.east_m)
+    start = scenario.aircraft
+    from_start = math.hypot(start.north_m - goal.north_m, start.east_m - goal.east_m)
     return {"seed": scenario.seed, "collided": collided, "hit": hit,
             "min_clearance_m": min_clearance, "guarantee_holds": bool(g["holds"]),
-            "failures": g["failures"], "orbits": behaviour.orbits,
+            "guarantee_class": _guarantee_class(g), "failures": g["failures"],
+            "reached_goal": to_goal < 2.0 * behaviour.spec.turn_radius_m,
+            "progress": 1.0 - to_goal / max(from_start, 1e-9),
+            "orbits": behaviour.orbits,
             "escapes": behaviour.escapes, "laser_returns": behaviour.counters["laser_returns"]}
+
+
+def _guarantee_class(g: dict[str, Any]) -> str:
+    if g["holds"]:
+        return "held"
+    vertical = g.get("vertical")
+    parts = [name for name, ok in (("angle", g["angle_bound_ok"]), ("range", g["range_bound_ok"]),
+                                   ("vertical", vertical is None
+                                    or vertical["verified"] is not False)) if not ok]
+    return "+".join(parts)
 
 
 def _classify(world: Any, pos: np.ndarray, altitude_m: float, radius_m: float) -> str:
@@ -185,9 +216,18 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
         "clearance_m_p50_guarantee_held": float(np.percentile(clear, 50)) if clear.size else None,
         "orbits_mean": float(np.mean([r["orbits"] for r in results])),
         "escapes_mean": float(np.mean([r["escapes"] for r in results])),
+        "reached_goal_guarantee_held": sum(1 for r in held if r["reached_goal"]),
+        "progress_mean_guarantee_held": float(np.mean([r["progress"] for r in held]))
+        if held else None,
+        "guarantee_classes": {c: sum(1 for r in results if r["guarantee_class"] == c)
+                              for c in sorted({r["guarantee_class"] for r in results})},
+        "guarantee_reasons": sorted({f for r in not_held for f in r["failures"]}),
         "detection_guarantee": "Theorem 2.2.1 with the even-n angle bound of "
-                               "guidance.scanning_paths.scan_bounds: n = 2, psi_m = 50 deg > "
-                               "45 deg, L = 150 m >= 126.2 m",
+                               "guidance.scanning_paths.scan_bounds (n = 2, psi_m = 50 deg > "
+                               "45 deg, L = 150 m >= 126.2 m), in the flight plane, given no "
+                               "obstacle top in the behaviour's vertical band (checked "
+                               "against each run's city); escapes only onto circles whole-free "
+                               "of returns",
     }
 
 

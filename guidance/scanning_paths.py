@@ -471,7 +471,22 @@ def choose_escape_heading(
     half_width_rad: float,
     max_gap_rad: float = math.radians(10.0),
 ) -> float | None:
-    """The free heading nearest the desired one after a 360 deg orbit scan, or None.
+    """The free heading nearest the desired one after a 360 deg orbit scan, or None: the
+    first of `free_escape_headings`."""
+    free = free_escape_headings(headings_rad, ranges_m, laser_range_m, desired_heading_rad,
+                                half_width_rad, max_gap_rad)
+    return free[0] if free else None
+
+
+def free_escape_headings(
+    headings_rad: FloatArray,
+    ranges_m: FloatArray,
+    laser_range_m: float,
+    desired_heading_rad: float,
+    half_width_rad: float,
+    max_gap_rad: float = math.radians(10.0),
+) -> list[float]:
+    """Every free heading after a 360 deg orbit scan, nearest the desired one first.
 
     `ranges_m` holds each return (NaN or >= laser_range_m: no return). A candidate heading h
     (one of the swept headings) is free when no return lies within +/- `half_width_rad` of it:
@@ -499,8 +514,79 @@ def choose_escape_heading(
     diff = np.abs(np.angle(np.exp(1j * (h[:, None] - h[None, :]))))
     window_blocked = np.any((diff <= half_width_rad) & blocked[None, :], axis=1)
     free = ~window_blocked
-    if not np.any(free):
-        return None
     off = np.abs(np.angle(np.exp(1j * (h - desired_heading_rad))))
-    off = np.where(free, off, np.inf)
-    return float(wrap_pi(float(h[int(np.argmin(off))])))
+    order = [int(i) for i in np.argsort(off, kind="stable") if free[i]]
+    return [float(wrap_pi(float(h[i]))) for i in order]
+
+
+def circle_clearance_m(circle: ScanCircle, radius_m: float, points_ne: FloatArray) -> float:
+    """Least distance from the points to the whole circle (inf for no points).
+
+    Seed 2.2.1 uses each circle of the path as an escape route, so the whole circle, not only
+    the arc of 2 psi_m the path flies, must be clear: an orbit escape flies all 360 deg. The
+    distance from p to a circle is | |p - centre| - R |."""
+    require_positive("radius_m", radius_m)
+    pts = np.asarray(points_ne, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return math.inf
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points_ne must be finite")
+    d = np.abs(np.hypot(*(pts - circle.centre).T) - radius_m)
+    return float(d.min())
+
+
+@dataclass(frozen=True)
+class VerticalClearance:
+    """The vertical assumption under Theorem 2.2.1, which is a statement about the flight plane.
+
+    A horizontal beam passes over a roof just below the flight level that the airframe still
+    touches, and a beam pitched up by theta passes over a roof up to d sin(theta) above the
+    flight level at range d, which it then sees late. So the guarantee needs every obstacle top
+    outside the band [level - below, level + above] (`band_m`): below = collision radius +
+    altitude-hold error + margin; above = L sin(beam pitch excursion) + altitude-hold error +
+    margin. A top above the band is cut by the beam at every range up to L; one below it
+    stays clear of the airframe."""
+
+    collision_radius_m: float
+    altitude_error_m: float
+    beam_pitch_rad: float
+    margin_m: float
+
+    def __post_init__(self) -> None:
+        require_positive("VerticalClearance.collision_radius_m", self.collision_radius_m)
+        for name in ("altitude_error_m", "beam_pitch_rad", "margin_m"):
+            value = getattr(self, name)
+            require_finite(f"VerticalClearance.{name}", value)
+            if value < 0.0:
+                raise ValueError(f"VerticalClearance.{name} must be >= 0, got {value}")
+        if self.beam_pitch_rad >= 0.5 * math.pi:
+            raise ValueError(f"VerticalClearance.beam_pitch_rad must be < pi/2, got "
+                             f"{self.beam_pitch_rad}")
+
+    def below_m(self) -> float:
+        """Depth of the band under the flight level."""
+        return self.collision_radius_m + self.altitude_error_m + self.margin_m
+
+    def above_m(self, laser_range_m: float) -> float:
+        """Height of the band over the flight level for a laser of range L."""
+        require_positive("laser_range_m", laser_range_m)
+        return laser_range_m * math.sin(self.beam_pitch_rad) + self.altitude_error_m + \
+            self.margin_m
+
+    def band_m(self, low_level_m: float, high_level_m: float, laser_range_m: float
+               ) -> tuple[float, float]:
+        """The heights no obstacle top may take for flight levels in [low, high] (up)."""
+        require_finite("low_level_m", low_level_m)
+        require_finite("high_level_m", high_level_m)
+        if high_level_m < low_level_m:
+            raise ValueError(f"high_level_m {high_level_m} is below low_level_m {low_level_m}")
+        return low_level_m - self.below_m(), high_level_m + self.above_m(laser_range_m)
+
+
+def tops_in_band(tops_m: FloatArray, band_m: tuple[float, float]) -> list[int]:
+    """Indices of the obstacle tops (heights up) inside the closed band."""
+    tops = np.asarray(tops_m, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(tops)):
+        raise ValueError("tops_m must be finite")
+    low, high = band_m
+    return [int(i) for i in np.flatnonzero((tops >= low) & (tops <= high))]

@@ -6,8 +6,12 @@ buildings of side `building_width_m`, separated by streets of `street_width_m`
 (so the grid pitch is building + street); heights are drawn from a normal
 distribution of mean `mean_height_m` and standard deviation `height_std_m`,
 truncated below at `min_height_m` by redrawing (not clipping, which would pile
-buildings up at the minimum). `origin` is the south-west corner of the first building.
-The same seed gives the same city.
+buildings up at the minimum). A height inside the optional band
+[`no_roof_from_m`, `no_roof_to_m`] is redrawn too: the scanning-path guarantee (seed 2.2.1)
+is a statement about the flight plane and needs every roof clear of the band around the
+flight level (guidance.scanning_paths.VerticalClearance). With the band empty (the default,
+to <= from) the city is exactly the one without it. `origin` is the south-west corner of
+the first building. The same seed gives the same city.
 """
 
 from __future__ import annotations
@@ -37,10 +41,13 @@ class CitySpec:
     seed: int = 0
     min_height_m: float = 3.0
     color: ColorName = "gray"
+    no_roof_from_m: float = 0.0
+    no_roof_to_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("street_width_m", "building_width_m", "mean_height_m", "height_std_m",
-                     "origin_north_m", "origin_east_m", "min_height_m"):
+                     "origin_north_m", "origin_east_m", "min_height_m", "no_roof_from_m",
+                     "no_roof_to_m"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"CitySpec.{name} must be finite")
         for name in ("street_width_m", "building_width_m", "mean_height_m", "min_height_m"):
@@ -53,6 +60,14 @@ class CitySpec:
                 raise ValueError(f"CitySpec.{name} must be >= 0, got {getattr(self, name)}")
         if self.height_std_m == 0.0 and self.mean_height_m < self.min_height_m:
             raise ValueError("CitySpec.mean_height_m is below min_height_m with zero spread")
+        if self.height_std_m == 0.0 and self.has_roof_band and \
+                self.no_roof_from_m <= self.mean_height_m <= self.no_roof_to_m:
+            raise ValueError("CitySpec.mean_height_m lies in the no-roof band with zero spread")
+
+    @property
+    def has_roof_band(self) -> bool:
+        """Whether [no_roof_from_m, no_roof_to_m] excludes any height."""
+        return self.no_roof_to_m > self.no_roof_from_m
 
     @property
     def pitch_m(self) -> float:
@@ -64,11 +79,13 @@ def _heights(spec: CitySpec, count: int, rng: np.random.Generator) -> np.ndarray
     heights = spec.mean_height_m + spec.height_std_m * rng.standard_normal(count)
     for _ in range(_MAX_REDRAWS):
         low = heights < spec.min_height_m
+        if spec.has_roof_band:
+            low |= (heights >= spec.no_roof_from_m) & (heights <= spec.no_roof_to_m)
         if not low.any():
             return heights
         heights[low] = spec.mean_height_m + spec.height_std_m * rng.standard_normal(low.sum())
     raise ValueError(
-        "CitySpec: min_height_m is too far above mean_height_m for the height spread"
+        "CitySpec: min_height_m and the no-roof band leave too little of the height spread"
     )
 
 

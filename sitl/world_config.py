@@ -8,7 +8,8 @@ dataclasses with defaults, so a generic loader can map TOML tables onto them:
     [[targets]]    north_m, east_m, size_m, color, velocity_north_mps, velocity_east_mps,
                    waypoints = [{north_m, east_m}, ...], loop
     [city]         street_width_m, building_width_m, mean_height_m, height_std_m,
-                   blocks_north, blocks_east (0 x 0: no city), origin = {north_m, east_m}, seed
+                   blocks_north, blocks_east (0 x 0: no city), origin = {north_m, east_m}, seed,
+                   no_roof_from_m, no_roof_to_m (a band of heights no roof takes)
     [camera.front], [camera.side]  enabled, width_px, height_px, hfov_deg, fps, azimuth_deg,
                    depression_deg, jpeg_quality, noise
     [laser]        enabled, rate_hz, range_m, noise_m
@@ -167,9 +168,13 @@ class CityConfig:
     blocks_east: int = 0
     origin: OriginConfig = field(default_factory=OriginConfig)
     seed: int = 0
+    # Heights (m, up) no roof may take: redrawn (sitl.city); empty when to <= from.
+    no_roof_from_m: float = 0.0
+    no_roof_to_m: float = 0.0
 
     def __post_init__(self) -> None:
         s = "city"
+        _finite(s, self, "no_roof_from_m", "no_roof_to_m")
         _positive(s, self, "street_width_m", "building_width_m", "mean_height_m")
         _non_negative(s, self, "height_std_m")
         for name in ("blocks_north", "blocks_east", "seed"):
@@ -184,6 +189,7 @@ class CityConfig:
             blocks_north=self.blocks_north, blocks_east=self.blocks_east,
             origin_north_m=self.origin.north_m, origin_east_m=self.origin.east_m,
             seed=self.seed, min_height_m=min(3.0, self.mean_height_m),
+            no_roof_from_m=self.no_roof_from_m, no_roof_to_m=self.no_roof_to_m,
         )
 
 

@@ -27,6 +27,11 @@ of the original path" and the aircraft rejoins its original route after the obst
   sweeps every heading; after a full turn `choose_escape_heading` picks the free heading
   nearest the next waypoint, and a scanning leg along it (its first circle the orbit circle)
   then on to the remaining waypoints is uploaded. With no free heading it keeps orbiting.
+  The circles are the escape routes, so a circle is entered only when no return lies within
+  `threat_clearance_m` of the whole of it (otherwise the aircraft orbits the free one it is
+  on), and an escape leaves only onto free circles. The guarantee also states its vertical
+  assumption (`VerticalClearance`: no obstacle top in the band around the flight level),
+  checked against the scenario's map when `gcs fly` hands it over (`use_scenario`).
 * ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): a Dubins RRT* plans through the known map (the
   scenario's city, and the first ``known_obstacles`` of its [[obstacles]]; `use_scenario`)
   through each mission waypoint in turn and uploads the sampled path. Laser returns the map
@@ -78,9 +83,12 @@ from guidance.scanning_paths import (
     ScanCircle,
     ScanningPath,
     ScanSpec,
-    choose_escape_heading,
+    VerticalClearance,
+    circle_clearance_m,
+    free_escape_headings,
     scan_bounds,
     scanning_path,
+    tops_in_band,
 )
 from sitl.scenario import GcsConfig, Scenario
 from sitl.world import Box, Cylinder
@@ -513,22 +521,54 @@ class LaserReactiveBehaviour(LaserMissionBehaviour):
 _SCANNING_GAINS = {"turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ahead": 2.0,
                    "laser_range_m": 150.0, "require_detection_guarantee": 1.0,
                    "threat_clearance_m": 12.0, "arc_step_deg": 15.0, "escape_length_m": 0.0,
-                   "max_gap_deg": 12.0}
+                   "max_gap_deg": 12.0, "collision_radius_m": 1.5, "altitude_error_m": 1.0,
+                   "beam_pitch_deg": 1.0, "roof_margin_m": 1.0}
 
 
-def guarantee_report(bounds: ScanBounds, spec_n: int, psi_m_rad: float, laser_range_m: float
-                     ) -> dict[str, object]:
-    """The detection guarantee in force, for the flight report (Theorem 2.2.1)."""
-    statement = (f"Theorem 2.2.1 holds: the circle {spec_n} ahead is fully scanned while the "
-                 f"current one is flown, so each circle flown is a scanned, obstacle-free "
-                 f"escape" if bounds.ok else
-                 "no detection guarantee: " + "; ".join(bounds.failures))
-    return {"holds": bounds.ok, "circles_ahead": spec_n,
+def vertical_report(vertical: VerticalClearance, band_m: tuple[float, float],
+                    laser_range_m: float, violations: list[str] | None) -> dict[str, object]:
+    """The vertical assumption of the guarantee: no obstacle top in `band_m`; `violations`
+    None when there is no map to check it against (a flight over unknown ground)."""
+    low, high = band_m
+    assumption = (f"no obstacle top between {low:.1f} m and {high:.1f} m (flight level - "
+                  f"{vertical.below_m():.1f} m to + {vertical.above_m(laser_range_m):.1f} m: "
+                  f"collision radius {vertical.collision_radius_m:.1f} m, altitude error "
+                  f"{vertical.altitude_error_m:.1f} m, beam pitch "
+                  f"{math.degrees(vertical.beam_pitch_rad):.1f} deg, margin "
+                  f"{vertical.margin_m:.1f} m)")
+    return {"band_m": [low, high], "assumption": assumption,
+            "verified": None if violations is None else not violations,
+            "violations": [] if violations is None else list(violations)}
+
+
+def guarantee_report(bounds: ScanBounds, spec_n: int, psi_m_rad: float, laser_range_m: float,
+                     vertical: dict[str, object] | None = None) -> dict[str, object]:
+    """The detection guarantee in force, for the flight report (Theorem 2.2.1 and, when
+    given, its vertical assumption: `vertical_report`)."""
+    failures = list(bounds.failures)
+    vertical_ok = vertical is None or vertical["verified"] is not False
+    if vertical is not None and not vertical_ok:
+        violations = vertical["violations"]
+        assert isinstance(violations, list)
+        failures.append(f"vertical assumption fails ({vertical['assumption']}): "
+                        + "; ".join(str(v) for v in violations))
+    holds = bounds.ok and vertical_ok
+    if holds:
+        statement = (f"Theorem 2.2.1 holds: the circle {spec_n} ahead is fully scanned while "
+                     f"the current one is flown, so each circle flown is a scanned, "
+                     f"obstacle-free escape")
+        if vertical is not None:
+            how = "checked against the map" if vertical["verified"] else \
+                "assumed, no map to check it"
+            statement += f"; in the flight plane, given {vertical['assumption']} ({how})"
+    else:
+        statement = "no detection guarantee: " + "; ".join(failures)
+    return {"holds": holds, "circles_ahead": spec_n,
             "max_deviation_deg": math.degrees(psi_m_rad),
             "min_deviation_deg": math.degrees(bounds.min_deviation_rad),
             "laser_range_m": laser_range_m, "min_laser_range_m": bounds.min_laser_range_m,
             "angle_bound_ok": bounds.deviation_ok, "range_bound_ok": bounds.range_ok,
-            "failures": list(bounds.failures), "statement": statement}
+            "vertical": vertical, "failures": failures, "statement": statement}
 
 
 def sample_scanning_path(path: ScanningPath, step_m: float) -> tuple[FloatArray, FloatArray]:
@@ -555,7 +595,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
     name = "scanning"
 
     def __init__(self, spec: ScanSpec, threat_clearance_m: float, arc_step_deg: float,
-                 escape_length_m: float, max_gap_deg: float) -> None:
+                 escape_length_m: float, max_gap_deg: float,
+                 vertical: VerticalClearance | None = None) -> None:
         super().__init__()
         for name, v in (("threat_clearance_m", threat_clearance_m),
                         ("arc_step_deg", arc_step_deg), ("max_gap_deg", max_gap_deg)):
@@ -564,8 +605,13 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self.spec = spec
         self.bounds = scan_bounds(spec.turn_radius_m, spec.max_deviation_rad,
                                   spec.circles_ahead, spec.laser_range_m)
-        self.guarantee = guarantee_report(self.bounds, spec.circles_ahead,
-                                          spec.max_deviation_rad, spec.laser_range_m)
+        self.vertical = vertical if vertical is not None else VerticalClearance(
+            _SCANNING_GAINS["collision_radius_m"], _SCANNING_GAINS["altitude_error_m"],
+            math.radians(_SCANNING_GAINS["beam_pitch_deg"]), _SCANNING_GAINS["roof_margin_m"])
+        self._laser_range_m = spec.laser_range_m
+        self._scenario: Scenario | None = None
+        self.guarantee: dict[str, object] = {}
+        self._update_guarantee()
         self.threat_clearance_m = threat_clearance_m
         self.step_m = spec.turn_radius_m * math.radians(arc_step_deg)
         self.escape_length_m = escape_length_m if escape_length_m > 0.0 else spec.laser_range_m
@@ -585,13 +631,16 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self._orbit_last_heading = 0.0
         self.escapes = 0
         self.orbits = 0
+        self._no_free_orbit_reported = False
 
     @classmethod
     def from_config(cls, config: GcsConfig) -> ScanningBehaviour:
         """From [gcs] gains turn_radius_m, max_deviation_deg, circles_ahead, laser_range_m,
         require_detection_guarantee (1: refuse a design outside Theorem 2.2.1's bounds),
         threat_clearance_m, arc_step_deg (threat-check sampling), escape_length_m,
-        max_gap_deg (largest heading gap an orbit sweep may leave)."""
+        max_gap_deg (largest heading gap an orbit sweep may leave), and the vertical
+        assumption's collision_radius_m, altitude_error_m, beam_pitch_deg, roof_margin_m
+        (`VerticalClearance`)."""
         if config.steps:
             raise ValueError("behaviour 'scanning' takes no steps")
         g = _gain(config.gains, _SCANNING_GAINS, cls.name)
@@ -601,8 +650,45 @@ class ScanningBehaviour(LaserMissionBehaviour):
         spec = ScanSpec(g["turn_radius_m"], math.radians(g["max_deviation_deg"]), int(n),
                         g["laser_range_m"], require_detection_guarantee=bool(
                             g["require_detection_guarantee"]))
+        vertical = VerticalClearance(g["collision_radius_m"], g["altitude_error_m"],
+                                     math.radians(g["beam_pitch_deg"]), g["roof_margin_m"])
         return cls(spec, g["threat_clearance_m"], g["arc_step_deg"], g["escape_length_m"],
-                   g["max_gap_deg"])
+                   g["max_gap_deg"], vertical)
+
+    def _update_guarantee(self) -> None:
+        """Theorem 2.2.1's bounds with the range flown, and the vertical assumption: checked
+        against the map when there is one (`use_scenario`: every obstacle top, city and
+        [[obstacles]], outside the band around the flight levels), otherwise stated as
+        assumed for the mission's levels (none yet: not stated)."""
+        scenario = self._scenario
+        violations: list[str] | None = None
+        if scenario is not None:
+            levels = [scenario.aircraft.altitude_m,
+                      *(w.altitude_m for w in scenario.waypoints)]
+        elif self.original_alt_m:
+            levels = list(self.original_alt_m)
+        else:
+            levels = []
+        vertical = None
+        if levels:
+            band = self.vertical.band_m(min(levels), max(levels), self._laser_range_m)
+            if scenario is not None:
+                obstacles = [ob for ob in scenario.world().obstacles
+                             if isinstance(ob, Box | Cylinder)]
+                tops = np.array([ob.base_m + ob.height_m for ob in obstacles])
+                ac = scenario.aircraft
+                violations = [f"top {tops[i]:.1f} m at ({obstacles[i].north_m - ac.north_m:.0f}"
+                              f", {obstacles[i].east_m - ac.east_m:.0f}) m from the start"
+                              for i in tops_in_band(tops, band)]
+            vertical = vertical_report(self.vertical, band, self._laser_range_m, violations)
+        self.guarantee = guarantee_report(self.bounds, self.spec.circles_ahead,
+                                          self.spec.max_deviation_rad, self._laser_range_m,
+                                          vertical)
+
+    def use_scenario(self, scenario: Scenario) -> None:
+        """The map the vertical assumption is checked against (`_update_guarantee`)."""
+        self._scenario = scenario
+        self._update_guarantee()
 
     def on_laser_range(self, max_range_m: float) -> None:
         """The sensor's own maximum range replaces the configured one when it is shorter:
@@ -610,13 +696,14 @@ class ScanningBehaviour(LaserMissionBehaviour):
         if max_range_m < self.spec.laser_range_m - 1e-6:
             self.bounds = scan_bounds(self.spec.turn_radius_m, self.spec.max_deviation_rad,
                                       self.spec.circles_ahead, max_range_m)
-            self.guarantee = guarantee_report(self.bounds, self.spec.circles_ahead,
-                                              self.spec.max_deviation_rad, max_range_m)
+            self._laser_range_m = max_range_m
+            self._update_guarantee()
             self.event("laser_shorter_than_configured",
                        f"DISTANCE_SENSOR max {max_range_m:.1f} m < laser_range_m "
                        f"{self.spec.laser_range_m:.1f} m; guarantee holds: {self.bounds.ok}")
 
     def on_mission(self) -> None:
+        self._update_guarantee()
         if self._set_path(self.original_ne, "scanning path of the mission"):
             self.state = "join"
 
@@ -670,6 +757,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
                 self._start_orbit(pose, located)
             elif any(0 <= c - self._arc_index <= 1 for c in self._corners):
                 self._start_orbit(pose, None)
+            elif not self._next_circle_free():
+                self._start_orbit(pose, None, "the next circle is not a free escape")
         elif self.state == "orbit":
             self._orbit_step(obs, pose)
         elif self.state == "escape":
@@ -708,24 +797,66 @@ class ScanningBehaviour(LaserMissionBehaviour):
         return bool(distance_to_polyline_m(p, self._remaining_path(pose))[0]
                     < self.threat_clearance_m)
 
-    def _start_orbit(self, pose: Pose2, located: LocatedReturn | None) -> None:
+    def _circle_free(self, circle: ScanCircle) -> bool:
+        """Is the whole circle at least threat_clearance_m from every return so far?
+
+        Seed 2.2.1: the circles are the escape routes, scanned completely before they are
+        flown; an orbit flies all 360 deg of one, not just the arc of the path, so a return
+        inside a circle but far from its arc (a building the unflown 260 deg cut) makes it
+        no escape at all."""
+        if self.memory is None:
+            return True
+        return circle_clearance_m(circle, self.spec.turn_radius_m, self.memory.points_ne()) \
+            >= self.threat_clearance_m
+
+    def _next_circle_free(self) -> bool:
+        """The invariant that keeps an escape at hand: the aircraft enters a circle only when
+        it is a free escape, so the circle it is on always is. Circle k + 1 was completely
+        scanned while circle k + 1 - n was flown (n >= 2), so the check rests on complete
+        returns; the aircraft otherwise orbits circle k, free by the same rule."""
+        k = self._arc_index + 1
+        if k >= len(self._arcs) - 1:
+            return True
+        return self._circle_free(self._arcs[k].circle)
+
+    def _start_orbit(self, pose: Pose2, located: LocatedReturn | None,
+                     why: str = "orbit-scan before the corner transition") -> None:
         """Escape of 2.2.2: keep flying the current (scanned, free) circle all the way round.
 
-        The circle is the one the aircraft is on: of the arcs around the tracked one, that
-        with the smallest radial error (the tracked index can be one arc off near a switch
-        point, and loitering on a circle the aircraft is not on would fly it across
-        unscanned ground)."""
+        The circle is the one the aircraft is on: of the arcs around the tracked one, the
+        free one (`_circle_free`) with the smallest radial error (the tracked index can be
+        one arc off near a switch point, and loitering on a circle the aircraft is not on
+        would fly it across unscanned ground). With no free one near, a detection still
+        orbits (the circle of greatest clearance, reported); any other reason does not."""
         lo = max(self._arc_index - 1, 0)
         near = self._arcs[lo:self._arc_index + 2]
         errors = [abs(float(np.hypot(*(pose.ne - a.circle.centre))) - a.radius_m) for a in near]
-        circle = near[int(np.argmin(errors))].circle
+        on = [i for i in np.argsort(errors) if errors[i] < 0.3 * self.spec.turn_radius_m]
+        free = [i for i in on if self._circle_free(near[i].circle)]
+        if free:
+            circle = near[free[0]].circle
+        elif located is None:
+            if not self._no_free_orbit_reported:
+                self.event("no_free_orbit", f"{why}, but no circle the aircraft is on is free: "
+                                            f"following the path")
+                self._no_free_orbit_reported = True
+            return
+        else:
+            pts = self.memory.points_ne() if self.memory is not None else np.empty((0, 2))
+            choices = on or [int(np.argmin(errors))]
+            clear = [circle_clearance_m(near[i].circle, self.spec.turn_radius_m, pts)
+                     for i in choices]
+            circle = near[choices[int(np.argmax(clear))]].circle
+            self.event("orbit_not_free", f"no free circle to orbit: the best clears the "
+                                         f"returns by {max(clear):.1f} m")
+        self._no_free_orbit_reported = False
         self._orbit = circle
         self._orbit_headings, self._orbit_ranges = [], []
         self._orbit_swept = 0.0
         self._orbit_last_heading = pose.yaw_rad
         self.orbits += 1
         if located is None or located.point_ned is None:
-            self.event("corner_scan", "orbit-scan before the corner transition")
+            self.event("corner_scan" if why.startswith("orbit-scan") else "circle_blocked", why)
         else:
             self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
                                     f"{located.point_ned[1]:.0f}) m near the path ahead")
@@ -754,19 +885,20 @@ class ScanningBehaviour(LaserMissionBehaviour):
         clear_m = min(self.bounds.min_laser_range_m,
                       self.laser_max_range_m or self.spec.laser_range_m)
         try:
-            heading = choose_escape_heading(np.array(self._orbit_headings),
+            headings = free_escape_headings(np.array(self._orbit_headings),
                                             np.array(self._orbit_ranges), clear_m, desired,
                                             self.spec.max_deviation_rad, self.max_gap_rad)
         except ValueError:
             return  # the sweep has gaps: keep orbiting, the next lap fills them
+        heading = next((h for h in headings if self._escape_along(pose, circle, h)), None)
         if heading is None:
-            if self._orbit_swept < _TWO_PI + 0.5:
-                self.event("no_free_heading", "orbiting on")
+            self.event("no_free_heading" if not headings else "escape_refused",
+                       "orbiting on" if not headings else
+                       f"no scanning path with free circles along {len(headings)} free "
+                       f"headings: orbiting on")
             self._orbit_headings, self._orbit_ranges = [], []
             self._orbit_swept = 0.0
             return
-        if not self._escape_along(pose, circle, heading):
-            return  # keep orbiting the free circle
         self.escapes += 1
         self.event("escape", f"heading {math.degrees(heading):.0f} deg "
                              f"(desired {math.degrees(desired):.0f} deg)")
@@ -815,6 +947,11 @@ class ScanningBehaviour(LaserMissionBehaviour):
                 path = scanning_path(wps, r, first_direction=circle.direction)
             except ValueError:
                 continue
+            # The orbit scanned the new leg's first circles (everything within
+            # sqrt(R^2 + L^2) of its centre): enter the leg only onto free circles.
+            if not all(self._circle_free(a.circle)
+                       for a in path.arcs[1:1 + r.circles_ahead]):
+                continue
             first = path.arcs[0]
             bearing = math.atan2(pose.east_m - circle.east_m, pose.north_m - circle.north_m)
             on = circle.centre + r.turn_radius_m * np.array([math.cos(bearing),
@@ -831,7 +968,6 @@ class ScanningBehaviour(LaserMissionBehaviour):
             self._reason = "escape, then scan to the goal"
             self._arc_index = 0
             return True
-        self.event("escape_refused", "no scanning path along the free heading")
         return False
 
     def _remaining_waypoints(self, from_ne: FloatArray) -> FloatArray:
@@ -954,6 +1090,7 @@ class RRTBehaviour(LaserMissionBehaviour):
         self._tier = Tier.NONE
         self._need_plan = False
         self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier}
+        self.first_threat: dict[str, object] | None = None
         self.planned_length_m: float | None = None
         self.planned_min_clearance_m: float | None = None
 
@@ -1100,6 +1237,9 @@ class RRTBehaviour(LaserMissionBehaviour):
                                        max(pose.groundspeed_mps, 1.0))
         decision = select_tier(ttc, self._tier, self.thresholds)
         self.tier_counts[decision.tier.value] += 1
+        if self.first_threat is None and decision.tier is not Tier.NONE:
+            self.first_threat = {"tier": decision.tier.value, "time_to_collision_s": ttc,
+                                 "time_s": self.last_time_s}
         if decision.tier is Tier.NONE:
             self._tier = Tier.NONE
             return
@@ -1150,6 +1290,7 @@ class RRTBehaviour(LaserMissionBehaviour):
     def extra_fields(self) -> dict[str, object]:
         return {"known_obstacles_in_map": len(self.known), "popup_points": len(self.popups),
                 "tier_decisions": dict(self.tier_counts),
+                "first_threat": self.first_threat,
                 "planned_length_m": self.planned_length_m,
                 "planned_min_clearance_m": self.planned_min_clearance_m}
 

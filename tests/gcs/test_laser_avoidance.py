@@ -4,6 +4,7 @@ the three example scenarios flown with `gcs fly` against a SITL process."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -32,6 +33,8 @@ from gcs.link import MissionItemInt
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
 from guidance.obstacle_map import Rect
+from guidance.scanning_paths import circle_clearance_m, tops_in_band
+from sitl.city import generate_city
 from sitl.scenario import GcsConfig, load_scenario
 from tests.gcs.conftest import PYTHON, ROOT
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
@@ -383,6 +386,7 @@ def test_city_scanning_flight_keeps_clear_with_the_guarantee_in_force(
     g = r["detection_guarantee"]
     assert g["holds"] is True and g["failures"] == []
     assert g["min_deviation_deg"] == pytest.approx(45.0)  # n = 2: the corrected angle bound
+    assert g["vertical"]["verified"] is True  # checked against the city flown (gcs fly's map)
     assert r["scan_orbits"] >= 1 and r["scan_escapes"] >= 1
     kinds = [e["kind"] for e in r["planner_events"]]
     assert kinds.index("detection") < kinds.index("escape")
@@ -392,12 +396,16 @@ def test_rrt_plans_through_the_known_city_and_replans_round_the_popup(
         flights: dict[str, tuple[int, dict[str, Any]]]) -> None:
     status, r = flights["rrt_city"]
     assert status == 0 and r["collided"] is False and r["min_clearance_m"] > 5.0
-    assert r["known_obstacles_in_map"] == 9
+    assert r["known_obstacles_in_map"] == 10
     assert r["popup_points"] >= 1
-    tiers = r["tier_decisions"]
-    assert tiers["local"] + tiers["global"] + tiers["reactive"] >= 1
+    # The pop-up is hidden by the known block until it is inside the local band of Fig 3.1.
+    first = r["first_threat"]
+    assert first["tier"] == "local" and 3.0 <= first["time_to_collision_s"] < 10.0
+    assert r["tier_decisions"]["local"] >= 1
     plans = [e for e in r["planner_events"] if e["kind"] == "plan"]
-    assert plans[0]["detail"].startswith("a priori RRT*") and len(plans) >= 2
+    assert plans[0]["detail"].startswith("a priori RRT*")
+    assert plans[1]["detail"] == "local RRT* detour" or \
+        plans[1]["detail"].startswith("local RRT* detour")
 
 
 def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_margin() -> None:
@@ -447,3 +455,154 @@ def test_scanning_orbit_scans_before_a_corner_transition() -> None:
     assert queued is not None and queued[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
     assert b._arc_index >= corner - 1
     assert any(e["kind"] == "corner_scan" for e in b.events)
+
+
+def _on_arc(arc: Any, fraction: float) -> np.ndarray:
+    """The point `fraction` along a scan arc."""
+    c0 = arc.circle.centre
+    b0 = math.atan2(arc.start_ne[1] - c0[1], arc.start_ne[0] - c0[0])
+    b = b0 + arc.circle.direction * fraction * arc.sweep_rad
+    out: np.ndarray = c0 + 30.0 * np.array([math.cos(b), math.sin(b)])
+    return out
+
+
+def test_a_return_inside_the_next_circle_far_from_the_path_orbits_before_entering_it() -> None:
+    """Seed 1016 of the sweep: a building inside a circle, far from the 2 psi_m arc the path
+    flies but on the 360 deg an orbit flies. The circles are the escape routes (seed 2.2.1):
+    the aircraft must not enter one that is not free, it orbits the (free) one it is on."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+    assert b.take_mission() is not None
+    k = b._arc_index
+    current, nxt = b._arcs[k], b._arcs[k + 1]
+    pos = _on_arc(current, 0.5)
+    # The point of the next circle farthest from the waypoint path (east = 0).
+    side = np.sign(nxt.circle.east_m)
+    target = nxt.circle.centre + np.array([0.0, side * 30.0])
+    assert circle_clearance_m(nxt.circle, 30.0, target[None, :]) < 1e-9
+    assert b.last_pose is not None
+    assert distance_to_polyline_m(target[None, :], b._remaining_path(b.last_pose))[0] > \
+        b.threat_clearance_m  # no threat to the path: only the whole-circle rule sees it
+    aim = target - pos
+    b.observe_distance(_reading(2.0, pos[0], pos[1], math.atan2(aim[1], aim[0]),
+                                float(np.hypot(*aim))))
+    items = b.take_mission()
+    assert items is not None and items[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+    assert np.allclose(np.array(_ne(items[1])), current.circle.centre, atol=0.05)
+    assert any(e["kind"] == "circle_blocked" for e in b.events)
+
+
+def test_an_escape_leaves_only_onto_circles_free_of_every_return() -> None:
+    """After the orbit, a heading can be free in the +/- psi_m window of
+    `choose_escape_heading` while a return lies on the new leg's next circle (seen at a wide
+    angle): that leg is no escape, so the next free heading is taken."""
+    def fly(extra: tuple[np.ndarray, float, float] | None) -> tuple[ScanningBehaviour, Any]:
+        """Detection, orbit and escape; `extra` (position, heading, range): one more return
+        at the first step of the orbit."""
+        b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+        b.mission_downloaded([_home(), _item(600.0, 0.0)])
+        b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+        b.take_mission()
+        arc = b._arcs[b._arc_index]
+        pos = _on_arc(arc, 0.5)
+        target = b._path_ne[np.argmin(np.abs(np.hypot(*(b._path_ne - pos).T) - 100.0))]
+        aim = target - pos
+        b.observe_distance(_reading(2.0, pos[0], pos[1], math.atan2(aim[1], aim[0]),
+                                    float(np.hypot(*aim))))
+        assert b.state == "orbit" and b._orbit is not None
+        circle, direction = b._orbit, b._orbit.direction
+        b0 = math.atan2(pos[1] - circle.east_m, pos[0] - circle.north_m)
+        t, items = 2.0, None
+        for step in range(1, 120):
+            t += 0.33
+            bearing = b0 + direction * step * math.radians(9.0)
+            p = circle.centre + 30.0 * np.array([math.cos(bearing), math.sin(bearing)])
+            h = bearing + direction * 0.5 * math.pi
+            rng = None
+            if extra is not None and step == 1:
+                p, h, rng = extra
+            b.observe_distance(_reading(t, p[0], p[1], h, rng))
+            items = b.take_mission()
+            if items is not None and b.state == "follow":
+                break
+        return b, items
+
+    plain, items = fly(None)
+    assert items is not None and plain.escapes == 1
+    orbit = plain._orbit
+    assert orbit is not None
+    # A point within the threat clearance (12 m) of one of the escape's first n = 2 new
+    # circles that `choose_escape_heading` does not count against the goal's heading (north):
+    # seen from the orbit along a forward tangent either more than psi_m off north, or beyond
+    # the theorem's range sqrt(c^2 + 2Rc) = 126.2 m that a heading must be clear to.
+    best = None
+    for blocked, radius in itertools.product((plain._arcs[1].circle, plain._arcs[2].circle),
+                                             (30.0, 36.0, 40.0, 24.0, 20.0)):
+        for phi in np.linspace(-math.pi, math.pi, 721):
+            q = blocked.centre + radius * np.array([math.cos(phi), math.sin(phi)])
+            rel = q - orbit.centre
+            d = float(np.hypot(*rel))
+            if circle_clearance_m(orbit, 30.0, q[None, :]) < 12.5:
+                continue
+            # The aircraft at bearing beta (heading beta + dir * 90 deg) aims at q.
+            beta = math.atan2(rel[1], rel[0]) - orbit.direction * math.acos(30.0 / d)
+            origin = orbit.centre + 30.0 * np.array([math.cos(beta), math.sin(beta)])
+            h = beta + orbit.direction * 0.5 * math.pi
+            rng = float(np.hypot(*(q - origin)))
+            off = abs(math.remainder(h, 2.0 * math.pi))
+            if rng < 148.0 and (off > math.radians(55.0) or rng > 128.0):
+                best = (blocked, origin, h, rng)
+                break
+        if best is not None:
+            break
+    assert best is not None
+    blocked = best[0]
+    b, items = fly((best[1], best[2], best[3]))
+    assert items is not None and b.escapes == 1
+    pts = b.memory.points_ne()  # type: ignore[union-attr]
+    for arc in b._arcs[1:3]:
+        assert circle_clearance_m(arc.circle, 30.0, pts) >= b.threat_clearance_m
+    assert not any(np.allclose(a.circle.centre, blocked.centre, atol=1.0) for a in b._arcs[1:3])
+
+
+def test_city_laser_meets_the_vertical_assumption_and_a_roof_in_the_band_withdraws_it() -> None:
+    scenario = load_scenario(ROOT / "examples/city_laser.toml")
+    assert scenario.gcs is not None
+    b = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
+    assert isinstance(b, ScanningBehaviour)
+    b.use_scenario(scenario)
+    g: dict[str, Any] = b.guarantee
+    v = g["vertical"]
+    assert g["holds"] is True and v["verified"] is True and v["violations"] == []
+    low, high = v["band_m"]
+    assert low == pytest.approx(35.0 - 3.5) and high == pytest.approx(35.0 + 150.0 * math.sin(
+        math.radians(1.0)) + 2.0)
+    assert "no obstacle top between" in g["statement"]
+    # The same city generated without the band has roofs in it: the guarantee is withdrawn.
+    bare = dataclasses.replace(scenario, city=dataclasses.replace(
+        scenario.city, no_roof_from_m=0.0, no_roof_to_m=0.0, seed=3))
+    tops = np.array([o.height_m for o in generate_city(bare.city.to_spec())])
+    inside = tops_in_band(tops, (low, high))
+    assert inside
+    b.use_scenario(bare)
+    g = dict(b.guarantee)
+    assert g["holds"] is False and g["vertical"]["verified"] is False
+    assert len(g["vertical"]["violations"]) == len(inside)
+    assert any("vertical assumption fails" in f for f in g["failures"])
+    assert g["statement"].startswith("no detection guarantee")
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), low=st.floats(10.0, 50.0), width=st.floats(0.5, 15.0))
+def test_city_generator_leaves_no_roof_in_the_band(seed: int, low: float, width: float) -> None:
+    scenario = load_scenario(ROOT / "examples/city_laser.toml")
+    city = dataclasses.replace(scenario.city, seed=seed, no_roof_from_m=low,
+                               no_roof_to_m=low + width)
+    tops = np.array([o.height_m for o in generate_city(city.to_spec())])
+    assert tops_in_band(tops, (low, low + width)) == []
+    bare = dataclasses.replace(city, no_roof_from_m=0.0, no_roof_to_m=0.0)
+    spec = dataclasses.replace(bare.to_spec())
+    # Without a band the city is the one it always was (other scenarios rely on that).
+    assert [o.height_m for o in generate_city(spec)] == [
+        o.height_m for o in generate_city(dataclasses.replace(spec, no_roof_to_m=-1.0))]

@@ -15,12 +15,16 @@ from guidance.scanning_paths import (
     ScanCircle,
     ScanningPath,
     ScanSpec,
+    VerticalClearance,
     backtrack_escape,
     choose_escape_heading,
+    circle_clearance_m,
     escape_path,
+    free_escape_headings,
     orbit_scan_arc,
     scan_bounds,
     scanning_path,
+    tops_in_band,
     transition_candidates,
     transition_circle_seed,
 )
@@ -299,3 +303,63 @@ def test_random_routes_with_legs_of_four_radii_give_a_tangent_continuous_path(
             0.0, abs=1e-9)
     last = wps[-1] - wps[-2]
     assert float((np.array(path.arcs[-1].end_ne) - wps[-1]) @ last) >= -1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_free_escape_headings_are_free_sorted_by_offset_and_start_with_the_choice(
+        seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    h = np.sort(rng.uniform(-math.pi, math.pi, 200))
+    h = np.concatenate([h, np.linspace(-math.pi, math.pi, 60, endpoint=False)])
+    ranges = np.where(rng.random(h.size) < 0.1, rng.uniform(5.0, 140.0, h.size), np.nan)
+    desired, psi_m = float(rng.uniform(-math.pi, math.pi)), math.radians(40.0)
+    free = free_escape_headings(h, ranges, 120.0, desired, psi_m)
+    hit = h[np.isfinite(ranges) & (ranges < 120.0)]
+    for f in free:  # nothing answered inside the window of any heading returned
+        assert np.all(np.abs(np.angle(np.exp(1j * (hit - f)))) > psi_m)
+    off = [abs(math.remainder(f - desired, 2.0 * math.pi)) for f in free]
+    assert off == sorted(off)
+    first = choose_escape_heading(h, ranges, 120.0, desired, psi_m)
+    assert (first is None) == (not free) and (first is None or first == free[0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_circle_clearance_matches_dense_sampling_of_the_whole_circle(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    circle = ScanCircle(float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50)), 1)
+    pts = circle.centre + rng.uniform(-80.0, 80.0, (int(rng.integers(1, 20)), 2))
+    phi = np.linspace(0.0, 2.0 * math.pi, 20_000, endpoint=False)
+    ring = circle.centre + R * np.column_stack([np.cos(phi), np.sin(phi)])
+    dense = min(float(np.hypot(*(ring - p).T).min()) for p in pts)
+    assert circle_clearance_m(circle, R, pts) == pytest.approx(dense, abs=0.01)
+    assert circle_clearance_m(circle, R, np.empty((0, 2))) == math.inf
+    with pytest.raises(ValueError, match="finite"):
+        circle_clearance_m(circle, R, np.array([[math.nan, 0.0]]))
+
+
+def test_vertical_band_sums_the_airframe_the_altitude_error_and_the_beam_pitch() -> None:
+    v = VerticalClearance(collision_radius_m=1.5, altitude_error_m=1.0,
+                          beam_pitch_rad=math.radians(2.0), margin_m=0.5)
+    low, high = v.band_m(35.0, 40.0, 150.0)
+    assert low == pytest.approx(35.0 - 3.0)
+    assert high == pytest.approx(40.0 + 150.0 * math.sin(math.radians(2.0)) + 1.5)
+    tops = np.array([31.9, 32.0, 36.0, 45.0, 46.7, 46.8])
+    assert tops_in_band(tops, (low, high)) == [1, 2, 3, 4]
+    # A top above the band meets the beam pitched up at any range <= L; one below it stays
+    # clear of the airframe at the lowest level flown.
+    assert 150.0 * math.sin(v.beam_pitch_rad) + 40.0 + v.altitude_error_m < high
+    assert 35.0 - v.altitude_error_m - v.collision_radius_m > low
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"collision_radius_m": 0.0}, {"altitude_error_m": -1.0}, {"beam_pitch_rad": math.nan},
+    {"beam_pitch_rad": 2.0}, {"margin_m": -0.1}])
+def test_vertical_clearance_refuses_bad_numbers_by_name(kwargs: dict[str, float]) -> None:
+    base = {"collision_radius_m": 1.5, "altitude_error_m": 1.0, "beam_pitch_rad": 0.01,
+            "margin_m": 1.0}
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        VerticalClearance(**{**base, **kwargs})
+    with pytest.raises(ValueError, match="below"):
+        VerticalClearance(**base).band_m(40.0, 35.0, 150.0)
