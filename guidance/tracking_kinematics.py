@@ -182,3 +182,52 @@ def coordinated_turn_rate_radps(
     """Heading rate of a coordinated turn, seed eq 4.3: ``psi_dot = g / Va tan(phi)``."""
     require_positive("airspeed_mps", airspeed_mps)
     return gravity_mps2 / airspeed_mps * math.tan(roll_rad)
+
+
+def angle_of_attack_rad(roll_rad: float, pitch_rad: float, flight_path_rad: float) -> float:
+    """Angle of attack of a flight without sideslip, from its attitude and air-relative
+    flight-path angle (the ATTITUDE and VFR_HUD fields a ground station has).
+
+    With no sideslip the air velocity is ``Va (cos a, 0, sin a)`` in body axes, whose NED down
+    component gives ``sin(gamma) = A cos(a) - B sin(a)`` with ``A = sin(theta)`` and
+    ``B = cos(phi) cos(theta)``; as ``A cos(a) - B sin(a) = R cos(a + d)``, ``R = hypot(A, B)``,
+    ``d = atan2(B, A)``: ``a = acos(sin(gamma) / R) - d`` (wings level: ``a = theta - gamma``).
+    Raises ValueError where the attitude does not determine it (near knife-edge flight).
+    """
+    for name, value in (("roll_rad", roll_rad), ("pitch_rad", pitch_rad),
+                        ("flight_path_rad", flight_path_rad)):
+        require_finite(name, value)
+    a = math.sin(pitch_rad)
+    b = math.cos(roll_rad) * math.cos(pitch_rad)
+    r = math.hypot(a, b)
+    ratio = math.sin(flight_path_rad) / r if r > 0.0 else math.inf
+    if r < 0.1 or abs(ratio) > 1.0:
+        raise ValueError(
+            f"roll {roll_rad!r} rad and pitch {pitch_rad!r} rad with flight path"
+            f" {flight_path_rad!r} rad admit no angle of attack without sideslip"
+        )
+    alpha = math.acos(ratio) - math.atan2(b, a)
+    return (alpha + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def air_velocity_heading_rad(
+    roll_rad: float, pitch_rad: float, yaw_rad: float, alpha_rad: float
+) -> float:
+    """Direction over the ground of the air-relative velocity (no sideslip): the heading
+    ``psi`` of the seed's kinematics (eq 4.1), which is not the body yaw of a real airframe.
+
+    The velocity ``(cos a, 0, sin a)`` in body axes, taken to the yaw-aligned level frame, is
+    ``(cos a cos theta + sin a cos phi sin theta, -sin a sin phi, .)``, so the heading trails
+    the yaw by about ``alpha sin(phi)`` in a banked turn: 2 deg for the Aerosonde at 18 m/s
+    (alpha 13 deg) in a 10 deg bank. A strap-down camera is fixed to the body, so a law that
+    holds the body's bearing at zero flies that much away from the target, and the orbit
+    spirals out.
+    """
+    for name, value in (("roll_rad", roll_rad), ("pitch_rad", pitch_rad),
+                        ("yaw_rad", yaw_rad), ("alpha_rad", alpha_rad)):
+        require_finite(name, value)
+    forward = (math.cos(alpha_rad) * math.cos(pitch_rad)
+               + math.sin(alpha_rad) * math.cos(roll_rad) * math.sin(pitch_rad))
+    right = -math.sin(alpha_rad) * math.sin(roll_rad)
+    heading = yaw_rad + math.atan2(right, forward)
+    return (heading + math.pi) % (2.0 * math.pi) - math.pi

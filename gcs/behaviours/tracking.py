@@ -72,7 +72,14 @@ from guidance.tracking_design import (
     max_target_speed_mps,
     minimum_standoff_m,
 )
-from guidance.tracking_kinematics import CALM, STILL, VelocityNE, WindNE
+from guidance.tracking_kinematics import (
+    CALM,
+    STILL,
+    VelocityNE,
+    WindNE,
+    air_velocity_heading_rad,
+    angle_of_attack_rad,
+)
 from guidance.tracking_simulation import conic_eccentricity
 from sitl.scenario import GcsConfig
 from vision.camera import CameraSpec, pixel_ray_ned
@@ -121,13 +128,23 @@ APPROACH_GAIN_PER_S = 0.4
 WIND_WINDOW_S = 30.0
 MIN_HEIGHT_M = 5.0
 LOST_FRAMES = 3
+"""Frames without the target (after ``lost_after_s``) that make it lost, not a video gap."""
 VIDEO_GAP_LIMIT_S = 10.0
 """A video gap longer than this is a loss too: the prediction is not trusted further."""
-"""Frames without the target (after ``lost_after_s``) that make it lost, not a video gap."""
 MEASURE_AFTER_S = 2.0
 """The measured roll is reported from this long after taking command (the autopilot's own
 GUIDED-entry transient comes before the first setpoint)."""
+CRAB_FILTER_S = 3.0
+"""Time constant (s) of the low-pass on the crab between yaw and air-velocity heading."""
+MAX_ALPHA_RAD = math.radians(25.0)
+"""The angle of attack behind the crab is held to where a small airframe flies, so a bad
+climb-rate sample cannot turn the heading."""
 RECORD_PERIOD_S = 0.2
+SAMPLE_COLUMNS = ("time_s", "aircraft_north_m", "aircraft_east_m", "target_north_m",
+                  "target_east_m", "bearing_rad", "tracking", "roll_cmd_rad", "range_m",
+                  "heading_rad", "yaw_rad")
+"""One recorded sample of the law (``tracking`` is 1 while the target is seen); the
+heading is the air-velocity heading the law used, the yaw the ATTITUDE's."""
 MAX_RECORDS = 40_000
 """Recorded samples and image positions kept for the figures (over 2 h at 5 Hz): a daemon
 that runs for days keeps the latest."""
@@ -473,6 +490,8 @@ class TrackingBehaviour:
         self._last_record_s = -math.inf
         self._last_attitude_ms = -1
         self._last_position_ms = -1
+        self._crab_rad = 0.0
+        self._crab_time_s: float | None = None
         self._in_command = False
         self._clock_s = 0.0
         self.search_point_ne: tuple[float, float] | None = None
@@ -608,7 +627,8 @@ class TrackingBehaviour:
         pitch = self.altitude.pitch(t, pos.relative_altitude_m, air.climb_rate_mps)
         limits = self._limits(inputs, max(height, MIN_HEIGHT_M))
         aircraft = self._aircraft_ne(pos, t)
-        wind = self._wind(inputs)
+        heading = self._law_heading(att, air, t)
+        wind = self._wind(inputs, heading)
         airspeed = air.airspeed_mps
         phase, roll, status, rho, eta, target = "search", None, "search", None, None, None
         if not (math.isfinite(airspeed) and airspeed > 1.0):
@@ -621,7 +641,7 @@ class TrackingBehaviour:
             # The operator's search point: orbit it, the camera on it, until the target shows.
             try:
                 roll, status, rho, eta, target = self._track(
-                    t, t, aircraft, att.yaw_rad, airspeed, wind, limits,
+                    t, t, aircraft, heading, airspeed, wind, limits,
                     fixed_target=self.search_point_ne)
                 status = "search_point"
             except ValueError as exc:
@@ -637,7 +657,7 @@ class TrackingBehaviour:
             horizon = t if seen else min(t, self.last_seen_s + 2.0 * self.lost_after_s)
             try:
                 roll, status, rho, eta, target = self._track(horizon, t, aircraft,
-                                                             att.yaw_rad, airspeed, wind,
+                                                             heading, airspeed, wind,
                                                              limits)
                 if seen:
                     phase = "tracking"
@@ -659,7 +679,7 @@ class TrackingBehaviour:
         if abs(roll) > self.config.limits.roll_limit_rad + 1e-9:
             self.roll_limit_violations += 1
         self._count(self.status_counts, status)
-        self._record(t, aircraft, target, rho, eta, roll, phase)
+        self._record(t, aircraft, target, rho, eta, roll, phase, heading, att.yaw_rad)
         return AttitudeSetpoint(roll, pitch, t)
 
     def hand_back(self, inputs: BehaviourInputs, reason: str) -> None:
@@ -724,12 +744,19 @@ class TrackingBehaviour:
         return out
 
     def write_report_files(self, report_dir: Path) -> list[Path]:
-        """The orbit and image-plane plots (Fig 4.8b-4.14b) in ``report_dir``."""
+        """The orbit and image-plane plots (Fig 4.8b-4.14b) and the law's inputs and output
+        at RECORD_PERIOD_S (``tracking.csv``, columns in `SAMPLE_COLUMNS`) in ``report_dir``."""
         from gcs.tracking_plots import plot_image_plane, plot_orbit
 
+        table = report_dir / "tracking.csv"
+        with table.open("w", encoding="utf-8") as out:
+            out.write(",".join(SAMPLE_COLUMNS) + "\n")
+            for row in self.samples:
+                out.write(",".join(f"{x:.6g}" for x in row) + "\n")
         return [plot_orbit(report_dir / "tracking_orbit.png", self.samples),
                 plot_image_plane(report_dir / "tracking_image_plane.png", self.image_track,
-                                 self.camera or self.config.camera)]
+                                 self.camera or self.config.camera),
+                table]
 
     # -- internals --------------------------------------------------------------------------
 
@@ -769,13 +796,41 @@ class TrackingBehaviour:
         vn, ve, _ = pos.velocity_ned_mps
         return north + vn * dt, east + ve * dt
 
-    def _wind(self, inputs: BehaviourInputs) -> WindNE:
+    def _law_heading(self, att: Any, air: Any, time_s: float) -> float:
+        """The heading of the seed's kinematics: the direction of the air-relative velocity,
+        the ATTITUDE yaw turned by the crab of `air_velocity_heading_rad` (the angle of
+        attack from pitch, roll and the flight path, `angle_of_attack_rad`).
+
+        That crab, about ``-alpha sin(phi)``, is the steady one, with no sideslip. A quick
+        roll turns the body, not the velocity (the sideslip it makes decays with the yaw
+        mode), so the crab is low-passed over CRAB_FILTER_S: taken raw it would feed the
+        measured roll back into the bearing with gain ``k1 Va alpha / g`` (1.3 for the
+        Aerosonde at 18 m/s), and the bearing loop would oscillate at 0.5 Hz."""
+        crab = self._crab_rad
+        airspeed = air.airspeed_mps
+        try:
+            if not (math.isfinite(airspeed) and airspeed > 1.0):
+                raise ValueError("no airspeed")
+            sin_gamma = max(-0.5, min(0.5, air.climb_rate_mps / airspeed))
+            alpha = angle_of_attack_rad(att.roll_rad, att.pitch_rad, math.asin(sin_gamma))
+            alpha = max(-MAX_ALPHA_RAD, min(MAX_ALPHA_RAD, alpha))
+            crab = air_velocity_heading_rad(att.roll_rad, att.pitch_rad, 0.0, alpha)
+        except ValueError:
+            pass
+        if self._crab_time_s is None:
+            self._crab_rad = crab
+        else:
+            dt = max(0.0, time_s - self._crab_time_s)
+            self._crab_rad += (crab - self._crab_rad) * min(1.0, dt / CRAB_FILTER_S)
+        self._crab_time_s = time_s
+        return wrap_pi(att.yaw_rad + self._crab_rad)
+
+    def _wind(self, inputs: BehaviourInputs, heading_rad: float) -> WindNE:
         tel = inputs.telemetry
         if tel.wind is not None and self.config.flag("use_wind_message"):
             self.wind_source = "wind_message"
             return WindNE(*tel.wind.velocity_to_ned_mps)
-        assert tel.attitude is not None
-        wind = self.wind_estimator.estimate(tel.attitude.yaw_rad)
+        wind = self.wind_estimator.estimate(heading_rad)
         self.wind_source = self.wind_estimator.source
         return wind
 
@@ -836,7 +891,7 @@ class TrackingBehaviour:
 
     def _record(self, time_s: float, aircraft: tuple[float, float],
                 target: tuple[float, float] | None, rho: float | None, eta: float | None,
-                roll: float, phase: str) -> None:
+                roll: float, phase: str, heading_rad: float, yaw_rad: float) -> None:
         if time_s - self._last_record_s < RECORD_PERIOD_S:
             return
         self._last_record_s = time_s
@@ -844,7 +899,7 @@ class TrackingBehaviour:
         self.samples.append((time_s, aircraft[0], aircraft[1], tn, te,
                              math.nan if eta is None else eta,
                              1.0 if phase == "tracking" else 0.0, roll,
-                             math.nan if rho is None else rho))
+                             math.nan if rho is None else rho, heading_rad, yaw_rad))
 
     @staticmethod
     def _count(counter: dict[str, int], key: str) -> None:

@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.behaviours import BehaviourInputs, FrameObservation, create_behaviour
+from gcs.behaviours import BehaviourInputs, FrameObservation, create_behaviour, tracking
 from gcs.behaviours.tracking import (
     GAIN_DEFAULTS,
     TargetTrack,
@@ -187,7 +188,11 @@ def test_registry_builds_the_behaviour_from_the_examples() -> None:
 
 @dataclass
 class _Plane:
-    """Coordinated-turn kinematics with a first-order roll (the seed's eq 4.1-4.5)."""
+    """Coordinated-turn kinematics with a first-order roll (the seed's eq 4.1-4.5).
+
+    With ``alpha`` > 0 it flies at that angle of attack, so its body yaw is not its heading
+    (the air velocity's): in a bank the yaw leads by ``alpha sin(phi)``, reached through the
+    yaw mode (time constant ``yaw_lag_s``) after a roll, as a real airframe's does."""
 
     north: float
     east: float
@@ -195,9 +200,26 @@ class _Plane:
     roll: float
     airspeed: float
     wind: WindNE
+    alpha: float = 0.0
+    yaw_lag_s: float = 0.7
+    yaw_lead: float = 0.0
+
+    @property
+    def yaw(self) -> float:
+        return self.heading + self.yaw_lead
+
+    @property
+    def pitch(self) -> float:
+        """Level flight: ``tan(theta) = tan(alpha) cos(phi)``."""
+        return math.atan(math.tan(self.alpha) * math.cos(self.roll))
 
     def step(self, roll_cmd: float, dt: float) -> None:
         self.roll += (roll_cmd - self.roll) * min(1.0, 8.0 * dt)
+        a, p = self.alpha, self.pitch
+        steady = math.atan2(math.sin(a) * math.sin(self.roll),
+                            math.cos(a) * math.cos(p) + math.sin(a) * math.cos(self.roll)
+                            * math.sin(p))
+        self.yaw_lead += (steady - self.yaw_lead) * min(1.0, dt / self.yaw_lag_s)
         self.heading += GRAVITY_MPS2 / self.airspeed * math.tan(self.roll) * dt
         self.north += (self.airspeed * math.cos(self.heading) + self.wind.north_mps) * dt
         self.east += (self.airspeed * math.sin(self.heading) + self.wind.east_mps) * dt
@@ -216,7 +238,7 @@ def _telemetry(plane: _Plane, t: float, height: float, wind_message: bool) -> Te
         from_rad = math.atan2(plane.wind.east_mps, plane.wind.north_mps) + math.pi
         wind = WindSample(ms, from_rad, speed, 0.0)
     return Telemetry(
-        1, ms, attitude=AttitudeSample(ms, plane.roll, 0.0, plane.heading, 0.0, 0.0, 0.0),
+        1, ms, attitude=AttitudeSample(ms, plane.roll, plane.pitch, plane.yaw, 0.0, 0.0, 0.0),
         position=PositionSample(ms, math.degrees(lat), math.degrees(lon), 584.0 + height,
                                 height, plane.velocity(), plane.heading),
         air_data=AirDataSample(ms, plane.airspeed, math.hypot(*plane.velocity()[:2]), 0.0, 50,
@@ -229,24 +251,27 @@ def _observation(plane: _Plane, t: float, height: float,
     lat, lon, _ = geodetic_from_ned(ORIGIN, plane.north, plane.east, -height)
     uv, depth = project_points_ned(SIDE, np.array([[target_ne[0], target_ne[1], 0.0]]),
                                    np.array([plane.north, plane.east, -height]), plane.roll,
-                                   0.0, plane.heading)
+                                   plane.pitch, plane.yaw)
     u, v = float(uv[0, 0]), float(uv[0, 1])
     blob = None
     if depth[0] > 0.0 and 0.0 <= u <= SIDE.width_px - 1 and 0.0 <= v <= SIDE.height_px - 1:
         blob = Blob(1, 9, (u, v), (int(u) - 1, int(v) - 1, 3, 3), int(u) - 1, int(u) + 1,
                     np.array([[u, v]]))
-    return FrameObservation(t, SIDE, plane.roll, 0.0, plane.heading, lat, lon, height, blob)
+    return FrameObservation(t, SIDE, plane.roll, plane.pitch, plane.yaw, lat, lon, height, blob)
 
 
 def _fly(b: TrackingBehaviour, plane: _Plane, duration_s: float, *, height: float = 100.0,
          target_velocity: tuple[float, float] = (0.0, 0.0), delay_s: float = 0.33,
-         wind_message: bool = True, show_target: bool = True) -> list[float]:
-    """The behaviour in the loop: 25 Hz setpoints, 10 Hz frames delivered `delay_s` late."""
+         wind_message: bool = True, show_target: bool = True,
+         command_delay_s: float = 0.0) -> list[float]:
+    """The behaviour in the loop: 25 Hz setpoints that reach the aircraft `command_delay_s`
+    late, 10 Hz frames delivered `delay_s` late."""
     dt, frame_period = 0.04, 0.1
     pending: list[tuple[float, FrameObservation]] = []
     rolls: list[float] = []
     next_frame = 0.0
     roll_cmd = plane.roll
+    in_flight: deque[tuple[float, float]] = deque()
     for k in range(round(duration_s / dt)):
         t = k * dt
         target = (target_velocity[0] * t, target_velocity[1] * t)
@@ -263,8 +288,10 @@ def _fly(b: TrackingBehaviour, plane: _Plane, duration_s: float, *, height: floa
             sp = b.step(inputs)
             assert sp is not None
             assert math.isfinite(sp.roll_rad) and math.isfinite(sp.pitch_rad)
-            roll_cmd = sp.roll_rad
-            rolls.append(roll_cmd)
+            in_flight.append((t + command_delay_s, sp.roll_rad))
+            rolls.append(sp.roll_rad)
+        while in_flight and in_flight[0][0] <= t + 1e-9:
+            roll_cmd = in_flight.popleft()[1]
         plane.step(roll_cmd, dt)
     return rolls
 
@@ -284,6 +311,51 @@ def test_closed_loop_eta_zero_orbit_has_the_theorem_eccentricity() -> None:
     assert stats["roll_limit_violations"] == 0
     assert max(abs(r) for r in rolls) <= math.radians(20.0) + 1e-12
     assert stats["orbit_eccentricity"] == pytest.approx(5.0 / 13.0, abs=0.03)
+
+
+def _conserved_spread(b: TrackingBehaviour, wind: WindNE, airspeed: float) -> float:
+    """Relative spread of rho (Va + wind along the heading of an eta = 0 orbit) over the
+    settled orbit: the quantity Theorem 4.3.3's ellipse conserves."""
+    data = np.array([row[:9] for row in b.samples if row[6] == 1.0 and row[0] > 30.0])
+    rel_n, rel_e = data[:, 1] - data[:, 3], data[:, 2] - data[:, 4]
+    tangent = np.arctan2(-rel_e, -rel_n) - 0.5 * math.pi
+    value = np.hypot(rel_n, rel_e) * (airspeed + wind.north_mps * np.cos(tangent)
+                                      + wind.east_mps * np.sin(tangent))
+    return float(np.ptp(value) / np.mean(value))
+
+
+def test_high_alpha_airframe_keeps_the_eta_zero_orbit_on_its_ellipse(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The Aerosonde flies the seed's Vw / Va at 18 m/s and 13 deg angle of attack, where its
+    yaw leads its heading by alpha sin(phi). The law on the filtered crab conserves
+    rho (Va + Vw cos) (the ellipse of eccentricity Vw / Va) with a still bearing; the body
+    yaw instead walks the orbit outwards, and the unfiltered crab makes the loop ring."""
+    wind = WindNE(-6.92, 0.0)
+    alpha = math.radians(13.0)
+
+    def fly() -> TrackingBehaviour:
+        b = behaviour(eta_bar_deg=0.0, design_wind_mps=6.92, design_airspeed_mps=18.0,
+                      design_altitude_m=150.0, settle_s=30.0, view_margin_deg=5.0,
+                      phi_bar_deg=30.0)
+        _fly(b, replace(_start_plane(wind, rng_m=200.0, airspeed=18.0), alpha=alpha), 220.0,
+             height=150.0, command_delay_s=0.1)
+        return b
+
+    def bearing_swing_deg(b: TrackingBehaviour) -> float:
+        return float(np.degrees(np.std([row[5] for row in b.samples if row[0] > 30.0])))
+
+    b = fly()
+    stats = b.orbit_statistics()
+    assert stats["target_in_fov_fraction"] == 1.0
+    assert stats["orbit_eccentricity"] == pytest.approx(6.92 / 18.0, abs=0.02)
+    assert _conserved_spread(b, wind, 18.0) < 0.03 and bearing_swing_deg(b) < 0.3
+    monkeypatch.setattr(tracking, "air_velocity_heading_rad", lambda *_: 0.0)
+    body_yaw = fly()
+    assert _conserved_spread(body_yaw, wind, 18.0) > 3.0 * _conserved_spread(b, wind, 18.0)
+    monkeypatch.undo()
+    monkeypatch.setattr(tracking, "CRAB_FILTER_S", 1e-3)
+    raw = fly()
+    assert bearing_swing_deg(raw) > 3.0 * bearing_swing_deg(b)
 
 
 def test_closed_loop_eta_bar_30_orbit_is_rounder_than_eta_zero() -> None:
@@ -421,6 +493,11 @@ SPEEDUP = 2.0
 measured under load); faster, the daemon falls behind the SITL and the loop sees the lag."""
 
 
+SPEEDUP_6DOF = 3.0
+"""The 6-DOF flights: 3 leaves the 2-core CI machine headroom (4 measured with two flights
+at once on an idle one)."""
+
+
 def _gcs_fly(scenario: Path, report_dir: Path, speedup: float = SPEEDUP) -> dict[str, object]:
     env = {**os.environ, "MPLBACKEND": "Agg"}
     proc = subprocess.run(
@@ -458,6 +535,47 @@ def test_gcs_fly_wind_keeps_the_target_in_view_on_the_seed_orbit(tmp_path: Path)
     assert ecc is not None and 0.1 < ecc < 5.0 / 13.0  # type: ignore[operator]
     assert (tmp_path / "wind" / "tracking_orbit.png").is_file()
     assert (tmp_path / "wind" / "tracking_image_plane.png").is_file()
+
+
+@pytest.mark.timeout(300)
+def test_gcs_fly_6dof_in_gusts_keeps_the_target_in_view_with_both_bearing_bounds(
+        tmp_path: Path) -> None:
+    """The 6-DOF Aerosonde at the seed's Vw / Va, light gusts, video 0.33 s late: in view for
+    99 % of the frames with eta_bar 0 and 30 deg. At eta_bar = 0 the gusts move the conserved
+    quantity each turn, so a 1.3-turn fit scatters about Vw / Va (0.26-0.53 turn by turn,
+    0.42 over three turns, the seed's 0.42); eta_bar = 30 deg rounds the orbit below Vw / Va
+    (seed 0.33)."""
+    eccentricity = {}
+    for eta_bar in (0.0, 30.0):
+        name = f"eta_bar_{eta_bar:g}"
+        report = _gcs_fly(_shortened(tmp_path, "track_wind_6dof", 180.0, eta_bar_deg=eta_bar),
+                          tmp_path / name, speedup=SPEEDUP_6DOF)
+        assert report["sitl_exit_status"] == 0, name
+        assert report["target_in_fov_fraction"] >= 0.99, name  # type: ignore[operator]
+        assert report["roll_limit_violations"] == 0, name
+        ecc = report["orbit_eccentricity"]
+        assert isinstance(ecc, float), name
+        eccentricity[eta_bar] = ecc
+    assert 0.25 < eccentricity[0.0] < 0.6
+    assert 0.1 < eccentricity[30.0] < 6.92 / 18.0
+
+
+@pytest.mark.timeout(240)
+def test_gcs_fly_6dof_without_gusts_flies_the_eta_zero_ellipse_of_theorem_4_3_3(
+        tmp_path: Path) -> None:
+    """Theorem 4.3.3 on the 6-DOF through MAVLink and the delayed video: eta = nu = 0 in a
+    steady wind flies the conic of eccentricity Vw / Va (measured 0.388 against 0.384; the
+    law on the body yaw instead of the air-velocity heading read 0.39 on an orbit that
+    spiralled out of the view)."""
+    path = _shortened(tmp_path, "track_wind_6dof", 160.0, eta_bar_deg=0.0)
+    path.write_text(path.read_text().replace('gusts = "light"', 'gusts = "none"'))
+    report = _gcs_fly(path, tmp_path / "calm_gusts", speedup=SPEEDUP_6DOF)
+    assert report["target_in_fov_fraction"] == 1.0
+    assert report["orbit_eccentricity"] == pytest.approx(6.92 / 18.0, abs=0.02)
+    samples = np.genfromtxt(tmp_path / "calm_gusts" / "tracking.csv", delimiter=",",
+                            names=True)
+    settled = (samples["tracking"] == 1.0) & (samples["time_s"] > 35.0)
+    assert np.degrees(np.std(samples["bearing_rad"][settled])) < 0.5
 
 
 @pytest.mark.timeout(180)

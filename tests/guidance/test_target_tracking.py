@@ -32,6 +32,8 @@ from guidance.tracking_kinematics import (
     GRAVITY_MPS2,
     VelocityNE,
     WindNE,
+    air_velocity_heading_rad,
+    angle_of_attack_rad,
     bearing_rate_radps,
     line_of_sight_rate_radps,
     longitudinal_offset_rad,
@@ -45,6 +47,7 @@ from guidance.tracking_simulation import (
     simulate_tracking,
 )
 from vision.camera import CameraSpec, project_points_ned
+from vision.frames import rotation_ned_from_body
 
 SIDE_CAMERA = CameraSpec(azimuth_rad=0.5 * math.pi, depression_rad=math.radians(30.0))
 SEED_WIND = WindNE.from_meteorological(5.0, 0.0)  # 5 m/s from the North
@@ -417,3 +420,40 @@ def test_wind_from_turn_recovers_wind_without_heading() -> None:
     assert math.hypot(noisy.north_mps - truth[0], noisy.east_mps - truth[1]) < 0.2
     with pytest.raises(ValueError, match="turn"):
         wind_from_turn(np.tile([[13.0, 0.0]], (10, 1)), np.full(10, 13.0))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-0.4, 0.4), angles, st.floats(-0.1, 0.35))
+def test_angle_of_attack_and_air_heading_invert_the_body_velocity(
+        roll: float, pitch: float, yaw: float, alpha: float) -> None:
+    """A no-sideslip velocity (cos a, 0, sin a) in body axes, taken to NED: its flight-path
+    angle gives back alpha, and its horizontal direction is the air-velocity heading."""
+    velocity = rotation_ned_from_body(roll, pitch, yaw) @ np.array(
+        [math.cos(alpha), 0.0, math.sin(alpha)])
+    gamma = -math.asin(float(velocity[2]))
+    assert angle_of_attack_rad(roll, pitch, gamma) == pytest.approx(alpha, abs=1e-9)
+    heading = air_velocity_heading_rad(roll, pitch, yaw, alpha)
+    expected = math.atan2(float(velocity[1]), float(velocity[0]))
+    assert math.remainder(heading - expected, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_aerosonde_turn_trim_heading_trails_yaw_by_about_alpha_sin_phi() -> None:
+    """The 6-DOF Aerosonde trimmed in a 200 m right turn at 18 m/s: the attitude alone gives
+    its angle of attack, and its air velocity points outside the yaw by ~alpha sin(phi)."""
+    from sitl.airframe import Airframe
+    from sitl.trim import trim
+
+    result = trim(Airframe.aerosonde(), 18.0, 0.0, 200.0)
+    roll, pitch = float(result.state[6]), float(result.state[7])
+    assert angle_of_attack_rad(roll, pitch, 0.0) == pytest.approx(result.alpha_rad, abs=1e-9)
+    crab = air_velocity_heading_rad(roll, pitch, 0.0, result.alpha_rad)
+    assert result.alpha_rad > math.radians(10.0)  # the Aerosonde is slow here
+    assert crab < 0.0  # trails the yaw in a right turn: the camera's zero is not the heading's
+    assert crab == pytest.approx(-result.alpha_rad * math.sin(roll), rel=0.1)
+
+
+def test_angle_of_attack_is_refused_near_knife_edge() -> None:
+    with pytest.raises(ValueError, match="no angle of attack"):
+        angle_of_attack_rad(0.5 * math.pi, 0.0, 0.1)
+    with pytest.raises(ValueError, match="roll_rad"):
+        angle_of_attack_rad(math.nan, 0.0, 0.0)
