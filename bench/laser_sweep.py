@@ -54,17 +54,21 @@ sys.path.insert(0, str(ROOT))
 
 from gcs.behaviours import DistanceObservation, create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
+from gcs.laser_flight import (  # noqa: E402
+    home_item,
+    int_item_from_wire,
+    telemetry,
+    wire_from_int_item,
+)
 from gcs.link import MissionItemInt  # noqa: E402
-from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry  # noqa: E402
 from sitl.laser import LaserRangefinder  # noqa: E402
-from sitl.mavlink_mission import WireItem, item_from_wire, wire_from_item  # noqa: E402
+from sitl.mavlink_mission import item_from_wire, wire_from_item  # noqa: E402
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN  # noqa: E402
 from sitl.mission import Mission  # noqa: E402
 from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
 from sitl.sensor_streams import half_span_m  # noqa: E402
 from sitl.simulation import Simulation  # noqa: E402
 from sitl.world import Box, Cylinder  # noqa: E402
-from vision.geodesy import geodetic_from_ned  # noqa: E402
 
 DESIGNS = ((50.0, 2, 150.0), (50.0, 2, 150.0), (40.0, 2, 150.0), (50.0, 2, 100.0))
 
@@ -86,24 +90,8 @@ def run_variant(scenario: Scenario, index: int, base_seed: int) -> Scenario:
                                laser=laser, gcs=gcs, seed=base_seed + index)
 
 
-def _home_item(sim: Simulation) -> MissionItemInt:
-    home = sim.home
-    lat, lon, _ = geodetic_from_ned(DEFAULT_ORIGIN, home.north_m, home.east_m, 0.0)
-    return MissionItemInt(16, x=round(math.degrees(lat) * 1e7), y=round(math.degrees(lon) * 1e7),
-                          z=DEFAULT_ORIGIN.alt_m)
 
 
-def _telemetry(sim: Simulation) -> Telemetry:
-    s = sim.state
-    t_ms = sim.time_boot_ms
-    lat, lon, alt = geodetic_from_ned(DEFAULT_ORIGIN, float(s.north_m[0]), float(s.east_m[0]),
-                                      float(s.down_m[0]))
-    v = s.velocity_ned_mps[0]
-    pos = PositionSample(t_ms, math.degrees(lat), math.degrees(lon), alt, -float(s.down_m[0]),
-                         (float(v[0]), float(v[1]), float(v[2])), float(s.yaw_rad[0]))
-    att = AttitudeSample(t_ms, float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
-                         0.0, 0.0, 0.0)
-    return Telemetry(1, t_ms, attitude=att, position=pos)
 
 
 def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
@@ -118,8 +106,8 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
     spec = scenario.laser.to_spec()
     laser = LaserRangefinder(world, spec, seed=scenario.seed)
     radius = half_span_m(sim)
-    home = _home_item(sim)
-    behaviour.mission_downloaded([home, *(_wire_to_int(wire_from_item(i, DEFAULT_ORIGIN))
+    home = home_item(sim)
+    behaviour.mission_downloaded([home, *(int_item_from_wire(wire_from_item(i, DEFAULT_ORIGIN))
                                           for i in sim.mission.items)])
     pending: list[tuple[float, list[MissionItemInt]]] = []
     altitude = scenario.aircraft.altitude_m
@@ -141,13 +129,13 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
                              float(s.yaw_rad[0]))
         if reading is not None:
             behaviour.observe_distance(DistanceObservation(
-                t, reading.range_m, spec.min_range_m, spec.range_m, 0, _telemetry(sim)))
+                t, reading.range_m, spec.min_range_m, spec.range_m, 0, telemetry(sim)))
             items = behaviour.take_mission()
             if items is not None:
                 pending.append((t + upload_delay_s, items))
         while pending and pending[0][0] <= t:
             _, items = pending.pop(0)
-            sim.set_mission(Mission(tuple(item_from_wire(_int_to_wire(i), DEFAULT_ORIGIN)
+            sim.set_mission(Mission(tuple(item_from_wire(wire_from_int_item(i), DEFAULT_ORIGIN)
                                           for i in items[1:]), sim.mission.end_action))
             behaviour.mission_result(None)
     g = behaviour.guarantee
@@ -185,14 +173,8 @@ def _classify(world: Any, pos: np.ndarray, altitude_m: float, radius_m: float) -
     return "beam" if tops > altitude_m else "roof"
 
 
-def _wire_to_int(w: WireItem) -> MissionItemInt:
-    return MissionItemInt(w.command, w.frame, w.param1, w.param2, w.param3, w.param4, w.x, w.y,
-                          w.z, w.autocontinue)
 
 
-def _int_to_wire(i: MissionItemInt) -> WireItem:
-    return WireItem(i.command, i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
-                    i.autocontinue)
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:

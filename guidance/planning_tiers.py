@@ -5,18 +5,22 @@ feedback law (vision, ch. 3) or the laser planner (2.1); tier two plans a local 
 around obstacles with TTC 3-10 s and may be overridden by tier one; tier three plans the global
 path to the goal when TTC > 10 s and may be overridden by tier two when pop-up obstacles appear.
 
-`path_time_to_collision_s` measures the TTC along the path being flown. `select_tier` is the
-pure hand-over decision; it says which tier must act now:
+`path_time_to_collision_s` measures the TTC along the path being flown (the plan in force),
+at the planning margin, against every known obstacle and pop-up point. `select_tier` is the
+pure hand-over decision; it says whether the plan in force stays, and which tier must replace
+it:
 
-- REACTIVE when TTC < 3 s; once reactive, it keeps control until TTC exceeds 3 s plus a
-  hysteresis, so a TTC hovering at the boundary cannot make the command chatter;
-- on release from REACTIVE the aircraft is off its path: LOCAL replans from where it is back
-  onto the path, whatever the TTC;
-- LOCAL when 3 s <= TTC < 10 s, or when a local plan is demanded and no threat is left;
-- GLOBAL when TTC >= 10 s (finite): there is time to replan the whole route with the new
-  obstacle on the map;
-- a failed local plan escalates: to REACTIVE inside 10 s, to GLOBAL beyond;
-- NONE: no threat on the path, keep flying it.
+- a plan in force that stays clear (infinite TTC) is kept, whichever tier made it. A reactive
+  manoeuvre is therefore never overridden by an upper tier while it is clear (Fig 3.1: the
+  reactive tier overrides the others, not the reverse), and a plan is not replaced just
+  because more of an obstacle it already clears has been seen;
+- a blocked plan is replaced by the tier of its TTC band: REACTIVE below 3 s, LOCAL 3-10 s,
+  GLOBAL beyond. While a tier is active its band reaches a hysteresis higher, so a TTC that
+  hovers at a band edge keeps the tier that acted; the hysteresis never delays REACTIVE;
+- a failed local plan escalates: to REACTIVE inside the local band, to GLOBAL beyond.
+
+The TTC passed in is the one left when the new plan can act. A caller whose plans take time
+to reach the vehicle (a mission upload) subtracts that delay first.
 
 `replan_local` is tier two: a small Dubins RRT* in a window around the aircraft and the
 rejoin point on the original path beyond the obstacle, with the newly seen obstacles added.
@@ -48,7 +52,8 @@ class Tier(Enum):
 
 @dataclass(frozen=True)
 class TierThresholds:
-    """TTC boundaries of Fig 3.1 (3 s and 10 s) and the reactive release hysteresis."""
+    """TTC boundaries of Fig 3.1 (3 s and 10 s) and the hysteresis by which a band reaches
+    higher while its own tier is active."""
 
     reactive_s: float = 3.0
     local_s: float = 10.0
@@ -66,11 +71,13 @@ class TierThresholds:
 
 @dataclass(frozen=True)
 class TierDecision:
-    """The tier that must act, why, and the TTC the decision was based on."""
+    """The tier that must act (or, with `replan` False, whose plan stays in force), why, and
+    the TTC the decision was based on."""
 
     tier: Tier
     reason: str
     time_to_collision_s: float
+    replan: bool = True
 
 
 def _polyline(points_ne: FloatArray) -> FloatArray:
@@ -99,14 +106,28 @@ def _sample_polyline(pts: FloatArray, spacing_m: float) -> tuple[FloatArray, Flo
 
 
 def path_time_to_collision_s(path_ne: FloatArray, obstacle_map: ObstacleMap, margin_m: float,
-                             groundspeed_mps: float, spacing_m: float = 1.0) -> float:
+                             groundspeed_mps: float, spacing_m: float = 1.0,
+                             start_tolerance_m: float | None = None) -> float:
     """Time to reach the first point of the path (first vertex = aircraft) within `margin_m`
-    of an obstacle, flying it at `groundspeed_mps`; inf if the whole path is clear."""
+    of an obstacle, flying it at `groundspeed_mps`; inf if the whole path is clear.
+
+    With `start_tolerance_m` given, a path that starts inside the margin is measured against
+    its start clearance less that tolerance instead: it may move away, never closer. An
+    aircraft already inside the margin would otherwise see a TTC of 0 on every path, the
+    ones leaving the obstacle too, and replan at every reading.
+    """
     require_positive("groundspeed_mps", groundspeed_mps)
     require_positive("spacing_m", spacing_m)
     require_finite("margin_m", margin_m)
     pts, s = _sample_polyline(_polyline(path_ne), spacing_m)
-    blocked = np.flatnonzero(obstacle_map.clearance_m(pts) < margin_m)
+    clearance = obstacle_map.clearance_m(pts)
+    limit = margin_m
+    if start_tolerance_m is not None:
+        require_finite("start_tolerance_m", start_tolerance_m)
+        if start_tolerance_m < 0.0:
+            raise ValueError(f"start_tolerance_m must be >= 0, got {start_tolerance_m!r}")
+        limit = min(margin_m, float(clearance[0]) - start_tolerance_m)
+    blocked = np.flatnonzero(clearance < limit)
     if blocked.size == 0:
         return math.inf
     return float(s[blocked[0]]) / groundspeed_mps
@@ -116,28 +137,37 @@ def select_tier(time_to_collision_s: float, active: Tier, thresholds: TierThresh
                 local_plan_failed: bool = False) -> TierDecision:
     """The hand-over rules of Fig 3.1 (see the module docstring), as a pure function.
 
-    `active` is the tier that acted last (REACTIVE while the reactive law holds command).
+    `time_to_collision_s` is measured along the plan in force, against every known obstacle
+    and pop-up point, at the planning margin; `active` is the tier whose plan that is (NONE
+    for the a priori plan, or once a tier's manoeuvre is over). A plan in force that stays
+    clear (infinite TTC) is kept whatever tier made it: this is what stops the tiers from
+    handing over back and forth as more of an obstacle is seen, and it is what keeps an
+    upper tier from overriding a reactive manoeuvre that is still clear. A blocked plan is
+    replaced by the tier of its TTC band; each band reaches `hysteresis_s` higher while its
+    own tier is active, so a TTC that hovers at a boundary keeps the tier that acted.
     """
     ttc = time_to_collision_s
     if math.isnan(ttc) or ttc < 0.0:
         raise ValueError(f"time_to_collision_s must be >= 0 or inf, got {ttc!r}")
-    release_s = thresholds.reactive_s + (thresholds.hysteresis_s if active is Tier.REACTIVE
-                                         else 0.0)
-    if ttc < release_s:
+    if math.isinf(ttc) and not local_plan_failed:
+        why = "path clear" if active is Tier.NONE else "plan in force clear by the margin"
+        return TierDecision(active, why, ttc, replan=False)
+    h = thresholds.hysteresis_s
+    reactive_top = thresholds.reactive_s + (h if active is Tier.REACTIVE else 0.0)
+    local_top = thresholds.local_s + (h if active in (Tier.LOCAL, Tier.REACTIVE) else 0.0)
+    if ttc < reactive_top:
         why = ("TTC below the reactive horizon" if ttc < thresholds.reactive_s
                else "reactive holds command inside the release hysteresis")
         return TierDecision(Tier.REACTIVE, why, ttc)
     if local_plan_failed:
-        if ttc < thresholds.local_s:
+        if ttc < local_top:
             return TierDecision(Tier.REACTIVE, "local plan failed inside the local horizon", ttc)
         return TierDecision(Tier.GLOBAL, "local plan failed; replan the whole route", ttc)
-    if active is Tier.REACTIVE:
-        return TierDecision(Tier.LOCAL, "reactive released: plan back onto the path", ttc)
-    if ttc < thresholds.local_s:
-        return TierDecision(Tier.LOCAL, "obstacle inside the local horizon", ttc)
-    if math.isfinite(ttc):
-        return TierDecision(Tier.GLOBAL, "obstacle beyond the local horizon", ttc)
-    return TierDecision(Tier.NONE, "path clear", ttc)
+    if ttc < local_top:
+        why = ("obstacle inside the local horizon" if ttc < thresholds.local_s
+               else "local holds command inside the hysteresis")
+        return TierDecision(Tier.LOCAL, why, ttc)
+    return TierDecision(Tier.GLOBAL, "obstacle beyond the local horizon", ttc)
 
 
 @dataclass(frozen=True)

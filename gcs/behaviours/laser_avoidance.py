@@ -35,10 +35,12 @@ of the original path" and the aircraft rejoins its original route after the obst
 * ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): a Dubins RRT* plans through the known map (the
   scenario's city, and the first ``known_obstacles`` of its [[obstacles]]; `use_scenario`)
   through each mission waypoint in turn and uploads the sampled path. Laser returns the map
-  does not explain become pop-up obstacles; the time to collision along the remaining path
-  picks the tier (`select_tier`): LOCAL replans a detour with `replan_local`, REACTIVE
-  uploads the `plan_reactive` waypoints on the remaining path, GLOBAL replans to the next
-  waypoint.
+  does not explain become pop-up obstacles. The plan in force is kept while it clears every
+  known point by the margin; once blocked, the time to collision along it, less the
+  plan-and-upload delay, picks the tier that replaces it (`select_tier`): LOCAL replans a
+  detour with `replan_local`, REACTIVE uploads the `plan_reactive` waypoints on the
+  remaining path (planned from where the aircraft will be when the upload lands), GLOBAL
+  replans to the next waypoint.
 
 Frames: the behaviours work in NED metres about the mission's home (item 0 of the downloaded
 mission); the scenario's map is shifted by the aircraft's start (home is below it).
@@ -229,6 +231,7 @@ class LaserMissionBehaviour:
         self.max_cross_track_m = 0.0
         self.laser_max_range_m: float | None = None
         self.upload_delay_s = 0.5
+        self.upload_delay_max_s = 0.0
         self._queued_at_s: float | None = None
         self._measure_delay = False
 
@@ -361,6 +364,7 @@ class LaserMissionBehaviour:
             delay = obs.time_s - self._queued_at_s
             self.upload_delay_s = delay if self.counters["missions_uploaded"] <= 1 else \
                 0.5 * (self.upload_delay_s + delay)
+            self.upload_delay_max_s = max(self.upload_delay_max_s, delay)
             self._measure_delay = False
         if self._original_track is not None:
             self._original_track.advance(pose.ne)
@@ -993,10 +997,13 @@ class ScanningBehaviour(LaserMissionBehaviour):
 # rrt
 
 
+# Inside the margin of a point already, a plan is blocked only where it comes this much closer.
+_INSIDE_MARGIN_TOLERANCE_M = 1.0
 _RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iterations": 200.0,
               "local_iterations": 150.0, "known_obstacles": 0.0, "vertical_margin_m": 5.0,
-              "popup_radius_m": 4.0, "sample_step_m": 10.0, "z_l_m": 90.0, "z_w_m": 55.0,
-              "map_margin_m": 150.0, "first_lead_s": 6.0, "seed": 1.0}
+              "popup_radius_m": 4.0, "popup_depth_m": 20.0, "sample_step_m": 10.0,
+              "z_l_m": 90.0, "z_w_m": 55.0, "map_margin_m": 150.0, "first_lead_s": 6.0,
+              "seed": 1.0}
 
 
 def map_obstacles(scenario: Scenario, known_obstacles: int, altitude_m: float,
@@ -1089,7 +1096,12 @@ class RRTBehaviour(LaserMissionBehaviour):
         self._altitude_m = 0.0
         self._tier = Tier.NONE
         self._need_plan = False
-        self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier}
+        self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier if t is not Tier.NONE}
+        self._manoeuvre_end = 0
+        self._unacked_since_s: float | None = None
+        self._last_acting: Tier | None = None
+        self.handovers = 0
+        self.plans_kept = 0
         self.first_threat: dict[str, object] | None = None
         self.planned_length_m: float | None = None
         self.planned_min_clearance_m: float | None = None
@@ -1097,7 +1109,8 @@ class RRTBehaviour(LaserMissionBehaviour):
     @classmethod
     def from_config(cls, config: GcsConfig) -> RRTBehaviour:
         """From [gcs] gains turn_radius_m, margin_m, step_m, iterations, local_iterations,
-        known_obstacles, vertical_margin_m, popup_radius_m, sample_step_m, z_l_m, z_w_m
+        known_obstacles, vertical_margin_m, popup_radius_m, popup_depth_m, sample_step_m,
+        z_l_m, z_w_m
         (reactive tier; z_l >= 3R), map_margin_m, first_lead_s, seed."""
         if config.steps:
             raise ValueError("behaviour 'rrt' takes no steps")
@@ -1108,6 +1121,8 @@ class RRTBehaviour(LaserMissionBehaviour):
         for k in ("popup_radius_m", "sample_step_m", "first_lead_s"):
             if not g[k] > 0.0:
                 raise ValueError(f"rrt: {k} must be > 0, got {g[k]}")
+        if g["popup_depth_m"] < 0.0:
+            raise ValueError(f"rrt: popup_depth_m must be >= 0, got {g['popup_depth_m']}")
         return cls(g)
 
     def use_scenario(self, scenario: Scenario) -> None:
@@ -1132,17 +1147,38 @@ class RRTBehaviour(LaserMissionBehaviour):
                 self.gains["vertical_margin_m"]))
         self._need_plan = True
 
+    def _plan_delay_s(self) -> float:
+        """An upper bound of how long a plan made now takes to reach the vehicle:
+        first_lead_s before any upload; then the longest plan-and-upload delay measured
+        (at least 1 s), plus what may be left of an upload still in flight, since the daemon
+        uploads one mission at a time. A first waypoint the aircraft has passed when the
+        upload lands turns it back (AUTO flies item 1 from where it is), so the bound errs
+        long."""
+        if self.counters["missions_uploaded"] == 0:
+            return self.gains["first_lead_s"]
+        longest = max(self.upload_delay_max_s, self.upload_delay_s, 1.0)
+        if self._unacked_since_s is not None and self.last_time_s is not None:
+            return longest + max(longest - (self.last_time_s - self._unacked_since_s), 0.0)
+        return longest
+
+    def queue_items(self, items: list[MissionItemInt], reason: str) -> None:
+        super().queue_items(items, reason)
+        if self._unacked_since_s is None:
+            self._unacked_since_s = self.last_time_s
+
+    def mission_result(self, error: str | None) -> None:
+        # The daemon takes the newest plan queued meanwhile as soon as this upload ends.
+        super().mission_result(error)
+        self._unacked_since_s = self.last_time_s if self._pending is not None else None
+
     def _lead(self, pose: Pose2, path_ne: FloatArray, ttc_s: float = math.inf
               ) -> tuple[Pose, int]:
         """Where the aircraft will be on `path_ne` (first vertex = aircraft) when the plan
-        reaches it, and the index of the next vertex: first_lead_s of travel before any
-        upload, then the measured plan-and-upload delay (an upper bound: a first waypoint the
-        aircraft has already passed would turn it back), but never more than half the time
-        to collision, so a replan starts before the threat it answers."""
+        reaches it, and the index of the next vertex (`_plan_delay_s` of travel: a first
+        waypoint the aircraft has already passed would turn it back), but never more than
+        half the time to collision, so a replan starts before the threat it answers."""
         v = max(pose.groundspeed_mps, 1.0)
-        lead_s = (self.gains["first_lead_s"] if self.counters["missions_uploaded"] == 0
-                  else max(self.upload_delay_s, 1.0))
-        return point_along(path_ne, min(lead_s, 0.5 * ttc_s) * v)
+        return point_along(path_ne, min(self._plan_delay_s(), 0.5 * ttc_s) * v)
 
     def _plan_global(self, pose: Pose2, why: str, ttc_s: float = math.inf) -> bool:
         """RRT* from the lead point through the original waypoints still ahead."""
@@ -1217,10 +1253,21 @@ class RRTBehaviour(LaserMissionBehaviour):
                  and located.point_ned is not None and self._is_popup(located.point_ned))
         if popup:
             assert located is not None and located.point_ned is not None
-            self.popups.append(Circle(located.point_ned[0], located.point_ned[1],
-                                      self.gains["popup_radius_m"]))
+            self.popups.append(self._popup(located.point_ned, pose.yaw_rad))
         if popup or self._tier is not Tier.NONE:
             self._tiers(pose)
+
+    def _popup(self, point: tuple[float, float, float], beam_rad: float) -> MapObstacle:
+        """A return says "a surface here, and solid behind it": a `popup_radius_m` wide
+        strip from the return `popup_depth_m` on along the beam (a circle of the radius with
+        no depth). A single beam cannot see how deep the obstacle is; a plan that treats the
+        return as a point turns back across the obstacle's unseen far corner."""
+        r, depth = self.gains["popup_radius_m"], self.gains["popup_depth_m"]
+        if depth <= 0.0:
+            return Circle(point[0], point[1], r)
+        c, s = math.cos(beam_rad), math.sin(beam_rad)
+        half = 0.5 * depth
+        return Rect(point[0] + half * c, point[1] + half * s, depth + 2.0 * r, 2.0 * r, beam_rad)
 
     def _is_popup(self, point: tuple[float, float, float]) -> bool:
         """A return the known map does not explain (farther than a few metres from it)."""
@@ -1230,66 +1277,120 @@ class RRTBehaviour(LaserMissionBehaviour):
         return near > 3.0
 
     def _tiers(self, pose: Pose2) -> None:
+        """One hand-over decision (`select_tier`) on the plan in force, and the plan of the
+        tier that must act. A plan in force is kept while it clears every known point by the
+        margin; a tier's label lasts until the aircraft has flown its manoeuvre (reactive:
+        past the corner and resume point; local: past the rejoin point)."""
         assert self._track is not None
+        if self._tier is not Tier.NONE and self._track.segment >= self._manoeuvre_end:
+            self._tier = Tier.NONE
         rest = self._track.remaining(pose.ne)
         world = self._map(tuple(self.popups))
         ttc = path_time_to_collision_s(rest, world, self.rrt.margin_m,
-                                       max(pose.groundspeed_mps, 1.0))
-        decision = select_tier(ttc, self._tier, self.thresholds)
-        self.tier_counts[decision.tier.value] += 1
-        if self.first_threat is None and decision.tier is not Tier.NONE:
+                                       max(pose.groundspeed_mps, 1.0),
+                                       start_tolerance_m=_INSIDE_MARGIN_TOLERANCE_M)
+        # The bands of Fig 3.1 are times the tier has to act in; a plan acts only once it
+        # is on board, so the band is chosen by the TTC left when the upload lands.
+        delay = self._plan_delay_s()
+        ttc_on_board = max(ttc - delay, 0.0)
+        decision = select_tier(ttc_on_board, self._tier, self.thresholds)
+        if not decision.replan:
+            self.plans_kept += 1
+            return
+        if self.first_threat is None:
             self.first_threat = {"tier": decision.tier.value, "time_to_collision_s": ttc,
-                                 "time_s": self.last_time_s}
-        if decision.tier is Tier.NONE:
-            self._tier = Tier.NONE
-            return
-        if decision.tier is self._tier and decision.tier is not Tier.REACTIVE:
-            return  # that tier's plan is being flown; a new threat re-enters through TTC
-        self.event(f"tier_{decision.tier.value}", f"{decision.reason}, TTC {ttc:.1f} s")
-        if decision.tier is Tier.LOCAL:
-            start, nxt = self._lead(pose, rest, ttc)
-            path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
-            plan = replan_local(start, path, self._map(), tuple(self.popups), self.local,
-                                self.rng) if path.shape[0] >= 2 else None
-            if plan is not None:
-                self._tier = Tier.LOCAL
-                detour = self._sample(plan.detour.chain)
-                after = np.array(plan.waypoints_ne[len(plan.detour.poses):]).reshape(-1, 2)
-                poly = np.vstack([[start.north_m, start.east_m], detour, after])
-                self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
-                self.queue_mission(poly, self._altitude_m, "local RRT* detour")
+                                 "time_on_board_s": ttc_on_board, "time_s": self.last_time_s}
+        self.event(f"tier_{decision.tier.value}", f"{decision.reason}, TTC {ttc:.1f} s "
+                                                  f"({ttc_on_board:.1f} s once on board)")
+        reactive_tried = decision.tier is Tier.REACTIVE
+        if reactive_tried:
+            if self._reactive(pose, rest):
+                self._acted(Tier.REACTIVE)
                 return
-            decision = select_tier(ttc, self._tier, self.thresholds, local_plan_failed=True)
+            self.event("reactive_failed", "no trackable side: the local planner tries")
+        if decision.tier in (Tier.LOCAL, Tier.REACTIVE):
+            if self._local(pose, rest, ttc):
+                self._acted(Tier.LOCAL)
+                return
+            decision = select_tier(ttc_on_board, self._tier, self.thresholds,
+                                   local_plan_failed=True)
             self.event("local_failed", decision.reason)
-        if decision.tier is Tier.REACTIVE:
-            self._tier = Tier.REACTIVE
-            self._reactive(pose, rest)
-            return
-        if decision.tier is Tier.GLOBAL:
-            self._tier = Tier.GLOBAL
-            self._plan_global(pose, "global replan", ttc)
+            if decision.tier is Tier.REACTIVE:
+                if not reactive_tried and self._reactive(pose, rest):
+                    self._acted(Tier.REACTIVE)
+                return
+        if self._plan_global(pose, "global replan", ttc):
+            self._manoeuvre_end = 1
+            self._acted(Tier.GLOBAL)
 
-    def _reactive(self, pose: Pose2, rest: FloatArray) -> None:
-        """Seed 2.1.2 on the chord of the remaining path z_l + 2R ahead."""
-        assert self.memory is not None
-        cum = _polyline_length(rest)
-        i = int(np.searchsorted(cum, self.reactive.prune_range_m))
-        w2 = rest[min(i, rest.shape[0] - 1)]
-        if float(np.hypot(*(w2 - pose.ne))) < 1.0:
-            return
-        plan = plan_reactive(pose.ne, pose.course_rad, pose.ne, w2, self.memory.points_ne(),
-                             self.reactive)
+    def _acted(self, tier: Tier) -> None:
+        self.tier_counts[tier.value] += 1
+        if self._last_acting is not None and self._last_acting is not tier:
+            self.handovers += 1
+        self._last_acting = tier
+        self._tier = tier
+
+    def _local(self, pose: Pose2, rest: FloatArray, ttc_s: float) -> bool:
+        """Tier two: `replan_local` from the lead point on the plan in force."""
+        start, nxt = self._lead(pose, rest, ttc_s)
+        path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
+        if path.shape[0] < 2:
+            return False
+        plan = replan_local(start, path, self._map(), tuple(self.popups), self.local, self.rng)
         if plan is None:
-            return
-        after = rest[min(i + 1, rest.shape[0]):]
-        poly = np.vstack([np.array(plan.waypoints_ne), after]) if after.size else \
-            np.array(plan.waypoints_ne)
+            return False
+        detour = self._sample(plan.detour.chain)
+        after = np.array(plan.waypoints_ne[len(plan.detour.poses):]).reshape(-1, 2)
+        poly = np.vstack([[start.north_m, start.east_m], detour, after])
         self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
-        self.queue_mission(poly, self._altitude_m, "reactive tier")
+        self._manoeuvre_end = 1 + detour.shape[0]
+        self.queue_mission(poly, self._altitude_m, "local RRT* detour")
+        return True
+
+    def _reactive(self, pose: Pose2, rest: FloatArray) -> bool:
+        """Seed 2.1.2 on the chord of the remaining path z_l + 2R ahead; False when it has
+        no trackable side.
+
+        The aircraft flies on along the plan in force until the upload lands, so the
+        manoeuvre is planned from there first (from the aircraft it would turn late by the
+        delay). From there the point may already be too close for a side to be trackable
+        (Theorem 2.1.1 wants it z_l ahead); the plan from the aircraft itself is the second
+        choice, since a late turn still beats none.
+        """
+        assert self.memory is not None
+        world = self._map(tuple(self.popups))
+        lead, _ = point_along(rest, self._plan_delay_s() * max(pose.groundspeed_mps, 1.0))
+        cum = _polyline_length(rest)
+        for u, heading in ((np.array([lead.north_m, lead.east_m]), lead.heading_rad),
+                           (pose.ne, pose.course_rad)):
+            ahead_m = float(np.hypot(*(u - pose.ne)))
+            i = int(np.searchsorted(cum, self.reactive.prune_range_m + ahead_m))
+            w2 = rest[min(i, rest.shape[0] - 1)]
+            if float(np.hypot(*(w2 - u))) < 1.0:
+                continue
+            plan = plan_reactive(u, heading, u, w2, self.memory.points_ne(), self.reactive)
+            if plan is None:
+                continue
+            after = rest[min(i + 1, rest.shape[0]):]
+            poly = np.vstack([np.array(plan.waypoints_ne), after]) if after.size else \
+                np.array(plan.waypoints_ne)
+            track = np.vstack([pose.ne[None, :], poly])
+            # The triangles of 2.1.2 stand on the points; the plan must also clear the
+            # pop-ups' depth by the margin, or the next reading would find it blocked.
+            if math.isfinite(path_time_to_collision_s(
+                    track, world, self.rrt.margin_m, max(pose.groundspeed_mps, 1.0),
+                    start_tolerance_m=_INSIDE_MARGIN_TOLERANCE_M)):
+                continue
+            self._track = PolylineTrack(track)
+            self._manoeuvre_end = 3
+            self.queue_mission(poly, self._altitude_m, "reactive tier")
+            return True
+        return False
 
     def extra_fields(self) -> dict[str, object]:
         return {"known_obstacles_in_map": len(self.known), "popup_points": len(self.popups),
                 "tier_decisions": dict(self.tier_counts),
+                "tier_handovers": self.handovers, "plans_kept": self.plans_kept,
                 "first_threat": self.first_threat,
                 "planned_length_m": self.planned_length_m,
                 "planned_min_clearance_m": self.planned_min_clearance_m}

@@ -29,10 +29,11 @@ from gcs.behaviours.laser_avoidance import (
     simplify_polyline,
 )
 from gcs.codec import MavlinkCodec
+from gcs.laser_flight import fly_laser_behaviour
 from gcs.link import MissionItemInt
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
-from guidance.obstacle_map import Rect
+from guidance.obstacle_map import ObstacleMap, Rect
 from guidance.scanning_paths import circle_clearance_m, tops_in_band
 from sitl.city import generate_city
 from sitl.scenario import GcsConfig, load_scenario
@@ -345,25 +346,30 @@ def test_rrt_map_holds_the_city_and_only_the_known_obstacles() -> None:
 
 # -- the example scenarios flown with `gcs fly` ------------------------------------------------
 
-# Speedups the 2-core machine sustains with the daemon in the loop; the RRT plans inside the
-# daemon's loop (about 0.5 s of wall time), so its scenario flies slower.
-FLIGHTS = {"building": 8.0, "city_laser": 8.0, "rrt_city": 2.5}
+# Speedups the 2-core machine sustains with the daemon in the loop. The RRT plans inside the
+# daemon's loop (about 0.5 s of wall time) and its reactive tier is a mission upload, so its
+# scenario flies slower and alone: wall-clock latency becomes vehicle-time delay times the
+# speedup, and beside two other flights its uploads took 2.5 s of vehicle time and the
+# clearance fell from 12.9 m to 5.2 m (docs/laser-planning.md, limits).
+FLIGHTS = ({"building": 8.0, "city_laser": 8.0}, {"rrt_city": 2.0})
 
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[int, dict[str, Any]]]:
-    """The three scenarios flown concurrently: name -> (exit status, merged report)."""
+    """The three scenarios, the first two concurrently, then rrt_city alone:
+    name -> (exit status, merged report)."""
     base = tmp_path_factory.mktemp("laser")
-    procs = {name: subprocess.Popen(
-        [PYTHON, "-m", "gcs", "fly", "--scenario", str(ROOT / f"examples/{name}.toml"),
-         "--speedup", str(speedup), "--report-dir", str(base / name)], cwd=ROOT,
-        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        for name, speedup in FLIGHTS.items()}
     out = {}
-    for name, proc in procs.items():
-        status = proc.wait(timeout=170)
-        report = json.loads((base / name / "report.json").read_text(encoding="utf-8"))
-        out[name] = (status, report)
+    for group in FLIGHTS:
+        procs = {name: subprocess.Popen(
+            [PYTHON, "-m", "gcs", "fly", "--scenario", str(ROOT / f"examples/{name}.toml"),
+             "--speedup", str(speedup), "--report-dir", str(base / name)], cwd=ROOT,
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for name, speedup in group.items()}
+        for name, proc in procs.items():
+            status = proc.wait(timeout=170)
+            report = json.loads((base / name / "report.json").read_text(encoding="utf-8"))
+            out[name] = (status, report)
     return out
 
 
@@ -398,9 +404,11 @@ def test_rrt_plans_through_the_known_city_and_replans_round_the_popup(
     assert status == 0 and r["collided"] is False and r["min_clearance_m"] > 5.0
     assert r["known_obstacles_in_map"] == 10
     assert r["popup_points"] >= 1
-    # The pop-up is hidden by the known block until it is inside the local band of Fig 3.1.
+    # The pop-up is hidden by the known block until it is inside the local band of Fig 3.1,
+    # judged by the TTC left once the plan is on board (the upload takes seconds).
     first = r["first_threat"]
-    assert first["tier"] == "local" and 3.0 <= first["time_to_collision_s"] < 10.0
+    assert first["tier"] == "local" and 3.0 <= first["time_on_board_s"] < 10.0
+    assert first["time_to_collision_s"] >= first["time_on_board_s"] + 1.0
     assert r["tier_decisions"]["local"] >= 1
     plans = [e for e in r["planner_events"] if e["kind"] == "plan"]
     assert plans[0]["detail"].startswith("a priori RRT*")
@@ -431,6 +439,144 @@ def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_mar
     # 4 m pop-up circle + 12 m margin, less the chord of the thinned Dubins samples.
     assert distance_to_polyline_m(np.array([[180.0, 0.0]]), dense)[0] >= 16.0 - 1.0
     assert np.allclose(path[-1], (600.0, 0.0), atol=0.05)
+
+
+def _rrt_after_a_priori(**gains: float) -> RRTBehaviour:
+    """An rrt behaviour on an empty map, its a priori plan (0, 0) -> (600, 0) uploaded."""
+    b = create_behaviour(GcsConfig(behaviour="rrt", gains={"seed": 3, **gains}))
+    assert isinstance(b, RRTBehaviour)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 0.0, 0.0, 0.0, None))
+    assert b.take_mission() is not None
+    b.mission_result(None)
+    b.observe_distance(_reading(2.0, 13.0, 0.0, 0.0, None))
+    return b
+
+
+def test_a_reactive_manoeuvre_is_not_overridden_by_an_upper_tier_while_it_stays_clear() -> None:
+    """The cause of the rrt_city collision with the block at 280 m: the reactive plan is clear
+    by construction, so on the next reading the old rules released it ("reactive released"),
+    the local "back onto the path" plan found nothing blocked, counted that as a failure and
+    escalated to a global RRT* replan that replaced the manoeuvre before it was flown."""
+    b = _rrt_after_a_priori()
+    # A return 50 m ahead: TTC (50 - 4 - 12) / 13 = 2.6 s, the reactive tier.
+    b.observe_distance(_reading(6.0, 100.0, 0.0, 0.0, 50.0))
+    items = b.take_mission()
+    assert items is not None
+    assert str(b.events[-1]["detail"]).startswith("reactive tier")
+    b.mission_result(None)
+    path = np.array([_ne(i) for i in items[1:]])
+    assert distance_to_polyline_m(np.array([[150.0, 0.0]]), path)[0] > 12.0 + 4.0
+    for k in range(1, 4):  # the manoeuvre flies on, the laser sees nothing new
+        b.observe_distance(_reading(6.0 + k / 3.0, 100.0 + 4.3 * k, 1.0 * k, 0.3, None))
+        assert b.take_mission() is None
+    fields: Any = b.report()["report_fields"]
+    assert fields["tier_decisions"] == {"reactive": 1, "local": 0, "global": 0}
+    assert fields["plans_kept"] == 3
+
+
+def test_a_blocked_local_plan_is_replanned_at_once_not_flown_into_the_reactive_band() -> None:
+    """The old rules replanned only on a change of tier, so a local detour blocked by more of
+    the wall was flown on until its TTC fell below 3 s and the reactive tier took over."""
+    b = _rrt_after_a_priori()
+    b.observe_distance(_reading(8.0, 100.0, 0.0, 0.0, 80.0))  # TTC 4.9 s: local
+    first = b.take_mission()
+    assert first is not None
+    b.mission_result(None)
+    path = np.array([_ne(i) for i in first[1:]])
+    # A point seen on the detour itself, 6 s ahead along it: that plan is now blocked.
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    s = 13.0 * 6.0 + float(np.hypot(*(path[0] - (113.0, 0.0))))
+    k = int(np.searchsorted(cum, s))
+    point = path[k - 1] + (s - cum[k - 1]) / (cum[k] - cum[k - 1]) * (path[k] - path[k - 1])
+    rel = point - (113.0, 0.0)
+    b.observe_distance(_reading(9.0, 113.0, 0.0, math.atan2(rel[1], rel[0]),
+                                float(np.hypot(*rel))))
+    second = b.take_mission()
+    assert second is not None
+    assert str(b.events[-1]["detail"]).startswith("local RRT* detour")
+    fields: Any = b.report()["report_fields"]
+    assert fields["tier_decisions"]["local"] == 2
+    assert fields["tier_handovers"] == 0
+
+
+def _plan_tiers(b: RRTBehaviour) -> list[str]:
+    """The tier of each plan the behaviour queued, in order, from its plan events."""
+    kinds = {"a priori": "a priori", "local": "local", "reactive": "reactive",
+             "global": "global"}
+    return [next(v for k, v in kinds.items() if str(e["detail"]).startswith(k))
+            for e in b.events if e["kind"] == "plan"]
+
+
+def _rrt_city_in_process(block_north_m: float, serial_uploads: bool = True
+                         ) -> tuple[Any, RRTBehaviour]:
+    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
+    block, building = scenario.obstacles[:2]
+    scenario = dataclasses.replace(scenario, obstacles=[
+        dataclasses.replace(block, north_m=block_north_m), building])
+    assert scenario.gcs is not None
+    b = create_behaviour(GcsConfig(behaviour="rrt", gains=scenario.gcs.gains))
+    assert isinstance(b, RRTBehaviour)
+    b.use_scenario(scenario)
+    return fly_laser_behaviour(scenario, b, upload_delay_s=1.0,
+                               serial_uploads=serial_uploads), b
+
+
+@pytest.mark.parametrize("serial_uploads", [False, True])
+def test_rrt_city_with_the_block_at_280_m_passes_the_hidden_building_in_process(
+        serial_uploads: bool) -> None:
+    """Before the fix, with every plan landing 1 s after it was made, this flight collided at
+    t = 57.5 s: twice a reactive manoeuvre was released at once, the "back onto the path"
+    local plan failed on a clear path, and a global replan overrode the manoeuvre. With the
+    daemon's one upload at a time it went local -> reactive -> global twice and got through."""
+    flight, b = _rrt_city_in_process(280.0, serial_uploads)
+    assert flight.collided is False and flight.min_clearance_m > 5.0
+    assert flight.flown_s == pytest.approx(110.0, abs=0.1)
+    assert 1 in flight.seen_obstacles  # the hidden building was seen and avoided
+    assert not any(e["kind"] == "local_failed" for e in b.events)
+
+
+def test_rrt_city_hidden_building_is_passed_without_tier_churn_in_process() -> None:
+    """Churn: with the block at 220 m the old rules handed over local -> reactive -> global
+    as more of the wall was seen; now each new plan comes from the local tier."""
+    flight, b = _rrt_city_in_process(220.0)
+    assert flight.collided is False and flight.min_clearance_m > 5.0
+    tiers = _plan_tiers(b)
+    assert tiers[0] == "a priori" and tiers[1] == "local"
+    assert set(tiers[1:]) == {"local"}  # every replan by the local tier: no hand-over
+    fields: Any = b.report()["report_fields"]
+    assert fields["tier_handovers"] == 0
+
+
+@pytest.mark.parametrize("depth_m", [0.0, 20.0])
+def test_a_popup_extends_behind_its_return_along_the_beam(depth_m: float) -> None:
+    """A single beam sees the near face only: the pop-up is solid `popup_depth_m` behind it."""
+    b = _rrt_after_a_priori(popup_depth_m=depth_m)
+    yaw = math.radians(30.0)
+    b.observe_distance(_reading(4.0, 30.0, 0.0, yaw, 100.0))
+    assert len(b.popups) == 1
+    hit = np.array([30.0 + 100.0 * math.cos(yaw), 100.0 * math.sin(yaw)])
+    beam = np.array([math.cos(yaw), math.sin(yaw)])
+    side = np.array([-beam[1], beam[0]])
+    world = ObstacleMap(tuple(b.popups), (-1e3, 1e3, -1e3, 1e3))
+    along = np.array([hit + t * beam for t in np.linspace(-10.0, 40.0, 501)])
+    inside = world.clearance_m(along) <= 0.0
+    t_in = np.linspace(-10.0, 40.0, 501)[inside]
+    assert t_in.min() == pytest.approx(-4.0, abs=0.11)  # the radius in front of the return
+    assert t_in.max() == pytest.approx(depth_m + 4.0, abs=0.11)  # and the depth behind it
+    assert world.clearance_m((hit + 6.0 * side)[None, :])[0] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_in_process_flight_refuses_bad_upload_timing_by_name() -> None:
+    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
+    b = create_behaviour(GcsConfig(behaviour="rrt", gains={}))
+    assert isinstance(b, RRTBehaviour)
+    with pytest.raises(ValueError, match="upload_delay_s"):
+        fly_laser_behaviour(scenario, b, upload_delay_s=float("nan"))
+    with pytest.raises(ValueError, match="upload_s_per_item"):
+        fly_laser_behaviour(scenario, b, upload_s_per_item=-0.1)
+    with pytest.raises(ValueError, match="no \\[laser\\]"):
+        fly_laser_behaviour(dataclasses.replace(scenario, laser=None), b)
 
 
 def test_scanning_orbit_scans_before_a_corner_transition() -> None:
