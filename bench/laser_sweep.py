@@ -4,14 +4,15 @@ Theorem 2.2.1's bounds hold?
     .venv/bin/python bench/laser_sweep.py [--scenario examples/city_laser.toml] [--runs 100]
                                           [--workers 2] [--json]
 
-Each run is behaviour-in-the-loop, in one process: the SITL `Simulation` of the scenario
-(kinematic model), a `sitl.laser.LaserRangefinder` on the true pose, and the ground station's
-`ScanningBehaviour` fed each reading as `DistanceObservation` with the telemetry the vehicle
-would send; every mission the behaviour queues is converted with the vehicle's own wire
-conversion (`sitl.mavlink_mission.item_from_wire`) and applied `--upload-delay` seconds of
-sim time later, standing in for the mission protocol (the MAVLink bytes themselves are what
-`gcs fly` and tests/gcs/test_laser_avoidance.py exercise). Collisions are judged on the true
-geometry with the sphere of half the wing span, as `sitl run` does.
+Each run is behaviour-in-the-loop, in one process (`gcs.laser_flight.fly_laser_behaviour`):
+the SITL `Simulation` of the scenario (kinematic model), a `sitl.laser.LaserRangefinder` on
+the true pose, and the ground station's `ScanningBehaviour` fed each reading as
+`DistanceObservation` with the telemetry the vehicle would send; every mission the behaviour
+queues is converted with the vehicle's own wire conversion (`sitl.mavlink_mission`) and
+applied `--upload-delay` seconds of sim time later, each in turn, none dropped
+(``serial_uploads=False``), standing in for the mission protocol (the MAVLink bytes
+themselves are what `gcs fly` and tests/gcs/test_laser_avoidance.py exercise). Collisions are
+judged on the true geometry with the sphere of half the wing span, as `sitl run` does.
 
 Run i: city seed base + i, start moved up to 20 m east or west; designs cycle through
 (psi_m, n, L) = (50 deg, 2, 150 m) twice (bounds hold), (40 deg, 2, 150 m) (angle bound fails)
@@ -52,22 +53,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.behaviours import DistanceObservation, create_behaviour  # noqa: E402
+from gcs.behaviours import create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
-from gcs.laser_flight import (  # noqa: E402
-    home_item,
-    int_item_from_wire,
-    telemetry,
-    wire_from_int_item,
-)
-from gcs.link import MissionItemInt  # noqa: E402
-from sitl.laser import LaserRangefinder  # noqa: E402
-from sitl.mavlink_mission import item_from_wire, wire_from_item  # noqa: E402
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN  # noqa: E402
-from sitl.mission import Mission  # noqa: E402
+from gcs.laser_flight import fly_laser_behaviour  # noqa: E402
 from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
-from sitl.sensor_streams import half_span_m  # noqa: E402
-from sitl.simulation import Simulation  # noqa: E402
 from sitl.world import Box, Cylinder  # noqa: E402
 
 DESIGNS = ((50.0, 2, 150.0), (50.0, 2, 150.0), (40.0, 2, 150.0), (50.0, 2, 100.0))
@@ -101,47 +90,15 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
     behaviour = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
     assert isinstance(behaviour, ScanningBehaviour)
     behaviour.use_scenario(scenario)
-    sim = Simulation.from_scenario(scenario)
-    world = scenario.world()
-    spec = scenario.laser.to_spec()
-    laser = LaserRangefinder(world, spec, seed=scenario.seed)
-    radius = half_span_m(sim)
-    home = home_item(sim)
-    behaviour.mission_downloaded([home, *(int_item_from_wire(wire_from_item(i, DEFAULT_ORIGIN))
-                                          for i in sim.mission.items)])
-    pending: list[tuple[float, list[MissionItemInt]]] = []
-    altitude = scenario.aircraft.altitude_m
-    collided, hit = False, ""
-    min_clearance = math.inf
-    steps = round(scenario.duration_s / sim.control_period_s)
-    for _ in range(steps):
-        sim.step()
-        s = sim.state
-        t = sim.time_s
-        pos = np.array([float(s.north_m[0]), float(s.east_m[0]), float(s.down_m[0])])
-        clearance = float(world.clearance_m(pos[None, :])[0]) - radius
-        min_clearance = min(min_clearance, clearance)
-        if world.collides(pos, radius, include_ground=False):
-            collided = True
-            hit = _classify(world, pos, altitude, radius)
-            break
-        reading = laser.step(t, pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
-                             float(s.yaw_rad[0]))
-        if reading is not None:
-            behaviour.observe_distance(DistanceObservation(
-                t, reading.range_m, spec.min_range_m, spec.range_m, 0, telemetry(sim)))
-            items = behaviour.take_mission()
-            if items is not None:
-                pending.append((t + upload_delay_s, items))
-        while pending and pending[0][0] <= t:
-            _, items = pending.pop(0)
-            sim.set_mission(Mission(tuple(item_from_wire(wire_from_int_item(i), DEFAULT_ORIGIN)
-                                          for i in items[1:]), sim.mission.end_action))
-            behaviour.mission_result(None)
+    flight = fly_laser_behaviour(scenario, behaviour, upload_delay_s=upload_delay_s,
+                                 track_every=1, serial_uploads=False)
+    hit = "" if flight.hit_obstacle is None else _classify(
+        scenario.world().obstacles[flight.hit_obstacle], scenario.aircraft.altitude_m)
+    collided, min_clearance = flight.collided, flight.min_clearance_m
+    _, north, east, _ = flight.track[-1]
     g = behaviour.guarantee
     goal = scenario.waypoints[-1]
-    s = sim.state
-    to_goal = math.hypot(float(s.north_m[0]) - goal.north_m, float(s.east_m[0]) - goal.east_m)
+    to_goal = math.hypot(float(north) - goal.north_m, float(east) - goal.east_m)
     start = scenario.aircraft
     from_start = math.hypot(start.north_m - goal.north_m, start.east_m - goal.east_m)
     return {"seed": scenario.seed, "collided": collided, "hit": hit,
@@ -163,18 +120,11 @@ def _guarantee_class(g: dict[str, Any]) -> str:
     return "+".join(parts)
 
 
-def _classify(world: Any, pos: np.ndarray, altitude_m: float, radius_m: float) -> str:
-    best, tops = math.inf, 0.0
-    for ob in world.obstacles:
-        if isinstance(ob, Box | Cylinder):
-            d = float(type(world)(obstacles=(ob,)).clearance_m(pos[None, :])[0])
-            if d < best:
-                best, tops = d, ob.base_m + ob.height_m
-    return "beam" if tops > altitude_m else "roof"
-
-
-
-
+def _classify(obstacle: Any, altitude_m: float) -> str:
+    """"beam" when the obstacle hit reaches above the flight level, else "roof"."""
+    if isinstance(obstacle, Box | Cylinder):
+        return "beam" if obstacle.base_m + obstacle.height_m > altitude_m else "roof"
+    return "beam"
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:

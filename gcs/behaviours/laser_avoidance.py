@@ -24,9 +24,10 @@ of the original path" and the aircraft rejoins its original route after the obst
   ``require_detection_guarantee = 0`` a design outside them is refused. When a return lies
   within `threat_clearance_m` of the path still to fly, the escape of 2.2.2 runs: the
   aircraft orbits the circle it is on (scanned, so free) as NAV_LOITER_UNLIM while the laser
-  sweeps every heading; after a full turn `choose_escape_heading` picks the free heading
-  nearest the next waypoint, and a scanning leg along it (its first circle the orbit circle)
-  then on to the remaining waypoints is uploaded. With no free heading it keeps orbiting.
+  sweeps every heading; after a full turn `free_escape_headings` lists the free headings,
+  nearest the next waypoint first, the first whose leg has its first n circles free is taken,
+  and a scanning leg along it (its first circle the orbit circle) then on to the remaining
+  waypoints is uploaded. With no free heading it keeps orbiting.
   The circles are the escape routes, so a circle is entered only when no return lies within
   `threat_clearance_m` of the whole of it (otherwise the aircraft orbits the free one it is
   on), and an escape leaves only onto free circles. The guarantee also states its vertical
