@@ -806,17 +806,16 @@ class TrackingBehaviour:
         mode), so the crab is low-passed over CRAB_FILTER_S: taken raw it would feed the
         measured roll back into the bearing with gain ``k1 Va alpha / g`` (1.3 for the
         Aerosonde at 18 m/s), and the bearing loop would oscillate at 0.5 Hz."""
-        crab = self._crab_rad
+        crab = self._crab_rad  # held when this tick gives no angle of attack
         airspeed = air.airspeed_mps
-        try:
-            if not (math.isfinite(airspeed) and airspeed > 1.0):
-                raise ValueError("no airspeed")
+        if math.isfinite(airspeed) and airspeed > 1.0:
             sin_gamma = max(-0.5, min(0.5, air.climb_rate_mps / airspeed))
-            alpha = angle_of_attack_rad(att.roll_rad, att.pitch_rad, math.asin(sin_gamma))
-            alpha = max(-MAX_ALPHA_RAD, min(MAX_ALPHA_RAD, alpha))
-            crab = air_velocity_heading_rad(att.roll_rad, att.pitch_rad, 0.0, alpha)
-        except ValueError:
-            pass
+            try:
+                alpha = angle_of_attack_rad(att.roll_rad, att.pitch_rad, math.asin(sin_gamma))
+                alpha = max(-MAX_ALPHA_RAD, min(MAX_ALPHA_RAD, alpha))
+                crab = air_velocity_heading_rad(att.roll_rad, att.pitch_rad, 0.0, alpha)
+            except ValueError:
+                pass
         if self._crab_time_s is None:
             self._crab_rad = crab
         else:
