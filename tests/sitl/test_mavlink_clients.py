@@ -11,7 +11,6 @@ import queue
 import re
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +23,10 @@ from vision.geodesy import ned_from_geodetic
 
 pytestmark = [pytest.mark.integration, pytest.mark.external, pytest.mark.timeout(150)]
 
-MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+ROOT = Path(__file__).resolve().parents[2]
+# MAVProxy lives in its own tool environment (`make mavproxy`): its GUI OpenCV must not share the
+# project's environment with opencv-python-headless.
+MAVPROXY = Path(os.environ.get("MAVPROXY", ROOT / ".tools/mavproxy/bin/mavproxy.py"))
 
 
 class Console:
@@ -73,12 +75,13 @@ def test_mavproxy_connects_shows_mode_fetches_params_and_flies_a_mission(
         "1\t0\t3\t16\t0\t0\t0\t0\t-35.360000\t149.165230\t100.0\t1\n"
         "2\t0\t3\t16\t0\t0\t0\t0\t-35.360000\t149.170000\t110.0\t1\n"
         "3\t0\t3\t17\t0\t0\t0\t0\t-35.363261\t149.170000\t120.0\t1\n")
+    assert MAVPROXY.exists(), f"no MAVProxy at {MAVPROXY}: `make mavproxy` installs it"
     with sitl_process(tmp_path, [f"tcpin:127.0.0.1:{port}"], speedup=5.0) as sitl:
         wait_for_tcp(port, sitl.proc)
         home = tmp_path / "home"
         home.mkdir()
         proc = subprocess.Popen(
-            [sys.executable, str(MAVPROXY), f"--master=tcp:127.0.0.1:{port}",
+            [str(MAVPROXY.with_name("python")), str(MAVPROXY), f"--master=tcp:127.0.0.1:{port}",
              f"--state-basedir={home}", "--default-modules=link,param,wp,mode,cmdlong"],
             cwd=home, env={**os.environ, "HOME": str(home)}, stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
