@@ -64,6 +64,9 @@ from sitl.scenario import GcsConfig
 log = logging.getLogger("gcs.daemon")
 
 INBOX_SIZE = 4096
+# asyncio passes a task woken by a future through the ready queue once: two yields let it run
+# (and send) before the pipeline answers the TIMESYNC request behind it.
+_SETTLE_YIELDS = 2
 
 
 class _KeyValueFormatter(logging.Formatter):
@@ -127,6 +130,24 @@ class _Shared:
     wake: asyncio.Event = field(default_factory=asyncio.Event)
 
 
+class PipelineTicks:
+    """Wakes the tasks that act on the pipeline's state (mission uploads) each time the
+    pipeline has consumed messages, so they act at a point of the message stream rather than
+    at a moment of the wall clock."""
+
+    def __init__(self) -> None:
+        self._event = asyncio.Event()
+
+    def notify(self) -> None:
+        self._event.set()
+        self._event = asyncio.Event()
+
+    async def wait(self, timeout_s: float) -> None:
+        """Until the next notify, or `timeout_s` of wall time at most."""
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._event.wait(), timeout_s)
+
+
 @dataclass
 class VehicleSession:
     """Everything the daemon keeps for one vehicle: its pipeline and behaviour (nothing of it
@@ -170,6 +191,7 @@ class Daemon:
         for system_id in self._fixed_ids or ():
             self._open_session(system_id)
         self.counters = DaemonCounters()
+        self.ticks = PipelineTicks()
         self.managers: list[LinkManager] = []
         self.handback_timeout_s = handback_timeout_s
         self._now = monotonic
@@ -299,7 +321,7 @@ class Daemon:
         allowed = None if self._fixed_ids is None else frozenset(self._fixed_ids)
         return [LinkConfig(url=url, link_timeout_s=self.config.link_timeout_s, codec=codec,
                            message_rates_hz=rates if i == 0 else {},
-                           allowed_system_ids=allowed)
+                           allowed_system_ids=allowed, answer_timesync_requests=False)
                 for i, url in enumerate(self.config.connect)]
 
     async def run(self, install_signal_handlers: bool = True) -> dict[str, Any]:
@@ -384,11 +406,28 @@ class Daemon:
             while shared.inbox:
                 msg = shared.inbox.popleft()
                 self._process(msg)
+                if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
+                    # Let the tasks woken by what came before the request (a mission upload,
+                    # a parameter read) send first: the answer then closes a step of a SITL
+                    # in lockstep at the same point of the stream whatever the machine's load.
+                    self.ticks.notify()
+                    for _ in range(_SETTLE_YIELDS):
+                        await asyncio.sleep(0)
+                    self._answer_timesync(msg)
                 done += 1
                 if done % 64 == 0:
                     # Yield so the links (heartbeats, TIMESYNC, reading) run under a flood.
                     await asyncio.sleep(0)
+            self.ticks.notify()
             await asyncio.sleep(0)
+
+    def _answer_timesync(self, msg: MAVLinkMessage) -> None:
+        """Answer a vehicle's TIMESYNC request here, after every message received before it has
+        been processed and its setpoints sent: the answer then also tells a SITL in lockstep
+        (sitl.lockstep) that it may take its next step."""
+        vehicle = self.vehicle_link(msg.get_srcSystem())
+        if vehicle is not None:
+            vehicle.answer_timesync(msg)
 
     def _process(self, msg: MAVLinkMessage) -> None:
         system_id = msg.get_srcSystem()
@@ -452,7 +491,7 @@ class Daemon:
         while pipeline.limits is None:
             vehicle = self.vehicle_link(session.system_id)
             if vehicle is None:
-                await asyncio.sleep(0.1)
+                await self.ticks.wait(0.1)
                 continue
             try:
                 await vehicle.read_parameters(LIMIT_PARAMETERS)
@@ -463,7 +502,7 @@ class Daemon:
             for _ in range(20):
                 if pipeline.limits is not None:
                     break
-                await asyncio.sleep(0.05)
+                await self.ticks.wait(0.05)
         session.limits_read = True
         self.counters.limits_read = all(s.limits_read for s in self.sessions.values())
         lim = pipeline.limits
@@ -483,11 +522,11 @@ class Daemon:
         while True:
             behaviour: Any = session.behaviour
             if not callable(getattr(behaviour, "take_mission", None)):
-                await asyncio.sleep(0.05)
+                await self.ticks.wait(0.05)
                 continue
             vehicle = self.vehicle_link(sid)
             if vehicle is None or not vehicle.alive:
-                await asyncio.sleep(0.05)
+                await self.ticks.wait(0.05)
                 continue
             if downloaded is None:
                 try:
@@ -503,7 +542,7 @@ class Daemon:
                 behaviour.mission_downloaded(downloaded)
             plan = behaviour.take_mission()
             if plan is None:
-                await asyncio.sleep(0.02)
+                await self.ticks.wait(0.02)
                 continue
             error: str | None = None
             try:

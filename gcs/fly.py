@@ -159,7 +159,7 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     await daemon.wait_started()
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sitl", "run", "--scenario", str(scenario_path), "--mavlink",
-        f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--report-dir",
+        f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--lockstep", "--report-dir",
         str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
     progress = _Progress(stderr, scenario.duration_s)
     assert proc.stderr is not None

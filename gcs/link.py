@@ -174,6 +174,9 @@ class LinkConfig:
     tlog_path: str | Path | None = None
     seed: int | None = None
     timesync: TimeSyncConfig = field(default_factory=TimeSyncConfig)
+    # False: the owner answers the vehicle's TIMESYNC requests itself (`VehicleLink.
+    # answer_timesync`), as the daemon does once it has processed what came before them.
+    answer_timesync_requests: bool = True
 
     def __post_init__(self) -> None:
         parse_transport_url(self.url)
@@ -456,14 +459,18 @@ class VehicleLink:
 
     def _on_timesync(self, msg: MAVLinkMessage, now_s: float) -> None:
         if msg.tc1 == 0:
-            # The vehicle asks for our clock: answer, as ArduPilot's GCS peers do.
-            self.send(self.manager.codec.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+            if self.manager.config.answer_timesync_requests:
+                self.answer_timesync(msg)
             return
         stamp = int(msg.ts1)
         sent_s = self.manager._pending_timesync.get(stamp)
         if sent_s is not None and stamp > self._last_timesync_stamp:
             self._last_timesync_stamp = stamp
             self._clock.add_exchange(sent_s, msg.tc1 * 1e-9, now_s)
+
+    def answer_timesync(self, request: MAVLinkMessage) -> None:
+        """Answer the vehicle's TIMESYNC request with our clock, as ArduPilot's GCS peers do."""
+        self.send(self.manager.codec.mav.timesync_encode(time.monotonic_ns(), request.ts1))
 
     # -- protocols -------------------------------------------------------------------------
 

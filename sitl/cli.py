@@ -55,6 +55,7 @@ class RunOptions:
     report_dir: Path | None = None
     sysid: int = 1
     signing_key_file: Path | None = None
+    lockstep: bool = False
 
 
 class Attachment(Protocol):
@@ -145,6 +146,10 @@ def make_parser() -> argparse.ArgumentParser:
                      help="MAVLink 2 signing key (64 hex characters or 32 bytes): sign "
                           "everything, ignore unsigned messages but RADIO_STATUS "
                           "(docs/signing.md)")
+    run.add_argument("--lockstep", action="store_true",
+                     help="end every step with a TIMESYNC request and wait for the ground "
+                          "station's answer, so a loaded machine cannot change the flight "
+                          "(sitl.lockstep; gcs fly uses it)")
     team = sub.add_parser("team", help="fly every [[team]] member of a scenario (sitl.team)")
     team.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
     team.add_argument("--mavlink", action="append", default=[], metavar="URL",
@@ -169,7 +174,7 @@ def parse_run_options(argv: Sequence[str]) -> RunOptions:
                         + "\nsitl: error: expected a command: run, team")
     return RunOptions(scenario=args.scenario, mavlink=tuple(args.mavlink), speedup=args.speedup,
                       report_dir=args.report_dir, sysid=args.sysid,
-                      signing_key_file=args.signing_key_file)
+                      signing_key_file=args.signing_key_file, lockstep=args.lockstep)
 
 
 class _Progress:

@@ -140,6 +140,10 @@ class Connection(ABC):
     def flush(self) -> None:
         """Push queued bytes into the kernel, as far as it takes them."""
 
+    def fileno(self) -> int | None:
+        """The socket to wait on for input (None: nothing to wait on)."""
+        return None
+
     def close(self) -> None:
         self.closed = True
 
@@ -227,6 +231,9 @@ class TcpConnection(Connection):
             self.bytes_sent += sent
             del self._backlog[:sent]
 
+    def fileno(self) -> int | None:
+        return None if self.closed else self.sock.fileno()
+
     def close(self) -> None:
         if not self.closed:
             super().close()
@@ -277,6 +284,9 @@ class UdpConnection(Connection):
 
     def flush(self) -> None:
         """Datagrams are never queued: a full socket buffer drops them in `send`."""
+
+    def fileno(self) -> int | None:
+        return None if self.closed else self.sock.fileno()
 
     def close(self) -> None:
         if not self.closed:

@@ -41,6 +41,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
 from sitl.link_model import DelayLine, LinkConfig
+from sitl.lockstep import Lockstep
 from sitl.mavlink_mission import (
     MAX_MISSION_ITEMS,
     MissionItemError,
@@ -140,6 +141,14 @@ class GcsLink:
         self.downlink: DelayLine[bytes] = DelayLine(
             dataclasses.replace(config, seed=config.seed * 1000 + 2 * link_id + 1))
 
+    def send_now(self, data: bytes) -> None:
+        """Send `data` at once, past the downlink model (the lockstep's own requests)."""
+        self.connection.send(data)
+        self.connection.flush()
+
+    def fileno(self) -> int | None:
+        return self.connection.fileno()
+
     def new_parser(self) -> mav.MAVLink:
         """A fresh robust parser of this link, verifying signatures when a key is set."""
         parser = mav.MAVLink(None, srcSystem=self.system_id, srcComponent=1)
@@ -219,6 +228,7 @@ class MavlinkVehicle:
         self.ctx = telemetry.TelemetryContext(sim, origin, boot)
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self.links: list[GcsLink] = []
+        self.lockstep: Lockstep | None = None
         self.schedules = [StreamSchedule() for _ in endpoint_links]
         self.wire_items: list[WireItem] = [wire_from_item(i, origin) for i in sim.mission.items]
         self.ctx.mission_count = len(self.wire_items)
@@ -263,6 +273,9 @@ class MavlinkVehicle:
         for msg in messages:
             if isinstance(msg, mav.MAVLink_bad_data):
                 self.counters["mavlink_rejected_bad_bytes"] += 1
+                continue
+            if (self.lockstep is not None and msg.get_msgId() == mav.MAVLINK_MSG_ID_TIMESYNC
+                    and msg.tc1 != 0 and self.lockstep.on_reply(link.link_id, msg.ts1)):
                 continue
             if not link.uplink.push(now, msg):
                 self.counters["mavlink_lost_uplink"] += 1
@@ -339,11 +352,15 @@ class MavlinkVehicle:
             link.connection.flush()
 
     # ------------------------------------------------------------------- loop
-    def service(self) -> None:
-        """One pass: read every link, handle due messages, send due streams and packets."""
+    def read_links(self) -> None:
+        """Read every link once, queueing what arrived through the uplink models."""
         for link in self.links:
             for chunk in link.connection.recv():
                 self.receive_bytes(link, chunk)
+
+    def service(self) -> None:
+        """One pass: read every link, handle due messages, send due streams and packets."""
+        self.read_links()
         now = self.sim.time_s
         for link in list(self.links):
             for msg in link.uplink.pop_due(now):
@@ -975,7 +992,7 @@ class MavlinkServer:
 
     def __init__(self, urls: Iterable[str | EndpointUrl], system_id: int = 1,
                  origin: GeodeticOrigin = DEFAULT_ORIGIN,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, lockstep: Lockstep | None = None) -> None:
         self.urls = [u if isinstance(u, EndpointUrl) else parse_endpoint_url(u) for u in urls]
         if not self.urls:
             raise ValueError("MavlinkServer needs at least one endpoint URL")
@@ -984,11 +1001,13 @@ class MavlinkServer:
         self.endpoints: list[Endpoint] = []
         self.vehicle: MavlinkVehicle | None = None
         self.signing_key = signing_key
+        self.lockstep = lockstep
 
     def start(self, sim: Simulation) -> None:
         self.vehicle = MavlinkVehicle(sim, system_id=self.system_id, origin=self.origin,
                                       endpoint_links=[u.link for u in self.urls],
                                       signing_key=self.signing_key)
+        self.vehicle.lockstep = self.lockstep
         try:
             self.endpoints = [Endpoint(url) for url in self.urls]
         except OSError as exc:
@@ -1004,6 +1023,8 @@ class MavlinkServer:
             for connection in endpoint.accept():
                 vehicle.add_connection(connection, index)
         vehicle.service()
+        if self.lockstep is not None:
+            self.lockstep.end_step(time_s, vehicle.links, vehicle.read_links)
 
     def close(self) -> None:
         for endpoint in self.endpoints:
@@ -1019,6 +1040,8 @@ class MavlinkServer:
             if isinstance(extras, dict):
                 extras.update(self.vehicle.counters)
                 extras.update(self.vehicle.signing_report())
+                if self.lockstep is not None:
+                    extras.update(self.lockstep.counters.as_report())
         self.close()
 
 

@@ -51,6 +51,7 @@ from sitl.airframe import Airframe
 from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor_fields
 from sitl.link_model import DelayLine
 from sitl.link_model import LinkConfig as DelayLineConfig
+from sitl.lockstep import Lockstep
 from sitl.mavlink_signing import signing_key_of
 from sitl.mavlink_transport import parse_endpoint_url
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN, MavlinkServer
@@ -385,7 +386,9 @@ def vehicle_attachments(sim: Simulation, options: Any,
     origin = DEFAULT_ORIGIN
     if urls:
         server = MavlinkServer(with_telemetry_delay(urls, scenario.link.telemetry_delay_s),
-                               system_id=system_id, signing_key=signing_key_of(options))
+                               system_id=system_id, signing_key=signing_key_of(options),
+                               lockstep=Lockstep() if getattr(options, "lockstep", False)
+                               else None)
         attachments.append(server)
         outlet = ServerOutlet(server)
         origin = server.origin

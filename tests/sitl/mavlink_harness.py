@@ -160,7 +160,8 @@ class SitlProcess:
 
 @contextmanager
 def sitl_process(tmp_path: Path, mavlink: list[str], speedup: float = 10.0,
-                 model: str = "kinematic", sysid: int = 1) -> Iterator[SitlProcess]:
+                 model: str = "kinematic", sysid: int = 1,
+                 extra_args: tuple[str, ...] = ()) -> Iterator[SitlProcess]:
     """`python -m sitl run` in another process; SIGTERM and wait on exit."""
     scenario = tmp_path / "scenario.toml"
     scenario.write_text(scenario_text(model))
@@ -169,6 +170,7 @@ def sitl_process(tmp_path: Path, mavlink: list[str], speedup: float = 10.0,
            "--speedup", str(speedup), "--report-dir", str(report_dir), "--sysid", str(sysid)]
     for url in mavlink:
         cmd += ["--mavlink", url]
+    cmd += list(extra_args)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
