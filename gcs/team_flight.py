@@ -167,7 +167,7 @@ async def fly_team(scenario_path: Path, scenario: Scenario, speedup: float, repo
         watcher = asyncio.create_task(service.run([manager]))
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "sitl", "team", "--scenario", str(scenario_path),
-            "--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup),
+            "--mavlink", f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--lockstep",
             "--report-dir", str(report_dir), stdin=asyncio.subprocess.DEVNULL,
             stderr=asyncio.subprocess.PIPE)
         assert proc.stderr is not None

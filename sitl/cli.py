@@ -162,6 +162,9 @@ def make_parser() -> argparse.ArgumentParser:
                       help="report folder (default reports/<scenario name>)")
     team.add_argument("--signing-key-file", type=_signing_key_file, default=None,
                       metavar="FILE", help="MAVLink 2 signing key shared by the members")
+    team.add_argument("--lockstep", action="store_true",
+                      help="every member holds at the end of each step for the ground "
+                           "station's TIMESYNC answer (sitl.lockstep)")
     return parser
 
 
@@ -296,7 +299,7 @@ def run_team_command(argv: Sequence[str], stderr: TextIO) -> int:
     except OSError as exc:
         raise _BadInput(f"--report-dir {report_dir}: {exc.strerror}") from None
     base = RunOptions(scenario=args.scenario, speedup=args.speedup, report_dir=report_dir,
-                      signing_key_file=args.signing_key_file)
+                      signing_key_file=args.signing_key_file, lockstep=args.lockstep)
     try:
         return run_team(args.scenario, scenario, tuple(args.mavlink), args.speedup, report_dir,
                         stderr, lambda k, member, urls: with_member(base, member, urls))
