@@ -1,6 +1,7 @@
 # Two entry points do all the set-up on a fresh machine:
 #   make demo   - fly the default SITL scenario with the ground-station daemon, write a report
-#   make test   - install everything (venv, packages, Debian's mosquitto) and run the tests
+#   make test   - install everything (venv, packages, Debian's mosquitto and chromium) and run
+#                 the tests
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -9,7 +10,7 @@ REPORT_DIR ?= reports/demo
 SCENARIO ?= examples/single_obstacles.toml
 SPEEDUP ?= 2
 
-.PHONY: venv demo test lint clean mosquitto
+.PHONY: venv demo test lint clean mosquitto chromium
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -23,10 +24,16 @@ mosquitto:
 	@command -v mosquitto >/dev/null 2>&1 || test -x /usr/sbin/mosquitto || \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mosquitto >/dev/null)
 
+# The browser tests drive Debian's chromium with Playwright (never `playwright install`: its
+# browser download cannot be reached here).
+chromium:
+	@test -x /usr/bin/chromium || \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null)
+
 demo: $(STAMP)
 	$(BIN)/gcs fly --scenario $(SCENARIO) --speedup $(SPEEDUP) --report-dir $(REPORT_DIR)
 
-test: $(STAMP) mosquitto
+test: $(STAMP) mosquitto chromium
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m mypy gcs vision guidance sitl
 	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=20

@@ -131,6 +131,8 @@ def _configure_fly(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report-dir", type=Path, default=None,
                         help="report folder (default reports/<scenario name>)")
     parser.add_argument("--log-format", choices=("kv", "json"), default="kv")
+    parser.add_argument("--web", default=None, metavar="HOST:PORT",
+                        help="serve the live web view there (GCS_WEB; token: GCS_WEB_TOKEN)")
 
 
 def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
@@ -150,9 +152,19 @@ def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     configure_logging(args.log_format)
     try:
         return asyncio.run(fly(args.scenario, scenario, args.speedup, report_dir, sys.stdout,
-                               sys.stderr))
+                               sys.stderr, _fly_web(args, environ)))
     except ValueError as exc:
         raise BadInput(f"{args.scenario}: {exc}") from None
+
+
+def _fly_web(args: argparse.Namespace, environ: Mapping[str, str]) -> dict[str, str]:
+    """The web view settings of `gcs fly`: --web or GCS_WEB, the token from GCS_WEB_TOKEN
+    only (a command line is visible to every user of the machine)."""
+    web = args.web or environ.get("GCS_WEB")
+    out = {} if not web else {"web": web}
+    if web and environ.get("GCS_WEB_TOKEN"):
+        out["web_token"] = environ["GCS_WEB_TOKEN"]
+    return out
 
 
 # -- gcs replay ------------------------------------------------------------------------------

@@ -35,12 +35,13 @@ from typing import Any, Literal
 
 from gcs.mqtt import MqttConfig
 from gcs.pipeline import PipelineConfig, VisionConfig
+from gcs.web.address import WebConfig, parse_web_address
 from sitl.mavlink_signing import key_from_hex, load_key_file
 from sitl.scenario import GcsConfig, ScenarioError, between, load_dataclass
 
 ENV_PREFIX = "GCS_"
 
-SECRET_KEYS = frozenset({"mqtt_username", "mqtt_password", "signing_key"})
+SECRET_KEYS = frozenset({"mqtt_username", "mqtt_password", "signing_key", "web_token"})
 """Keys settable from the file and the environment only: no flag (a command line is visible to
 every user of the machine), and never written back out by `config_as_dict`."""
 
@@ -85,6 +86,8 @@ class DaemonConfig:
     signing_key_file: str | None = None
     signing_key: str | None = field(default=None, repr=False)
     signing_link_id: int = field(default=0, metadata=between(0, 255))
+    web: str | None = None
+    web_token: str | None = field(default=None, repr=False)
     vision: VisionConfig = field(default_factory=VisionConfig)
     gcs: GcsConfig = field(default_factory=GcsConfig)
 
@@ -110,6 +113,11 @@ class DaemonConfig:
         if self.mqtt is not None:
             self.mqtt_config()
         self.signing_secret()
+        self.web_config()
+
+    def web_config(self) -> WebConfig | None:
+        """The web view's address and token (docs/web.md); None without ``web``."""
+        return None if self.web is None else parse_web_address(self.web, self.web_token)
 
     def mqtt_config(self) -> MqttConfig | None:
         """The MQTT bridge's settings (docs/mqtt.md); None without ``mqtt``."""

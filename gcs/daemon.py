@@ -9,7 +9,9 @@ vehicle served.
             limits:<sysid>  PARAM_REQUEST_READ ROLL_LIMIT_DEG, PTCH_LIM_* until answered
             watchdog        link loss, stop conditions
         with ``mqtt``: gcs.mqtt_daemon.DaemonMqtt (telemetry, events, operator commands;
-        never on the flight path); with a signing key every link signs and verifies
+        never on the flight path); with ``web``: gcs.web.server.WebServer (the live web
+        view, never on the flight path either); with a signing key every link signs and
+        verifies
 
 Vehicles (`DaemonConfig.system_ids`): each served system id has a `VehicleSession` of its
 own -- a Pipeline (telemetry, video receiver, estimator, ModeManager, setpoint schedule,
@@ -156,7 +158,8 @@ class Daemon:
     def __init__(self, config: DaemonConfig, behaviour: Behaviour | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
                  handback_timeout_s: float = 3.0,
-                 behaviour_factory: BehaviourFactory | None = None) -> None:
+                 behaviour_factory: BehaviourFactory | None = None,
+                 web_scene: Any = None) -> None:
         self.config = config
         self._factory: BehaviourFactory = (
             behaviour_factory if behaviour_factory is not None
@@ -179,6 +182,10 @@ class Daemon:
         self._started = asyncio.Event()
         self._session_tasks: list[asyncio.Task[None]] = []
         self.mqtt: DaemonMqtt | None = None
+        # The live web view (gcs.web) with ``web``; `web_scene` (a gcs.web.snapshot.WebScene)
+        # is what a harness knows that the daemon does not (the true obstacles).
+        self.web: Any = None
+        self._web_scene = web_scene
         # Behaviour switches are recorded in the tlog as the ground station's own messages,
         # encoded apart from the links (their sequence numbers stay the links' own).
         self._record_codec = MavlinkCodec(CodecConfig())
@@ -327,6 +334,12 @@ class Daemon:
                     # The broker is never on the flight path: the bridge only queues.
                     self.mqtt = await stack.enter_async_context(
                         DaemonMqtt(self, mqtt_config.with_environment()))
+                web_config = self.config.web_config()
+                if web_config is not None:
+                    from gcs.web.server import WebServer
+
+                    self.web = await stack.enter_async_context(
+                        WebServer(self, web_config, self._web_scene))
                 ids = "any" if self._fixed_ids is None else ",".join(map(str, self._fixed_ids))
                 log_event("started", links=",".join(self.config.connect),
                           behaviour=self.behaviour.name, target_system=ids)
@@ -436,6 +449,8 @@ class Daemon:
         session.pipeline.note_sent(messages, self._now())
         if self.mqtt is not None:
             self.mqtt.on_sent(messages)
+        if self.web is not None:
+            self.web.on_sent(session.system_id, messages)
 
     def _log_new_events(self, session: VehicleSession) -> None:
         events = session.pipeline.modes.events

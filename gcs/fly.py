@@ -18,12 +18,16 @@ import math
 import signal
 import socket
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
 from gcs.behaviours import create_behaviour
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.daemon import Daemon
+from gcs.web.screenshot import report_screenshot
+from gcs.web.snapshot import LocalFrame, WebScene
+from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.report import report_json
 from sitl.scenario import GcsConfig, Scenario
 from sitl.video_sender import SIDE_CAMERA
@@ -40,8 +44,10 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
-    """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table)."""
+def fly_config(scenario: Scenario, port: int, report_dir: Path,
+               web: Mapping[str, str] | None = None) -> DaemonConfig:
+    """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table);
+    `web`: the ``web`` and ``web_token`` settings of the live web view, if any."""
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
     table: dict[str, Any] = {"gcs": dataclasses.asdict(gcs)}
     vision = scenario_vision(scenario)
@@ -49,7 +55,8 @@ def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
         table["vision"] = vision
     return build_config(table,
                         [{"connect": [f"udpin:127.0.0.1:{port}"],
-                          "tlog": str(report_dir / TLOG_FILE)}], source="[gcs]")
+                          "tlog": str(report_dir / TLOG_FILE)}, dict(web or {})],
+                        source="[gcs]")
 
 
 def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
@@ -65,19 +72,35 @@ def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
 
 
 class _Progress:
-    def __init__(self, stream: TextIO, total_s: float) -> None:
+    """The one-line live status on a terminal: time, mode, behaviour, clearance (m, to the
+    nearest true obstacle), setpoints."""
+
+    def __init__(self, stream: TextIO, total_s: float, scene: WebScene) -> None:
         self.stream = stream
         self.enabled = stream.isatty()
         self.total_s = total_s
+        self.scene = scene
+        self._frame = LocalFrame(scene)
 
-    def update(self, vehicle_s: float | None, setpoints: int) -> None:
+    def update(self, daemon: Daemon) -> None:
         if not self.enabled:
             return
-        t = vehicle_s or 0.0
-        width = 30
+        pipeline = daemon.pipeline
+        t = pipeline.vehicle_time_s or 0.0
+        tel = pipeline.telemetry.snapshot()
+        clearance = None
+        if tel.position is not None:
+            north, east = self._frame.north_east(tel.position.latitude_deg,
+                                                 tel.position.longitude_deg)
+            clearance = self.scene.clearance_m(north, east)
+        width = 20
         filled = int(width * min(t / self.total_s, 1.0))
-        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {t:7.1f}/"
-                          f"{self.total_s:.1f} s  setpoints {setpoints}")
+        command = " (in command)" if pipeline.modes.in_command else ""
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {t:6.1f}/"
+                          f"{self.total_s:.0f} s  {tel.mode_name or '-':<8} "
+                          f"{daemon.behaviour.name}{command}"
+                          f"  clearance {'-' if clearance is None else f'{clearance:.1f} m'}"
+                          f"  setpoints {pipeline.stats.setpoints_sent}\x1b[K")
         self.stream.flush()
 
     def finish(self) -> None:
@@ -136,15 +159,16 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 
 async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_dir: Path,
-              stdout: TextIO, stderr: TextIO) -> int:
-    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
+              stdout: TextIO, stderr: TextIO, web: Mapping[str, str] | None = None) -> int:
+    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure).
+    `web` (``web``, ``web_token``): serve the live web view and save a screenshot of it."""
     if scenario.team:
         # Several aircraft: `sitl team` and the task-allocation service (gcs.team_flight).
         from gcs.team_flight import fly_team
 
         return await fly_team(scenario_path, scenario, speedup, report_dir, stdout, stderr)
     port = free_udp_port()
-    config = fly_config(scenario, port, report_dir)
+    config = fly_config(scenario, port, report_dir, web)
     behaviour = create_behaviour(config.gcs)  # a bad [gcs] table fails here, first
     use_scenario = getattr(behaviour, "use_scenario", None)
     if callable(use_scenario):
@@ -154,14 +178,20 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
     (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
                                           encoding="utf-8")
-    daemon = Daemon(config, behaviour=behaviour)
+    scene = WebScene.from_scenario(scenario, math.degrees(DEFAULT_ORIGIN.lat_rad),
+                                   math.degrees(DEFAULT_ORIGIN.lon_rad))
+    daemon = Daemon(config, behaviour=behaviour, web_scene=scene)
     daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
     await daemon.wait_started()
+    shot: asyncio.Task[tuple[Path | None, str]] | None = None
+    if daemon.web is not None:
+        stdout.write(f"web view: {daemon.web.url}\n")
+        stdout.flush()
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sitl", "run", "--scenario", str(scenario_path), "--mavlink",
         f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--report-dir",
         str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
-    progress = _Progress(stderr, scenario.duration_s)
+    progress = _Progress(stderr, scenario.duration_s, scene)
     assert proc.stderr is not None
     sitl_err = asyncio.create_task(proc.stderr.read())
     try:
@@ -171,7 +201,16 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
                     proc.send_signal(signal.SIGINT)
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(proc.wait(), 0.25)
-            progress.update(daemon.pipeline.vehicle_time_s, daemon.pipeline.stats.setpoints_sent)
+            progress.update(daemon)
+            if (shot is None and daemon.web is not None
+                    and (daemon.pipeline.vehicle_time_s or 0.0) >= 0.6 * scenario.duration_s):
+                shot = asyncio.create_task(report_screenshot(daemon.web.url, report_dir))
+        if shot is None and daemon.web is not None:  # the flight ended early: its last view
+            shot = asyncio.create_task(report_screenshot(daemon.web.url, report_dir))
+        if shot is not None:
+            saved, why = await shot
+            stdout.write(f"web view screenshot: {saved}\n" if saved is not None
+                         else f"web view screenshot not saved: {why}\n")
     finally:
         if proc.returncode is None:
             proc.kill()

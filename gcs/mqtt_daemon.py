@@ -16,7 +16,8 @@ Setpoints are published as they are sent (`on_sent`, called by the daemon). Ever
 reads the daemon's state and never blocks the flight loop: the bridge's publish methods only
 queue.
 
-Operator commands (`gcs.mqtt_commands`) switch behaviours per vehicle at run time through
+Operator commands (`gcs.mqtt_commands`) are run by `gcs.command_actions.CommandActions`
+(the web view runs the same): they switch behaviours per vehicle at run time through
 `Daemon.switch_behaviour` (recorded in the tlog, `gcs.behaviour_switch`, so a replay is exact)
 and the pipeline's operator hold (`Pipeline.operator_hold`); the pipeline's own mode logic
 does the mode switching:
@@ -41,27 +42,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-import difflib
-from collections.abc import Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gcs.behaviour_switch import gcs_config
-from gcs.behaviours import BEHAVIOURS, behaviour_names
-from gcs.link import LinkError, LinkEventKind, MissionItemInt
+from gcs.command_actions import CommandActions
+from gcs.link import LinkEventKind
 from gcs.mqtt import MqttBridge, MqttConfig
-from gcs.mqtt_commands import (
-    CommandRejected,
-    OperatorCommand,
-    StartBehaviour,
-    StopBehaviour,
-    UploadMission,
-)
 from gcs.mqtt_messages import EventKind
-from gcs.setpoints import CommandState
-from sitl.scenario import GcsConfig
 from vision.frames import euler_from_quaternion
 
 if TYPE_CHECKING:
@@ -73,7 +62,6 @@ _LINK_EVENTS = {LinkEventKind.LINK_LOST: EventKind.LINK_LOST,
                 LinkEventKind.LINK_BACK: EventKind.LINK_BACK,
                 LinkEventKind.VEHICLE_FOUND: EventKind.LINK_BACK}
 _SAMPLE_PERIOD_S = 0.2
-_HANDBACK_WAIT_S = 10.0
 
 
 @dataclasses.dataclass
@@ -95,10 +83,7 @@ class DaemonMqtt:
         self.daemon = daemon
         self.bridge = MqttBridge(
             config,
-            handlers={"start_behaviour": self._start_behaviour,
-                      "stop_behaviour": self._stop_behaviour,
-                      "track_target": self._track_target,
-                      "upload_mission": self._upload_mission},
+            handlers=CommandActions(daemon, self._publish_event).handlers(),
             vehicles=self._known_vehicles,
             telemetry_source=self._telemetry)
         self._tasks: list[asyncio.Task[None]] = []
@@ -133,11 +118,9 @@ class DaemonMqtt:
     def _known_vehicles(self) -> list[int]:
         return [sid for sid in self.daemon.sessions if self.daemon.vehicle_link(sid) is not None]
 
-    def _session(self, system_id: int) -> VehicleSession:
-        session = self.daemon.session(system_id)
-        if session is None:
-            raise CommandRejected(f"vehicle {system_id} is not served by this daemon")
-        return session
+    def _publish_event(self, kind: EventKind, system_id: int, detail: str,
+                       **fields: Any) -> None:
+        self.bridge.publish_event(kind, system_id, detail, **fields)
 
     def _telemetry(self) -> list[Any]:
         return [v.telemetry for m in self.daemon.managers for v in m.vehicles.values()]
@@ -237,109 +220,3 @@ class DaemonMqtt:
                                       "the ground station has command again", **fields)
         if event.kind in ("confirmed", "resumed", "refused", "handback"):
             self.bridge.publish_event(EventKind.MODE_SWITCH, system_id, event.detail, **fields)
-
-    # ------------------------------------------------------------------ commands
-    async def _stop_behaviour(self, command: OperatorCommand) -> Mapping[str, Any]:
-        args: StopBehaviour = command.args
-        session = self._session(command.system_id)
-        pipeline = session.pipeline
-        stopped = session.behaviour.name
-        # The active behaviour is handed back (AUTO) and the idle one installed; the hold
-        # stays set until a start_behaviour, as before run-time switching existed.
-        self.daemon.switch_behaviour(command.system_id, self._gcs_config("none"), True,
-                                     "operator stop")
-        self.bridge.publish_event(EventKind.BEHAVIOUR_STOPPED, command.system_id,
-                                  "stopped by an operator", behaviour=stopped)
-        if args.fallback_mode is None:
-            return {"operator_hold": True, "stopped": stopped,
-                    "command_state": str(pipeline.modes.state)}
-        vehicle = self.daemon.vehicle_link(command.system_id)
-        if vehicle is None:
-            raise CommandRejected("the vehicle is not connected")
-        waited_s = 0.0
-        while pipeline.modes.state is not CommandState.AUTOPILOT and waited_s < _HANDBACK_WAIT_S:
-            await asyncio.sleep(0.05)
-            waited_s += 0.05
-        try:
-            await vehicle.set_mode(args.fallback_mode)
-        except (LinkError, ValueError) as exc:
-            raise CommandRejected(f"fallback mode {args.fallback_mode}: {exc}") from None
-        return {"operator_hold": True, "stopped": stopped, "mode": args.fallback_mode}
-
-    def _gcs_config(self, name: str, args: StartBehaviour | None = None) -> GcsConfig:
-        """The `GcsConfig` a started behaviour is built from: the command's gains, steps and
-        start_s (0: at once); the setpoint rate is the daemon's. ValueError naming the bad
-        argument."""
-        gains = {} if args is None else dict(args.gains or args.params)
-        steps = [] if args is None else [dataclasses.asdict(s) for s in args.steps]
-        start_s = 0.0 if args is None or args.start_s is None else args.start_s
-        return gcs_config(name, gains, steps, start_s,
-                          self.daemon.config.gcs.setpoint_rate_hz, where="args")
-
-    async def _start_behaviour(self, command: OperatorCommand) -> Mapping[str, Any]:
-        args: StartBehaviour = command.args
-        session = self._session(command.system_id)
-        loaded = session.behaviour
-        name = args.behaviour
-        finished = bool(getattr(loaded, "finished", False))
-        if name == "none":
-            raise CommandRejected("behaviour 'none' never takes command (stop_behaviour "
-                                  "hands back)")
-        if name not in BEHAVIOURS:
-            close = difflib.get_close_matches(name, list(BEHAVIOURS), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise CommandRejected(f"behaviour {name!r} is not loaded: no such behaviour in "
-                                  f"the registry{hint}; known: {', '.join(behaviour_names())}")
-        resume = name == loaded.name and not args.has_arguments and not finished
-        try:
-            if resume:
-                # The running instance goes on: only the operator hold is released.
-                self.daemon.switch_behaviour(command.system_id, None, False, "operator start")
-            else:
-                self.daemon.switch_behaviour(command.system_id, self._gcs_config(name, args),
-                                             False, f"operator start {name}")
-        except ValueError as exc:
-            if name == loaded.name and finished:
-                ended = getattr(loaded, "ended_by", "") or "done"
-                raise CommandRejected(f"behaviour {name!r} has finished ({ended}); a new run "
-                                      f"is built from the command's arguments: {exc}") from None
-            raise CommandRejected(f"behaviour {name!r} refused: {exc}") from None
-        self.bridge.publish_event(EventKind.BEHAVIOUR_STARTED, command.system_id,
-                                  "started by an operator", behaviour=name)
-        pipeline = session.pipeline
-        inputs = pipeline.inputs()
-        wants = inputs is not None and bool(session.behaviour.wants_command(inputs))
-        return {"behaviour": name, "replaced": None if resume else loaded.name,
-                "new_instance": not resume, "command_state": str(pipeline.modes.state),
-                "wants_command": wants}
-
-    async def _track_target(self, command: OperatorCommand) -> Mapping[str, Any]:
-        session = self._session(command.system_id)
-        hook = getattr(session.behaviour, "track_target", None)
-        if not callable(hook):
-            raise CommandRejected(f"the active behaviour {session.behaviour.name!r} does "
-                                  f"not take targets")
-        try:
-            result = hook(command.args)
-        except ValueError as exc:
-            raise CommandRejected(str(exc)) from None
-        return dict(result or {"target": dataclasses.asdict(command.args)})
-
-    async def _upload_mission(self, command: OperatorCommand) -> Mapping[str, Any]:
-        args: UploadMission = command.args
-        vehicle = self.daemon.vehicle_link(command.system_id)
-        if vehicle is None:
-            raise CommandRejected("the vehicle is not connected")
-        position = vehicle.telemetry.position
-        first = args.waypoints[0]
-        home = (MissionItemInt.waypoint(position.latitude_deg, position.longitude_deg, 0.0)
-                if position is not None else
-                MissionItemInt.waypoint(first.latitude_deg, first.longitude_deg, 0.0))
-        items = [home] + [MissionItemInt.waypoint(w.latitude_deg, w.longitude_deg,
-                                                  w.relative_altitude_m)
-                          for w in args.waypoints]
-        try:
-            await vehicle.upload_mission(items)
-        except LinkError as exc:
-            raise CommandRejected(f"mission upload failed: {exc}") from None
-        return {"waypoints": len(args.waypoints)}

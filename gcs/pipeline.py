@@ -281,6 +281,8 @@ class Pipeline:
         """Set by an operator's stop_behaviour (gcs.mqtt_daemon): the behaviour may not take
         command, and lets go of it if it holds it, until cleared."""
         self._frame_hook = frame_hook_kind(behaviour)
+        self.last_frames: dict[int, ReceivedFrame] = {}
+        """The newest frame of each camera id (the web view draws it; gcs.web)."""
 
     # -- input ---------------------------------------------------------------------------
 
@@ -351,6 +353,7 @@ class Pipeline:
 
     def _on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
         self.stats.frames_received += 1
+        self.last_frames[frame.camera_id] = frame
         if not self.vision.accepts(frame):
             self.stats.frames_other_camera += 1
             return []
