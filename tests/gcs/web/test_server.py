@@ -93,9 +93,9 @@ def test_estimates_carry_position_covariance_and_ellipse(station: LiveStation) -
     def with_estimate() -> Any:
         v = station.vehicles()[0]
         located = [e for e in v["estimates"] if e["north_m"] is not None]
-        return located and (v, located[0])
+        return located and located[0]
 
-    v, e = wait_for(with_estimate, 40.0, "an estimate of the red column")
+    e = wait_for(with_estimate, 40.0, "an estimate of the red column")
     assert e["source"] == "ekf" and e["range_m"] > 0
     cov = np.array(e["covariance_ne"], dtype=float)
     assert cov.shape == (2, 2) and np.allclose(cov, cov.T, atol=1e-3)
