@@ -425,7 +425,8 @@ def main(argv: list[str] | None = None) -> None:
         for i in range(args.large_instances)
     ]
     tasks = [("small", s) for s in small_specs] + [("large", s) for s in large_specs]
-    results = map_tasks(_run_task, tasks, scheduler=args.scheduler, workers=args.workers)
+    results = map_tasks(_run_task, tasks, scheduler=args.scheduler, workers=args.workers,
+                        progress="allocation", quiet=args.json)
     small = [r for (kind, _), r in zip(tasks, results, strict=True) if kind == "small"]
     large = [r for (kind, _), r in zip(tasks, results, strict=True) if kind == "large"]
     figures = summarise(small, large)

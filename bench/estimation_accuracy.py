@@ -31,6 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from gcs.progress import tracked
 from sitl.aircraft import StabilisedCommand
 from sitl.kinematic import KinematicBatch
 from vision.camera import CameraSpec, project_points_ned
@@ -204,7 +205,7 @@ def main() -> None:
         re_all: list[float] = []
         be_all: list[float] = []
         closest: list[float] = []
-        for seed in range(args.runs):
+        for seed in tracked(range(args.runs), args.runs, variant, args.json):
             re, be, near = run(variant, seed, camera=camera)
             re_all += re
             be_all += be

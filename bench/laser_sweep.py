@@ -56,6 +56,7 @@ sys.path.insert(0, str(ROOT))
 from gcs.behaviours import create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
 from gcs.laser_flight import fly_laser_behaviour  # noqa: E402
+from gcs.progress import tracked  # noqa: E402
 from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
 from sitl.world import Box, Cylinder  # noqa: E402
 
@@ -179,10 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [(run_variant(scenario, i, args.seed), args.upload_delay) for i in range(args.runs)]
     t0 = time.perf_counter()
     if args.workers == 0:
-        results = [fly_one(t) for t in tasks]
+        results = list(tracked(map(fly_one, tasks), len(tasks), "laser sweep", args.json))
     else:
         with ProcessPoolExecutor(args.workers) as pool:
-            results = list(pool.map(fly_one, tasks))
+            results = list(tracked(pool.map(fly_one, tasks), len(tasks), "laser sweep",
+                                   args.json))
     figures = summarise(results)
     figures["wall_s"] = time.perf_counter() - t0
     figures["failed_seeds_guarantee_held"] = [r["seed"] for r in results

@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 from gcs.behaviours import create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import RRTBehaviour  # noqa: E402
 from gcs.laser_flight import fly_laser_behaviour  # noqa: E402
+from gcs.progress import tracked  # noqa: E402
 from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
 
 # (block north_m, building north_m, building east offset from the block's east_m)
@@ -127,10 +128,11 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [(placed(scenario, *p), p, u) for u in UPLOADS for p in PLACEMENTS]
     t0 = time.perf_counter()
     if args.workers <= 1:
-        results = [fly_one(t) for t in tasks]
+        results = list(tracked(map(fly_one, tasks), len(tasks), "rrt tiers", args.json))
     else:
         with ProcessPoolExecutor(args.workers) as pool:
-            results = list(pool.map(fly_one, tasks))
+            results = list(tracked(pool.map(fly_one, tasks), len(tasks), "rrt tiers",
+                                   args.json))
     figures = summarise(results)
     for u in UPLOADS:
         part = summarise([r for r in results if r["upload"] == u])

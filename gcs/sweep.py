@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs.progress import progress_bar
 from sitl.scenario import GcsConfig, Scenario, ScenarioError, WindConfig, load_scenario
 
 
@@ -196,20 +197,23 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def sweep(scenario: Scenario, options: SweepOptions, *, scheduler: str | None = None,
-          workers: int = 2, runs_file: Path | None = None
+          workers: int = 2, runs_file: Path | None = None, quiet: bool = True
           ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Fly the sweep; (summary, per-run results). With runs_file, every finished run is
-    appended to it as one JSON line at once (``summarise`` of a partial file is valid)."""
+    appended to it as one JSON line at once (``summarise`` of a partial file is valid).
+    Not `quiet`: a progress bar on a terminal (gcs.progress)."""
     tasks = [(randomised_scenario(scenario, i, options), options.duration_s,
               options.due_margin_s) for i in range(options.runs)]
 
-    def record(index: int, result: Any) -> None:
-        if runs_file is not None:
-            with runs_file.open("a", encoding="utf-8") as fh:
-                fh.write(json.dumps({"index": index, **result}) + "\n")
+    with progress_bar(options.runs, f"sweep {scenario.name}", quiet) as bar:
+        def record(index: int, result: Any) -> None:
+            bar.update(1)
+            if runs_file is not None:
+                with runs_file.open("a", encoding="utf-8") as fh:
+                    fh.write(json.dumps({"index": index, **result}) + "\n")
 
-    results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
-                        on_result=record)
+        results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
+                            on_result=record)
     return summarise(results), results
 
 
@@ -271,7 +275,7 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         runs_file = args.report_dir / "runs.jsonl"
         runs_file.unlink(missing_ok=True)
     summary, results = sweep(scenario, options, scheduler=args.scheduler, workers=workers,
-                             runs_file=runs_file)
+                             runs_file=runs_file, quiet=args.json)
     summary = {"scenario": scenario.name, "duration_s": args.duration or scenario.duration_s,
                "gains_override": gains, **summary}
     if args.report_dir is not None:

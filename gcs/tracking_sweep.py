@@ -112,6 +112,7 @@ def handle_tracking_sweep(args: argparse.Namespace, scenario: Scenario) -> int:
     """`gcs sweep` for a track_target scenario (module docstring); the exit status."""
     from gcs.behaviours import create_behaviour
     from gcs.cli import EXIT_FAILED, EXIT_OK, BadInput
+    from gcs.progress import progress_bar
     from gcs.sweep import map_tasks, parse_gain
 
     try:
@@ -124,7 +125,9 @@ def handle_tracking_sweep(args: argparse.Namespace, scenario: Scenario) -> int:
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     workers = args.workers if args.workers is not None else max(1, os.cpu_count() or 1)
-    runs = map_tasks(run_tracking, tasks, scheduler=args.scheduler, workers=workers)
+    with progress_bar(len(tasks), f"sweep {scenario.name}", args.json) as bar:
+        runs = map_tasks(run_tracking, tasks, scheduler=args.scheduler, workers=workers,
+                         on_result=lambda _i, _r: bar.update(1))
     table = summarise_tracking(runs)
     print(f"sweep {scenario.name}: {len(runs)} runs, Va = {scenario.aircraft.airspeed_mps:g} "
           f"m/s, duration {args.duration or scenario.duration_s:g} s")
