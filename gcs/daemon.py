@@ -618,6 +618,8 @@ class Daemon:
             single = self.vehicle_report(sessions[0])
             del single["limits_read"], single["handed_back"]
             single["daemon"] = asdict(self.counters)
+            if self.web is not None:
+                single["web"] = self.web.report()
             return single
         vehicles = {str(s.system_id): self.vehicle_report(s) for s in sessions}
         return {
@@ -628,4 +630,5 @@ class Daemon:
             "frames_dropped": sum(v["frames_dropped"] for v in vehicles.values()),
             "vehicles": vehicles,
             "daemon": asdict(self.counters),
+            **({} if self.web is None else {"web": self.web.report()}),
         }

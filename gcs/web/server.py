@@ -163,6 +163,7 @@ class WebServer:
         self._seen: dict[int, _Seen] = {}
         self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_LOG)
         self._waypoints: dict[int, list[dict[str, float]]] = {}
+        self._latest: dict[int, dict[str, Any]] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self._command_tasks: set[asyncio.Task[None]] = set()
         self._logged: set[str] = set()
@@ -279,6 +280,7 @@ class WebServer:
 
     def _sample(self) -> None:
         states = self.vehicle_states()
+        self._latest = {state["system_id"]: state for state in states}
         for state in states:
             session = self.daemon.sessions.get(state["system_id"])
             if session is not None:
@@ -455,7 +457,10 @@ class WebServer:
                 continue
             last = frame
             vision = session.pipeline.config.vision
-            state = vehicle_state(self.daemon, session, self._frame, self._now())
+            # The sampler's newest state (at most 1 / PUSH_HZ old): nothing recomputed here.
+            state = self._latest.get(sid)
+            if state is None:
+                continue
             own_camera = vision.camera_id in (0, camera_id)
             marks = (marks_from_estimates(state["estimates"], math.radians(vision.azimuth_deg))
                      if own_camera else [])
