@@ -192,6 +192,12 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
         f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--report-dir",
         str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
     progress = _Progress(stderr, scenario.duration_s, scene)
+    if daemon.web is not None:
+        # The browser starts with the flight; the picture is taken at 60 % of the duration,
+        # or when the flight ends earlier.
+        shot = asyncio.create_task(report_screenshot(
+            daemon.web.url, report_dir, lambda: proc.returncode is not None
+            or (daemon.pipeline.vehicle_time_s or 0.0) >= 0.6 * scenario.duration_s))
     assert proc.stderr is not None
     sitl_err = asyncio.create_task(proc.stderr.read())
     try:
@@ -202,16 +208,13 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(proc.wait(), 0.25)
             progress.update(daemon)
-            if (shot is None and daemon.web is not None
-                    and (daemon.pipeline.vehicle_time_s or 0.0) >= 0.6 * scenario.duration_s):
-                shot = asyncio.create_task(report_screenshot(daemon.web.url, report_dir))
-        if shot is None and daemon.web is not None:  # the flight ended early: its last view
-            shot = asyncio.create_task(report_screenshot(daemon.web.url, report_dir))
         if shot is not None:
             saved, why = await shot
             stdout.write(f"web view screenshot: {saved}\n" if saved is not None
                          else f"web view screenshot not saved: {why}\n")
     finally:
+        if shot is not None and not shot.done():
+            shot.cancel()
         if proc.returncode is None:
             proc.kill()
             await proc.wait()

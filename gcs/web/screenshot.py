@@ -9,8 +9,10 @@ network (no background services, updates or sync).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 CHROMIUM_PATH = "/usr/bin/chromium"
@@ -33,10 +35,12 @@ def chromium_path() -> str:
 
 
 async def save_screenshot(url: str, path: Path, settle_s: float = 2.0,
-                          timeout_s: float = 20.0) -> Path:
-    """Open `url` in headless Chromium, wait until the page has had state from the server
-    and the camera image (if any) has loaded, `settle_s` more for the traces, and save a
-    full-page PNG at `path`. ScreenshotUnavailable without Playwright or Chromium."""
+                          timeout_s: float = 20.0,
+                          ready: Callable[[], bool] | None = None) -> Path:
+    """Open `url` in headless Chromium, wait until the page has had state from the server,
+    then until `ready()` (polled; None: at once), then until the camera image (if any) has
+    loaded and `settle_s` more for the traces, and save a full-page PNG at `path`.
+    ScreenshotUnavailable without Playwright or Chromium."""
     try:
         from playwright.async_api import TimeoutError as PlaywrightTimeout
         from playwright.async_api import async_playwright
@@ -52,6 +56,8 @@ async def save_screenshot(url: str, path: Path, settle_s: float = 2.0,
             await page.goto(url, timeout=timeout_s * 1000.0)
             await page.wait_for_function("window.gcsView && window.gcsView.updates > 3",
                                          timeout=timeout_s * 1000.0)
+            while ready is not None and not ready():
+                await asyncio.sleep(0.1)
             with contextlib.suppress(PlaywrightTimeout):  # a vehicle without a camera
                 await page.wait_for_function(
                     "(() => { const v = window.gcsView.vehicles[0];"
@@ -69,11 +75,13 @@ async def save_screenshot(url: str, path: Path, settle_s: float = 2.0,
 SCREENSHOT_FILE = "web-view.png"
 
 
-async def report_screenshot(url: str, report_dir: Path) -> tuple[Path | None, str]:
-    """`save_screenshot` of `url` into `report_dir` / SCREENSHOT_FILE: (the path, "") or
-    (None, why not) -- a flight's report never fails for want of a picture."""
+async def report_screenshot(url: str, report_dir: Path,
+                            ready: Callable[[], bool] | None = None
+                            ) -> tuple[Path | None, str]:
+    """`save_screenshot` of `url` into `report_dir` / SCREENSHOT_FILE once `ready()`: (the
+    path, "") or (None, why not) -- a flight's report never fails for want of a picture."""
     try:
-        return await save_screenshot(url, report_dir / SCREENSHOT_FILE), ""
+        return await save_screenshot(url, report_dir / SCREENSHOT_FILE, ready=ready), ""
     except ScreenshotUnavailable as exc:
         return None, str(exc)
     except Exception as exc:  # the browser's own failures (timeouts, crashes)
