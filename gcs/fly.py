@@ -166,6 +166,8 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
         # Several aircraft: `sitl team` and the task-allocation service (gcs.team_flight).
         from gcs.team_flight import fly_team
 
+        if web:
+            stderr.write("gcs fly: --web is not served for team flights (yet)\n")
         return await fly_team(scenario_path, scenario, speedup, report_dir, stdout, stderr)
     port = free_udp_port()
     config = fly_config(scenario, port, report_dir, web)

@@ -1,6 +1,7 @@
 """The operator page in a real headless browser (Debian's chromium driven by Playwright) against
 a live SITL flight: the map and the camera update, a behaviour switch clicked with the token
-changes the mode, a wrong token changes nothing; `gcs fly --web` saves a screenshot of the
+changes the mode, a wrong token changes nothing, hand-back and hold return the aircraft to AUTO
+and LOITER; `gcs fly --web` saves a screenshot of the
 page into its report folder and shows its one-line live status on a terminal."""
 
 from __future__ import annotations
@@ -96,6 +97,13 @@ def test_clicked_behaviour_switch_with_the_token_changes_the_mode(page: Any) -> 
     page.wait_for_function("document.getElementById('mode').textContent === 'AUTO'",
                            timeout=30000)
     assert page.locator("#behaviour").inner_text() == "none (hold)"
+    # Hold: hand back, then LOITER (stop_behaviour's fallback_mode).
+    page.click("#hold")
+    page.wait_for_function("document.getElementById('mode').textContent === 'LOITER'",
+                           timeout=30000)
+    page.wait_for_function("document.getElementById('reply').textContent.includes('LOITER')",
+                           timeout=10000)
+    assert page.locator("#in-command").inner_text() == "no"
 
 
 def _read_pty(fd: int, proc: subprocess.Popen[bytes], timeout_s: float) -> bytes:
