@@ -26,7 +26,8 @@ Operator commands arrive on the WebSocket as
 the inner object is validated by `gcs.mqtt_commands.parse_command` and run by
 `gcs.command_actions.CommandActions`, exactly as an MQTT command. A message that is not such an
 object, or carries the wrong token, gets an ``error`` (or a refused ``reply``) and changes
-nothing; each kind of refusal is counted and logged once.
+nothing; a WebSocket opened by a page of another origin is refused (403); each kind of
+refusal is counted and logged once.
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ class WebStats:
     ws_messages_sent: int = 0
     ws_messages_dropped: int = 0
     ws_malformed: int = 0
+    ws_foreign_origin: int = 0
     commands_accepted: int = 0
     commands_refused: int = 0
     token_refused: int = 0
@@ -434,8 +436,8 @@ class WebServer:
                 await response.write(b"Content-Type: image/jpeg\r\nContent-Length: "
                                      + str(len(jpeg)).encode() + b"\r\n\r\n" + jpeg
                                      + b"\r\n--frame\r\n")
-        except (ConnectionResetError, asyncio.CancelledError):
-            pass
+        except ConnectionResetError:
+            pass  # the viewer went away
         finally:
             cam.viewers -= 1
             self.stats.mjpeg_clients -= 1
@@ -482,6 +484,13 @@ class WebServer:
 
     # ------------------------------------------------------------------ WebSocket
     async def _ws(self, request: web.Request) -> web.WebSocketResponse:
+        origin = request.headers.get("Origin")
+        if origin is not None and not _same_origin(origin, request.host):
+            # A page of another site open in the operator's browser: it may not even watch.
+            self.stats.ws_foreign_origin += 1
+            self._log_once("web_refused_origin", origin=origin[:100])
+            raise web.HTTPForbidden(text=f"WebSocket from origin {origin[:100]!r} refused: "
+                                         f"only the page served here may connect\n")
         ws = web.WebSocketResponse(max_msg_size=MAX_WS_MESSAGE_BYTES, heartbeat=20.0)
         await ws.prepare(request)
         client = _Client(ws, self.stats)
@@ -621,3 +630,8 @@ class WebServer:
 
 def _refuse_constant(name: str) -> float:
     raise ValueError(f"{name} is not allowed")
+
+
+def _same_origin(origin: str, host: str) -> bool:
+    """True when a browser's Origin header names this server (``http://`` + its Host)."""
+    return origin in (f"http://{host}", f"https://{host}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -246,6 +247,27 @@ async def test_operator_switches_behaviour_and_hands_back_over_the_websocket(
     kinds = [e["kind"] for e in hello["events"]]
     for kind in ("command_accepted", "behaviour_switch", "mode_confirmed", "mode_handback"):
         assert kind in kinds, kinds
+
+
+async def test_a_websocket_from_another_origin_is_refused(station: LiveStation) -> None:
+    async with aiohttp.ClientSession() as http:
+        with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+            await http.ws_connect(station.base_url + "ws",
+                                  headers={"Origin": "http://evil.example"})
+        assert refused.value.status == 403
+        own = station.base_url.rstrip("/")
+        async with http.ws_connect(station.base_url + "ws", headers={"Origin": own}) as ws:
+            assert (await receive(ws, "hello"))["type"] == "hello"
+
+
+def test_a_web_port_in_use_fails_the_start_with_its_reason() -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        done = _gcs_run(["--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--web",
+                         f"127.0.0.1:{port}"], {})
+    assert done.returncode == 1 and "address already in use" in done.stderr.lower()
 
 
 def _gcs_run(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
