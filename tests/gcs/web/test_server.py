@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import pytest
 
+from gcs.cli import main
 from gcs.fly import free_udp_port
 from tests.gcs.web.conftest import (
     ROOT,
@@ -260,30 +261,30 @@ async def test_a_websocket_from_another_origin_is_refused(station: LiveStation) 
             assert (await receive(ws, "hello"))["type"] == "hello"
 
 
-def test_a_web_port_in_use_fails_the_start_with_its_reason() -> None:
+def test_a_web_port_in_use_fails_the_start_with_its_reason(
+        capsys: pytest.CaptureFixture[str]) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        done = _gcs_run(["--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--web",
-                         f"127.0.0.1:{port}"], {})
-    assert done.returncode == 1 and "address already in use" in done.stderr.lower()
+        status = main(["run", "--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--web",
+                       f"127.0.0.1:{port}"], {})
+    assert status == 1 and "address already in use" in capsys.readouterr().err.lower()
 
 
-def _gcs_run(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    base = {k: v for k, v in os.environ.items() if not k.startswith("GCS_")}
-    return subprocess.run([sys.executable, "-m", "gcs", "run", *args], cwd=ROOT,
-                          env={**base, **env}, capture_output=True, text=True, timeout=60)
-
-
-def test_non_loopback_web_without_a_token_is_refused_at_start() -> None:
+def test_non_loopback_web_without_a_token_is_refused_at_start(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     udp = f"udpin:127.0.0.1:{free_udp_port()}"
-    done = _gcs_run(["--connect", udp, "--web", f"0.0.0.0:{free_tcp_port()}"], {})
-    assert done.returncode == 2
-    assert "without a token" in done.stderr and "GCS_WEB_TOKEN" in done.stderr
+    assert main(["run", "--connect", udp, "--web", f"0.0.0.0:{free_tcp_port()}"], {}) == 2
+    err = capsys.readouterr().err
+    assert "without a token" in err and "GCS_WEB_TOKEN" in err
+    assert main(["fly", "--scenario", str(ROOT / "examples/single_obstacles.toml"), "--web",
+                 "0.0.0.0:8080", "--report-dir", str(tmp_path / "r")], {}) == 2
+    assert "without a token" in capsys.readouterr().err
     # The token never comes from the command line.
-    done = _gcs_run(["--connect", udp, "--web", "0.0.0.0:8080", "--web-token", TOKEN], {})
-    assert done.returncode == 2 and "--web-token" in done.stderr
+    assert main(["run", "--connect", udp, "--web", "0.0.0.0:8080", "--web-token", TOKEN],
+                {}) == 2
+    assert "--web-token" in capsys.readouterr().err
 
 
 async def test_a_view_only_web_view_refuses_every_command(tmp_path: Path) -> None:
