@@ -6,10 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import socket
-import subprocess
-import sys
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -22,13 +19,14 @@ import numpy as np
 import pytest
 
 from gcs.cli import main
+from gcs.config import build_config
+from gcs.daemon import Daemon
 from gcs.fly import free_udp_port
 from tests.gcs.web.conftest import (
     ROOT,
     TOKEN,
     LiveStation,
     free_tcp_port,
-    get_json,
     wait_for,
 )
 
@@ -287,23 +285,22 @@ def test_non_loopback_web_without_a_token_is_refused_at_start(
     assert "--web-token" in capsys.readouterr().err
 
 
-async def test_a_view_only_web_view_refuses_every_command(tmp_path: Path) -> None:
+async def test_a_view_only_web_view_refuses_every_command() -> None:
     port = free_tcp_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("GCS_")}
-    env["GCS_WEB"] = f"127.0.0.1:{port}"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gcs", "run", "--connect", f"udpin:127.0.0.1:{free_udp_port()}"],
-        cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL)
+    config = build_config({}, [{"connect": [f"udpin:127.0.0.1:{free_udp_port()}"],
+                                "web": f"127.0.0.1:{port}"}])
+    daemon = Daemon(config)
+    run = asyncio.create_task(daemon.run(install_signal_handlers=False))
     try:
-        base = f"http://127.0.0.1:{port}/"
-        wait_for(lambda: get_json(base + "api/vehicles") is not None, 30.0, "the web view")
-        async with websocket(base) as ws:
+        await daemon.wait_started()
+        async with websocket(f"http://127.0.0.1:{port}/") as ws:
             hello = await receive(ws, "hello")
             assert hello["commands_enabled"] is False
             await ws.send_json(command("stop_behaviour", {}, "s1", token="anything-at-all-x"))
             error = await receive(ws, "error")
             assert "no web_token" in error["reason"]
+        assert daemon.web.stats.token_refused == 1
+        assert daemon.behaviour.name == "none" and not daemon.pipeline.operator_hold
     finally:
-        proc.terminate()
-        proc.wait(timeout=20)
+        daemon.request_stop("test")
+        await asyncio.wait_for(run, 20.0)
