@@ -336,10 +336,13 @@ def load_config(path: str | Path | None, environ: Mapping[str, str],
 
 
 def config_as_dict(config: DaemonConfig) -> dict[str, Any]:
-    """A plain table that `build_config` turns back into the same DaemonConfig."""
+    """A plain table that `build_config` turns back into the same DaemonConfig (without its
+    secrets, and without a ``web`` that needs the token left out)."""
     data = dataclasses.asdict(config)
     if config.system_ids == []:
         data["system_ids"] = "any"
+    if config.web_token is not None:
+        data["web"] = None
     return {k: v for k, v in data.items() if v is not None and k not in SECRET_KEYS}
 
 

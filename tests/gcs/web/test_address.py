@@ -59,8 +59,13 @@ def test_daemon_config_reads_web_from_file_and_environment() -> None:
     assert web is not None and web.host == "0.0.0.0" and web.token == TOKEN
     config = load_config(None, {"GCS_WEB": "127.0.0.1:9000", "GCS_WEB_TOKEN": TOKEN}, {})
     assert config.web_config() == WebConfig("127.0.0.1", 9000, TOKEN)
-    # The token is a secret: never written back out, never in the repr.
+    # The token is a secret: never written back out, never in the repr; nor is the address
+    # it guards (a non-loopback one would not load back without it).
     assert "web_token" not in config_as_dict(config) and TOKEN not in repr(config)
+    exposed = build_config({"web": "0.0.0.0:8080", "web_token": TOKEN})
+    assert build_config(config_as_dict(exposed)).web is None
+    view_only = build_config({"web": "127.0.0.1:8080"})
+    assert build_config(config_as_dict(view_only)).web == "127.0.0.1:8080"
 
 
 def test_daemon_config_refuses_a_non_loopback_web_without_token() -> None:
