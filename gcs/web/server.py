@@ -11,7 +11,7 @@ Nothing here is on the flight path. The daemon calls `WebServer.on_sent` with wh
 (a dictionary store); everything else reads the daemon's objects from tasks of its own:
 
 * ``web:sampler`` builds the state every 1 / `PUSH_HZ` s, finds the events (mode changes,
-  behaviour switches, avoidance events, link and frame warnings) and offers both to every
+  behaviour switches, avoidance events, link, frame and pipeline warnings) and offers both to every
   WebSocket client's queue without waiting: each queue is bounded (`CLIENT_QUEUE`), the oldest
   message is dropped when it is full (counted), and a client's own sender task does the
   awaiting, so a stalled browser only loses its own messages;
@@ -166,6 +166,7 @@ class WebServer:
         self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_LOG)
         self._waypoints: dict[int, list[dict[str, float]]] = {}
         self._latest: dict[int, dict[str, Any]] = {}
+        self._daemon_seen: dict[str, int] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self._command_tasks: set[asyncio.Task[None]] = set()
         self._logged: set[str] = set()
@@ -288,6 +289,16 @@ class WebServer:
             if session is not None:
                 self._find_events(session, state,
                                   self._seen.setdefault(session.system_id, _Seen()))
+        counters = self.daemon.counters
+        for name, count, detail in (
+                ("pipeline_error", counters.pipeline_errors, counters.last_error),
+                ("inbox_dropped", counters.inbox_dropped,
+                 "messages dropped: the pipeline fell behind the links")):
+            seen = self._daemon_seen.get(name, 0)
+            if count > seen:
+                self._event(name, None, f"{count - seen} more: {detail}", "warning",
+                            total=count)
+                self._daemon_seen[name] = count
         if self._clients:
             self._broadcast(_json({"type": "state", "time_unix_s": round(time.time(), 3),
                                    "vehicles": states}))

@@ -285,7 +285,7 @@ def test_non_loopback_web_without_a_token_is_refused_at_start(
     assert "--web-token" in capsys.readouterr().err
 
 
-async def test_a_view_only_web_view_refuses_every_command() -> None:
+async def test_a_view_only_web_view_refuses_every_command_and_reports_warnings() -> None:
     port = free_tcp_port()
     config = build_config({}, [{"connect": [f"udpin:127.0.0.1:{free_udp_port()}"],
                                 "web": f"127.0.0.1:{port}"}])
@@ -299,6 +299,13 @@ async def test_a_view_only_web_view_refuses_every_command() -> None:
             await ws.send_json(command("stop_behaviour", {}, "s1", token="anything-at-all-x"))
             error = await receive(ws, "error")
             assert "no web_token" in error["reason"]
+            # The daemon's own warnings reach the event log.
+            daemon.counters.pipeline_errors += 2
+            daemon.counters.last_error = "ValueError: a bad message"
+            event = (await receive(ws, "event", match=lambda e: e["event"]["kind"]
+                                   == "pipeline_error"))["event"]
+            assert event["level"] == "warning" and "2 more" in event["detail"]
+            assert "a bad message" in event["detail"]
         assert daemon.web.stats.token_refused == 1
         assert daemon.behaviour.name == "none" and not daemon.pipeline.operator_hold
     finally:
