@@ -286,9 +286,15 @@ class WebServer:
         self._latest = {state["system_id"]: state for state in states}
         for state in states:
             session = self.daemon.sessions.get(state["system_id"])
-            if session is not None:
+            if session is None:
+                continue
+            try:
                 self._find_events(session, state,
                                   self._seen.setdefault(session.system_id, _Seen()))
+            except Exception as exc:  # a behaviour's odd report must not stop the pushes
+                self.stats.sampler_errors += 1
+                self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                self._log_once("event_error", error=self.stats.last_error)
         counters = self.daemon.counters
         for name, count, detail in (
                 ("pipeline_error", counters.pipeline_errors, counters.last_error),
@@ -325,10 +331,13 @@ class WebServer:
             if len(avoid) < seen.avoidance_events:
                 seen.avoidance_events = 0  # a new behaviour instance
             for a in avoid[seen.avoidance_events:]:
+                if not isinstance(a, dict):
+                    continue
                 fields = {f"avoidance_{k}": v for k, v in a.items()
                           if isinstance(v, int | float | str)}
-                self._event("avoidance", sid, f"{a.get('start_reason', '')} -> "
-                            f"{a.get('end_reason', '')}", "info", **fields)
+                detail = a.get("detail") or (f"{a.get('start_reason', '')} -> "
+                                             f"{a.get('end_reason', '')}")
+                self._event("avoidance", sid, str(detail), "info", **fields)
             seen.avoidance_events = len(avoid)
         alive = state["link"].get("alive")
         if alive is not None and seen.alive is not None and alive != seen.alive:
