@@ -25,8 +25,9 @@ from typing import Any, TextIO
 from gcs.behaviours import create_behaviour
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.daemon import Daemon
+from gcs.flight_status import LiveStatus
 from gcs.web.screenshot import report_screenshot
-from gcs.web.snapshot import LocalFrame, WebScene
+from gcs.web.snapshot import WebScene
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.report import report_json
 from sitl.scenario import GcsConfig, Scenario
@@ -69,44 +70,6 @@ def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
     return {"camera_id": SIDE_CAMERA.camera_id, "width_px": side.width_px,
             "height_px": side.height_px, "hfov_deg": side.hfov_deg,
             "azimuth_deg": side.azimuth_deg, "depression_deg": side.depression_deg}
-
-
-class _Progress:
-    """The one-line live status on a terminal: time, mode, behaviour, clearance (m, to the
-    nearest true obstacle), setpoints."""
-
-    def __init__(self, stream: TextIO, total_s: float, scene: WebScene) -> None:
-        self.stream = stream
-        self.enabled = stream.isatty()
-        self.total_s = total_s
-        self.scene = scene
-        self._frame = LocalFrame(scene)
-
-    def update(self, daemon: Daemon) -> None:
-        if not self.enabled:
-            return
-        pipeline = daemon.pipeline
-        t = pipeline.vehicle_time_s or 0.0
-        tel = pipeline.telemetry.snapshot()
-        clearance = None
-        if tel.position is not None:
-            north, east = self._frame.north_east(tel.position.latitude_deg,
-                                                 tel.position.longitude_deg)
-            clearance = self.scene.clearance_m(north, east)
-        width = 20
-        filled = int(width * min(t / self.total_s, 1.0))
-        command = " (in command)" if pipeline.modes.in_command else ""
-        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {t:6.1f}/"
-                          f"{self.total_s:.0f} s  {tel.mode_name or '-':<8} "
-                          f"{daemon.behaviour.name}{command}"
-                          f"  clearance {'-' if clearance is None else f'{clearance:.1f} m'}"
-                          f"  setpoints {pipeline.stats.setpoints_sent}\x1b[K")
-        self.stream.flush()
-
-    def finish(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 def merge_reports(report_dir: Path, daemon_report: dict[str, Any],
@@ -193,7 +156,7 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
         sys.executable, "-m", "sitl", "run", "--scenario", str(scenario_path), "--mavlink",
         f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--report-dir",
         str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
-    progress = _Progress(stderr, scenario.duration_s, scene)
+    progress = LiveStatus(stderr, scenario.duration_s, scene)
     if daemon.web is not None:
         # The browser starts with the flight; the picture is taken at 60 % of the duration,
         # or when the flight ends earlier.
