@@ -22,7 +22,7 @@ def progress_shown(quiet: bool = False, stdout: TextIO | None = None) -> bool:
 
 def progress_bar(total: int, desc: str, quiet: bool = False, unit: str = "run") -> Any:
     """A tqdm bar of `total` steps (disabled, and silent, unless `progress_shown`)."""
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True,
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr,
                 disable=not progress_shown(quiet))
 
 
