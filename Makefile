@@ -1,6 +1,7 @@
 # Two entry points do all the set-up on a fresh machine:
 #   make demo   - fly the default SITL scenario with the ground-station daemon, write a report
-#   make test   - install everything (venv, packages, Debian's mosquitto) and run the tests
+#   make test   - install everything (venv, packages, Debian's mosquitto and chromium) and run
+#                 the tests
 # Installs are pinned: constraints.txt for the project's environment, constraints-mavproxy.txt for
 # MAVProxy's own tool environment. `make lock` resolves both afresh; tests/test_lock.py fails when
 # pyproject.toml and the locks disagree.
@@ -18,7 +19,7 @@ SPEEDUP ?= 2
 # The constraint also reaches pip's isolated build of the editable install (setuptools, wheel).
 PIP_INSTALL = PIP_CONSTRAINT=$(CURDIR)/$(1) $(2)/bin/python -m pip install --quiet
 
-.PHONY: venv demo test lint lock clean mosquitto mavproxy
+.PHONY: venv demo test lint lock clean mosquitto mavproxy chromium
 
 $(STAMP): pyproject.toml $(LOCK)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -41,10 +42,16 @@ mosquitto:
 	@command -v mosquitto >/dev/null 2>&1 || test -x /usr/sbin/mosquitto || \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mosquitto >/dev/null)
 
+# The browser tests drive Debian's chromium with Playwright (never `playwright install`: its
+# browser download cannot be reached here).
+chromium:
+	@test -x /usr/bin/chromium || \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null)
+
 demo: $(STAMP)
 	$(BIN)/gcs fly --scenario $(SCENARIO) --speedup $(SPEEDUP) --report-dir $(REPORT_DIR)
 
-test: $(STAMP) $(MAVPROXY_STAMP) mosquitto
+test: $(STAMP) $(MAVPROXY_STAMP) mosquitto chromium
 	$(BIN)/python tools/lock.py check
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m mypy gcs vision guidance sitl

@@ -18,12 +18,17 @@ import math
 import signal
 import socket
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
 from gcs.behaviours import create_behaviour
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.daemon import Daemon
+from gcs.flight_status import LiveStatus
+from gcs.web.screenshot import report_screenshot
+from gcs.web.snapshot import WebScene
+from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.report import report_json
 from sitl.scenario import GcsConfig, Scenario
 from sitl.video_sender import SIDE_CAMERA
@@ -40,8 +45,10 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
-    """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table)."""
+def fly_config(scenario: Scenario, port: int, report_dir: Path,
+               web: Mapping[str, str] | None = None) -> DaemonConfig:
+    """The daemon configuration of a `gcs fly` run (ValueError on a bad [gcs] table);
+    `web`: the ``web`` and ``web_token`` settings of the live web view, if any."""
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
     table: dict[str, Any] = {"gcs": dataclasses.asdict(gcs)}
     vision = scenario_vision(scenario)
@@ -49,7 +56,8 @@ def fly_config(scenario: Scenario, port: int, report_dir: Path) -> DaemonConfig:
         table["vision"] = vision
     return build_config(table,
                         [{"connect": [f"udpin:127.0.0.1:{port}"],
-                          "tlog": str(report_dir / TLOG_FILE)}], source="[gcs]")
+                          "tlog": str(report_dir / TLOG_FILE)}, dict(web or {})],
+                        source="[gcs]")
 
 
 def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
@@ -62,28 +70,6 @@ def scenario_vision(scenario: Scenario) -> dict[str, Any] | None:
     return {"camera_id": SIDE_CAMERA.camera_id, "width_px": side.width_px,
             "height_px": side.height_px, "hfov_deg": side.hfov_deg,
             "azimuth_deg": side.azimuth_deg, "depression_deg": side.depression_deg}
-
-
-class _Progress:
-    def __init__(self, stream: TextIO, total_s: float) -> None:
-        self.stream = stream
-        self.enabled = stream.isatty()
-        self.total_s = total_s
-
-    def update(self, vehicle_s: float | None, setpoints: int) -> None:
-        if not self.enabled:
-            return
-        t = vehicle_s or 0.0
-        width = 30
-        filled = int(width * min(t / self.total_s, 1.0))
-        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {t:7.1f}/"
-                          f"{self.total_s:.1f} s  setpoints {setpoints}")
-        self.stream.flush()
-
-    def finish(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 def merge_reports(report_dir: Path, daemon_report: dict[str, Any],
@@ -136,15 +122,18 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 
 async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_dir: Path,
-              stdout: TextIO, stderr: TextIO) -> int:
-    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
+              stdout: TextIO, stderr: TextIO, web: Mapping[str, str] | None = None) -> int:
+    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure).
+    `web` (``web``, ``web_token``): serve the live web view and save a screenshot of it."""
     if scenario.team:
         # Several aircraft: `sitl team` and the task-allocation service (gcs.team_flight).
         from gcs.team_flight import fly_team
 
+        if web:
+            stderr.write("gcs fly: --web is not served for team flights (yet)\n")
         return await fly_team(scenario_path, scenario, speedup, report_dir, stdout, stderr)
     port = free_udp_port()
-    config = fly_config(scenario, port, report_dir)
+    config = fly_config(scenario, port, report_dir, web)
     behaviour = create_behaviour(config.gcs)  # a bad [gcs] table fails here, first
     use_scenario = getattr(behaviour, "use_scenario", None)
     if callable(use_scenario):
@@ -154,14 +143,26 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
     (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
                                           encoding="utf-8")
-    daemon = Daemon(config, behaviour=behaviour)
+    scene = WebScene.from_scenario(scenario, math.degrees(DEFAULT_ORIGIN.lat_rad),
+                                   math.degrees(DEFAULT_ORIGIN.lon_rad))
+    daemon = Daemon(config, behaviour=behaviour, web_scene=scene)
     daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
     await daemon.wait_started()
+    shot: asyncio.Task[tuple[Path | None, str]] | None = None
+    if daemon.web is not None:
+        stdout.write(f"web view: {daemon.web.url}\n")
+        stdout.flush()
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sitl", "run", "--scenario", str(scenario_path), "--mavlink",
         f"udpout:127.0.0.1:{port}", "--speedup", repr(speedup), "--lockstep", "--report-dir",
         str(report_dir), stdin=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE)
-    progress = _Progress(stderr, scenario.duration_s)
+    progress = LiveStatus(stderr, scenario.duration_s, scene)
+    if daemon.web is not None:
+        # The browser starts with the flight; the picture is taken at 60 % of the duration,
+        # or when the flight ends earlier.
+        shot = asyncio.create_task(report_screenshot(
+            daemon.web.url, report_dir, lambda: proc.returncode is not None
+            or (daemon.pipeline.vehicle_time_s or 0.0) >= 0.6 * scenario.duration_s))
     assert proc.stderr is not None
     sitl_err = asyncio.create_task(proc.stderr.read())
     try:
@@ -171,8 +172,14 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
                     proc.send_signal(signal.SIGINT)
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(proc.wait(), 0.25)
-            progress.update(daemon.pipeline.vehicle_time_s, daemon.pipeline.stats.setpoints_sent)
+            progress.update(daemon)
+        if shot is not None:
+            saved, why = await shot
+            stdout.write(f"web view screenshot: {saved}\n" if saved is not None
+                         else f"web view screenshot not saved: {why}\n")
     finally:
+        if shot is not None and not shot.done():
+            shot.cancel()
         if proc.returncode is None:
             proc.kill()
             await proc.wait()
