@@ -82,6 +82,8 @@ def _configure_run(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, default=None, help="TOML config file")
     parser.add_argument("--steps", default=None, metavar="R,P,HOLD;...",
                         help="step_response steps: roll deg, pitch deg, hold s; ...")
+    parser.add_argument("--report", type=Path, default=None, metavar="FILE",
+                        help="write the daemon's report (JSON) there when it stops")
     add_config_flags(parser)
 
 
@@ -114,10 +116,14 @@ def _run(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     configure_logging(config.log_format)
     daemon = Daemon(config, behaviour)
     try:
-        asyncio.run(daemon.run())
+        report = asyncio.run(daemon.run())
     except OSError as exc:
         sys.stderr.write(f"gcs run: {exc}\n")
         return EXIT_FAILED
+    if args.report is not None:
+        from sitl.report import report_json
+
+        args.report.write_text(report_json(report), encoding="utf-8")
     return EXIT_OK
 
 

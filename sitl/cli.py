@@ -135,8 +135,9 @@ def make_parser() -> argparse.ArgumentParser:
     run.add_argument("--mavlink", action="append", default=[], metavar="URL", nargs="?",
                      const=DEFAULT_ENDPOINT, type=_mavlink_url,
                      help="MAVLink endpoint to serve (repeatable): tcpin:HOST:PORT, "
-                          "udpout:HOST:PORT or udpin:HOST:PORT, optionally "
-                          f"?delay=S&jitter=S&loss=P&seed=N; bare --mavlink = {DEFAULT_ENDPOINT}")
+                          "udpout:HOST:PORT, udpin:HOST:PORT or serial:DEVICE:BAUD, optionally "
+                          "?delay=S&jitter=S&loss=P&seed=N&bandwidth_bps=B&queue=BYTES; "
+                          f"bare --mavlink = {DEFAULT_ENDPOINT}")
     run.add_argument("--speedup", type=_speedup, default=1.0,
                      help="simulation speed over wall time; 0 = as fast as possible")
     run.add_argument("--report-dir", type=Path, default=None,

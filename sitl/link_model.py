@@ -18,15 +18,22 @@ Arrival time of an item pushed at ``t`` of ``size_bytes`` bytes:
 as on a serial telemetry radio), never before the previous item's arrival. Jitter is
 therefore one-sided: no item arrives sooner than the configured latency.
 
+With a bandwidth, ``queue_bytes`` bounds the transmit queue as a radio's buffer does: the
+bytes still waiting at ``t`` are ``(previous tx_end - t) * bandwidth``; an item (a group: all
+its bytes) that would not fit beside them is dropped whole, counted in
+`LinkStats.items_dropped_queue_full` (groups: ``groups_dropped_queue_full``), and takes no
+transmitter time.
+
 The seed's flight tests (3.6) saw about 0.1 s of video delay and its simulations (3.5)
 0.33 s; both are expressed as ``delay_s``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
@@ -44,6 +51,8 @@ class LinkConfig:
     frame_drop: probability that a whole group (`DelayLine.push_group`) is discarded.
     packet_loss: probability that any single item is discarded, independently.
     bandwidth_bytes_per_s: link capacity; None means unlimited (no serialisation delay).
+    queue_bytes: the transmit queue behind a bandwidth limit (None: unbounded); what does not
+        fit is dropped.
     preserve_order: deliver in push order (FIFO radio); False lets jitter reorder items.
     seed: seed of the loss and jitter draws, for reproducible runs.
     """
@@ -53,6 +62,7 @@ class LinkConfig:
     frame_drop: float = 0.0
     packet_loss: float = 0.0
     bandwidth_bytes_per_s: float | None = None
+    queue_bytes: int | None = None
     preserve_order: bool = True
     seed: int = 0
 
@@ -68,8 +78,34 @@ class LinkConfig:
         bw = self.bandwidth_bytes_per_s
         if bw is not None and (not math.isfinite(bw) or bw <= 0.0):
             raise ValueError(f"LinkConfig.bandwidth_bytes_per_s must be > 0 or None, got {bw}")
+        if self.queue_bytes is not None and self.queue_bytes <= 0:
+            raise ValueError(f"LinkConfig.queue_bytes must be > 0 or None, got {self.queue_bytes}")
         if self.seed < 0:
             raise ValueError(f"LinkConfig.seed must be >= 0, got {self.seed}")
+
+
+UART_BITS_PER_BYTE = 10
+"""Start bit + 8 data bits + stop bit (8N1)."""
+
+DEFAULT_QUEUE_S = 1.0
+"""Default queue of a serial link, in seconds of its throughput: what the radio and the
+autopilot's UART buffer hold before new packets are dropped."""
+
+
+def uart_bytes_per_s(baud: int) -> float:
+    """Payload throughput of an 8N1 UART at `baud` bits per second: baud / 10 bytes per second."""
+    if baud <= 0:
+        raise ValueError(f"baud rate must be positive, got {baud}")
+    return baud / UART_BITS_PER_BYTE
+
+
+def uart_link_config(base: LinkConfig, baud: int) -> LinkConfig:
+    """`base` with the UART's throughput and a queue of `DEFAULT_QUEUE_S` of it, unless `base`
+    already sets a bandwidth (an explicit ``?bandwidth_bps=`` wins) or a queue."""
+    bandwidth = base.bandwidth_bytes_per_s or uart_bytes_per_s(baud)
+    queue = base.queue_bytes if base.queue_bytes is not None else round(
+        bandwidth * DEFAULT_QUEUE_S)
+    return dataclasses.replace(base, bandwidth_bytes_per_s=bandwidth, queue_bytes=queue)
 
 
 @dataclass(frozen=True)
@@ -91,6 +127,9 @@ class LinkStats:
     groups_pushed: int = 0
     groups_dropped: int = 0
     items_in_dropped_groups: int = 0
+    items_dropped_queue_full: int = 0
+    groups_dropped_queue_full: int = 0
+    bytes_dropped_queue_full: int = 0
 
 
 @dataclass(order=True)
@@ -122,6 +161,10 @@ class DelayLine(Generic[T]):
         """Send one item at `send_time_s`; False when the link lost it (`packet_loss`)."""
         self._check_send_time(send_time_s)
         self.stats.items_pushed += 1
+        if not self._fits(send_time_s, size_bytes):
+            self.stats.items_dropped_queue_full += 1
+            self.stats.bytes_dropped_queue_full += size_bytes
+            return False
         return self._schedule(send_time_s, item, size_bytes)
 
     def push_group(
@@ -143,11 +186,30 @@ class DelayLine(Generic[T]):
             self.stats.groups_dropped += 1
             self.stats.items_in_dropped_groups += len(items)
             return 0
-        sizes: Iterable[int] = sizes_bytes if sizes_bytes is not None else [0] * len(items)
+        sizes: Sequence[int] = sizes_bytes if sizes_bytes is not None else [0] * len(items)
+        if not self._fits(send_time_s, sum(sizes)):
+            self.stats.groups_dropped_queue_full += 1
+            self.stats.items_dropped_queue_full += len(items)
+            self.stats.bytes_dropped_queue_full += sum(sizes)
+            return 0
         return sum(
             self._schedule(send_time_s, item, size)
             for item, size in zip(items, sizes, strict=True)
         )
+
+    def queued_bytes(self, t_s: float) -> float:
+        """Bytes still waiting for the transmitter at `t_s` (0 without a bandwidth)."""
+        bw = self.config.bandwidth_bytes_per_s
+        if bw is None:
+            return 0.0
+        return max(self._tx_busy_until_s - t_s, 0.0) * bw
+
+    def _fits(self, send_time_s: float, size_bytes: int) -> bool:
+        limit = self.config.queue_bytes
+        if limit is None or self.config.bandwidth_bytes_per_s is None:
+            return True
+        # A small tolerance: the backlog is a float product of times and a rate.
+        return self.queued_bytes(send_time_s) + size_bytes <= limit + 1e-6
 
     def next_arrival_s(self) -> float | None:
         """Arrival time of the earliest item in flight, or None when the link is empty."""

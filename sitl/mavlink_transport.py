@@ -8,11 +8,15 @@ An endpoint URL is one of
   read on that port (a ground station listening with ``udpin``);
 * ``udpin:HOST:PORT``  -- a bound UDP port; the vehicle answers the last address heard from,
   as pymavlink's ``udpin`` does, and sends nothing until someone has spoken;
+* ``serial:DEVICE:BAUD`` -- a serial device (a telemetry radio, a pseudo-terminal), its
+  throughput limited to BAUD / 10 bytes per second on the simulation clock
+  (`sitl.serial_link`);
 
 optionally followed by link-model options as a query string, applied to both directions of
 every connection of that endpoint (`sitl.link_model.LinkConfig`):
-``?delay=0.2&jitter=0.05&loss=0.1&seed=3`` (seconds of the simulation clock, probability of
-losing each MAVLink message).
+``?delay=0.2&jitter=0.05&loss=0.1&seed=3&bandwidth_bps=57600&queue=5760`` (seconds of the
+simulation clock, probability of losing each MAVLink message, the link's throughput in bits
+per second of an 8N1 UART -- 10 bits a byte -- and its transmit queue in bytes).
 
 Nothing here blocks: `poll` returns what arrived, `send` queues what the kernel cannot take
 yet. The MAVLink vehicle layer calls both from its step hook, so the simulation loop is the
@@ -28,9 +32,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 from urllib.parse import parse_qs
 
-from sitl.link_model import LinkConfig
+from sitl.link_model import UART_BITS_PER_BYTE, LinkConfig, uart_link_config
 
-EndpointKind = Literal["tcpin", "udpout", "udpin"]
+EndpointKind = Literal["tcpin", "udpout", "udpin", "serial"]
+ENDPOINT_KINDS: tuple[EndpointKind, ...] = ("tcpin", "udpout", "udpin", "serial")
 DEFAULT_ENDPOINT = "tcpin:127.0.0.1:5760"
 
 MAX_TCP_BACKLOG_BYTES = 512 * 1024
@@ -40,7 +45,9 @@ drops them on a real autopilot) instead of growing memory."""
 _RECV_BYTES = 65536
 _MAX_READS_PER_POLL = 64
 
-_QUERY_KEYS = {"delay": "delay_s", "jitter": "jitter_s", "loss": "packet_loss", "seed": "seed"}
+_QUERY_KEYS = {"delay": "delay_s", "jitter": "jitter_s", "loss": "packet_loss", "seed": "seed",
+               "bandwidth_bps": "bandwidth_bytes_per_s", "queue": "queue_bytes"}
+_INTEGER_KEYS = ("seed", "queue")
 
 
 UDP_BUFFER_BYTES = 4 * 1024 * 1024
@@ -59,7 +66,7 @@ def _widen_buffers(sock: socket.socket) -> None:
 
 @dataclass(frozen=True)
 class EndpointUrl:
-    """A parsed ``--mavlink`` URL."""
+    """A parsed ``--mavlink`` URL (serial: `host` is the device, `port` the baud rate)."""
 
     kind: EndpointKind
     host: str
@@ -67,37 +74,53 @@ class EndpointUrl:
     link: LinkConfig = field(default_factory=LinkConfig)
 
     def __post_init__(self) -> None:
-        if self.kind not in ("tcpin", "udpout", "udpin"):
-            raise ValueError(f"endpoint kind must be tcpin, udpout or udpin, got {self.kind!r}")
+        if self.kind not in ENDPOINT_KINDS:
+            raise ValueError(f"endpoint kind must be one of {', '.join(ENDPOINT_KINDS)}, "
+                             f"got {self.kind!r}")
         if not self.host:
-            raise ValueError("endpoint host must not be empty")
-        if not 0 <= self.port <= 65535:
+            raise ValueError("endpoint host (serial: device) must not be empty")
+        if self.kind == "serial":
+            if self.port <= 0:
+                raise ValueError(f"serial baud rate must be positive, got {self.port}")
+        elif not 0 <= self.port <= 65535:
             raise ValueError(f"endpoint port must be 0..65535, got {self.port}")
+
+    @property
+    def device(self) -> str:
+        return self.host
+
+    @property
+    def baud(self) -> int:
+        return self.port
 
     def __str__(self) -> str:
         return f"{self.kind}:{self.host}:{self.port}"
 
 
 def parse_endpoint_url(text: str) -> EndpointUrl:
-    """`EndpointUrl` from ``KIND:HOST:PORT[?delay=S&jitter=S&loss=P&seed=N]``; ValueError
-    naming the problem otherwise."""
+    """`EndpointUrl` from ``KIND:HOST:PORT[?delay=S&jitter=S&loss=P&seed=N...]`` or
+    ``serial:DEVICE:BAUD[?...]``; ValueError naming the problem otherwise."""
     if not isinstance(text, str) or not text.strip():
         raise ValueError("MAVLink URL is empty")
     body, _, query = text.strip().partition("?")
-    parts = body.split(":")
-    if len(parts) != 3:
+    kind, _, rest = body.partition(":")
+    host, _, port_text = rest.rpartition(":")
+    if not host or (kind != "serial" and ":" in host):
         raise ValueError(f"MAVLink URL {text!r}: expected KIND:HOST:PORT "
-                         f"(e.g. {DEFAULT_ENDPOINT})")
-    kind, host, port_text = parts
-    if kind not in ("tcpin", "udpout", "udpin"):
-        raise ValueError(f"MAVLink URL {text!r}: kind must be tcpin, udpout or udpin, "
-                         f"got {kind!r}")
+                         f"(e.g. {DEFAULT_ENDPOINT}) or serial:DEVICE:BAUD")
+    if kind not in ENDPOINT_KINDS:
+        raise ValueError(f"MAVLink URL {text!r}: kind must be one of "
+                         f"{', '.join(ENDPOINT_KINDS)}, got {kind!r}")
+    what = "baud rate" if kind == "serial" else "port"
     try:
         port = int(port_text)
     except ValueError:
-        raise ValueError(f"MAVLink URL {text!r}: port must be an integer, "
+        raise ValueError(f"MAVLink URL {text!r}: {what} must be an integer, "
                          f"got {port_text!r}") from None
-    if not 0 <= port <= 65535:
+    if kind == "serial":
+        if port <= 0:
+            raise ValueError(f"MAVLink URL {text!r}: baud rate must be positive, got {port}")
+    elif not 0 <= port <= 65535:
         raise ValueError(f"MAVLink URL {text!r}: port must be 0..65535, got {port}")
     if kind == "udpout" and port == 0:
         raise ValueError(f"MAVLink URL {text!r}: udpout needs the ground station's port")
@@ -107,15 +130,21 @@ def parse_endpoint_url(text: str) -> EndpointUrl:
             known = ", ".join(sorted(_QUERY_KEYS))
             raise ValueError(f"MAVLink URL {text!r}: unknown option {key!r} (known: {known})")
         try:
-            options[_QUERY_KEYS[key]] = int(values[-1]) if key == "seed" else float(values[-1])
+            value: float | int = (int(values[-1]) if key in _INTEGER_KEYS
+                                  else float(values[-1]))
         except ValueError:
             raise ValueError(f"MAVLink URL {text!r}: option {key} must be a number, "
                              f"got {values[-1]!r}") from None
+        if key == "bandwidth_bps":
+            value = value / UART_BITS_PER_BYTE
+        options[_QUERY_KEYS[key]] = value
     try:
         link = LinkConfig(**options)  # type: ignore[arg-type]
+        if kind == "serial":
+            link = uart_link_config(link, port)
     except ValueError as exc:
         raise ValueError(f"MAVLink URL {text!r}: {exc}") from None
-    return EndpointUrl(kind, host, port, link)  # type: ignore[arg-type]
+    return EndpointUrl(kind, host, port, link)
 
 
 class Connection(ABC):
@@ -308,6 +337,10 @@ class Endpoint:
             server.listen(8)
             server.setblocking(False)
             self._server = server
+        elif url.kind == "serial":
+            from sitl.serial_link import SerialConnection
+
+            self._pending.append(SerialConnection(url.device, url.baud, str(url)))
         elif url.kind == "udpin":
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             _widen_buffers(sock)

@@ -40,6 +40,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
+from sitl.link_figures import SetpointArrivals, link_report
 from sitl.link_model import DelayLine, LinkConfig
 from sitl.lockstep import Lockstep
 from sitl.mavlink_mission import (
@@ -244,6 +245,8 @@ class MavlinkVehicle:
         """What signature checking refused on every link (docs/signing.md)."""
         self._repacker = mav.MAVLink(None)
         self._after_ack: list[tuple[mav.MAVLink_message, GcsLink]] = []
+        self.setpoints = SetpointArrivals()
+        self.links_seen: list[GcsLink] = []
 
     # ------------------------------------------------------------------ links
     @property
@@ -259,6 +262,7 @@ class MavlinkVehicle:
                        self.signing_key, self.signing_counters)
         self._next_link_id += 1
         self.links.append(link)
+        self.links_seen.append(link)
         return link
 
     def receive_bytes(self, link: GcsLink, data: bytes) -> None:
@@ -277,7 +281,8 @@ class MavlinkVehicle:
             if (self.lockstep is not None and msg.get_msgId() == mav.MAVLINK_MSG_ID_TIMESYNC
                     and msg.tc1 != 0 and self.lockstep.on_reply(link.link_id, msg.ts1)):
                 continue
-            if not link.uplink.push(now, msg):
+            # The packet's size: a bandwidth-limited uplink serialises it.
+            if not link.uplink.push(now, msg, len(msg.get_msgbuf())):
                 self.counters["mavlink_lost_uplink"] += 1
 
     # ----------------------------------------------------------------- output
@@ -912,6 +917,7 @@ class MavlinkVehicle:
                 return
         roll, pitch, _ = euler_from_quaternion(np.array(q) / norm)
         self.sim.set_attitude_target(roll, pitch, thrust)
+        self.setpoints.record(self.sim.time_s, int(msg.time_boot_ms))
 
     def _on_timesync(self, link: GcsLink, msg: Any) -> None:
         if msg.tc1 != 0:
@@ -1040,6 +1046,8 @@ class MavlinkServer:
             if isinstance(extras, dict):
                 extras.update(self.vehicle.counters)
                 extras.update(self.vehicle.signing_report())
+                extras.update(self.vehicle.setpoints.report())
+                extras.update(link_report(self.vehicle.links_seen))
                 if self.lockstep is not None:
                     extras.update(self.lockstep.counters.as_report())
         self.close()
