@@ -99,6 +99,27 @@ def uart_bytes_per_s(baud: int) -> float:
     return baud / UART_BITS_PER_BYTE
 
 
+DEFAULT_VIDEO_QUEUE_S = 0.25
+"""Default queue of a video link, in seconds of its throughput. Short on purpose: a frame that
+waits is worth less than the next one (the estimator wants fresh bearings, and a late frame
+only delays the ones behind it), so a thin video link drops frames rather than delay them. With
+a one-second queue, a 500 kbit/s link carried 320x240 frames a second late and the avoidance
+flight hit its post."""
+
+
+def with_bandwidth(base: LinkConfig, bandwidth_bps: float | None,
+                   queue_bytes: int | None = None,
+                   queue_s: float = DEFAULT_QUEUE_S) -> LinkConfig:
+    """`base` limited to `bandwidth_bps` (bits per second, 10 a byte) with a transmit queue of
+    `queue_bytes` (None: `queue_s` of the throughput); `base` itself when `bandwidth_bps` is
+    None or `base` already has a bandwidth (the more specific setting)."""
+    if bandwidth_bps is None or base.bandwidth_bytes_per_s is not None:
+        return base
+    rate = bandwidth_bps / UART_BITS_PER_BYTE
+    queue = queue_bytes if queue_bytes is not None else max(round(rate * queue_s), 1)
+    return dataclasses.replace(base, bandwidth_bytes_per_s=rate, queue_bytes=queue)
+
+
 def uart_link_config(base: LinkConfig, baud: int) -> LinkConfig:
     """`base` with the UART's throughput and a queue of `DEFAULT_QUEUE_S` of it, unless `base`
     already sets a bandwidth (an explicit ``?bandwidth_bps=`` wins) or a queue."""

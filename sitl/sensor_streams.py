@@ -51,6 +51,7 @@ from sitl.airframe import Airframe
 from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor_fields
 from sitl.link_model import DelayLine
 from sitl.link_model import LinkConfig as DelayLineConfig
+from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, with_bandwidth
 from sitl.lockstep import Lockstep
 from sitl.mavlink_signing import signing_key_of
 from sitl.mavlink_transport import parse_endpoint_url
@@ -74,9 +75,11 @@ _COVARIANCE_UNKNOWN = 255
 
 def video_link_config(link: RadioLinkConfig, seed: int = 0) -> DelayLineConfig:
     """The DelayLine of the video radio from the scenario's [link] section."""
-    return DelayLineConfig(delay_s=link.video_delay_s, jitter_s=link.video_jitter_s,
-                           frame_drop=link.frame_drop, packet_loss=link.packet_loss,
-                           seed=seed)
+    return with_bandwidth(DelayLineConfig(delay_s=link.video_delay_s, jitter_s=link.video_jitter_s,
+                                          frame_drop=link.frame_drop,
+                                          packet_loss=link.packet_loss, seed=seed),
+                          link.video_bandwidth_bps, link.video_queue_bytes,
+                          queue_s=DEFAULT_VIDEO_QUEUE_S)
 
 
 def half_span_m(sim: Simulation) -> float:
@@ -201,13 +204,13 @@ class CameraChannel:
             frame.image_bgr, time_boot_ms, float(position[0]), float(position[1]),
             float(position[2]), roll, pitch, yaw, origin)
         packets = self.sender.pack_all(messages)
-        dropped_before = link.stats.groups_dropped
+        dropped_before = link.stats.groups_dropped + link.stats.groups_dropped_queue_full
         kept = link.push_group(time_s, packets, [len(p) for p in packets])
         counters = self.counters
         counters.frames_sent += 1
         counters.packets_sent += len(packets)
         counters.capture_times_s.append(time_s)
-        if link.stats.groups_dropped > dropped_before:
+        if link.stats.groups_dropped + link.stats.groups_dropped_queue_full > dropped_before:
             counters.frames_dropped += 1
         elif kept < len(packets):
             counters.frames_lost_packets += 1
@@ -359,18 +362,29 @@ class SensorStreams:
                 "packet_loss": self.video_link.config.packet_loss,
                 "packets_delivered": f.video_packets_delivered,
                 "packets_lost": self.video_link.stats.items_lost,
+                "bandwidth_bytes_per_s": self.video_link.config.bandwidth_bytes_per_s,
+                "queue_bytes": self.video_link.config.queue_bytes,
+                "frames_dropped_queue_full": self.video_link.stats.groups_dropped_queue_full,
+                "bytes_dropped_queue_full": self.video_link.stats.bytes_dropped_queue_full,
             },
         }
 
 
-def with_telemetry_delay(urls: Sequence[str], telemetry_delay_s: float) -> list[Any]:
+def with_telemetry_delay(urls: Sequence[str], telemetry_delay_s: float,
+                         link: RadioLinkConfig | None = None) -> list[Any]:
     """Parsed endpoint URLs, each given `telemetry_delay_s` both ways unless its own
-    ``?delay=`` sets a delay (the URL, the more specific setting, wins)."""
+    ``?delay=`` sets a delay, and [link] telemetry_bandwidth_bps / telemetry_queue_bytes
+    unless it sets its own bandwidth (a serial device's baud rate, ``?bandwidth_bps=``): the
+    URL, the more specific setting, wins."""
     parsed = [parse_endpoint_url(u) for u in urls]
-    if telemetry_delay_s <= 0.0:
-        return parsed
-    return [dataclasses.replace(u, link=dataclasses.replace(u.link, delay_s=telemetry_delay_s))
-            if u.link.delay_s == 0.0 else u for u in parsed]
+    if telemetry_delay_s > 0.0:
+        parsed = [dataclasses.replace(u, link=dataclasses.replace(u.link,
+                                                                  delay_s=telemetry_delay_s))
+                  if u.link.delay_s == 0.0 else u for u in parsed]
+    if link is not None:
+        parsed = [dataclasses.replace(u, link=with_bandwidth(
+            u.link, link.telemetry_bandwidth_bps, link.telemetry_queue_bytes)) for u in parsed]
+    return parsed
 
 
 def vehicle_attachments(sim: Simulation, options: Any,
@@ -385,7 +399,8 @@ def vehicle_attachments(sim: Simulation, options: Any,
     outlet: ServerOutlet | None = None
     origin = DEFAULT_ORIGIN
     if urls:
-        server = MavlinkServer(with_telemetry_delay(urls, scenario.link.telemetry_delay_s),
+        server = MavlinkServer(with_telemetry_delay(urls, scenario.link.telemetry_delay_s,
+                                                   scenario.link),
                                system_id=system_id, signing_key=signing_key_of(options),
                                lockstep=Lockstep() if getattr(options, "lockstep", False)
                                else None)

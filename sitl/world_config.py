@@ -288,10 +288,24 @@ class RadioLinkConfig:
     frame_drop: float = 0.0
     packet_loss: float = 0.0
     telemetry_delay_s: float = 0.0
+    # Throughputs in bits per second of an 8N1 link (10 bits a byte, sitl.link_model), None =
+    # unlimited; queues in bytes, None = 1 s (telemetry) / 0.25 s (video) of the throughput
+    # (sitl.link_model DEFAULT_QUEUE_S, DEFAULT_VIDEO_QUEUE_S).
+    telemetry_bandwidth_bps: float | None = None
+    video_bandwidth_bps: float | None = None
+    telemetry_queue_bytes: int | None = None
+    video_queue_bytes: int | None = None
 
     def __post_init__(self) -> None:
         _non_negative("link", self, "video_delay_s", "video_jitter_s", "telemetry_delay_s")
         _probability("link", self, "frame_drop", "packet_loss")
+        for name in ("telemetry_bandwidth_bps", "video_bandwidth_bps", "telemetry_queue_bytes",
+                     "video_queue_bytes"):
+            value = getattr(self, name)
+            if value is not None:
+                _finite("link", self, name)
+                if value <= 0:
+                    raise ValueError(f"link.{name} must be > 0 (or left out), got {value}")
 
 
 LinkConfig = RadioLinkConfig

@@ -167,3 +167,27 @@ def test_push_refuses_time_going_backwards_and_non_finite_times() -> None:
         line.pop_due(math.nan)
     with pytest.raises(ValueError, match="sizes"):
         line.push_group(2.0, [1, 2], sizes_bytes=[1])
+
+
+def test_scenario_bandwidths_become_queued_links_and_bad_ones_are_refused() -> None:
+    from sitl.link_model import with_bandwidth
+    from sitl.scenario import ScenarioError, parse_scenario
+    from sitl.sensor_streams import video_link_config, with_telemetry_delay
+
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "examples" / "square.toml").read_text()
+    assert "[link]" not in text
+    link = parse_scenario(text + "[link]\ntelemetry_bandwidth_bps = 57600\n"
+                          "video_bandwidth_bps = 400000\n").link
+    (udp, serial, own) = with_telemetry_delay(
+        ["udpout:127.0.0.1:14550", "serial:/dev/ttyUSB0:115200",
+         "udpin:0.0.0.0:14551?bandwidth_bps=9600"], 0.0, link)
+    assert udp.link.bandwidth_bytes_per_s == 5760.0 and udp.link.queue_bytes == 5760
+    assert serial.link.bandwidth_bytes_per_s == 11520.0  # the device's own baud rate wins
+    assert own.link.bandwidth_bytes_per_s == 960.0
+    video = video_link_config(link)
+    assert video.bandwidth_bytes_per_s == 40000.0 and video.queue_bytes == 10000
+    assert with_bandwidth(LinkConfig(delay_s=0.1), None) == LinkConfig(delay_s=0.1)
+    with pytest.raises(ScenarioError, match="telemetry_bandwidth_bps"):
+        parse_scenario(text + "[link]\ntelemetry_bandwidth_bps = -5\n")
