@@ -49,9 +49,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from sitl.aircraft import KinematicState
 from sitl.airframe import Airframe
 from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor_fields
-from sitl.link_model import DelayLine
+from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, DelayLine, with_bandwidth
 from sitl.link_model import LinkConfig as DelayLineConfig
-from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, with_bandwidth
 from sitl.lockstep import Lockstep
 from sitl.mavlink_signing import signing_key_of
 from sitl.mavlink_transport import parse_endpoint_url

@@ -170,11 +170,11 @@ def test_push_refuses_time_going_backwards_and_non_finite_times() -> None:
 
 
 def test_scenario_bandwidths_become_queued_links_and_bad_ones_are_refused() -> None:
+    from pathlib import Path
+
     from sitl.link_model import with_bandwidth
     from sitl.scenario import ScenarioError, parse_scenario
     from sitl.sensor_streams import video_link_config, with_telemetry_delay
-
-    from pathlib import Path
 
     text = (Path(__file__).resolve().parents[2] / "examples" / "square.toml").read_text()
     assert "[link]" not in text
