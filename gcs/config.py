@@ -61,6 +61,9 @@ class DaemonConfig:
         (held as the empty list) serves every vehicle the links accept, in the order heard.
     exit_after_link_lost_s: stop the daemon when the vehicle has been silent this long
         (0 = keep waiting, as a field daemon should).
+    video: cameras taken from video streams instead of MAVLink, each ``CAMERA=URL``
+        (gcs.stream_camera); video_latency_s: the streams' calibrated latency (glass to
+        decoder of the fastest frame), subtracted from their capture times.
     """
 
     connect: list[str] = field(default_factory=lambda: ["udpin:127.0.0.1:14550"])
@@ -85,6 +88,8 @@ class DaemonConfig:
     signing_key_file: str | None = None
     signing_key: str | None = field(default=None, repr=False)
     signing_link_id: int = field(default=0, metadata=between(0, 255))
+    video: list[str] = field(default_factory=list)
+    video_latency_s: float = field(default=0.0, metadata=between(0.0, 10.0))
     vision: VisionConfig = field(default_factory=VisionConfig)
     gcs: GcsConfig = field(default_factory=GcsConfig)
 
@@ -98,6 +103,13 @@ class DaemonConfig:
                 parse_transport_url(url)
             except ValueError as exc:
                 raise ValueError(f"connect[{i}]: {exc}") from None
+        from gcs.stream_camera import parse_video_source
+
+        for i, source in enumerate(self.video):
+            try:
+                parse_video_source(source)
+            except ValueError as exc:
+                raise ValueError(f"video[{i}]: {exc}") from None
         if self.system_ids is not None:
             bad = [s for s in self.system_ids if not 1 <= s <= 255]
             if bad:
@@ -252,6 +264,11 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
         if key == "connect":
             group.add_argument("--connect", action="append", dest=_dest(key), metavar="URL",
                                help="link URL (repeatable), e.g. udpin:127.0.0.1:14550")
+        elif key == "video":
+            group.add_argument("--video", action="append", dest=_dest(key),
+                               metavar="CAMERA=URL",
+                               help="camera from a video stream (repeatable), e.g. "
+                                    "front=rtp://0.0.0.0:5600")
         else:
             group.add_argument(flag_name(key), dest=_dest(key), default=None, metavar="VALUE",
                                help=f"{key} ({env_name(key)})")
@@ -269,6 +286,9 @@ def flag_overrides(args: argparse.Namespace) -> dict[str, Any]:
             for item in value:
                 urls.extend(parse_value(item, hint))
             out[key] = urls
+        elif key == "video":
+            # Taken as given: a stream URL may hold commas, which a list would split at.
+            out[key] = list(value)
         else:
             out[key] = parse_value(value, hint)
     return out

@@ -57,8 +57,10 @@ from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, Vehic
 from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
+from gcs.stream_camera import StreamCameras, reading_vehicle_s
 from gcs.tlog import TlogWriter
 from gcs.transport import UdpTransport
+from gcs.video_receiver import ReceivedFrame
 from sitl.scenario import GcsConfig
 
 log = logging.getLogger("gcs.daemon")
@@ -205,6 +207,16 @@ class Daemon:
         # encoded apart from the links (their sequence numbers stay the links' own).
         self._record_codec = MavlinkCodec(CodecConfig())
         self._switch_records = 0
+        # Cameras read from video streams (gcs.stream_camera), when `video` is configured.
+        self.streams: StreamCameras | None = (
+            StreamCameras(config.video, config.video_latency_s,
+                          self._fixed_ids[0] if self._fixed_ids else config.target_system)
+            if config.video else None)
+
+    @property
+    def cameras_system_id(self) -> int | None:
+        """The vehicle whose camera the ``video`` streams are."""
+        return None if self.streams is None else self.streams.cameras[0].system_id
 
     # -- vehicles ----------------------------------------------------------------------------
 
@@ -358,6 +370,9 @@ class Daemon:
                              for i, m in enumerate(self.managers)]
                     tasks.append(group.create_task(self._consume(shared), name="pipeline"))
                     tasks.append(group.create_task(self._watchdog(), name="watchdog"))
+                    if self.streams is not None:
+                        tasks.append(group.create_task(self._run_streams(self.streams),
+                                                       name="video:streams"))
                     for session in self.sessions.values():
                         self._start_session_tasks(session)
                     self._started.set()
@@ -370,6 +385,8 @@ class Daemon:
                 self._group = None
         finally:
             self._group = None
+            if self.streams is not None:
+                self.streams.stop()
             for sig in installed:
                 loop.remove_signal_handler(sig)
             if self._tlog is not None:
@@ -421,6 +438,35 @@ class Daemon:
             self.ticks.notify()
             await asyncio.sleep(0)
 
+    async def _run_streams(self, streams: StreamCameras) -> None:
+        """Start the capture threads and feed their frames to the stream's vehicle."""
+        streams.start()
+        for camera in streams.cameras:
+            log_event("video_stream", camera_id=camera.source.camera_id, url=camera.source.url,
+                      latency_s=camera.clock.latency_s,
+                      capture_time="stream timestamps placed on the vehicle clock by TIMESYNC, "
+                                   "minus latency_s; arrival minus latency_s without them")
+
+        def vehicle_s(local_s: float) -> float | None:
+            system_id = streams.cameras[0].system_id
+            session = self.sessions.get(system_id)
+            link = self.vehicle_link(system_id)
+            return reading_vehicle_s(
+                None if link is None or link.clock_map is None
+                else link.clock_map.vehicle_s(local_s),
+                None if session is None else session.pipeline.vehicle_time_s)
+
+        def deliver(frame: ReceivedFrame) -> None:
+            session = self.sessions.get(frame.sysid)
+            if session is None:
+                return
+            out = session.pipeline.on_frame(frame, self._now())
+            if out:
+                self._send(session, out)
+            self._log_new_events(session)
+
+        await streams.run(vehicle_s, deliver)
+
     def _answer_timesync(self, msg: MAVLinkMessage) -> None:
         """Answer a vehicle's TIMESYNC request here, after every message received before it has
         been processed and its setpoints sent: the answer then also tells a SITL in lockstep
@@ -442,6 +488,8 @@ class Daemon:
         vehicle = self.vehicle_link(system_id)
         if vehicle is not None:
             session.pipeline.clock_map = vehicle.clock_map
+        if self.streams is not None and system_id == self.cameras_system_id:
+            self.streams.poses.observe(msg)
         try:
             if self._tlog is not None:
                 self._tlog.write(raw_packet(msg))
@@ -630,6 +678,8 @@ class Daemon:
             "limits_read": session.limits_read,
             "handed_back": session.handed_back,
             "behaviour_report": session.behaviour.report(),
+            **({} if self.streams is None or session.system_id != self.cameras_system_id
+               else {"video_streams": self.streams.report()}),
         }
 
     def report(self) -> dict[str, Any]:

@@ -349,6 +349,11 @@ class Pipeline:
                                     msg.min_distance / 100.0, max_m, int(msg.orientation),
                                     self.telemetry.snapshot()))
 
+    def on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
+        """Consume a frame that came another way than MAVLink (a video stream,
+        gcs.stream_camera); the messages to send in answer."""
+        return self._on_frame(frame, local_s)
+
     def _on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
         self.stats.frames_received += 1
         if not self.vision.accepts(frame):

@@ -42,6 +42,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -56,6 +57,7 @@ from sitl.mavlink_signing import signing_key_of
 from sitl.mavlink_transport import parse_endpoint_url
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN, MavlinkServer
 from sitl.render import CameraRenderer, RenderOptions
+from sitl.rtp_stream import RtpJpegSender, parse_stream_url
 from sitl.scenario import Scenario, load_scenario
 from sitl.simulation import Simulation
 from sitl.video_sender import FRONT_CAMERA, SIDE_CAMERA, CameraStream, VideoSender
@@ -165,7 +167,8 @@ class CameraChannel:
 
     def __init__(self, name: str, world: World, config: CameraConfig, stream: CameraStream,
                  system_id: int, seed: int, snapshot_times_s: Sequence[float] = (),
-                 texture_seed: int | None = None) -> None:
+                 texture_seed: int | None = None,
+                 stream_link: DelayLineConfig | None = None) -> None:
         self.name = name
         self.config = config
         self.spec = config.to_spec()
@@ -182,6 +185,11 @@ class CameraChannel:
         self._snapshot_times_s = sorted(snapshot_times_s)
         self.snapshots: dict[float, UInt8Array] = {}
         self.last_image: UInt8Array | None = None
+        self.stream: RtpJpegSender | None = None
+        if config.stream is not None:
+            self.stream = RtpJpegSender(parse_stream_url(config.stream),
+                                        stream_link or DelayLineConfig(),
+                                        ssrc=system_id << 8 | stream.component_id)
 
     @property
     def component_id(self) -> int:
@@ -199,6 +207,9 @@ class CameraChannel:
         roll, pitch, yaw = (float(state.roll_rad[0]), float(state.pitch_rad[0]),
                             float(state.yaw_rad[0]))
         frame = self.renderer.render(position, roll, pitch, yaw, time_s, with_mask=False)
+        if self.stream is not None:
+            self._stream_frame(frame.image_bgr, time_s, time_boot_ms)
+            return
         messages = self.sender.frame_messages(
             frame.image_bgr, time_boot_ms, float(position[0]), float(position[1]),
             float(position[2]), roll, pitch, yaw, origin)
@@ -216,6 +227,28 @@ class CameraChannel:
         self.last_image = frame.image_bgr
         while self._snapshot_times_s and time_s + 1e-9 >= self._snapshot_times_s[0]:
             self.snapshots[self._snapshot_times_s.pop(0)] = frame.image_bgr
+
+
+    def _stream_frame(self, image: UInt8Array, time_s: float, time_boot_ms: int) -> None:
+        """One frame onto the RTP stream instead of MAVLink (its timestamps: the capture)."""
+        assert self.stream is not None
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY,
+                                                self.config.jpeg_quality])
+        if not ok:
+            raise ValueError(f"camera {self.name}: JPEG encoding failed")
+        counters = self.counters
+        counters.frames_sent += 1
+        counters.capture_times_s.append(time_boot_ms / 1000.0)
+        if not self.stream.push_frame(jpeg.tobytes(), time_boot_ms / 1000.0):
+            counters.frames_dropped += 1
+        self.last_image = image
+        while self._snapshot_times_s and time_s + 1e-9 >= self._snapshot_times_s[0]:
+            self.snapshots[self._snapshot_times_s.pop(0)] = image
+
+    def service_stream(self, time_s: float) -> None:
+        """Send the stream's datagrams due by `time_s` (vehicle clock, as the pushes)."""
+        if self.stream is not None:
+            self.stream.service(time_s)
 
 
 @dataclass
@@ -260,7 +293,8 @@ class SensorStreams:
                     self.cameras.append(CameraChannel(
                         name, world, config, stream, system_id,
                         seed=scenario.seed * 16 + index, snapshot_times_s=snapshots,
-                        texture_seed=scenario.seed))
+                        texture_seed=scenario.seed,
+                        stream_link=video_link_config(scenario.link, seed=scenario.seed)))
         self.laser_spec: LaserSpec | None = None
         self.laser: LaserRangefinder | None = None
         if scenario.laser is not None and scenario.laser.enabled:
@@ -279,6 +313,8 @@ class SensorStreams:
     def stop(self, sim: Simulation) -> None:
         sim.report_extras.update(self.report_figures())
         for camera in self.cameras:
+            if camera.stream is not None:
+                camera.stream.close()
             for at_s, image in sorted(camera.snapshots.items()):
                 sim.report_images[f"camera_{camera.name}_{at_s:06.1f}s"] = image
             if camera.last_image is not None:
@@ -298,6 +334,7 @@ class SensorStreams:
             self._sample_laser(time_s, time_boot_ms, position[0], state)
         for camera in self.cameras:
             camera.step(time_s, time_boot_ms, state, self.origin, self.video_link)
+            camera.service_stream(time_boot_ms / 1000.0)
         due = self.video_link.pop_due(time_s)
         self.figures.video_packets_delivered += len(due)
         if due and self.video_outlet is not None:
@@ -351,6 +388,10 @@ class SensorStreams:
                     "frames_lost_packets": c.counters.frames_lost_packets,
                     "packets_sent": c.counters.packets_sent,
                     "heartbeats": c.counters.heartbeats,
+                    **({} if c.stream is None else {
+                        "stream": str(c.config.stream),
+                        "stream_datagrams_sent": c.stream.datagrams_sent,
+                        "stream_datagrams_refused": c.stream.datagrams_refused}),
                 }
                 for c in self.cameras
             },

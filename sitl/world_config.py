@@ -206,6 +206,9 @@ class CameraConfig:
     depression_deg: float = 0.0
     jpeg_quality: int = 80
     noise: float = 2.0
+    # rtp://HOST:PORT: send the frames as an RTP/JPEG stream there instead of over MAVLink
+    # (sitl.rtp_stream); the width and height must then be multiples of 8 up to 2040.
+    stream: str | None = None
 
     def __post_init__(self) -> None:
         s = "camera"
@@ -226,6 +229,14 @@ class CameraConfig:
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"{s}.jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
         _non_negative(s, self, "noise")
+        if self.stream is not None:
+            from sitl.rtp_stream import parse_stream_url
+
+            parse_stream_url(self.stream)
+            if (self.width_px % 8 or self.height_px % 8 or self.width_px > 2040
+                    or self.height_px > 2040):
+                raise ValueError(f"{s}.stream: RTP/JPEG carries sizes in multiples of 8 up "
+                                 f"to 2040, got {self.width_px}x{self.height_px}")
 
     def to_spec(self) -> CameraSpec:
         return CameraSpec(self.width_px, self.height_px, math.radians(self.hfov_deg),
