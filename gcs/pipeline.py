@@ -50,6 +50,7 @@ from gcs.setpoints import (
 from gcs.timesync import ClockMap
 from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID, Telemetry, TelemetryBuilder
 from gcs.video_receiver import ReceivedFrame, ReceiverLimits, VideoReceiver
+from vision.calibration import CameraCalibration, load_calibration, undistort_pixels
 from vision.camera import CameraSpec
 from vision.frames import euler_from_quaternion
 from vision.geometry import half_pixel_angle_rad, obstacle_edge_bearings
@@ -80,6 +81,7 @@ class VisionConfig:
     min_area_px: int = 20
     bearing_std_rad: float = 0.01
     object_radius_m: float | None = None
+    calibration_file: str | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.camera_id <= 255:
@@ -89,6 +91,13 @@ class VisionConfig:
         if not (math.isfinite(self.bearing_std_rad) and self.bearing_std_rad > 0.0):
             raise ValueError(f"vision.bearing_std_rad must be > 0, got {self.bearing_std_rad}")
         self.spec()  # CameraSpec validates the optics
+        self.calibration()  # a calibration that cannot be read fails here, naming the file
+
+    def calibration(self) -> CameraCalibration | None:
+        """The lens calibration of `calibration_file` (vision.calibration), None without."""
+        if self.calibration_file is None:
+            return None
+        return load_calibration(self.calibration_file, self.width_px, self.height_px)
 
     def spec(self) -> CameraSpec:
         return CameraSpec(self.width_px, self.height_px, math.radians(self.hfov_deg),
@@ -157,6 +166,7 @@ class VisionStage:
                                                 min_area_px=config.min_area_px)
         self._pixel_rad = 2.0 * half_pixel_angle_rad(self.spec)
         self.last_blob: Blob | None = None
+        self.calibration = config.calibration()
 
     def accepts(self, frame: ReceivedFrame) -> bool:
         return self.config.camera_id in (0, frame.camera_id)
@@ -173,8 +183,11 @@ class VisionStage:
         self.last_blob = blobs[0] if blobs else None
         if not blobs:
             return None
-        left, right = obstacle_edge_bearings(self.spec, row_extremes(blobs[0].pixels_uv), roll,
-                                             pitch)
+        edges = row_extremes(blobs[0].pixels_uv)
+        if self.calibration is not None:
+            # A real lens: the silhouette's edge pixels moved onto the spec's pinhole first.
+            edges = undistort_pixels(self.calibration, edges, self.spec)
+        left, right = obstacle_edge_bearings(self.spec, edges, roll, pitch)
         size = right - left + self._pixel_rad
         radius = self.config.object_radius_m
         return BearingMeasurement(

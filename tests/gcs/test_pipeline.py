@@ -175,3 +175,39 @@ def test_row_extremes_give_the_same_edge_bearings_as_every_pixel(seed: int, roll
     exact = obstacle_edge_bearings(spec, pixels, roll, pitch)
     assert obstacle_edge_bearings(spec, row_extremes(pixels), roll, pitch) == exact
     assert obstacle_edge_bearings(spec, row_extremes(shuffled), roll, pitch) == exact
+
+
+def test_vision_stage_undistorts_with_the_configured_lens_calibration(tmp_path: Any) -> None:
+    """The same distorted SITL frame: with [vision] calibration_file its bearing is the true
+    centre bearing of the post; without, it is off by pixels."""
+    import dataclasses
+
+    import cv2
+
+    from gcs.pipeline import VisionStage
+    from gcs.video_receiver import CapturePosition, ReceivedFrame
+    from sitl.render import CameraRenderer
+    from sitl.world import Cylinder, World
+    from vision.calibration import CameraCalibration, distortion_maps, save_calibration
+
+    vision = VisionConfig(width_px=320, height_px=240, hfov_deg=70.0)
+    spec = vision.spec()
+    lens = CameraCalibration(spec.intrinsics(), np.array([-0.3, 0.1, 0.0, 0.0, 0.0]), 320, 240)
+    path = tmp_path / "lens.yaml"
+    save_calibration(path, lens)
+    cyl = Cylinder(60.0, -20.0, 3.0, 80.0)
+    image = CameraRenderer(World(obstacles=(cyl,)), spec).render(
+        np.array([0.0, 0.0, -40.0]), 0.0, 0.0, 0.0, with_mask=False).image_bgr
+    seen = cv2.remap(image, *distortion_maps(lens, spec), cv2.INTER_LINEAR)
+    frame = ReceivedFrame(1, 100, 1, 0, 1000, CapturePosition(0.0, 0.0, 40.0, 40.0),
+                          np.array([1.0, 0.0, 0.0, 0.0]), seen, b"", 0.0)
+    truth = math.atan2(cyl.east_m, cyl.north_m)
+    pixel = spec.hfov_rad / spec.width_px
+    corrected = VisionStage(dataclasses.replace(vision, calibration_file=str(path)))
+    raw = VisionStage(vision)
+    m_corrected, m_raw = corrected.process(frame), raw.process(frame)
+    assert m_corrected is not None and m_raw is not None
+    assert m_corrected.bearing_rad == pytest.approx(truth, abs=pixel)
+    assert abs(m_raw.bearing_rad - truth) > 3.0 * pixel
+    with pytest.raises(ValueError, match="calibration file not found"):
+        VisionConfig(calibration_file=str(tmp_path / "missing.yaml"))
