@@ -34,6 +34,19 @@ services:
     command: ["run", "--connect", "udpin:0.0.0.0:14550",
               "--mqtt", "mqtt://mosquitto:1883",
               "--signing-key-file", "/run/secrets/signing_key"]
+    # On a bench or in the field the vehicle is on a telemetry radio and the camera on its own
+    # IP link (docs/hil-bench.md): pass the radio's serial device through, connect to it
+    # instead of the SITL, and take the camera from its stream, e.g.
+    #   devices:
+    #     - /dev/serial/by-id/usb-FTDI_FT231X-if00-port0:/dev/ttyUSB0
+    #   group_add:
+    #     - dialout
+    #   ports:
+    #     - "5600:5600/udp"
+    #   command: ["run", "--connect", "serial:/dev/ttyUSB0:57600",
+    #             "--video", "front=rtp://0.0.0.0:5600", "--video-latency-s", "0.12",
+    #             "--mqtt", "mqtt://mosquitto:1883",
+    #             "--signing-key-file", "/run/secrets/signing_key"]
     environment:
       GCS_MQTT_USERNAME: gcs
       # The password is read from a file mounted as a secret, never from the command line.
