@@ -29,6 +29,11 @@ TransportKind = Literal["udpin", "udpout", "tcp", "serial"]
 KINDS: tuple[TransportKind, ...] = ("udpin", "udpout", "tcp", "serial")
 INBOUND_QUEUE_CHUNKS = 1024
 MAX_SEND_BACKLOG_BYTES = 256 * 1024
+SERIAL_BACKLOG_S = 0.5
+"""Seconds of a serial link's throughput (baud / 10 bytes a second, 8N1) the send backlog holds
+beyond the kernel's buffer. A setpoint that waited longer would steer on stale telemetry:
+256 KiB in front of a 57,600-baud radio were 45 s of queue, so the excess is dropped and counted
+instead."""
 _SERIAL_READ_BYTES = 4096
 
 
@@ -330,6 +335,8 @@ class SerialTransport(Transport):
         self._fd = -1
         self._backlog = bytearray()
         self._loop: asyncio.AbstractEventLoop | None = None
+        self.max_backlog_bytes = min(MAX_SEND_BACKLOG_BYTES,
+                                     max(round(url.baud / 10 * SERIAL_BACKLOG_S), 512))
 
     async def open(self) -> None:
         import serial  # pyserial: imported here so UDP/TCP users never need it
@@ -388,7 +395,7 @@ class SerialTransport(Transport):
             self._push(None)
 
     def send(self, data: bytes) -> bool:
-        if not self._open or len(self._backlog) + len(data) > MAX_SEND_BACKLOG_BYTES:
+        if not self._open or len(self._backlog) + len(data) > self.max_backlog_bytes:
             self.stats.send_dropped += 1
             return False
         self._backlog.extend(data)

@@ -133,6 +133,24 @@ async def test_serial_transport_over_a_pseudo_terminal() -> None:
         os.close(slave)
 
 
+async def test_serial_send_backlog_holds_half_a_second_of_the_baud_rate() -> None:
+    """Nobody reads the far end: past the kernel's buffer the backlog takes 57,600 / 10 / 2 =
+    2,880 bytes, then drops and counts what does not fit instead of queueing seconds."""
+    master, slave = os.openpty()
+    transport = make_transport(f"serial:{os.ttyname(slave)}:57600")
+    assert isinstance(transport, SerialTransport)
+    assert transport.max_backlog_bytes == 2880
+    await transport.open()
+    try:
+        accepted = sum(transport.send(bytes(100)) for _ in range(2000))
+        assert transport.stats.send_dropped == 2000 - accepted > 0
+        assert len(transport._backlog) <= 2880
+    finally:
+        await transport.close()
+        os.close(master)
+        os.close(slave)
+
+
 async def test_serial_device_that_does_not_exist_is_refused() -> None:
     with pytest.raises(OSError, match="cannot open serial device"):
         await make_transport("serial:/dev/does-not-exist-d1:57600").open()

@@ -24,7 +24,7 @@ def test_bare_mavlink_flag_serves_the_ardupilot_default_endpoint() -> None:
 def test_bad_mavlink_url_is_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status = main(["run", "--scenario", str(tmp_path / "x.toml"), "--mavlink", "tcp:1.2.3.4:5"])
     assert status == EXIT_BAD_INPUT
-    assert "kind must be tcpin, udpout or udpin" in capsys.readouterr().err
+    assert "kind must be one of tcpin, udpout, udpin, serial" in capsys.readouterr().err
 
 
 def test_no_mavlink_flag_attaches_nothing(tmp_path: Path) -> None:
