@@ -206,6 +206,9 @@ class CameraConfig:
     depression_deg: float = 0.0
     jpeg_quality: int = 80
     noise: float = 2.0
+    # rtp://HOST:PORT: send the frames as an RTP/JPEG stream there instead of over MAVLink
+    # (sitl.rtp_stream); the width and height must then be multiples of 8 up to 2040.
+    stream: str | None = None
 
     def __post_init__(self) -> None:
         s = "camera"
@@ -226,6 +229,14 @@ class CameraConfig:
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"{s}.jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
         _non_negative(s, self, "noise")
+        if self.stream is not None:
+            from sitl.rtp_stream import parse_stream_url
+
+            parse_stream_url(self.stream)
+            if (self.width_px % 8 or self.height_px % 8 or self.width_px > 2040
+                    or self.height_px > 2040):
+                raise ValueError(f"{s}.stream: RTP/JPEG carries sizes in multiples of 8 up "
+                                 f"to 2040, got {self.width_px}x{self.height_px}")
 
     def to_spec(self) -> CameraSpec:
         return CameraSpec(self.width_px, self.height_px, math.radians(self.hfov_deg),
@@ -288,10 +299,24 @@ class RadioLinkConfig:
     frame_drop: float = 0.0
     packet_loss: float = 0.0
     telemetry_delay_s: float = 0.0
+    # Throughputs in bits per second of an 8N1 link (10 bits a byte, sitl.link_model), None =
+    # unlimited; queues in bytes, None = 1 s (telemetry) / 0.25 s (video) of the throughput
+    # (sitl.link_model DEFAULT_QUEUE_S, DEFAULT_VIDEO_QUEUE_S).
+    telemetry_bandwidth_bps: float | None = None
+    video_bandwidth_bps: float | None = None
+    telemetry_queue_bytes: int | None = None
+    video_queue_bytes: int | None = None
 
     def __post_init__(self) -> None:
         _non_negative("link", self, "video_delay_s", "video_jitter_s", "telemetry_delay_s")
         _probability("link", self, "frame_drop", "packet_loss")
+        for name in ("telemetry_bandwidth_bps", "video_bandwidth_bps", "telemetry_queue_bytes",
+                     "video_queue_bytes"):
+            value = getattr(self, name)
+            if value is not None:
+                _finite("link", self, name)
+                if value <= 0:
+                    raise ValueError(f"link.{name} must be > 0 (or left out), got {value}")
 
 
 LinkConfig = RadioLinkConfig
