@@ -1,8 +1,10 @@
-# The ground-station daemon (`gcs`) and the bundled SITL (`sitl`) in one image.
-#   docker build -t uav-gcs-companion .
+# Two images from one file (docs/container.md):
+#   docker build -t uav-gcs-companion .                      the daemon alone (gcs, wireformat,
+#                                                           vision, guidance; no simulator)
+#   docker build --target sim -t uav-gcs-companion-sim .    the SITL and the flight test too
 #   docker run --rm uav-gcs-companion run --connect udpin:0.0.0.0:14550 --mqtt mqtt://broker:1883
-# compose.yaml runs Mosquitto, the SITL and the daemon together (docs/container.md).
-FROM python:3.11-slim
+# compose.yaml runs Mosquitto, the SITL (sim image) and the daemon (daemon image) together.
+FROM python:3.11-slim AS base
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -17,12 +19,31 @@ RUN groupadd --system --gid 10001 gcs \
 WORKDIR /opt/uav-gcs
 COPY pyproject.toml README.md ./
 COPY gcs ./gcs
-COPY sitl ./sitl
+COPY wireformat ./wireformat
 COPY vision ./vision
 COPY guidance ./guidance
+
+# The simulation image: the SITL, the flight-test harness and the example scenarios as well.
+FROM base AS sim
+COPY sitl ./sitl
+COPY flighttest ./flighttest
 COPY examples ./examples
 RUN pip install --no-cache-dir . \
- && python -c "import gcs.cli, sitl.cli"
+ && python -c "import gcs.cli, sitl.cli, flighttest.fly"
+USER gcs:gcs
+WORKDIR /home/gcs
+ENTRYPOINT ["sitl"]
+CMD ["--help"]
+
+# The daemon-only image (the default target): the build fails if the simulator got in, or if
+# the daemon cannot start without it.
+FROM base AS daemon
+RUN pip install --no-cache-dir . \
+ && cd / \
+ && python -c "import importlib.util as u; assert u.find_spec('sitl') is None and u.find_spec('flighttest') is None, 'the simulator is in the daemon image'" \
+ && ! python -c "import sitl" 2>/dev/null \
+ && python -c "import gcs.daemon, gcs.cli" \
+ && gcs run --help > /dev/null
 
 USER gcs:gcs
 WORKDIR /home/gcs

@@ -28,12 +28,12 @@ demo: $(STAMP)
 
 test: $(STAMP) mosquitto
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m mypy gcs vision guidance sitl
+	$(BIN)/python -m mypy gcs vision guidance wireformat sitl flighttest
 	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=20
 
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m mypy gcs vision guidance sitl
+	$(BIN)/python -m mypy gcs vision guidance wireformat sitl flighttest
 
 clean:
 	rm -rf $(VENV) reports

@@ -16,8 +16,11 @@ services:
     restart: unless-stopped
 
   sitl:
-    build: .
-    image: uav-gcs-companion:latest
+    # The simulation image (Dockerfile target "sim"): the SITL and the flight test.
+    build:
+      context: .
+      target: sim
+    image: uav-gcs-companion-sim:latest
     entrypoint: ["sitl"]
     command: ["run", "--scenario", "/opt/uav-gcs/examples/step_response.toml",
               "--mavlink", "udpout:gcs:14550", "--speedup", "1",
@@ -27,6 +30,10 @@ services:
       - signing_key
 
   gcs:
+    # The daemon-only image (Dockerfile target "daemon"): no simulator inside.
+    build:
+      context: .
+      target: daemon
     image: uav-gcs-companion:latest
     depends_on:
       - mosquitto

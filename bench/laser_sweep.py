@@ -4,7 +4,7 @@ Theorem 2.2.1's bounds hold?
     .venv/bin/python bench/laser_sweep.py [--scenario examples/city_laser.toml] [--runs 100]
                                           [--workers 2] [--json]
 
-Each run is behaviour-in-the-loop, in one process (`gcs.laser_flight.fly_laser_behaviour`):
+Each run is behaviour-in-the-loop, in one process (`flighttest.laser_flight.fly_laser_behaviour`):
 the SITL `Simulation` of the scenario (kinematic model), a `sitl.laser.LaserRangefinder` on
 the true pose, and the ground station's `ScanningBehaviour` fed each reading as
 `DistanceObservation` with the telemetry the vehicle would send; every mission the behaviour
@@ -18,9 +18,9 @@ Run i: city seed base + i, start moved up to 20 m east or west; designs cycle th
 (psi_m, n, L) = (50 deg, 2, 150 m) twice (bounds hold), (40 deg, 2, 150 m) (angle bound fails)
 and (50 deg, 2, 100 m) (range bound fails), flown with require_detection_guarantee = 0.
 
-The behaviour is given the run's scenario (`use_scenario`), so its detection guarantee also
-checks the vertical assumption (no obstacle top in the band around the flight level,
-guidance.scanning_paths.VerticalClearance) against the city flown. Each run is classified by
+The behaviour is given the run's scenario as its map (`use_prior_map`), so its detection
+guarantee also checks the vertical assumption (no obstacle top in the band around the flight
+level, guidance.scanning_paths.VerticalClearance) against the city flown. Each run is classified by
 the guarantee in force: "held", or the failing conditions ("angle", "range", "vertical",
 joined by "+"), and a run outside the guarantee keeps its reason in `guarantee_reasons`.
 The scenario's [city] no_roof_from_m / no_roof_to_m generate cities that meet the vertical
@@ -53,10 +53,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flighttest.laser_flight import fly_laser_behaviour  # noqa: E402
+from flighttest.prior_map import prior_map  # noqa: E402
+from flighttest.scenario import FlightScenario as Scenario  # noqa: E402
+from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
 from gcs.behaviours import create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
-from gcs.laser_flight import fly_laser_behaviour  # noqa: E402
-from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
+from gcs.config_schema import GcsConfig  # noqa: E402
 from sitl.world import Box, Cylinder  # noqa: E402
 
 DESIGNS = ((50.0, 2, 150.0), (50.0, 2, 150.0), (40.0, 2, 150.0), (50.0, 2, 100.0))
@@ -89,7 +92,7 @@ def fly_one(task: tuple[Scenario, float]) -> dict[str, Any]:
     assert scenario.gcs is not None and scenario.laser is not None
     behaviour = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
     assert isinstance(behaviour, ScanningBehaviour)
-    behaviour.use_scenario(scenario)
+    behaviour.use_prior_map(prior_map(scenario))
     flight = fly_laser_behaviour(scenario, behaviour, upload_delay_s=upload_delay_s,
                                  track_every=1, serial_uploads=False)
     hit = "" if flight.hit_obstacle is None else _classify(

@@ -39,10 +39,11 @@ CAMERA_DELAY_S = 0.05
 
 def _sender(port: int, seconds: float, fps: float) -> int:
     from sitl.render import CameraRenderer
-    from sitl.video_sender import FRONT_CAMERA, VideoSender
+    from sitl.video_sender import VideoSender
     from sitl.world import Cylinder, World
     from vision.camera import CameraSpec
     from vision.geodesy import GeodeticOrigin
+    from wireformat.video import FRONT_CAMERA
 
     origin = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
     spec = CameraSpec(WIDTH, HEIGHT, math.radians(60.0), 0.0, 0.0)

@@ -4,7 +4,7 @@ a collision, and how often do the tiers hand over?
     .venv/bin/python bench/rrt_tiers_sweep.py [--scenario examples/rrt_city.toml]
                                               [--workers 1] [--json]
 
-Each run flies the scenario in one process (`gcs.laser_flight.fly_laser_behaviour`: the SITL
+Each run flies the scenario in one process (`flighttest.laser_flight.fly_laser_behaviour`: the SITL
 `Simulation`, the forward laser, `RRTBehaviour` fed `DistanceObservation`s, one mission upload
 at a time, applied a delay after it is taken) with its two [[obstacles]] moved: the known 70 m
 block (entry 0, in the map) and the hidden 50 m building (entry 1, not in the map, the pop-up).
@@ -39,10 +39,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flighttest.laser_flight import fly_laser_behaviour  # noqa: E402
+from flighttest.prior_map import prior_map  # noqa: E402
+from flighttest.scenario import FlightScenario as Scenario  # noqa: E402
+from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
 from gcs.behaviours import create_behaviour  # noqa: E402
 from gcs.behaviours.laser_avoidance import RRTBehaviour  # noqa: E402
-from gcs.laser_flight import fly_laser_behaviour  # noqa: E402
-from sitl.scenario import GcsConfig, Scenario, load_scenario  # noqa: E402
+from gcs.config_schema import GcsConfig  # noqa: E402
 
 # (block north_m, building north_m, building east offset from the block's east_m)
 PLACEMENTS = (
@@ -77,7 +80,7 @@ def fly_one(task: tuple[Scenario, tuple[float, float, float], str]) -> dict[str,
     assert scenario.gcs is not None
     behaviour = create_behaviour(GcsConfig(behaviour="rrt", gains=scenario.gcs.gains))
     assert isinstance(behaviour, RRTBehaviour)
-    behaviour.use_scenario(scenario)
+    behaviour.use_prior_map(prior_map(scenario))
     flight = fly_laser_behaviour(scenario, behaviour, upload_delay_s,
                                  upload_s_per_item=per_item_s)
     fields = behaviour.report()["report_fields"]

@@ -24,8 +24,9 @@ import cv2
 import numpy as np
 
 from gcs.video_receiver import VideoReceiver
-from sitl.video_sender import FRONT_CAMERA, CameraStream, CaptureInfo, VideoSender, encode_jpeg
+from sitl.video_sender import CaptureInfo, VideoSender, encode_jpeg
 from vision.geodesy import GeodeticOrigin
+from wireformat.video import FRONT_CAMERA, CameraStream
 
 FPS = 30.0
 

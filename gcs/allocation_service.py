@@ -13,7 +13,7 @@ vehicle of the plan that is lost (LINK_LOST) makes the others share its unvisite
         --route_mission per vehicle--> upload, DO_SET_MISSION_CURRENT 1, AUTO --> reply
 
 Frames: target and vehicle positions are NED metres from the service's `origin` (the SITL's
-origin by default: `sitl.mavlink_vehicle.DEFAULT_ORIGIN`); headings are degrees from north on
+site by default: `SITL_SITE`); headings are degrees from north on
 the wire, radians inside. The route a vehicle flies is a list of NAV_WAYPOINTs at its targets
 and a NAV_LOITER_UNLIM over the last one (a vehicle with an empty route loiters where it is:
 the seed's planner "removes it from flight").
@@ -51,8 +51,11 @@ from guidance.allocation import (
     Vehicle,
     solve,
 )
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
+
+# The simulator's NED origin (ArduPilot SITL's CMAC site), equal to sitl.mavlink_vehicle's
+# DEFAULT_ORIGIN (tests/flighttest checks it); the daemon must not import the simulator.
+SITL_SITE = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 
 log = logging.getLogger("gcs.allocation")
 
@@ -717,7 +720,7 @@ class AllocationService:
 
 
 def serve_allocation(bridge: Any, managers: Sequence[LinkManager],
-                     origin: GeodeticOrigin = DEFAULT_ORIGIN,
+                     origin: GeodeticOrigin = SITL_SITE,
                      visit_radius_m: float = 20.0) -> asyncio.Task[None]:
     """Serve ``allocate`` / ``add_target`` on `bridge` (an entered `MqttBridge`) over the
     vehicles of `managers`; the returned task watches the links (visits, losses) until it

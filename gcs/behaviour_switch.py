@@ -30,8 +30,9 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.behaviours import Behaviour, create_behaviour
+from gcs.config_schema import GcsConfig
 from gcs.pipeline import Pipeline
-from sitl.scenario import GcsConfig, load_dataclass
+from wireformat.dataclass_loader import load_dataclass
 
 SWITCH_TAG = "gcs-switch:"
 CHUNK_CHARS = 50

@@ -4,7 +4,7 @@
   runs the daemon until SIGINT / SIGTERM (every config key is also a flag and a GCS_*
   variable, gcs.config);
 * ``gcs fly --scenario S.toml [--speedup X] [--report-dir DIR]`` flies a scenario against a
-  SITL process (gcs.fly);
+  SITL process (flighttest.fly);
 * ``gcs replay FILE.tlog [--config C | --scenario S]`` re-runs a recording and checks that it
   reproduces the logged setpoints (gcs.replay); without either option it reads the
   gcs-config.json that `gcs fly` wrote beside the tlog.
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import dataclasses
 import math
 import os
 import sys
@@ -29,13 +28,10 @@ from typing import Any
 
 import cv2
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_BAD_INPUT = 2
+from gcs.exit_status import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput
 
-
-class BadInput(Exception):
-    """An input problem: message on stderr, exit status 2."""
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "SUBCOMMANDS", "BadInput", "main",
+           "make_parser", "register_subcommand"]
 
 
 @dataclass(frozen=True)
@@ -134,13 +130,16 @@ def _configure_fly(parser: argparse.ArgumentParser) -> None:
 
 
 def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
+    # The flight test (and with it the SITL) is imported here only: the daemon never needs it.
+    from flighttest.fly import fly
+    from flighttest.scenario import load_flight_scenario
+    from flighttest.team_flight import fly_team
     from gcs.daemon import configure_logging
-    from gcs.fly import fly
-    from sitl.scenario import ScenarioError, load_scenario
+    from wireformat.dataclass_loader import LoadError
 
     try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as exc:
+        scenario = load_flight_scenario(args.scenario)
+    except LoadError as exc:
         raise BadInput(str(exc)) from None
     report_dir = args.report_dir or Path("reports") / scenario.name
     try:
@@ -148,9 +147,11 @@ def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     except OSError as exc:
         raise BadInput(f"--report-dir {report_dir}: {exc.strerror}") from None
     configure_logging(args.log_format)
+    # Several aircraft: `sitl team` and the task-allocation service (flighttest.team_flight).
+    flight = fly_team if scenario.team else fly
     try:
-        return asyncio.run(fly(args.scenario, scenario, args.speedup, report_dir, sys.stdout,
-                               sys.stderr))
+        return asyncio.run(flight(args.scenario, scenario, args.speedup, report_dir, sys.stdout,
+                                  sys.stderr))
     except ValueError as exc:
         raise BadInput(f"{args.scenario}: {exc}") from None
 
@@ -167,17 +168,16 @@ def _configure_replay(parser: argparse.ArgumentParser) -> None:
 
 
 def _replay(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
-    from gcs.config import ConfigError, build_config, load_config
-    from gcs.fly import CONFIG_FILE
-    from gcs.replay import replay_tlog
-    from sitl.scenario import ScenarioError, load_scenario
+    from gcs.config import ConfigError, build_config, load_config, read_config_file
+    from gcs.replay import CONFIG_FILE, replay_tlog
+    from wireformat.dataclass_loader import LoadError
 
     if not args.tlog.is_file():
         raise BadInput(f"{args.tlog}: tlog not found")
     try:
         if args.scenario is not None:
-            scenario = load_scenario(args.scenario)
-            gcs = dataclasses.asdict(scenario.gcs) if scenario.gcs is not None else {}
+            # Only the scenario's [gcs] table configured the daemon; the rest is the SITL's.
+            gcs = read_config_file(args.scenario).get("gcs", {})
             config = build_config({"gcs": gcs}, source=str(args.scenario))
         else:
             path = args.config or args.tlog.parent / CONFIG_FILE
@@ -185,7 +185,7 @@ def _replay(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
                 raise BadInput(f"{path}: no config (give --config or --scenario)")
             config = load_config(path, {}, {})
         result = replay_tlog(args.tlog, config)
-    except (ConfigError, ScenarioError, ValueError) as exc:
+    except (ConfigError, LoadError, ValueError) as exc:
         raise BadInput(str(exc)) from None
     print(f"replayed {result.messages_replayed} messages of {result.records} records: "
           f"{result.setpoints_matched}/{result.setpoints_logged} logged setpoints reproduced "
@@ -198,20 +198,49 @@ def _replay(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     return EXIT_OK
 
 
+# -- gcs sweep (flighttest.sweep, the avoidance Monte Carlo; flighttest.tracking_sweep) ------
+
+
+def _configure_sweep(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
+    parser.add_argument("--runs", type=int, default=10, help="number of randomised runs")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line")
+    parser.add_argument("--scheduler", default=None, help="existing Dask scheduler address")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local Dask workers (default: one per core; 0: in process)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds flown per run (default: the scenario's duration)")
+    parser.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
+                        help="override one [gcs.gains] entry (e.g. k1_per_s=0.01)")
+    parser.add_argument("--max-wind", type=float, default=5.0, help="max wind speed, m/s")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
+    parser.add_argument("--report-dir", type=Path, default=None,
+                        help="write runs.jsonl (as runs finish) and sweep.json here")
+
+
+def _sweep(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
+    # The flight test (and with it the SITL) is imported here only: the daemon never needs it.
+    from flighttest.scenario import load_flight_scenario
+    from flighttest.sweep import handle_sweep
+    from flighttest.tracking_sweep import handle_tracking_sweep
+    from wireformat.dataclass_loader import LoadError
+
+    try:
+        scenario = load_flight_scenario(args.scenario)
+    except LoadError as exc:
+        raise BadInput(str(exc)) from None
+    if scenario.gcs is not None and scenario.gcs.behaviour == "track_target":
+        # Target tracking sweeps the wind, not the obstacles.
+        return handle_tracking_sweep(args, scenario)
+    return handle_sweep(args, scenario)
+
+
 register_subcommand("run", "run the ground-station daemon", _configure_run, _run)
 register_subcommand("fly", "fly a scenario against a SITL process", _configure_fly, _fly)
 register_subcommand("replay", "re-run a recorded tlog and compare the setpoints",
                     _configure_replay, _replay)
-
-
-def _register_other_subcommands() -> None:
-    # gcs sweep (gcs.sweep, the avoidance Monte Carlo of issue 8) registers itself here.
-    from gcs.sweep import register as register_sweep
-
-    register_sweep()
-
-
-_register_other_subcommands()
+register_subcommand("sweep", "fly a scenario over randomised runs (success rate)",
+                    _configure_sweep, _sweep)
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -26,7 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as MAVLinkMessage
 
-from sitl.mavlink_signing import SigningCounters, install_signing
+from wireformat.signing import SigningCounters, install_signing
 
 __all__ = ["GCS_COMPONENT_ID", "GCS_SYSTEM_ID", "CodecConfig", "CodecStats", "MAVLinkMessage",
            "MavlinkCodec", "SigningConfig", "raw_packet"]
@@ -102,7 +102,7 @@ class MavlinkCodec:
 
     def _apply_signing(self, signing: SigningConfig) -> None:
         # The strict verifier (signature checked before the replay state is touched, a clock
-        # that follows the wall clock, bounded streams, counted refusals): sitl.mavlink_signing.
+        # that follows the wall clock, bounded streams, counted refusals): wireformat.signing.
         self.signing_counters = install_signing(
             self._mav, signing.secret_key, signing.link_id,
             sign_outgoing=signing.sign_outgoing,

@@ -33,10 +33,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from gcs.config_schema import GcsConfig
 from gcs.mqtt import MqttConfig
 from gcs.pipeline import PipelineConfig, VisionConfig
-from sitl.mavlink_signing import key_from_hex, load_key_file
-from sitl.scenario import GcsConfig, ScenarioError, between, load_dataclass
+from wireformat.dataclass_loader import LoadError, between, load_dataclass
+from wireformat.signing import key_from_hex, load_key_file
 
 ENV_PREFIX = "GCS_"
 
@@ -315,7 +316,7 @@ def build_config(file_data: Mapping[str, Any] | None = None,
         data["system_ids"] = []
     try:
         return load_dataclass(DaemonConfig, data)
-    except ScenarioError as exc:
+    except LoadError as exc:
         raise ConfigError(f"{source}: {exc}") from None
 
 

@@ -50,16 +50,17 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from gcs.behaviour_switch import BehaviourSwitch, apply_switch, switch_messages
-from gcs.behaviours import Behaviour, create_behaviour
+from gcs.behaviours import Behaviour, MissionPlanner, create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
+from gcs.config_schema import GcsConfig
 from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, VehicleLink
 from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
 from gcs.tlog import TlogWriter
 from gcs.transport import UdpTransport
-from sitl.scenario import GcsConfig
+from gcs.vehicle_session import VehicleSession
 
 log = logging.getLogger("gcs.daemon")
 
@@ -125,20 +126,6 @@ class _Shared:
     stop: asyncio.Event = field(default_factory=asyncio.Event)
     inbox: deque[MAVLinkMessage] = field(default_factory=lambda: deque(maxlen=INBOX_SIZE))
     wake: asyncio.Event = field(default_factory=asyncio.Event)
-
-
-@dataclass
-class VehicleSession:
-    """Everything the daemon keeps for one vehicle: its pipeline and behaviour (nothing of it
-    is shared with another vehicle's session)."""
-
-    system_id: int
-    behaviour: Behaviour
-    pipeline: Pipeline
-    limits_read: bool = False
-    handed_back: bool | None = None
-    events_logged: int = 0
-    missions_started: bool = False
 
 
 BehaviourFactory = Callable[[int], Behaviour]
@@ -275,7 +262,7 @@ class Daemon:
             self._send(session, out)
         self._log_new_events(session)
         if (behaviour is not None and self._group is not None and not session.missions_started
-                and callable(getattr(behaviour, "take_mission", None))):
+                and isinstance(behaviour, MissionPlanner)):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{system_id}"))
@@ -363,7 +350,7 @@ class Daemon:
         sid = session.system_id
         self._session_tasks.append(self._group.create_task(self._read_limits(session),
                                                            name=f"limits:{sid}"))
-        if callable(getattr(session.behaviour, "take_mission", None)):
+        if isinstance(session.behaviour, MissionPlanner):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{sid}"))
@@ -481,8 +468,8 @@ class Daemon:
         downloaded: list[Any] | None = None
         served: object = None
         while True:
-            behaviour: Any = session.behaviour
-            if not callable(getattr(behaviour, "take_mission", None)):
+            behaviour = session.behaviour
+            if not isinstance(behaviour, MissionPlanner):
                 await asyncio.sleep(0.05)
                 continue
             vehicle = self.vehicle_link(sid)

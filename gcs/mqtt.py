@@ -57,7 +57,6 @@ from gcs.mqtt_commands import (
     CommandRejected,
     CommandReply,
     OperatorCommand,
-    default_registry,
     parse_command,
     reply_payload,
 )
@@ -69,6 +68,7 @@ from gcs.mqtt_messages import (
     status_payload,
     telemetry_payload,
 )
+from gcs.operator_commands import default_registry
 from gcs.vehicle_state import Telemetry
 
 __all__ = ["ENV_PASSWORD", "ENV_USERNAME", "CommandHandler", "MqttBridge", "MqttConfig",

@@ -13,8 +13,9 @@ a vehicle: size, UTF-8, JSON, object shape, unknown keys, types, ranges.
 
 The registry is open: `CommandRegistry.register` adds a command (its name, an argument parser
 and a one-line description), so a service that lands later (task allocation) plugs its own
-command in without touching this module. `default_registry()` has the commands of issue 7:
-``start_behaviour``, ``stop_behaviour``, ``track_target`` and ``upload_mission``.
+command in without touching this module. `BUILTIN_COMMANDS` are the commands of issue 7:
+``start_behaviour``, ``stop_behaviour``, ``track_target`` and ``upload_mission``;
+`gcs.operator_commands.default_registry()` is the daemon's registry.
 """
 
 from __future__ import annotations
@@ -27,10 +28,23 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
-    "MAX_BEHAVIOUR_STEPS", "MAX_COMMAND_BYTES", "MAX_MISSION_ITEMS", "BehaviourStep",
-    "CommandArgs", "CommandRegistry", "CommandRejected",
-    "CommandReply", "CommandSpec", "MissionWaypoint", "OperatorCommand", "StartBehaviour",
-    "StopBehaviour", "TrackTarget", "UploadMission", "default_registry", "parse_command",
+    "BUILTIN_COMMANDS",
+    "MAX_BEHAVIOUR_STEPS",
+    "MAX_COMMAND_BYTES",
+    "MAX_MISSION_ITEMS",
+    "BehaviourStep",
+    "CommandArgs",
+    "CommandRegistry",
+    "CommandRejected",
+    "CommandReply",
+    "CommandSpec",
+    "MissionWaypoint",
+    "OperatorCommand",
+    "StartBehaviour",
+    "StopBehaviour",
+    "TrackTarget",
+    "UploadMission",
+    "parse_command",
     "reply_payload",
 ]
 
@@ -364,23 +378,18 @@ class CommandRegistry:
         return iter(self._specs[name] for name in self.names())
 
 
-def default_registry() -> CommandRegistry:
-    """A fresh registry with the operator commands of the daemon."""
-    registry = CommandRegistry()
-    registry.register(CommandSpec("start_behaviour", _parse_start_behaviour,
-                                  "start a guidance behaviour by name, with its gains and steps"))
-    registry.register(CommandSpec("stop_behaviour", _parse_stop_behaviour,
-                                  "stop the active behaviour, optionally into fallback_mode"))
-    registry.register(CommandSpec("track_target", _parse_track_target,
-                                  "track an estimator's target_id or a ground position"))
-    registry.register(CommandSpec("upload_mission", _parse_upload_mission,
-                                  "replace the mission by a list of waypoints"))
-    # Task allocation (issue 11): its argument schemas live with the service.
-    from gcs.allocation_service import allocation_command_specs
-
-    for spec in allocation_command_specs():
-        registry.register(spec)
-    return registry
+BUILTIN_COMMANDS = (
+    CommandSpec("start_behaviour", _parse_start_behaviour,
+                "start a guidance behaviour by name, with its gains and steps"),
+    CommandSpec("stop_behaviour", _parse_stop_behaviour,
+                "stop the active behaviour, optionally into fallback_mode"),
+    CommandSpec("track_target", _parse_track_target,
+                "track an estimator's target_id or a ground position"),
+    CommandSpec("upload_mission", _parse_upload_mission,
+                "replace the mission by a list of waypoints"),
+)
+"""The behaviour and mission commands (issue 7); gcs.operator_commands adds the task
+allocation's to make the daemon's registry."""
 
 
 # ---------------------------------------------------------------------- parse / reply

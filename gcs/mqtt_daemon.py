@@ -44,13 +44,15 @@ import dataclasses
 import difflib
 from collections.abc import Mapping
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from gcs.behaviour_switch import gcs_config
-from gcs.behaviours import BEHAVIOURS, behaviour_names
-from gcs.link import LinkError, LinkEventKind, MissionItemInt
+from gcs.behaviours import BEHAVIOURS, Behaviour, TargetTaker, behaviour_names
+from gcs.config import DaemonConfig
+from gcs.config_schema import GcsConfig
+from gcs.link import LinkError, LinkEventKind, LinkManager, MissionItemInt, VehicleLink
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_commands import (
     CommandRejected,
@@ -61,11 +63,28 @@ from gcs.mqtt_commands import (
 )
 from gcs.mqtt_messages import EventKind
 from gcs.setpoints import CommandState
-from sitl.scenario import GcsConfig
+from gcs.vehicle_session import VehicleSession
 from vision.frames import euler_from_quaternion
 
-if TYPE_CHECKING:
-    from gcs.daemon import Daemon, VehicleSession
+
+class DaemonControl(Protocol):
+    """What the MQTT side uses of the daemon (`gcs.daemon.Daemon` is one)."""
+
+    config: DaemonConfig
+    managers: list[LinkManager]
+    sessions: dict[int, VehicleSession]
+
+    @property
+    def primary(self) -> VehicleSession | None: ...
+
+    def session(self, system_id: int) -> VehicleSession | None: ...
+
+    def vehicle_link(self, system_id: int) -> VehicleLink | None: ...
+
+    def switch_behaviour(self, system_id: int, gcs: GcsConfig | None, operator_hold: bool,
+                         reason: str) -> Behaviour | None: ...
+
+    def vehicle_report(self, session: VehicleSession) -> dict[str, Any]: ...
 
 __all__ = ["DaemonMqtt"]
 
@@ -89,9 +108,9 @@ class _Seen:
 
 
 class DaemonMqtt:
-    """MQTT publishing and operator commands of one `Daemon` (module docstring)."""
+    """MQTT publishing and operator commands of one daemon (module docstring)."""
 
-    def __init__(self, daemon: Daemon, config: MqttConfig) -> None:
+    def __init__(self, daemon: DaemonControl, config: MqttConfig) -> None:
         self.daemon = daemon
         self.bridge = MqttBridge(
             config,
@@ -315,12 +334,12 @@ class DaemonMqtt:
 
     async def _track_target(self, command: OperatorCommand) -> Mapping[str, Any]:
         session = self._session(command.system_id)
-        hook = getattr(session.behaviour, "track_target", None)
-        if not callable(hook):
+        behaviour = session.behaviour
+        if not isinstance(behaviour, TargetTaker):
             raise CommandRejected(f"the active behaviour {session.behaviour.name!r} does "
                                   f"not take targets")
         try:
-            result = hook(command.args)
+            result = behaviour.track_target(command.args)
         except ValueError as exc:
             raise CommandRejected(str(exc)) from None
         return dict(result or {"target": dataclasses.asdict(command.args)})

@@ -23,7 +23,6 @@ ahead of the telemetry (a camera on another clock) is dropped as `frames_future`
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -35,7 +34,10 @@ from gcs.behaviours import (
     Behaviour,
     BehaviourInputs,
     DistanceObservation,
+    DistanceObserver,
     FrameObservation,
+    FrameObserver,
+    RawFrameObserver,
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
@@ -241,21 +243,6 @@ class PipelineStats:
 _FUSED = (Outcome.FUSED, Outcome.INITIALISED)
 
 
-def frame_hook_kind(behaviour: object) -> str | None:
-    """How a behaviour's optional ``observe_frame`` hook is called, from its signature:
-    "raw" -- ``observe_frame(frame: ReceivedFrame, spec: CameraSpec)`` before the pipeline's
-    own vision, for every frame that passed the age checks (gcs.behaviours.avoidance);
-    "observation" -- ``observe_frame(observation: FrameObservation)`` after it, with the
-    largest red patch (gcs.behaviours.FrameObservation); None -- no hook. Exactly one call
-    per frame either way."""
-    hook = getattr(behaviour, "observe_frame", None)
-    if not callable(hook):
-        return None
-    params = [p for p in inspect.signature(hook).parameters.values()
-              if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
-    return "raw" if len(params) >= 2 else "observation"
-
-
 class Pipeline:
     """Messages in, messages out, on the vehicle clock (module docstring)."""
 
@@ -280,7 +267,6 @@ class Pipeline:
         self.operator_hold = False
         """Set by an operator's stop_behaviour (gcs.mqtt_daemon): the behaviour may not take
         command, and lets go of it if it holds it, until cleared."""
-        self._frame_hook = frame_hook_kind(behaviour)
 
     # -- input ---------------------------------------------------------------------------
 
@@ -338,16 +324,16 @@ class Pipeline:
                     self.stats.last_error = f"attitude limits refused: {exc}"
 
     def _on_distance(self, msg: Any) -> None:
-        """Hand a DISTANCE_SENSOR reading to a behaviour with an ``observe_distance`` method."""
-        observe = getattr(self.behaviour, "observe_distance", None)
-        if observe is None:
+        """Hand a DISTANCE_SENSOR reading to a `DistanceObserver` behaviour."""
+        behaviour = self.behaviour
+        if not isinstance(behaviour, DistanceObserver):
             return
         max_m = msg.max_distance / 100.0
         current_m = msg.current_distance / 100.0
         no_return = current_m >= max_m or msg.signal_quality == 1
-        observe(DistanceObservation(msg.time_boot_ms / 1000.0, None if no_return else current_m,
-                                    msg.min_distance / 100.0, max_m, int(msg.orientation),
-                                    self.telemetry.snapshot()))
+        behaviour.observe_distance(DistanceObservation(
+            msg.time_boot_ms / 1000.0, None if no_return else current_m,
+            msg.min_distance / 100.0, max_m, int(msg.orientation), self.telemetry.snapshot()))
 
     def _on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
         self.stats.frames_received += 1
@@ -370,7 +356,7 @@ class Pipeline:
         # the pipeline's vision stage is skipped and the frame drives a fresh tick; the
         # next setpoint sent (this tick's, or the next ATTITUDE tick's when the schedule
         # has just sent one) closes the frame's latency loop.
-        if self._frame_hook == "raw" and self.behaviour.observe_frame(  # type: ignore[attr-defined]
+        if isinstance(self.behaviour, RawFrameObserver) and self.behaviour.observe_raw_frame(
                 frame, self.vision.spec) is True:
             self.stats.frames_processed += 1
             captured = (None if self.clock_map is None else
@@ -406,15 +392,15 @@ class Pipeline:
         return out
 
     def _observe(self, frame: ReceivedFrame) -> None:
-        """Hand the frame's detection to a behaviour with an ``observe_frame`` method."""
-        if self._frame_hook != "observation":
+        """Hand the frame's detection to a `FrameObserver` behaviour."""
+        behaviour = self.behaviour
+        if not isinstance(behaviour, FrameObserver):
             return
-        observe = self.behaviour.observe_frame  # type: ignore[attr-defined]
         roll, pitch, yaw = euler_from_quaternion(frame.attitude_q)
         pos = frame.position
-        observe(FrameObservation(frame.capture_time_boot_ms / 1000.0, self.vision.spec, roll,
-                                 pitch, yaw, pos.lat_rad, pos.lon_rad, pos.relative_alt_m,
-                                 self.vision.last_blob))
+        behaviour.observe_frame(FrameObservation(
+            frame.capture_time_boot_ms / 1000.0, self.vision.spec, roll, pitch, yaw, pos.lat_rad,
+            pos.lon_rad, pos.relative_alt_m, self.vision.last_blob))
 
     # -- control -------------------------------------------------------------------------
 
@@ -492,7 +478,6 @@ class Pipeline:
             self.behaviour.hand_back(inputs, reason)
         self.stats.mode_commands_sent += len(out)
         self.behaviour = behaviour
-        self._frame_hook = frame_hook_kind(behaviour)
         return out
 
     def release(self, reason: str = "shutdown") -> list[Any]:

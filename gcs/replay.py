@@ -31,6 +31,9 @@ from gcs.config import DaemonConfig
 from gcs.pipeline import Pipeline
 from gcs.tlog import TlogReadStats, read_tlog
 
+CONFIG_FILE = "gcs-config.json"
+"""The daemon configuration a recorded flight ran with, beside its tlog (`gcs fly` writes it)."""
+
 SETPOINT = "SET_ATTITUDE_TARGET"
 MODE_COMMAND = "COMMAND_LONG"
 

@@ -2,16 +2,16 @@
 
 With a key configured the daemon signs everything it sends and refuses (and counts) every
 vehicle packet that is unsigned, badly signed, replayed, or opens a stream more than a minute
-in the past (`sitl.mavlink_signing` holds the verifier shared with the SITL and says what it
+in the past (`wireformat.signing` holds the verifier shared with the SITL and says what it
 adds to pymavlink's). This module is the key management around it:
 
-* `load_key_file` (shared with the SITL, from `sitl.mavlink_signing`) -- a key file holds
+* `load_key_file` (shared with the SITL, from `wireformat.signing`) -- a key file holds
   64 hexadecimal characters (one line) or exactly 32 raw bytes;
 * `key_from_passphrase` -- SHA-256 of a passphrase, the convention of MAVProxy's
   ``signing setup`` and Mission Planner, so a key typed there matches;
 * `key_from_environment` -- ``GCS_SIGNING_KEY`` (64 hex characters), for containers;
 * `codec_signing` -- the `gcs.codec.SigningConfig` of a key (the codec installs the strict
-  verifier itself, `sitl.mavlink_signing.install_signing`);
+  verifier itself, `wireformat.signing.install_signing`);
 * `apply_signing` -- the same verifier on any other pymavlink object (a MAVProxy-style tool);
 * `setup_signing_message` -- the SETUP_SIGNING message that provisions the key to a vehicle
   (docs/signing.md);
@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.codec import SigningConfig
-from sitl.mavlink_signing import (
+from wireformat.signing import (
     KEY_BYTES,
     SigningCounters,
     accept_message_ids,

@@ -3,8 +3,8 @@
 Shared by the ground-station daemon and the tests. Feed it every decoded MAVLink message
 (`feed`) or raw link bytes (`feed_bytes`), together with the receiver's clock `now_s`; call
 `expire(now_s)` now and then so that incomplete frames time out even on a silent link.
-The framing it expects is the one `sitl.video_sender` produces and docs/video-framing.md
-specifies: per source (sysid, compid), CAMERA_IMAGE_CAPTURED, then
+The framing it expects is `wireformat.video`'s, the one `sitl.video_sender` produces and
+docs/video-framing.md specifies: per source (sysid, compid), CAMERA_IMAGE_CAPTURED, then
 DATA_TRANSMISSION_HANDSHAKE (JPEG), then ENCAPSULATED_DATA packets indexed by seqnr.
 
 Pairing rule: a handshake takes the CAMERA_IMAGE_CAPTURED received from the same source
@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-ENCAPSULATED_PAYLOAD_BYTES = 253
+from wireformat.video import ENCAPSULATED_PAYLOAD_BYTES
 
 Source = tuple[int, int]
 """(MAVLink system id, component id) of the camera sending a stream."""

@@ -2,7 +2,8 @@
 
 The a priori planner (seed 2.1.1, A.4.2) works on a terrain map of obstacles; at the fixed
 flight altitude of the seed's planners a building is its footprint, so the map is 2-D. The
-daemon converts SITL or survey geometry into these types; guidance never sees `sitl`.
+flight test (`flighttest.prior_map`) converts SITL geometry into these types, relative to home;
+guidance never sees `sitl`.
 
 `clearance_m` is the exact Euclidean signed distance from points to the nearest footprint
 (negative inside). It is 1-Lipschitz in the point, which is what lets `segment_is_clear`
@@ -160,3 +161,49 @@ def samples_are_clear(
     pts = _points(points_ne)
     clear = obstacle_map.clearance_m(pts) >= margin_m + 0.5 * spacing_m
     return bool(np.all(clear) and np.all(obstacle_map.inside_bounds(pts)))
+
+
+@dataclass(frozen=True)
+class KnownObstacle:
+    """One mapped obstacle: its footprint (NED metres from home) and its vertical extent,
+    `base_m` to `top_m` above home."""
+
+    footprint: MapObstacle
+    base_m: float
+    top_m: float
+
+    def __post_init__(self) -> None:
+        require_finite("KnownObstacle.base_m", self.base_m)
+        require_finite("KnownObstacle.top_m", self.top_m)
+        if self.top_m < self.base_m:
+            raise ValueError(f"KnownObstacle.top_m {self.top_m} below base_m {self.base_m}")
+
+    def reaches(self, altitude_m: float, margin_m: float) -> bool:
+        """Does the obstacle's extent come within `margin_m` of `altitude_m`?"""
+        return not (self.top_m < altitude_m - margin_m or self.base_m > altitude_m + margin_m)
+
+
+@dataclass(frozen=True)
+class PriorMap:
+    """What the ground station knows before a flight, relative to home: the surveyed
+    `obstacles` (in survey order, so a planner may trust only the first few), the
+    `buildings` of the built-up area, and the altitudes above home the flight plans to fly
+    (`flight_levels_m`: the start and the waypoints)."""
+
+    obstacles: tuple[KnownObstacle, ...] = ()
+    buildings: tuple[KnownObstacle, ...] = ()
+    flight_levels_m: tuple[float, ...] = ()
+
+    def all_obstacles(self) -> tuple[KnownObstacle, ...]:
+        """Every mapped obstacle: the surveyed ones, then the buildings."""
+        return self.obstacles + self.buildings
+
+    def footprints_at(self, altitude_m: float, margin_m: float,
+                      surveyed: int | None = None) -> tuple[MapObstacle, ...]:
+        """The footprints a planner at `altitude_m` must avoid: the first `surveyed`
+        obstacles (None: all) and the buildings, those reaching within `margin_m` of it."""
+        if surveyed is not None and surveyed < 0:
+            raise ValueError(f"surveyed must be >= 0, got {surveyed}")
+        surveyed_obstacles = self.obstacles if surveyed is None else self.obstacles[:surveyed]
+        chosen = surveyed_obstacles + self.buildings
+        return tuple(ob.footprint for ob in chosen if ob.reaches(altitude_m, margin_m))

@@ -32,12 +32,12 @@ from types import FrameType
 from typing import Protocol, TextIO
 
 from sitl.clock import WallPacer
-from sitl.mavlink_signing import load_key_file
 from sitl.mavlink_transport import DEFAULT_ENDPOINT, parse_endpoint_url
 from sitl.report import TRUTH_LOG_FILE, write_report
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.sensor_streams import vehicle_attachments
 from sitl.simulation import Simulation
+from wireformat.signing import load_key_file
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -294,7 +294,8 @@ def run_team_command(argv: Sequence[str], stderr: TextIO) -> int:
                       signing_key_file=args.signing_key_file)
     try:
         return run_team(args.scenario, scenario, tuple(args.mavlink), args.speedup, report_dir,
-                        stderr, lambda k, member, urls: with_member(base, member, urls))
+                        stderr, lambda k, member, urls: with_member(base, member, urls),
+                        build_attachments)
     except ValueError as exc:
         raise _BadInput(f"{args.scenario}: {exc}") from None
 

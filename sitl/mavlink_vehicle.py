@@ -50,15 +50,6 @@ from sitl.mavlink_mission import (
     wire_from_item,
 )
 from sitl.mavlink_params import DATA_STREAM_GROUPS, VehicleParameters
-from sitl.mavlink_signing import (
-    ARDUPILOT_UNSIGNED_ALLOWED,
-    SigningCounters,
-    accept_message_ids,
-    install_signing,
-    is_disable_key,
-    remove_signing,
-    signing_key_of,
-)
 from sitl.mavlink_transport import (
     Connection,
     Endpoint,
@@ -71,6 +62,15 @@ from sitl.modes import FlightMode
 from sitl.simulation import Simulation
 from vision.frames import euler_from_quaternion
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
+from wireformat.signing import (
+    ARDUPILOT_UNSIGNED_ALLOWED,
+    SigningCounters,
+    accept_message_ids,
+    install_signing,
+    is_disable_key,
+    remove_signing,
+    signing_key_of,
+)
 
 DEFAULT_ORIGIN = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 """Geodetic position of the simulation's NED origin (ArduPilot SITL's default location,

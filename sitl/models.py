@@ -11,9 +11,9 @@ from sitl.aircraft import AircraftBatch, KinematicState
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.parameters import PARAMETER_SPECS
 from sitl.scenario import AircraftConfig, Scenario, WindConfig
-from sitl.simulation import SteadyWind, WindSource
 from sitl.sixdof import InnerLoopDesign, SixDofBatch
 from sitl.wind import GustModel, wind_ned_from_meteo
+from sitl.wind_sources import SteadyWind, WindSource
 from vision.frames import FloatArray, rotation_ned_from_body_batch
 
 _SPEC = {spec.name: spec for spec in PARAMETER_SPECS}

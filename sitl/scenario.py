@@ -1,12 +1,9 @@
-"""The scenario file: one TOML schema, defined by frozen dataclasses, and its loader.
+"""The scenario file: one TOML schema, defined by frozen dataclasses, read by
+`wireformat.dataclass_loader.load_dataclass` (a `ScenarioError` names the bad key path).
 
-`load_dataclass` maps a TOML table onto a dataclass from its type hints: float, int, bool,
-str, Literal[...], nested dataclasses, list[dataclass], dict[str, float], and X | None, with
-the dataclass defaults for missing keys. It refuses unknown keys, missing required keys and
-wrong types with a `ScenarioError` naming the key path (``aircraft.airspeed_mps: expected a
-number, got 'fast'``), refuses NaN and infinities everywhere, and checks ranges declared in a
-field's metadata (``field(metadata=between(0, None))``). A dataclass's own `__post_init__`
-checks relations between its fields; a ValueError it raises is reported with its path.
+The ``[gcs]`` table belongs to the ground station (`gcs.config_schema.GcsConfig`): the SITL
+skips it, and the flight test (`flighttest.scenario.FlightScenario`, a `Scenario` with that
+one field more) reads it. `load_scenario_as` / `parse_scenario_as` load either class.
 
 To extend the schema, add a field (with a default, so old files still load) to `Scenario`
 or to one of its sections; docs/scenario-format.md lists the keys.
@@ -15,14 +12,10 @@ or to one of its sections; docs/scenario-format.md lists the keys.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
-import types
-import typing
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeVar, Union
+from typing import Literal, TypeVar
 
 from sitl.parameters import ParameterTable
 from sitl.world import World
@@ -35,116 +28,13 @@ from sitl.world_config import (
     TargetConfig,
     WorldConfig,
 )
+from wireformat.dataclass_loader import LoadError, between, load_dataclass
 
-T = TypeVar("T")
+# The loader's error, named for the file it reads here.
+ScenarioError = LoadError
 
-
-class ScenarioError(ValueError):
-    """A scenario file that cannot be flown; the message names the key path."""
-
-
-def between(low: float | None, high: float | None, *, open_low: bool = False,
-            open_high: bool = False) -> dict[str, Any]:
-    """Field metadata declaring a range: [low, high], an end None = unbounded."""
-    return {"range": (low, high, open_low, open_high)}
-
-
-def _describe(value: object) -> str:
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list):
-        return "an array"
-    return repr(value)
-
-
-def _check_range(path: str, value: float, meta: Mapping[str, Any]) -> None:
-    if "range" not in meta:
-        return
-    low, high, open_low, open_high = meta["range"]
-    if low is not None and (value < low or (open_low and value == low)):
-        raise ScenarioError(f"{path}: must be {'>' if open_low else '>='} {low:g}, got {value:g}")
-    if high is not None and (value > high or (open_high and value == high)):
-        raise ScenarioError(f"{path}: must be {'<' if open_high else '<='} {high:g}, "
-                            f"got {value:g}")
-
-
-def _convert(path: str, hint: Any, value: Any, meta: Mapping[str, Any]) -> Any:
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (Union, types.UnionType):
-        options = [a for a in args if a is not type(None)]
-        if value is None and len(options) < len(args):
-            return None
-        if len(options) == 1:
-            return _convert(path, options[0], value, meta)
-        raise TypeError(f"{path}: unions other than X | None are not supported by the loader")
-    if origin is Literal:
-        if value not in args:
-            choices = ", ".join(repr(a) for a in args)
-            raise ScenarioError(f"{path}: expected one of {choices}, got {_describe(value)}")
-        return value
-    if origin is list:
-        if not isinstance(value, list):
-            raise ScenarioError(f"{path}: expected an array, got {_describe(value)}")
-        return [_convert(f"{path}[{i}]", args[0], item, {}) for i, item in enumerate(value)]
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ScenarioError(f"{path}: expected a table, got {_describe(value)}")
-        return {str(k): _convert(f"{path}.{k}", args[1], v, meta) for k, v in value.items()}
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{path}: expected true or false, got {_describe(value)}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path}: expected an integer, got {_describe(value)}")
-        _check_range(path, value, meta)
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{path}: expected a number, got {_describe(value)}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise ScenarioError(f"{path}: expected a finite number, got {number}")
-        _check_range(path, number, meta)
-        return number
-    if hint is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{path}: expected a string, got {_describe(value)}")
-        return value
-    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
-        return load_dataclass(hint, value, path)
-    raise TypeError(f"{path}: the loader does not handle type {hint!r}")
-
-
-def load_dataclass(cls: type[T], data: Any, path: str = "") -> T:
-    """Build dataclass `cls` from a TOML table `data`; ScenarioError naming the key path."""
-    where = path or "scenario"
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{where}: expected a table, got {_describe(data)}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        prefix = f"{path}." if path else ""
-        known = ", ".join(sorted(fields))
-        raise ScenarioError(f"{prefix}{unknown[0]}: unknown key (known keys: {known})")
-    kwargs: dict[str, Any] = {}
-    for name, f in fields.items():
-        key_path = f"{path}.{name}" if path else name
-        if name not in data:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ScenarioError(f"{key_path}: missing required key")
-            continue
-        kwargs[name] = _convert(key_path, hints[name], data[name], f.metadata)
-    try:
-        return cls(**kwargs)
-    except ScenarioError:
-        raise
-    except ValueError as exc:
-        # A scenario-level message already starts with its key path.
-        raise ScenarioError(f"{path}: {exc}" if path else str(exc)) from None
-
+OTHER_TOOLS_SECTIONS = frozenset({"gcs"})
+"""Top-level tables the SITL skips: they configure the ground station, not the simulation."""
 
 @dataclass(frozen=True)
 class AircraftConfig:
@@ -200,32 +90,6 @@ class SimulationConfig:
 
     control_period_s: float = field(default=0.02, metadata=between(0.001, 0.1))
     log_every_n_steps: int = field(default=1, metadata=between(1, 1000))
-
-
-@dataclass(frozen=True)
-class GcsStepConfig:
-    """[[gcs.steps]]: one scripted attitude setpoint, held for hold_s (vehicle clock)."""
-
-    hold_s: float = field(metadata=between(0.0, 3600.0, open_low=True))
-    roll_deg: float = field(default=0.0, metadata=between(-80.0, 80.0))
-    pitch_deg: float = field(default=0.0, metadata=between(-45.0, 45.0))
-
-
-@dataclass(frozen=True)
-class GcsConfig:
-    """[gcs]: what the ground-station daemon flies when `gcs fly` runs this scenario.
-
-    behaviour names an entry of gcs.behaviours' registry ("none" = only watch); gains are
-    the behaviour's named numbers; steps its scripted setpoints (step_response); the
-    behaviour may take command from start_s on the vehicle clock. The SITL ignores this
-    section.
-    """
-
-    behaviour: str = "none"
-    start_s: float = field(default=0.0, metadata=between(0.0, None))
-    setpoint_rate_hz: float = field(default=25.0, metadata=between(10.0, 50.0))
-    gains: dict[str, float] = field(default_factory=dict)
-    steps: list[GcsStepConfig] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -303,7 +167,6 @@ class Scenario:
     mission: MissionConfig = field(default_factory=MissionConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     parameters: dict[str, float] = field(default_factory=dict)
-    gcs: GcsConfig | None = None
     obstacles: list[ObstacleConfig] = field(default_factory=list)
     targets: list[TargetConfig] = field(default_factory=list)
     city: CityConfig = field(default_factory=CityConfig)
@@ -368,17 +231,24 @@ def team_member_scenario(scenario: Scenario, member: TeamMemberConfig) -> Scenar
                                aircraft=aircraft, waypoints=waypoints, team=[])
 
 
-def parse_scenario(text: str, source: str = "<string>") -> Scenario:
-    """A Scenario from TOML text; ScenarioError on malformed TOML or a bad schema."""
+S = TypeVar("S", bound=Scenario)
+
+
+def parse_scenario_as(cls: type[S], text: str, source: str = "<string>") -> S:
+    """A `cls` (Scenario or a subclass) from TOML text; ScenarioError on malformed TOML or a
+    bad schema. Tables of `OTHER_TOOLS_SECTIONS` that `cls` has no field for are skipped."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: malformed TOML: {exc}") from None
-    return load_dataclass(Scenario, data)
+    own = {f.name for f in dataclasses.fields(cls)}
+    data = {k: v for k, v in data.items() if k in own or k not in OTHER_TOOLS_SECTIONS}
+    return load_dataclass(cls, data)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """A Scenario from a TOML file; ScenarioError when missing, unreadable or invalid."""
+def load_scenario_as(cls: type[S], path: str | Path) -> S:
+    """A `cls` (Scenario or a subclass) from a TOML file; ScenarioError when missing,
+    unreadable or invalid."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -386,4 +256,14 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{p}: scenario file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"{p}: cannot read scenario file: {exc}") from None
-    return parse_scenario(text, str(p))
+    return parse_scenario_as(cls, text, str(p))
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """A Scenario from TOML text (`parse_scenario_as`)."""
+    return parse_scenario_as(Scenario, text, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """A Scenario from a TOML file (`load_scenario_as`)."""
+    return load_scenario_as(Scenario, path)

@@ -51,16 +51,17 @@ from sitl.airframe import Airframe
 from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor_fields
 from sitl.link_model import DelayLine
 from sitl.link_model import LinkConfig as DelayLineConfig
-from sitl.mavlink_signing import signing_key_of
 from sitl.mavlink_transport import parse_endpoint_url
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN, MavlinkServer
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.scenario import Scenario, load_scenario
 from sitl.simulation import Simulation
-from sitl.video_sender import FRONT_CAMERA, SIDE_CAMERA, CameraStream, VideoSender
+from sitl.video_sender import VideoSender
 from sitl.world import World
 from sitl.world_config import CameraConfig, RadioLinkConfig
 from vision.geodesy import GeodeticOrigin
+from wireformat.signing import signing_key_of
+from wireformat.video import FRONT_CAMERA, SIDE_CAMERA, CameraStream
 
 UInt8Array = NDArray[np.uint8]
 

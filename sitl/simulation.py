@@ -20,7 +20,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,45 +36,15 @@ from sitl.mission import (
     NavLoiterUnlimited,
     NavWaypoint,
 )
+from sitl.models import build_aircraft_and_wind, build_wind
 from sitl.modes import AttitudeSetpoint, FlightMode, ModeChange, Navigator
 from sitl.parameters import ParameterTable
 from sitl.path_manager import Point3
 from sitl.scenario import Scenario, WaypointConfig
 from sitl.truth_log import TruthLogWriter
-from vision.frames import FloatArray
+from sitl.wind_sources import CalmWind, WindSource
 
 StepHook = Callable[[float, KinematicState], None]
-
-
-class WindSource(Protocol):
-    """Wind at the aircraft: (N, 3) NED m/s, the direction it blows TO."""
-
-    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray: ...
-
-
-@dataclass(frozen=True)
-class CalmWind:
-    """No wind."""
-
-    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray:
-        return np.zeros((state.north_m.shape[0], 3))
-
-
-@dataclass(frozen=True)
-class SteadyWind:
-    """A constant wind vector (NED, blowing TO)."""
-
-    north_mps: float
-    east_mps: float
-    down_mps: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (self.north_mps, self.east_mps, self.down_mps)):
-            raise ValueError(f"SteadyWind must be finite, got {self}")
-
-    def wind_ned_mps(self, time_s: float, state: KinematicState) -> FloatArray:
-        n = state.north_m.shape[0]
-        return np.tile(np.array([self.north_mps, self.east_mps, self.down_mps]), (n, 1))
 
 
 @dataclass(frozen=True)
@@ -330,8 +299,6 @@ class Simulation:
 
         AIRSPEED_CRUISE is the aircraft's airspeed_mps unless [parameters] sets it.
         """
-        from sitl.models import build_aircraft_and_wind, build_wind
-
         params = scenario.parameter_table()
         if aircraft is None:
             aircraft, built_wind = build_aircraft_and_wind(scenario)

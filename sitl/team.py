@@ -122,11 +122,11 @@ def team_report(report_dir: Path, scenario: Scenario, members: list[dict[str, An
 
 
 def run_team(scenario_path: Path, scenario: Scenario, urls: tuple[str, ...], speedup: float,
-             report_dir: Path, stderr: TextIO, options_factory: Any) -> int:
+             report_dir: Path, stderr: TextIO, options_factory: Any,
+             build_attachments: Any) -> int:
     """Fly the team; `options_factory(member_index, member, urls)` gives the `RunOptions` of a
-    member (sitl.cli owns that type). ValueError for a scenario without [[team]]."""
-    from sitl.cli import build_attachments
-
+    member and `build_attachments(sim, options)` its attachments (sitl.cli owns both types).
+    ValueError for a scenario without [[team]]."""
     if not scenario.team:
         raise ValueError("the scenario has no [[team]]: use `sitl run` for one aircraft")
     member_urls = [tuple(member_url(u, k) for u in urls) for k in range(len(scenario.team))]

@@ -29,44 +29,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from vision.frames import quaternion_from_euler
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
-
-ENCAPSULATED_PAYLOAD_BYTES = 253
-"""Bytes of image data in one ENCAPSULATED_DATA message (the field's fixed length)."""
-
-MAX_PACKETS_PER_IMAGE = 65_535
-"""seqnr and DATA_TRANSMISSION_HANDSHAKE.packets are uint16."""
+from wireformat.video import (
+    ENCAPSULATED_PAYLOAD_BYTES,
+    MAX_PACKETS_PER_IMAGE,
+    CameraStream,
+    check_quality,
+)
 
 _CAPTURE_RESULT_SUCCESS = 1
-
-
-def _check_quality(quality: int) -> None:
-    if not (1 <= quality <= 100):
-        raise ValueError(f"JPEG quality must be in 1..100, got {quality}")
-
-
-@dataclass(frozen=True)
-class CameraStream:
-    """Identity of one onboard camera on the link: its MAVLink component and camera_id."""
-
-    camera_id: int
-    component_id: int
-    jpeg_quality: int = 75
-
-    def __post_init__(self) -> None:
-        if not (0 <= self.camera_id <= 255):
-            raise ValueError(f"CameraStream.camera_id must fit a uint8, got {self.camera_id}")
-        if not (1 <= self.component_id <= 255):
-            raise ValueError(
-                f"CameraStream.component_id must be in 1..255, got {self.component_id}"
-            )
-        _check_quality(self.jpeg_quality)
-
-
-FRONT_CAMERA = CameraStream(camera_id=1, component_id=mavlink2.MAV_COMP_ID_CAMERA)
-"""Forward-looking obstacle camera (seed ch. 3)."""
-
-SIDE_CAMERA = CameraStream(camera_id=2, component_id=mavlink2.MAV_COMP_ID_CAMERA2)
-"""Right-wing target-tracking camera (seed ch. 4)."""
 
 
 @dataclass(frozen=True)
@@ -102,7 +72,7 @@ class CaptureInfo:
 
 def encode_jpeg(frame_bgr: NDArray[np.uint8], quality: int) -> bytes:
     """JPEG bytes of a BGR uint8 frame (H, W, 3) or a grey one (H, W), with cv2.imencode."""
-    _check_quality(quality)
+    check_quality(quality)
     if not isinstance(frame_bgr, np.ndarray) or frame_bgr.dtype != np.uint8:
         raise ValueError("encode_jpeg: the frame must be a uint8 numpy array")
     if frame_bgr.ndim not in (2, 3) or (frame_bgr.ndim == 3 and frame_bgr.shape[2] != 3):
@@ -143,7 +113,7 @@ def image_transfer_messages(
     jpeg: bytes, width: int, height: int, jpg_quality: int
 ) -> list[mavlink2.MAVLink_message]:
     """DATA_TRANSMISSION_HANDSHAKE then the ENCAPSULATED_DATA packets carrying `jpeg`."""
-    _check_quality(jpg_quality)
+    check_quality(jpg_quality)
     if not jpeg:
         raise ValueError("image_transfer_messages: the JPEG is empty")
     if not (1 <= width <= 65_535 and 1 <= height <= 65_535):

@@ -13,7 +13,7 @@ Four behaviours, registered in `gcs.behaviours`:
 * ``avoid_3d``: seed Algorithm 2 (`guidance.decision_3d.decide_3d`) on scan lines at several
   elevations, built from the tracked obstacles' vertical extents: pitch and roll setpoints.
 
-Inputs. The pipeline hands every received frame to `observe_frame` (an optional hook of the
+Inputs. The pipeline hands every received frame to `observe_raw_frame` (an optional hook of the
 Behaviour protocol); `gcs.behaviours.obstacle_tracks` turns it into red patches with exact
 edge angles and runs one OOSM-EKF per obstacle, fed with the telemetry's inertial samples on
 every tick, so the laws see range and bearing *now*, not 0.33 s ago. Position comes from
@@ -45,12 +45,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gcs.behaviours import BehaviourInputs
+from gcs.behaviours.interface import BehaviourInputs
 from gcs.behaviours.obstacle_tracks import (
     FrameObstacle,
     ObstacleTracker,
@@ -61,6 +60,7 @@ from gcs.behaviours.obstacle_tracks import (
     frame_obstacles,
     ray_circle_depth_m,
 )
+from gcs.config_schema import GcsConfig
 from guidance.decision_2d import DecisionConfig, DecisionMode, ScanLine, decide_2d
 from guidance.decision_3d import Decision3DConfig, PitchGains, decide_3d, pitch_rate_radps
 from guidance.messages import AttitudeSetpoint, EdgeEstimate
@@ -74,7 +74,6 @@ from guidance.single_obstacle import (
     SupervisorState,
 )
 from guidance.two_obstacles import TwoObstacleGains, two_obstacle_command
-from sitl.scenario import GcsConfig
 from vision.camera import CameraSpec
 from vision.frames import euler_from_quaternion, wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
@@ -233,7 +232,7 @@ class VisionAvoidance:
 
     # -- Behaviour protocol ----------------------------------------------------------
 
-    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
+    def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
         """A received camera frame (gcs.video_receiver.ReceivedFrame): its red patches go to
         the tracker at the frame's capture time. True: consumed (the pipeline skips its own
         vision and ticks); False: a frame of the wrong size, counted."""
@@ -264,21 +263,6 @@ class VisionAvoidance:
         self._reset_law()
         self._latched_course = None
         self._setpoint = None
-
-    def use_scenario(self, scenario: Any) -> None:
-        """`gcs fly` hands over the scenario: its world is the truth of `write_report_files`."""
-        self._scenario = scenario
-
-    def write_report_files(self, report_dir: Path) -> None:
-        """After a `gcs fly`: estimate errors against the SITL truth log and the world
-        (range_rmse_m, bearing_rmse_rad into report.json) and the flight's plots."""
-        scenario = getattr(self, "_scenario", None)
-        if scenario is None:
-            return
-        from gcs.avoidance_plots import write_truth_figures
-
-        write_truth_figures(report_dir, scenario, np.asarray(
-            self.estimate_log, dtype=float).reshape(-1, 3))
 
     def report(self) -> dict[str, object]:
         return {"report_fields": {"avoidance_events": list(self.events)},
@@ -709,8 +693,8 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self._gamma_cmd: float | None = None
         self._committed = False
 
-    def observe_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
-        if not super().observe_frame(frame, spec):
+    def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
+        if not super().observe_raw_frame(frame, spec):
             return False
         if self._origin is None or self._own_now is None:
             return True

@@ -32,9 +32,10 @@ of the original path" and the aircraft rejoins its original route after the obst
   `threat_clearance_m` of the whole of it (otherwise the aircraft orbits the free one it is
   on), and an escape leaves only onto free circles. The guarantee also states its vertical
   assumption (`VerticalClearance`: no obstacle top in the band around the flight level),
-  checked against the scenario's map when `gcs fly` hands it over (`use_scenario`).
+  checked against an a priori map when one is handed over (`use_prior_map`; `gcs fly` hands
+  the scenario's whole truth, `flighttest.prior_map`).
 * ``rrt`` (seed 2.1.1, A.4.2, Fig 3.1): a Dubins RRT* plans through the known map (the
-  scenario's city, and the first ``known_obstacles`` of its [[obstacles]]; `use_scenario`)
+  buildings, and the first ``known_obstacles`` surveyed obstacles; `use_prior_map`)
   through each mission waypoint in turn and uploads the sampled path. Laser returns the map
   does not explain become pop-up obstacles. The plan in force is kept while it clears every
   known point by the margin; once blocked, the time to collision along it, less the
@@ -44,7 +45,7 @@ of the original path" and the aircraft rejoins its original route after the obst
   replans to the next waypoint.
 
 Frames: the behaviours work in NED metres about the mission's home (item 0 of the downloaded
-mission); the scenario's map is shifted by the aircraft's start (home is below it).
+mission), as the a priori map (`guidance.obstacle_map.PriorMap`) is.
 `gcs replay` cannot reproduce these flights: mission traffic is not in the tlog.
 """
 
@@ -57,7 +58,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.behaviours import BehaviourInputs, DistanceObservation
+from gcs.behaviours.interface import BehaviourInputs, DistanceObservation
+from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
 from guidance.dubins import DubinsChain, Pose
 from guidance.laser_reactive import (
@@ -70,7 +72,7 @@ from guidance.laser_reactive import (
     plan_reactive,
 )
 from guidance.messages import AttitudeSetpoint
-from guidance.obstacle_map import Circle, MapObstacle, ObstacleMap, Rect
+from guidance.obstacle_map import Circle, MapObstacle, ObstacleMap, PriorMap, Rect
 from guidance.planning_tiers import (
     LocalPlannerConfig,
     Tier,
@@ -93,8 +95,6 @@ from guidance.scanning_paths import (
     scanning_path,
     tops_in_band,
 )
-from sitl.scenario import GcsConfig, Scenario
-from sitl.world import Box, Cylinder
 from vision.frames import FloatArray, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
@@ -614,7 +614,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
             _SCANNING_GAINS["collision_radius_m"], _SCANNING_GAINS["altitude_error_m"],
             math.radians(_SCANNING_GAINS["beam_pitch_deg"]), _SCANNING_GAINS["roof_margin_m"])
         self._laser_range_m = spec.laser_range_m
-        self._scenario: Scenario | None = None
+        self._prior: PriorMap | None = None
         self.guarantee: dict[str, object] = {}
         self._update_guarantee()
         self.threat_clearance_m = threat_clearance_m
@@ -662,14 +662,13 @@ class ScanningBehaviour(LaserMissionBehaviour):
 
     def _update_guarantee(self) -> None:
         """Theorem 2.2.1's bounds with the range flown, and the vertical assumption: checked
-        against the map when there is one (`use_scenario`: every obstacle top, city and
-        [[obstacles]], outside the band around the flight levels), otherwise stated as
+        against the map when there is one (`use_prior_map`: every obstacle top, surveyed and
+        buildings, outside the band around the map's flight levels), otherwise stated as
         assumed for the mission's levels (none yet: not stated)."""
-        scenario = self._scenario
+        prior = self._prior
         violations: list[str] | None = None
-        if scenario is not None:
-            levels = [scenario.aircraft.altitude_m,
-                      *(w.altitude_m for w in scenario.waypoints)]
+        if prior is not None:
+            levels = list(prior.flight_levels_m)
         elif self.original_alt_m:
             levels = list(self.original_alt_m)
         else:
@@ -677,22 +676,20 @@ class ScanningBehaviour(LaserMissionBehaviour):
         vertical = None
         if levels:
             band = self.vertical.band_m(min(levels), max(levels), self._laser_range_m)
-            if scenario is not None:
-                obstacles = [ob for ob in scenario.world().obstacles
-                             if isinstance(ob, Box | Cylinder)]
-                tops = np.array([ob.base_m + ob.height_m for ob in obstacles])
-                ac = scenario.aircraft
-                violations = [f"top {tops[i]:.1f} m at ({obstacles[i].north_m - ac.north_m:.0f}"
-                              f", {obstacles[i].east_m - ac.east_m:.0f}) m from the start"
+            if prior is not None:
+                obstacles = prior.all_obstacles()
+                tops = np.array([ob.top_m for ob in obstacles])
+                violations = [f"top {tops[i]:.1f} m at ({obstacles[i].footprint.north_m:.0f}"
+                              f", {obstacles[i].footprint.east_m:.0f}) m from the start"
                               for i in tops_in_band(tops, band)]
             vertical = vertical_report(self.vertical, band, self._laser_range_m, violations)
         self.guarantee = guarantee_report(self.bounds, self.spec.circles_ahead,
                                           self.spec.max_deviation_rad, self._laser_range_m,
                                           vertical)
 
-    def use_scenario(self, scenario: Scenario) -> None:
+    def use_prior_map(self, prior: PriorMap) -> None:
         """The map the vertical assumption is checked against (`_update_guarantee`)."""
-        self._scenario = scenario
+        self._prior = prior
         self._update_guarantee()
 
     def on_laser_range(self, max_range_m: float) -> None:
@@ -1007,35 +1004,6 @@ _RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iteratio
               "seed": 1.0}
 
 
-def map_obstacles(scenario: Scenario, known_obstacles: int, altitude_m: float,
-                  vertical_margin_m: float) -> tuple[MapObstacle, ...]:
-    """The footprints a planner at `altitude_m` must avoid, in the scenario's NED frame:
-    the city, and the first `known_obstacles` [[obstacles]] entries; only those whose
-    vertical extent reaches within `vertical_margin_m` of the altitude."""
-    if known_obstacles < 0:
-        raise ValueError(f"known_obstacles must be >= 0, got {known_obstacles}")
-    world = scenario.world()
-    listed = len(scenario.obstacles)
-    chosen = list(world.obstacles[:min(known_obstacles, listed)]) + list(world.obstacles[listed:])
-    out: list[MapObstacle] = []
-    for ob in chosen:
-        if isinstance(ob, Box | Cylinder):
-            top, base = ob.base_m + ob.height_m, ob.base_m
-            if top < altitude_m - vertical_margin_m or base > altitude_m + vertical_margin_m:
-                continue
-            if isinstance(ob, Box):
-                out.append(Rect(ob.north_m, ob.east_m, ob.length_m, ob.width_m, ob.yaw_rad))
-            else:
-                out.append(Circle(ob.north_m, ob.east_m, ob.radius_m))
-    return tuple(out)
-
-
-def _shift(ob: MapObstacle, dn: float, de: float) -> MapObstacle:
-    if isinstance(ob, Rect):
-        return Rect(ob.north_m + dn, ob.east_m + de, ob.length_m, ob.width_m, ob.yaw_rad)
-    return Circle(ob.north_m + dn, ob.east_m + de, ob.radius_m)
-
-
 def simplify_polyline(points_ne: FloatArray, tolerance_m: float) -> FloatArray:
     """Ramer-Douglas-Peucker: the fewest vertices (ends kept) within tolerance_m of all."""
     pts = np.asarray(points_ne, dtype=np.float64)
@@ -1090,7 +1058,7 @@ class RRTBehaviour(LaserMissionBehaviour):
         self.reactive = ReactiveConfig(gains["turn_radius_m"], gains["z_l_m"], gains["z_w_m"])
         self.thresholds = TierThresholds()
         self.rng = np.random.default_rng(int(gains["seed"]))
-        self.scenario: Scenario | None = None
+        self.prior: PriorMap | None = None
         self.known: tuple[MapObstacle, ...] = ()
         self.popups: list[MapObstacle] = []
         self._track: PolylineTrack | None = None
@@ -1126,9 +1094,10 @@ class RRTBehaviour(LaserMissionBehaviour):
             raise ValueError(f"rrt: popup_depth_m must be >= 0, got {g['popup_depth_m']}")
         return cls(g)
 
-    def use_scenario(self, scenario: Scenario) -> None:
-        """The known map comes from the scenario (`map_obstacles`), shifted to home."""
-        self.scenario = scenario
+    def use_prior_map(self, prior: PriorMap) -> None:
+        """The known map: the buildings and the first ``known_obstacles`` surveyed obstacles
+        of `prior` (`PriorMap.footprints_at`)."""
+        self.prior = prior
 
     def _map(self, extra: tuple[MapObstacle, ...] = ()) -> ObstacleMap:
         pts = self.original_ne
@@ -1139,13 +1108,12 @@ class RRTBehaviour(LaserMissionBehaviour):
 
     def on_mission(self) -> None:
         self._altitude_m = max(self.original_alt_m)
-        if self.scenario is None:
+        if self.prior is None:
             self.event("no_map", "no scenario map: planning around laser returns only")
         else:
-            ac = self.scenario.aircraft
-            self.known = tuple(_shift(o, -ac.north_m, -ac.east_m) for o in map_obstacles(
-                self.scenario, int(self.gains["known_obstacles"]), self._altitude_m,
-                self.gains["vertical_margin_m"]))
+            self.known = self.prior.footprints_at(self._altitude_m,
+                                                  self.gains["vertical_margin_m"],
+                                                  int(self.gains["known_obstacles"]))
         self._need_plan = True
 
     def _plan_delay_s(self) -> float:
@@ -1397,15 +1365,20 @@ class RRTBehaviour(LaserMissionBehaviour):
                 "planned_min_clearance_m": self.planned_min_clearance_m}
 
 
-def register() -> None:
-    """Add the three behaviours to gcs.behaviours' registry."""
-    from gcs.behaviours import register_behaviour
-
-    register_behaviour("laser_reactive", LaserReactiveBehaviour.from_config)
-    register_behaviour("scanning", ScanningBehaviour.from_config)
-    register_behaviour("rrt", RRTBehaviour.from_config)
+LASER_BEHAVIOURS = {"laser_reactive": LaserReactiveBehaviour.from_config,
+                    "scanning": ScanningBehaviour.from_config,
+                    "rrt": RRTBehaviour.from_config}
+"""The three behaviours, by name, for gcs.behaviours' registry."""
 
 
-__all__ = ["LaserMissionBehaviour", "LaserReactiveBehaviour", "PolylineTrack", "RRTBehaviour",
-           "ScanningBehaviour", "distance_to_polyline_m", "guarantee_report", "map_obstacles",
-           "register", "sample_scanning_path"]
+__all__ = [
+    "LASER_BEHAVIOURS",
+    "LaserMissionBehaviour",
+    "LaserReactiveBehaviour",
+    "PolylineTrack",
+    "RRTBehaviour",
+    "ScanningBehaviour",
+    "distance_to_polyline_m",
+    "guarantee_report",
+    "sample_scanning_path",
+]

@@ -33,9 +33,9 @@ from typing import Literal
 
 import numpy as np
 
-from gcs.behaviours import BehaviourInputs
+from gcs.behaviours.interface import BehaviourInputs
+from gcs.config_schema import GcsConfig
 from guidance.messages import AttitudeSetpoint
-from sitl.scenario import GcsConfig
 
 Axis = Literal["roll", "pitch"]
 MIN_STEP_RAD = math.radians(0.5)

@@ -51,7 +51,8 @@ from typing import Any
 
 import numpy as np
 
-from gcs.behaviours import BehaviourInputs, FrameObservation
+from gcs.behaviours.interface import BehaviourInputs, FrameObservation
+from gcs.config_schema import GcsConfig
 from guidance.messages import AttitudeSetpoint
 from guidance.target_tracking import (
     NuRule,
@@ -81,7 +82,6 @@ from guidance.tracking_kinematics import (
     angle_of_attack_rad,
 )
 from guidance.tracking_simulation import conic_eccentricity
-from sitl.scenario import GcsConfig
 from vision.camera import CameraSpec, pixel_ray_ned
 from vision.frames import wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic

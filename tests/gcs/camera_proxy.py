@@ -26,8 +26,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from sitl.video_sender import FRONT_CAMERA, VideoSender
+from sitl.video_sender import VideoSender
 from vision.geodesy import GeodeticOrigin
+from wireformat.video import FRONT_CAMERA
 
 ORIGIN = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 

@@ -14,9 +14,10 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.codec import MavlinkCodec
-from sitl.video_sender import FRONT_CAMERA, VideoSender
+from sitl.video_sender import VideoSender
 from vision.frames import quaternion_from_euler
 from vision.geodesy import GeodeticOrigin
+from wireformat.video import FRONT_CAMERA
 
 ORIGIN = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 MODES = {"AUTO": 10, "GUIDED": 15, "MANUAL": 0}

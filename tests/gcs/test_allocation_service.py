@@ -27,6 +27,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from flighttest.fly import free_udp_port
+from flighttest.team_flight import TEAM_RATES_HZ
 from gcs.allocation_service import (
     MAX_TIME_LIMIT_S,
     AllocateArgs,
@@ -38,11 +40,10 @@ from gcs.allocation_service import (
     plan_allocation,
     route_mission,
 )
-from gcs.fly import free_udp_port
 from gcs.link import LinkConfig, LinkManager
 from gcs.mqtt import MqttBridge, MqttConfig
-from gcs.mqtt_commands import CommandRejected, default_registry, parse_command
-from gcs.team_flight import TEAM_RATES_HZ
+from gcs.mqtt_commands import CommandRejected, parse_command
+from gcs.operator_commands import default_registry
 from guidance.allocation import AllocationProblem, Target, solve
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available

@@ -3,7 +3,7 @@
 Three levels: the gains mapping (refused at configuration, by name); the behaviour driven
 directly with frames rendered by the SITL renderer from a kinematic aircraft (fallbacks,
 flicker, never a NaN setpoint, the OOSM-EKF tracks against truth); and whole flights with
-the daemon's Pipeline in the loop (gcs.flight_harness: 6-DOF, delayed video, gusts).
+the daemon's Pipeline in the loop (flighttest.flight_harness: 6-DOF, delayed video, gusts).
 """
 
 from __future__ import annotations
@@ -17,15 +17,16 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from flighttest.flight_harness import fly_in_process
+from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, create_behaviour
 from gcs.behaviours.avoidance import AvoidanceGains, SingleObstacleBehaviour, VisionAvoidance
 from gcs.behaviours.obstacle_tracks import frame_obstacles, ray_circle_depth_m
-from gcs.flight_harness import fly_in_process
+from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from gcs.video_receiver import CapturePosition, ReceivedFrame
 from sitl.render import CameraRenderer, RenderOptions
-from sitl.scenario import GcsConfig, load_scenario
 from sitl.world import Cylinder, World
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
@@ -76,7 +77,7 @@ def test_non_integer_image_size_is_refused() -> None:
 def test_behaviours_are_registered_and_refuse_steps(name: str) -> None:
     behaviour = create_behaviour(GcsConfig(behaviour=name, gains=dict(GAINS)))
     assert behaviour.name == name
-    from sitl.scenario import GcsStepConfig
+    from gcs.config_schema import GcsStepConfig
 
     with pytest.raises(ValueError, match="takes no steps"):
         create_behaviour(GcsConfig(behaviour=name, steps=[GcsStepConfig(hold_s=1.0)]))
@@ -188,7 +189,7 @@ def _fly(behaviour: VisionAvoidance, world: World, duration_s: float,
                 queue.append((t + delay_s, ac.frame(image, t, index)))
             index += 1
         while queue and queue[0][0] <= t + 1e-9:
-            behaviour.observe_frame(queue.pop(0)[1])
+            behaviour.observe_raw_frame(queue.pop(0)[1])
         inputs = ac.inputs(t)
         sp = behaviour.step(inputs) if behaviour.wants_command(inputs) else None
         if sp is not None:
@@ -312,7 +313,7 @@ def test_gcs_fly_single_obstacle_clears_it_and_reports_the_estimates(tmp_path: P
 
 
 def test_two_obstacles_flight_passes_between_the_posts(tmp_path: Path) -> None:
-    scenario = load_scenario(EXAMPLES / "two_obstacles.toml")
+    scenario = load_flight_scenario(EXAMPLES / "two_obstacles.toml")
     result = fly_in_process(scenario, duration_s=16.5, report_dir=tmp_path)
     rep = result.report
     assert not rep["collided"]

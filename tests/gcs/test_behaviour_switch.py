@@ -23,12 +23,13 @@ from gcs.behaviour_switch import (
 from gcs.behaviours import IdleBehaviour, create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec, raw_packet
 from gcs.config import build_config
-from gcs.mqtt_commands import CommandRejected, default_registry, parse_command
+from gcs.config_schema import GcsConfig
+from gcs.mqtt_commands import CommandRejected, parse_command
+from gcs.operator_commands import default_registry
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.replay import replay_tlog
 from gcs.setpoints import CommandState
 from gcs.tlog import TlogWriter
-from sitl.scenario import GcsConfig
 from tests.gcs.synthetic_vehicle import SyntheticVehicle, roll_of
 
 STEP_20 = gcs_config("step_response", steps=[{"roll_deg": 20.0, "hold_s": 30.0}])

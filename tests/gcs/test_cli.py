@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from flighttest.fly import free_udp_port
 from gcs.cli import SUBCOMMANDS, main, register_subcommand
-from gcs.fly import free_udp_port
 from tests.gcs.conftest import PYTHON, ROOT, sitl_process, write_scenario
 
 

@@ -46,18 +46,45 @@ def _instructions() -> list[tuple[str, str]]:
     return out
 
 
+def _stages() -> dict[str, list[tuple[str, str]]]:
+    """Stage name -> its instructions (FROM included)."""
+    stages: dict[str, list[tuple[str, str]]] = {}
+    current: list[tuple[str, str]] = []
+    for word, rest in _instructions():
+        if word == "FROM":
+            current = []
+            stages[rest.split()[-1] if " AS " in rest.upper() else rest] = current
+        current.append((word, rest))
+    return stages
+
+
 def test_dockerfile_is_slim_python_non_root_with_gcs_entry_point() -> None:
     instructions = _instructions()
-    assert instructions[0] == ("FROM", "python:3.11-slim")
-    users = [rest for word, rest in instructions if word == "USER"]
-    assert users and users[-1].split(":")[0] not in ("root", "0")
-    assert [rest for word, rest in instructions if word == "ENTRYPOINT"] == ['["gcs"]']
+    assert instructions[0] == ("FROM", "python:3.11-slim AS base")
+    stages = _stages()
+    assert list(stages)[-1] == "daemon"  # the default target is the daemon-only image
+    for name in ("sim", "daemon"):
+        users = [rest for word, rest in stages[name] if word == "USER"]
+        assert users and users[-1].split(":")[0] not in ("root", "0")
+    assert [rest for word, rest in stages["daemon"] if word == "ENTRYPOINT"] == ['["gcs"]']
     for word, rest in instructions:
         if word == "COPY":
             source = rest.split()[0]
             assert (ROOT / source).exists(), f"COPY of a missing path {source}"
     runs = " ".join(rest for word, rest in instructions if word == "RUN")
     assert "pip install" in runs and "--no-cache-dir" in runs
+
+
+def test_the_daemon_image_holds_no_simulator_and_its_build_proves_it() -> None:
+    stages = _stages()
+    copied = {rest.split()[0] for name in ("base", "daemon") for word, rest in stages[name]
+              if word == "COPY"}
+    assert {"gcs", "wireformat", "vision", "guidance"} <= copied
+    assert not copied & {"sitl", "flighttest", "examples"}
+    check = " ".join(rest for word, rest in stages["daemon"] if word == "RUN")
+    assert "! python -c \"import sitl\"" in check and "gcs run --help" in check
+    sim = {rest.split()[0] for word, rest in stages["sim"] if word == "COPY"}
+    assert {"sitl", "flighttest", "examples"} <= sim
 
 
 def test_compose_runs_mosquitto_sitl_and_daemon_against_each_other() -> None:
@@ -67,7 +94,8 @@ def test_compose_runs_mosquitto_sitl_and_daemon_against_each_other() -> None:
     assert services["mosquitto"]["image"].startswith("eclipse-mosquitto:")
     sitl = services["sitl"]
     gcs = services["gcs"]
-    assert sitl["entrypoint"] == ["sitl"] and sitl["image"] == gcs["image"]
+    assert sitl["entrypoint"] == ["sitl"]
+    assert sitl["build"]["target"] == "sim" and gcs["build"]["target"] == "daemon"
     scenario = sitl["command"][sitl["command"].index("--scenario") + 1]
     assert scenario.startswith("/opt/uav-gcs/")
     assert (ROOT / scenario.removeprefix("/opt/uav-gcs/")).is_file()
@@ -113,6 +141,11 @@ def test_image_builds_and_runs_the_daemon_help() -> None:
         pytest.skip(f"docker image build needs a docker daemon: {reason}")
     tag = "uav-gcs-companion:test"
     subprocess.run(["docker", "build", "-t", tag, str(ROOT)], check=True, timeout=840)
+    subprocess.run(["docker", "build", "--target", "sim", "-t", f"{tag}-sim", str(ROOT)],
+                   check=True, timeout=840)
+    no_sitl = subprocess.run(["docker", "run", "--rm", "--entrypoint", "python", tag, "-c",
+                              "import sitl"], capture_output=True, text=True, timeout=60)
+    assert no_sitl.returncode != 0 and "No module named 'sitl'" in no_sitl.stderr
     out = subprocess.run(["docker", "run", "--rm", tag, "--help"], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0 and "run" in out.stdout

@@ -8,9 +8,9 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+from flighttest.fly import free_udp_port
 from gcs.config import build_config
 from gcs.daemon import Daemon
-from gcs.fly import free_udp_port
 from tests.gcs.conftest import PYTHON, ROOT, sitl_process, write_scenario
 
 

@@ -25,6 +25,8 @@ from typing import Any
 import aiomqtt
 import pytest
 
+from flighttest.fly import free_udp_port
+from flighttest.scenario import load_flight_scenario
 from gcs.allocation_service import LinkFleet
 from gcs.config import (
     ConfigError,
@@ -36,11 +38,9 @@ from gcs.config import (
     load_config,
 )
 from gcs.daemon import Daemon
-from gcs.fly import free_udp_port
 from gcs.replay import replay_tlog
 from gcs.tlog import read_tlog
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
-from sitl.scenario import load_scenario
 from tests.gcs.conftest import PYTHON, ROOT
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 
@@ -159,7 +159,7 @@ async def _fly_two(daemon: Daemon, port: int, tmp_path: Path) -> dict[str, Any]:
 
 def test_two_sitl_vehicles_on_one_daemon_are_served_apart(tmp_path: Path) -> None:
     port = free_udp_port()
-    scenario = load_scenario(SCENARIO)
+    scenario = load_flight_scenario(SCENARIO)
     assert scenario.gcs is not None
     tlog = tmp_path / "two.tlog"
     config = load_config(None, {}, {

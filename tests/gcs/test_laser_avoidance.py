@@ -18,6 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from flighttest.laser_flight import fly_laser_behaviour
+from flighttest.prior_map import prior_map
+from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import DistanceObservation, create_behaviour
 from gcs.behaviours.laser_avoidance import (
     LaserReactiveBehaviour,
@@ -25,18 +28,16 @@ from gcs.behaviours.laser_avoidance import (
     RRTBehaviour,
     ScanningBehaviour,
     distance_to_polyline_m,
-    map_obstacles,
     simplify_polyline,
 )
 from gcs.codec import MavlinkCodec
-from gcs.laser_flight import fly_laser_behaviour
+from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
-from guidance.obstacle_map import ObstacleMap, Rect
+from guidance.obstacle_map import ObstacleMap
 from guidance.scanning_paths import circle_clearance_m, tops_in_band
 from sitl.city import generate_city
-from sitl.scenario import GcsConfig, load_scenario
 from tests.gcs.conftest import PYTHON, ROOT
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
@@ -335,15 +336,6 @@ def test_track_passes_vertices_by_half_plane_and_reports_cross_track() -> None:
     assert track.cross_track_m(np.array([101.0, 10.0])) == pytest.approx(-1.0)
 
 
-def test_rrt_map_holds_the_city_and_only_the_known_obstacles() -> None:
-    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
-    city_only = map_obstacles(scenario, 0, 35.0, 5.0)
-    with_box = map_obstacles(scenario, 1, 35.0, 5.0)
-    assert len(city_only) == 9 and len(with_box) == 10
-    assert all(isinstance(o, Rect) for o in with_box)
-    assert map_obstacles(scenario, 0, 80.0, 5.0) == ()  # above every roof
-
-
 # -- the example scenarios flown with `gcs fly` ------------------------------------------------
 
 # Speedups the 2-core machine sustains with the daemon in the loop. The RRT plans inside the
@@ -510,14 +502,14 @@ def _plan_tiers(b: RRTBehaviour) -> list[str]:
 
 def _rrt_city_in_process(block_north_m: float, serial_uploads: bool = True
                          ) -> tuple[Any, RRTBehaviour]:
-    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
+    scenario = load_flight_scenario(ROOT / "examples/rrt_city.toml")
     block, building = scenario.obstacles[:2]
     scenario = dataclasses.replace(scenario, obstacles=[
         dataclasses.replace(block, north_m=block_north_m), building])
     assert scenario.gcs is not None
     b = create_behaviour(GcsConfig(behaviour="rrt", gains=scenario.gcs.gains))
     assert isinstance(b, RRTBehaviour)
-    b.use_scenario(scenario)
+    b.use_prior_map(prior_map(scenario))
     return fly_laser_behaviour(scenario, b, upload_delay_s=1.0,
                                serial_uploads=serial_uploads), b
 
@@ -568,7 +560,7 @@ def test_a_popup_extends_behind_its_return_along_the_beam(depth_m: float) -> Non
 
 
 def test_in_process_flight_refuses_bad_upload_timing_by_name() -> None:
-    scenario = load_scenario(ROOT / "examples/rrt_city.toml")
+    scenario = load_flight_scenario(ROOT / "examples/rrt_city.toml")
     b = create_behaviour(GcsConfig(behaviour="rrt", gains={}))
     assert isinstance(b, RRTBehaviour)
     with pytest.raises(ValueError, match="upload_delay_s"):
@@ -713,11 +705,11 @@ def test_an_escape_leaves_only_onto_circles_free_of_every_return() -> None:
 
 
 def test_city_laser_meets_the_vertical_assumption_and_a_roof_in_the_band_withdraws_it() -> None:
-    scenario = load_scenario(ROOT / "examples/city_laser.toml")
+    scenario = load_flight_scenario(ROOT / "examples/city_laser.toml")
     assert scenario.gcs is not None
     b = create_behaviour(GcsConfig(behaviour="scanning", gains=scenario.gcs.gains))
     assert isinstance(b, ScanningBehaviour)
-    b.use_scenario(scenario)
+    b.use_prior_map(prior_map(scenario))
     g: dict[str, Any] = b.guarantee
     v = g["vertical"]
     assert g["holds"] is True and v["verified"] is True and v["violations"] == []
@@ -731,7 +723,7 @@ def test_city_laser_meets_the_vertical_assumption_and_a_roof_in_the_band_withdra
     tops = np.array([o.height_m for o in generate_city(bare.city.to_spec())])
     inside = tops_in_band(tops, (low, high))
     assert inside
-    b.use_scenario(bare)
+    b.use_prior_map(prior_map(bare))
     g = dict(b.guarantee)
     assert g["holds"] is False and g["vertical"]["verified"] is False
     assert len(g["vertical"]["violations"]) == len(inside)
@@ -742,7 +734,7 @@ def test_city_laser_meets_the_vertical_assumption_and_a_roof_in_the_band_withdra
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), low=st.floats(10.0, 50.0), width=st.floats(0.5, 15.0))
 def test_city_generator_leaves_no_roof_in_the_band(seed: int, low: float, width: float) -> None:
-    scenario = load_scenario(ROOT / "examples/city_laser.toml")
+    scenario = load_flight_scenario(ROOT / "examples/city_laser.toml")
     city = dataclasses.replace(scenario.city, seed=seed, no_roof_from_m=low,
                                no_roof_to_m=low + width)
     tops = np.array([o.height_m for o in generate_city(city.to_spec())])

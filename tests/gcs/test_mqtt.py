@@ -20,9 +20,9 @@ import aiomqtt
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from flighttest.fly import free_udp_port
 from gcs.config import ConfigError, add_config_flags, build_config, config_as_dict, env_overrides
 from gcs.daemon import Daemon
-from gcs.fly import free_udp_port
 from gcs.mqtt import MqttBridge, MqttConfig, parse_mqtt_url
 from gcs.mqtt_commands import CommandRejected, OperatorCommand, TrackTarget
 from gcs.mqtt_messages import EventKind, Topics

@@ -18,9 +18,9 @@ from typing import Any
 
 import pytest
 
+from flighttest.fly import free_udp_port
 from gcs.config import build_config
 from gcs.daemon import Daemon
-from gcs.fly import free_udp_port
 from gcs.replay import replay_tlog
 from gcs.setpoints import CommandState
 from gcs.tlog import read_tlog

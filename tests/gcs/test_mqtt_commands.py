@@ -18,11 +18,11 @@ from gcs.mqtt_commands import (
     StopBehaviour,
     TrackTarget,
     UploadMission,
-    default_registry,
     parse_command,
     reply_payload,
 )
 from gcs.mqtt_messages import Topics, event_payload, json_bytes
+from gcs.operator_commands import default_registry
 
 REGISTRY = default_registry()
 

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from gcs.behaviours import IdleBehaviour, create_behaviour
 from gcs.codec import MavlinkCodec
+from gcs.config_schema import GcsConfig, GcsStepConfig
 from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig, row_extremes
-from sitl.scenario import GcsConfig, GcsStepConfig
 from tests.gcs.synthetic_vehicle import SyntheticVehicle, roll_of
 from vision.geometry import obstacle_edge_bearings
 

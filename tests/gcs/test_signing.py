@@ -1,4 +1,4 @@
-"""MAVLink 2 signing: the strict verifier (sitl.mavlink_signing), the key tools (gcs.signing)
+"""MAVLink 2 signing: the strict verifier (wireformat.signing), the key tools (gcs.signing)
 and the codec with a key."""
 
 from __future__ import annotations
@@ -28,7 +28,10 @@ from gcs.signing import (
     setup_signing_message,
     write_key_file,
 )
-from sitl.mavlink_signing import (
+from sitl.modes import FlightMode
+from tests.sitl.mavlink_harness import make_in_process
+from vision.frames import quaternion_from_euler
+from wireformat.signing import (
     ARDUPILOT_UNSIGNED_ALLOWED,
     MAX_STREAMS,
     REPLAY_WINDOW_TICKS,
@@ -38,9 +41,6 @@ from sitl.mavlink_signing import (
     is_disable_key,
     signing_timestamp,
 )
-from sitl.modes import FlightMode
-from tests.sitl.mavlink_harness import make_in_process
-from vision.frames import quaternion_from_euler
 
 KEY = hashlib.sha256(b"test key").digest()
 OTHER_KEY = hashlib.sha256(b"someone else").digest()

@@ -16,9 +16,9 @@ from gcs.behaviours.step_response import (
     parse_steps,
     step_metrics,
 )
+from gcs.config_schema import GcsConfig, GcsStepConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AttitudeSample, Telemetry
-from sitl.scenario import GcsConfig, GcsStepConfig
 
 LIMITS = AttitudeLimits(math.radians(45.0), math.radians(20.0), math.radians(-25.0))
 

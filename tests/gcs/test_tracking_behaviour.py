@@ -17,6 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, FrameObservation, create_behaviour, tracking
 from gcs.behaviours.tracking import (
     GAIN_DEFAULTS,
@@ -28,11 +29,11 @@ from gcs.behaviours.tracking import (
     ground_point_ne,
     relative_geometry,
 )
+from gcs.config_schema import GcsConfig, GcsStepConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry, WindSample
 from guidance.target_tracking import search_roll_rad
 from guidance.tracking_kinematics import GRAVITY_MPS2, WindNE
-from sitl.scenario import GcsConfig, GcsStepConfig, load_scenario
 from vision.camera import CameraSpec, project_points_ned
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 from vision.messages import Blob
@@ -177,7 +178,7 @@ def test_bad_gains_are_refused_by_name() -> None:
 
 def test_registry_builds_the_behaviour_from_the_examples() -> None:
     for name in ("track_calm", "track_wind", "track_moving", "track_wind_6dof"):
-        scenario = load_scenario(ROOT / "examples" / f"{name}.toml")
+        scenario = load_flight_scenario(ROOT / "examples" / f"{name}.toml")
         assert scenario.gcs is not None
         b = create_behaviour(scenario.gcs)
         assert b.name == "track_target"

@@ -14,15 +14,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.video_receiver import ReceivedFrame, ReceiverLimits, VideoReceiver
 from sitl.link_model import DelayLine, LinkConfig
-from sitl.video_sender import (
-    FRONT_CAMERA,
-    SIDE_CAMERA,
-    CameraStream,
-    VideoSender,
-    encode_jpeg,
-)
+from sitl.video_sender import VideoSender, encode_jpeg
 from vision.frames import quaternion_from_euler
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from wireformat.video import FRONT_CAMERA, SIDE_CAMERA, CameraStream
 
 HOME = GeodeticOrigin.from_degrees(40.2338, -111.6585, 1387.0)
 SYSID = 1

@@ -16,7 +16,8 @@ from sitl.autopilot import OuterLoopGains, OuterLoopInput, OuterLoops
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.mission import Mission, NavWaypoint
 from sitl.parameters import PARAMETER_SPECS, ParameterTable
-from sitl.simulation import Simulation, SteadyWind
+from sitl.simulation import Simulation
+from sitl.wind_sources import SteadyWind
 
 GAINS = OuterLoopGains.from_parameters(ParameterTable())
 

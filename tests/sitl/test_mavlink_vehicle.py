@@ -15,7 +15,7 @@ from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.modes import FlightMode
-from sitl.simulation import SteadyWind
+from sitl.wind_sources import SteadyWind
 from tests.sitl.mavlink_harness import InProcess, make_in_process, of_type
 from vision.frames import quaternion_from_euler
 from vision.geodesy import ned_from_geodetic

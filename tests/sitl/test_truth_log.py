@@ -11,8 +11,9 @@ import pytest
 from sitl.aircraft import KinematicState
 from sitl.kinematic import KinematicBatch
 from sitl.mission import Mission, NavWaypoint
-from sitl.simulation import Simulation, SteadyWind
+from sitl.simulation import Simulation
 from sitl.truth_log import TRUTH_COLUMNS, TruthLogWriter, read_truth_log
+from sitl.wind_sources import SteadyWind
 
 
 def test_written_rows_read_back_with_empty_fields_as_nan(tmp_path: Path) -> None:

@@ -12,10 +12,6 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl.video_sender import (
-    ENCAPSULATED_PAYLOAD_BYTES,
-    FRONT_CAMERA,
-    SIDE_CAMERA,
-    CameraStream,
     CaptureInfo,
     VideoSender,
     camera_heartbeat,
@@ -25,6 +21,7 @@ from sitl.video_sender import (
 )
 from vision.frames import euler_from_quaternion, quaternion_from_euler
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from wireformat.video import ENCAPSULATED_PAYLOAD_BYTES, FRONT_CAMERA, SIDE_CAMERA, CameraStream
 
 HOME = GeodeticOrigin.from_degrees(40.2338, -111.6585, 1387.0)
 

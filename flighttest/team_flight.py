@@ -27,6 +27,8 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
+from flighttest.fly import REPORT_FILE, TLOG_FILE, free_udp_port
+from flighttest.scenario import FlightScenario as Scenario
 from gcs.allocation_service import (
     AllocationRequest,
     AllocationService,
@@ -34,12 +36,10 @@ from gcs.allocation_service import (
     VehiclePose,
     cost_weights,
 )
-from gcs.fly import REPORT_FILE, TLOG_FILE, free_udp_port
 from gcs.link import LinkConfig, LinkManager
 from guidance.allocation import Target
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.report import TRUTH_LOG_FILE, report_json
-from sitl.scenario import Scenario
 from sitl.team_report import Track, path_length_m
 from sitl.truth_log import read_truth_log
 

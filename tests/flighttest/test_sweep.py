@@ -13,14 +13,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs.sweep import (
+from flighttest.scenario import load_flight_scenario
+from flighttest.sweep import (
     SweepOptions,
     parse_gain,
     randomised_scenario,
     summarise,
     waypoints_due,
 )
-from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
@@ -30,7 +30,7 @@ SINGLE = ROOT / "examples" / "single_obstacles.toml"
 @given(st.integers(0, 10_000), st.floats(0.0, 30.0), st.floats(0.0, 20.0))
 def test_randomised_runs_stay_inside_their_jitter_and_repeat(index: int, start: float,
                                                              jitter: float) -> None:
-    base = load_scenario(SINGLE)
+    base = load_flight_scenario(SINGLE)
     options = SweepOptions(start_jitter_m=start, obstacle_jitter_m=jitter, max_wind_mps=4.0)
     a = randomised_scenario(base, index, options)
     assert a == randomised_scenario(base, index, options)
@@ -43,20 +43,20 @@ def test_randomised_runs_stay_inside_their_jitter_and_repeat(index: int, start: 
 
 
 def test_different_runs_differ() -> None:
-    base = load_scenario(SINGLE)
+    base = load_flight_scenario(SINGLE)
     a, b = (randomised_scenario(base, i, SweepOptions()) for i in (0, 1))
     assert a.seed != b.seed and a.obstacles != b.obstacles
 
 
 def test_gain_override_reaches_the_behaviour_table() -> None:
-    base = load_scenario(SINGLE)
+    base = load_flight_scenario(SINGLE)
     run = randomised_scenario(base, 3, SweepOptions(gains={"k_per_s": 0.9}))
     assert run.gcs is not None and run.gcs.gains["k_per_s"] == 0.9
     assert run.gcs.gains["obstacle_radius_m"] == 5.0  # the rest kept
 
 
 def test_waypoints_due_counts_legs_flown_at_airspeed() -> None:
-    scenario = load_scenario(SINGLE)  # 500 m legs at 22 m/s
+    scenario = load_flight_scenario(SINGLE)  # 500 m legs at 22 m/s
     assert waypoints_due(scenario, 500 / 22 + 6.0, 6.0) == 1
     assert waypoints_due(scenario, 500 / 22 + 5.9, 6.0) == 0
     assert waypoints_due(scenario, 4 * 500 / 22 + 6.0, 6.0) == 4

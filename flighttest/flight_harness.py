@@ -35,26 +35,24 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from flighttest.estimate_truth import truth_for_estimates
+from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import create_behaviour
+from gcs.config_schema import GcsConfig
 from gcs.link import DEFAULT_MESSAGE_RATES_HZ, LIMIT_PARAMETERS
 from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig
 from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.render import CameraRenderer, RenderOptions
-from sitl.scenario import GcsConfig, Scenario
 from sitl.simulation import Simulation
-from sitl.video_sender import FRONT_CAMERA, SIDE_CAMERA, CameraStream, VideoSender
-from sitl.world import Cylinder, World
+from sitl.video_sender import VideoSender
 from sitl.world_config import CameraConfig
-from vision.frames import wrap_pi
+from wireformat.video import FRONT_CAMERA, SIDE_CAMERA, CameraStream
 
 AIRCRAFT_RADIUS_M = 1.5
 """Half the Aerosonde's 2.9 m span: the sphere the collision test uses."""
 
-RMSE_MAX_RANGE_M = 100.0
-"""The estimate errors are reported within this range: the engage range and below, where
-the laws use them (seed 3.5 reports its errors over the avoidance manoeuvre)."""
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190
@@ -82,45 +80,6 @@ def _camera(scenario: Scenario) -> tuple[CameraConfig, CameraStream]:
 
 def _pack(parser: Any, msg: Any) -> bytes:
     return bytes(msg.pack(parser))
-
-
-def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray], world: World,
-                         max_range_m: float = RMSE_MAX_RANGE_M
-                         ) -> tuple[float | None, float | None, np.ndarray]:
-    """RMSE of (range, bearing) estimates vs the obstacle each one most likely refers to,
-    over the estimates whose true range is at most max_range_m (where the laws act); the
-    per-estimate truth (time, range, bearing) of every estimate is returned for the plots.
-
-    estimates rows: (time_s, range_m, bearing_rad) of the tracker's nearest obstacle centre.
-    The true obstacle is the cylinder whose true bearing is closest to the estimate (a wrong
-    association would show as a large error, not be hidden).
-    """
-    cylinders = [o for o in world.obstacles if isinstance(o, Cylinder)]
-    if estimates.size == 0 or not cylinders:
-        return None, None, np.empty((0, 3))
-    t = truth["time_s"]
-    idx = np.clip(np.searchsorted(t, estimates[:, 0]), 0, len(t) - 1)
-    n, e, yaw = truth["north_m"][idx], truth["east_m"][idx], truth["yaw_rad"][idx]
-    rows = []
-    for k in range(len(estimates)):
-        best = None
-        for c in cylinders:
-            dn, de = c.north_m - n[k], c.east_m - e[k]
-            rng = math.hypot(dn, de)
-            brg = wrap_pi(math.atan2(de, dn) - yaw[k])
-            err = abs(wrap_pi(brg - estimates[k, 2]))
-            if best is None or err < best[0]:
-                best = (err, rng, brg)
-        assert best is not None
-        rows.append((estimates[k, 0], best[1], best[2]))
-    true = np.asarray(rows)
-    near = true[:, 1] <= max_range_m
-    if not np.any(near):
-        return None, None, true
-    range_rmse = float(np.sqrt(np.mean((estimates[near, 1] - true[near, 1]) ** 2)))
-    bearing_err = np.array([wrap_pi(a - b) for a, b in zip(estimates[near, 2], true[near, 2],
-                                                           strict=True)])
-    return range_rmse, float(np.sqrt(np.mean(bearing_err**2))), true
 
 
 def fly_in_process(scenario: Scenario, duration_s: float | None = None,
@@ -218,7 +177,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     truth = {k: np.asarray(v) for k, v in cols.items()}
     brep = behaviour.report()
     estimates = np.asarray(brep.pop("estimates", []), dtype=float).reshape(-1, 3)
-    range_rmse, bearing_rmse, _ = _truth_for_estimates(estimates, truth, world)
+    range_rmse, bearing_rmse, _ = truth_for_estimates(estimates, truth, world)
     visited = {p.index for p in sim.passes}
     n_items = len(sim.mission.items)
     report: dict[str, Any] = {
@@ -248,7 +207,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
         (report_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n",
                                                 encoding="utf-8")
         if plots:
-            from gcs.avoidance_plots import (
+            from flighttest.avoidance_plots import (
                 plot_altitude_profile,
                 plot_estimates,
                 plot_ground_track,

@@ -4,7 +4,7 @@ and winds, in parallel on Dask, and print the success rate and the clearance dis
     gcs sweep --scenario S.toml --runs N [--json] [--scheduler ADDR] [--workers W]
               [--duration S] [--gain NAME=VALUE ...] [--report-dir DIR]
 
-Each run is `gcs.flight_harness.fly_in_process`: the SITL `Simulation` (6-DOF, the scenario's
+Each run is `flighttest.flight_harness.fly_in_process`: the SITL `Simulation` (6-DOF, the scenario's
 gusts), its MAVLink layer and the daemon's `Pipeline` with the scenario's behaviour, talking
 MAVLink bytes in one process, the forward camera rendered and delayed by [link]
 video_delay_s. (Not a SITL subprocess plus a UDP daemon: 100 of those do not fit on two
@@ -41,7 +41,11 @@ from typing import Any
 
 import numpy as np
 
-from sitl.scenario import GcsConfig, Scenario, ScenarioError, WindConfig, load_scenario
+from flighttest.scenario import FlightScenario as Scenario
+from gcs.behaviours import create_behaviour
+from gcs.config_schema import GcsConfig
+from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput
+from sitl.scenario import WindConfig
 
 
 @dataclass(frozen=True)
@@ -109,7 +113,7 @@ def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int
 
 def run_one(task: tuple[Scenario, float | None, float]) -> dict[str, Any]:
     """One sweep run (a Dask task): the flight's figures and its success."""
-    from gcs.flight_harness import fly_in_process
+    from flighttest.flight_harness import fly_in_process
 
     scenario, duration_s, margin_s = task
     duration = scenario.duration_s if duration_s is None else duration_s
@@ -227,34 +231,10 @@ def parse_gain(text: str) -> tuple[str, float]:
     return name.strip(), number
 
 
-def _configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", required=True, type=Path, help="scenario TOML file")
-    parser.add_argument("--runs", type=int, default=10, help="number of randomised runs")
-    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line")
-    parser.add_argument("--scheduler", default=None, help="existing Dask scheduler address")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="local Dask workers (default: one per core; 0: in process)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="seconds flown per run (default: the scenario's duration)")
-    parser.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
-                        help="override one [gcs.gains] entry (e.g. k1_per_s=0.01)")
-    parser.add_argument("--max-wind", type=float, default=5.0, help="max wind speed, m/s")
-    parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
-    parser.add_argument("--report-dir", type=Path, default=None,
-                        help="write runs.jsonl (as runs finish) and sweep.json here")
-
-
-def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
-    from gcs.behaviours import create_behaviour
-    from gcs.cli import EXIT_FAILED, EXIT_OK, BadInput
-
+def handle_sweep(args: argparse.Namespace, scenario: Scenario) -> int:
+    """`gcs sweep` of an avoidance scenario (module docstring); the exit status. BadInput on
+    bad gains, a bad [gcs] table or a scenario without a front camera."""
     try:
-        scenario = load_scenario(args.scenario)
-        if scenario.gcs is not None and scenario.gcs.behaviour == "track_target":
-            # Target tracking sweeps the wind, not the obstacles (gcs.tracking_sweep).
-            from gcs.tracking_sweep import handle_tracking_sweep
-
-            return handle_tracking_sweep(args, scenario)
         gains = dict(parse_gain(g) for g in args.gain)
         options = SweepOptions(runs=args.runs, duration_s=args.duration, gains=gains,
                                max_wind_mps=args.max_wind, base_seed=args.seed)
@@ -262,7 +242,7 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         create_behaviour(randomised_scenario(scenario, 0, options).gcs or GcsConfig())
         if scenario.camera is None or not scenario.camera.front.enabled:
             raise ValueError(f"{args.scenario}: no enabled [camera.front]")
-    except (ScenarioError, ValueError) as exc:
+    except ValueError as exc:
         raise BadInput(str(exc)) from None
     workers = args.workers if args.workers is not None else max(1, os.cpu_count() or 1)
     runs_file = None
@@ -292,12 +272,3 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         print(json.dumps(summary))
     sys.stdout.flush()
     return EXIT_OK if summary["errors"] == 0 else EXIT_FAILED
-
-
-def register() -> None:
-    """Add ``gcs sweep`` to the gcs command (idempotent)."""
-    from gcs.cli import SUBCOMMANDS, register_subcommand
-
-    if "sweep" not in SUBCOMMANDS:
-        register_subcommand("sweep", "fly a scenario over randomised runs (success rate)",
-                            _configure, _handle)

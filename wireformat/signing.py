@@ -1,8 +1,8 @@
 """MAVLink 2 message signing on a pymavlink `MAVLink` object, with the checks pymavlink lacks.
 
 Both ends of the link use this module: the SITL vehicle (`sitl.mavlink_vehicle`) and the
-ground station (`gcs.signing`, through `gcs.codec`); it lives in ``sitl`` because the import
-direction lets ``gcs`` import ``sitl`` and never the reverse.
+ground station (`gcs.signing`, through `gcs.codec`); it lives in ``wireformat``, which both
+``sitl`` and ``gcs`` may import while neither imports the other.
 
 A signed packet carries ``link_id`` (1 byte), a 48-bit timestamp in units of 10 us since
 2015-01-01 00:00 UTC, and the first 6 bytes of SHA-256(secret_key + header + payload + CRC +

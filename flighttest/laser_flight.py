@@ -33,6 +33,7 @@ from typing import Protocol
 
 import numpy as np
 
+from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import DistanceObservation
 from gcs.link import MissionItemInt
 from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
@@ -40,7 +41,6 @@ from sitl.laser import LaserRangefinder
 from sitl.mavlink_mission import WireItem, item_from_wire, wire_from_item
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.mission import Mission
-from sitl.scenario import Scenario
 from sitl.sensor_streams import half_span_m
 from sitl.simulation import Simulation
 from vision.geodesy import geodetic_from_ned

@@ -18,7 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon
 
-from sitl.scenario import Scenario
+from flighttest.estimate_truth import truth_for_estimates
+from flighttest.scenario import FlightScenario as Scenario
 from sitl.world import Box, Cylinder, World
 
 
@@ -66,9 +67,7 @@ def plot_ground_track(truth: dict[str, np.ndarray], scenario: Scenario, world: W
 def plot_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray], world: World,
                    out_path: Path) -> None:
     """Range and bearing estimates against the truth of the obstacle they refer to."""
-    from gcs.flight_harness import _truth_for_estimates
-
-    _, _, true = _truth_for_estimates(estimates, truth, world)
+    _, _, true = truth_for_estimates(estimates, truth, world)
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     try:
         if estimates.size:
@@ -126,7 +125,6 @@ def write_truth_figures(report_dir: Path, scenario: Scenario, estimates: np.ndar
     or report is left as it is."""
     import json
 
-    from gcs.flight_harness import _truth_for_estimates
     from sitl.report import report_json
     from sitl.truth_log import read_truth_log
 
@@ -137,7 +135,7 @@ def write_truth_figures(report_dir: Path, scenario: Scenario, estimates: np.ndar
     truth = {k: np.asarray(log[k], dtype=float) for k in ("time_s", "north_m", "east_m",
                                                            "altitude_m", "yaw_rad")}
     world = scenario.world()
-    range_rmse, bearing_rmse, _ = _truth_for_estimates(estimates, truth, world)
+    range_rmse, bearing_rmse, _ = truth_for_estimates(estimates, truth, world)
     report = json.loads(report_path.read_text(encoding="utf-8"))
     report["range_rmse_m"] = range_rmse
     report["bearing_rmse_rad"] = bearing_rmse

@@ -1,16 +1,16 @@
 """`gcs sweep` of a target-tracking scenario: in-view fraction and orbit eccentricity against
 Vw / Va over wind speeds and directions.
 
-`gcs sweep` (gcs.sweep) hands a scenario whose ``[gcs] behaviour = "track_target"`` to
+`gcs sweep` (flighttest.sweep) hands a scenario whose ``[gcs] behaviour = "track_target"`` to
 `handle_tracking_sweep`; the flags keep their meaning where they have one:
 
     gcs sweep --scenario examples/track_wind.toml --runs 4 --max-wind 7.5 --duration 120
 
 * wind speeds: 0 and three even steps up to ``--max-wind`` (m/s); wind directions (FROM):
   ``--runs`` evenly spaced from North (calm air is flown once, its direction is moot);
-* each run is `gcs.flight_harness.fly_in_process` (the SITL, its MAVLink layer and the
+* each run is `flighttest.flight_harness.fly_in_process` (the SITL, its MAVLink layer and the
   daemon's pipeline in one process, the side camera rendered and delayed), mapped over Dask
-  by `gcs.sweep.map_tasks`, the scenario's gusts kept and its seed varied per run;
+  by `flighttest.sweep.map_tasks`, the scenario's gusts kept and its seed varied per run;
 * each run's design check uses its own wind (``design_wind_mps`` = the run's speed): a wind not
   below the airspeed is refused at configuration and shows as ``refused`` with the reason,
   which is the behaviour's stated answer to it.
@@ -32,7 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from sitl.scenario import GcsConfig, Scenario, WindConfig
+from flighttest.scenario import FlightScenario as Scenario
+from flighttest.sweep import map_tasks, parse_gain
+from gcs.behaviours import create_behaviour
+from gcs.config_schema import GcsConfig
+from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput
+from sitl.scenario import WindConfig
 
 SPEED_STEPS = 4
 
@@ -65,7 +70,7 @@ def tracking_variant(scenario: Scenario, index: int, speed_mps: float, from_deg:
 
 def run_tracking(task: tuple[Scenario, float | None]) -> dict[str, Any]:
     """One sweep run (a Dask task): the tracking figures of the flight, or why it was refused."""
-    from gcs.flight_harness import fly_in_process
+    from flighttest.flight_harness import fly_in_process
 
     scenario, duration_s = task
     va = scenario.aircraft.airspeed_mps
@@ -110,10 +115,6 @@ def _fmt(value: float | None, spec: str = ".3f") -> str:
 
 def handle_tracking_sweep(args: argparse.Namespace, scenario: Scenario) -> int:
     """`gcs sweep` for a track_target scenario (module docstring); the exit status."""
-    from gcs.behaviours import create_behaviour
-    from gcs.cli import EXIT_FAILED, EXIT_OK, BadInput
-    from gcs.sweep import map_tasks, parse_gain
-
     try:
         grid = wind_grid(args.max_wind, args.runs)
         gains = dict(parse_gain(g) for g in args.gain)

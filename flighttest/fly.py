@@ -3,7 +3,7 @@ scenario; then one report folder with the SITL's report.json merged with the dae
 
 The daemon listens on ``udpin:127.0.0.1:PORT`` (a free port) and the SITL is started as
 ``python -m sitl run --scenario S --mavlink udpout:127.0.0.1:PORT --speedup X --report-dir D``;
-the scenario's ``[gcs]`` table (sitl.scenario.GcsConfig) chooses the behaviour. The folder
+the scenario's ``[gcs]`` table (gcs.config_schema.GcsConfig) chooses the behaviour. The folder
 gets the SITL's files plus ``flight.tlog`` (the daemon's recording, for `gcs replay`) and
 ``gcs-config.json`` (the daemon configuration it ran with, which `gcs replay` reads).
 """
@@ -21,15 +21,21 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
-from gcs.behaviours import create_behaviour
+import numpy as np
+
+from flighttest.avoidance_plots import write_truth_figures
+from flighttest.prior_map import prior_map
+from flighttest.scenario import FlightScenario as Scenario
+from gcs.behaviours import PriorMapUser, ReportWriter, create_behaviour
+from gcs.behaviours.avoidance import VisionAvoidance
 from gcs.config import DaemonConfig, build_config, config_as_dict
+from gcs.config_schema import GcsConfig
 from gcs.daemon import Daemon
+from gcs.replay import CONFIG_FILE
 from sitl.report import report_json
-from sitl.scenario import GcsConfig, Scenario
-from sitl.video_sender import SIDE_CAMERA
+from wireformat.video import SIDE_CAMERA
 
 TLOG_FILE = "flight.tlog"
-CONFIG_FILE = "gcs-config.json"
 REPORT_FILE = "report.json"
 
 
@@ -137,18 +143,13 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
 
 async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_dir: Path,
               stdout: TextIO, stderr: TextIO) -> int:
-    """Run the flight; the exit status (0 flown, 2 bad input, else the SITL's failure)."""
-    if scenario.team:
-        # Several aircraft: `sitl team` and the task-allocation service (gcs.team_flight).
-        from gcs.team_flight import fly_team
-
-        return await fly_team(scenario_path, scenario, speedup, report_dir, stdout, stderr)
+    """Run the flight of one aircraft (a team flies with `flighttest.team_flight.fly_team`);
+    the exit status (0 flown, 2 bad input, else the SITL's failure)."""
     port = free_udp_port()
     config = fly_config(scenario, port, report_dir)
     behaviour = create_behaviour(config.gcs)  # a bad [gcs] table fails here, first
-    use_scenario = getattr(behaviour, "use_scenario", None)
-    if callable(use_scenario):
-        use_scenario(scenario)  # a behaviour that needs the scenario's map or sensors
+    if isinstance(behaviour, PriorMapUser):
+        behaviour.use_prior_map(prior_map(scenario))  # the scenario's map, relative to home
     report_dir.mkdir(parents=True, exist_ok=True)
     # A report left by an earlier run must not pass for this one's.
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
@@ -186,9 +187,12 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     daemon.request_stop("sitl_exit")
     daemon_report = await daemon_task
     merged = merge_reports(report_dir, daemon_report, sitl_status)
-    write_files = getattr(daemon.behaviour, "write_report_files", None)
-    if callable(write_files):
-        write_files(report_dir)
+    if isinstance(daemon.behaviour, ReportWriter):
+        daemon.behaviour.write_report_files(report_dir)
+    if isinstance(daemon.behaviour, VisionAvoidance):
+        # Estimate errors against the SITL truth log and the world, and the flight's plots.
+        write_truth_figures(report_dir, scenario, np.asarray(
+            daemon.behaviour.estimate_log, dtype=float).reshape(-1, 3))
     for line in summary_lines(merged):
         stdout.write(line + "\n")
     stdout.write(f"report: {report_dir / REPORT_FILE}\n")

@@ -1,0 +1,176 @@
+"""The behaviour plug-in interface: what a behaviour sees at a tick (`BehaviourInputs`), the
+observations the pipeline hands its optional hooks, the `Behaviour` protocol itself and the
+optional hooks as runtime-checkable Protocols (see gcs.behaviours' module docstring).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+from gcs.config_schema import GcsConfig
+from gcs.link import AttitudeLimits, MissionItemInt
+from gcs.vehicle_state import Telemetry
+from guidance.messages import AttitudeSetpoint
+from guidance.obstacle_map import PriorMap
+from vision.camera import CameraSpec
+from vision.messages import Blob, RangeBearingEstimate
+
+
+@dataclass(frozen=True)
+class BehaviourInputs:
+    """What a behaviour sees at one control tick.
+
+    time_s: the vehicle's clock (time_boot_ms / 1000) of the tick; telemetry: the latest
+    samples; estimate: the OOSM-EKF's range and bearing at its own time (None without a
+    track); limits: ROLL_LIMIT_DEG / PTCH_LIM_* as read at connect.
+    """
+
+    time_s: float
+    telemetry: Telemetry
+    estimate: RangeBearingEstimate | None
+    limits: AttitudeLimits
+
+
+@dataclass(frozen=True)
+class FrameObservation:
+    """One camera frame the pipeline segmented, for a behaviour with an ``observe_frame``
+    method (optional: the pipeline calls it when present, for every processed frame).
+
+    capture_time_s: vehicle clock of the capture; camera: the optics the pipeline processed
+    it with; roll/pitch/yaw_rad: body attitude at capture; lat_rad, lon_rad, relative_alt_m:
+    position at capture (CAMERA_IMAGE_CAPTURED); blob: the largest red patch, None when the
+    frame shows none.
+    """
+
+    capture_time_s: float
+    camera: CameraSpec
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    lat_rad: float
+    lon_rad: float
+    relative_alt_m: float
+    blob: Blob | None
+
+
+@dataclass(frozen=True)
+class DistanceObservation:
+    """One DISTANCE_SENSOR reading, for a behaviour with an ``observe_distance`` method
+    (optional: the pipeline calls it when present, for every reading of the target system).
+
+    time_s: vehicle clock of the reading (time_boot_ms / 1000); range_m: the measured
+    distance, None when the sensor reports no return (current >= max_distance, or
+    signal_quality 1, MAVLink's "invalid signal"); min_range_m / max_range_m: the sensor's
+    limits; orientation: MAV_SENSOR_ORIENTATION (0 = forward, body x); telemetry: the
+    latest telemetry when the reading arrived (its pose is older than `time_s` by up to a
+    telemetry period).
+
+    Mission uploads: a behaviour with a ``take_mission`` method (returning a list of
+    `gcs.link.MissionItemInt`, item 0 = home, or None) has it polled by the daemon, which
+    uploads what it returns with the mission protocol and reports the outcome to
+    ``mission_result(error: str | None)``; before the first poll the daemon downloads the
+    vehicle's mission and hands it to ``mission_downloaded(items)``.
+    """
+
+    time_s: float
+    range_m: float | None
+    min_range_m: float
+    max_range_m: float
+    orientation: int
+    telemetry: Telemetry
+
+
+class Behaviour(Protocol):
+    """The plug-in interface (see the module docstring)."""
+
+    name: str
+
+    def wants_command(self, state: BehaviourInputs) -> bool: ...
+
+    def step(self, inputs: BehaviourInputs) -> AttitudeSetpoint | None: ...
+
+    def hand_back(self, inputs: BehaviourInputs, reason: str) -> None: ...
+
+    def report(self) -> dict[str, object]: ...
+
+
+@runtime_checkable
+class FrameObserver(Protocol):
+    """A behaviour that sees every processed camera frame's detection, after the pipeline's
+    own vision (`FrameObservation`)."""
+
+    def observe_frame(self, observation: FrameObservation) -> None: ...
+
+
+@runtime_checkable
+class RawFrameObserver(Protocol):
+    """A behaviour that runs its own vision: every received frame that passed the age checks,
+    before the pipeline's, with the optics it was taken with; True when it used the frame."""
+
+    def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool: ...
+
+
+@runtime_checkable
+class DistanceObserver(Protocol):
+    """A behaviour that reads the target system's DISTANCE_SENSOR (`DistanceObservation`)."""
+
+    def observe_distance(self, obs: DistanceObservation) -> None: ...
+
+
+@runtime_checkable
+class MissionPlanner(Protocol):
+    """A behaviour that flies by mission uploads: the daemon downloads the vehicle's mission
+    into `mission_downloaded`, polls `take_mission` (item 0 = home; None: nothing new),
+    uploads what it returns and reports the outcome to `mission_result` (None = accepted)."""
+
+    def mission_downloaded(self, items: list[MissionItemInt]) -> None: ...
+
+    def take_mission(self) -> list[MissionItemInt] | None: ...
+
+    def mission_result(self, error: str | None) -> None: ...
+
+
+@runtime_checkable
+class TargetTaker(Protocol):
+    """A behaviour that takes the operator's ``track_target`` command (gcs.mqtt_daemon hands
+    its `TrackTarget` arguments); the reply's fields, ValueError to refuse."""
+
+    def track_target(self, args: Any) -> dict[str, object]: ...
+
+
+@runtime_checkable
+class PriorMapUser(Protocol):
+    """A behaviour that plans through, or checks its guarantee against, an a priori map."""
+
+    def use_prior_map(self, prior: PriorMap) -> None: ...
+
+
+@runtime_checkable
+class ReportWriter(Protocol):
+    """A behaviour that writes its own files (plots) into a flight's report folder."""
+
+    def write_report_files(self, report_dir: Path) -> object: ...
+
+
+class IdleBehaviour:
+    """"none": never takes command; the daemon only watches (telemetry, video, estimates)."""
+
+    name = "none"
+
+    def __init__(self, config: GcsConfig) -> None:
+        if config.gains or config.steps:
+            raise ValueError("behaviour 'none' takes no gains and no steps")
+
+    def wants_command(self, state: BehaviourInputs) -> bool:
+        return False
+
+    def step(self, inputs: BehaviourInputs) -> AttitudeSetpoint | None:
+        return None
+
+    def hand_back(self, inputs: BehaviourInputs, reason: str) -> None:
+        return None
+
+    def report(self) -> dict[str, object]:
+        return {}
