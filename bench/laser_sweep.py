@@ -58,7 +58,7 @@ from flighttest.prior_map import prior_map  # noqa: E402
 from flighttest.scenario import FlightScenario as Scenario  # noqa: E402
 from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
 from gcs.behaviours import create_behaviour  # noqa: E402
-from gcs.behaviours.laser_avoidance import ScanningBehaviour  # noqa: E402
+from gcs.behaviours.scanning_behaviour import ScanningBehaviour  # noqa: E402
 from gcs.config_schema import GcsConfig  # noqa: E402
 from sitl.world import Box, Cylinder  # noqa: E402
 

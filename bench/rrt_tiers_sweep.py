@@ -44,7 +44,7 @@ from flighttest.prior_map import prior_map  # noqa: E402
 from flighttest.scenario import FlightScenario as Scenario  # noqa: E402
 from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
 from gcs.behaviours import create_behaviour  # noqa: E402
-from gcs.behaviours.laser_avoidance import RRTBehaviour  # noqa: E402
+from gcs.behaviours.rrt_behaviour import RRTBehaviour  # noqa: E402
 from gcs.config_schema import GcsConfig  # noqa: E402
 
 # (block north_m, building north_m, building east offset from the block's east_m)

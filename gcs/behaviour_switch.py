@@ -2,7 +2,7 @@
 
 An operator's ``start_behaviour`` / ``stop_behaviour`` (gcs.mqtt_daemon) changes what a
 vehicle's pipeline flies: a `BehaviourSwitch` installs a new behaviour, built from the registry
-with a `sitl.scenario.GcsConfig` (``gcs`` None: keep the current one), and sets the pipeline's
+with a `gcs.config_schema.GcsConfig` (``gcs`` None: keep the current one), and sets the pipeline's
 operator hold. It happens between two consumed messages, at a moment the MQTT side chose; for
 `gcs replay` to stay exact, the daemon records it in its tlog at that very point of the
 message sequence, as STATUSTEXT messages it "sends to itself" (source: the ground station's
@@ -92,7 +92,7 @@ def gcs_config(behaviour: str, gains: dict[str, float] | None = None,
                steps: list[dict[str, float]] | None = None, start_s: float = 0.0,
                setpoint_rate_hz: float = 25.0, where: str = "args") -> GcsConfig:
     """A `GcsConfig` from loose values, validated as the ``[gcs]`` table is (types, ranges,
-    unknown keys); `sitl.scenario.ScenarioError` (a ValueError) naming the key under
+    unknown keys); `wireformat.dataclass_loader.LoadError` (a ValueError) naming the key under
     `where`."""
     table: dict[str, Any] = {"behaviour": behaviour, "start_s": start_s,
                              "setpoint_rate_hz": setpoint_rate_hz, "gains": dict(gains or {}),

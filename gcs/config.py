@@ -1,10 +1,10 @@
 """The configuration of `gcs run`: a TOML file, environment variables GCS_*, and flags.
 
-One schema, `DaemonConfig`, filled by the scenario loader's generic dataclass mapper
-(`sitl.scenario.load_dataclass`: types from the type hints, dataclass defaults, ranges from
-field metadata, unknown keys refused by name with the known ones listed). Its ``[gcs]``
-table is the scenario's own `sitl.scenario.GcsConfig`, so a scenario's ``[gcs]`` section and
-a daemon config say the same thing the same way.
+One schema, `DaemonConfig`, filled by the generic dataclass mapper the scenario file uses
+too (`wireformat.dataclass_loader.load_dataclass`: types from the type hints, dataclass
+defaults, ranges from field metadata, unknown keys refused by name with the known ones
+listed). Its ``[gcs]`` table is `gcs.config_schema.GcsConfig`, the same as a scenario's
+``[gcs]`` section (`flighttest.scenario`), so both say the same thing the same way.
 
 Every key is also settable, in increasing precedence, by
 

@@ -42,90 +42,48 @@ docs/target-tracking.md ("Flying it with the daemon") explains them.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gcs.behaviours.interface import BehaviourInputs, FrameObservation
+from gcs.behaviours.tracking_config import TrackingBehaviourConfig, UnsafeTrackingConfig
+from gcs.behaviours.tracking_geometry import (
+    TargetTrack,
+    WindEstimator,
+    ground_point_ne,
+    relative_geometry,
+)
 from gcs.config_schema import GcsConfig
 from guidance.messages import AttitudeSetpoint
 from guidance.target_tracking import (
-    NuRule,
-    TrackingGains,
     TrackingLimits,
     TrackingState,
     TrackingStatus,
     roll_bounds_rad,
     search_roll_rad,
     track_target,
-    wind_from_turn,
-    wind_from_velocity_triangle,
-)
-from guidance.tracking_design import (
-    TrackingDesign,
-    TrackingVerdict,
-    check_tracking_design,
-    max_target_speed_mps,
-    minimum_standoff_m,
 )
 from guidance.tracking_kinematics import (
-    CALM,
     STILL,
-    VelocityNE,
     WindNE,
     air_velocity_heading_rad,
     angle_of_attack_rad,
 )
 from guidance.tracking_simulation import conic_eccentricity
-from vision.camera import CameraSpec, pixel_ray_ned
+from vision.camera import CameraSpec
 from vision.frames import wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
 
-GAIN_DEFAULTS: dict[str, float] = {
-    "k1_per_s": 3.0,  # bearing gain k1 (eq 4.10)
-    "theta": 0.5,  # nu bound fraction (eq 4.11)
-    "lambda_s": 1.0,  # W2 look-ahead (eq 4.14)
-    "discrete_nu": 0.0,  # 1: the discrete nu rule instead of eq 4.14
-    "eta_bar_deg": 30.0,  # lateral bearing bound eta_bar (<= half the horizontal view)
-    "phi_bar_deg": 20.0,  # roll limit phi_bar
-    "standoff_m": -1.0,  # range nu drives towards; < 0: 1.2 x the steady-orbit minimum
-    "design_airspeed_mps": 13.0,  # the design point the checker verifies
-    "design_wind_mps": 0.0,
-    "design_altitude_m": 100.0,
-    "design_target_speed_mps": 0.0,
-    "camera_hfov_deg": 60.0,  # the side camera the checker assumes ([camera.side])
-    "camera_width_px": 640.0,
-    "camera_height_px": 480.0,
-    "camera_depression_deg": 30.0,
-    "view_margin_deg": 3.0,  # kept clear of the top and bottom of the view (roll lag, delay)
-    "allow_unsafe": 0.0,  # 1: fly a configuration the checker refuses
-    "require_guarantee": 0.0,  # 1: also refuse unless Theorem 4.3.2 holds in full
-    "on_command": 0.0,  # 1: wait for an operator command instead of start_s
-    "lost_after_s": 1.5,  # no detection this long: target lost
-    "acquire_timeout_s": 10.0,  # armed, never seen this long: loiter and search
-    "use_wind_message": 1.0,  # 0: always estimate the wind from GPS and airspeed
-    "target_altitude_m": 0.0,  # the target's height above home
-    "target_window_s": 4.0,  # fixes used for the target's position and velocity
-    "target_min_speed_mps": 0.7,  # slower fitted velocities are treated as a still target
-    "settle_s": 40.0,  # orbit statistics start this long after capture
-    "altitude_kp": 0.015,  # rad / m
-    "altitude_ki": 0.002,  # rad / (m s)
-    "altitude_kd": 0.03,  # rad / (m / s)
-    "pitch_limit_deg": 25.0,  # the vehicle's PTCH_LIM_* clamp it further
-}
-_BOOLEAN_GAINS = ("discrete_nu", "allow_unsafe", "require_guarantee", "on_command",
-                  "use_wind_message")
 MAX_BEARING_FOR_LAW_RAD = math.radians(80.0)
 """Beyond this bearing the target is (nearly) off the camera's side: approach instead."""
 APPROACH_FACTOR = 2.5
 """A known target point beyond this many standoffs is approached head-on first."""
 APPROACH_GAIN_PER_S = 0.4
-WIND_WINDOW_S = 30.0
 MIN_HEIGHT_M = 5.0
 LOST_FRAMES = 3
 """Frames without the target (after ``lost_after_s``) that make it lost, not a video gap."""
@@ -150,264 +108,6 @@ MAX_RECORDS = 40_000
 that runs for days keeps the latest."""
 
 
-class UnsafeTrackingConfig(ValueError):
-    """The design checker refused the configuration; the message names the constraint."""
-
-
-# -- pure geometry ---------------------------------------------------------------------------
-
-
-def ground_point_ne(camera: CameraSpec, u_px: float, v_px: float, roll_rad: float,
-                    pitch_rad: float, yaw_rad: float, aircraft_ne: tuple[float, float],
-                    height_m: float) -> tuple[float, float] | None:
-    """Where the ray through pixel (u, v) meets flat ground ``height_m`` below the camera:
-    (north, east) in the aircraft position's frame; None when the ray does not point down."""
-    if not height_m > 0.0:
-        raise ValueError(f"height above the ground must be > 0, got {height_m}")
-    ray = pixel_ray_ned(camera, u_px, v_px, roll_rad, pitch_rad, yaw_rad)
-    if ray[2] <= 1e-6:
-        return None
-    scale = height_m / float(ray[2])
-    return aircraft_ne[0] + scale * float(ray[0]), aircraft_ne[1] + scale * float(ray[1])
-
-
-def relative_geometry(aircraft_ne: tuple[float, float], heading_rad: float,
-                      target_ne: tuple[float, float]) -> tuple[float, float]:
-    """(range_m, bearing_rad) of a ground point from the aircraft, the bearing in the house
-    sign of seed Fig 4.1 mirrored: the line of sight lies along NED angle
-    ``psi + pi/2 + eta`` (positive = aft of the right wing)."""
-    dn, de = target_ne[0] - aircraft_ne[0], target_ne[1] - aircraft_ne[1]
-    return math.hypot(dn, de), wrap_pi(math.atan2(de, dn) - heading_rad - 0.5 * math.pi)
-
-
-class TargetTrack:
-    """The target's ground fixes over a sliding window: position now and velocity.
-
-    With at least 5 fixes spanning half the window, a straight line per axis is fitted by
-    least squares; its slope is the velocity, used when faster than ``min_speed_mps``
-    (otherwise the target is taken as still and its position is the window mean, which
-    averages the geolocation noise).
-    """
-
-    def __init__(self, window_s: float, min_speed_mps: float) -> None:
-        if not (math.isfinite(window_s) and window_s > 0.0):
-            raise ValueError(f"target_window_s must be > 0, got {window_s}")
-        if not (math.isfinite(min_speed_mps) and min_speed_mps >= 0.0):
-            raise ValueError(f"target_min_speed_mps must be >= 0, got {min_speed_mps}")
-        self.window_s = window_s
-        self.min_speed_mps = min_speed_mps
-        self._fixes: deque[tuple[float, float, float]] = deque()
-
-    def add(self, time_s: float, north_m: float, east_m: float) -> None:
-        if not all(math.isfinite(x) for x in (time_s, north_m, east_m)):
-            raise ValueError("target fix must be finite")
-        if self._fixes and time_s < self._fixes[-1][0]:
-            return  # a frame older than the newest fix adds nothing to a sliding window
-        self._fixes.append((time_s, north_m, east_m))
-        while self._fixes and self._fixes[0][0] < time_s - self.window_s:
-            self._fixes.popleft()
-
-    @property
-    def empty(self) -> bool:
-        return not self._fixes
-
-    def estimate(self, time_s: float) -> tuple[tuple[float, float], VelocityNE]:
-        """(position at ``time_s``, velocity); ValueError without fixes."""
-        if not self._fixes:
-            raise ValueError("no target fix yet")
-        data = np.array(self._fixes)
-        t, n, e = data[:, 0], data[:, 1], data[:, 2]
-        if len(t) >= 5 and t[-1] - t[0] >= 0.5 * self.window_s:
-            tc = t - t.mean()
-            denom = float(np.sum(tc * tc))
-            vn = float(np.sum(tc * (n - n.mean())) / denom)
-            ve = float(np.sum(tc * (e - e.mean())) / denom)
-            if math.hypot(vn, ve) > self.min_speed_mps:
-                dt = time_s - float(t.mean())
-                return ((float(n.mean()) + vn * dt, float(e.mean()) + ve * dt),
-                        VelocityNE(vn, ve))
-        return (float(n.mean()), float(e.mean())), STILL
-
-
-class WindEstimator:
-    """Wind (TO) without a WIND message: `wind_from_turn` over the last WIND_WINDOW_S of GPS
-    ground velocities and airspeeds when the course spans a turn, else the velocity triangle
-    with the ATTITUDE heading (seed 4.5: the crab angle is not measured; course is)."""
-
-    def __init__(self) -> None:
-        self._samples: deque[tuple[float, float, float, float]] = deque()
-        self.source = "none"
-
-    def add(self, time_s: float, vg_north: float, vg_east: float, airspeed_mps: float) -> None:
-        if self._samples and time_s <= self._samples[-1][0]:
-            return
-        self._samples.append((time_s, vg_north, vg_east, airspeed_mps))
-        while self._samples and self._samples[0][0] < time_s - WIND_WINDOW_S:
-            self._samples.popleft()
-
-    def estimate(self, heading_rad: float) -> WindNE:
-        if not self._samples:
-            self.source = "none"
-            return CALM
-        data = np.array(self._samples)
-        course = np.arctan2(data[:, 2], data[:, 1])
-        spread = float(np.ptp(np.unwrap(course)))
-        if len(data) >= 10 and spread > math.radians(90.0):
-            try:
-                wind = wind_from_turn(data[:, 1:3], data[:, 3])
-                self.source = "gps_turn"
-                return wind
-            except ValueError:
-                pass
-        _, vn, ve, va = self._samples[-1]
-        self.source = "gps_triangle"
-        return wind_from_velocity_triangle(math.hypot(vn, ve), math.atan2(ve, vn), va,
-                                           heading_rad)
-
-
-# -- configuration --------------------------------------------------------------------------
-
-
-@functools.lru_cache(maxsize=64)
-def _steady_minimum_standoff_m(gains: TrackingGains, limits: TrackingLimits,
-                               airspeed_mps: float, wind_mps: float) -> float | None:
-    """`minimum_standoff_m` of the settled orbit (a pure function of frozen inputs, and a
-    scan of a thousand checks: memoised, so a sweep or a restart pays for it once)."""
-    return minimum_standoff_m(gains, limits, airspeed_mps, wind_mps, steady_orbit_only=True)
-
-
-@dataclass(frozen=True)
-class TrackingDesignSummary:
-    """What the configuration check concluded: the standoff used, the steady-orbit verdict
-    (decides), the full Theorem 4.3.2 verdict (reported) and the moving-target bound."""
-
-    standoff_m: float
-    steady: TrackingVerdict
-    full: TrackingVerdict
-    max_target_speed_mps: float
-    refusals: tuple[str, ...]
-
-    def as_dict(self) -> dict[str, object]:
-        return {
-            "standoff_m": self.standoff_m,
-            "steady_orbit_ok": self.steady.in_view_guaranteed,
-            "in_view_guaranteed": self.full.in_view_guaranteed,
-            "theorem_failed_constraints": list(self.full.reasons),
-            "circular_orbit_possible": self.full.circular_orbit_possible,
-            "max_target_speed_mps": self.max_target_speed_mps,
-            "refusals": list(self.refusals),
-        }
-
-
-@dataclass(frozen=True)
-class TrackingBehaviourConfig:
-    """The behaviour's settings, from ``[gcs]`` (see `GAIN_DEFAULTS`)."""
-
-    gains: TrackingGains
-    limits: TrackingLimits
-    camera: CameraSpec
-    design_airspeed_mps: float
-    design_wind_mps: float
-    design_target_speed_mps: float
-    start_s: float
-    values: dict[str, float]
-
-    @classmethod
-    def from_gains(cls, raw: dict[str, float], start_s: float = 0.0) -> TrackingBehaviourConfig:
-        unknown = sorted(set(raw) - set(GAIN_DEFAULTS))
-        if unknown:
-            raise ValueError(f"gcs.gains.{unknown[0]}: unknown gain for track_target "
-                             f"(known: {', '.join(sorted(GAIN_DEFAULTS))})")
-        v = {**GAIN_DEFAULTS, **{k: float(x) for k, x in raw.items()}}
-        for key, value in v.items():
-            if not math.isfinite(value):
-                raise ValueError(f"gcs.gains.{key}: must be finite, got {value}")
-        for key in _BOOLEAN_GAINS:
-            if v[key] not in (0.0, 1.0):
-                raise ValueError(f"gcs.gains.{key}: must be 0 or 1, got {v[key]:g}")
-        for key in ("design_airspeed_mps", "design_altitude_m", "lost_after_s",
-                    "target_window_s", "settle_s", "pitch_limit_deg", "camera_hfov_deg"):
-            if not v[key] > 0.0:
-                raise ValueError(f"gcs.gains.{key}: must be > 0, got {v[key]:g}")
-        for key in ("design_wind_mps", "design_target_speed_mps", "acquire_timeout_s",
-                    "altitude_kp", "altitude_ki", "altitude_kd", "target_min_speed_mps"):
-            if v[key] < 0.0:
-                raise ValueError(f"gcs.gains.{key}: must be >= 0, got {v[key]:g}")
-        if v["pitch_limit_deg"] >= 45.0:
-            raise ValueError(f"gcs.gains.pitch_limit_deg: must be < 45, got "
-                             f"{v['pitch_limit_deg']:g}")
-        try:
-            camera = CameraSpec(int(v["camera_width_px"]), int(v["camera_height_px"]),
-                                math.radians(v["camera_hfov_deg"]), 0.5 * math.pi,
-                                math.radians(v["camera_depression_deg"]))
-            gains = TrackingGains(
-                k1_per_s=v["k1_per_s"], theta=v["theta"], lambda_s=v["lambda_s"],
-                rule=NuRule.DISCRETE if v["discrete_nu"] else NuRule.CONTINUOUS,
-                standoff_m=max(v["standoff_m"], 0.0))
-            limits = TrackingLimits.from_camera(
-                camera, math.radians(v["eta_bar_deg"]), math.radians(v["phi_bar_deg"]),
-                v["design_altitude_m"])
-            margin = math.radians(v["view_margin_deg"])
-            if not 0.0 <= margin < limits.vertical_half_fov_rad:
-                raise ValueError(f"gcs.gains.view_margin_deg: must lie in [0, "
-                                 f"{math.degrees(limits.vertical_half_fov_rad):.1f}) deg (half "
-                                 f"the vertical view), got {v['view_margin_deg']:g}")
-            limits = replace(limits,
-                             vertical_half_fov_rad=limits.vertical_half_fov_rad - margin)
-        except ValueError as exc:
-            raise ValueError(f"track_target: {exc}") from None
-        return cls(gains, limits, camera, v["design_airspeed_mps"], v["design_wind_mps"],
-                   v["design_target_speed_mps"], start_s, v)
-
-    def flag(self, key: str) -> bool:
-        return self.values[key] == 1.0
-
-    def design(self) -> TrackingDesignSummary:
-        """Run the design checker (module docstring); the standoff it settles on."""
-        va, vw = self.design_airspeed_mps, self.design_wind_mps
-        refusals: list[str] = []
-        if vw >= va:
-            refusals.append(f"wind below airspeed: design wind {vw:g} m/s >= airspeed "
-                            f"{va:g} m/s, no orbit exists (Theorem 4.3.3)")
-        standoff = self.values["standoff_m"]
-        if standoff < 0.0:
-            found = _steady_minimum_standoff_m(self.gains, self.limits, va,
-                                               min(vw, 0.999 * va))
-            if found is None:
-                refusals.append("steady orbit: no range up to 100 km lets the settled orbit "
-                                "keep the target in the vertical view within the roll limit "
-                                "(eq 4.18-4.23 with eta_bar = 0)")
-                standoff = 10.0 * self.limits.altitude_m
-            else:
-                # The middle (geometric) of the eta = 0 orbit's range band through `found`:
-                # nu drives the mean range there, so the orbit swings about it both ways.
-                standoff = found * math.sqrt(
-                    (va + min(vw, 0.999 * va)) / (va - min(vw, 0.999 * va)))
-        elif standoff == 0.0:
-            standoff = self.limits.altitude_m  # the seed's "minimise rho": check at rho = h
-        # The band is the eta = 0 orbit of Theorem 4.3.3 centred (geometrically) on the
-        # standoff: rho (Va + Vw cos) is constant along it, so rho_max / rho_min = ratio.
-        vw_c = min(vw, 0.999 * va)
-        ratio = (va + vw_c) / (va - vw_c)
-        rho_min, rho_max = standoff / math.sqrt(ratio), standoff * math.sqrt(ratio)
-        steady = check_tracking_design(TrackingDesign(
-            gains=self.gains, limits=replace(self.limits, bearing_limit_rad=0.0),
-            airspeed_mps=va, wind_speed_mps=vw_c, rho_min_m=rho_min, rho_max_m=rho_max))
-        full_design = TrackingDesign(
-            gains=self.gains, limits=self.limits, airspeed_mps=va, wind_speed_mps=vw_c,
-            rho_min_m=rho_min, rho_max_m=rho_max, target_speed_mps=self.design_target_speed_mps)
-        full = check_tracking_design(full_design)
-        speed_bound = max_target_speed_mps(full_design)
-        if not steady.in_view_guaranteed:
-            refusals.extend(f"steady orbit {r}" for r in steady.reasons
-                            if not r.startswith("wind below airspeed"))
-        if self.design_target_speed_mps > 0.0 and self.design_target_speed_mps >= speed_bound:
-            refusals.append(f"target speed: {self.design_target_speed_mps:g} m/s is not below "
-                            f"the bound {speed_bound:.2f} m/s = min(k1 (1 - theta) eta_bar "
-                            f"rho_min, Va - Vw)")
-        if self.flag("require_guarantee") and not full.in_view_guaranteed:
-            refusals.extend(f"Theorem 4.3.2 {r}" for r in full.reasons)
-        return TrackingDesignSummary(standoff, steady, full, speed_bound, tuple(refusals))
 
 
 # -- the behaviour --------------------------------------------------------------------------

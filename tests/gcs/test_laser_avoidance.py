@@ -22,14 +22,10 @@ from flighttest.laser_flight import fly_laser_behaviour
 from flighttest.prior_map import prior_map
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import DistanceObservation, create_behaviour
-from gcs.behaviours.laser_avoidance import (
-    LaserReactiveBehaviour,
-    PolylineTrack,
-    RRTBehaviour,
-    ScanningBehaviour,
-    distance_to_polyline_m,
-    simplify_polyline,
-)
+from gcs.behaviours.laser_mission import PolylineTrack, distance_to_polyline_m
+from gcs.behaviours.laser_reactive_behaviour import LaserReactiveBehaviour
+from gcs.behaviours.rrt_behaviour import RRTBehaviour, simplify_polyline
+from gcs.behaviours.scanning_behaviour import ScanningBehaviour
 from gcs.codec import MavlinkCodec
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt

@@ -19,12 +19,14 @@ from hypothesis import strategies as st
 
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, FrameObservation, create_behaviour, tracking
-from gcs.behaviours.tracking import (
+from gcs.behaviours.tracking import TrackingBehaviour
+from gcs.behaviours.tracking_config import (
     GAIN_DEFAULTS,
-    TargetTrack,
-    TrackingBehaviour,
     TrackingBehaviourConfig,
     UnsafeTrackingConfig,
+)
+from gcs.behaviours.tracking_geometry import (
+    TargetTrack,
     WindEstimator,
     ground_point_ne,
     relative_geometry,
