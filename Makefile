@@ -54,12 +54,12 @@ demo: $(STAMP)
 test: $(STAMP) $(MAVPROXY_STAMP) mosquitto chromium
 	$(BIN)/python tools/lock.py check
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m mypy gcs vision guidance sitl
+	$(BIN)/python -m mypy gcs vision guidance wireformat sitl flighttest
 	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=20
 
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
-	$(BIN)/python -m mypy gcs vision guidance sitl
+	$(BIN)/python -m mypy gcs vision guidance wireformat sitl flighttest
 
 # Resolve every environment afresh from pyproject.toml (newest releases) and rewrite the locks.
 lock:

@@ -29,7 +29,8 @@ from collections.abc import Awaitable, Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from gcs.behaviour_switch import gcs_config
-from gcs.behaviours import BEHAVIOURS, behaviour_names
+from gcs.behaviours import BEHAVIOURS, TargetTaker, behaviour_names
+from gcs.config_schema import GcsConfig
 from gcs.link import LinkError, MissionItemInt
 from gcs.mqtt_commands import (
     CommandRejected,
@@ -42,7 +43,8 @@ from gcs.mqtt_messages import EventKind
 from gcs.setpoints import CommandState
 
 if TYPE_CHECKING:
-    from gcs.daemon import Daemon, VehicleSession
+    from gcs.daemon_control import DaemonControl
+    from gcs.vehicle_session import VehicleSession
 
 __all__ = ["Announce", "CommandActions", "CommandHandler"]
 
@@ -58,7 +60,7 @@ CommandHandler = Callable[[OperatorCommand], Awaitable[Mapping[str, Any] | None]
 class CommandActions:
     """The operator commands' handlers on one daemon (module docstring)."""
 
-    def __init__(self, daemon: Daemon, announce: Announce) -> None:
+    def __init__(self, daemon: DaemonControl, announce: Announce) -> None:
         self.daemon = daemon
         self._announce = announce
 
@@ -100,7 +102,7 @@ class CommandActions:
             raise CommandRejected(f"fallback mode {args.fallback_mode}: {exc}") from None
         return {"operator_hold": True, "stopped": stopped, "mode": args.fallback_mode}
 
-    def _gcs_config(self, name: str, args: StartBehaviour | None = None) -> Any:
+    def _gcs_config(self, name: str, args: StartBehaviour | None = None) -> GcsConfig:
         """The `GcsConfig` a started behaviour is built from: the command's gains, steps and
         start_s (0: at once); the setpoint rate is the daemon's. ValueError naming the bad
         argument."""
@@ -149,12 +151,12 @@ class CommandActions:
 
     async def track_target(self, command: OperatorCommand) -> Mapping[str, Any]:
         session = self._session(command.system_id)
-        hook = getattr(session.behaviour, "track_target", None)
-        if not callable(hook):
-            raise CommandRejected(f"the active behaviour {session.behaviour.name!r} does "
+        behaviour = session.behaviour
+        if not isinstance(behaviour, TargetTaker):
+            raise CommandRejected(f"the active behaviour {behaviour.name!r} does "
                                   f"not take targets")
         try:
-            result = hook(command.args)
+            result = behaviour.track_target(command.args)
         except ValueError as exc:
             raise CommandRejected(str(exc)) from None
         return dict(result or {"target": dataclasses.asdict(command.args)})

@@ -1,10 +1,10 @@
 """The configuration of `gcs run`: a TOML file, environment variables GCS_*, and flags.
 
-One schema, `DaemonConfig`, filled by the scenario loader's generic dataclass mapper
-(`sitl.scenario.load_dataclass`: types from the type hints, dataclass defaults, ranges from
-field metadata, unknown keys refused by name with the known ones listed). Its ``[gcs]``
-table is the scenario's own `sitl.scenario.GcsConfig`, so a scenario's ``[gcs]`` section and
-a daemon config say the same thing the same way.
+One schema, `DaemonConfig`, filled by the generic dataclass mapper the scenario file uses
+too (`wireformat.dataclass_loader.load_dataclass`: types from the type hints, dataclass
+defaults, ranges from field metadata, unknown keys refused by name with the known ones
+listed). Its ``[gcs]`` table is `gcs.config_schema.GcsConfig`, the same as a scenario's
+``[gcs]`` section (`flighttest.scenario`), so both say the same thing the same way.
 
 Every key is also settable, in increasing precedence, by
 
@@ -33,11 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from gcs.config_schema import GcsConfig
 from gcs.mqtt import MqttConfig
 from gcs.pipeline import PipelineConfig, VisionConfig
 from gcs.web.address import WebConfig, parse_web_address
-from sitl.mavlink_signing import key_from_hex, load_key_file
-from sitl.scenario import GcsConfig, ScenarioError, between, load_dataclass
+from wireformat.dataclass_loader import LoadError, between, load_dataclass
+from wireformat.signing import key_from_hex, load_key_file
 
 ENV_PREFIX = "GCS_"
 
@@ -343,7 +344,7 @@ def build_config(file_data: Mapping[str, Any] | None = None,
         data["system_ids"] = []
     try:
         return load_dataclass(DaemonConfig, data)
-    except ScenarioError as exc:
+    except LoadError as exc:
         raise ConfigError(f"{source}: {exc}") from None
 
 

@@ -43,18 +43,17 @@ import asyncio
 import contextlib
 import dataclasses
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from gcs.command_actions import CommandActions
+from gcs.daemon_control import DaemonControl
 from gcs.link import LinkEventKind
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_messages import EventKind
+from gcs.vehicle_session import VehicleSession
 from vision.frames import euler_from_quaternion
-
-if TYPE_CHECKING:
-    from gcs.daemon import Daemon, VehicleSession
 
 __all__ = ["DaemonMqtt"]
 
@@ -77,9 +76,9 @@ class _Seen:
 
 
 class DaemonMqtt:
-    """MQTT publishing and operator commands of one `Daemon` (module docstring)."""
+    """MQTT publishing and operator commands of one daemon (module docstring)."""
 
-    def __init__(self, daemon: Daemon, config: MqttConfig) -> None:
+    def __init__(self, daemon: DaemonControl, config: MqttConfig) -> None:
         self.daemon = daemon
         self.bridge = MqttBridge(
             config,

@@ -27,20 +27,16 @@ from __future__ import annotations
 
 import contextlib
 import socket
-from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Literal
 from urllib.parse import parse_qs
 
+from sitl.connection import MAX_TCP_BACKLOG_BYTES, Connection
 from sitl.link_model import UART_BITS_PER_BYTE, LinkConfig, uart_link_config
 
 EndpointKind = Literal["tcpin", "udpout", "udpin", "serial"]
 ENDPOINT_KINDS: tuple[EndpointKind, ...] = ("tcpin", "udpout", "udpin", "serial")
 DEFAULT_ENDPOINT = "tcpin:127.0.0.1:5760"
-
-MAX_TCP_BACKLOG_BYTES = 512 * 1024
-"""Bytes queued for a slow TCP client beyond which new packets are dropped (as a full UART
-drops them on a real autopilot) instead of growing memory."""
 
 _RECV_BYTES = 65536
 _MAX_READS_PER_POLL = 64
@@ -145,36 +141,6 @@ def parse_endpoint_url(text: str) -> EndpointUrl:
     except ValueError as exc:
         raise ValueError(f"MAVLink URL {text!r}: {exc}") from None
     return EndpointUrl(kind, host, port, link)
-
-
-class Connection(ABC):
-    """One peer of an endpoint: bytes in, bytes out, without blocking."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-        self.closed = False
-        self.bytes_sent = 0
-        self.bytes_received = 0
-        self.packets_dropped = 0
-
-    @abstractmethod
-    def recv(self) -> list[bytes]:
-        """Everything that has arrived since the last call (possibly nothing)."""
-
-    @abstractmethod
-    def send(self, data: bytes) -> bool:
-        """Queue `data` for the peer; False when it had to be dropped."""
-
-    @abstractmethod
-    def flush(self) -> None:
-        """Push queued bytes into the kernel, as far as it takes them."""
-
-    def fileno(self) -> int | None:
-        """The socket to wait on for input (None: nothing to wait on)."""
-        return None
-
-    def close(self) -> None:
-        self.closed = True
 
 
 class LoopbackConnection(Connection):

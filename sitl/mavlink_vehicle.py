@@ -40,6 +40,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
+from sitl.connection import Connection
 from sitl.link_figures import SetpointArrivals, link_report
 from sitl.link_model import DelayLine, LinkConfig
 from sitl.lockstep import Lockstep
@@ -52,17 +53,7 @@ from sitl.mavlink_mission import (
     wire_from_item,
 )
 from sitl.mavlink_params import DATA_STREAM_GROUPS, VehicleParameters
-from sitl.mavlink_signing import (
-    ARDUPILOT_UNSIGNED_ALLOWED,
-    SigningCounters,
-    accept_message_ids,
-    install_signing,
-    is_disable_key,
-    remove_signing,
-    signing_key_of,
-)
 from sitl.mavlink_transport import (
-    Connection,
     Endpoint,
     EndpointUrl,
     LoopbackConnection,
@@ -73,6 +64,15 @@ from sitl.modes import FlightMode
 from sitl.simulation import Simulation
 from vision.frames import euler_from_quaternion
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
+from wireformat.signing import (
+    ARDUPILOT_UNSIGNED_ALLOWED,
+    SigningCounters,
+    accept_message_ids,
+    install_signing,
+    is_disable_key,
+    remove_signing,
+    signing_key_of,
+)
 
 DEFAULT_ORIGIN = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 """Geodetic position of the simulation's NED origin (ArduPilot SITL's default location,

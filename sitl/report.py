@@ -18,8 +18,6 @@ city (footprints) and the targets' start points.
 
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -35,36 +33,11 @@ from sitl.scenario import Scenario
 from sitl.simulation import Simulation
 from sitl.truth_log import read_truth_log
 from sitl.world import COLOR_RGB, Cylinder, World
+from wireformat.report_json import finite_or_none, report_json
 
 REPORT_FILE = "report.json"
 GROUND_TRACK_FILE = "ground_track.png"
 TRUTH_LOG_FILE = "truth.csv"
-
-
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None
-
-
-def _json_ready(value: Any) -> Any:
-    """`value` with every non-finite float replaced by None (JSON has no NaN or Infinity)."""
-    if isinstance(value, float):
-        return _finite_or_none(value)
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
-    if value is None or isinstance(value, str | int | bool):
-        return value
-    return str(value)
-
-
-def report_json(report: dict[str, Any]) -> str:
-    """A report as strict JSON text: non-finite numbers become null, other objects strings.
-
-    The one encoder of every report.json the SITL and the ground station write, so that
-    json.loads in any language reads them (Python's default writes NaN and Infinity).
-    """
-    return json.dumps(_json_ready(report), indent=2, allow_nan=False) + "\n"
 
 
 def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_by: str,
@@ -82,10 +55,10 @@ def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_
         "speedup": speedup,
         "waypoints_reached": sim.waypoints_reached,
         "waypoint_passes": [
-            {"time_s": p.time_s, "index": p.index, "distance_m": _finite_or_none(p.distance_m)}
+            {"time_s": p.time_s, "index": p.index, "distance_m": finite_or_none(p.distance_m)}
             for p in sim.passes
         ],
-        "closest_approach_m": [_finite_or_none(d) for d in sim.closest_approach_m()],
+        "closest_approach_m": [finite_or_none(d) for d in sim.closest_approach_m()],
         "max_cross_track_m": sim.max_cross_track_m,
         "mode_changes": [
             {"time_s": c.time_s, "from": c.old.name, "to": c.new.name, "reason": c.reason}

@@ -1,7 +1,7 @@
 """The SITL's end of a serial telemetry link: a UART device (a USB radio, a pseudo-terminal).
 
 ``--mavlink serial:DEVICE:BAUD`` opens DEVICE with pyserial (8N1, no flow control), makes its
-descriptor non-blocking and serves it as one `sitl.mavlink_transport.Connection`, as a
+descriptor non-blocking and serves it as one `sitl.connection.Connection`, as a
 flight controller serves the radio on its TELEM port.
 
 The baud rate is a throughput limit, modelled at the sender on the simulation clock: a UART
@@ -24,7 +24,7 @@ import contextlib
 import os
 from typing import Any
 
-from sitl.mavlink_transport import MAX_TCP_BACKLOG_BYTES, Connection
+from sitl.connection import MAX_TCP_BACKLOG_BYTES, Connection
 
 _READ_BYTES = 4096
 

@@ -36,11 +36,12 @@ import matplotlib.pyplot as plt
 
 from sitl.clock import WallPacer
 from sitl.mavlink_transport import parse_endpoint_url
-from sitl.report import REPORT_FILE, TRUTH_LOG_FILE, report_json, write_report
+from sitl.report import REPORT_FILE, TRUTH_LOG_FILE, write_report
 from sitl.scenario import Scenario, TeamMemberConfig, team_member_scenario
 from sitl.simulation import Simulation
 from sitl.team_report import Track, team_figures
 from sitl.truth_log import read_truth_log
+from wireformat.report_json import report_json
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -122,11 +123,11 @@ def team_report(report_dir: Path, scenario: Scenario, members: list[dict[str, An
 
 
 def run_team(scenario_path: Path, scenario: Scenario, urls: tuple[str, ...], speedup: float,
-             report_dir: Path, stderr: TextIO, options_factory: Any) -> int:
+             report_dir: Path, stderr: TextIO, options_factory: Any,
+             build_attachments: Any) -> int:
     """Fly the team; `options_factory(member_index, member, urls)` gives the `RunOptions` of a
-    member (sitl.cli owns that type). ValueError for a scenario without [[team]]."""
-    from sitl.cli import build_attachments
-
+    member and `build_attachments(sim, options)` its attachments (sitl.cli owns both types).
+    ValueError for a scenario without [[team]]."""
     if not scenario.team:
         raise ValueError("the scenario has no [[team]]: use `sitl run` for one aircraft")
     member_urls = [tuple(member_url(u, k) for u in urls) for k in range(len(scenario.team))]

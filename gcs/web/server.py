@@ -48,13 +48,15 @@ from typing import TYPE_CHECKING, Any
 from aiohttp import WSMsgType, web
 
 from gcs.command_actions import CommandActions
-from gcs.mqtt_commands import CommandRejected, OperatorCommand, default_registry, parse_command
+from gcs.mqtt_commands import CommandRejected, OperatorCommand, parse_command
+from gcs.operator_commands import default_registry
 from gcs.web.address import WebConfig
 from gcs.web.overlay import OverlayText, marks_from_estimates, overlay_jpeg
 from gcs.web.snapshot import LocalFrame, WebScene, vehicle_state
 
 if TYPE_CHECKING:
-    from gcs.daemon import Daemon, VehicleSession
+    from gcs.daemon_control import DaemonControl
+    from gcs.vehicle_session import VehicleSession
 
 log = logging.getLogger("gcs.web")
 
@@ -151,7 +153,7 @@ def _json(data: Any) -> str:
 class WebServer:
     """The live web view of one `Daemon` (module docstring); an async context manager."""
 
-    def __init__(self, daemon: Daemon, config: WebConfig, scene: WebScene | None = None,
+    def __init__(self, daemon: DaemonControl, config: WebConfig, scene: WebScene | None = None,
                  monotonic: Callable[[], float] = time.monotonic) -> None:
         self.daemon = daemon
         self.config = config

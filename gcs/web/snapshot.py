@@ -25,7 +25,8 @@ from vision.frames import euler_from_quaternion
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
 
 if TYPE_CHECKING:
-    from gcs.daemon import Daemon, VehicleSession
+    from gcs.daemon_control import DaemonControl
+    from gcs.vehicle_session import VehicleSession
 
 ELLIPSE_SIGMAS = 2.0
 """The uncertainty ellipses are drawn at 2 sigma (86 % of a 2-D Gaussian's mass)."""
@@ -231,7 +232,7 @@ def setpoint_json(msg: Any) -> dict[str, Any] | None:
             "thrust": _finite(float(msg.thrust), 3)}
 
 
-def vehicle_state(daemon: Daemon, session: VehicleSession, frame: LocalFrame, now_s: float,
+def vehicle_state(daemon: DaemonControl, session: VehicleSession, frame: LocalFrame, now_s: float,
                   last_setpoint: Any = None,
                   cameras: Iterable[int] = ()) -> dict[str, Any]:
     """The JSON object of one vehicle (docs/web.md, ``GET /api/vehicles``); `now_s` is the

@@ -7,8 +7,9 @@ import time
 
 import pytest
 
+from sitl.connection import Connection
 from sitl.link_model import LinkConfig
-from sitl.mavlink_transport import Connection, Endpoint, parse_endpoint_url
+from sitl.mavlink_transport import Endpoint, parse_endpoint_url
 
 
 @pytest.mark.parametrize(("text", "kind", "host", "port", "link"), [

@@ -6,7 +6,7 @@ import json
 import math
 from pathlib import Path
 
-from sitl.report import report_json
+from wireformat.report_json import report_json
 
 
 def test_non_finite_figures_become_null_and_the_text_is_strict_json() -> None:
