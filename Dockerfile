@@ -17,7 +17,9 @@ RUN groupadd --system --gid 10001 gcs \
     --shell /usr/sbin/nologin gcs
 
 WORKDIR /opt/uav-gcs
-COPY pyproject.toml README.md ./
+# The versions CI passed with (constraints.txt, `make lock`), for the build backend too.
+COPY pyproject.toml README.md constraints.txt ./
+ENV PIP_CONSTRAINT=/opt/uav-gcs/constraints.txt
 COPY gcs ./gcs
 COPY wireformat ./wireformat
 COPY vision ./vision
