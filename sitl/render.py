@@ -245,7 +245,7 @@ def ground_texture(size_px: int, seed: int) -> UInt8Array:
     soil = np.array([60.0, 95.0, 125.0])
     bgr = grass * (1.0 - soil_mix[..., None]) + soil * soil_mix[..., None]
     bgr = bgr * brightness[..., None]
-    texture = np.clip(bgr, 0.0, 255.0).astype(np.uint8)
+    texture: UInt8Array = np.clip(bgr, 0.0, 255.0).astype(np.uint8)
     texture.setflags(write=False)
     return texture
 

@@ -271,6 +271,9 @@ class SixDofBatch:
         self._scalar_rk4 = make_scalar_rk4(self.airframe)
         d = self.trim.delta
         self._trim_delta = (float(d[0]), float(d[1]), float(d[2]), float(d[3]))
+        # `state` is read several times per step (autopilot, wind, telemetry, sensors): it is
+        # built once after each step and handed out read-only.
+        self._state_cache: KinematicState | None = None
 
     @property
     def n(self) -> int:
@@ -289,6 +292,12 @@ class SixDofBatch:
 
     @property
     def state(self) -> KinematicState:
+        """The aircraft's state now; its arrays are read-only (shared until the next step)."""
+        if self._state_cache is None:
+            self._state_cache = self._build_state()
+        return self._state_cache
+
+    def _build_state(self) -> KinematicState:
         x = self._x
         cols = tuple(x[:, i] for i in range(12))
         va, alpha, beta, _, _, _ = air_data(
@@ -302,17 +311,16 @@ class SixDofBatch:
             cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
             -sp * u + sr * cp * v + cr * cp * w,
         ])
-        return KinematicState(
-            north_m=x[:, 0].copy(), east_m=x[:, 1].copy(), down_m=x[:, 2].copy(),
-            velocity_ned_mps=vel,
-            roll_rad=x[:, 6].copy(), pitch_rad=x[:, 7].copy(),
-            yaw_rad=np.arctan2(sy, cy),
-            p_radps=x[:, 9].copy(), q_radps=x[:, 10].copy(), r_radps=x[:, 11].copy(),
-            airspeed_mps=np.asarray(va), alpha_rad=np.asarray(alpha),
-            beta_rad=np.asarray(beta), throttle=self._delta[:, 3].copy(),
-        )
+        fields = [x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy(), vel, x[:, 6].copy(),
+                  x[:, 7].copy(), np.arctan2(sy, cy), x[:, 9].copy(), x[:, 10].copy(),
+                  x[:, 11].copy(), np.array(va), np.array(alpha), np.array(beta),
+                  self._delta[:, 3].copy()]
+        for arr in fields:
+            arr.setflags(write=False)
+        return KinematicState(*fields)
 
     def step(self, command: StabilisedCommand, wind_ned_mps: FloatArray, dt_s: float) -> None:
+        self._state_cache = None
         if self._n == 1:
             self._step_scalar(*check_single_step_inputs(command, wind_ned_mps, dt_s), dt_s)
             return

@@ -20,12 +20,14 @@ with the decoded attitude directly.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.generator.mavcrc import x25crc
 
 from vision.frames import quaternion_from_euler
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
@@ -37,6 +39,13 @@ MAX_PACKETS_PER_IMAGE = 65_535
 """seqnr and DATA_TRANSMISSION_HANDSHAKE.packets are uint16."""
 
 _CAPTURE_RESULT_SUCCESS = 1
+
+_MAVLINK2_STX = 0xFD
+_ENCAPSULATED_ID = mavlink2.MAVLINK_MSG_ID_ENCAPSULATED_DATA
+_ENCAPSULATED_CRC_EXTRA = mavlink2.MAVLink_encapsulated_data_message.crc_extra
+_HEADER = struct.Struct("<BBBBBBBHB")
+_SEQNR = struct.Struct("<H")
+_CRC = struct.Struct("<H")
 
 
 def _check_quality(quality: int) -> None:
@@ -173,6 +182,21 @@ def image_transfer_messages(
     return messages
 
 
+def pack_encapsulated_data(seq: int, system_id: int, component_id: int, seqnr: int,
+                           chunk: bytes) -> bytes:
+    """MAVLink 2 wire bytes of one unsigned ENCAPSULATED_DATA packet, byte for byte what
+    pymavlink's ``message.pack`` gives (payload seqnr uint16 + data[253], trailing zeros
+    trimmed to at least one byte, X.25 CRC over header, payload and the CRC extra), without
+    building the message object: a frame is ~25 of them, ~42,000 a sweep flight.
+    """
+    payload = (_SEQNR.pack(seqnr) + chunk).rstrip(b"\0") or b"\0"
+    header = _HEADER.pack(_MAVLINK2_STX, len(payload), 0, 0, seq, system_id, component_id,
+                          _ENCAPSULATED_ID & 0xFFFF, _ENCAPSULATED_ID >> 16)
+    crc = x25crc(header[1:] + payload)
+    crc.accumulate(bytes((_ENCAPSULATED_CRC_EXTRA,)))
+    return header + payload + _CRC.pack(crc.crc)
+
+
 def camera_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
     """The HEARTBEAT a camera component sends at 1 Hz so the ground station discovers it.
 
@@ -250,7 +274,13 @@ class VideoSender:
 
     def pack(self, message: mavlink2.MAVLink_message) -> bytes:
         """MAVLink 2 wire bytes of one message from this camera's (sysid, compid)."""
-        data = bytes(message.pack(self._mav))
+        mav = self._mav
+        if (isinstance(message, mavlink2.MAVLink_encapsulated_data_message)
+                and not mav.signing.sign_outgoing and len(message.data) == 253):
+            data = pack_encapsulated_data(mav.seq, mav.srcSystem, mav.srcComponent,
+                                          int(message.seqnr), bytes(message.data))
+        else:
+            data = bytes(message.pack(mav))
         self._mav.seq = (self._mav.seq + 1) % 256
         return data
 

@@ -13,12 +13,14 @@ from a point to its surface, negative inside.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vision.frames import FloatArray
 
@@ -258,14 +260,39 @@ class World:
             if not isinstance(target, Target):
                 raise ValueError(f"World.targets[{i}] must be a Target, got {target!r}")
 
+    @functools.cached_property
+    def _cylinder_columns(self) -> tuple[NDArray[np.intp], FloatArray]:
+        """Indices of the cylinders among the obstacles and their (5, C) parameters: north,
+        east, radius, mid-height above ground, half height."""
+        cylinders = [(i, ob) for i, ob in enumerate(self.obstacles) if isinstance(ob, Cylinder)]
+        rows = [[c.north_m, c.east_m, c.radius_m, c.base_m + 0.5 * c.height_m, 0.5 * c.height_m]
+                for _, c in cylinders]
+        table: FloatArray = np.array(rows, dtype=np.float64).reshape(-1, 5).T.copy()
+        index = [i for i, _ in cylinders]
+        return np.array(index, dtype=np.intp), table
+
     def obstacle_distances_m(self, points_ned: FloatArray) -> FloatArray:
         """(N, M) signed distance from each of N points to each of the M obstacles."""
         pts = _points(points_ned)
         if not self.obstacles:
             return np.empty((pts.shape[0], 0))
-        return np.column_stack(
-            [ob.signed_distance_m(pts, self.ground.down_m) for ob in self.obstacles]
-        )
+        index, (north, east, radius, mid, half_h) = self._cylinder_columns
+        if len(index) < len(self.obstacles):
+            out = np.column_stack(
+                [np.zeros(len(pts)) if isinstance(ob, Cylinder)
+                 else ob.signed_distance_m(pts, self.ground.down_m) for ob in self.obstacles])
+        else:
+            out = np.empty((len(pts), len(index)))
+        if len(index):
+            # Cylinder.signed_distance_m for every cylinder at once: the same operations
+            # element by element, so the same values to the last bit.
+            radial = np.hypot(pts[:, :1] - north, pts[:, 1:2] - east) - radius
+            height = self.ground.down_m - pts[:, 2:3]
+            vertical = np.abs(height - mid) - half_h
+            outside = np.hypot(np.maximum(radial, 0.0), np.maximum(vertical, 0.0))
+            inside = np.minimum(np.maximum(radial, vertical), 0.0)
+            out[:, index] = outside + inside
+        return out
 
     def clearance_m(self, points_ned: FloatArray) -> FloatArray:
         """(N,) distance from each point to the nearest obstacle surface (negative inside one).
