@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from gcs.behaviours import create_behaviour
 from gcs.link import DEFAULT_MESSAGE_RATES_HZ, LIMIT_PARAMETERS
 from gcs.pipeline import Pipeline, PipelineConfig, VisionConfig
+from gcs.video_receiver import MavlinkVideoParser
 from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
@@ -144,7 +145,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     pipeline = Pipeline(PipelineConfig(setpoint_rate_hz=gcs.setpoint_rate_hz, vision=vision),
                         behaviour)
     gcs_mav = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-    gcs_parser = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+    gcs_parser = MavlinkVideoParser(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser.robust_parsing = True
     for name, rate in DEFAULT_MESSAGE_RATES_HZ.items():
         msg_id = getattr(mav, f"MAVLINK_MSG_ID_{name}")

@@ -42,11 +42,75 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.generator.mavcrc import x25crc
 
 ENCAPSULATED_PAYLOAD_BYTES = 253
 
 Source = tuple[int, int]
 """(MAVLink system id, component id) of the camera sending a stream."""
+
+
+_ENCAPSULATED_ID = mavlink2.MAVLINK_MSG_ID_ENCAPSULATED_DATA
+_ENCAPSULATED_HEADER_ID = bytes((_ENCAPSULATED_ID & 0xFF, (_ENCAPSULATED_ID >> 8) & 0xFF,
+                                 _ENCAPSULATED_ID >> 16))
+_ENCAPSULATED_CRC_EXTRA = bytes((mavlink2.MAVLink_encapsulated_data_message.crc_extra,))
+_ENCAPSULATED_PAYLOAD_LEN = 2 + ENCAPSULATED_PAYLOAD_BYTES
+
+
+class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
+    """pymavlink's MAVLink 2 parser, with unsigned ENCAPSULATED_DATA packets decoded directly.
+
+    A flight's video is ~40,000 of those packets; pymavlink's generic path steps a state
+    machine per call and unpacks each packet into 255 integers to rebuild the data as a
+    list. This one checks the same things (length, X.25 CRC with the message's CRC extra)
+    and builds the same message, with `data` as the 253 bytes themselves (`VideoReceiver`
+    takes either), and keeps the parser's counters as pymavlink would. A buffer holding
+    exactly one such packet (what a link delivers datagram by datagram) skips the state
+    machine too. Every other packet, a signed one, one with a bad CRC, and every packet
+    while a signing key is set, goes through pymavlink's own code, errors and counters
+    included.
+    """
+
+    def _decode_encapsulated(self, buf: Any) -> Any:
+        """The ENCAPSULATED_DATA message of one whole unsigned packet, or None."""
+        if not (len(buf) >= 13 and buf[0] == mavlink2.PROTOCOL_MARKER_V2 and buf[2] == 0
+                and buf[7:10] == _ENCAPSULATED_HEADER_ID and buf[1] == len(buf) - 12
+                and self.signing.secret_key is None):
+            return None
+        crc = buf[-2] | (buf[-1] << 8)
+        check = x25crc(buf[1:-2])
+        check.accumulate(_ENCAPSULATED_CRC_EXTRA)
+        if crc != check.crc:
+            return None
+        payload = bytes(buf[10:-2]).ljust(_ENCAPSULATED_PAYLOAD_LEN, b"\0")
+        msg = mavlink2.MAVLink_encapsulated_data_message(
+            payload[0] | (payload[1] << 8), payload[2:_ENCAPSULATED_PAYLOAD_LEN])
+        msgbuf = bytearray(buf)
+        msg._signed = False
+        msg._msgbuf = msgbuf
+        msg._payload = msgbuf[6:-2]
+        msg._crc = crc
+        msg._header = mavlink2.MAVLink_header(
+            _ENCAPSULATED_ID, 0, buf[3], buf[1], buf[4], buf[5], buf[6])
+        return msg
+
+    def decode(self, msgbuf: bytearray) -> Any:
+        msg = self._decode_encapsulated(msgbuf)
+        return msg if msg is not None else super().decode(msgbuf)
+
+    def parse_buffer(self, s: Any) -> Any:
+        msg = self._decode_encapsulated(s) if self.buf_len() == 0 else None
+        if msg is None:
+            return super().parse_buffer(s)
+        # What pymavlink's parse_char and its legacy state machine leave behind for it.
+        self.have_prefix_error = False
+        self.expected_length = mavlink2.HEADER_LEN_V2 + 2
+        self.total_bytes_received += len(s)
+        self.total_packets_received += 1
+        if self.callback is not None and self.callback_args is not None \
+                and self.callback_kwargs is not None:
+            self.callback(msg, *self.callback_args, **self.callback_kwargs)
+        return [msg]
 
 
 @dataclass(frozen=True)
@@ -214,7 +278,7 @@ class VideoReceiver:
         self._captures: OrderedDict[Source, _Capture] = OrderedDict()
         self._last_paired_index: OrderedDict[Source, int] = OrderedDict()
         self._last_handshake: OrderedDict[Source, tuple[int, int, int]] = OrderedDict()
-        self._parser = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self._parser = MavlinkVideoParser(None, srcSystem=255, srcComponent=190)
         self._parser.robust_parsing = True
 
     @property

@@ -124,6 +124,7 @@ class GustModel:
         self._systems = (_first_order(au), _second_order(av), _second_order(aw))
         self._cache: dict[float, list[tuple[FloatArray, FloatArray]]] = {}
         self._states: list[FloatArray] = []
+        self._noise_width = sum(a.shape[0] for a, _, _ in self._systems)
         for a_mat, b_mat, _ in self._systems:
             # Stationary covariance from the continuous Lyapunov limit of a short step.
             phi, lq = _discretise(a_mat, b_mat, 0.01)
@@ -158,7 +159,14 @@ class GustModel:
                 self._cache.pop(next(iter(self._cache)))
             disc = [_discretise(a, b, key) for a, b, _ in self._systems]
             self._cache[key] = disc
+        # One draw for the three filters: the generator yields the same numbers as one
+        # draw per filter in turn, for a third of the calls.
+        n = self.n
+        noise = self._rng.standard_normal(n * self._noise_width)
+        start = 0
         for i, (phi, lq) in enumerate(disc):
-            noise = self._rng.standard_normal((self.n, phi.shape[0]))
-            self._states[i] = self._states[i] @ phi.T + noise @ lq.T
+            k = phi.shape[0]
+            part = noise[start : start + n * k].reshape(n, k)
+            start += n * k
+            self._states[i] = self._states[i] @ phi.T + part @ lq.T
         return self.current()

@@ -271,11 +271,28 @@ class World:
         index = [i for i, _ in cylinders]
         return np.array(index, dtype=np.intp), table
 
+    @functools.cached_property
+    def _last_distances(self) -> list[tuple[bytes, FloatArray]]:
+        """The last single point asked about and its distances: a flight step asks for the
+        clearance and then the collision of the same position."""
+        return []
+
     def obstacle_distances_m(self, points_ned: FloatArray) -> FloatArray:
         """(N, M) signed distance from each of N points to each of the M obstacles."""
         pts = _points(points_ned)
         if not self.obstacles:
             return np.empty((pts.shape[0], 0))
+        if len(pts) != 1:
+            return self._distances(pts)
+        key = pts.tobytes()
+        memo = self._last_distances
+        if memo and memo[0][0] == key:
+            return memo[0][1].copy()
+        out = self._distances(pts)
+        memo[:] = [(key, out.copy())]
+        return out
+
+    def _distances(self, pts: FloatArray) -> FloatArray:
         index, (north, east, radius, mid, half_h) = self._cylinder_columns
         if len(index) < len(self.obstacles):
             out = np.column_stack(

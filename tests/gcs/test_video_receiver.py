@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.video_receiver import ReceivedFrame, ReceiverLimits, VideoReceiver
+from gcs.video_receiver import MavlinkVideoParser, ReceivedFrame, ReceiverLimits, VideoReceiver
 from sitl.link_model import DelayLine, LinkConfig
 from sitl.video_sender import (
     FRONT_CAMERA,
@@ -511,3 +511,43 @@ def test_heartbeats_between_groups_keep_the_sequence_rule_satisfied() -> None:
         out.extend(_feed_all(receiver, sender.pack_all(group), t0=k * 0.1 + 0.01))
     assert [f.image_index for f in out] == [0, 1, 2]
     assert receiver.stats.chunks_wrong_sequence == 0 and receiver.stats.frames_dropped == 0
+
+
+def _parse_chunks(parser: mavlink2.MAVLink, chunks: list[bytes]) -> list[mavlink2.MAVLink_message]:
+    out: list[mavlink2.MAVLink_message] = []
+    for chunk in chunks:
+        out.extend(parser.parse_buffer(chunk) or [])
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_video_parser_decodes_what_pymavlink_decodes_with_the_same_counters(
+        data: st.DataObject) -> None:
+    packets = [p for f in FRAMES + SIDE_FRAMES for p in f.packets]
+    chunks: list[bytes] = []
+    for p in packets[: data.draw(st.integers(1, len(packets)), label="n")]:
+        action = data.draw(st.sampled_from(["keep", "keep", "flip", "cut", "junk", "join"]))
+        if action == "flip":
+            i = data.draw(st.integers(0, len(p) - 1))
+            p = p[:i] + bytes([p[i] ^ 0x10]) + p[i + 1 :]
+        elif action == "cut":
+            p = p[: data.draw(st.integers(0, len(p)))]
+        elif action == "junk":
+            p = data.draw(st.binary(max_size=20)) + p
+        elif action == "join" and chunks:
+            p = chunks.pop() + p
+        chunks.append(p)
+    reference = mavlink2.MAVLink(None)
+    fast = MavlinkVideoParser(None)
+    reference.robust_parsing = fast.robust_parsing = True
+    expected, got = _parse_chunks(reference, chunks), _parse_chunks(fast, chunks)
+    assert [m.get_type() for m in got] == [m.get_type() for m in expected]
+    for a, b in zip(expected, got, strict=True):
+        assert bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
+        if a.get_type() == "ENCAPSULATED_DATA":
+            assert (b.seqnr, bytes(b.data), b.get_seq(), b.get_srcSystem(),
+                    b.get_srcComponent()) == (a.seqnr, bytes(a.data), a.get_seq(),
+                                              a.get_srcSystem(), a.get_srcComponent())
+    for counter in ("total_packets_received", "total_receive_errors", "total_bytes_received"):
+        assert getattr(fast, counter) == getattr(reference, counter)

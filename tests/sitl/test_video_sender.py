@@ -22,6 +22,7 @@ from sitl.video_sender import (
     camera_image_captured,
     encode_jpeg,
     image_transfer_messages,
+    pack_encapsulated_data,
 )
 from vision.frames import euler_from_quaternion, quaternion_from_euler
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
@@ -178,3 +179,15 @@ def test_camera_heartbeat_announces_a_camera_component() -> None:
     assert hb.type == mavlink2.MAV_TYPE_CAMERA
     assert hb.autopilot == mavlink2.MAV_AUTOPILOT_INVALID
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, mavlink2.MAV_COMP_ID_CAMERA)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 255), st.integers(1, 255), st.integers(1, 255), st.integers(0, 65_535),
+       st.binary(max_size=253), st.booleans())
+def test_direct_encapsulated_data_packing_is_byte_for_byte_pymavlinks(
+        seq: int, sysid: int, compid: int, seqnr: int, head: bytes, zero_tail: bool) -> None:
+    chunk = (head + (bytes(253) if zero_tail else b"\x01" * 253))[:253]
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.seq = seq
+    expected = bytes(mavlink2.MAVLink_encapsulated_data_message(seqnr=seqnr, data=chunk).pack(mav))
+    assert pack_encapsulated_data(seq, sysid, compid, seqnr, chunk) == expected
