@@ -6,7 +6,9 @@
   renders of a red cylinder (the frames of bench/loop_latency.py), single OpenCV thread;
 * EKF predict + update of the functional core (one inertial step and one camera update);
 * OOSM-EKF cost of one fused measurement that is as old as the window allows, for windows
-  of 10, 33 and 100 inertial samples: restore + update + replay of the whole window.
+  of 10, 33 and 100 inertial samples: restore + update + replay of the whole window; the
+  33-sample figure side by side with the same OOSM filter on filterpy's predict / update
+  (`RangeBearingEkf(use_filterpy=True)`), interleaved, medians of 7 rounds (target <= 100 us).
 
 Times are process CPU time (time.process_time), not wall time: the machine is shared, and a
 descheduled process's wall time measures the other processes, not this code. OpenCV runs
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import time
 
 import cv2
@@ -113,10 +116,11 @@ def ekf_step_us(repeats: int = 500, batches: int = 7) -> float:
     return best * 1e6
 
 
-def oosm_fuse_us(window: int, repeats: int = 40) -> float:
-    """Median cost of fusing one measurement captured just inside the window's start."""
+def oosm_fuse_us(window: int, repeats: int = 40, use_filterpy: bool = False) -> float:
+    """Median cost of fusing one measurement captured just inside the window's start
+    (use_filterpy: the same filter on filterpy's predict / update, the reference)."""
     dt = 1 / 30
-    ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0), use_filterpy=use_filterpy)
     costs: list[float] = []
     for r in range(repeats):
         f = OosmEkf(ekf, OosmConfig(window_samples=window, lost_after_s=1e3,
@@ -143,6 +147,13 @@ def main() -> None:
     stage_ms = vision_stage_ms()
     step = ekf_step_us()
     oosm = {w: oosm_fuse_us(w) for w in (10, 33, 100)}
+    # The replay of 33 samples against filterpy's, side by side and interleaved (the machine
+    # is shared): medians of 7 rounds of 100 fused measurements each.
+    rounds = [(oosm_fuse_us(33, 100), oosm_fuse_us(33, 100, use_filterpy=True))
+              for _ in range(7)]
+    oosm[33] = statistics.median(r[0] for r in rounds)
+    oosm_filterpy = statistics.median(r[1] for r in rounds)
+    oosm_ratio = statistics.median(r[0] / r[1] for r in rounds)
     print(f"segmentation 640x480:  {fps_vga:8.1f} fps (1 thread; reference ~490 fps)")
     print(f"segmentation 1280x720: {fps_hd:8.1f} fps (1 thread)")
     print(f"daemon VisionStage:    {stage_ms:8.3f} ms per 640x480 frame (1 thread)")
@@ -150,6 +161,7 @@ def main() -> None:
     for w, us in oosm.items():
         print(f"OOSM fuse, window {w:3d}: {us:8.1f} us per fused measurement "
               f"({us / w:5.1f} us per replayed sample)")
+    print(f"OOSM fuse, window  33, filterpy: {oosm_filterpy:8.1f} us (ratio {oosm_ratio:.2f})")
     if args.json:
         print(json.dumps({
             "segmentation_fps_640x480": fps_vga,
@@ -158,6 +170,8 @@ def main() -> None:
             "ekf_predict_update_us": step,
             "oosm_fuse_us": {str(w): us for w, us in oosm.items()},
             "oosm_fuse_us_per_sample_w33": oosm[33] / 33,
+            "oosm_fuse_us_w33_filterpy": oosm_filterpy,
+            "oosm_w33_vs_filterpy": oosm_ratio,
         }))
 
 

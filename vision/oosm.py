@@ -41,7 +41,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, replace
 from enum import Enum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -79,12 +79,18 @@ class OosmConfig:
                 raise ValueError(f"OosmConfig.{name} must be finite and > 0, got {value}")
 
 
+State = Any
+"""x or P as the filter holds them: arrays, or for the single-object filter the float
+tuples of `RangeBearingEkf.predict_flat` (no array is built per replayed sample)."""
+
+
 class _Snapshot(NamedTuple):
     # A NamedTuple, not a frozen dataclass: one is made per replayed sample, and building a
-    # frozen dataclass costs as much as a third of the closed-form prediction.
+    # frozen dataclass costs as much as a third of the closed-form prediction (the replay
+    # loop builds it with tuple.__new__, skipping the NamedTuple's keyword-handling __new__).
     time_s: float
-    x: FloatArray
-    P: FloatArray
+    x: State
+    P: State
 
 
 class OosmEkf:
@@ -93,6 +99,8 @@ class OosmEkf:
     def __init__(self, ekf: RangeBearingEkf, config: OosmConfig | None = None) -> None:
         self.ekf = ekf
         self.config = config or OosmConfig()
+        # The single-object filter's closed form runs on floats end to end (same numbers).
+        self._flat = ekf.model.n_objects == 1 and not ekf.use_filterpy
         self.stats: Counter[str] = Counter()
         self._samples: list[InertialSample] = []
         self._times: list[float] = []
@@ -119,7 +127,7 @@ class OosmEkf:
         """(x, P) copies at the filter's current time, or None before initialisation."""
         if self._live is None:
             return None
-        return self._live.x.copy(), self._live.P.copy()
+        return self._arrays(self._live)
 
     def estimate(self, object_index: int = 0) -> RangeBearingEstimate | None:
         """Range and bearing of one object at the filter's current time."""
@@ -127,13 +135,36 @@ class OosmEkf:
             return None
         i = object_index
         sl = slice(2 * i, 2 * i + 2)
+        x, p = self._arrays(self._live)
         return RangeBearingEstimate(
             time_s=self._live.time_s,
-            range_m=float(self._live.x[2 * i]),
-            bearing_rad=float(self._live.x[2 * i + 1]),
-            covariance=self._live.P[sl, sl].copy(),
+            range_m=float(x[2 * i]),
+            bearing_rad=float(x[2 * i + 1]),
+            covariance=p[sl, sl].copy(),
             object_index=i,
         )
+
+    def _arrays(self, snap: _Snapshot) -> tuple[FloatArray, FloatArray]:
+        """(x, P) of a snapshot as new arrays."""
+        if self._flat:
+            p = snap.P
+            return np.array(snap.x, dtype=np.float64), np.array(
+                [[p[0], p[1]], [p[2], p[3]]], dtype=np.float64)
+        return snap.x.copy(), snap.P.copy()
+
+    def _predict(self, x: State, p: State, u: InertialSample, dt_s: float
+                 ) -> tuple[State, State]:
+        if self._flat:
+            return self.ekf.predict_flat(x, p, u, dt_s)
+        return self.ekf.predict(x, p, u, dt_s)
+
+    def _update(self, x: State, p: State, z: BearingMeasurement, u: InertialSample
+                ) -> tuple[State, State, bool]:
+        if self._flat:
+            x, p, accepted, _ = self.ekf.update_flat(x, p, z, u)
+            return x, p, accepted
+        result = self.ekf.update(x, p, z, u)
+        return result.x, result.P, result.accepted
 
     # --- inertial data -------------------------------------------------------------------
 
@@ -149,7 +180,7 @@ class OosmEkf:
             previous = self._times[-2] if len(self._times) > 1 else -math.inf
             if self._live.time_s <= previous:
                 try:
-                    x, p = self.ekf.predict(
+                    x, p = self._predict(
                         self._live.x, self._live.P, self._inputs[-1],
                         u.time_s - self._live.time_s,
                     )
@@ -223,7 +254,11 @@ class OosmEkf:
             return Outcome.PENDING_INIT
         self._pending.clear()
         x0, p0 = self.ekf.initial_state(list(group.values()))
-        self._anchor = _Snapshot(t, x0, p0)
+        if self._flat:
+            self._anchor = _Snapshot(t, (float(x0[0]), float(x0[1])),
+                                     tuple(float(v) for v in p0.ravel()))
+        else:
+            self._anchor = _Snapshot(t, x0, p0)
         self._snapshots = [None] * len(self._samples)
         self._meas.clear()
         self._last_fused_s = t
@@ -259,15 +294,15 @@ class OosmEkf:
         live = self._live
         u = self._input_for(z.capture_time_s)
         try:
-            x, p = self.ekf.predict(live.x, live.P, u, z.capture_time_s - live.time_s)
+            x, p = self._predict(live.x, live.P, u, z.capture_time_s - live.time_s)
         except ValueError:
             self._lose_track(numerical=True)
             return Outcome.GATED
-        result = self.ekf.update(x, p, z, u)
-        self._live = _Snapshot(z.capture_time_s, result.x, result.P)
+        x, p, accepted = self._update(x, p, z, u)
+        self._live = _Snapshot(z.capture_time_s, x, p)
         if z.capture_time_s == self._times[-1]:
             self._snapshots[-1] = self._live
-        return Outcome.FUSED if result.accepted else Outcome.GATED
+        return Outcome.FUSED if accepted else Outcome.GATED
 
     def _replay(self, t: float, watch: tuple[float, int] | None = None) -> Outcome:
         """Restore the last snapshot before t and replay every later event (Alg. 4, 1-3)."""
@@ -283,24 +318,29 @@ class OosmEkf:
     ) -> Outcome:
         """From `start`, process samples k.. and the stored measurements after it, in order."""
         x, p, now = start.x, start.P, start.time_s
-        j = bisect.bisect_right(self._meas, (start.time_s, math.inf))
+        meas, times, inputs, snapshots = self._meas, self._times, self._inputs, self._snapshots
+        j = bisect.bisect_right(meas, (start.time_s, math.inf))
+        n_samples, n_meas = len(times), len(meas)
+        predict = self.ekf.predict_flat if self._flat else self._predict
+        update = self._update
+        new_snapshot = tuple.__new__
         outcome = Outcome.FUSED
         try:
-            while k < len(self._samples) or j < len(self._meas):
-                next_sample = self._times[k] if k < len(self._times) else math.inf
-                if j < len(self._meas) and self._meas[j][0] <= next_sample:
-                    mt, seq, z = self._meas[j]
+            while k < n_samples or j < n_meas:
+                next_sample = times[k] if k < n_samples else math.inf
+                if j < n_meas and meas[j][0] <= next_sample:
+                    mt, seq, z = meas[j]
                     u = self._input_for(mt)
-                    x, p = self.ekf.predict(x, p, u, mt - now)
-                    result = self.ekf.update(x, p, z, u)
-                    x, p, now = result.x, result.P, mt
+                    x, p = predict(x, p, u, mt - now)
+                    x, p, accepted = update(x, p, z, u)
+                    now = mt
                     if watch == (mt, seq):
-                        outcome = Outcome.FUSED if result.accepted else Outcome.GATED
+                        outcome = Outcome.FUSED if accepted else Outcome.GATED
                     j += 1
                 else:
-                    x, p = self.ekf.predict(x, p, self._inputs[k], next_sample - now)
+                    x, p = predict(x, p, inputs[k], next_sample - now)
                     now = next_sample
-                    self._snapshots[k] = _Snapshot(now, x, p)
+                    snapshots[k] = new_snapshot(_Snapshot, (now, x, p))
                     k += 1
         except ValueError:
             self._lose_track(numerical=True)
@@ -329,8 +369,9 @@ class OosmEkf:
         if self._live is None:
             return
         bearings = self._live.x[1::2]
-        if now_s - self._last_fused_s > self.config.lost_after_s or np.any(
-            np.abs(bearings) > self.config.max_abs_bearing_rad
+        limit = self.config.max_abs_bearing_rad
+        if now_s - self._last_fused_s > self.config.lost_after_s or (
+            abs(bearings[0]) > limit if self._flat else np.any(np.abs(bearings) > limit)
         ):
             self._lose_track(numerical=False)
 

@@ -208,18 +208,20 @@ def _predict_single(
     h = dt_s / steps
     va, wn, we = u.airspeed_mps, u.wind_north_mps, u.wind_east_mps
     psi, psi_dot, az = u.heading_rad, u.turn_rate_radps, model.camera_azimuth_rad
+    cos, sin, pi, two_pi = math.cos, math.sin, math.pi, 2.0 * math.pi
     # F_total, accumulated as F_step @ F_total.
     f00, f01, f10, f11 = 1.0, 0.0, 0.0, 1.0
     for _ in range(steps):
         look = az + eta
         los = psi + look
-        cl, sl = math.cos(los), math.sin(los)
-        c = va * math.cos(look) + wn * cl + we * sl
-        s = va * math.sin(look) + wn * sl - we * cl
+        cl, sl = cos(los), sin(los)
+        c = va * cos(look) + wn * cl + we * sl
+        s = va * sin(look) + wn * sl - we * cl
         a01 = s * h
         a10 = -s / (rho * rho) * h
         a11 = 1.0 + c / rho * h
-        rho, eta = rho + -c * h, _wrap_float(eta + (s / rho - psi_dot) * h)
+        # eta wrapped as _wrap_float does, inlined (this loop is the OOSM replay's cost).
+        rho, eta = rho + -c * h, (eta + (s / rho - psi_dot) * h + pi) % two_pi - pi
         f00, f01, f10, f11 = (
             f00 + a01 * f10, f01 + a01 * f11, a10 * f00 + a11 * f10, a10 * f01 + a11 * f11,
         )
@@ -326,18 +328,33 @@ class RangeBearingEkf:
     def _predict_fast(
         self, x: FloatArray, P: FloatArray, u: InertialSample, dt_s: float
     ) -> tuple[FloatArray, FloatArray]:
+        (rho, eta), p = self.predict_flat((float(x[0]), float(x[1])), _cov2(P), u, dt_s)
+        return np.array([rho, eta]), np.array([[p[0], p[1]], [p[2], p[3]]])
+
+    def predict_flat(
+        self, x: tuple[float, float], p: _Cov2, u: InertialSample, dt_s: float
+    ) -> tuple[tuple[float, float], _Cov2]:
+        """`predict` of the single-object filter on floats: x = (rho, eta), P as
+        (P00, P01, P10, P11). The same numbers as `predict`, without building arrays (the
+        OOSM replay calls it once per replayed sample)."""
+        if not dt_s > 0.0:
+            if dt_s == 0.0:
+                return x, p
+            raise ValueError(f"dt must be finite and >= 0, got {dt_s}")
+        model = self.model
+        if model.n_objects != 1:
+            raise ValueError("predict_flat is the single-object filter's")
         try:
-            rho, eta, p = _predict_single(
-                float(x[0]), float(x[1]), _cov2(P), u, dt_s, self.model,
-                self.noise.range_psd_m2ps, self.noise.bearing_psd_rad2ps,
-            )
+            rho, eta, p = _predict_single(x[0], x[1], p, u, dt_s, model,
+                                          self.noise.range_psd_m2ps,
+                                          self.noise.bearing_psd_rad2ps)
         except (ArithmeticError, ValueError) as exc:  # 1/rho at rho = 0, cos(inf), ...
             raise ValueError("prediction is not finite") from exc
-        if rho < self.model.min_range_m:
-            raise ValueError(f"range estimate fell below {self.model.min_range_m} m")
+        if rho < model.min_range_m:
+            raise ValueError(f"range estimate fell below {model.min_range_m} m")
         if not math.isfinite(rho + eta + p[0] + p[1] + p[2] + p[3]):
             raise ValueError("prediction is not finite")
-        return np.array([rho, eta]), np.array([[p[0], p[1]], [p[2], p[3]]])
+        return (rho, eta), p
 
     def measurement_model(
         self, x: FloatArray, z: BearingMeasurement, u: InertialSample
@@ -413,9 +430,19 @@ class RangeBearingEkf:
     def _update_fast(
         self, x: FloatArray, P: FloatArray, z: BearingMeasurement, u: InertialSample
     ) -> UpdateResult:
-        if z.object_index >= 1:
+        xf, p, accepted, d2 = self.update_flat((float(x[0]), float(x[1])), _cov2(P), z, u)
+        if not accepted:
+            return UpdateResult(x, P, False, d2)
+        return UpdateResult(np.array(xf), np.array([[p[0], p[1]], [p[2], p[3]]]), True, d2)
+
+    def update_flat(
+        self, x: tuple[float, float], p: _Cov2, z: BearingMeasurement, u: InertialSample
+    ) -> tuple[tuple[float, float], _Cov2, bool, float]:
+        """`update` of the single-object filter on floats (see `predict_flat`):
+        (x, P, accepted, Mahalanobis distance squared); x and P unchanged when gated."""
+        if z.object_index >= 1 or self.model.n_objects != 1:
             raise ValueError(f"object_index {z.object_index} out of range for 1 objects")
-        rho, eta = float(x[0]), float(x[1])
+        rho, eta = x
         # Rows (dh/drho, dh/deta, innovation, variance) in measurement_model's order.
         rows: list[tuple[float, float, float, float]] = []
         if z.bearing_rate_radps is not None:
@@ -429,18 +456,17 @@ class RangeBearingEkf:
             rows.append((-2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius)), 0.0,
                          z.size_rad - 2.0 * math.asin(radius / rho), z.size_std_rad**2))
         try:
-            rho_new, eta_new, p, d2 = _update_single(rho, eta, _cov2(P), rows)
+            rho_new, eta_new, p_new, d2 = _update_single(rho, eta, p, rows)
         except ArithmeticError:  # a zero innovation variance: nothing sensible to fuse
-            return UpdateResult(x, P, False, math.inf)
+            return x, p, False, math.inf
         if not math.isfinite(d2) or d2 > gate_threshold(self.gate_probability, len(rows)):
-            return UpdateResult(x, P, False, d2)
+            return x, p, False, d2
         if (
-            not math.isfinite(rho_new + eta_new + p[0] + p[1] + p[2] + p[3])
+            not math.isfinite(rho_new + eta_new + p_new[0] + p_new[1] + p_new[2] + p_new[3])
             or rho_new < self.model.min_range_m
         ):
-            return UpdateResult(x, P, False, d2)
-        return UpdateResult(np.array([rho_new, eta_new]),
-                            np.array([[p[0], p[1]], [p[2], p[3]]]), True, d2)
+            return x, p, False, d2
+        return (rho_new, eta_new), p_new, True, d2
 
     def initial_state(
         self, measurements: list[BearingMeasurement]
