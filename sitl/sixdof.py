@@ -32,7 +32,13 @@ import numpy as np
 from sitl.aircraft import KinematicState, StabilisedCommand
 from sitl.airframe import Airframe
 from sitl.batch_input import as_batch_field, check_single_step_inputs, check_step_inputs
-from sitl.dynamics import STATE_NAMES, air_data, drag_coefficient, rk4_fields
+from sitl.dynamics import (
+    MIN_AIRSPEED_FOR_AERO_MPS,
+    STATE_NAMES,
+    air_data,
+    drag_coefficient,
+    rk4_fields,
+)
 from sitl.dynamics_scalar import make_scalar_rk4, scalar_airspeed_and_sideslip
 from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
 from sitl.trim import TrimResult, trim
@@ -297,7 +303,43 @@ class SixDofBatch:
             self._state_cache = self._build_state()
         return self._state_cache
 
+    def _build_state_single(self) -> KinematicState:
+        """`_build_state` of one aircraft on floats: the same operations in the same order
+        (math.cos / math.sin give numpy's values; arctan2 and arcsin, whose numpy results
+        differ from the math module's in the last bit, stay numpy's), one backing array."""
+        _, _, _, u, v, w, phi, theta, psi, _, _, _ = x = self._x[0].tolist()
+        wn, we, wd = self._wind[0].tolist()
+        g0, g1, g2 = self._gust[0].tolist()
+        cr, sr, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        cy, sy = math.cos(psi), math.sin(psi)
+        sr_sp, cr_sp = sr * sp, cr * sp
+        r00, r01, r02 = cp * cy, sr_sp * cy - cr * sy, cr_sp * cy + sr * sy
+        r10, r11, r12 = cp * sy, sr_sp * sy + cr * cy, cr_sp * sy - sr * cy
+        r20, r21, r22 = -sp, sr * cp, cr * cp
+        ur = u - (r00 * wn + r10 * we + r20 * wd) - g0
+        vr = v - (r01 * wn + r11 * we + r21 * wd) - g1
+        wr = w - (r02 * wn + r12 * we + r22 * wd) - g2
+        va = math.sqrt(ur * ur + vr * vr + wr * wr)
+        va_safe = min(max(va, MIN_AIRSPEED_FOR_AERO_MPS), math.inf)
+        angles = np.arctan2(np.array([wr, sy]), np.array([ur, cy]))
+        beta = np.arcsin(np.array([min(max(vr / va_safe, -1.0), 1.0)]))
+        buf = np.array([
+            x[0], x[1], x[2],
+            cp * cy * u + (sr * sp * cy - cr * sy) * v + (cr * sp * cy + sr * sy) * w,
+            cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
+            -sp * u + sr * cp * v + cr * cp * w,
+            phi, theta, float(angles[1]), x[9], x[10], x[11], va, float(angles[0]),
+            float(beta[0]), float(self._delta[0, 3]),
+        ])
+        buf.setflags(write=False)
+        return KinematicState(
+            buf[0:1], buf[1:2], buf[2:3], buf[3:6].reshape(1, 3), buf[6:7], buf[7:8],
+            buf[8:9], buf[9:10], buf[10:11], buf[11:12], buf[12:13], buf[13:14], buf[14:15],
+            buf[15:16])
+
     def _build_state(self) -> KinematicState:
+        if self._n == 1:
+            return self._build_state_single()
         x = self._x
         cols = tuple(x[:, i] for i in range(12))
         va, alpha, beta, _, _, _ = air_data(
