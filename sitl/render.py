@@ -27,7 +27,7 @@ For convex objects the silhouette is the convex hull of the projected clipped fr
 faces. `raycast_mask` computes the same mask exactly, pixel by pixel (slow: for tests).
 The mask follows the pixel-centre rule (a pixel belongs to an object if the ray through
 its centre hits it first): each silhouette (and the ground's half-plane) is filled by its
-exact span on every pixel-centre row (`_fill_pixel_centres`), not by cv2.fillPoly, which
+exact span on every pixel-centre row (`fill_pixel_centres`), not by cv2.fillPoly, which
 rounds span ends and smears near-horizontal edges along a row. The image's faces are
 filled by cv2's rule, about half a pixel wider on each side.
 
@@ -35,62 +35,52 @@ Painter's order comes from the separating plane of each pair of overlapping conv
 objects (exact for objects that do not touch); objects that interpenetrate fall back to
 the distance from the camera and can be drawn in the wrong order. A camera inside an
 obstacle draws nothing of it.
+
+The meshes, clipping, fills and obstacle distances live in `sitl.render_geometry`, the
+ground texture in `sitl.render_ground`.
 """
 
 from __future__ import annotations
 
-import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from sitl.raycast import GROUND_HIT, cast_rays
-from sitl.world import COLOR_RGB, Box, Cylinder, Obstacle, Target, World
-from vision.camera import CameraSpec, rotation_camera_from_ned
+from sitl.render_geometry import (
+    FIRST_OBJECT_ID,
+    GROUND_ID,
+    ObstacleDistances,
+    clip_polygon,
+    fill_pixel_centres,
+    obstacle_mesh,
+    shade_bgr,
+)
+from sitl.render_ground import COARSE_FACTOR, ground_levels, ground_texture
+from sitl.world import Target, World
+from vision.camera import CameraSpec
 from vision.frames import FloatArray, rotation_ned_from_body
 
 UInt8Array = NDArray[np.uint8]
 UInt16Array = NDArray[np.uint16]
 
-SKY_ID = 0
-GROUND_ID = 1
-FIRST_OBJECT_ID = 2
 
 _SHIFT = 4  # cv2 fixed-point bits: vertices placed to 1/16 px
 _SCALE = float(1 << _SHIFT)
 # Faces are clipped to the image grown by this many pixels: cv2.fillPoly misplaces the
 # edges of polygons that reach far outside the image (by ~1.5 px at 40 px outside).
 _CLIP_MARGIN_PX = 1.0
-# Ground texture levels, fine to coarse: (downsampling factor of the texture, periods tiled
-# across). The coarse levels are pre-filtered (INTER_AREA) and small, so their warps stay
-# in cache: a row of far ground jumps across the texture.
-_GROUND_LEVELS = ((1, 2), (4, 3), (16, 8), (64, 16))
-_COARSE_FACTOR = 4
 # A level is used on the frame rows where a pixel's footprint on the ground (geometric
 # mean of its steps along and across the line of sight) is under this many of its texels
 # (finer levels first), and that stay on its tiles.
 _MAX_FOOTPRINT_TEXELS = 2.0
-# Relative brightness noise of each texel of every ground texture level.
-_GRAIN_STD = 0.07
 # Sky and haze are sampled every this many pixels and upsampled.
 _LOW_RES_STEP_PX = 8
 
 _HORIZON_BGR = np.array([214.0, 204.0, 196.0])
 _ZENITH_BGR = np.array([185.0, 135.0, 95.0])
-# Towards the sun: from the south-east, 55 deg up.
-_SUN_AZIMUTH_RAD = math.radians(135.0)
-_SUN_ELEVATION_RAD = math.radians(55.0)
-_TO_SUN_NED = np.array(
-    [
-        math.cos(_SUN_ELEVATION_RAD) * math.cos(_SUN_AZIMUTH_RAD),
-        math.cos(_SUN_ELEVATION_RAD) * math.sin(_SUN_AZIMUTH_RAD),
-        -math.sin(_SUN_ELEVATION_RAD),
-    ]
-)
-_AMBIENT = 0.35
 
 
 @dataclass(frozen=True)
@@ -117,9 +107,9 @@ class RenderOptions:
                 raise ValueError(f"RenderOptions.{name} must be finite and > 0, got {value}")
         if self.far_m <= self.near_m:
             raise ValueError("RenderOptions.far_m must be greater than near_m")
-        if self.ground_texture_px < 64 or self.ground_texture_px % _COARSE_FACTOR:
+        if self.ground_texture_px < 64 or self.ground_texture_px % COARSE_FACTOR:
             raise ValueError(f"RenderOptions.ground_texture_px must be >= 64 and a multiple "
-                             f"of {_COARSE_FACTOR}, got {self.ground_texture_px}")
+                             f"of {COARSE_FACTOR}, got {self.ground_texture_px}")
         if self.cylinder_segments < 8:
             raise ValueError(f"RenderOptions.cylinder_segments must be >= 8, got "
                              f"{self.cylinder_segments}")
@@ -139,15 +129,6 @@ class RenderedFrame:
 
 
 @dataclass(frozen=True)
-class _Mesh:
-    vertices: FloatArray  # (V, 3) NED
-    faces: tuple[NDArray[np.int64], ...]
-    normals: FloatArray  # (F, 3) outward
-    anchors: FloatArray  # (F, 3) a point on each face
-    colors_bgr: tuple[tuple[int, int, int], ...] = field(default=())
-
-
-@dataclass(frozen=True)
 class _MeshView:
     """One obstacle as this frame sees it."""
 
@@ -158,237 +139,6 @@ class _MeshView:
     facing: list[int]  # faces turned to the camera
     box: tuple[float, float, float, float]  # screen box (infinite if it crosses the near plane)
     distance_m: float
-
-
-def _shade_bgr(color: str, normal: FloatArray) -> tuple[int, int, int]:
-    r, g, b = COLOR_RGB[color]
-    k = _AMBIENT + (1.0 - _AMBIENT) * max(0.0, float(normal @ _TO_SUN_NED))
-    return (round(b * k), round(g * k), round(r * k))
-
-
-def _mesh_from_parts(
-    vertices: FloatArray, faces: list[NDArray[np.int64]], normals: FloatArray, color: str
-) -> _Mesh:
-    anchors = np.array([vertices[f[0]] for f in faces])
-    colors = tuple(_shade_bgr(color, n) for n in normals)
-    return _Mesh(vertices, tuple(faces), normals, anchors, colors)
-
-
-def cylinder_mesh(cyl: Cylinder, ground_down_m: float, segments: int) -> _Mesh:
-    """Prism of `segments` sides whose silhouette width averages the true diameter."""
-    # Inscribed polygons look up to R (1 - cos(pi/n)) too thin; this radius splits the error.
-    r = 2.0 * cyl.radius_m / (1.0 + math.cos(math.pi / segments))
-    theta = 2.0 * math.pi * np.arange(segments) / segments
-    ring_n = cyl.north_m + r * np.cos(theta)
-    ring_e = cyl.east_m + r * np.sin(theta)
-    bottom = np.column_stack([ring_n, ring_e, np.full(segments, ground_down_m - cyl.base_m)])
-    top = np.column_stack([ring_n, ring_e, np.full(segments, ground_down_m - cyl.top_m)])
-    vertices = np.vstack([bottom, top])
-    k = np.arange(segments)
-    k1 = (k + 1) % segments
-    faces = [np.array([k[i], k1[i], k1[i] + segments, k[i] + segments]) for i in range(segments)]
-    mid = theta + math.pi / segments
-    normals = [np.column_stack([np.cos(mid), np.sin(mid), np.zeros(segments)])]
-    faces.append(np.arange(segments, 2 * segments))
-    faces.append(np.arange(segments))
-    normals.append(np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]))
-    return _mesh_from_parts(vertices, faces, np.vstack(normals), cyl.color)
-
-
-def box_mesh(box: Box, ground_down_m: float) -> _Mesh:
-    """The six faces of a box."""
-    corners = box.corners_ne()
-    bottom = np.column_stack([corners, np.full(4, ground_down_m - box.base_m)])
-    top = np.column_stack([corners, np.full(4, ground_down_m - box.top_m)])
-    vertices = np.vstack([bottom, top])
-    faces = []
-    normals = []
-    centre = np.array([box.north_m, box.east_m])
-    for i in range(4):
-        j = (i + 1) % 4
-        faces.append(np.array([i, j, j + 4, i + 4]))
-        outward = 0.5 * (corners[i] + corners[j]) - centre
-        outward = outward / np.linalg.norm(outward)
-        normals.append([outward[0], outward[1], 0.0])
-    faces.append(np.arange(4, 8))
-    faces.append(np.arange(4))
-    normals.extend([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
-    return _mesh_from_parts(vertices, faces, np.array(normals), box.color)
-
-
-def _obstacle_mesh(ob: Obstacle, ground_down_m: float, segments: int) -> _Mesh:
-    if isinstance(ob, Cylinder):
-        return cylinder_mesh(ob, ground_down_m, segments)
-    return box_mesh(ob, ground_down_m)
-
-
-@functools.lru_cache(maxsize=4)
-def ground_texture(size_px: int, seed: int) -> UInt8Array:
-    """A tileable BGR texture of grass and soil with fine grain (periodic 1/f noise by FFT).
-
-    Pure in (size, seed) and read-only, so renderers of one scenario share one copy.
-    """
-    rng = np.random.default_rng(seed)
-    freq = np.fft.fftfreq(size_px)
-    k = np.hypot(freq[:, None], freq[None, :])
-    k[0, 0] = 1.0
-
-    def field(beta: float) -> FloatArray:
-        spectrum = np.fft.fft2(rng.standard_normal((size_px, size_px))) / k**beta
-        spectrum[0, 0] = 0.0
-        x = np.fft.ifft2(spectrum).real
-        return np.asarray((x - x.mean()) / (x.std() + 1e-12), dtype=float)
-
-    soil_mix = 1.0 / (1.0 + np.exp(-2.0 * field(2.2)))
-    brightness = 1.0 + 0.12 * field(1.3) + _GRAIN_STD * rng.standard_normal((size_px, size_px))
-    grass = np.array([55.0, 115.0, 80.0])
-    soil = np.array([60.0, 95.0, 125.0])
-    bgr = grass * (1.0 - soil_mix[..., None]) + soil * soil_mix[..., None]
-    bgr = bgr * brightness[..., None]
-    texture: UInt8Array = np.clip(bgr, 0.0, 255.0).astype(np.uint8)
-    texture.setflags(write=False)
-    return texture
-
-
-@dataclass(frozen=True)
-class _GroundLevel:
-    texture: UInt8Array  # tiled, read-only
-    texel_m: float
-    tiles: int
-    centre_offset_texels: float  # texel-centre shift, in fine texels, onto the fine grid
-    reach_m: float  # least distance from the camera to the edge of the tiles
-
-
-@functools.lru_cache(maxsize=4)
-def _ground_levels(size_px: int, seed: int, m_per_px: float) -> tuple[_GroundLevel, ...]:
-    """The tiled levels of `ground_texture` the renderer warps, fine to coarse.
-
-    cv2 warps fast only inside the source image (BORDER_WRAP is ~8x slower), hence the
-    pre-tiling; shared, read-only, by every renderer of one texture.
-    """
-    texture = ground_texture(size_px, seed)
-    rng = np.random.default_rng([seed, 1])
-    period_m = size_px * m_per_px
-    levels = []
-    for factor, tiles in _GROUND_LEVELS:
-        tile_px = max(4, size_px // factor)
-        if tile_px == size_px:
-            tile = texture
-        else:
-            # Averaging removes the texels' grain; each coarse level gets its own back, so
-            # distant ground keeps pixel-scale contrast (as real fields do) instead of
-            # fading to a flat colour.
-            area = cv2.resize(texture, (tile_px, tile_px), interpolation=cv2.INTER_AREA)
-            grain = 1.0 + _GRAIN_STD * rng.standard_normal((tile_px, tile_px, 1))
-            tile = np.clip(area * grain, 0.0, 255.0).astype(np.uint8)
-        tiled = np.ascontiguousarray(np.tile(tile, (tiles, tiles, 1)))
-        tiled.setflags(write=False)
-        ratio = size_px / tile_px
-        levels.append(_GroundLevel(tiled, period_m / tile_px, tiles, 0.5 * (ratio - 1.0),
-                                   (0.5 * tiles - 0.5) * period_m))
-    return tuple(levels)
-
-
-def _clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
-    """Sutherland-Hodgman: the part of a convex polygon (k, 3) where planes @ [p, 1] >= 0."""
-    # Plain floats: the polygons are a handful of vertices, where numpy's per-call cost
-    # would dominate.
-    pts: list[list[float]] = poly.tolist()
-    for nx, ny, nz, d in planes.tolist():
-        if len(pts) < 3:
-            break
-        dist = [nx * x + ny * y + nz * z + d for x, y, z in pts]
-        if min(dist) >= 0.0:
-            continue
-        if max(dist) < 0.0:
-            return np.empty((0, 3))
-        out: list[list[float]] = []
-        k = len(pts)
-        for i in range(k):
-            j = i + 1 if i + 1 < k else 0
-            di, dj = dist[i], dist[j]
-            if di >= 0.0:
-                out.append(pts[i])
-            if (di >= 0.0) != (dj >= 0.0):
-                t = di / (di - dj)
-                pi, pj = pts[i], pts[j]
-                out.append([pi[0] + t * (pj[0] - pi[0]), pi[1] + t * (pj[1] - pi[1]),
-                            pi[2] + t * (pj[2] - pi[2])])
-        pts = out
-    return np.array(pts, dtype=float).reshape(-1, 3)
-
-
-def _fill_pixel_centres(mask: UInt16Array, poly_px: FloatArray, value: int) -> None:
-    """Set `value` on the pixels whose centres lie in a convex polygon (k, 2) of pixel
-    coordinates (boundary included): per pixel-centre row, the columns ceil(x_left) ..
-    floor(x_right) of the polygon's exact span on that row.
-
-    cv2.fillPoly cannot do this: it rounds the span ends, and a near-horizontal edge fills
-    its whole run on the row its y rounds to.
-    """
-    h_px, w_px = mask.shape
-    if len(poly_px) < 3:
-        return
-    y_lo = max(math.ceil(float(poly_px[:, 1].min())), 0)
-    y_hi = min(math.floor(float(poly_px[:, 1].max())), h_px - 1)
-    if y_lo > y_hi:
-        return
-    rows = np.arange(y_lo, y_hi + 1, dtype=float)[:, None]
-    p0, p1 = poly_px, np.roll(poly_px, -1, axis=0)
-    dy = p1[:, 1] - p0[:, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (rows - p0[:, 1]) / dy
-    crossing = (t >= 0.0) & (t <= 1.0) & (dy != 0.0)
-    x = p0[:, 0] + np.where(crossing, t, 0.0) * (p1[:, 0] - p0[:, 0])
-    # A horizontal edge on a row contributes both its ends.
-    flat = (dy == 0.0) & (p0[:, 1] == rows)
-    lo_candidates = np.where(crossing, x, np.inf)
-    hi_candidates = np.where(crossing, x, -np.inf)
-    lo_candidates = np.minimum(lo_candidates, np.where(flat, np.minimum(p0[:, 0], p1[:, 0]),
-                                                       np.inf))
-    hi_candidates = np.maximum(hi_candidates, np.where(flat, np.maximum(p0[:, 0], p1[:, 0]),
-                                                       -np.inf))
-    left = np.maximum(np.ceil(lo_candidates.min(axis=1)), 0.0)
-    right = np.minimum(np.floor(hi_candidates.max(axis=1)), w_px - 1.0)
-    for row, c0, c1 in zip(range(y_lo, y_hi + 1), left.tolist(), right.tolist(), strict=True):
-        if c0 <= c1:
-            mask[row, int(c0) : int(c1) + 1] = value
-
-
-class _ObstacleDistances:
-    """`World.obstacle_distances_m` from one point to every obstacle, vectorised over the
-    obstacles (the same signed distances: negative inside)."""
-
-    def __init__(self, world: World) -> None:
-        obstacles = world.obstacles
-        g = world.ground.down_m
-        self._north = np.array([ob.north_m for ob in obstacles], dtype=float)
-        self._east = np.array([ob.east_m for ob in obstacles], dtype=float)
-        self._is_box = np.array([isinstance(ob, Box) for ob in obstacles], dtype=bool)
-        yaw = np.array([ob.yaw_rad if isinstance(ob, Box) else 0.0 for ob in obstacles])
-        self._cos, self._sin = np.cos(yaw), np.sin(yaw)
-        # Half extents along / across the box (a cylinder: its radius, and no second axis).
-        self._half_a = np.array([0.5 * ob.length_m if isinstance(ob, Box) else ob.radius_m
-                                 for ob in obstacles], dtype=float)
-        self._half_b = np.array([0.5 * ob.width_m if isinstance(ob, Box) else 0.0
-                                 for ob in obstacles], dtype=float)
-        self._mid_down = np.array([g - (ob.base_m + 0.5 * ob.height_m) for ob in obstacles],
-                                  dtype=float)
-        self._half_h = np.array([0.5 * ob.height_m for ob in obstacles], dtype=float)
-
-    def signed_distance_m(self, point_ned: FloatArray) -> FloatArray:
-        """(M,) signed distance from one NED point to each obstacle's surface."""
-        dn = float(point_ned[0]) - self._north
-        de = float(point_ned[1]) - self._east
-        along = self._cos * dn + self._sin * de
-        across = self._cos * de - self._sin * dn
-        qa = np.where(self._is_box, np.abs(along), np.hypot(dn, de)) - self._half_a
-        qb = np.where(self._is_box, np.abs(across) - self._half_b, -np.inf)
-        qv = np.abs(self._mid_down - float(point_ned[2])) - self._half_h
-        outside = np.sqrt(np.maximum(qa, 0.0) ** 2 + np.maximum(qb, 0.0) ** 2
-                          + np.maximum(qv, 0.0) ** 2)
-        inside = np.minimum(np.maximum(np.maximum(qa, qb), qv), 0.0)
-        return np.asarray(outside + inside, dtype=float)
 
 
 class CameraRenderer:
@@ -404,8 +154,8 @@ class CameraRenderer:
         self.options = options or RenderOptions()
         opts = self.options
         g = world.ground.down_m
-        self._meshes = [_obstacle_mesh(ob, g, opts.cylinder_segments) for ob in world.obstacles]
-        self._distances = _ObstacleDistances(world)
+        self._meshes = [obstacle_mesh(ob, g, opts.cylinder_segments) for ob in world.obstacles]
+        self._distances = ObstacleDistances(world)
         counts = [len(m.vertices) for m in self._meshes]
         self._vertex_ends = np.cumsum(counts, dtype=np.int64)
         self._vertex_starts = self._vertex_ends - np.asarray(counts, dtype=np.int64)
@@ -426,7 +176,7 @@ class CameraRenderer:
         self._r_cb = spec.rotation_camera_from_body()
         self._planes_between: dict[tuple[int, int], tuple[FloatArray, float] | None] = {}
         texture_seed = opts.seed if opts.texture_seed is None else opts.texture_seed
-        self._levels = _ground_levels(opts.ground_texture_px, texture_seed, opts.ground_m_per_px)
+        self._levels = ground_levels(opts.ground_texture_px, texture_seed, opts.ground_m_per_px)
         self._fine_texel_m = opts.ground_m_per_px
         self._period_m = opts.ground_texture_px * opts.ground_m_per_px
         mean = ground_texture(opts.ground_texture_px, texture_seed).reshape(-1, 3).mean(axis=0)
@@ -663,8 +413,8 @@ class CameraRenderer:
         frame = np.array([[-0.5, -0.5, 0.0], [w_px - 0.5, -0.5, 0.0],
                           [w_px - 0.5, h_px - 0.5, 0.0], [-0.5, h_px - 0.5, 0.0]])
         half_plane = np.array([[a, b, 0.0, c * f - a * cx - b * cy]])
-        poly = _clip_polygon(frame, half_plane)
-        _fill_pixel_centres(mask, poly[:, :2], GROUND_ID)
+        poly = clip_polygon(frame, half_plane)
+        fill_pixel_centres(mask, poly[:, :2], GROUND_ID)
         return mask
 
     def _separating_plane(self, a: int, b: int) -> tuple[FloatArray, float] | None:
@@ -768,7 +518,7 @@ class CameraRenderer:
             if whole[k]:
                 pts = view.projected[face]
             else:
-                poly = _clip_polygon(view.cam_verts[face], cutting)
+                poly = clip_polygon(view.cam_verts[face], cutting)
                 if len(poly) < 3:
                     continue
                 pts = self._project(poly)
@@ -776,7 +526,7 @@ class CameraRenderer:
             outline.append(pts)
         if mask is not None and outline:
             hull = np.asarray(cv2.convexHull(np.vstack(outline)), dtype=float).reshape(-1, 2)
-            _fill_pixel_centres(mask, hull / _SCALE, self.obstacle_id(index))
+            fill_pixel_centres(mask, hull / _SCALE, self.obstacle_id(index))
 
     def _draw_target(
         self,
@@ -797,14 +547,14 @@ class CameraRenderer:
             [[north - half, east - half, g], [north - half, east + half, g],
              [north + half, east + half, g], [north + half, east - half, g]]
         )
-        poly = _clip_polygon((corners - cam) @ r_cn.T, self._planes)
+        poly = clip_polygon((corners - cam) @ r_cn.T, self._planes)
         if len(poly) < 3:
             return
         pts = self._project(poly)
-        color = _shade_bgr(target.color, np.array([0.0, 0.0, -1.0]))
+        color = shade_bgr(target.color, np.array([0.0, 0.0, -1.0]))
         cv2.fillPoly(image, [pts], color, cv2.LINE_8, _SHIFT)
         if mask is not None:
-            _fill_pixel_centres(mask, pts.astype(float) / _SCALE, self.target_id(index))
+            fill_pixel_centres(mask, pts.astype(float) / _SCALE, self.target_id(index))
 
     def _motion_blur(
         self,
@@ -831,44 +581,6 @@ class CameraRenderer:
         cv2.line(kernel, p0, p1, 1.0, 1)
         kernel /= kernel.sum()
         return np.asarray(cv2.filter2D(image, -1, kernel), dtype=np.uint8)
-
-
-def raycast_mask(
-    world: World,
-    spec: CameraSpec,
-    position_ned: FloatArray,
-    roll_rad: float,
-    pitch_rad: float,
-    yaw_rad: float,
-    time_s: float = 0.0,
-    far_m: float = math.inf,
-) -> UInt16Array:
-    """The object-id mask by casting one ray per pixel centre: exact, slow, for tests.
-
-    Targets (flat on the ground) cover a ground pixel whose ground point lies in their square.
-    """
-    cam = np.asarray(position_ned, dtype=float).reshape(3)
-    r_nc = rotation_camera_from_ned(spec, roll_rad, pitch_rad, yaw_rad).T
-    f = spec.focal_px
-    cx, cy = spec.principal_point_px
-    uu, vv = np.meshgrid(np.arange(spec.width_px), np.arange(spec.height_px))
-    rays_cam = np.column_stack([(uu.ravel() - cx) / f, (vv.ravel() - cy) / f,
-                                np.ones(uu.size)])
-    rays = rays_cam @ r_nc.T
-    hits = cast_rays(world, cam, rays, max_range_m=far_m)
-    ids = np.where(hits.hit_index >= 0, hits.hit_index + FIRST_OBJECT_ID, SKY_ID)
-    ids = np.where(hits.hit_index == GROUND_HIT, GROUND_ID, ids)
-    unit = rays / np.linalg.norm(rays, axis=1)[:, None]
-    ground = hits.hit_index == GROUND_HIT
-    point = cam[None, :] + unit * np.where(ground, hits.distance_m, 0.0)[:, None]
-    for j, target in enumerate(world.targets):
-        north, east = target.position_ne(time_s)
-        half = 0.5 * target.size_m
-        inside = (
-            ground & (np.abs(point[:, 0] - north) <= half) & (np.abs(point[:, 1] - east) <= half)
-        )
-        ids = np.where(inside, FIRST_OBJECT_ID + len(world.obstacles) + j, ids)
-    return np.asarray(ids.reshape(spec.height_px, spec.width_px).astype(np.uint16))
 
 
 def camera_position_ned(position_ned: FloatArray, roll_rad: float, pitch_rad: float,

@@ -10,14 +10,8 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from sitl.render import (
-    FIRST_OBJECT_ID,
-    GROUND_ID,
-    SKY_ID,
-    CameraRenderer,
-    RenderOptions,
-    raycast_mask,
-)
+from sitl.render import CameraRenderer, RenderOptions
+from sitl.render_geometry import FIRST_OBJECT_ID, GROUND_ID, SKY_ID, raycast_mask
 from sitl.video_sender import encode_jpeg
 from sitl.world import Box, Cylinder, Target, World
 from vision.camera import CameraSpec, project_points_ned
@@ -238,11 +232,11 @@ def test_camera_offset_rotates_with_the_body() -> None:
 def test_vectorised_obstacle_distances_match_the_world(
     north: float, east: float, down: float
 ) -> None:
-    from sitl.render import _ObstacleDistances
+    from sitl.render_geometry import ObstacleDistances
 
     point = np.array([north, east, down])
     expected = SCENE.obstacle_distances_m(point)[0]
-    assert _ObstacleDistances(SCENE).signed_distance_m(point) == pytest.approx(
+    assert ObstacleDistances(SCENE).signed_distance_m(point) == pytest.approx(
         expected, abs=1e-9
     )
 
@@ -253,13 +247,13 @@ def test_vectorised_obstacle_distances_match_the_world(
 def test_pixel_centre_fill_covers_exactly_the_centres_inside_the_polygon(
     points: list[tuple[float, float]], squash: float
 ) -> None:
-    from sitl.render import _fill_pixel_centres
+    from sitl.render_geometry import fill_pixel_centres
 
     pts = np.array(points, dtype=np.float64)
     pts[:, 1] = 20.0 + (pts[:, 1] - 20.0) * squash  # down to slivers and flat polygons
     hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(float)
     mask = np.zeros((30, 40), dtype=np.uint16)
-    _fill_pixel_centres(mask, hull, 7)
+    fill_pixel_centres(mask, hull, 7)
     vv, uu = np.mgrid[0:30, 0:40]
     centres = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
     if len(hull) < 3:
