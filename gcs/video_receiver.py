@@ -316,7 +316,6 @@ class VideoReceiver:
 
     def feed(self, msg: Any, now_s: float) -> list[ReceivedFrame]:
         """Consume one decoded MAVLink message received at `now_s`; frames it completes."""
-        self._check_time(now_s)
         self.expire(now_s)
         out: list[ReceivedFrame] = []
         kind = msg.get_type()
@@ -337,6 +336,8 @@ class VideoReceiver:
     def expire(self, now_s: float) -> int:
         """Drop the incomplete frames whose timeout has passed at `now_s`; how many it dropped."""
         self._check_time(now_s)
+        if not self._assemblies:
+            return 0
         timeout = self.limits.frame_timeout_s
         late = [s for s, a in self._assemblies.items() if now_s - a.started_at_s > timeout]
         for source in late:

@@ -25,6 +25,7 @@ whatever dt `step` receives.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,7 @@ from sitl.dynamics import (
     drag_coefficient,
     rk4_fields,
 )
-from sitl.dynamics_scalar import make_scalar_rk4, scalar_airspeed_and_sideslip
+from sitl.dynamics_scalar import make_scalar_rk4
 from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
 from sitl.trim import TrimResult, trim
 from sitl.wind import GustModel
@@ -220,6 +221,70 @@ def inner_loop_controls(
     return (elevator, aileron, rudder, throttle), (i_roll, i_va, i_beta)
 
 
+ScalarInnerLoops = Callable[
+    [tuple[float, ...], tuple[float, float, float], tuple[float, float, float],
+     tuple[float, float, float], tuple[float, float, float], float],
+    tuple[tuple[float, float, float, float], tuple[float, float, float]]]
+
+
+def make_scalar_inner_loops(gains: InnerLoopGains,
+                            trim_delta: tuple[float, float, float, float]) -> ScalarInnerLoops:
+    """One aircraft's `scalar_airspeed_and_sideslip` + `inner_loop_controls` (SCALAR_OPS) as
+    one closure over floats: loops(x, wind, gust, command, integrators, h) -> (controls,
+    integrators). The same operations in the same order (so the same numbers), with the
+    gains bound once and sin(phi), cos(theta) shared by the air data and the turn rates."""
+    g = gains
+    td0, td1, td2, td3 = trim_delta
+    roll_lim, pitch_lim = g.roll_limit_rad, g.pitch_limit_rad
+    elev_lim, ail_lim, rud_lim = g.elevator_limit_rad, g.aileron_limit_rad, g.rudder_limit_rad
+    kp_pitch, kd_pitch, k_yaw, ki_beta = g.kp_pitch, g.kd_pitch, g.k_yaw_damper, g.ki_sideslip
+    kp_roll, ki_roll, kd_roll = g.kp_roll, g.ki_roll, g.kd_roll
+    kp_va, ki_va, grav = g.kp_airspeed, g.ki_airspeed, g.gravity_mps2
+    max_bank, va_min = _MAX_BANK_FOR_TURN_RATE_RAD, MIN_AIRSPEED_FOR_AERO_MPS
+    sin, cos, tan, sqrt, asin = math.sin, math.cos, math.tan, math.sqrt, math.asin
+
+    def loops(
+        x: tuple[float, ...], wind: tuple[float, float, float],
+        gust: tuple[float, float, float], command: tuple[float, float, float],
+        integrators: tuple[float, float, float], h: float,
+    ) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+        _, _, _, u, v, w, phi, theta, psi, p, q, r = x
+        cr, sr, cp, sp, cy, sy = cos(phi), sin(phi), cos(theta), sin(theta), cos(psi), sin(psi)
+        wn, we, wd = wind
+        ur = u - (cp * cy * wn + cp * sy * we - sp * wd) - gust[0]
+        vr = v - ((sr * sp * cy - cr * sy) * wn + (sr * sp * sy + cr * cy) * we
+                  + sr * cp * wd) - gust[1]
+        wr = w - ((cr * sp * cy + sr * sy) * wn + (cr * sp * sy - sr * cy) * we
+                  + cr * cp * wd) - gust[2]
+        va = sqrt(ur * ur + vr * vr + wr * wr)
+        sb = vr / (va if va > va_min else va_min)
+        beta = asin(1.0 if sb > 1.0 else -1.0 if sb < -1.0 else sb)
+        roll_c, pitch_c, va_c = command
+        i_roll, i_va, i_beta = integrators
+        e_roll = (-roll_lim if roll_c < -roll_lim else roll_lim if roll_c > roll_lim
+                  else roll_c) - phi
+        e_pitch = (-pitch_lim if pitch_c < -pitch_lim else pitch_lim if pitch_c > pitch_lim
+                   else pitch_c) - theta
+        e_va = va_c - va
+        va_safe = 1.0 if va < 1.0 else va
+        sphi_g_va = grav / va_safe * sr * cp
+        bank = -max_bank if phi < -max_bank else max_bank if phi > max_bank else phi
+        q_turn = sphi_g_va * tan(bank)
+        e_raw = td0 + kp_pitch * e_pitch - kd_pitch * (q - q_turn)
+        elevator = -elev_lim if e_raw < -elev_lim else elev_lim if e_raw > elev_lim else e_raw
+        r_raw = td2 - k_yaw * (r - sphi_g_va) + ki_beta * i_beta
+        rudder = -rud_lim if r_raw < -rud_lim else rud_lim if r_raw > rud_lim else r_raw
+        a_raw = (td1 + kp_roll * e_roll + ki_roll * i_roll - kd_roll * p)
+        aileron = -ail_lim if a_raw < -ail_lim else ail_lim if a_raw > ail_lim else a_raw
+        t_raw = td3 + kp_va * e_va + ki_va * i_va
+        throttle = 0.0 if t_raw < 0.0 else 1.0 if t_raw > 1.0 else t_raw
+        return (elevator, aileron, rudder, throttle), (
+            i_roll + h * e_roll * (aileron == a_raw), i_va + h * e_va * (throttle == t_raw),
+            i_beta + h * beta * (rudder == r_raw))
+
+    return loops
+
+
 CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
 
 
@@ -277,6 +342,7 @@ class SixDofBatch:
         self._scalar_rk4 = make_scalar_rk4(self.airframe)
         d = self.trim.delta
         self._trim_delta = (float(d[0]), float(d[1]), float(d[2]), float(d[3]))
+        self._scalar_loops = make_scalar_inner_loops(self.gains, self._trim_delta)
         # `state` is read several times per step (autopilot, wind, telemetry, sensors): it is
         # built once after each step and handed out read-only.
         self._state_cache: KinematicState | None = None
@@ -382,17 +448,15 @@ class SixDofBatch:
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / substeps
-        ops = SCALAR_OPS
         x = tuple(self._x[0].tolist())
         cmd = (roll_c, pitch_c, va_c)
         gust = tuple(self._gust[0].tolist())
-        integ = tuple(self._integrators[0].tolist())
-        trim_delta = self._trim_delta
+        g0, g1, g2 = self._integrators[0].tolist()
+        integ = (g0, g1, g2)
         delta = tuple(self._delta[0].tolist())
-        gains, rk4 = self.gains, self._scalar_rk4
+        loops, rk4 = self._scalar_loops, self._scalar_rk4
         for _ in range(substeps):
-            air = scalar_airspeed_and_sideslip(x, w, gust)
-            delta, integ = inner_loop_controls(x, air, cmd, trim_delta, integ, gains, h, ops)
+            delta, integ = loops(x, w, gust, cmd, integ, h)
             x = rk4(x, delta, w, gust, h)
             if self._gusts is not None:
                 g = self._gusts.step(h)

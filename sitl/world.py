@@ -60,6 +60,12 @@ def _require_color(owner: str, color: str) -> None:
 
 
 def _points(points_ned: FloatArray) -> FloatArray:
+    if (isinstance(points_ned, np.ndarray) and points_ned.shape == (3,)
+            and points_ned.dtype == np.float64):
+        # One position (a flight step asks several times): the same checks on floats.
+        if not all(map(math.isfinite, points_ned.tolist())):
+            raise ValueError("points must be finite")
+        return points_ned.reshape(1, 3)
     pts = np.atleast_2d(np.asarray(points_ned, dtype=float))
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {np.shape(points_ned)}")
