@@ -10,6 +10,10 @@ scenario's full duration) exactly as `gcs sweep` does (`gcs.sweep.randomised_sce
   sim_s_per_wall_s_flights  the same over the span from the first task's start to the last
                             one's end as the tasks report it (without the cluster's start-up)
   flight_wall_s_median      median wall time of one flight (its own clock, in its worker)
+  flight_cpu_s_median       median CPU time of one flight in its worker process
+  sim_s_per_cpu_s_x_workers duration / flight_cpu_s_median x workers: the throughput the
+                            workers give with a core each to themselves (what the wall
+                            figures approach on an idle machine; immune to other load)
   flights_per_hour          at sim_s_per_wall_s
   success_rate              of the runs (a sanity check that the flights are real)
 
@@ -38,9 +42,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def timed_run(task: tuple[Any, float | None, float]) -> dict[str, Any]:
     """`gcs.sweep.run_one` with the worker's wall-clock start and end (time.time)."""
-    start = time.time()
+    start, cpu = time.time(), time.process_time()
     result = run_one(task)
-    return {**result, "_start_unix_s": start, "_end_unix_s": time.time()}
+    return {**result, "_start_unix_s": start, "_end_unix_s": time.time(),
+            "_cpu_s": time.process_time() - cpu}
 
 
 def measure(scenario_path: Path, runs: int, workers: int, duration_s: float | None,
@@ -73,6 +78,9 @@ def measure(scenario_path: Path, runs: int, workers: int, duration_s: float | No
         "sim_s_per_wall_s_flights": simulated / flights_span,
         "flight_wall_s_median": statistics.median(r["wall_time_s"] for r in results
                                                   if "wall_time_s" in r),
+        "flight_cpu_s_median": statistics.median(r["_cpu_s"] for r in results),
+        "sim_s_per_cpu_s_x_workers": max(workers, 1) * duration / statistics.median(
+            r["_cpu_s"] for r in results),
         "flights_per_hour": 3600.0 * rate / duration,
         "success_rate": summary["success_rate"], "errors": summary["errors"],
     }

@@ -10,14 +10,14 @@ speed: tests/sitl/test_dynamics.py checks it against `sitl.dynamics.derivative` 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from sitl.airframe import Airframe
 from sitl.dynamics import MIN_AIRSPEED_FOR_AERO_MPS
 
 Vec12 = tuple[float, ...]
-ScalarDerivative = Callable[[Vec12, tuple[float, float, float, float], tuple[float, float, float],
-                             tuple[float, float, float]], Vec12]
+ScalarDerivative = Callable[[Sequence[float], tuple[float, float, float, float],
+                             tuple[float, float, float], tuple[float, float, float]], Vec12]
 ScalarRk4 = Callable[[Vec12, tuple[float, float, float, float], tuple[float, float, float],
                       tuple[float, float, float], float], Vec12]
 
@@ -46,7 +46,7 @@ def make_scalar_derivative(af: Airframe) -> ScalarDerivative:
     va_min = MIN_AIRSPEED_FOR_AERO_MPS
 
     def f(
-        x: Vec12,
+        x: Sequence[float],
         delta: tuple[float, float, float, float],
         wind: tuple[float, float, float],
         gust: tuple[float, float, float],
@@ -121,10 +121,11 @@ def make_scalar_rk4(af: Airframe) -> ScalarRk4:
         h: float,
     ) -> Vec12:
         hh = 0.5 * h
+        # The stages stay lists: f only unpacks them (a tuple() per stage is pure cost).
         k1 = f(x, delta, wind, gust)
-        k2 = f(tuple([a + hh * d for a, d in zip(x, k1)]), delta, wind, gust)  # noqa: B905
-        k3 = f(tuple([a + hh * d for a, d in zip(x, k2)]), delta, wind, gust)  # noqa: B905
-        k4 = f(tuple([a + h * d for a, d in zip(x, k3)]), delta, wind, gust)  # noqa: B905
+        k2 = f([a + hh * d for a, d in zip(x, k1)], delta, wind, gust)  # noqa: B905
+        k3 = f([a + hh * d for a, d in zip(x, k2)], delta, wind, gust)  # noqa: B905
+        k4 = f([a + h * d for a, d in zip(x, k3)], delta, wind, gust)  # noqa: B905
         h6 = h / 6.0
         return tuple([
             a + h6 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)

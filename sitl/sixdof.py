@@ -285,6 +285,10 @@ def make_scalar_inner_loops(gains: InnerLoopGains,
     return loops
 
 
+_F3 = tuple[float, float, float]
+_SingleState = tuple[tuple[float, ...], tuple[float, ...], _F3, _F3, _F3]
+"""One aircraft's x (12), delta (4), integrators, gust and wind, as floats."""
+
 CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
 
 
@@ -346,6 +350,9 @@ class SixDofBatch:
         # `state` is read several times per step (autopilot, wind, telemetry, sensors): it is
         # built once after each step and handed out read-only.
         self._state_cache: KinematicState | None = None
+        # One aircraft steps on floats: its (x, delta, integrators, gust, wind) tuples after
+        # the last step, written back into the arrays above only when they are read.
+        self._single: _SingleState | None = None
 
     @property
     def n(self) -> int:
@@ -354,12 +361,25 @@ class SixDofBatch:
     def state_names(self) -> tuple[str, ...]:
         return STATE_NAMES + CONTROL_COLUMNS
 
+    def _flush(self) -> None:
+        """Write one aircraft's float state of the last steps into the arrays."""
+        if self._single is not None:
+            x, delta, integ, gust, wind = self._single
+            self._x[0, :] = x
+            self._delta[0, :] = delta
+            self._integrators[0, :] = integ
+            self._gust[0, :] = gust
+            self._wind[0, :] = wind
+            self._single = None
+
     def full_state(self) -> FloatArray:
+        self._flush()
         return np.hstack([self._x, self._delta])
 
     @property
     def controls(self) -> FloatArray:
         """(N, 4) last controls applied: elevator, aileron, rudder (rad), throttle."""
+        self._flush()
         return self._delta.copy()
 
     @property
@@ -373,9 +393,15 @@ class SixDofBatch:
         """`_build_state` of one aircraft on floats: the same operations in the same order
         (math.cos / math.sin give numpy's values; arctan2 and arcsin, whose numpy results
         differ from the math module's in the last bit, stay numpy's), one backing array."""
-        _, _, _, u, v, w, phi, theta, psi, _, _, _ = x = self._x[0].tolist()
-        wn, we, wd = self._wind[0].tolist()
-        g0, g1, g2 = self._gust[0].tolist()
+        if self._single is not None:
+            x, delta, _, (g0, g1, g2), (wn, we, wd) = self._single
+            throttle = delta[3]
+        else:
+            x = tuple(self._x[0].tolist())
+            wn, we, wd = self._wind[0].tolist()
+            g0, g1, g2 = self._gust[0].tolist()
+            throttle = float(self._delta[0, 3])
+        _, _, _, u, v, w, phi, theta, psi, _, _, _ = x
         cr, sr, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
         cy, sy = math.cos(psi), math.sin(psi)
         sr_sp, cr_sp = sr * sp, cr * sp
@@ -395,7 +421,7 @@ class SixDofBatch:
             cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
             -sp * u + sr * cp * v + cr * cp * w,
             phi, theta, float(angles[1]), x[9], x[10], x[11], va, float(angles[0]),
-            float(beta[0]), float(self._delta[0, 3]),
+            float(beta[0]), throttle,
         ])
         buf.setflags(write=False)
         return KinematicState(
@@ -406,6 +432,7 @@ class SixDofBatch:
     def _build_state(self) -> KinematicState:
         if self._n == 1:
             return self._build_state_single()
+        self._flush()
         x = self._x
         cols = tuple(x[:, i] for i in range(12))
         va, alpha, beta, _, _, _ = air_data(
@@ -448,12 +475,17 @@ class SixDofBatch:
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / substeps
-        x = tuple(self._x[0].tolist())
         cmd = (roll_c, pitch_c, va_c)
-        gust = tuple(self._gust[0].tolist())
-        g0, g1, g2 = self._integrators[0].tolist()
-        integ = (g0, g1, g2)
-        delta = tuple(self._delta[0].tolist())
+        if self._single is not None:
+            x, delta, integ3, gust, _ = self._single
+        else:
+            x = tuple(self._x[0].tolist())
+            g0, g1, g2 = self._gust[0].tolist()
+            gust = (g0, g1, g2)
+            i0, i1, i2 = self._integrators[0].tolist()
+            integ3 = (i0, i1, i2)
+            delta = tuple(self._delta[0].tolist())
+        integ = integ3
         loops, rk4 = self._scalar_loops, self._scalar_rk4
         for _ in range(substeps):
             delta, integ = loops(x, w, gust, cmd, integ, h)
@@ -463,11 +495,7 @@ class SixDofBatch:
                 gust = (float(g[0, 0]), float(g[0, 1]), float(g[0, 2]))
         if not all(map(math.isfinite, x)):
             raise ValueError("aircraft [0] left the valid flight envelope")
-        self._x[0, :] = x
-        self._delta[0, :] = delta
-        self._integrators[0, :] = integ
-        self._gust[0, :] = gust
-        self._wind[0, :] = w
+        self._single = (tuple(x), tuple(delta), integ, gust, w)
 
     def _step_array(self, roll_c: FloatArray, pitch_c: FloatArray, va_c: FloatArray,
                     wind: FloatArray, h: float, substeps: int) -> None:
