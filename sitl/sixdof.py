@@ -25,6 +25,7 @@ whatever dt `step` receives.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +33,14 @@ import numpy as np
 from sitl.aircraft import KinematicState, StabilisedCommand
 from sitl.airframe import Airframe
 from sitl.batch_input import as_batch_field, check_single_step_inputs, check_step_inputs
-from sitl.dynamics import STATE_NAMES, air_data, drag_coefficient, rk4_fields
-from sitl.dynamics_scalar import make_scalar_rk4, scalar_airspeed_and_sideslip
+from sitl.dynamics import (
+    MIN_AIRSPEED_FOR_AERO_MPS,
+    STATE_NAMES,
+    air_data,
+    drag_coefficient,
+    rk4_fields,
+)
+from sitl.dynamics_scalar import make_scalar_rk4
 from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
 from sitl.trim import TrimResult, trim
 from sitl.wind import GustModel
@@ -214,6 +221,74 @@ def inner_loop_controls(
     return (elevator, aileron, rudder, throttle), (i_roll, i_va, i_beta)
 
 
+ScalarInnerLoops = Callable[
+    [tuple[float, ...], tuple[float, float, float], tuple[float, float, float],
+     tuple[float, float, float], tuple[float, float, float], float],
+    tuple[tuple[float, float, float, float], tuple[float, float, float]]]
+
+
+def make_scalar_inner_loops(gains: InnerLoopGains,
+                            trim_delta: tuple[float, float, float, float]) -> ScalarInnerLoops:
+    """One aircraft's `scalar_airspeed_and_sideslip` + `inner_loop_controls` (SCALAR_OPS) as
+    one closure over floats: loops(x, wind, gust, command, integrators, h) -> (controls,
+    integrators). The same operations in the same order (so the same numbers), with the
+    gains bound once and sin(phi), cos(theta) shared by the air data and the turn rates."""
+    g = gains
+    td0, td1, td2, td3 = trim_delta
+    roll_lim, pitch_lim = g.roll_limit_rad, g.pitch_limit_rad
+    elev_lim, ail_lim, rud_lim = g.elevator_limit_rad, g.aileron_limit_rad, g.rudder_limit_rad
+    kp_pitch, kd_pitch, k_yaw, ki_beta = g.kp_pitch, g.kd_pitch, g.k_yaw_damper, g.ki_sideslip
+    kp_roll, ki_roll, kd_roll = g.kp_roll, g.ki_roll, g.kd_roll
+    kp_va, ki_va, grav = g.kp_airspeed, g.ki_airspeed, g.gravity_mps2
+    max_bank, va_min = _MAX_BANK_FOR_TURN_RATE_RAD, MIN_AIRSPEED_FOR_AERO_MPS
+    sin, cos, tan, sqrt, asin = math.sin, math.cos, math.tan, math.sqrt, math.asin
+
+    def loops(
+        x: tuple[float, ...], wind: tuple[float, float, float],
+        gust: tuple[float, float, float], command: tuple[float, float, float],
+        integrators: tuple[float, float, float], h: float,
+    ) -> tuple[tuple[float, float, float, float], tuple[float, float, float]]:
+        _, _, _, u, v, w, phi, theta, psi, p, q, r = x
+        cr, sr, cp, sp, cy, sy = cos(phi), sin(phi), cos(theta), sin(theta), cos(psi), sin(psi)
+        wn, we, wd = wind
+        ur = u - (cp * cy * wn + cp * sy * we - sp * wd) - gust[0]
+        vr = v - ((sr * sp * cy - cr * sy) * wn + (sr * sp * sy + cr * cy) * we
+                  + sr * cp * wd) - gust[1]
+        wr = w - ((cr * sp * cy + sr * sy) * wn + (cr * sp * sy - sr * cy) * we
+                  + cr * cp * wd) - gust[2]
+        va = sqrt(ur * ur + vr * vr + wr * wr)
+        sb = vr / (va if va > va_min else va_min)
+        beta = asin(1.0 if sb > 1.0 else -1.0 if sb < -1.0 else sb)
+        roll_c, pitch_c, va_c = command
+        i_roll, i_va, i_beta = integrators
+        e_roll = (-roll_lim if roll_c < -roll_lim else roll_lim if roll_c > roll_lim
+                  else roll_c) - phi
+        e_pitch = (-pitch_lim if pitch_c < -pitch_lim else pitch_lim if pitch_c > pitch_lim
+                   else pitch_c) - theta
+        e_va = va_c - va
+        va_safe = 1.0 if va < 1.0 else va
+        sphi_g_va = grav / va_safe * sr * cp
+        bank = -max_bank if phi < -max_bank else max_bank if phi > max_bank else phi
+        q_turn = sphi_g_va * tan(bank)
+        e_raw = td0 + kp_pitch * e_pitch - kd_pitch * (q - q_turn)
+        elevator = -elev_lim if e_raw < -elev_lim else elev_lim if e_raw > elev_lim else e_raw
+        r_raw = td2 - k_yaw * (r - sphi_g_va) + ki_beta * i_beta
+        rudder = -rud_lim if r_raw < -rud_lim else rud_lim if r_raw > rud_lim else r_raw
+        a_raw = (td1 + kp_roll * e_roll + ki_roll * i_roll - kd_roll * p)
+        aileron = -ail_lim if a_raw < -ail_lim else ail_lim if a_raw > ail_lim else a_raw
+        t_raw = td3 + kp_va * e_va + ki_va * i_va
+        throttle = 0.0 if t_raw < 0.0 else 1.0 if t_raw > 1.0 else t_raw
+        return (elevator, aileron, rudder, throttle), (
+            i_roll + h * e_roll * (aileron == a_raw), i_va + h * e_va * (throttle == t_raw),
+            i_beta + h * beta * (rudder == r_raw))
+
+    return loops
+
+
+_F3 = tuple[float, float, float]
+_SingleState = tuple[tuple[float, ...], tuple[float, ...], _F3, _F3, _F3]
+"""One aircraft's x (12), delta (4), integrators, gust and wind, as floats."""
+
 CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
 
 
@@ -271,6 +346,13 @@ class SixDofBatch:
         self._scalar_rk4 = make_scalar_rk4(self.airframe)
         d = self.trim.delta
         self._trim_delta = (float(d[0]), float(d[1]), float(d[2]), float(d[3]))
+        self._scalar_loops = make_scalar_inner_loops(self.gains, self._trim_delta)
+        # `state` is read several times per step (autopilot, wind, telemetry, sensors): it is
+        # built once after each step and handed out read-only.
+        self._state_cache: KinematicState | None = None
+        # One aircraft steps on floats: its (x, delta, integrators, gust, wind) tuples after
+        # the last step, written back into the arrays above only when they are read.
+        self._single: _SingleState | None = None
 
     @property
     def n(self) -> int:
@@ -279,16 +361,78 @@ class SixDofBatch:
     def state_names(self) -> tuple[str, ...]:
         return STATE_NAMES + CONTROL_COLUMNS
 
+    def _flush(self) -> None:
+        """Write one aircraft's float state of the last steps into the arrays."""
+        if self._single is not None:
+            x, delta, integ, gust, wind = self._single
+            self._x[0, :] = x
+            self._delta[0, :] = delta
+            self._integrators[0, :] = integ
+            self._gust[0, :] = gust
+            self._wind[0, :] = wind
+            self._single = None
+
     def full_state(self) -> FloatArray:
+        self._flush()
         return np.hstack([self._x, self._delta])
 
     @property
     def controls(self) -> FloatArray:
         """(N, 4) last controls applied: elevator, aileron, rudder (rad), throttle."""
+        self._flush()
         return self._delta.copy()
 
     @property
     def state(self) -> KinematicState:
+        """The aircraft's state now; its arrays are read-only (shared until the next step)."""
+        if self._state_cache is None:
+            self._state_cache = self._build_state()
+        return self._state_cache
+
+    def _build_state_single(self) -> KinematicState:
+        """`_build_state` of one aircraft on floats: the same operations in the same order
+        (math.cos / math.sin give numpy's values; arctan2 and arcsin, whose numpy results
+        differ from the math module's in the last bit, stay numpy's), one backing array."""
+        if self._single is not None:
+            x, delta, _, (g0, g1, g2), (wn, we, wd) = self._single
+            throttle = delta[3]
+        else:
+            x = tuple(self._x[0].tolist())
+            wn, we, wd = self._wind[0].tolist()
+            g0, g1, g2 = self._gust[0].tolist()
+            throttle = float(self._delta[0, 3])
+        _, _, _, u, v, w, phi, theta, psi, _, _, _ = x
+        cr, sr, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta)
+        cy, sy = math.cos(psi), math.sin(psi)
+        sr_sp, cr_sp = sr * sp, cr * sp
+        r00, r01, r02 = cp * cy, sr_sp * cy - cr * sy, cr_sp * cy + sr * sy
+        r10, r11, r12 = cp * sy, sr_sp * sy + cr * cy, cr_sp * sy - sr * cy
+        r20, r21, r22 = -sp, sr * cp, cr * cp
+        ur = u - (r00 * wn + r10 * we + r20 * wd) - g0
+        vr = v - (r01 * wn + r11 * we + r21 * wd) - g1
+        wr = w - (r02 * wn + r12 * we + r22 * wd) - g2
+        va = math.sqrt(ur * ur + vr * vr + wr * wr)
+        va_safe = min(max(va, MIN_AIRSPEED_FOR_AERO_MPS), math.inf)
+        angles = np.arctan2(np.array([wr, sy]), np.array([ur, cy]))
+        beta = np.arcsin(np.array([min(max(vr / va_safe, -1.0), 1.0)]))
+        buf = np.array([
+            x[0], x[1], x[2],
+            cp * cy * u + (sr * sp * cy - cr * sy) * v + (cr * sp * cy + sr * sy) * w,
+            cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
+            -sp * u + sr * cp * v + cr * cp * w,
+            phi, theta, float(angles[1]), x[9], x[10], x[11], va, float(angles[0]),
+            float(beta[0]), throttle,
+        ])
+        buf.setflags(write=False)
+        return KinematicState(
+            buf[0:1], buf[1:2], buf[2:3], buf[3:6].reshape(1, 3), buf[6:7], buf[7:8],
+            buf[8:9], buf[9:10], buf[10:11], buf[11:12], buf[12:13], buf[13:14], buf[14:15],
+            buf[15:16])
+
+    def _build_state(self) -> KinematicState:
+        if self._n == 1:
+            return self._build_state_single()
+        self._flush()
         x = self._x
         cols = tuple(x[:, i] for i in range(12))
         va, alpha, beta, _, _, _ = air_data(
@@ -302,17 +446,16 @@ class SixDofBatch:
             cp * sy * u + (sr * sp * sy + cr * cy) * v + (cr * sp * sy - sr * cy) * w,
             -sp * u + sr * cp * v + cr * cp * w,
         ])
-        return KinematicState(
-            north_m=x[:, 0].copy(), east_m=x[:, 1].copy(), down_m=x[:, 2].copy(),
-            velocity_ned_mps=vel,
-            roll_rad=x[:, 6].copy(), pitch_rad=x[:, 7].copy(),
-            yaw_rad=np.arctan2(sy, cy),
-            p_radps=x[:, 9].copy(), q_radps=x[:, 10].copy(), r_radps=x[:, 11].copy(),
-            airspeed_mps=np.asarray(va), alpha_rad=np.asarray(alpha),
-            beta_rad=np.asarray(beta), throttle=self._delta[:, 3].copy(),
-        )
+        fields = [x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy(), vel, x[:, 6].copy(),
+                  x[:, 7].copy(), np.arctan2(sy, cy), x[:, 9].copy(), x[:, 10].copy(),
+                  x[:, 11].copy(), np.array(va), np.array(alpha), np.array(beta),
+                  self._delta[:, 3].copy()]
+        for arr in fields:
+            arr.setflags(write=False)
+        return KinematicState(*fields)
 
     def step(self, command: StabilisedCommand, wind_ned_mps: FloatArray, dt_s: float) -> None:
+        self._state_cache = None
         if self._n == 1:
             self._step_scalar(*check_single_step_inputs(command, wind_ned_mps, dt_s), dt_s)
             return
@@ -332,28 +475,27 @@ class SixDofBatch:
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / substeps
-        ops = SCALAR_OPS
-        x = tuple(self._x[0].tolist())
         cmd = (roll_c, pitch_c, va_c)
-        gust = tuple(self._gust[0].tolist())
-        integ = tuple(self._integrators[0].tolist())
-        trim_delta = self._trim_delta
-        delta = tuple(self._delta[0].tolist())
-        gains, rk4 = self.gains, self._scalar_rk4
+        if self._single is not None:
+            x, delta, integ3, gust, _ = self._single
+        else:
+            x = tuple(self._x[0].tolist())
+            g0, g1, g2 = self._gust[0].tolist()
+            gust = (g0, g1, g2)
+            i0, i1, i2 = self._integrators[0].tolist()
+            integ3 = (i0, i1, i2)
+            delta = tuple(self._delta[0].tolist())
+        integ = integ3
+        loops, rk4 = self._scalar_loops, self._scalar_rk4
         for _ in range(substeps):
-            air = scalar_airspeed_and_sideslip(x, w, gust)
-            delta, integ = inner_loop_controls(x, air, cmd, trim_delta, integ, gains, h, ops)
+            delta, integ = loops(x, w, gust, cmd, integ, h)
             x = rk4(x, delta, w, gust, h)
             if self._gusts is not None:
                 g = self._gusts.step(h)
                 gust = (float(g[0, 0]), float(g[0, 1]), float(g[0, 2]))
         if not all(map(math.isfinite, x)):
             raise ValueError("aircraft [0] left the valid flight envelope")
-        self._x[0, :] = x
-        self._delta[0, :] = delta
-        self._integrators[0, :] = integ
-        self._gust[0, :] = gust
-        self._wind[0, :] = w
+        self._single = (tuple(x), tuple(delta), integ, gust, w)
 
     def _step_array(self, roll_c: FloatArray, pitch_c: FloatArray, va_c: FloatArray,
                     wind: FloatArray, h: float, substeps: int) -> None:

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from gcs.fly import free_udp_port
+from flighttest.fly import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[3]
 TOKEN = "test-token-0123456789abcdef"

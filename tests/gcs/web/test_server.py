@@ -18,10 +18,10 @@ import cv2
 import numpy as np
 import pytest
 
+from flighttest.fly import free_udp_port
 from gcs.cli import main
 from gcs.config import build_config
 from gcs.daemon import Daemon
-from gcs.fly import free_udp_port
 from tests.gcs.web.conftest import (
     ROOT,
     TOKEN,
