@@ -1,9 +1,10 @@
 """Setpoint streaming and mode management, as pure state machines on the vehicle clock.
 
-`clamp_setpoint` keeps every setpoint within the vehicle's ROLL_LIMIT_DEG and PTCH_LIM_*
-(read at connect, `gcs.link.AttitudeLimits`); `attitude_target` builds the SET_ATTITUDE_TARGET
-(type_mask 71: attitude only) stamped with the vehicle time the setpoint was computed for, so
-that a replay of a recording produces the very same bytes.
+`clamp_setpoint` keeps every setpoint within the vehicle's ROLL_LIMIT_DEG and PTCH_LIM_* (read
+at connect, `gcs.link.AttitudeLimits`); `attitude_target` builds the SET_ATTITUDE_TARGET
+(type_mask 196: q's roll and pitch, the rudder and throttle left to the autopilot) stamped with
+the vehicle time the setpoint was computed for, so that a replay of a recording produces the
+very same bytes.
 
 `SetpointSchedule` decides when a setpoint is due: at `rate_hz` (>= 10 Hz, ArduPlane drops a
 GUIDED attitude target after a few seconds of silence and the SITL's GUID_TIMEOUT is 3 s), and
@@ -26,13 +27,19 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.link import ATTITUDE_ONLY_TYPE_MASK, PLANE_MODES, AttitudeLimits
+from gcs.link import PLANE_MODES, AttitudeLimits
 from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID
 from guidance.messages import AttitudeSetpoint
 from vision.frames import quaternion_from_euler
 
 GUIDED = "GUIDED"
 AUTO = "AUTO"
+
+ROLL_PITCH_TYPE_MASK = 196
+"""SET_ATTITUDE_TARGET type_mask: ignore the attitude (128), the yaw rate (4) and the throttle
+(64), leave the roll and pitch rate bits clear. ArduPlane then takes roll and pitch from q and
+keeps its own rudder (yaw damping, rudder mix) and TECS throttle; under 71 it would also take
+q's yaw, as a direct rudder demand, and a yaw of 0 would lock the rudder at neutral."""
 
 
 def clamp_setpoint(setpoint: AttitudeSetpoint, limits: AttitudeLimits) -> AttitudeSetpoint:
@@ -44,12 +51,12 @@ def clamp_setpoint(setpoint: AttitudeSetpoint, limits: AttitudeLimits) -> Attitu
 
 def attitude_target(setpoint: AttitudeSetpoint, time_boot_ms: int, target_system: int,
                     target_component: int = AUTOPILOT_COMPONENT_ID) -> Any:
-    """SET_ATTITUDE_TARGET for `setpoint` (q from roll, pitch, yaw 0; type_mask 71)."""
+    """SET_ATTITUDE_TARGET for `setpoint` (q from roll, pitch, yaw 0; ROLL_PITCH_TYPE_MASK)."""
     if not 0 <= time_boot_ms < 2**32:
         raise ValueError(f"time_boot_ms must fit a uint32, got {time_boot_ms}")
     q = [float(v) for v in quaternion_from_euler(setpoint.roll_rad, setpoint.pitch_rad, 0.0)]
     return mavlink2.MAVLink_set_attitude_target_message(
-        time_boot_ms, target_system, target_component, ATTITUDE_ONLY_TYPE_MASK, q,
+        time_boot_ms, target_system, target_component, ROLL_PITCH_TYPE_MASK, q,
         0.0, 0.0, 0.0, 0.0)
 
 

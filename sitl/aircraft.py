@@ -59,11 +59,16 @@ class KinematicState:
 
 @dataclass(frozen=True)
 class StabilisedCommand:
-    """Commands to the inner loops of N aircraft."""
+    """Commands to the inner loops of N aircraft.
+
+    `rudder_fraction` (None, or NaN per aircraft: the model's own yaw damper) is a direct
+    rudder demand in [-1, 1] of full deflection, ArduPlane's sign (+1 full right rudder,
+    nose right); the kinematic model, which has no rudder, ignores it."""
 
     roll_rad: FloatArray
     pitch_rad: FloatArray
     airspeed_mps: FloatArray
+    rudder_fraction: FloatArray | None = None
 
 
 class AircraftBatch(Protocol):

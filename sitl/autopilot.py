@@ -79,25 +79,117 @@ class OuterLoopInput:
     course_rad: float
     altitude_m: float
     climb_rate_mps: float
+    airspeed_mps: float | None = None  # None: no airspeed sensor, no stall prevention
+    roll_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(v) for v in (self.course_rad, self.altitude_m,
-                                                 self.climb_rate_mps)):
+        values = [self.course_rad, self.altitude_m, self.climb_rate_mps, self.roll_rad]
+        if self.airspeed_mps is not None:
+            values.append(self.airspeed_mps)
+        if not all(math.isfinite(v) for v in values):
             raise ValueError(f"OuterLoopInput must be finite, got {self}")
 
 
 @dataclass(frozen=True)
 class AttitudeCommand:
-    """Stabilised command for one aircraft."""
+    """Stabilised command for one aircraft; rudder_fraction None leaves the rudder to the
+    model's yaw damper (see `sitl.aircraft.StabilisedCommand`)."""
 
     roll_rad: float
     pitch_rad: float
     airspeed_mps: float
+    rudder_fraction: float | None = None
+
+
+RUDDER_FULL_SCALE_RAD = math.radians(45.0)
+"""ArduPlane's full rudder demand: forced_rpy_cd.z = 4500 cd is a servo at full throw."""
+
+
+def rudder_fraction_from_yaw(yaw_rad: float) -> float:
+    """ArduPlane's direct rudder demand of a GUIDED attitude target whose mask uses q's yaw:
+    the yaw angle in centidegrees is the rudder output (+-4500 = full throw), so the
+    fraction is yaw / 45 deg, limited to [-1, 1]."""
+    return clamp(yaw_rad / RUDDER_FULL_SCALE_RAD, -1.0, 1.0)
 
 
 def clamp(value: float, low: float, high: float) -> float:
     """value limited to [low, high]."""
     return low if value < low else high if value > high else value
+
+
+STALL_PREVENTION_MIN_ROLL_RAD = math.radians(25.0)
+"""ArduPlane's floor under the stall-prevention bank limit (load factor 1.10), which keeps
+the aircraft manoeuvrable on a bad airspeed estimate."""
+
+UNDERSPEED_PITCH_GAIN_RAD_PER_MPS = math.radians(3.0)
+"""Nose-down pitch per m/s below AIRSPEED_MIN: the TECS-like speed priority of an underspeed."""
+
+
+def stall_roll_limit_rad(roll_limit_rad: float, airspeed_mps: float,
+                         airspeed_min_mps: float) -> float:
+    """The bank limit of stall prevention (ArduPlane's `update_load_factor`).
+
+    A level turn at bank phi has load factor n = 1 / cos(phi) and needs C_L = n W / (q S);
+    keeping n <= (Va / V_min)^2 keeps C_L at or below its value in level flight at V_min,
+    so the limit is phi_max = acos((V_min / Va)^2). Below V_min, and never less than that,
+    the limit is 25 deg, as in ArduPlane. The result never exceeds `roll_limit_rad`.
+    """
+    ratio = airspeed_mps / airspeed_min_mps
+    if ratio <= 1.0:
+        return min(roll_limit_rad, STALL_PREVENTION_MIN_ROLL_RAD)
+    limit = math.acos(1.0 / (ratio * ratio))
+    return min(roll_limit_rad, max(limit, STALL_PREVENTION_MIN_ROLL_RAD))
+
+
+ROLL_OVERSHOOT_ALLOWANCE = 0.25
+"""The fraction of a roll step the inner loops may overshoot; the protection below keeps the
+peak of a step of that overshoot at the limit."""
+
+
+ROLL_LIMIT_MARGIN = 0.06
+"""Fraction of the bank limit kept free of commands: the 6-DOF's roll wanders about a
+command held in a tight, fast turn (roll-yaw coupling) by up to ~2 deg."""
+
+ROLL_LIMIT_EXCESS_GAIN = 1.0
+"""Radians of command taken off per radian of bank beyond the limit."""
+
+
+def roll_limit_protected_rad(roll_cmd_rad: float, limit_rad: float, roll_rad: float) -> float:
+    """The roll command, lowered so that its step overshoot cannot carry the bank past the limit.
+
+    With L the limit less ROLL_LIMIT_MARGIN of it: a step from phi to phi_c that overshoots
+    by the fraction s (ROLL_OVERSHOOT_ALLOWANCE) peaks at phi + (1 + s)(phi_c - phi); holding
+    that at +-L bounds phi_c to phi + (+-L - phi) / (1 + s). At phi = L the bound is L itself,
+    so a steady turn at the limit keeps its bank; past L the bound is L - k (phi - L) (k =
+    ROLL_LIMIT_EXCESS_GAIN), which pulls the bank back. It depends on phi alone, as extra
+    negative feedback, so it cannot destabilise a roll loop that is stable on its own."""
+    s, k = ROLL_OVERSHOOT_ALLOWANCE, ROLL_LIMIT_EXCESS_GAIN
+    limit_rad *= 1.0 - ROLL_LIMIT_MARGIN
+    ceiling = min(roll_rad + (limit_rad - roll_rad) / (1.0 + s),
+                  limit_rad - k * max(0.0, roll_rad - limit_rad))
+    floor = max(roll_rad + (-limit_rad - roll_rad) / (1.0 + s),
+                -limit_rad - k * min(0.0, roll_rad + limit_rad))
+    return clamp(roll_cmd_rad, floor, ceiling)
+
+
+def underspeed_pitch_rad(pitch_rad: float, airspeed_mps: float, airspeed_min_mps: float,
+                         pitch_min_rad: float) -> float:
+    """`pitch_rad` lowered by UNDERSPEED_PITCH_GAIN per m/s below V_min (TECS's underspeed
+    priority: with the throttle already at its limit, only the nose can buy back speed)."""
+    deficit = airspeed_min_mps - airspeed_mps
+    if deficit <= 0.0:
+        return pitch_rad
+    return max(pitch_min_rad, pitch_rad - UNDERSPEED_PITCH_GAIN_RAD_PER_MPS * deficit)
+
+
+def energy_airspeed_mps(cruise_mps: float, reference_altitude_m: float, altitude_m: float,
+                        gravity_mps2: float = 9.80665) -> float:
+    """The airspeed that holds the total energy of cruise at the reference altitude:
+    V^2 / 2 + g h = V_c^2 / 2 + g h_ref, so V = sqrt(V_c^2 + 2 g (h_ref - h)) (0 when the
+    aircraft is so high that no speed is left). The airspeed loop then drives the throttle
+    from the energy error, as TECS does when GUIDED ignores the thrust."""
+    squared = cruise_mps * cruise_mps + 2.0 * gravity_mps2 * (reference_altitude_m - altitude_m)
+    return math.sqrt(max(squared, 0.0))
 
 
 class OuterLoops:

@@ -174,7 +174,16 @@ def item_from_wire(item: WireItem, origin: GeodeticOrigin) -> MissionItem:
                                f"command {item.command} is not supported by the SITL")
     north, east, altitude = _position(item, origin)
     if item.command == mav.MAV_CMD_NAV_WAYPOINT:
-        return NavWaypoint(north, east, altitude)
+        # ArduPlane: param2 acceptance radius, param3 pass-by distance, both whole metres
+        # in a byte; a non-finite value (QGC sends NaN for unused params) counts as 0.
+        extra = []
+        for index, value in ((2, item.param2), (3, item.param3)):
+            value = value if math.isfinite(value) else 0.0
+            if not 0.0 <= value <= 255.0:
+                raise MissionItemError(mav.MAV_MISSION_INVALID_PARAM1 + index - 1,
+                                       f"NAV_WAYPOINT param{index} {value:g} m outside [0, 255]")
+            extra.append(value)
+        return NavWaypoint(north, east, altitude, extra[0], extra[1])
     radius = _radius(item.param3)
     if item.command == mav.MAV_CMD_NAV_LOITER_UNLIM:
         return NavLoiterUnlimited(north, east, altitude, radius)
@@ -198,7 +207,8 @@ def wire_from_item(item: MissionItem, origin: GeodeticOrigin) -> WireItem:
     x, y = round(math.degrees(lat) * 1e7), round(math.degrees(lon) * 1e7)
     frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     if isinstance(item, NavWaypoint):
-        return WireItem(mav.MAV_CMD_NAV_WAYPOINT, frame, x=x, y=y, z=item.altitude_m)
+        return WireItem(mav.MAV_CMD_NAV_WAYPOINT, frame, param2=item.acceptance_radius_m,
+                        param3=item.pass_by_m, x=x, y=y, z=item.altitude_m)
     radius = 0.0 if item.radius_m is None else item.radius_m
     if isinstance(item, NavLoiterUnlimited):
         return WireItem(mav.MAV_CMD_NAV_LOITER_UNLIM, frame, param3=radius, x=x, y=y,

@@ -40,6 +40,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
+from sitl.autopilot import rudder_fraction_from_yaw
 from sitl.link_model import DelayLine, LinkConfig
 from sitl.mavlink_mission import (
     MAX_MISSION_ITEMS,
@@ -67,7 +68,7 @@ from sitl.mavlink_transport import (
     parse_endpoint_url,
 )
 from sitl.mission import DoJump, Mission, MissionItem, NavLoiterUnlimited
-from sitl.modes import FlightMode
+from sitl.modes import FlightMode, attitude_target_axes
 from sitl.simulation import Simulation
 from vision.frames import euler_from_quaternion
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
@@ -104,7 +105,6 @@ COUNTERS: tuple[str, ...] = (
 
 # ATTITUDE_TARGET_TYPEMASK bits: set = "ignore this input".
 _IGNORE_THROTTLE = 64
-_IGNORE_ATTITUDE = 128
 
 _FTP_OPCODE_NAK = 129
 _FTP_OPCODE_OPEN_FILE_RO = 4
@@ -866,14 +866,16 @@ class MavlinkVehicle:
             self.params.set_stream_rate_hz(link.endpoint_index, group, rate)
 
     def _on_set_attitude_target(self, link: GcsLink, msg: Any) -> None:
-        """ArduPlane's handling: GUIDED only; roll and pitch from q unless bit 128 says the
-        attitude is to be ignored; thrust only when bit 64 is clear (type_mask 71 = attitude
-        only). The Simulation clamps to ROLL_LIMIT_DEG / PTCH_LIM_* and times out."""
+        """ArduPlane's handling: GUIDED only; which of q's roll, pitch and yaw count is
+        `attitude_target_axes` (71: all three, yaw a direct rudder demand; 196: roll and
+        pitch, the rudder stays the autopilot's); thrust only when bit 64 is clear. The
+        Simulation clamps to ROLL_LIMIT_DEG / PTCH_LIM_* and times out."""
         if self.sim.mode != FlightMode.GUIDED:
             self.counters["mavlink_ignored_attitude_target_not_guided"] += 1
             return
         mask = int(msg.type_mask)
-        if mask & _IGNORE_ATTITUDE:
+        uses = attitude_target_axes(mask)
+        if not (uses.roll and uses.pitch):
             self.counters["mavlink_ignored_unhandled"] += 1
             return
         q = [float(v) for v in msg.q]
@@ -893,8 +895,9 @@ class MavlinkVehicle:
                                 f"Attitude refused: thrust {thrust:.3g} not in [0, 1]",
                                 link)
                 return
-        roll, pitch, _ = euler_from_quaternion(np.array(q) / norm)
-        self.sim.set_attitude_target(roll, pitch, thrust)
+        roll, pitch, yaw = euler_from_quaternion(np.array(q) / norm)
+        self.sim.set_attitude_target(roll, pitch, thrust,
+                                     rudder_fraction_from_yaw(yaw) if uses.yaw else None)
 
     def _on_timesync(self, link: GcsLink, msg: Any) -> None:
         if msg.tc1 != 0:

@@ -14,6 +14,7 @@ What happens after the last item is the mission's `end_action`:
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -28,14 +29,27 @@ def _check_position(kind: str, north_m: float, east_m: float, altitude_m: float)
 
 @dataclass(frozen=True)
 class NavWaypoint:
-    """MAV_CMD_NAV_WAYPOINT: fly through the point."""
+    """MAV_CMD_NAV_WAYPOINT, with ArduPlane's param2 and param3.
+
+    acceptance_radius_m (param2) > 0 replaces the turn distance as the range within which
+    the waypoint counts as reached; pass_by_m (param3) > 0 flies *through* the waypoint, on
+    along the leg for that many metres, before the next leg (no turn anticipation). Both 0:
+    the turn starts at ArduPlane's turn distance (`sitl.path_manager.turn_distance_m`).
+    """
 
     north_m: float
     east_m: float
     altitude_m: float
+    acceptance_radius_m: float = 0.0
+    pass_by_m: float = 0.0
 
     def __post_init__(self) -> None:
         _check_position("NavWaypoint", self.north_m, self.east_m, self.altitude_m)
+        for name in ("acceptance_radius_m", "pass_by_m"):
+            value = getattr(self, name)
+            # ArduPlane packs both into a byte each of the command's p1.
+            if not (math.isfinite(value) and 0.0 <= value <= 255.0):
+                raise ValueError(f"NavWaypoint: {name} must lie in [0, 255] m, got {value}")
 
 
 def _check_radius(kind: str, radius_m: float | None) -> None:
@@ -130,3 +144,33 @@ class Mission:
 
     def __len__(self) -> int:
         return len(self.items)
+
+
+Leg = tuple[float, float, float, float]
+"""A mission leg (north_a, east_a, north_b, east_b), m."""
+
+
+def mission_legs(mission: Mission, start: tuple[float, float] | None = None
+                 ) -> tuple[Leg, ...]:
+    """The straight legs between consecutive navigation items in list order (DO_JUMPs left
+    out), from `start` (north, east) when given, closed back to the first item when the
+    mission loops."""
+    points = [(item.north_m, item.east_m) for item in mission.items
+              if not isinstance(item, DoJump)]
+    first = [] if start is None else [start]
+    if mission.end_action == "loop" and len(points) > 2:
+        points.append(points[0])
+    points = first + points
+    return tuple((a[0], a[1], b[0], b[1]) for a, b in itertools.pairwise(points)
+                 if a != b)
+
+
+def distance_to_legs_m(legs: tuple[Leg, ...], north_m: float, east_m: float) -> float:
+    """The horizontal distance from (north, east) to the nearest leg segment (inf: no legs)."""
+    best = math.inf
+    for an, ae, bn, be in legs:
+        dn, de = bn - an, be - ae
+        t = ((north_m - an) * dn + (east_m - ae) * de) / (dn * dn + de * de)
+        t = min(max(t, 0.0), 1.0)
+        best = min(best, math.hypot(north_m - an - t * dn, east_m - ae - t * de))
+    return best

@@ -20,14 +20,27 @@ MANUAL, CIRCLE and FBWA need a pilot's sticks; `Navigator.set_mode` refuses them
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
-from sitl.autopilot import AttitudeCommand, OuterLoopGains, OuterLoopInput, OuterLoops
+from sitl.autopilot import (
+    AttitudeCommand,
+    OuterLoopGains,
+    OuterLoopInput,
+    OuterLoops,
+    clamp,
+    energy_airspeed_mps,
+    roll_limit_protected_rad,
+    stall_roll_limit_rad,
+    underspeed_pitch_rad,
+)
 from sitl.mission import Mission
 from sitl.parameters import ParameterTable
 from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
 from sitl.path_manager import PathManager, Point3
+
+AIRSPEED_SMOOTHING_S = 0.45
+"""Time constant of the airspeed stall prevention reads (ArduPlane: 0.8/0.2 at 10 Hz)."""
 
 
 class FlightMode(IntEnum):
@@ -70,14 +83,39 @@ class AttitudeSetpoint:
     pitch_rad: float
     thrust: float | None
     received_s: float
+    rudder_fraction: float | None = None  # None: the rudder stays the autopilot's
 
     def __post_init__(self) -> None:
+        if self.rudder_fraction is not None and not (math.isfinite(self.rudder_fraction)
+                                                     and -1.0 <= self.rudder_fraction <= 1.0):
+            raise ValueError(f"rudder_fraction must lie in [-1, 1], got {self.rudder_fraction}")
         if not (math.isfinite(self.roll_rad) and math.isfinite(self.pitch_rad)):
             raise ValueError(f"attitude setpoint must be finite, got roll {self.roll_rad}, "
                              f"pitch {self.pitch_rad}")
         if self.thrust is not None and not (math.isfinite(self.thrust)
                                             and 0.0 <= self.thrust <= 1.0):
             raise ValueError(f"thrust must lie in [0, 1], got {self.thrust}")
+
+
+@dataclass(frozen=True)
+class AttitudeAxes:
+    """Which Euler angles of a SET_ATTITUDE_TARGET's q the autopilot takes."""
+
+    roll: bool
+    pitch: bool
+    yaw: bool
+
+
+def attitude_target_axes(type_mask: int) -> AttitudeAxes:
+    """ArduPlane's reading of SET_ATTITUDE_TARGET.type_mask (GCS_MAVLINK_Plane::
+    handle_set_attitude_target): with the mask inverted (a set bit = used), an axis is taken
+    from q when its body-rate bit (1 roll, 2 pitch, 4 yaw) or the attitude bit (128) is used.
+    So 71 (rates and throttle ignored) takes all three, the yaw as a direct rudder demand,
+    and 196 (attitude, yaw rate and throttle ignored) takes roll and pitch only."""
+    used = ~int(type_mask) & 0xFF
+    attitude = bool(used & 128)
+    return AttitudeAxes(attitude or bool(used & 1), attitude or bool(used & 2),
+                        attitude or bool(used & 4))
 
 
 @dataclass(frozen=True)
@@ -120,6 +158,8 @@ class Navigator:
         self.mode_changes: list[ModeChange] = []
         self._time_s = time_s
         self.trim_pitch_rad = 0.0
+        self._smoothed_airspeed_mps: float | None = None
+        self._guided_altitude_ref_m: float | None = None
 
     def start_trimmed(self, pitch_rad: float) -> None:
         """Record the start's (trim) pitch and preload the altitude loop with it."""
@@ -199,13 +239,16 @@ class Navigator:
         self._setpoint = None
 
     def set_attitude_target(self, roll_rad: float, pitch_rad: float, thrust: float | None,
-                            time_s: float) -> None:
-        """SET_ATTITUDE_TARGET in GUIDED; ValueError outside GUIDED or for bad values."""
+                            time_s: float, rudder_fraction: float | None = None) -> None:
+        """SET_ATTITUDE_TARGET in GUIDED; ValueError outside GUIDED or for bad values.
+        `rudder_fraction` is a direct rudder demand (`rudder_fraction_from_yaw`), None to
+        leave the rudder to the autopilot."""
         if self._mode != FlightMode.GUIDED:
             raise ValueError(f"attitude targets are accepted in GUIDED only (mode is "
                              f"{self._mode.name})")
-        self._setpoint = AttitudeSetpoint(float(roll_rad), float(pitch_rad),
-                                          None if thrust is None else float(thrust), time_s)
+        self._setpoint = AttitudeSetpoint(
+            float(roll_rad), float(pitch_rad), None if thrust is None else float(thrust),
+            time_s, None if rudder_fraction is None else float(rudder_fraction))
 
     def guided_active(self, time_s: float) -> bool:
         """True while a GUIDED setpoint is younger than GUID_TIMEOUT."""
@@ -216,25 +259,65 @@ class Navigator:
         return OrbitPath(centre.north_m, centre.east_m, centre.altitude_m,
                          self.params.loiter_radius_m, self.params.loiter_direction)
 
+    def stall_limited_gains(self, sample: OuterLoopInput, dt_s: float) -> OuterLoopGains:
+        """The parameters' gains with the roll limit of stall prevention at the smoothed
+        airspeed (first-order, AIRSPEED_SMOOTHING_S, as ArduPlane smooths its airspeed for
+        `update_load_factor`); unchanged when the sample has no airspeed."""
+        gains = OuterLoopGains.from_parameters(self.params)
+        if sample.airspeed_mps is None:
+            return gains
+        if self._smoothed_airspeed_mps is None:
+            self._smoothed_airspeed_mps = sample.airspeed_mps
+        else:
+            weight = min(1.0, dt_s / AIRSPEED_SMOOTHING_S)
+            self._smoothed_airspeed_mps += weight * (sample.airspeed_mps
+                                                     - self._smoothed_airspeed_mps)
+        limit = stall_roll_limit_rad(gains.roll_limit_rad, self._smoothed_airspeed_mps,
+                                     gains.airspeed_min_mps)
+        return replace(gains, roll_limit_rad=limit)
+
     def step(self, position: Point3, sample: OuterLoopInput, groundspeed_mps: float,
              time_s: float, dt_s: float) -> NavigatorOutput:
         """The stabilised command for the next control period."""
-        gains = OuterLoopGains.from_parameters(self.params)
+        gains = self.stall_limited_gains(sample, dt_s)
+        out = self._step(gains, position, sample, groundspeed_mps, time_s, dt_s)
+        roll = roll_limit_protected_rad(out.command.roll_rad, gains.roll_limit_rad,
+                                        sample.roll_rad)
+        pitch = out.command.pitch_rad
+        if sample.airspeed_mps is not None:
+            pitch = underspeed_pitch_rad(pitch, sample.airspeed_mps, gains.airspeed_min_mps,
+                                         gains.pitch_min_rad)
+        return replace(out, command=replace(out.command, roll_rad=roll, pitch_rad=pitch))
+
+    def _step(self, gains: OuterLoopGains, position: Point3, sample: OuterLoopInput,
+              groundspeed_mps: float, time_s: float, dt_s: float) -> NavigatorOutput:
         cruise = self.params["AIRSPEED_CRUISE"]
         if self.guided_active(time_s):
             assert self._setpoint is not None
             roll, pitch = OuterLoops.clamp_attitude(gains, self._setpoint.roll_rad,
                                                     self._setpoint.pitch_rad)
             thrust = self._setpoint.thrust
-            airspeed = cruise if thrust is None else (
-                gains.airspeed_min_mps + thrust * (gains.airspeed_max_mps - gains.airspeed_min_mps))
+            if self._guided_altitude_ref_m is None:
+                self._guided_altitude_ref_m = position.altitude_m
+            if thrust is None:
+                # ArduPlane keeps TECS on the throttle when GUIDED ignores the thrust: the
+                # speed demand holds the energy of cruise at the altitude GUIDED took over at.
+                airspeed = clamp(energy_airspeed_mps(cruise, self._guided_altitude_ref_m,
+                                                     position.altitude_m),
+                                 gains.airspeed_min_mps, gains.airspeed_max_mps)
+            else:
+                airspeed = gains.airspeed_min_mps + thrust * (gains.airspeed_max_mps
+                                                              - gains.airspeed_min_mps)
             # The loops resume from the trim when the setpoints time out, not from stale sums.
             self.loops.reset(gains, self.trim_pitch_rad)
-            return NavigatorOutput(AttitudeCommand(roll, pitch, airspeed), None, True, ())
+            return NavigatorOutput(AttitudeCommand(roll, pitch, airspeed,
+                                                   self._setpoint.rudder_fraction),
+                                   None, True, ())
+        self._guided_altitude_ref_m = None
         reached: tuple[int, ...] = ()
         if self._mode == FlightMode.AUTO:
             out = self._manager.update(position, dt_s, self.params["WP_RADIUS"],
-                                       self.params["WP_LOITER_RAD"])
+                                       self.params["WP_LOITER_RAD"], groundspeed_mps)
             reached = out.reached
             path = out.path
             if out.finished and self.mission.end_action == "rtl":

@@ -45,11 +45,14 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("AIRSPEED_CRUISE", 13.0, 5.0, 40.0, "m/s",
                   "Airspeed commanded in every mode unless DO_CHANGE_SPEED or thrust overrides."),
     ParameterSpec("AIRSPEED_MIN", 9.0, 5.0, 40.0, "m/s",
-                  "Lowest airspeed ever commanded; GUIDED thrust 0 maps to it."),
+                  "Lowest airspeed ever commanded; GUIDED thrust 0 maps to it. Stall "
+                  "prevention keeps the load factor within (Va / AIRSPEED_MIN)^2. The 6-DOF "
+                  "model's default is 1.2 x its stall speed rounded up (sitl.stall)."),
     ParameterSpec("AIRSPEED_MAX", 30.0, 5.0, 40.0, "m/s",
                   "Highest airspeed ever commanded; GUIDED thrust 1 maps to it."),
-    ParameterSpec("WP_RADIUS", 15.0, 1.0, 500.0, "m",
-                  "A waypoint also counts as reached (before its half-plane) within this range."),
+    ParameterSpec("WP_RADIUS", 90.0, 1.0, 500.0, "m",
+                  "Bounds the turn distance at which a waypoint counts as reached and the "
+                  "turn onto the next leg starts (ArduPlane default 90 m)."),
     ParameterSpec("WP_LOITER_RAD", 80.0, -1000.0, 1000.0, "m",
                   "Loiter radius of LOITER, RTL, GUIDED and loiter items; negative = "
                   "counter-clockwise (ArduPlane convention)."),
@@ -82,8 +85,22 @@ _SPECS_BY_NAME: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETE
 class ParameterTable(Mapping[str, float]):
     """The live values of `PARAMETER_SPECS`; a read-only mapping with a validating `set`."""
 
-    def __init__(self, overrides: Mapping[str, float] | None = None) -> None:
+    def __init__(self, overrides: Mapping[str, float] | None = None, *,
+                 stall_speed_mps: float | None = None,
+                 airspeed_min_default_mps: float | None = None) -> None:
+        """`stall_speed_mps` is the airframe's 1 g stall speed (`sitl.stall`), None for a model
+        that cannot stall: with it, AIRSPEED_MIN below it and a cruise below AIRSPEED_MIN are
+        refused naming it, and AIRSPEED_MIN defaults to `airspeed_min_default_mps`."""
         self._values: dict[str, float] = {spec.name: spec.default for spec in PARAMETER_SPECS}
+        if stall_speed_mps is not None and not (math.isfinite(stall_speed_mps)
+                                                and stall_speed_mps > 0.0):
+            raise ValueError(f"stall_speed_mps must be positive and finite, got {stall_speed_mps}")
+        self.stall_speed_mps = stall_speed_mps
+        if airspeed_min_default_mps is not None:
+            self._values["AIRSPEED_MIN"] = float(airspeed_min_default_mps)
+            # The default cruise rides on the minimum when the minimum is above it.
+            self._values["AIRSPEED_CRUISE"] = max(self._values["AIRSPEED_CRUISE"],
+                                                  self._values["AIRSPEED_MIN"])
         self.update(overrides or {})
 
     @staticmethod
@@ -119,8 +136,15 @@ class ParameterTable(Mapping[str, float]):
                     f"[{spec.minimum:g}, {spec.maximum:g}]")
         return None
 
-    @staticmethod
-    def _check_relations(trial: Mapping[str, float], changed: str) -> str | None:
+    def _check_relations(self, trial: Mapping[str, float], changed: str) -> str | None:
+        stall = self.stall_speed_mps
+        if stall is not None and trial["AIRSPEED_MIN"] < stall:
+            return (f"{changed}: AIRSPEED_MIN {trial['AIRSPEED_MIN']:g} m/s is below the "
+                    f"airframe's stall speed {stall:.1f} m/s")
+        if stall is not None and trial["AIRSPEED_CRUISE"] < trial["AIRSPEED_MIN"]:
+            return (f"{changed}: cruise airspeed {trial['AIRSPEED_CRUISE']:g} m/s is below "
+                    f"AIRSPEED_MIN {trial['AIRSPEED_MIN']:g} m/s (the airframe stalls at "
+                    f"{stall:.1f} m/s)")
         if not (trial["AIRSPEED_MIN"] <= trial["AIRSPEED_CRUISE"] <= trial["AIRSPEED_MAX"]):
             return (f"{changed}: needs AIRSPEED_MIN <= AIRSPEED_CRUISE <= AIRSPEED_MAX, got "
                     f"{trial['AIRSPEED_MIN']:g} / {trial['AIRSPEED_CRUISE']:g} / "

@@ -1,14 +1,22 @@
-"""Which path to follow now: the mission's current item and half-plane waypoint switching.
+"""Which path to follow now: the mission's current item and ArduPlane's waypoint switching.
 
-Straight-line legs between waypoints switch by half-plane (Beard & McLain ch. 11, alg. 5):
-waypoint w_i is reached when the aircraft crosses the plane through w_i whose normal is the
-bisector n_i = (q_{i-1} + q_i) / |q_{i-1} + q_i| of the incoming and outgoing leg directions
-(or q_{i-1} when no leg follows), or -- as ArduPlane does -- when it comes within WP_RADIUS of
-w_i -- once it has been farther than WP_RADIUS since the item became current, so that a
+A straight-line leg to waypoint w_i (from q_start) ends, as ArduPlane's `verify_nav_wp` has
+it, when either
+
+* the aircraft is within the acceptance distance of w_i: the item's own acceptance radius
+  (NAV_WAYPOINT param2) when set, else the *turn distance* of the L1 controller
+  (AP_L1_Control::turn_distance) d = min(WP_RADIUS, L1) * min(|turn|, 90 deg) / 90 deg,
+  with L1 = damping * period * V_g / pi the L1 distance at groundspeed V_g and `turn` the
+  change of direction at w_i, so that the turn onto the next leg starts before the corner;
+  or
+* it has crossed the finish line: the line through w_i perpendicular to the leg.
+
+A pass-by item (param3 > 0) moves the finish line that far beyond w_i along the leg and has
+no acceptance distance, so the aircraft flies *through* the waypoint. The acceptance distance
+counts only once the aircraft has been farther than it since the item became current, so a
 waypoint on top of the previous one is not reached again and again in place. The first leg
-starts where the aircraft is when the item becomes current (ArduPlane's
-"previous waypoint = current location"). Corners are flown as simple turns, no fillets: the
-aircraft passes over each waypoint and then turns onto the next leg.
+starts where the aircraft is when the item becomes current (ArduPlane's "previous waypoint =
+current location"); later legs start at the waypoint just reached.
 
 Loiter items fly an orbit; LOITER_TURNS counts the angle swept once the aircraft is on the
 circle (within max(WP_RADIUS, 10 % of the radius)) and LOITER_TIME counts time there.
@@ -46,6 +54,25 @@ class Point3:
             raise ValueError(f"Point3 must be finite, got {self}")
 
 
+L1_PERIOD_S = 17.0
+"""ArduPlane's NAVL1_PERIOD default."""
+
+L1_DAMPING = 0.75
+"""ArduPlane's NAVL1_DAMPING default."""
+
+
+def turn_distance_m(wp_radius_m: float, turn_angle_rad: float,
+                    groundspeed_mps: float | None) -> float:
+    """AP_L1_Control::turn_distance(wp_radius, turn_angle): min(WP_RADIUS, L1) scaled by
+    min(|turn|, 90 deg) / 90 deg, L1 = damping period V_g / pi (no L1 bound when the
+    groundspeed is None)."""
+    distance_90 = wp_radius_m
+    if groundspeed_mps is not None:
+        distance_90 = min(distance_90, L1_DAMPING * L1_PERIOD_S * groundspeed_mps / math.pi)
+    turn = min(abs(turn_angle_rad), math.pi / 2)
+    return distance_90 * turn / (math.pi / 2)
+
+
 @dataclass(frozen=True)
 class ManagerOutput:
     """The path to follow this step, items reached during it, and whether the mission ended."""
@@ -76,6 +103,7 @@ class PathManager:
         self._finished = False
         self._current = 0
         self._leg_start = start
+        self._groundspeed_mps: float | None = None
         self.set_current(0, start)
 
     @property
@@ -171,11 +199,13 @@ class PathManager:
                          1 if radius >= 0.0 else -1)
 
     def update(self, position: Point3, dt_s: float, wp_radius_m: float,
-               loiter_radius_m: float) -> ManagerOutput:
+               loiter_radius_m: float, groundspeed_mps: float | None = None) -> ManagerOutput:
         """Advance the mission for the aircraft at `position` and return the path to follow.
 
-        `loiter_radius_m` is WP_LOITER_RAD (signed: < 0 counter-clockwise).
+        `loiter_radius_m` is WP_LOITER_RAD (signed: < 0 counter-clockwise); `groundspeed_mps`
+        sets the L1 bound of the turn distance (None: WP_RADIUS alone bounds it).
         """
+        self._groundspeed_mps = groundspeed_mps
         reached: list[int] = []
         # A step can complete at most a few items (e.g. consecutive waypoints within WP_RADIUS).
         for _ in range(len(self._mission.items) + 1):
@@ -238,24 +268,44 @@ class PathManager:
         assert isinstance(item, NavLoiterTime)
         return on_circle and self._time_on_circle_s >= item.time_s
 
+    def turn_angle_rad(self, item: NavWaypoint) -> float:
+        """The change of direction at `item`: from the current leg to the bearing of the next
+        navigation item (90 deg when there is none or a direction is undefined, as
+        ArduPlane's default next_turn_angle)."""
+        incoming = _unit(item.north_m - self._leg_start.north_m,
+                         item.east_m - self._leg_start.east_m)
+        nxt = self._peek_next_nav(self._current)
+        if incoming is None or nxt is None:
+            return math.pi / 2
+        outgoing = _unit(nxt.north_m - item.north_m, nxt.east_m - item.east_m)
+        if outgoing is None:
+            return math.pi / 2
+        return abs(float(wrap_pi(math.atan2(outgoing[1], outgoing[0])
+                                 - math.atan2(incoming[1], incoming[0]))))
+
+    def acceptance_distance_m(self, item: NavWaypoint, wp_radius_m: float) -> float:
+        """The item's acceptance radius, else (not pass-by) the turn distance, else 0."""
+        if item.acceptance_radius_m > 0.0:
+            return item.acceptance_radius_m
+        if item.pass_by_m > 0.0:
+            return 0.0
+        return turn_distance_m(wp_radius_m, self.turn_angle_rad(item), self._groundspeed_mps)
+
     def _waypoint_reached(self, item: NavWaypoint, position: Point3, wp_radius_m: float) -> bool:
-        dn = position.north_m - item.north_m
-        de = position.east_m - item.east_m
+        incoming = _unit(item.north_m - self._leg_start.north_m,
+                         item.east_m - self._leg_start.east_m)
+        target_n, target_e = item.north_m, item.east_m
+        if incoming is not None and item.pass_by_m > 0.0:
+            target_n += incoming[0] * item.pass_by_m
+            target_e += incoming[1] * item.pass_by_m
+        dn = position.north_m - target_n
+        de = position.east_m - target_e
         distance = math.hypot(dn, de)
-        if distance > wp_radius_m:
+        accept = self.acceptance_distance_m(item, wp_radius_m)
+        if distance > accept:
             self._armed = True
         elif self._armed:
             return True
-        incoming = _unit(item.north_m - self._leg_start.north_m,
-                         item.east_m - self._leg_start.east_m)
         if incoming is None:
             return False
-        normal = incoming
-        nxt = self._peek_next_nav(self._current)
-        if nxt is not None:
-            outgoing = _unit(nxt.north_m - item.north_m, nxt.east_m - item.east_m)
-            if outgoing is not None:
-                bisector = _unit(incoming[0] + outgoing[0], incoming[1] + outgoing[1])
-                if bisector is not None:
-                    normal = bisector
-        return dn * normal[0] + de * normal[1] >= 0.0
+        return dn * incoming[0] + de * incoming[1] >= 0.0

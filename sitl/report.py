@@ -1,15 +1,16 @@
 """The report folder of a SITL run: report.json (figures) and ground_track.png (the flown
 track over the mission), both made from the Simulation's counters and the truth log.
 
-report.json keys: scenario, model, seed, ended_by ("duration", "sigint", "sigterm"),
-duration_s (simulated seconds flown), planned_duration_s, wall_time_s, real_time_factor
-(simulated / wall seconds), speedup, waypoints_reached, waypoint_passes (time_s, index,
-distance_m), closest_approach_m (per mission item, null for DO_JUMP), max_cross_track_m
-(on straight legs in AUTO), mode_changes (time_s, from, to, reason), final_mode, truth_log,
-then whatever the attachments put in `Simulation.report_extras`: the MAVLink layer's
-mavlink_* counters; the sensor streams' collided, collision_time_s, min_clearance_m,
-frames_sent, frames_dropped, laser_samples, laser_returns, cameras (per camera), video_link
-(sitl/sensor_streams.py). ended_by is then also "collision" when the aircraft hit something.
+report.json keys: scenario, model, seed, ended_by ("duration", "sigint", "sigterm"), duration_s
+(simulated seconds flown), planned_duration_s, wall_time_s, real_time_factor (simulated / wall
+seconds), speedup, waypoints_reached, waypoint_passes (time_s, index, distance_m),
+closest_approach_m (per mission item, null for DO_JUMP), max_cross_track_m (distance to the
+nearest mission leg in AUTO, from the first waypoint on), mode_changes (time_s, from, to,
+reason), final_mode, truth_log, then whatever the attachments put in
+`Simulation.report_extras`: the MAVLink layer's mavlink_* counters; the sensor streams'
+collided, collision_time_s, min_clearance_m, frames_sent, frames_dropped, laser_samples,
+laser_returns, cameras (per camera), video_link (sitl/sensor_streams.py). ended_by is then also
+"collision" when the aircraft hit something.
 
 Images in `Simulation.report_images` (the camera snapshots at 25 / 50 / 75 % of the
 duration) are written as <name>.png; the ground track shows the scenario's obstacles and

@@ -169,7 +169,8 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class WaypointConfig:
-    """[[waypoints]]: a mission item. action "pass" flies through; the loiter actions circle.
+    """[[waypoints]]: a mission item. action "pass" turns onto the next leg from ArduPlane's
+    turn distance on (pass_by_m > 0 flies through the point first); the loiter actions circle.
 
     loiter_radius_m None uses WP_LOITER_RAD; negative = counter-clockwise.
     """
@@ -181,6 +182,10 @@ class WaypointConfig:
     turns: float = field(default=1.0, metadata=between(0.0, 1000.0, open_low=True))
     loiter_time_s: float = field(default=30.0, metadata=between(0.0, None))
     loiter_radius_m: float | None = None
+    # "pass" only (ArduPlane's NAV_WAYPOINT param2 / param3): reached within this range
+    # instead of the turn distance; fly this far on through the waypoint before turning.
+    acceptance_radius_m: float = field(default=0.0, metadata=between(0.0, 255.0))
+    pass_by_m: float = field(default=0.0, metadata=between(0.0, 255.0))
 
     def __post_init__(self) -> None:
         if self.loiter_radius_m is not None and abs(self.loiter_radius_m) < 1.0:
@@ -332,15 +337,35 @@ class Scenario:
             reason = ParameterTable.check_value(key, value)
             if reason is not None:
                 raise ValueError(f"parameters.{key}: {reason.removeprefix(key + ': ')}")
-        overrides = {"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **self.parameters}
+        table = self._limits()
+        low = self.parameters.get("AIRSPEED_MIN", table["AIRSPEED_MIN"])
+        high = self.parameters.get("AIRSPEED_MAX", table["AIRSPEED_MAX"])
+        if low <= high and not low <= self.aircraft.airspeed_mps <= high:
+            stall = ("" if table.stall_speed_mps is None else
+                     f" (the 6-DOF Aerosonde stalls at "
+                     f"{table.stall_speed_mps:.1f} m/s)")
+            raise ValueError(f"aircraft.airspeed_mps: {self.aircraft.airspeed_mps:g} m/s outside "
+                             f"AIRSPEED_MIN..AIRSPEED_MAX = {low:g}..{high:g}{stall}")
         try:
-            table = ParameterTable(overrides)
+            self._table(self.parameters)
         except ValueError as exc:
             raise ValueError(f"parameters: {exc}") from None
-        if not table["AIRSPEED_MIN"] <= self.aircraft.airspeed_mps <= table["AIRSPEED_MAX"]:
-            raise ValueError(f"aircraft.airspeed_mps: {self.aircraft.airspeed_mps:g} outside "
-                             f"AIRSPEED_MIN..AIRSPEED_MAX = {table['AIRSPEED_MIN']:g}.."
-                             f"{table['AIRSPEED_MAX']:g}")
+
+    def _limits(self) -> ParameterTable:
+        """The defaults this scenario's aircraft model starts from (stall speed included)."""
+        if self.aircraft.model != "6dof":
+            return ParameterTable()
+        from sitl.airframe import Airframe
+        from sitl.stall import default_airspeed_min_mps, stall_speed_mps
+
+        airframe = Airframe.aerosonde()
+        return ParameterTable(stall_speed_mps=stall_speed_mps(airframe),
+                              airspeed_min_default_mps=default_airspeed_min_mps(airframe))
+
+    def _table(self, parameters: dict[str, float]) -> ParameterTable:
+        table = self._limits()
+        table.update({"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **parameters})
+        return table
 
     def world(self) -> World:
         """The World of [[obstacles]], [city] and [[targets]] (`WorldConfig.to_world`)."""
@@ -350,7 +375,7 @@ class Scenario:
     def parameter_table(self) -> ParameterTable:
         """The parameters of this scenario: defaults, AIRSPEED_CRUISE = aircraft.airspeed_mps,
         then [parameters]."""
-        return ParameterTable({"AIRSPEED_CRUISE": self.aircraft.airspeed_mps, **self.parameters})
+        return self._table(self.parameters)
 
 
 def team_member_scenario(scenario: Scenario, member: TeamMemberConfig) -> Scenario:

@@ -36,6 +36,8 @@ from sitl.mission import (
     NavLoiterTurns,
     NavLoiterUnlimited,
     NavWaypoint,
+    distance_to_legs_m,
+    mission_legs,
 )
 from sitl.modes import AttitudeSetpoint, FlightMode, ModeChange, Navigator
 from sitl.parameters import ParameterTable
@@ -122,6 +124,7 @@ class Simulation:
         self.last_command = AttitudeCommand(0.0, 0.0, self.params["AIRSPEED_CRUISE"])
         self.last_wind_ned_mps = np.zeros(3)
         self._closest_m = [math.inf] * len(mission.items)
+        self._legs = mission_legs(mission, (start.north_m, start.east_m))
         # Figures the attachments add to report.json (the MAVLink layer's counters).
         self.report_extras: dict[str, object] = {}
         # Images the attachments add to the report folder, as <name>.png (camera snapshots).
@@ -191,10 +194,13 @@ class Simulation:
         self.navigator.set_mode(mode, self.position, self.time_s, reason)
 
     def set_attitude_target(self, roll_rad: float, pitch_rad: float,
-                            thrust: float | None = None) -> None:
+                            thrust: float | None = None,
+                            rudder_fraction: float | None = None) -> None:
         """GUIDED roll and pitch setpoints (clamped to the limits when flown); thrust in [0, 1]
-        maps linearly onto AIRSPEED_MIN..AIRSPEED_MAX, None keeps the cruise airspeed."""
-        self.navigator.set_attitude_target(roll_rad, pitch_rad, thrust, self.time_s)
+        maps linearly onto AIRSPEED_MIN..AIRSPEED_MAX, None holds the energy of cruise (TECS);
+        rudder_fraction in [-1, 1] is a direct rudder demand, None leaves the rudder alone."""
+        self.navigator.set_attitude_target(roll_rad, pitch_rad, thrust, self.time_s,
+                                           rudder_fraction)
 
     def set_guided_point(self, north_m: float, east_m: float, altitude_m: float) -> None:
         """DO_REPOSITION: loiter around this point in GUIDED (entering GUIDED)."""
@@ -217,6 +223,7 @@ class Simulation:
         """Replace the mission (an upload); AUTO continues at item 0."""
         self.navigator.set_mission(mission, self.position)
         self._closest_m = [math.inf] * len(mission.items)
+        self._legs = mission_legs(mission, (self.position.north_m, self.position.east_m))
 
     def request_stop(self, reason: str) -> None:
         """Ask the run loop to end after this step (`run_until` and `sitl run` honour it);
@@ -239,7 +246,8 @@ class Simulation:
         groundspeed = float(state.groundspeed_mps[0])
         # Course is undefined when hovering over the ground in a headwind: use heading.
         course = float(state.course_rad[0]) if groundspeed > 1.0 else float(state.yaw_rad[0])
-        sample = OuterLoopInput(course, position.altitude_m, float(state.climb_rate_mps[0]))
+        sample = OuterLoopInput(course, position.altitude_m, float(state.climb_rate_mps[0]),
+                                float(state.airspeed_mps[0]), float(state.roll_rad[0]))
         dt = self.clock.period_s
         out = self.navigator.step(position, sample, groundspeed, self.time_s, dt)
         for index in out.reached:
@@ -250,9 +258,10 @@ class Simulation:
             self.passes.append(WaypointPass(self.time_s, index, distance))
         wind = np.asarray(self.wind.wind_ned_mps(self.time_s, state), dtype=np.float64)
         command = out.command
+        rudder = None if command.rudder_fraction is None else np.array([command.rudder_fraction])
         self.aircraft.step(StabilisedCommand(np.array([command.roll_rad]),
                                              np.array([command.pitch_rad]),
-                                             np.array([command.airspeed_mps])), wind, dt)
+                                             np.array([command.airspeed_mps]), rudder), wind, dt)
         self.clock.advance()
         self.last_command = command
         self.last_wind_ned_mps = wind[0].copy()
@@ -286,10 +295,15 @@ class Simulation:
                 d = math.hypot(n - item.north_m, e - item.east_m)
                 if d < self._closest_m[index]:
                     self._closest_m[index] = d
-        if cross_track_m is not None and self.mode == FlightMode.AUTO:
+        # Against the mission's legs (the first from the start), not the path followed: a turn
+        # started before the corner is measured by how far it strays from both legs. From the
+        # first waypoint on, so the capture of the first leg is not counted.
+        if (cross_track_m is not None and self.mode == FlightMode.AUTO and self.passes
+                and not self.navigator.mission_finished):
             item = self.mission.items[self.current_item]
             if isinstance(item, NavWaypoint):
-                self.max_cross_track_m = max(self.max_cross_track_m, abs(cross_track_m))
+                self.max_cross_track_m = max(self.max_cross_track_m,
+                                             distance_to_legs_m(self._legs, n, e))
 
     def _log(self, s: KinematicState, cross_track_m: float | None, guided_active: bool) -> None:
         assert self.truth_log is not None
@@ -351,7 +365,7 @@ class Simulation:
 def mission_item_from_config(w: WaypointConfig) -> MissionItem:
     """The mission item a [[waypoints]] entry stands for."""
     if w.action == "pass":
-        return NavWaypoint(w.north_m, w.east_m, w.altitude_m)
+        return NavWaypoint(w.north_m, w.east_m, w.altitude_m, w.acceptance_radius_m, w.pass_by_m)
     if w.action == "loiter_unlimited":
         return NavLoiterUnlimited(w.north_m, w.east_m, w.altitude_m, w.loiter_radius_m)
     if w.action == "loiter_turns":

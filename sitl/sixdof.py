@@ -178,10 +178,13 @@ def inner_loop_controls(
     gains: InnerLoopGains,
     h: float,
     ops: Ops,
+    rudder_override: tuple[Field, Field] = (0.0, 0.0),
 ) -> tuple[tuple[Field, Field, Field, Field], tuple[Field, Field, Field]]:
     """One sample of the four inner loops.
 
     `air` is (Va, beta) now, `integrators` (roll error, airspeed error, sideslip) integrals;
+    `rudder_override` (deflection, weight) replaces the yaw damper's rudder where the weight
+    is 1 (a GUIDED yaw demand) and leaves it where it is 0;
     returns the (elevator, aileron, rudder, throttle) controls and the updated integrals.
     """
     g = gains
@@ -201,7 +204,9 @@ def inner_loop_controls(
                                           _MAX_BANK_FOR_TURN_RATE_RAD))
     elevator = ops.clip(trim_delta[0] + g.kp_pitch * e_pitch - g.kd_pitch * (q - q_turn),
                         -g.elevator_limit_rad, g.elevator_limit_rad)
-    r_raw = trim_delta[2] - g.k_yaw_damper * (r - r_turn) + g.ki_sideslip * i_beta
+    r_damper = trim_delta[2] - g.k_yaw_damper * (r - r_turn) + g.ki_sideslip * i_beta
+    r_value, r_weight = rudder_override
+    r_raw = (1.0 - r_weight) * r_damper + r_weight * r_value
     rudder = ops.clip(r_raw, -g.rudder_limit_rad, g.rudder_limit_rad)
     a_raw = (trim_delta[1] + g.kp_roll * e_roll + g.ki_roll * i_roll - g.kd_roll * p)
     aileron = ops.clip(a_raw, -g.aileron_limit_rad, g.aileron_limit_rad)
@@ -210,8 +215,22 @@ def inner_loop_controls(
     # Anti-windup: integrate only while the actuator is not saturated.
     i_roll = i_roll + h * e_roll * (aileron == a_raw)
     i_va = i_va + h * e_va * (throttle == t_raw)
-    i_beta = i_beta + h * beta * (rudder == r_raw)
+    # The sideslip integrator rests while a direct rudder demand flies the rudder.
+    i_beta = i_beta + h * beta * (rudder == r_raw) * (1.0 - r_weight)
     return (elevator, aileron, rudder, throttle), (i_roll, i_va, i_beta)
+
+
+def _rudder_override(fraction: FloatArray | None, limit_rad: float, n: int
+                     ) -> tuple[FloatArray, FloatArray]:
+    """(deflection, weight) arrays of a command's direct rudder demand: weight 1 where it is
+    finite. ArduPlane's +1 (full right rudder, nose right) is Beard & McLain's -limit: their
+    positive delta_r yaws the nose left (C_n_delta_r < 0)."""
+    if fraction is None:
+        return np.zeros(n), np.zeros(n)
+    values = np.broadcast_to(np.asarray(fraction, dtype=np.float64), (n,))
+    finite = np.isfinite(values)
+    deflection = -np.clip(np.where(finite, values, 0.0), -1.0, 1.0) * limit_rad
+    return deflection, finite.astype(np.float64)
 
 
 CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
@@ -314,20 +333,25 @@ class SixDofBatch:
 
     def step(self, command: StabilisedCommand, wind_ned_mps: FloatArray, dt_s: float) -> None:
         if self._n == 1:
-            self._step_scalar(*check_single_step_inputs(command, wind_ned_mps, dt_s), dt_s)
+            self._step_scalar(*check_single_step_inputs(command, wind_ned_mps, dt_s), dt_s,
+                              _rudder_override(command.rudder_fraction,
+                                               self.gains.rudder_limit_rad, 1))
             return
         roll_c, pitch_c, va_c, wind = check_step_inputs(command, wind_ned_mps, dt_s, self._n)
         if np.any(va_c <= 0.0):
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
-        self._step_array(roll_c, pitch_c, va_c, wind, dt_s / substeps, substeps)
+        self._step_array(roll_c, pitch_c, va_c, wind, dt_s / substeps, substeps,
+                         _rudder_override(command.rudder_fraction, self.gains.rudder_limit_rad,
+                                          self._n))
         self._wind = wind
         if not np.isfinite(self._x).all():
             bad = np.flatnonzero(~np.all(np.isfinite(self._x), axis=1))
             raise ValueError(f"aircraft {bad.tolist()} left the valid flight envelope")
 
     def _step_scalar(self, roll_c: float, pitch_c: float, va_c: float,
-                     w: tuple[float, float, float], dt_s: float) -> None:
+                     w: tuple[float, float, float], dt_s: float,
+                     rudder: tuple[FloatArray, FloatArray]) -> None:
         if va_c <= 0.0:
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
@@ -340,9 +364,11 @@ class SixDofBatch:
         trim_delta = self._trim_delta
         delta = tuple(self._delta[0].tolist())
         gains, rk4 = self.gains, self._scalar_rk4
+        override = (float(rudder[0][0]), float(rudder[1][0]))
         for _ in range(substeps):
             air = scalar_airspeed_and_sideslip(x, w, gust)
-            delta, integ = inner_loop_controls(x, air, cmd, trim_delta, integ, gains, h, ops)
+            delta, integ = inner_loop_controls(x, air, cmd, trim_delta, integ, gains, h, ops,
+                                               override)
             x = rk4(x, delta, w, gust, h)
             if self._gusts is not None:
                 g = self._gusts.step(h)
@@ -356,7 +382,8 @@ class SixDofBatch:
         self._wind[0, :] = w
 
     def _step_array(self, roll_c: FloatArray, pitch_c: FloatArray, va_c: FloatArray,
-                    wind: FloatArray, h: float, substeps: int) -> None:
+                    wind: FloatArray, h: float, substeps: int,
+                    rudder: tuple[FloatArray, FloatArray]) -> None:
         ops = ARRAY_OPS
         x = tuple(self._x[:, i] for i in range(12))
         cmd = (roll_c, pitch_c, va_c)
@@ -368,7 +395,7 @@ class SixDofBatch:
         for _ in range(substeps):
             va, _, beta, _, _, _ = air_data(x, w, gust, ops)
             delta, integ = inner_loop_controls(x, (va, beta), cmd, trim_delta, integ,
-                                               self.gains, h, ops)
+                                               self.gains, h, ops, rudder)
             x = rk4_fields(x, delta, w, gust, self.airframe, ops, h)
             if self._gusts is not None:
                 g = self._gusts.step(h)

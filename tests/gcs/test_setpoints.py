@@ -45,7 +45,8 @@ def test_attitude_target_carries_roll_and_pitch_through_the_wire(roll: float,
     codec = MavlinkCodec()
     msg = attitude_target(AttitudeSetpoint(roll, pitch), 123456, 1)
     (decoded,) = MavlinkCodec().decode(codec.encode(msg))
-    assert decoded.type_mask == 71 and decoded.time_boot_ms == 123456
+    # 196: ArduPlane takes roll and pitch from q and keeps its own rudder and throttle.
+    assert decoded.type_mask == 196 and decoded.time_boot_ms == 123456
     r, p, y = euler_from_quaternion(np.array(decoded.q, dtype=float))
     assert r == pytest.approx(roll, abs=1e-6)
     assert p == pytest.approx(pitch, abs=1e-6)

@@ -154,7 +154,7 @@ def test_update_applies_related_parameters_together() -> None:
 # Values that differ from the defaults; the guided-tour flight below exercises them all.
 CHANGED = {
     "ROLL_LIMIT_DEG": 25.0, "PTCH_LIM_MAX_DEG": 8.0, "PTCH_LIM_MIN_DEG": -8.0,
-    "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 60.0,
+    "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 20.0,
     "WP_LOITER_RAD": -60.0, "GUID_TIMEOUT": 6.0, "ALT_HOLD_RTL": 4000.0, "CRS_KP": 0.8,
     "CRS_KI": 1.0, "ALT_KP": 0.01, "ALT_KI": 0.03, "ALT_KD": 0.2, "VF_CHI_INF_DEG": 2.0,
     "VF_K_LINE": 0.5, "VF_K_ORBIT": 8.0,

@@ -55,7 +55,9 @@ def test_run_square_writes_the_report_folder(tmp_path: Path) -> None:
     assert report["scenario"] == "square" and report["model"] == "6dof"
     assert report["ended_by"] == "duration" and report["duration_s"] == pytest.approx(120.0)
     assert report["waypoints_reached"] >= 4
-    assert max(report["closest_approach_m"]) < 15.0
+    # Corners cut from the turn distance on: near each corner, and close to the legs.
+    assert max(report["closest_approach_m"]) < 90.0
+    assert report["max_cross_track_m"] < 30.0
     assert (out / "ground_track.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     log = read_truth_log(out / "truth.csv")
     assert log["time_s"][-1] == pytest.approx(120.0)

@@ -179,7 +179,9 @@ def test_uploaded_mission_is_flown_in_auto(v: InProcess) -> None:
     upload(v, plan())
     v.run(60.0)
     assert v.sim.waypoints_reached >= 1
-    assert v.sim.passes[0].index == 0 and v.sim.passes[0].distance_m < 20.0
+    # Reached at ArduPlane's turn distance before the corner, at most WP_RADIUS.
+    assert v.sim.passes[0].index == 0
+    assert v.sim.passes[0].distance_m <= v.sim.params["WP_RADIUS"]
 
 
 def test_upload_with_a_bad_item_is_refused_and_keeps_the_old_mission(v: InProcess) -> None:

@@ -23,6 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl.autopilot import ROLL_LIMIT_MARGIN
 from tests.sitl.mavlink_harness import (
     SitlProcess,
     free_port,
@@ -180,8 +181,9 @@ def test_guided_contract_follow_clamp_fall_back_and_resume(sitl: Any) -> None:
     assert tcp.command(mav.MAV_CMD_DO_SET_MODE, 1, 15).result == mav.MAV_RESULT_ACCEPTED
     rolls = _fly_setpoint(tcp, 25.0, 3.0, 8.0)
     assert rolls and all(abs(r - 25.0) < 2.0 for r in rolls), rolls
-    rolls = _fly_setpoint(tcp, 70.0, 3.0, 6.0)  # ROLL_LIMIT_DEG = 45
-    assert rolls and all(abs(r - 45.0) < 2.0 for r in rolls), rolls
+    rolls = _fly_setpoint(tcp, 70.0, 3.0, 6.0)  # ROLL_LIMIT_DEG = 45, less the command margin
+    flown = 45.0 * (1.0 - ROLL_LIMIT_MARGIN)
+    assert rolls and all(abs(r - flown) < 2.0 and r <= 45.0 for r in rolls), rolls
     time.sleep(5.0 / SPEEDUP)  # > GUID_TIMEOUT = 3 s of sim time without setpoints
     nav = tcp.wait("NAV_CONTROLLER_OUTPUT", condition=lambda n: abs(n.nav_roll - 45.0) > 5.0)
     assert abs(nav.nav_roll) <= 45.0

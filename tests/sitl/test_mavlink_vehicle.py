@@ -11,10 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl.airframe import Airframe
+from sitl.autopilot import ROLL_LIMIT_MARGIN, energy_airspeed_mps
 from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
-from sitl.modes import FlightMode
+from sitl.modes import AttitudeAxes, FlightMode, attitude_target_axes
 from sitl.simulation import SteadyWind
 from tests.sitl.mavlink_harness import InProcess, make_in_process, of_type
 from vision.frames import quaternion_from_euler
@@ -192,7 +194,9 @@ def test_param_set_roll_limit_limits_the_flown_bank(v: InProcess) -> None:
     v.sim.set_mode("GUIDED")
     for _ in range(8):
         v.exchange(attitude_target(math.radians(40), 0.0), 0.5)
-    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(20.0, abs=1.0)
+    # Held ROLL_LIMIT_MARGIN inside the limit so that the flown bank never passes it.
+    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(
+        20.0 * (1.0 - ROLL_LIMIT_MARGIN), abs=1.0)
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, 1000.0, 1.0])
@@ -319,15 +323,22 @@ def test_attitude_targets_are_ignored_outside_guided(v: InProcess) -> None:
 
 def test_guided_roll_follows_q_and_is_clamped_to_the_limits(v: InProcess) -> None:
     v.sim.set_mode("GUIDED")
+    entry_altitude_m = v.sim.position.altitude_m
     for _ in range(10):
         v.exchange(attitude_target(math.radians(25), math.radians(4)), 0.5)
     assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(25.0, abs=2.0)
     assert math.degrees(float(v.sim.state.pitch_rad[0])) == pytest.approx(4.0, abs=2.0)
     for _ in range(10):
         v.exchange(attitude_target(math.radians(75), math.radians(40)), 0.5)
-    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(45.0, abs=2.0)
+    assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(
+        45.0 * (1.0 - ROLL_LIMIT_MARGIN), abs=1.0)
     assert math.degrees(float(v.sim.state.pitch_rad[0])) == pytest.approx(20.0, abs=2.0)
-    assert v.sim.last_command.airspeed_mps == v.sim.params["AIRSPEED_CRUISE"]
+    # Thrust ignored (mask 71): the speed demand holds the energy of cruise at the altitude
+    # GUIDED took over at, as ArduPlane's TECS keeps the throttle.
+    expected = energy_airspeed_mps(v.sim.params["AIRSPEED_CRUISE"], entry_altitude_m,
+                                   v.sim.position.altitude_m)
+    assert v.sim.last_command.airspeed_mps == pytest.approx(
+        min(max(expected, v.sim.params["AIRSPEED_MIN"]), v.sim.params["AIRSPEED_MAX"]), abs=0.3)
 
 
 def test_guided_thrust_is_used_only_when_the_mask_allows_it(v: InProcess) -> None:
@@ -475,3 +486,48 @@ def test_long_statustext_is_chunked_with_one_id(v: InProcess) -> None:
     assert len({c.id for c in chunks}) == 1 and chunks[0].id != 0
     assert "".join(c.text for c in chunks) == "x" * 120
 
+
+
+# ------------------------------------------------- rudder under the type_mask (ArduPlane)
+def _rudder_flight(type_mask: int, yaw_deg: float) -> tuple[float, float]:
+    """(mean rudder deflection in rad, mean roll in deg) of a 6-DOF vehicle given 2 s of
+    roll 10 deg, pitch 3 deg, yaw `yaw_deg` setpoints with `type_mask`."""
+    v = make_in_process("6dof")
+    v.sim.set_mode("GUIDED")
+    q = [float(x) for x in quaternion_from_euler(math.radians(10.0), math.radians(3.0),
+                                                 math.radians(yaw_deg))]
+    rudders, rolls = [], []
+    for _ in range(50):
+        v.exchange(attitude_target(0.0, 0.0, type_mask=type_mask, q=q), 0.04)
+        rudders.append(float(v.sim.aircraft.controls[0, 2]))  # type: ignore[attr-defined]
+        rolls.append(math.degrees(float(v.sim.state.roll_rad[0])))
+    assert v.sim.last_setpoint is not None
+    return sum(rudders[-25:]) / 25, sum(rolls[-10:]) / 10
+
+
+def test_mask_71_takes_q_yaw_as_a_direct_rudder_demand_as_arduplane_does() -> None:
+    # ArduPlane: forced_rpy_cd.z = yaw in cd is the rudder output, +-4500 = full throw;
+    # +20 deg is 44 % right rudder (servo 1677 in the issue), B&M's sign negative.
+    limit = Airframe.aerosonde().rudder_limit_rad
+    right, _ = _rudder_flight(ATTITUDE_ONLY, 20.0)
+    left, _ = _rudder_flight(ATTITUDE_ONLY, -20.0)
+    assert right == pytest.approx(-20.0 / 45.0 * limit, abs=1e-6)
+    assert left == pytest.approx(20.0 / 45.0 * limit, abs=1e-6)
+    neutral, _ = _rudder_flight(ATTITUDE_ONLY, 0.0)
+    assert neutral == pytest.approx(0.0, abs=1e-6)  # the rudder lock the issue saw
+
+
+def test_mask_196_takes_roll_and_pitch_and_leaves_the_rudder_to_the_yaw_damper() -> None:
+    rudder_a, roll_a = _rudder_flight(196, 20.0)
+    rudder_b, roll_b = _rudder_flight(196, -20.0)
+    assert roll_a == pytest.approx(10.0, abs=1.0) and roll_b == pytest.approx(10.0, abs=1.0)
+    # The yaw in q is ignored: the damper flies the rudder, the same whatever q's yaw says.
+    assert rudder_a == pytest.approx(rudder_b, abs=1e-6)
+    assert rudder_a != 0.0
+
+
+def test_attitude_target_axes_read_the_mask_as_arduplane() -> None:
+    assert attitude_target_axes(71) == AttitudeAxes(True, True, True)
+    assert attitude_target_axes(196) == AttitudeAxes(True, True, False)
+    assert attitude_target_axes(7) == AttitudeAxes(True, True, True)
+    assert attitude_target_axes(128 | 7) == AttitudeAxes(False, False, False)

@@ -1,4 +1,5 @@
-"""Waypoint switching by half-plane, WP_RADIUS, DO_JUMP, loiter items and mission ends."""
+"""Waypoint switching by ArduPlane's finish line and turn distance, pass-by and acceptance
+radius items, DO_JUMP, loiter items and mission ends."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from sitl.mission import (
     NavWaypoint,
 )
 from sitl.path_follower import LinePath, OrbitPath
-from sitl.path_manager import PathManager, Point3
+from sitl.path_manager import PathManager, Point3, turn_distance_m
 
 ORIGIN = Point3(0.0, 0.0, 100.0)
 SQUARE = (NavWaypoint(100.0, 0.0, 100.0), NavWaypoint(100.0, 100.0, 100.0),
@@ -40,19 +41,60 @@ def test_first_leg_starts_at_the_aircraft_and_points_at_the_waypoint() -> None:
 
 @settings(max_examples=100, deadline=None)
 @given(along=st.floats(-50.0, 50.0), across=st.floats(-80.0, 80.0))
-def test_switching_happens_exactly_on_the_bisector_half_plane(along: float, across: float
-                                                             ) -> None:
-    # Corner at (100, 0): incoming north, outgoing east; bisector normal (1, 1)/sqrt2.
+def test_switching_happens_exactly_on_the_finish_line(along: float, across: float) -> None:
+    # Corner at (100, 0), leg from the origin due north: ArduPlane's finish line is the line
+    # through the waypoint perpendicular to the leg (past_interval_finish_line).
     manager = PathManager(Mission(SQUARE), ORIGIN)
     n, e = 100.0 + along, across
     if math.hypot(n - 100.0, e) <= 1.0:
         return
     reached = _update(manager, n, e)
-    beyond = (n - 100.0) + e >= 0.0
-    assert (reached[:1] == (0,)) == beyond
+    assert (reached[:1] == (0,)) == (n >= 100.0)
 
 
-def test_within_wp_radius_counts_as_reached_before_the_half_plane() -> None:
+@pytest.mark.parametrize("turn_deg, groundspeed, expected", [
+    (0.0, 20.0, 0.0), (45.0, None, 45.0), (90.0, None, 90.0), (150.0, None, 90.0),
+    (90.0, 10.0, 0.75 * 17.0 * 10.0 / math.pi), (45.0, 10.0, 0.5 * 0.75 * 17.0 * 10.0 / math.pi),
+])
+def test_turn_distance_is_arduplanes(turn_deg: float, groundspeed: float | None,
+                                     expected: float) -> None:
+    assert turn_distance_m(90.0, math.radians(turn_deg), groundspeed) == pytest.approx(expected)
+    assert turn_distance_m(90.0, -math.radians(turn_deg), groundspeed) == pytest.approx(expected)
+
+
+def test_a_corner_is_reached_at_the_turn_distance_before_it() -> None:
+    # 90 deg corner, WP_RADIUS 90 m, groundspeed 20 m/s: L1 = 81.2 m bounds the distance.
+    manager = PathManager(Mission(SQUARE), ORIGIN)
+    l1 = 0.75 * 17.0 * 20.0 / math.pi
+    assert manager.update(Point3(100.0 - l1 - 1.0, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0
+                          ).reached == ()
+    assert manager.update(Point3(100.0 - l1 + 1.0, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0
+                          ).reached == (0,)
+
+
+def test_a_straight_through_waypoint_waits_for_its_finish_line() -> None:
+    line = (NavWaypoint(100.0, 0.0, 100.0), NavWaypoint(200.0, 0.0, 100.0))
+    manager = PathManager(Mission(line, "loiter"), ORIGIN)
+    assert manager.update(Point3(99.0, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == ()
+    assert manager.update(Point3(100.5, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == (0,)
+
+
+def test_a_pass_by_item_is_flown_through_and_past_before_the_turn() -> None:
+    corner = NavWaypoint(100.0, 0.0, 100.0, pass_by_m=20.0)
+    manager = PathManager(Mission((corner, NavWaypoint(100.0, 100.0, 100.0)), "loiter"), ORIGIN)
+    for n in (50.0, 99.0, 101.0, 119.0):
+        assert manager.update(Point3(n, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == ()
+    assert manager.update(Point3(120.5, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == (0,)
+
+
+def test_an_acceptance_radius_replaces_the_turn_distance() -> None:
+    corner = NavWaypoint(100.0, 0.0, 100.0, acceptance_radius_m=5.0)
+    manager = PathManager(Mission((corner, NavWaypoint(100.0, 100.0, 100.0)), "loiter"), ORIGIN)
+    assert manager.update(Point3(94.0, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == ()
+    assert manager.update(Point3(96.0, 0.0, 100.0), 0.1, 90.0, 50.0, 20.0).reached == (0,)
+
+
+def test_within_the_turn_distance_counts_as_reached_before_the_finish_line() -> None:
     manager = PathManager(Mission(SQUARE), ORIGIN)
     assert _update(manager, 88.0, -1.0, wp_radius=10.0) == ()
     assert _update(manager, 92.0, -1.0, wp_radius=10.0) == (0,)

@@ -26,7 +26,7 @@ MINIMAL = """
 name = "t"
 duration_s = 10
 [aircraft]
-airspeed_mps = 13
+airspeed_mps = 20
 altitude_m = 50
 [[waypoints]]
 north_m = 100
@@ -50,7 +50,7 @@ def test_defaults_fill_missing_optional_keys() -> None:
     assert (s.wind.speed_mps, s.wind.gusts) == (0.0, "none")
     assert s.seed == 0 and s.mission.end_action == "loop"
     assert s.waypoints[0].action == "pass" and s.waypoints[0].loiter_radius_m is None
-    assert s.parameter_table()["AIRSPEED_CRUISE"] == 13.0
+    assert s.parameter_table()["AIRSPEED_CRUISE"] == 20.0
 
 
 def _with(extra: str, base: str = MINIMAL) -> str:
@@ -58,11 +58,11 @@ def _with(extra: str, base: str = MINIMAL) -> str:
 
 
 @pytest.mark.parametrize("text,message", [
-    (MINIMAL.replace("airspeed_mps = 13", 'airspeed_mps = "fast"'),
+    (MINIMAL.replace("airspeed_mps = 20", 'airspeed_mps = "fast"'),
      "aircraft.airspeed_mps: expected a number, got 'fast'"),
-    (MINIMAL.replace("airspeed_mps = 13", "airspeed_mps = -13"),
+    (MINIMAL.replace("airspeed_mps = 20", "airspeed_mps = -13"),
      "aircraft.airspeed_mps: must be >= 5"),
-    (MINIMAL.replace("airspeed_mps = 13", "airspeed_mps = nan"),
+    (MINIMAL.replace("airspeed_mps = 20", "airspeed_mps = nan"),
      "aircraft.airspeed_mps: expected a finite number, got nan"),
     (MINIMAL.replace("altitude_m = 50\n[[", "altitude_m = inf\n[["),
      "aircraft.altitude_m: expected a finite number"),

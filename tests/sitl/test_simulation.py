@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sitl.aircraft import KinematicState
+from sitl.autopilot import ROLL_LIMIT_MARGIN
 from sitl.mission import Mission, NavWaypoint
 from sitl.modes import FlightMode
 from sitl.scenario import (
@@ -44,11 +45,14 @@ CALM = WindConfig()
 WINDY = WindConfig(speed_mps=5.0, from_deg=315.0, gusts="light")
 
 
+# limit_m bounds the distance from the legs. A 90 deg corner entered at ArduPlane's turn
+# distance min(WP_RADIUS, L1) (53 m at 13 m/s, 90 m at 25 m/s) cuts inside the corner by
+# up to ~(sqrt 2 - 1) d / sqrt 2 (a circle tangent to both legs at d): 16 m and 26 m.
 @pytest.mark.parametrize("model,side,airspeed,wind,limit_m", [
-    ("kinematic", 200.0, 13.0, CALM, 15.0),
-    ("kinematic", 200.0, 13.0, WINDY, 30.0),
-    ("6dof", 400.0, 25.0, CALM, 15.0),
-    ("6dof", 400.0, 25.0, WINDY, 30.0),
+    ("kinematic", 200.0, 13.0, CALM, 30.0),
+    ("kinematic", 200.0, 13.0, WINDY, 40.0),
+    ("6dof", 400.0, 25.0, CALM, 30.0),
+    ("6dof", 400.0, 25.0, WINDY, 40.0),
 ])
 def test_auto_mission_passes_every_waypoint(model: str, side: float, airspeed: float,
                                             wind: WindConfig, limit_m: float) -> None:
@@ -58,8 +62,11 @@ def test_auto_mission_passes_every_waypoint(model: str, side: float, airspeed: f
     sim.run_until(lap_s + 25.0)
     assert [p.index for p in sim.passes] == [0, 1, 2, 3]
     assert sim.navigator.mission_finished
+    # Corners are cut from ArduPlane's turn distance on (<= WP_RADIUS): what stays small is
+    # the distance from the mission's legs.
     closest = sim.closest_approach_m()
-    assert max(closest) < limit_m, closest
+    assert max(closest) < sim.params["WP_RADIUS"], closest
+    assert sim.max_cross_track_m < limit_m
     assert sim.mode == FlightMode.AUTO
     assert abs(sim.position.altitude_m - 100.0) < 10.0
 
@@ -85,12 +92,17 @@ def test_guided_setpoints_are_followed_clamped_and_time_out_into_a_loiter() -> N
     assert math.degrees(sim.state.roll_rad[0]) == pytest.approx(20.0, abs=0.5)
     assert math.degrees(sim.state.pitch_rad[0]) == pytest.approx(3.0, abs=0.3)
     # Beyond the limits: clamped to ROLL_LIMIT_DEG and PTCH_LIM_MAX_DEG.
+    # Beyond the limits: clamped to PTCH_LIM_MAX_DEG, and to ROLL_LIMIT_DEG less the margin
+    # the commands keep free (a held 20 deg climb would trade the speed away, as TECS does).
     sim.set_attitude_target(math.radians(75.0), math.radians(40.0))
+    sim.run_until(sim.time_s + 0.1)
+    assert math.degrees(sim.last_command.pitch_rad) == pytest.approx(20.0)
+    sim.set_attitude_target(math.radians(75.0), math.radians(3.0))
     sent_s = sim.time_s
     sim.run_until(sent_s + 2.9)
-    assert math.degrees(sim.last_command.roll_rad) == pytest.approx(45.0)
-    assert math.degrees(sim.last_command.pitch_rad) == pytest.approx(20.0)
-    assert math.degrees(sim.state.roll_rad[0]) == pytest.approx(45.0, abs=0.5)
+    flown = 45.0 * (1.0 - ROLL_LIMIT_MARGIN)
+    assert math.degrees(sim.last_command.roll_rad) == pytest.approx(flown, abs=0.2)
+    assert math.degrees(sim.state.roll_rad[0]) == pytest.approx(flown, abs=0.5)
     # 3 s after the last setpoint the autopilot takes roll and pitch back; mode stays GUIDED.
     sim.run_until(sent_s + 3.2)
     assert sim.mode == FlightMode.GUIDED
@@ -133,7 +145,7 @@ def test_reposition_moves_the_guided_loiter_and_thrust_sets_airspeed() -> None:
 
 def test_switching_back_to_auto_resumes_the_current_item() -> None:
     sim = _kinematic()
-    sim.run_until(25.0)  # past waypoint 0 (200 m north at 13 m/s)
+    sim.run_until(18.0)  # past waypoint 0 (200 m north at 13 m/s, reached 53 m before it)
     item = sim.current_item
     assert item == 1
     sim.set_mode("LOITER")
@@ -227,7 +239,9 @@ def test_scenario_parameters_reach_the_simulation() -> None:
     sim.add_step_hook(record)
     sim.run_until(40.0)  # through the first corner
     assert sim.passes
-    assert math.radians(29.0) < max(rolls) <= math.radians(30.0) + 1e-9
+    # The commands keep ROLL_LIMIT_MARGIN of the limit free so the flown bank stays inside.
+    assert math.radians(30.0 * (1.0 - ROLL_LIMIT_MARGIN) - 1.0) < max(rolls)
+    assert max(rolls) <= math.radians(30.0) + 1e-9
 
 
 def test_wall_pacer_sleeps_to_the_speedup_and_not_at_zero() -> None:
