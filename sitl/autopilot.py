@@ -141,6 +141,52 @@ def stall_roll_limit_rad(roll_limit_rad: float, airspeed_mps: float,
     return min(roll_limit_rad, max(limit, STALL_PREVENTION_MIN_ROLL_RAD))
 
 
+ROLL_REFERENCE_WN_RADPS = 6.2
+"""Natural frequency of the roll reference model (`RollReference`)."""
+
+ROLL_REFERENCE_ZETA = 0.42
+"""Damping of the roll reference model: with the 6-DOF's inner loop behind it, a +-20 deg
+GUIDED step at 25 m/s rises (10-90 %) in 0.28 s and overshoots 19-21 %, ArduPlane's figures
+(bench/roll_steps.py)."""
+
+
+class RollReference:
+    """A second-order reference model the roll command passes through before the inner loop:
+    phi_r'' = wn^2 (phi_c - phi_r) - 2 zeta wn phi_r', integrated semi-implicitly.
+
+    The 6-DOF's inner roll loop alone rises in ~0.18 s with a few % of overshoot; ArduPlane's
+    measured GUIDED step rises in 0.28 s with ~20 %. Shaping the command with an underdamped
+    model and letting the (faster) inner loop follow it gives the aircraft ArduPlane's step."""
+
+    def __init__(self, wn_radps: float = ROLL_REFERENCE_WN_RADPS,
+                 zeta: float = ROLL_REFERENCE_ZETA) -> None:
+        if not (math.isfinite(wn_radps) and wn_radps > 0.0 and math.isfinite(zeta)
+                and zeta > 0.0):
+            raise ValueError(f"RollReference needs wn > 0 and zeta > 0, got {wn_radps}, {zeta}")
+        self.wn_radps = wn_radps
+        self.zeta = zeta
+        self.roll_rad: float | None = None
+        self.rate_radps = 0.0
+
+    def reset(self, roll_rad: float) -> None:
+        self.roll_rad = roll_rad
+        self.rate_radps = 0.0
+
+    def update(self, roll_cmd_rad: float, dt_s: float) -> float:
+        """The reference roll after dt_s of following `roll_cmd_rad` (substeps <= 5 ms)."""
+        if self.roll_rad is None:
+            self.reset(roll_cmd_rad)
+        assert self.roll_rad is not None
+        steps = max(1, math.ceil(dt_s / 0.005 - 1e-9))
+        h = dt_s / steps
+        wn, zeta = self.wn_radps, self.zeta
+        for _ in range(steps):
+            accel = wn * wn * (roll_cmd_rad - self.roll_rad) - 2.0 * zeta * wn * self.rate_radps
+            self.rate_radps += h * accel
+            self.roll_rad += h * self.rate_radps
+        return self.roll_rad
+
+
 ROLL_OVERSHOOT_ALLOWANCE = 0.25
 """The fraction of a roll step the inner loops may overshoot; the protection below keeps the
 peak of a step of that overshoot at the limit."""

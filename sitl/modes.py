@@ -28,6 +28,7 @@ from sitl.autopilot import (
     OuterLoopGains,
     OuterLoopInput,
     OuterLoops,
+    RollReference,
     clamp,
     energy_airspeed_mps,
     roll_limit_protected_rad,
@@ -160,6 +161,7 @@ class Navigator:
         self.trim_pitch_rad = 0.0
         self._smoothed_airspeed_mps: float | None = None
         self._guided_altitude_ref_m: float | None = None
+        self.roll_reference = RollReference()
 
     def start_trimmed(self, pitch_rad: float) -> None:
         """Record the start's (trim) pitch and preload the altitude loop with it."""
@@ -281,8 +283,8 @@ class Navigator:
         """The stabilised command for the next control period."""
         gains = self.stall_limited_gains(sample, dt_s)
         out = self._step(gains, position, sample, groundspeed_mps, time_s, dt_s)
-        roll = roll_limit_protected_rad(out.command.roll_rad, gains.roll_limit_rad,
-                                        sample.roll_rad)
+        shaped = self.roll_reference.update(out.command.roll_rad, dt_s)
+        roll = roll_limit_protected_rad(shaped, gains.roll_limit_rad, sample.roll_rad)
         pitch = out.command.pitch_rad
         if sample.airspeed_mps is not None:
             pitch = underspeed_pitch_rad(pitch, sample.airspeed_mps, gains.airspeed_min_mps,

@@ -16,7 +16,9 @@ from sitl.autopilot import OuterLoopGains, OuterLoopInput, OuterLoops
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.mission import Mission, NavWaypoint
 from sitl.parameters import PARAMETER_SPECS, ParameterTable
+from sitl.scenario import parse_scenario
 from sitl.simulation import Simulation, SteadyWind
+from tests.sitl.mavlink_harness import scenario_text
 
 GAINS = OuterLoopGains.from_parameters(ParameterTable())
 
@@ -198,3 +200,42 @@ def test_every_parameter_changes_the_flight() -> None:
         track = _tour(overrides)
         gap_m = float(np.max(np.linalg.norm(track - reference, axis=1)))
         assert gap_m > 2.0, f"{name} = {value} left the flight unchanged ({gap_m:.2f} m)"
+
+
+def _rise_and_overshoot(t: list[float], y: list[float], start: float, target: float
+                        ) -> tuple[float, float]:
+    """10-90 % rise time and overshoot (%) of samples y(t) of a step start -> target."""
+    n = [(v - start) / (target - start) for v in y]
+    t10 = next(ti for ti, ni in zip(t, n, strict=True) if ni >= 0.1)
+    t90 = next(ti for ti, ni in zip(t, n, strict=True) if ni >= 0.9)
+    return t90 - t10, 100.0 * max(0.0, max(n) - 1.0)
+
+
+def test_guided_roll_steps_rise_and_overshoot_as_arduplanes_and_keep_altitude() -> None:
+    # ArduPlane 4.7-dev SITL, the same +-20 deg steps: 0.28 s rise, ~20 % overshoot; the
+    # SITL before the roll reference model: 0.17-0.19 s, 1-8 %, and 27 m lost over the script.
+    scenario = parse_scenario(scenario_text("6dof", airspeed_mps=25.0))
+    sim = Simulation.from_scenario(scenario)
+    sim.run_until(2.0)
+    sim.set_mode("GUIDED")
+    start_alt = sim.position.altitude_m
+    figures = []
+    previous = 0.0
+    for roll_deg, pitch_deg, hold_s in ((20.0, 0.0, 5.0), (-20.0, 0.0, 5.0),
+                                        (0.0, 5.0, 4.0), (0.0, 0.0, 3.0)):
+        t: list[float] = []
+        y: list[float] = []
+        end = sim.time_s + hold_s
+        while sim.time_s < end - 1e-9:
+            if sim.clock.steps % 2 == 0:  # 25 Hz setpoints
+                sim.set_attitude_target(math.radians(roll_deg), math.radians(pitch_deg))
+            sim.step()
+            t.append(sim.time_s)
+            y.append(math.degrees(float(sim.state.roll_rad[0])))
+        if roll_deg != previous:
+            figures.append(_rise_and_overshoot(t, y, previous, roll_deg))
+        previous = roll_deg
+    for rise_s, overshoot_pct in figures[:2]:
+        assert 0.24 < rise_s < 0.32
+        assert 14.0 < overshoot_pct < 26.0
+    assert sim.position.altitude_m - start_alt > -12.0

@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl.airframe import Airframe
 from sitl.autopilot import STALL_PREVENTION_MIN_ROLL_RAD, stall_roll_limit_rad
 from sitl.mission import Mission, NavWaypoint
+from sitl.modes import FlightMode
 from sitl.parameters import ParameterTable
 from sitl.scenario import ScenarioError, parse_scenario
 from sitl.simulation import Simulation
@@ -149,3 +150,27 @@ def test_no_accepted_cruise_and_bank_demand_loses_control(
     assert worst["max_roll_deg"] <= 45.0 + 1.0, worst  # ROLL_LIMIT_DEG, its default
     assert worst["max_pitch_deg"] < 30.0, worst
     assert worst["altitude_loss_m"] < 60.0, worst
+
+
+@pytest.mark.parametrize("mode", ["AUTO", "LOITER", "RTL", "GUIDED"])
+def test_the_flown_bank_stays_within_roll_limit_deg_in_every_mode(mode: str) -> None:
+    # Issue 21: the GUIDED loiter after the setpoints stopped banked 47.9 deg against 45.
+    # 30 m/s needs 49 deg on the 80 m loiter circle, so every mode sits on the limit; GUIDED
+    # first holds -80 deg setpoints, then (3 s after the last) loiters at the guided point.
+    params = ParameterTable({"AIRSPEED_CRUISE": 30.0}, stall_speed_mps=V_STALL,
+                            airspeed_min_default_mps=V_MIN)
+    body = SixDofBatch(1, altitude_m=150.0, airspeed_mps=30.0,
+                       design=InnerLoopDesign(roll_limit_rad=math.radians(80.0),
+                                              pitch_limit_rad=math.radians(45.0)))
+    square = tuple(NavWaypoint(n, e, 150.0) for n, e in
+                   ((150.0, 0.0), (150.0, 150.0), (0.0, 150.0), (0.0, 0.0)))
+    sim = Simulation(body, Mission(square, "loop"), params=params)
+    sim.set_mode(mode)
+    worst = 0.0
+    while sim.time_s < 20.0:
+        if mode == "GUIDED" and sim.time_s < 6.0:
+            sim.set_attitude_target(math.radians(-80.0), 0.0)
+        sim.step()
+        worst = max(worst, abs(math.degrees(float(sim.state.roll_rad[0]))))
+    assert sim.mode == FlightMode[mode]
+    assert 40.0 < worst <= 45.0
