@@ -28,7 +28,8 @@ STEPS: tuple[tuple[float, float, float], ...] = (
 """(roll deg, pitch deg, hold s): examples/step_response.toml's script, 17 s."""
 
 
-def fly(airspeed_mps: float, setpoint_rate_hz: float = 25.0) -> dict[str, float]:
+def fly(airspeed_mps: float, arduplane: bool = True, setpoint_rate_hz: float = 25.0
+        ) -> dict[str, float]:
     airframe = Airframe.aerosonde()
     params = ParameterTable({"AIRSPEED_CRUISE": airspeed_mps, "PTCH_LIM_MAX_DEG": 15.0,
                              "PTCH_LIM_MIN_DEG": -15.0},
@@ -38,7 +39,8 @@ def fly(airspeed_mps: float, setpoint_rate_hz: float = 25.0) -> dict[str, float]
                        design=InnerLoopDesign(roll_limit_rad=math.radians(80.0),
                                               pitch_limit_rad=math.radians(45.0)))
     sim = Simulation(body, Mission((NavWaypoint(5000.0, 0.0, 100.0),), "loiter"),
-                     params=params)
+                     params=params, arduplane_roll_response=arduplane,
+                     energy_throttle=True)
     sim.run_until(2.0)
     sim.set_mode("GUIDED")
     start_alt = sim.position.altitude_m
@@ -77,7 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--airspeed", type=float, default=25.0)
     args = parser.parse_args(argv)
-    figures = fly(args.airspeed)
+    figures = {f"{key}_arduplane_response": value
+               for key, value in fly(args.airspeed).items()}
+    figures.update({f"{key}_fast_response": value
+                    for key, value in fly(args.airspeed, arduplane=False).items()})
     if not args.json:
         for key, value in figures.items():
             print(f"{key:28s} {value:8.3f}")

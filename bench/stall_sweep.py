@@ -33,7 +33,8 @@ def fly(cruise_mps: float, mode: str, roll_deg: float, pitch_deg: float,
     body = SixDofBatch(1, altitude_m=150.0, airspeed_mps=cruise_mps,
                        design=InnerLoopDesign(roll_limit_rad=math.radians(80.0),
                                               pitch_limit_rad=math.radians(45.0)))
-    sim = Simulation(body, Mission((NavWaypoint(0.0, 300.0, 150.0),), "loiter"), params=params)
+    sim = Simulation(body, Mission((NavWaypoint(0.0, 300.0, 150.0),), "loiter"), params=params,
+                     energy_throttle=True)
     sim.set_mode(mode)
     alpha, airspeed, roll, loss = [], [], [], []
     while sim.time_s < duration_s:

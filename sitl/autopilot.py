@@ -10,6 +10,11 @@ throttle); this module closes the loops around them:
   [PTCH_LIM_MIN_DEG, PTCH_LIM_MAX_DEG];
 * airspeed: the command clamped to [AIRSPEED_MIN, AIRSPEED_MAX], passed to the model.
 
+Around them, in every mode (`sitl.modes.Navigator.step`): ArduPlane's stall prevention
+(`stall_roll_limit_rad`, `underspeed_pitch_rad`, `energy_airspeed_mps`), the roll reference
+model that gives the aircraft ArduPlane's step response (`RollReference`) and the bound that
+keeps the flown bank within the limit (`roll_limit_protected_rad`).
+
 Both integrators stop integrating while the output is saturated in the direction the error
 pushes (conditional integration), so a long turn or climb does not wind them up. Bandwidth
 separation: with the default gains the course loop's time constant V / (g kp) is ~0.5 s at
@@ -187,7 +192,7 @@ class RollReference:
         return self.roll_rad
 
 
-ROLL_OVERSHOOT_ALLOWANCE = 0.25
+ROLL_OVERSHOOT_ALLOWANCE = 0.5
 """The fraction of a roll step the inner loops may overshoot; the protection below keeps the
 peak of a step of that overshoot at the limit."""
 

@@ -15,6 +15,13 @@ layer can send and accept them unchanged. The SITL flies four of them:
   orbit vector field far from its circle points at the centre, so RTL flies straight home.
 
 MANUAL, CIRCLE and FBWA need a pilot's sticks; `Navigator.set_mode` refuses them.
+
+In every mode the command then goes through ArduPlane's stall prevention and the roll-limit
+protection of `sitl.autopilot`: the roll limit shrinks to the load-factor limit at the
+smoothed airspeed, the roll command passes the roll reference model (an aircraft with
+`roll_response = "arduplane"`) and the overshoot bound,
+and the pitch drops below AIRSPEED_MIN. GUIDED setpoints with the thrust ignored fly the
+energy-holding airspeed; a setpoint whose mask takes q's yaw carries a direct rudder demand.
 """
 
 from __future__ import annotations
@@ -161,7 +168,11 @@ class Navigator:
         self.trim_pitch_rad = 0.0
         self._smoothed_airspeed_mps: float | None = None
         self._guided_altitude_ref_m: float | None = None
-        self.roll_reference = RollReference()
+        # ArduPlane's roll step response (`RollReference`), when the aircraft asks for it.
+        self.roll_reference: RollReference | None = None
+        # TECS-like energy-holding airspeed in GUIDED with the thrust ignored: for a model
+        # whose height costs speed (the 6-DOF), not for the kinematic one.
+        self.energy_throttle = False
 
     def start_trimmed(self, pitch_rad: float) -> None:
         """Record the start's (trim) pitch and preload the altitude loop with it."""
@@ -283,7 +294,9 @@ class Navigator:
         """The stabilised command for the next control period."""
         gains = self.stall_limited_gains(sample, dt_s)
         out = self._step(gains, position, sample, groundspeed_mps, time_s, dt_s)
-        shaped = self.roll_reference.update(out.command.roll_rad, dt_s)
+        shaped = out.command.roll_rad
+        if self.roll_reference is not None:
+            shaped = self.roll_reference.update(shaped, dt_s)
         roll = roll_limit_protected_rad(shaped, gains.roll_limit_rad, sample.roll_rad)
         pitch = out.command.pitch_rad
         if sample.airspeed_mps is not None:
@@ -301,7 +314,9 @@ class Navigator:
             thrust = self._setpoint.thrust
             if self._guided_altitude_ref_m is None:
                 self._guided_altitude_ref_m = position.altitude_m
-            if thrust is None:
+            if thrust is None and not self.energy_throttle:
+                airspeed = cruise
+            elif thrust is None:
                 # ArduPlane keeps TECS on the throttle when GUIDED ignores the thrust: the
                 # speed demand holds the energy of cruise at the altitude GUIDED took over at.
                 airspeed = clamp(energy_airspeed_mps(cruise, self._guided_altitude_ref_m,

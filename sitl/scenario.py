@@ -156,6 +156,9 @@ class AircraftConfig:
     north_m: float = 0.0
     east_m: float = 0.0
     heading_deg: float = field(default=0.0, metadata=between(-360.0, 360.0))
+    # "arduplane": roll commands pass ArduPlane's step response (0.28 s rise, ~20 %
+    # overshoot, sitl.autopilot.RollReference); "fast": the model's own inner loop alone.
+    roll_response: Literal["fast", "arduplane"] = "fast"
 
 
 @dataclass(frozen=True)

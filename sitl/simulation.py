@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sitl.aircraft import AircraftBatch, KinematicState, StabilisedCommand
-from sitl.autopilot import AttitudeCommand, OuterLoopInput
+from sitl.autopilot import AttitudeCommand, OuterLoopInput, RollReference
 from sitl.clock import SimClock
 from sitl.mission import (
     DoJump,
@@ -103,7 +103,8 @@ class Simulation:
     def __init__(self, aircraft: AircraftBatch, mission: Mission, *,
                  params: ParameterTable | None = None, wind: WindSource | None = None,
                  control_period_s: float = 0.02, truth_log: TruthLogWriter | None = None,
-                 log_every_n_steps: int = 1) -> None:
+                 log_every_n_steps: int = 1, arduplane_roll_response: bool = False,
+                 energy_throttle: bool = False) -> None:
         if aircraft.n != 1:
             raise ValueError(f"a Simulation flies one aircraft, the batch has {aircraft.n}")
         if log_every_n_steps < 1:
@@ -118,6 +119,9 @@ class Simulation:
         self.home = Point3(start.north_m, start.east_m, 0.0)
         self.navigator = Navigator(self.params, mission, self.home, start)
         self.navigator.start_trimmed(float(self.aircraft.state.pitch_rad[0]))
+        if arduplane_roll_response:
+            self.navigator.roll_reference = RollReference()
+        self.navigator.energy_throttle = energy_throttle
         self.step_hooks: list[StepHook] = []
         self.passes: list[WaypointPass] = []
         self.max_cross_track_m = 0.0
@@ -359,7 +363,9 @@ class Simulation:
             params=params,
             wind=wind if wind is not None else build_wind(scenario),
             control_period_s=scenario.simulation.control_period_s, truth_log=writer,
-            log_every_n_steps=scenario.simulation.log_every_n_steps)
+            log_every_n_steps=scenario.simulation.log_every_n_steps,
+            arduplane_roll_response=scenario.aircraft.roll_response == "arduplane",
+            energy_throttle=scenario.aircraft.model == "6dof")
 
 
 def mission_item_from_config(w: WaypointConfig) -> MissionItem:

@@ -214,7 +214,10 @@ def _rise_and_overshoot(t: list[float], y: list[float], start: float, target: fl
 def test_guided_roll_steps_rise_and_overshoot_as_arduplanes_and_keep_altitude() -> None:
     # ArduPlane 4.7-dev SITL, the same +-20 deg steps: 0.28 s rise, ~20 % overshoot; the
     # SITL before the roll reference model: 0.17-0.19 s, 1-8 %, and 27 m lost over the script.
-    scenario = parse_scenario(scenario_text("6dof", airspeed_mps=25.0))
+    text = scenario_text("6dof", airspeed_mps=25.0).replace(
+        "altitude_m = 100.0\n", 'altitude_m = 100.0\nroll_response = "arduplane"\n', 1)
+    scenario = parse_scenario(text)
+    assert scenario.aircraft.roll_response == "arduplane"
     sim = Simulation.from_scenario(scenario)
     sim.run_until(2.0)
     sim.set_mode("GUIDED")

@@ -333,12 +333,24 @@ def test_guided_roll_follows_q_and_is_clamped_to_the_limits(v: InProcess) -> Non
     assert math.degrees(float(v.sim.state.roll_rad[0])) == pytest.approx(
         45.0 * (1.0 - ROLL_LIMIT_MARGIN), abs=1.0)
     assert math.degrees(float(v.sim.state.pitch_rad[0])) == pytest.approx(20.0, abs=2.0)
-    # Thrust ignored (mask 71): the speed demand holds the energy of cruise at the altitude
-    # GUIDED took over at, as ArduPlane's TECS keeps the throttle.
+    # Thrust ignored (mask 71) on the kinematic model: the cruise airspeed (the 6-DOF holds
+    # the energy of cruise instead, see the next test).
+    assert entry_altitude_m > 0.0
+    assert v.sim.last_command.airspeed_mps == v.sim.params["AIRSPEED_CRUISE"]
+
+
+def test_guided_without_thrust_holds_the_energy_of_cruise_on_the_6dof() -> None:
+    v = make_in_process("6dof")
+    v.sim.set_mode("GUIDED")
+    entry_altitude_m = v.sim.position.altitude_m
+    for _ in range(8):
+        v.exchange(attitude_target(math.radians(20), math.radians(-3)), 0.5)
+    assert v.sim.position.altitude_m < entry_altitude_m - 5.0
     expected = energy_airspeed_mps(v.sim.params["AIRSPEED_CRUISE"], entry_altitude_m,
                                    v.sim.position.altitude_m)
+    assert expected > v.sim.params["AIRSPEED_CRUISE"]
     assert v.sim.last_command.airspeed_mps == pytest.approx(
-        min(max(expected, v.sim.params["AIRSPEED_MIN"]), v.sim.params["AIRSPEED_MAX"]), abs=0.3)
+        min(expected, v.sim.params["AIRSPEED_MAX"]), abs=0.3)
 
 
 def test_guided_thrust_is_used_only_when_the_mask_allows_it(v: InProcess) -> None:

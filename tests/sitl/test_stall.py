@@ -121,7 +121,8 @@ def _fly(cruise_mps: float, mode: str, roll_deg: float, pitch_deg: float,
     body = SixDofBatch(1, altitude_m=150.0, airspeed_mps=cruise_mps,
                        design=InnerLoopDesign(roll_limit_rad=math.radians(80.0),
                                               pitch_limit_rad=math.radians(45.0)))
-    sim = Simulation(body, Mission((NavWaypoint(0.0, 300.0, 150.0),), "loiter"), params=params)
+    sim = Simulation(body, Mission((NavWaypoint(0.0, 300.0, 150.0),), "loiter"), params=params,
+                     energy_throttle=True)
     sim.set_mode(mode)
     worst = {"min_airspeed_mps": math.inf, "max_alpha_rad": -math.inf, "max_roll_deg": 0.0,
              "max_pitch_deg": 0.0, "altitude_loss_m": 0.0}
@@ -164,7 +165,7 @@ def test_the_flown_bank_stays_within_roll_limit_deg_in_every_mode(mode: str) -> 
                                               pitch_limit_rad=math.radians(45.0)))
     square = tuple(NavWaypoint(n, e, 150.0) for n, e in
                    ((150.0, 0.0), (150.0, 150.0), (0.0, 150.0), (0.0, 0.0)))
-    sim = Simulation(body, Mission(square, "loop"), params=params)
+    sim = Simulation(body, Mission(square, "loop"), params=params, energy_throttle=True)
     sim.set_mode(mode)
     worst = 0.0
     while sim.time_s < 20.0:
