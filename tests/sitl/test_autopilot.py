@@ -16,8 +16,10 @@ from sitl.autopilot import OuterLoopGains, OuterLoopInput, OuterLoops
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.mission import Mission, NavWaypoint
 from sitl.parameters import PARAMETER_SPECS, ParameterTable
+from sitl.scenario import parse_scenario
 from sitl.simulation import Simulation
 from sitl.wind_sources import SteadyWind
+from tests.sitl.mavlink_harness import scenario_text
 
 GAINS = OuterLoopGains.from_parameters(ParameterTable())
 
@@ -155,7 +157,7 @@ def test_update_applies_related_parameters_together() -> None:
 # Values that differ from the defaults; the guided-tour flight below exercises them all.
 CHANGED = {
     "ROLL_LIMIT_DEG": 25.0, "PTCH_LIM_MAX_DEG": 8.0, "PTCH_LIM_MIN_DEG": -8.0,
-    "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 60.0,
+    "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 20.0,
     "WP_LOITER_RAD": -60.0, "GUID_TIMEOUT": 6.0, "ALT_HOLD_RTL": 4000.0, "CRS_KP": 0.8,
     "CRS_KI": 1.0, "ALT_KP": 0.01, "ALT_KI": 0.03, "ALT_KD": 0.2, "VF_CHI_INF_DEG": 2.0,
     "VF_K_LINE": 0.5, "VF_K_ORBIT": 8.0,
@@ -199,3 +201,45 @@ def test_every_parameter_changes_the_flight() -> None:
         track = _tour(overrides)
         gap_m = float(np.max(np.linalg.norm(track - reference, axis=1)))
         assert gap_m > 2.0, f"{name} = {value} left the flight unchanged ({gap_m:.2f} m)"
+
+
+def _rise_and_overshoot(t: list[float], y: list[float], start: float, target: float
+                        ) -> tuple[float, float]:
+    """10-90 % rise time and overshoot (%) of samples y(t) of a step start -> target."""
+    n = [(v - start) / (target - start) for v in y]
+    t10 = next(ti for ti, ni in zip(t, n, strict=True) if ni >= 0.1)
+    t90 = next(ti for ti, ni in zip(t, n, strict=True) if ni >= 0.9)
+    return t90 - t10, 100.0 * max(0.0, max(n) - 1.0)
+
+
+def test_guided_roll_steps_rise_and_overshoot_as_arduplanes_and_keep_altitude() -> None:
+    # ArduPlane 4.7-dev SITL, the same +-20 deg steps: 0.28 s rise, ~20 % overshoot; the
+    # SITL before the roll reference model: 0.17-0.19 s, 1-8 %, and 27 m lost over the script.
+    text = scenario_text("6dof", airspeed_mps=25.0).replace(
+        "altitude_m = 100.0\n", 'altitude_m = 100.0\nroll_response = "arduplane"\n', 1)
+    scenario = parse_scenario(text)
+    assert scenario.aircraft.roll_response == "arduplane"
+    sim = Simulation.from_scenario(scenario)
+    sim.run_until(2.0)
+    sim.set_mode("GUIDED")
+    start_alt = sim.position.altitude_m
+    figures = []
+    previous = 0.0
+    for roll_deg, pitch_deg, hold_s in ((20.0, 0.0, 5.0), (-20.0, 0.0, 5.0),
+                                        (0.0, 5.0, 4.0), (0.0, 0.0, 3.0)):
+        t: list[float] = []
+        y: list[float] = []
+        end = sim.time_s + hold_s
+        while sim.time_s < end - 1e-9:
+            if sim.clock.steps % 2 == 0:  # 25 Hz setpoints
+                sim.set_attitude_target(math.radians(roll_deg), math.radians(pitch_deg))
+            sim.step()
+            t.append(sim.time_s)
+            y.append(math.degrees(float(sim.state.roll_rad[0])))
+        if roll_deg != previous:
+            figures.append(_rise_and_overshoot(t, y, previous, roll_deg))
+        previous = roll_deg
+    for rise_s, overshoot_pct in figures[:2]:
+        assert 0.24 < rise_s < 0.32
+        assert 14.0 < overshoot_pct < 26.0
+    assert sim.position.altitude_m - start_alt > -12.0
