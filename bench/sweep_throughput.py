@@ -34,8 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from flighttest.scenario import load_flight_scenario as load_scenario
 from flighttest.sweep import SweepOptions, map_tasks, randomised_scenario, run_one, summarise
-from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

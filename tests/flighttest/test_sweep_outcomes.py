@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from flighttest.scenario import load_flight_scenario as load_scenario
 from flighttest.sweep import SweepOptions, randomised_scenario, run_one
-from sitl.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
