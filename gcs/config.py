@@ -63,6 +63,10 @@ class DaemonConfig:
         (held as the empty list) serves every vehicle the links accept, in the order heard.
     exit_after_link_lost_s: stop the daemon when the vehicle has been silent this long
         (0 = keep waiting, as a field daemon should).
+    peer_address: ``HOST:PORT`` the vehicles of the UDP links speak from (frames from anywhere
+        else refused); None: each system id locks onto the address of its first HEARTBEAT.
+    follow_sender: answer each vehicle wherever it last spoke from (opt-in: on an unsigned
+        link anyone who reaches the port then takes the replies; docs/gcs-link.md).
     video: cameras taken from video streams instead of MAVLink, each ``CAMERA=URL``
         (gcs.stream_camera); video_latency_s: the streams' calibrated latency (glass to
         decoder of the fastest frame), subtracted from their capture times.
@@ -90,6 +94,8 @@ class DaemonConfig:
     signing_key_file: str | None = None
     signing_key: str | None = field(default=None, repr=False)
     signing_link_id: int = field(default=0, metadata=between(0, 255))
+    peer_address: str | None = None
+    follow_sender: bool = False
     web: str | None = None
     web_token: str | None = field(default=None, repr=False)
     video: list[str] = field(default_factory=list)
@@ -121,6 +127,12 @@ class DaemonConfig:
             repeated = sorted({s for s in self.system_ids if self.system_ids.count(s) > 1})
             if repeated:
                 raise ValueError(f"system_ids: {repeated} given more than once")
+        if self.peer_address is not None:
+            from gcs.link_types import parse_peer_address
+
+            parse_peer_address(self.peer_address)
+            if self.follow_sender:
+                raise ValueError("peer_address and follow_sender: give one, not both")
         if self.signing_key is not None and self.signing_key_file is not None:
             raise ValueError("signing_key and signing_key_file: give one, not both")
         if self.mqtt is not None:

@@ -57,6 +57,7 @@ from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, 
 from gcs.config import DaemonConfig
 from gcs.config_schema import GcsConfig
 from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, VehicleLink
+from gcs.link_types import unsafe_link_warning
 from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
@@ -325,10 +326,23 @@ class Daemon:
         codec = CodecConfig(signing=None if key is None else SigningConfig(
             key, link_id=self.config.signing_link_id))
         allowed = None if self._fixed_ids is None else frozenset(self._fixed_ids)
+        udp = ("udpin:", "udpout:")
         return [LinkConfig(url=url, link_timeout_s=self.config.link_timeout_s, codec=codec,
                            message_rates_hz=rates if i == 0 else {},
-                           allowed_system_ids=allowed, answer_timesync_requests=False)
+                           allowed_system_ids=allowed, answer_timesync_requests=False,
+                           peer_address=(self.config.peer_address if url.startswith(udp)
+                                         else None),
+                           follow_sender=self.config.follow_sender)
                 for i, url in enumerate(self.config.connect)]
+
+    def refusals(self) -> dict[str, int]:
+        """Every link's refusals summed by reason (`gcs.link.LinkManager.refusals`): what the
+        shutdown summary, the MQTT status and the web view's link health show."""
+        total: dict[str, int] = {}
+        for manager in self.managers:
+            for reason, count in manager.refusals().items():
+                total[reason] = total.get(reason, 0) + count
+        return total
 
     async def run(self, install_signal_handlers: bool = True) -> dict[str, Any]:
         """Run until stopped; the daemon's report (`report`)."""
@@ -361,6 +375,11 @@ class Daemon:
 
                     self.web = await stack.enter_async_context(
                         WebServer(self, web_config, self._web_scene))
+                for manager in self.managers:
+                    warning = unsafe_link_warning(manager.config)
+                    if warning is not None:
+                        log_event("unsigned_link", logging.WARNING, link=manager.config.url,
+                                  detail=warning)
                 ids = "any" if self._fixed_ids is None else ",".join(map(str, self._fixed_ids))
                 log_event("started", links=",".join(self.config.connect),
                           behaviour=self.behaviour.name, target_system=ids)
@@ -394,7 +413,8 @@ class Daemon:
         report = self.report()
         log_event("stopped", setpoints=report["setpoints_sent"],
                   frames_received=report["frames_received"],
-                  frames_dropped=report["frames_dropped"])
+                  frames_dropped=report["frames_dropped"],
+                  **{f"refused_{k}": v for k, v in report["refusals"].items()})
         return report
 
     def _start_session_tasks(self, session: VehicleSession) -> None:
@@ -694,6 +714,7 @@ class Daemon:
             single = self.vehicle_report(sessions[0])
             del single["limits_read"], single["handed_back"]
             single["daemon"] = asdict(self.counters)
+            single["refusals"] = self.refusals()
             if self.web is not None:
                 single["web"] = self.web.report()
             return single
@@ -706,5 +727,6 @@ class Daemon:
             "frames_dropped": sum(v["frames_dropped"] for v in vehicles.values()),
             "vehicles": vehicles,
             "daemon": asdict(self.counters),
+            "refusals": self.refusals(),
             **({} if self.web is None else {"web": self.web.report()}),
         }

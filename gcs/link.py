@@ -19,7 +19,17 @@ Liveness counts ANY message of a vehicle (any component), not only its HEARTBEAT
 system id has its own `VehicleLink` (telemetry, subscriptions, clock map, counters): the states
 of two vehicles are never mixed. Messages with our own system id (echoes), other ground
 stations (HEARTBEAT type GCS), system ids outside `allowed_system_ids` and vehicles beyond
-`max_vehicles` are dropped and counted; garbage bytes are counted by the codec. No background
+`max_vehicles` are dropped and counted; garbage bytes are counted by the codec.
+
+Peer locking (UDP links): each system id is locked to the address of its first HEARTBEAT (or to
+`LinkConfig.peer_address`); frames claiming that system id from any other address are dropped
+before they touch liveness, telemetry or the clock, counted in `LinkCounters.peer_refused` and
+reported as PEER_REFUSED once per source (then at most every `WARNING_PERIOD_S` with the count).
+Replies go to the locked address only. A vehicle lost for `link_timeout_s` may re-lock from a new
+address with a HEARTBEAT (a restarted process gets a new port), reported as PEER_CHANGED;
+never with a configured `peer_address`. `follow_sender` turns locking off (opt-in).
+Warning log lines are rate-limited per kind and vehicle (`WarningGate`); the events themselves
+all reach subscribers. No background
 task lets an exception escape: an unexpected one is counted and reported as a TASK_ERROR event
 and the loop goes on.
 
@@ -64,7 +74,9 @@ from gcs.link_types import (
     LinkTimeout,
     MissionItemInt,
     Subscription,
+    WarningGate,
     backoff_delay_s,
+    parse_peer_address,
 )
 from gcs.tlog import TlogWriter
 from gcs.transport import (
@@ -86,12 +98,17 @@ __all__ = ["ATTITUDE_ONLY_TYPE_MASK", "DEFAULT_MESSAGE_RATES_HZ", "LIMIT_PARAMET
 
 log = logging.getLogger("gcs.link")
 
+WARNING_PERIOD_S = 10.0
+"""At most one log line per warning kind, vehicle (and refused source) this often."""
+
 
 @dataclass
 class LinkCounters:
     own_echoes: int = 0
     other_gcs: int = 0
     refused_systems: int = 0
+    peer_refused: int = 0
+    peer_changes: int = 0
     task_errors: int = 0
     reconnects: int = 0
     last_error: str = ""
@@ -105,7 +122,12 @@ class LinkManager:
         self.config = config
         self._now = monotonic
         self.codec = MavlinkCodec(config.codec)
-        self.transport: Transport = make_transport(config.url)
+        self.transport: Transport = make_transport(config.url, config.follow_sender)
+        self._peer: tuple[str, int] | None = (
+            None if config.peer_address is None else parse_peer_address(config.peer_address))
+        if self._peer is not None and isinstance(self.transport, UdpTransport):
+            self.transport.peer = self._peer
+        self._warnings = WarningGate(WARNING_PERIOD_S, max_keys=256)
         self.counters = LinkCounters()
         self.events_history: deque[LinkEvent] = deque(maxlen=512)
         self._vehicles: dict[int, VehicleLink] = {}
@@ -269,13 +291,36 @@ class LinkManager:
 
     # -- internals --------------------------------------------------------------------------
 
-    def emit_event(self, kind: LinkEventKind, system_id: int | None, detail: str = "") -> None:
-        event = LinkEvent(kind, system_id, self._now(), detail)
+    def refusals(self) -> dict[str, int]:
+        """What this link refused, by reason: ``signing`` (bad or missing signatures),
+        ``peer`` (a locked system id from another address), ``clock`` (suspect vehicle
+        times), ``parse`` (bytes that were no valid packet), ``system`` (echoes, other
+        ground stations, system ids not allowed)."""
+        signing = self.codec.signing_counters
+        return {
+            "signing": 0 if signing is None else int(signing.refused),
+            "peer": self.counters.peer_refused,
+            "clock": sum(v.counters.clock_suspect for v in self._vehicles.values()),
+            "parse": self.codec.stats.bad_packets,
+            "system": (self.counters.refused_systems + self.counters.own_echoes
+                       + self.counters.other_gcs),
+        }
+
+    def emit_event(self, kind: LinkEventKind, system_id: int | None, detail: str = "",
+                   source: Address = None) -> None:
+        now = self._now()
+        event = LinkEvent(kind, system_id, now, detail)
         self.events_history.append(event)
         level = logging.INFO if kind in (LinkEventKind.VEHICLE_FOUND, LinkEventKind.LINK_BACK,
                                          LinkEventKind.TRANSPORT_OPENED,
-                                         LinkEventKind.STREAMS_REQUESTED) else logging.WARNING
-        log.log(level, "%s system=%s %s", kind.value, system_id, detail)
+                                         LinkEventKind.STREAMS_REQUESTED,
+                                         LinkEventKind.PEER_LOCKED) else logging.WARNING
+        suppressed: int | None = 0
+        if level == logging.WARNING:
+            suppressed = self._warnings.admit((kind, system_id, source), now)
+        if suppressed is not None:
+            more = f" ({suppressed} more like it not logged)" if suppressed else ""
+            log.log(level, "%s system=%s %s%s", kind.value, system_id, detail, more)
         for sub in self._event_subscriptions:
             sub.put(event)
 
@@ -327,6 +372,8 @@ class LinkManager:
     def _on_message(self, msg: MAVLinkMessage, now: float, address: Address) -> None:
         system_id = msg.get_srcSystem()
         vehicle = self._vehicles.get(system_id)
+        if not self._peer_accepts(msg, system_id, vehicle, now, address):
+            return
         if vehicle is None:
             vehicle = self._admit(msg, system_id, now, address)
             if vehicle is None:
@@ -344,6 +391,49 @@ class LinkManager:
         for sub in self._all_subscriptions:
             if sub.wants(msg_type):
                 sub.put(msg)
+
+    def _peer_accepts(self, msg: MAVLinkMessage, system_id: int, vehicle: VehicleLink | None,
+                      now: float, address: Address) -> bool:
+        """Whether a frame of `system_id` from `address` may reach the vehicle (peer locking,
+        the module docstring); locks, re-locks, or counts and reports the refusal."""
+        if (address is None or self.config.follow_sender
+                or not isinstance(self.transport, UdpTransport)):
+            return True
+        if self._peer is not None:
+            locked: Address = self._peer
+        else:
+            locked = None if vehicle is None else vehicle.locked_address
+        heartbeat = msg.get_type() == "HEARTBEAT"
+        if locked is None:
+            if heartbeat and vehicle is not None:
+                self._lock(vehicle, address, "first HEARTBEAT")
+            return True
+        if address == locked:
+            return True
+        if (self._peer is None and vehicle is not None and not vehicle.alive and heartbeat
+                and now - vehicle.last_rx_s > self.config.link_timeout_s):
+            self.counters.peer_changes += 1
+            self.emit_event(LinkEventKind.PEER_CHANGED, system_id,
+                            f"lost at {locked[0]}:{locked[1]} for "
+                            f"{now - vehicle.last_rx_s:.1f} s, heard again from "
+                            f"{address[0]}:{address[1]}: replies go there now")
+            self._lock(vehicle, address, "HEARTBEAT after loss")
+            return True
+        self.counters.peer_refused += 1
+        self.emit_event(LinkEventKind.PEER_REFUSED, system_id,
+                        f"{msg.get_type()} claiming system {system_id} from "
+                        f"{address[0]}:{address[1]}, not its peer {locked[0]}:{locked[1]}: "
+                        f"dropped ({self.counters.peer_refused} so far)", source=address)
+        return False
+
+    def _lock(self, vehicle: VehicleLink, address: tuple[str, int], why: str) -> None:
+        vehicle.locked_address = address
+        vehicle.address = address
+        if (isinstance(self.transport, UdpTransport) and self.transport.url.kind == "udpin"
+                and (self.transport.peer is None or len(self._vehicles) == 1)):
+            self.transport.peer = address
+        self.emit_event(LinkEventKind.PEER_LOCKED, vehicle.system_id,
+                        f"locked to {address[0]}:{address[1]} ({why})")
 
     def _admit(self, msg: MAVLinkMessage, system_id: int, now: float,
                address: Address) -> VehicleLink | None:
@@ -380,6 +470,9 @@ class LinkManager:
         self._vehicles[system_id] = vehicle
         self.emit_event(LinkEventKind.VEHICLE_FOUND, system_id,
                     f"first message {msg.get_type()} from component {msg.get_srcComponent()}")
+        if (address is not None and msg.get_type() == "HEARTBEAT" and self._peer is None
+                and not self.config.follow_sender and isinstance(self.transport, UdpTransport)):
+            self._lock(vehicle, address, "first HEARTBEAT")
         self.start_task(f"streams:{system_id}", self._request_streams(vehicle))
         return vehicle
 

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import math
 import random
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -66,6 +68,10 @@ class LinkEventKind(StrEnum):
     SYSTEM_ID_CHANGED = "system_id_changed"
     SYSTEM_REFUSED = "system_refused"
     VEHICLE_REBOOTED = "vehicle_rebooted"
+    CLOCK_SUSPECT = "clock_suspect"
+    PEER_LOCKED = "peer_locked"
+    PEER_CHANGED = "peer_changed"
+    PEER_REFUSED = "peer_refused"
     TASK_ERROR = "task_error"
 
 
@@ -91,6 +97,70 @@ def backoff_delay_s(attempt: int, initial_s: float, max_s: float, jitter: float,
     return base * (1.0 + jitter * (2.0 * rng.random() - 1.0))
 
 
+def parse_peer_address(text: str) -> tuple[str, int]:
+    """``(host, port)`` of a ``HOST:PORT`` peer address (a numeric IPv4/IPv6 host, as the
+    socket reports senders); ValueError naming the problem otherwise."""
+    host, sep, port_text = text.strip().rpartition(":")
+    try:
+        port = int(port_text)
+        packed = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        raise ValueError(f"peer address {text!r}: expected NUMERIC_HOST:PORT, "
+                         f"e.g. 192.168.1.20:14555") from None
+    if not sep or not 1 <= port <= 65535:
+        raise ValueError(f"peer address {text!r}: port must be 1..65535")
+    return str(packed), port
+
+
+def unsafe_link_warning(config: LinkConfig) -> str | None:
+    """Why an unsigned link is open to a third party (None when signed, or when every end is
+    on this machine's loopback): docs/gcs-link.md, which links need signing."""
+    if config.codec.signing is not None:
+        return None
+    url = parse_transport_url(config.url)
+    if url.kind == "serial":
+        return (f"{url} is unsigned: anyone on the radio's channel can speak as the vehicle; "
+                f"set signing_key_file")
+    try:
+        loopback = ipaddress.ip_address(url.host.strip("[]")).is_loopback
+    except ValueError:
+        loopback = url.host == "localhost"
+    if loopback:
+        return None
+    locked = ("its frames are only accepted from " + config.peer_address
+              if config.peer_address is not None
+              else "replies follow whoever speaks last" if config.follow_sender
+              else "it locks onto the first HEARTBEAT of each system id")
+    return (f"{url} is unsigned and reachable from the network ({locked}); a forged source "
+            f"address defeats that: set signing_key_file")
+
+
+class WarningGate:
+    """Which repeats of a warning to let through: the first of each key, then at most one
+    every `period_s` carrying the count suppressed since; at most `max_keys` keys are kept
+    (the least recently seen forgotten), so a flood of new keys cannot grow memory."""
+
+    def __init__(self, period_s: float = 10.0, max_keys: int = 64) -> None:
+        if not (math.isfinite(period_s) and period_s > 0.0) or max_keys < 1:
+            raise ValueError("WarningGate needs period_s > 0 and max_keys >= 1")
+        self.period_s = period_s
+        self.max_keys = max_keys
+        self._keys: OrderedDict[object, tuple[float, int]] = OrderedDict()
+        self.suppressed = 0
+
+    def admit(self, key: object, now_s: float) -> int | None:
+        """None to stay silent; otherwise how many of `key` were suppressed before this one."""
+        last = self._keys.pop(key, None)
+        if last is not None and now_s - last[0] < self.period_s:
+            self._keys[key] = (last[0], last[1] + 1)
+            self.suppressed += 1
+            return None
+        self._keys[key] = (now_s, 0)
+        while len(self._keys) > self.max_keys:
+            self._keys.popitem(last=False)
+        return 0 if last is None else last[1]
+
+
 def message_id(name: str) -> int:
     msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}", None)
     if not isinstance(msg_id, int):
@@ -111,6 +181,10 @@ class LinkConfig:
     allowed_system_ids: only these vehicles are accepted (None: any).
     tlog_path: record every packet sent and received there (None: no tlog).
     seed: seed of the backoff jitter (None: from the OS).
+    peer_address: ``HOST:PORT`` the vehicles of this UDP link speak from; frames from anywhere
+        else are refused (None: each system id locks onto the address of its first HEARTBEAT).
+    follow_sender: answer each system id wherever it last spoke from (the old ``udpin``
+        behaviour; any host that can reach the port can then take the link: opt-in).
     """
 
     url: str
@@ -133,9 +207,18 @@ class LinkConfig:
     # False: the owner answers the vehicle's TIMESYNC requests itself (`VehicleLink.
     # answer_timesync`), as the daemon does once it has processed what came before them.
     answer_timesync_requests: bool = True
+    peer_address: str | None = None
+    follow_sender: bool = False
 
     def __post_init__(self) -> None:
-        parse_transport_url(self.url)
+        url = parse_transport_url(self.url)
+        if self.peer_address is not None:
+            if url.kind not in ("udpin", "udpout"):
+                raise ValueError(f"LinkConfig.peer_address is for UDP links; {url.kind} has "
+                                 f"one peer by construction")
+            if self.follow_sender:
+                raise ValueError("LinkConfig.peer_address and follow_sender exclude each other")
+            parse_peer_address(self.peer_address)
         for name in ("heartbeat_period_s", "link_timeout_s", "backoff_initial_s",
                      "backoff_max_s", "command_timeout_s", "timesync_period_s"):
             value = getattr(self, name)

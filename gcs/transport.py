@@ -1,7 +1,9 @@
 """asyncio byte transports of the ground station's MAVLink link, in pymavlink's URL spelling.
 
-* ``udpin:HOST:PORT``   -- listen on HOST:PORT; `send` goes to the last address heard from
-  (nothing can be sent before a vehicle has spoken), `send_to` to a given one;
+* ``udpin:HOST:PORT``   -- listen on HOST:PORT; `send` goes to `peer`, the address the link
+  locked onto (`gcs.link`: the vehicle's first HEARTBEAT, or configuration), or -- only with
+  `follow_sender` -- to the last address heard from; `send_to` to a given one. Nothing can be
+  sent before a peer is known;
 * ``udpout:HOST:PORT``  -- send to HOST:PORT from an ephemeral port, read the replies there;
 * ``tcp:HOST:PORT``     -- a TCP client (ArduPilot SITL's ``tcpin`` server); after the peer
   closes, `recv` raises `TransportClosed` and the link re-opens it with backoff;
@@ -214,11 +216,15 @@ def _widen_receive_buffer(sock: socket.socket | None) -> None:
 
 
 class UdpTransport(Transport):
-    """``udpin`` (bound, replying to the last sender) or ``udpout`` (fixed peer)."""
+    """``udpin`` (bound, replying to its locked peer) or ``udpout`` (fixed peer).
 
-    def __init__(self, url: TransportUrl) -> None:
+    `follow_sender` (udpin only) makes `send` answer whoever spoke last: any host that can
+    reach the port then takes the replies, so it is opt-in (`LinkConfig.follow_sender`)."""
+
+    def __init__(self, url: TransportUrl, follow_sender: bool = False) -> None:
         super().__init__(url)
         self._transport: asyncio.DatagramTransport | None = None
+        self.follow_sender = follow_sender and url.kind == "udpin"
         self.peer: tuple[str, int] | None = (
             (url.host, url.port) if url.kind == "udpout" else None)
 
@@ -244,7 +250,7 @@ class UdpTransport(Transport):
         return int(self._transport.get_extra_info("sockname")[1])
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.url.kind == "udpin":
+        if self.follow_sender:
             self.peer = addr
         self._push((data, addr))
 
@@ -417,11 +423,12 @@ class SerialTransport(Transport):
         self._release()
 
 
-def make_transport(url: TransportUrl | str) -> Transport:
-    """A closed transport for `url` (a `TransportUrl` or its text); `open` it before use."""
+def make_transport(url: TransportUrl | str, follow_sender: bool = False) -> Transport:
+    """A closed transport for `url` (a `TransportUrl` or its text); `open` it before use.
+    `follow_sender`: see `UdpTransport` (udpin only)."""
     parsed = parse_transport_url(url) if isinstance(url, str) else url
     if parsed.kind in ("udpin", "udpout"):
-        return UdpTransport(parsed)
+        return UdpTransport(parsed, follow_sender)
     if parsed.kind == "tcp":
         return TcpTransport(parsed)
     return SerialTransport(parsed)

@@ -59,9 +59,36 @@ class VehicleCounters:
     messages: int = 0
     invalid_telemetry: int = 0
     sequence_gaps: int = 0
+    clock_suspect: int = 0
     lost_events: int = 0
     stream_requests: int = 0
     last_error: str = ""
+
+
+CLOCK_CONFIRM_FRAMES = 5
+CLOCK_CONFIRM_HEARTBEATS = 2
+CLOCK_FORWARD_SLACK_MS = 5000.0
+CLOCK_MAX_RATE = 32.0
+"""Vehicle milliseconds a local millisecond may carry: a SITL runs up to this much faster than
+real time; a stamp further ahead than the slack plus this rate times the local time elapsed is
+no clock the vehicle can have had."""
+
+
+def _on_timeline(last_ms: int, last_local_s: float, time_boot_ms: int, now_s: float) -> bool:
+    """Whether `time_boot_ms` (heard at `now_s`) can follow `last_ms` (heard at
+    `last_local_s`): not back by more than REBOOT_STEP_BACK_MS, not ahead by more than
+    CLOCK_FORWARD_SLACK_MS + CLOCK_MAX_RATE * elapsed local ms."""
+    elapsed_ms = max(0.0, now_s - last_local_s) * 1000.0
+    step = time_boot_ms - last_ms
+    return -REBOOT_STEP_BACK_MS <= step <= CLOCK_FORWARD_SLACK_MS + CLOCK_MAX_RATE * elapsed_ms
+
+
+@dataclass
+class _SuspectClock:
+    last_ms: int
+    last_local_s: float
+    frames: int = 1
+    heartbeats: int = 0
 
 
 class VehicleLink:
@@ -76,12 +103,17 @@ class VehicleLink:
         self.alive = True
         self.addresses: set[tuple[str, int]] = set()
         self.address: Address = None
-        """Where this vehicle last spoke from (udpin links answer it there)."""
+        """Where this vehicle is answered (udpin links): its locked address once locked."""
+        self.locked_address: Address = None
+        """The one address frames of this system id are accepted from (gcs.link: peer
+        locking; None before the first HEARTBEAT, and on tcp/serial links)."""
         self._builder = TelemetryBuilder(system_id)
         self._subscriptions: list[Subscription] = []
         self._next_seq: dict[int, int] = {}
         self._clock = ClockSync(manager.config.timesync)
         self._last_time_boot_ms = -1
+        self._last_time_local_s = 0.0
+        self._suspect: _SuspectClock | None = None
         self._last_timesync_stamp = -1
         self._mode_lock = asyncio.Lock()
         self._mission_lock = asyncio.Lock()
@@ -122,14 +154,12 @@ class VehicleLink:
             self.counters.sequence_gaps += (seq - expected) % 256
         self._next_seq[component] = (seq + 1) % 256
         msg_type = msg.get_type()
+        if msg_type == "HEARTBEAT" and self._suspect is not None:
+            self._suspect.heartbeats += 1
         time_boot_ms = getattr(msg, "time_boot_ms", None)
-        if isinstance(time_boot_ms, int) and component == AUTOPILOT_COMPONENT_ID:
-            if time_boot_ms + REBOOT_STEP_BACK_MS < self._last_time_boot_ms:
-                self.manager.emit_event(LinkEventKind.VEHICLE_REBOOTED, self.system_id,
-                                    f"time_boot_ms went back from {self._last_time_boot_ms} "
-                                    f"to {time_boot_ms}")
-                self.needs_streams = True
-            self._last_time_boot_ms = time_boot_ms
+        if (isinstance(time_boot_ms, int) and component == AUTOPILOT_COMPONENT_ID
+                and not self._clock_accepts(time_boot_ms, now_s)):
+            return
         try:
             self._builder.update(msg)
         except ValueError as exc:
@@ -140,6 +170,50 @@ class VehicleLink:
         for sub in self._subscriptions:
             if sub.wants(msg_type):
                 sub.put(msg)
+
+    def _clock_accepts(self, time_boot_ms: int, now_s: float) -> bool:
+        """Whether a frame stamped `time_boot_ms` may reach telemetry and subscribers.
+
+        A stamp that goes back by more than `REBOOT_STEP_BACK_MS`, or forward by more than
+        `clock_jump_bound_ms` of the local time elapsed, starts a suspect timeline: its frames
+        are dropped and counted (`clock_suspect`) until `CLOCK_CONFIRM_FRAMES` consecutive
+        frames and `CLOCK_CONFIRM_HEARTBEATS` HEARTBEATs followed it with no frame on the old
+        timeline between (the vehicle really rebooted, or its clock really moved); then it is
+        adopted (VEHICLE_REBOOTED when it went back). A frame on the old timeline ends it."""
+        last = self._last_time_boot_ms
+        if last < 0:
+            self._last_time_boot_ms, self._last_time_local_s = time_boot_ms, now_s
+            return True
+        if _on_timeline(last, self._last_time_local_s, time_boot_ms, now_s):
+            self._last_time_boot_ms, self._last_time_local_s = time_boot_ms, now_s
+            self._suspect = None
+            return True
+        self.counters.clock_suspect += 1
+        suspect = self._suspect
+        if suspect is None or not _on_timeline(suspect.last_ms, suspect.last_local_s,
+                                               time_boot_ms, now_s):
+            self._suspect = _SuspectClock(time_boot_ms, now_s)
+            self.manager.emit_event(LinkEventKind.CLOCK_SUSPECT, self.system_id,
+                                    f"time_boot_ms {last} -> {time_boot_ms}: suspect until "
+                                    f"confirmed, frames dropped")
+            return False
+        suspect.last_ms, suspect.last_local_s = time_boot_ms, now_s
+        suspect.frames += 1
+        if (suspect.frames < CLOCK_CONFIRM_FRAMES
+                or suspect.heartbeats < CLOCK_CONFIRM_HEARTBEATS):
+            return False
+        self._suspect = None
+        self._last_time_boot_ms, self._last_time_local_s = time_boot_ms, now_s
+        if time_boot_ms < last:
+            self.manager.emit_event(LinkEventKind.VEHICLE_REBOOTED, self.system_id,
+                                    f"time_boot_ms went back from {last} to {time_boot_ms} "
+                                    f"(confirmed by {suspect.frames} frames)")
+            self.needs_streams = True
+        else:
+            self.manager.emit_event(LinkEventKind.CLOCK_SUSPECT, self.system_id,
+                                    f"time_boot_ms jump {last} -> {time_boot_ms} confirmed "
+                                    f"by {suspect.frames} frames: adopted")
+        return True
 
     def _on_timesync(self, msg: MAVLinkMessage, now_s: float) -> None:
         if msg.tc1 == 0:

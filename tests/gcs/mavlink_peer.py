@@ -7,7 +7,10 @@
 It sends HEARTBEAT (ArduPlane AUTO) and ATTITUDE at 10 Hz and answers COMMAND_LONG with
 COMMAND_ACK(ACCEPTED). With ``--garbage`` it interleaves random bytes, truncated packets and
 packets with a broken CRC into the stream. ``--change-sysid-after`` renumbers the vehicle
-(as a SYSID_THISMAV change does); ``--reboot-after`` restarts its time_boot_ms at 0. With
+(as a SYSID_THISMAV change does); ``--reboot-after`` restarts its time_boot_ms at 0;
+``--forged-clock-after S --forged-step-ms M --forged-per-tick K`` adds, for 2 s after S, K
+ATTITUDE frames per tick stamped M ms off its clock (a forged or corrupted time, from the
+vehicle's own address; the true frames go on between them). With
 tcpin, ``--drop-after`` closes each accepted connection after S seconds (the server keeps
 listening), like an autopilot's TCP port reset.
 Prints ``READY <port>`` once its socket is up.
@@ -34,6 +37,9 @@ def main() -> int:
     parser.add_argument("--new-sysid", type=int, default=7)
     parser.add_argument("--drop-after", type=float, default=None)
     parser.add_argument("--reboot-after", type=float, default=None)
+    parser.add_argument("--forged-clock-after", type=float, default=None)
+    parser.add_argument("--forged-step-ms", type=int, default=600_000)
+    parser.add_argument("--forged-per-tick", type=int, default=1)
     parser.add_argument("--duration", type=float, default=30.0)
     args = parser.parse_args()
     kind, host, port_text = args.url.split(":")
@@ -107,6 +113,11 @@ def main() -> int:
                                       mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10,
                                       mavlink2.MAV_STATE_ACTIVE))
             send(mav.attitude_encode(boot_ms, 0.1, 0.02, 1.0, 0.0, 0.0, 0.0))
+            if (args.forged_clock_after is not None
+                    and 0.0 <= now - start - args.forged_clock_after < 2.0):
+                for _ in range(args.forged_per_tick):
+                    send(mav.attitude_encode(max(0, boot_ms + args.forged_step_ms),
+                                             0.7, 0.0, 0.0, 0.0, 0.0, 0.0))
             if args.garbage:
                 emit(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))))
                 packet = bytearray(mav.attitude_encode(boot_ms, 0.0, 0.0, 0.0, 0, 0, 0)

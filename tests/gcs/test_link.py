@@ -490,3 +490,84 @@ async def test_heartbeat_goes_out_at_one_hertz_as_a_ground_station() -> None:
                for _, m in beats)
     gaps = [b[0] - a[0] for a, b in itertools.pairwise(beats)]
     assert all(0.9 < gap < 1.2 for gap in gaps), gaps
+
+
+@pytest.mark.integration
+async def test_spoofed_heartbeat_and_forged_clock_from_another_port_are_refused(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """The issue-21 spoof probe: a third party on another UDP port claims system 1 (HEARTBEAT
+    in RTL, ATTITUDE with a forged time_boot_ms); the link keeps the real vehicle."""
+    caplog.set_level("WARNING", logger="gcs.link")
+    async with udp_link() as link:
+        events = link.events()
+        with process(sitl(local_port(link), tmp_path / "sitl")) as proc:
+            vehicle = await found(link, proc, 1)
+            locked = await events.wait_for(LinkEventKind.PEER_LOCKED, 1, timeout_s=5.0)
+            real = vehicle.locked_address
+            assert real is not None and f"{real[0]}:{real[1]}" in locked.detail
+            await vehicle.wait_telemetry(lambda t: t.mode_name == "AUTO", 10.0)
+            spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            spoofer.bind(("127.0.0.1", 0))
+            spoofer.setblocking(False)
+            try:
+                forged = MavlinkCodec()  # system 1 needs a codec of its own
+                forged.mav.srcSystem, forged.mav.srcComponent = 1, 1
+                before_ms = vehicle.telemetry.time_boot_ms
+                assert before_ms is not None
+                target = ("127.0.0.1", local_port(link))
+                spoofer.sendto(forged.encode(forged.mav.heartbeat_encode(
+                    mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 11,
+                    mavlink2.MAV_STATE_ACTIVE)), target)
+                for i in range(5):
+                    spoofer.sendto(forged.encode(forged.mav.attitude_encode(
+                        before_ms + 600_000 + 20 * i, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0)), target)
+                await asyncio.sleep(2.5)  # two of our heartbeats, a TIMESYNC round
+                with contextlib.suppress(BlockingIOError):
+                    leaked = spoofer.recv(4096)
+                    raise AssertionError(f"the link answered the spoofer: {leaked[:40]!r}")
+                assert vehicle.locked_address == real and vehicle.address == real
+                assert vehicle.telemetry.mode_name == "AUTO"
+                now_ms = vehicle.telemetry.time_boot_ms
+                assert now_ms is not None and now_ms < before_ms + 60_000
+                assert link.counters.peer_refused == 6
+                assert link.refusals()["peer"] == 6
+                lines = [r for r in caplog.records if "peer_refused" in r.getMessage()]
+                assert len(lines) == 1 and "127.0.0.1" in lines[0].getMessage()
+                assert vehicle.alive
+            finally:
+                spoofer.close()
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("step_ms", [600_000, -100_000])
+async def test_forged_clock_jumps_are_suspect_never_adopted_and_logged_once(
+        step_ms: int, caplog: pytest.LogCaptureFixture) -> None:
+    """Frames stamped 10 min ahead, or a flood stamped 100 s back (the issue's backwards
+    flood), from the vehicle's own address between its true frames: dropped and counted, the
+    clock kept, no reboot believed, a log line or two instead of one a frame."""
+    caplog.set_level("WARNING", logger="gcs.link")
+    async with udp_link(message_rates_hz={"ATTITUDE": 10.0}) as link:
+        events = link.events()
+        args = [sys.executable, str(PEER), f"udpout:127.0.0.1:{local_port(link)}",
+                "--forged-clock-after", "1.5", "--forged-step-ms", str(step_ms),
+                "--forged-per-tick", "20", "--duration", "5"]
+        with process(args):
+            vehicle = await link.wait_vehicle(1, timeout_s=10.0)
+            await asyncio.sleep(1.0)
+            await events.wait_for(LinkEventKind.CLOCK_SUSPECT, 1, timeout_s=5.0)
+            rolls = []
+            with vehicle.subscribe({"ATTITUDE"}) as sub:
+                deadline = asyncio.get_running_loop().time() + 2.5
+                while (left := deadline - asyncio.get_running_loop().time()) > 0:
+                    with contextlib.suppress(TimeoutError):
+                        rolls.append((await sub.get(left)).roll)
+            assert rolls and all(abs(r - 0.1) < 1e-6 for r in rolls)  # true frames only
+            assert vehicle.counters.clock_suspect >= 200
+            assert link.refusals()["clock"] == vehicle.counters.clock_suspect
+            now_ms = vehicle.telemetry.time_boot_ms
+            assert now_ms is not None and now_ms < 60_000
+            kinds = [e.kind for e in link.events_history]
+            assert LinkEventKind.VEHICLE_REBOOTED not in kinds
+            lines = [r for r in caplog.records if "clock_suspect" in r.getMessage()]
+            assert 1 <= len(lines) <= 2

@@ -47,8 +47,21 @@ def test_bad_urls_are_refused_with_the_problem_named(text: str, words: str) -> N
         parse_transport_url(text)
 
 
-async def test_udpin_replies_to_the_last_sender() -> None:
-    server = make_transport("udpin:127.0.0.1:0")
+async def test_udpin_follows_the_last_sender_only_when_asked() -> None:
+    locked = make_transport("udpin:127.0.0.1:0")
+    assert isinstance(locked, UdpTransport)
+    await locked.open()
+    speaker = make_transport(f"udpout:127.0.0.1:{locked.local_port}")
+    await speaker.open()
+    try:
+        assert speaker.send(b"hello")
+        _, address = await asyncio.wait_for(locked.recv(), 2.0)
+        assert address is not None and locked.peer is None
+        assert not locked.send(b"nobody locked yet")
+    finally:
+        await speaker.close()
+        await locked.close()
+    server = make_transport("udpin:127.0.0.1:0", follow_sender=True)
     assert isinstance(server, UdpTransport)
     await server.open()
     assert not server.send(b"nobody yet")
