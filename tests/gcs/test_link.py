@@ -515,6 +515,7 @@ async def test_spoofed_heartbeat_and_forged_clock_from_another_port_are_refused(
                 before_ms = vehicle.telemetry.time_boot_ms
                 assert before_ms is not None
                 target = ("127.0.0.1", local_port(link))
+                seen = vehicle.subscribe({"HEARTBEAT", "ATTITUDE"}, maxsize=4096)
                 spoofer.sendto(forged.encode(forged.mav.heartbeat_encode(
                     mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
                     mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 11,
@@ -526,6 +527,13 @@ async def test_spoofed_heartbeat_and_forged_clock_from_another_port_are_refused(
                 with contextlib.suppress(BlockingIOError):
                     leaked = spoofer.recv(4096)
                     raise AssertionError(f"the link answered the spoofer: {leaked[:40]!r}")
+                delivered = list(iter(seen.get_nowait, None))
+                seen.close()
+                assert delivered, "the real vehicle's frames stopped"
+                assert not [m for m in delivered if m.get_type() == "HEARTBEAT"
+                            and m.custom_mode == 11], "the forged RTL reached the vehicle's state"
+                assert not [m for m in delivered if m.get_type() == "ATTITUDE"
+                            and m.time_boot_ms >= before_ms + 600_000], "forged clock obeyed"
                 assert vehicle.locked_address == real and vehicle.address == real
                 assert vehicle.telemetry.mode_name == "AUTO"
                 now_ms = vehicle.telemetry.time_boot_ms
