@@ -123,6 +123,7 @@ class DaemonCounters:
     pipeline_errors: int = 0
     sends_failed: int = 0
     other_systems: int = 0
+    stale_dropped: int = 0
     last_error: str = ""
     limits_read: bool = False
     stopped_by: str = ""
@@ -134,6 +135,15 @@ class _Shared:
     stop: asyncio.Event = field(default_factory=asyncio.Event)
     inbox: deque[MAVLinkMessage] = field(default_factory=lambda: deque(maxlen=INBOX_SIZE))
     wake: asyncio.Event = field(default_factory=asyncio.Event)
+    # (system id, message type) -> time_boot_ms of the latest such message put in the inbox.
+    newest_ms: dict[tuple[int, str], int] = field(default_factory=dict)
+
+
+FRESHEST_ONLY = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT"})
+"""Telemetry a newer copy of which makes an older one worthless: after a stall the pipeline
+skips every one of these with a later one of its vehicle already in the inbox, so it computes
+one setpoint from the newest state instead of one for each queued ATTITUDE. Ordered by the
+vehicle's clock (the link only passes sane times); in lockstep the inbox never holds two."""
 
 
 class PipelineTicks:
@@ -432,6 +442,9 @@ class Daemon:
             async for msg in sub:
                 if len(shared.inbox) == shared.inbox.maxlen:
                     self.counters.inbox_dropped += 1
+                msg_type = msg.get_type()
+                if msg_type in FRESHEST_ONLY:
+                    shared.newest_ms[(msg.get_srcSystem(), msg_type)] = msg.time_boot_ms
                 shared.inbox.append(msg)
                 shared.wake.set()
 
@@ -442,6 +455,11 @@ class Daemon:
             done = 0
             while shared.inbox:
                 msg = shared.inbox.popleft()
+                msg_type = msg.get_type()
+                if (msg_type in FRESHEST_ONLY and msg.time_boot_ms
+                        < shared.newest_ms.get((msg.get_srcSystem(), msg_type), -1)):
+                    self.counters.stale_dropped += 1
+                    continue
                 self._process(msg)
                 if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
                     # Let the tasks woken by what came before the request (a mission upload,

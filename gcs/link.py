@@ -63,6 +63,7 @@ from gcs.link_types import (
     DEFAULT_MESSAGE_RATES_HZ,
     FAST_TIMESYNC_ROUNDS,
     LIMIT_PARAMETERS,
+    LOCAL_BACKOFF_MAX_S,
     MAX_PENDING_TIMESYNC,
     PLANE_MODES,
     AttitudeLimits,
@@ -75,6 +76,7 @@ from gcs.link_types import (
     MissionItemInt,
     Subscription,
     WarningGate,
+    answers_locally,
     backoff_delay_s,
     parse_peer_address,
 )
@@ -128,6 +130,9 @@ class LinkManager:
         if self._peer is not None and isinstance(self.transport, UdpTransport):
             self.transport.peer = self._peer
         self._warnings = WarningGate(WARNING_PERIOD_S, max_keys=256)
+        self._backoff_max_s = (min(config.backoff_max_s,
+                                   max(LOCAL_BACKOFF_MAX_S, config.backoff_initial_s))
+                               if answers_locally(config.url) else config.backoff_max_s)
         self.counters = LinkCounters()
         self.events_history: deque[LinkEvent] = deque(maxlen=512)
         self._vehicles: dict[int, VehicleLink] = {}
@@ -332,7 +337,7 @@ class LinkManager:
                 if not transport.url.reopenable:
                     return
                 await asyncio.sleep(backoff_delay_s(
-                    attempt, self.config.backoff_initial_s, self.config.backoff_max_s,
+                    attempt, self.config.backoff_initial_s, self._backoff_max_s,
                     self.config.backoff_jitter, self._rng))
                 attempt += 1
                 try:

@@ -121,11 +121,7 @@ def unsafe_link_warning(config: LinkConfig) -> str | None:
     if url.kind == "serial":
         return (f"{url} is unsigned: anyone on the radio's channel can speak as the vehicle; "
                 f"set signing_key_file")
-    try:
-        loopback = ipaddress.ip_address(url.host.strip("[]")).is_loopback
-    except ValueError:
-        loopback = url.host == "localhost"
-    if loopback:
+    if answers_locally(config.url):
         return None
     locked = ("its frames are only accepted from " + config.peer_address
               if config.peer_address is not None
@@ -133,6 +129,23 @@ def unsafe_link_warning(config: LinkConfig) -> str | None:
               else "it locks onto the first HEARTBEAT of each system id")
     return (f"{url} is unsigned and reachable from the network ({locked}); a forged source "
             f"address defeats that: set signing_key_file")
+
+
+LOCAL_BACKOFF_MAX_S = 2.0
+"""Reconnection waits of a link that answers locally (loopback, a serial device) stop growing
+here: a refused connection there costs nothing, and an 8 s cap left the vehicle unheard for
+8.5 s after it was back (issue 21)."""
+
+
+def answers_locally(url_text: str) -> bool:
+    """Whether the link's far end is on this machine: a loopback host, or a serial device."""
+    url = parse_transport_url(url_text)
+    if url.kind == "serial":
+        return True
+    try:
+        return ipaddress.ip_address(url.host.strip("[]")).is_loopback
+    except ValueError:
+        return url.host == "localhost"
 
 
 class WarningGate:

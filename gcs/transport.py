@@ -30,6 +30,8 @@ from typing import Any, Literal
 TransportKind = Literal["udpin", "udpout", "tcp", "serial"]
 KINDS: tuple[TransportKind, ...] = ("udpin", "udpout", "tcp", "serial")
 INBOUND_QUEUE_CHUNKS = 1024
+DRAIN_MAX_DATAGRAMS = 1024
+"""Datagrams a UDP transport takes from the kernel in one go (the backlog after a stall)."""
 MAX_SEND_BACKLOG_BYTES = 256 * 1024
 SERIAL_BACKLOG_S = 0.5
 """Seconds of a serial link's throughput (baud / 10 bytes a second, 8N1) the send backlog holds
@@ -224,20 +226,30 @@ class UdpTransport(Transport):
     def __init__(self, url: TransportUrl, follow_sender: bool = False) -> None:
         super().__init__(url)
         self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self.follow_sender = follow_sender and url.kind == "udpin"
         self.peer: tuple[str, int] | None = (
             (url.host, url.port) if url.kind == "udpout" else None)
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
-        if self.url.kind == "udpin":
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramProtocol(self), local_addr=(self.url.host, self.url.port))
-        else:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramProtocol(self), local_addr=("0.0.0.0", 0))
+        host, port = (self.url.host, self.url.port) if self.url.kind == "udpin" else ("0.0.0.0", 0)
+        infos = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+        if not infos:
+            raise OSError(f"cannot resolve {host!r}")
+        family, kind, proto, _, address = infos[0]
+        sock = socket.socket(family, kind, proto)
+        try:
+            sock.setblocking(False)
+            sock.bind(address)
+        except OSError:
+            sock.close()
+            raise
+        _widen_receive_buffer(sock)
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _DatagramProtocol(self), sock=sock)
         self._transport = transport
-        _widen_receive_buffer(transport.get_extra_info("socket"))
+        self._sock = sock
         self._drain_stale()
         self._open = True
         self.stats.opens += 1
@@ -250,6 +262,24 @@ class UdpTransport(Transport):
         return int(self._transport.get_extra_info("sockname")[1])
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        self._accept(data, addr)
+        # Take what else the kernel holds now, not one datagram per turn of the event loop:
+        # after a stall (a paused or overloaded process) the reader then sees the whole
+        # backlog at once and the daemon can skip the stale part of it (gcs.daemon).
+        sock = self._sock
+        for _ in range(DRAIN_MAX_DATAGRAMS):
+            if sock is None or not self._open:
+                return
+            try:
+                more, sender = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                return
+            self._accept(more, (str(sender[0]), int(sender[1])))
+
+    def _accept(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.follow_sender:
             self.peer = addr
         self._push((data, addr))
@@ -273,6 +303,7 @@ class UdpTransport(Transport):
         return True
 
     async def _close_io(self) -> None:
+        self._sock = None
         if self._transport is not None:
             self._transport.close()
             self._transport = None

@@ -64,7 +64,9 @@ def test_daemon_flies_the_sitl_with_video_and_hands_back_on_stop(tmp_path: Path)
     receiver = report["video_receiver"]
     assert isinstance(receiver, dict)
     assert receiver["chunks_wrong_sequence"] > 0 and receiver["chunks_orphan"] > 0
-    assert report["setpoints_sent"] > 100
+    # A SITL at 10x without lockstep outruns a loaded daemon; it skips the ATTITUDEs a newer
+    # one already follows (gcs.daemon FRESHEST_ONLY), so the count depends on the load.
+    assert report["setpoints_sent"] > 60
     assert report["setpoint_rate_hz"] is not None and report["setpoint_rate_hz"] >= 10.0
     daemon_counters = report["daemon"]
     assert isinstance(daemon_counters, dict) and daemon_counters["handed_back"] is True

@@ -579,3 +579,25 @@ async def test_forged_clock_jumps_are_suspect_never_adopted_and_logged_once(
             assert LinkEventKind.VEHICLE_REBOOTED not in kinds
             lines = [r for r in caplog.records if "clock_suspect" in r.getMessage()]
             assert 1 <= len(lines) <= 2
+
+
+@pytest.mark.integration
+async def test_local_tcp_reconnect_backoff_stops_growing_at_two_seconds() -> None:
+    """A loopback vehicle that is down for 8 s: the waits between attempts grow to ~2 s (the
+    local cap) and no further (the 8 s default cap left it unheard 8.5 s after it was back),
+    and the vehicle is found once it listens."""
+    port = free_port(socket.SOCK_STREAM)
+    config = LinkConfig(f"tcp:127.0.0.1:{port}", seed=3, message_rates_hz={"ATTITUDE": 10.0})
+    assert config.backoff_max_s == 8.0
+    async with LinkManager(config) as link:
+        events = link.events()
+        await asyncio.sleep(8.0)
+        errors = [e.local_time_s for e in link.events_history
+                  if e.kind == LinkEventKind.TRANSPORT_ERROR]
+        waits = [b - a for a, b in itertools.pairwise(errors)]
+        assert len(waits) >= 3
+        assert max(waits) > 1.4  # grew to the cap ...
+        assert max(waits) < 2.0 * (1.0 + config.backoff_jitter) + 0.3  # ... and stopped there
+        with process([sys.executable, str(PEER), f"tcpin:127.0.0.1:{port}", "--duration", "8"]):
+            await link.wait_vehicle(1, timeout_s=10.0)
+            await events.wait_for(LinkEventKind.TRANSPORT_OPENED, timeout_s=1.0)
