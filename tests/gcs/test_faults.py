@@ -140,3 +140,27 @@ def test_a_flood_leaves_the_daemon_s_retained_objects_flat(tmp_path: Path) -> No
     assert refusals["peer"] > 1000 and refusals["parse"] > 1000 and refusals["clock"] > 1000
     assert refusals["system"] > 1000
     assert report["daemon"]["pipeline_errors"] == 0
+
+
+def test_an_unsigned_network_link_is_warned_about_at_start_a_loopback_one_is_not() -> None:
+    """`gcs run` on an unsigned udpin bound to every address warns once at start; the same
+    on loopback does not; the stopped line carries the refusal counters."""
+    logs = {}
+    for host in ("0.0.0.0", "127.0.0.1"):
+        daemon = subprocess.Popen(
+            [PYTHON, "-m", "gcs", "run", "--connect", f"udpin:{host}:{free_udp_port()}"],
+            cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE)
+        assert daemon.stderr is not None
+        lines = []
+        for raw in daemon.stderr:
+            lines.append(raw.decode(errors="replace"))
+            if "event=started" in lines[-1]:
+                break
+        daemon.send_signal(signal.SIGTERM)
+        _, rest = daemon.communicate(timeout=20)
+        logs[host] = "".join(lines) + rest.decode(errors="replace")
+    warned = [line for line in logs["0.0.0.0"].splitlines() if "event=unsigned_link" in line]
+    assert len(warned) == 1 and "signing_key_file" in warned[0]
+    assert "event=unsigned_link" not in logs["127.0.0.1"]
+    assert "refused_peer=0" in logs["127.0.0.1"] and "refused_signing=0" in logs["127.0.0.1"]
