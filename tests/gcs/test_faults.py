@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -164,3 +165,18 @@ def test_an_unsigned_network_link_is_warned_about_at_start_a_loopback_one_is_not
     assert len(warned) == 1 and "signing_key_file" in warned[0]
     assert "event=unsigned_link" not in logs["127.0.0.1"]
     assert "refused_peer=0" in logs["127.0.0.1"] and "refused_signing=0" in logs["127.0.0.1"]
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_the_fault_bench_s_spoof_and_link_cut_probes_pass_against_a_live_sitl() -> None:
+    """bench/faults.py, short: the spoof and link-cut probes (the pause and flood probes run
+    above as tests of their own)."""
+    done = subprocess.run([PYTHON, str(ROOT / "bench/faults.py"), "--probes", "spoof,linkcut",
+                           "--cut-s", "4", "--json"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=400)
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    assert figures["passed"] is True and done.returncode == 0, figures
+    assert figures["spoof"]["refused_peer"] == 6
+    assert figures["spoof"]["datagrams_to_spoofer"] == 0
+    assert figures["linkcut"]["heard_again_after_s"] < 3.0
