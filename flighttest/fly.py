@@ -29,6 +29,7 @@ from flighttest.prior_map import prior_map
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import PriorMapUser, ReportWriter, create_behaviour
 from gcs.behaviours.avoidance import VisionAvoidance
+from gcs.behaviours.step_response import step_summary_lines
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.config_schema import GcsConfig
 from gcs.daemon import Daemon
@@ -116,14 +117,7 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
         "mode switches: " + (", ".join(f"{e['kind']} {e['mode']} @ {e['time_s']:.1f} s"
                                        for e in report["mode_switches"]) or "none"),
     ]
-    steps = report.get("gcs", {}).get("behaviour_report", {}).get("steps", [])
-    for m in steps:
-        rise = "-" if m["rise_time_s"] is None else f"{m['rise_time_s']:.2f} s"
-        sse = ("-" if m["steady_state_error_rad"] is None
-               else f"{math.degrees(m['steady_state_error_rad']):+.2f} deg")
-        lines.append(f"  step {m['index']} {m['axis']}: {math.degrees(m['initial_rad']):+.1f} -> "
-                     f"{math.degrees(m['target_rad']):+.1f} deg, rise {rise}, overshoot "
-                     f"{m['overshoot_pct']:.1f} %, steady-state error {sse}")
+    lines.extend(step_summary_lines(report.get("gcs", {}).get("behaviour_report", {})))
     return lines
 
 

@@ -38,7 +38,6 @@ from gcs.allocation_service import (
 )
 from gcs.link import LinkConfig, LinkManager
 from guidance.allocation import Target
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.report import TRUTH_LOG_FILE
 from sitl.team_report import Track, path_length_m
 from sitl.truth_log import read_truth_log
@@ -162,9 +161,10 @@ async def fly_team(scenario_path: Path, scenario: Scenario, speedup: float, repo
     error: str | None = None
     upload_time_s: float | None = None
     async with LinkManager(config) as manager:
-        fleet = LinkFleet([manager], DEFAULT_ORIGIN)
-        service = AllocationService(fleet, DEFAULT_ORIGIN,
-                                    visit_radius_m=scenario.allocation.visit_radius_m)
+        # The scenario's targets are NED metres from the simulation's origin: the harness,
+        # which knows the truth, fixes the team's frame there.
+        fleet = LinkFleet([manager], scenario.site.origin())
+        service = AllocationService(fleet, visit_radius_m=scenario.allocation.visit_radius_m)
         watcher = asyncio.create_task(service.run([manager]))
         proc = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "sitl", "team", "--scenario", str(scenario_path),

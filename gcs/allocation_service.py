@@ -12,8 +12,10 @@ vehicle of the plan that is lost (LINK_LOST) makes the others share its unvisite
         --worker thread: plan_allocation (solve, time limit)--> AllocationPlan
         --route_mission per vehicle--> upload, DO_SET_MISSION_CURRENT 1, AUTO --> reply
 
-Frames: target and vehicle positions are NED metres from the service's `origin` (the SITL's
-site by default: `SITL_SITE`); headings are degrees from north on
+Frames: target and vehicle positions are NED metres from the team's origin: the home of the
+team's lowest system id (HOME_POSITION, or its first fix until it sends one:
+`gcs.vehicle_state.HomeSample`), fixed the first time a position is asked for and stated in
+every reply as ``origin``; headings are degrees from north on
 the wire, radians inside. The route a vehicle flies is a list of NAV_WAYPOINTs at its targets
 and a NAV_LOITER_UNLIM over the last one (a vehicle with an empty route loiters where it is:
 the seed's planner "removes it from flight").
@@ -40,7 +42,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.link import LinkError, LinkEventKind, LinkManager, MissionItemInt
 from gcs.mqtt_commands import CommandRejected, CommandSpec, OperatorCommand
 from gcs.mqtt_commands import _Args as CommandArgs  # the registry's argument reader type
-from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID
+from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID, HomeSample
 from guidance.allocation import (
     MAX_TARGETS,
     AllocationModel,
@@ -52,10 +54,6 @@ from guidance.allocation import (
     solve,
 )
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
-
-# The simulator's NED origin (ArduPilot SITL's CMAC site), equal to sitl.mavlink_vehicle's
-# DEFAULT_ORIGIN (tests/flighttest checks it); the daemon must not import the simulator.
-SITL_SITE = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
 
 log = logging.getLogger("gcs.allocation")
 
@@ -399,9 +397,24 @@ def route_mission(targets: Sequence[tuple[float, float]], altitude_m: float,
     return items
 
 
+def _origin_payload(origin: GeodeticOrigin | None) -> dict[str, float] | None:
+    if origin is None:
+        return None
+    return {"latitude_deg": math.degrees(origin.lat_rad),
+            "longitude_deg": math.degrees(origin.lon_rad), "altitude_m": origin.alt_m}
+
+
 # --------------------------------------------------------------------------- fleet
 class Fleet(Protocol):
     """What the service needs from the vehicles: liveness, poses, and flying a mission."""
+
+    @property
+    def origin(self) -> GeodeticOrigin | None:
+        """The frame of `position` and of routes, or None until a vehicle has told its home
+        (a HOME_POSITION that comes after the first fix moves it, until it is held)."""
+
+    def hold_origin(self) -> GeodeticOrigin | None:
+        """Keep `origin` as it is now from here on (a plan is about to be flown in it)."""
 
     def alive(self, system_id: int) -> bool: ...
 
@@ -413,11 +426,35 @@ class Fleet(Protocol):
 
 
 class LinkFleet:
-    """The vehicles of one or several `LinkManager`s, positions in `origin`'s NED frame."""
+    """The vehicles of one or several `LinkManager`s, positions in the NED frame of `origin`:
+    the home of the lowest system id that has told one (module docstring), held from the
+    first plan flown on so that its targets never move; `origin` given holds it from the
+    start (a harness that knows where the simulation's frame is)."""
 
-    def __init__(self, managers: Iterable[LinkManager], origin: GeodeticOrigin) -> None:
+    def __init__(self, managers: Iterable[LinkManager],
+                 origin: GeodeticOrigin | None = None) -> None:
         self.managers = list(managers)
-        self.origin = origin
+        self._origin = origin
+
+    @property
+    def origin(self) -> GeodeticOrigin | None:
+        if self._origin is not None:
+            return self._origin
+        for system_id in self.system_ids():
+            vehicle = self._vehicle(system_id)
+            home: HomeSample | None = None if vehicle is None else vehicle.telemetry.home
+            if home is not None:
+                return home.origin()
+        return None
+
+    def hold_origin(self) -> GeodeticOrigin | None:
+        if self._origin is None:
+            self._origin = self.origin
+            if self._origin is not None:
+                o = self._origin
+                log.info("allocation: the frame's origin is held at %.7f, %.7f, %.1f m",
+                         math.degrees(o.lat_rad), math.degrees(o.lon_rad), o.alt_m)
+        return self._origin
 
     def _vehicle(self, system_id: int) -> Any:
         for manager in self.managers:
@@ -435,10 +472,11 @@ class LinkFleet:
 
     def position(self, system_id: int) -> tuple[float, float, float, float] | None:
         vehicle = self._vehicle(system_id)
-        if vehicle is None or vehicle.telemetry.position is None:
+        origin = self.origin
+        if vehicle is None or vehicle.telemetry.position is None or origin is None:
             return None
         pos = vehicle.telemetry.position
-        north, east, _ = ned_from_geodetic(self.origin, math.radians(pos.latitude_deg),
+        north, east, _ = ned_from_geodetic(origin, math.radians(pos.latitude_deg),
                                            math.radians(pos.longitude_deg), pos.altitude_msl_m)
         vn, ve, _ = pos.velocity_ned_mps
         if math.hypot(vn, ve) > 1.0:
@@ -493,18 +531,17 @@ class _TeamState:
 class AllocationService:
     """Serves ``allocate`` / ``add_target`` and replans on vehicle loss (module docstring).
 
-    fleet: the vehicles (`LinkFleet`); origin: their NED frame; visit_radius_m: how near a
+    fleet: the vehicles (`LinkFleet`) and their NED frame; visit_radius_m: how near a
     vehicle must come for a target to count as visited; publish_event(kind, system_id,
     detail, **fields): where replans are announced (`MqttBridge.publish_event`), or None.
     """
 
-    def __init__(self, fleet: Fleet, origin: GeodeticOrigin, *,
+    def __init__(self, fleet: Fleet, *,
                  visit_radius_m: float = 20.0,
                  publish_event: EventSink | None = None) -> None:
         if not (math.isfinite(visit_radius_m) and visit_radius_m > 0.0):
             raise ValueError(f"visit_radius_m must be a positive number, got {visit_radius_m}")
         self.fleet = fleet
-        self.origin = origin
         self.visit_radius_m = visit_radius_m
         self.publish_event = publish_event
         self.state = _TeamState()
@@ -512,6 +549,11 @@ class AllocationService:
         """Every plan flown: {"reason", "result"} (the reply payloads), oldest first."""
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="allocation")
         self._lock = asyncio.Lock()
+
+    @property
+    def origin(self) -> GeodeticOrigin | None:
+        """The plan's NED frame (the fleet's), None while no vehicle has told its home."""
+        return self.fleet.origin
 
     # -- MQTT ---------------------------------------------------------------------------
     def handlers(self) -> dict[str, Callable[[OperatorCommand], Awaitable[Mapping[str, Any]]]]:
@@ -567,9 +609,13 @@ class AllocationService:
             unknown = [v.system_id for v in request.vehicles if not self.fleet.alive(v.system_id)]
             if unknown:
                 raise ValueError(f"vehicle(s) {unknown} are not connected (alive) here")
+            if self.fleet.hold_origin() is None:
+                raise ValueError("no vehicle has told its home (HOME_POSITION) or position "
+                                 "yet: the plan has no frame")
         async with self._lock:
             plan = await self.solve(request)
             payload = plan_payload(plan)
+            payload["origin"] = _origin_payload(self.origin)
             if not request.fly:
                 payload["uploads"] = {}
                 return payload
@@ -634,9 +680,12 @@ class AllocationService:
         loop = asyncio.get_running_loop()
         with manager.subscribe_all({"GLOBAL_POSITION_INT"}) as sub:
             async for msg in sub:
+                origin = self.origin
+                if origin is None:
+                    continue
                 try:
                     north, east, _ = ned_from_geodetic(
-                        self.origin, math.radians(msg.lat * 1e-7), math.radians(msg.lon * 1e-7),
+                        origin, math.radians(msg.lat * 1e-7), math.radians(msg.lon * 1e-7),
                         msg.alt * 1e-3)
                     self.note_position(msg.get_srcSystem(), north, east, loop.time())
                 except (ValueError, TypeError) as exc:
@@ -677,12 +726,16 @@ class AllocationService:
         request = replace(state.plan.request, vehicles=tuple(poses), targets=tuple(remaining),
                           time_limit_s=time_limit_s)
         plan = await self.solve(request)
-        return await self._fly(plan, plan_payload(plan), reason)
+        payload = plan_payload(plan)
+        payload["origin"] = _origin_payload(self.origin)
+        return await self._fly(plan, payload, reason)
 
     async def _fly(self, plan: AllocationPlan, payload: dict[str, Any], reason: str
                    ) -> dict[str, Any]:
         self.state.plan = plan
         targets = {t.id: t for t in plan.request.targets}
+        origin = self.origin
+        assert origin is not None  # allocate refuses to fly without a frame
 
         async def upload(route: PlannedRoute) -> tuple[int, str]:
             pose = next(v for v in plan.request.vehicles if v.system_id == route.system_id)
@@ -692,7 +745,7 @@ class AllocationService:
                 altitude = now[3] if now is not None and now[3] >= 1.0 else DEFAULT_ALTITUDE_M
             here = (pose.north_m, pose.east_m) if now is None else (now[0], now[1])
             items = route_mission([(targets[t].north_m, targets[t].east_m)
-                                   for t in route.target_ids], altitude, self.origin, here)
+                                   for t in route.target_ids], altitude, origin, here)
             try:
                 await self.fleet.fly_mission(route.system_id, items)
             except (LinkError, ValueError) as exc:
@@ -720,13 +773,12 @@ class AllocationService:
 
 
 def serve_allocation(bridge: Any, managers: Sequence[LinkManager],
-                     origin: GeodeticOrigin = SITL_SITE,
                      visit_radius_m: float = 20.0) -> asyncio.Task[None]:
     """Serve ``allocate`` / ``add_target`` on `bridge` (an entered `MqttBridge`) over the
-    vehicles of `managers`; the returned task watches the links (visits, losses) until it
-    is cancelled, then lets the solver thread go. The daemon's MQTT side calls this."""
-    service = AllocationService(LinkFleet(managers, origin), origin,
-                                visit_radius_m=visit_radius_m)
+    vehicles of `managers`, in the frame of their home (`LinkFleet`); the returned task
+    watches the links (visits, losses) until it is cancelled, then lets the solver thread go.
+    The daemon's MQTT side calls this."""
+    service = AllocationService(LinkFleet(managers), visit_radius_m=visit_radius_m)
     service.attach(bridge)
 
     async def watch() -> None:

@@ -15,6 +15,15 @@ system id, so `gcs.tlog.read_tlog` files them as sent; never put on a link):
 * the last chunk is shorter than 50 characters (a space pads a text of a multiple of 50,
   which JSON ignores), so a reader knows where the record ends.
 
+An operator's ``track_target`` changes what the behaviour flies at a moment the MQTT side (or
+the web view) chose, too: it is recorded the same way, as a switch that keeps the behaviour
+and the hold and carries the command's arguments (``track_target``), and `apply_switch`
+hands them to the behaviour, live and in the replay.
+
+The daemon marks the other choice a replay must know the same way: a received message its
+inbox dropped (the pipeline never saw it) follows a STATUSTEXT whose text is
+`UNCONSUMED_TAG` (`unconsumed_marker`; `is_unconsumed_marker` tells it).
+
 `SwitchAssembler` rebuilds the switches from such messages and `apply_switch` is the one code
 path both the daemon and the replay take, so the replayed pipeline makes the very same
 decisions (`gcs.pipeline.Pipeline.replace_behaviour`).
@@ -29,14 +38,18 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.behaviours import Behaviour, create_behaviour
+from gcs.behaviours import Behaviour, TargetTaker, create_behaviour
 from gcs.config_schema import GcsConfig
+from gcs.mqtt_commands import TrackTarget
 from gcs.pipeline import Pipeline
 from wireformat.dataclass_loader import load_dataclass
 
 SWITCH_TAG = "gcs-switch:"
 CHUNK_CHARS = 50
 """STATUSTEXT's text field: char[50]."""
+
+UNCONSUMED_TAG = "gcs-unconsumed"
+"""The text of the STATUSTEXT recorded before a received message no pipeline consumed."""
 
 MAX_CHUNKS = 256
 """chunk_seq is a uint8: a record of more chunks cannot be written (or read)."""
@@ -47,13 +60,18 @@ class BehaviourSwitch:
     """Vehicle `system_id`'s pipeline gets behaviour `gcs` (None: keeps its behaviour) and
     operator hold `operator_hold`; `reason` is passed to the old behaviour's hand_back.
     `release`: the daemon's shutdown instead (`Pipeline.release(reason)`: hand back now and
-    never take command again), recorded so a replay stops streaming where the flight did."""
+    never take command again), recorded so a replay stops streaming where the flight did.
+    `handback_mode`: the ArduPlane mode an operator chose to hand back to (None: the mode
+    command was taken from, `gcs.setpoints.ModeManager.handback_target`). `track_target`: an
+    operator's ``track_target`` handed to the behaviour (`TargetTaker`) at this point."""
 
     system_id: int
     gcs: GcsConfig | None
     operator_hold: bool
     reason: str
     release: bool = False
+    handback_mode: str | None = None
+    track_target: TrackTarget | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.system_id <= 255:
@@ -66,6 +84,10 @@ class BehaviourSwitch:
         body = {"system_id": self.system_id, "operator_hold": self.operator_hold,
                 "reason": self.reason, "release": self.release,
                 "gcs": None if self.gcs is None else dataclasses.asdict(self.gcs)}
+        if self.handback_mode is not None:
+            body["handback_mode"] = self.handback_mode
+        if self.track_target is not None:
+            body["track_target"] = dataclasses.asdict(self.track_target)
         return json.dumps(body, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
 
     @classmethod
@@ -76,8 +98,13 @@ class BehaviourSwitch:
         except ValueError as exc:
             raise ValueError(f"behaviour switch record is not JSON: {exc}") from None
         keys = {"system_id", "operator_hold", "reason", "release", "gcs"}
-        if not isinstance(body, dict) or set(body) != keys:
-            raise ValueError(f"behaviour switch record needs exactly {', '.join(sorted(keys))}")
+        optional = {"handback_mode", "track_target"}
+        if not isinstance(body, dict) or not keys <= set(body) <= keys | optional:
+            raise ValueError(f"behaviour switch record needs exactly {', '.join(sorted(keys))}"
+                             f" (and optionally {', '.join(sorted(optional))})")
+        mode = body.get("handback_mode")
+        if mode is not None and not isinstance(mode, str):
+            raise ValueError("behaviour switch record: handback_mode must be a string")
         sid, hold, reason = body["system_id"], body["operator_hold"], body["reason"]
         release = body["release"]
         if (not isinstance(sid, int) or isinstance(sid, bool) or not isinstance(hold, bool)
@@ -85,7 +112,11 @@ class BehaviourSwitch:
             raise ValueError("behaviour switch record: system_id must be an integer, "
                              "operator_hold and release booleans, reason a string")
         gcs = None if body["gcs"] is None else load_dataclass(GcsConfig, body["gcs"], "gcs")
-        return cls(sid, gcs, hold, reason, release)
+        target = body.get("track_target")
+        if target is not None and not isinstance(target, dict):
+            raise ValueError("behaviour switch record: track_target must be an object")
+        track = None if target is None else load_dataclass(TrackTarget, target, "track_target")
+        return cls(sid, gcs, hold, reason, release, mode, track)
 
 
 def gcs_config(behaviour: str, gains: dict[str, float] | None = None,
@@ -114,6 +145,19 @@ def switch_messages(switch: BehaviourSwitch, record_id: int) -> list[Any]:
     return [mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_INFO,
                                                 chunk.encode("ascii"), record_id, seq)
             for seq, chunk in enumerate(chunks)]
+
+
+def unconsumed_marker() -> Any:
+    """The STATUSTEXT that tells a replay to skip the next received record."""
+    return mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_DEBUG,
+                                               UNCONSUMED_TAG.encode("ascii"), 0, 0)
+
+
+def is_unconsumed_marker(msg: Any) -> bool:
+    if msg.get_type() != "STATUSTEXT":
+        return False
+    text = msg.text.decode("ascii", "replace") if isinstance(msg.text, bytes) else msg.text
+    return bool(text.rstrip("\x00") == UNCONSUMED_TAG)
 
 
 class SwitchAssembler:
@@ -166,6 +210,14 @@ def apply_switch(pipeline: Pipeline, switch: BehaviourSwitch,
     """Apply `switch` to `pipeline` now; the messages to send. `behaviour` is the one built
     from ``switch.gcs`` when the caller built it already (the daemon validates the command
     with it); otherwise it is built here (the replay)."""
+    if switch.handback_mode is not None:
+        pipeline.modes.handback_mode = switch.handback_mode
+    if switch.track_target is not None:
+        if not isinstance(pipeline.behaviour, TargetTaker):
+            raise ValueError(f"the active behaviour {pipeline.behaviour.name!r} does not take "
+                             f"targets")
+        pipeline.behaviour.track_target(switch.track_target)
+        return []
     if switch.release:
         return pipeline.release(switch.reason)
     pipeline.operator_hold = switch.operator_hold

@@ -7,7 +7,7 @@
   SITL process (flighttest.fly);
 * ``gcs replay FILE.tlog [--config C | --scenario S]`` re-runs a recording and checks that it
   reproduces the logged setpoints (gcs.replay); without either option it reads the
-  gcs-config.json that `gcs fly` wrote beside the tlog.
+  gcs-config.json that `gcs fly` or `gcs run --tlog` wrote beside the tlog.
 
 Subcommands live in `SUBCOMMANDS`; another package adds one with `register_subcommand` (the
 guidance engineers' ``gcs sweep``). Exit status: 0 done, 2 bad input (message on stderr, no
@@ -54,9 +54,35 @@ def register_subcommand(name: str, help: str,
     SUBCOMMANDS[name] = Subcommand(help, configure, handler)
 
 
+DASH_VALUE_FLAGS = frozenset({"--steps"})
+"""Flags whose value may start with '-' (``--steps "-25,0,30;..."``): argparse would take such
+a value for an option, so the parser joins it to its flag (``--steps=-25,0,30;...``)."""
+
+
+def _join_dash_values(args: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        if args[i] in DASH_VALUE_FLAGS and i + 1 < len(args) and args[i + 1].startswith("-") \
+                and not args[i + 1].startswith("--"):
+            out.append(f"{args[i]}={args[i + 1]}")
+            i += 2
+            continue
+        out.append(args[i])
+        i += 1
+    return out
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise BadInput(f"{self.prog}: {message}")
+
+    def parse_known_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                         namespace: argparse.Namespace | None = None
+                         ) -> tuple[argparse.Namespace, list[str]]:
+        if args is not None:
+            args = _join_dash_values(args)
+        return super().parse_known_args(args, namespace)
 
 
 def _speedup(text: str) -> float:
@@ -110,6 +136,8 @@ def _run(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     configure_logging(config.log_format)
+    if config.tlog is not None:
+        _write_replay_config(config)
     daemon = Daemon(config, behaviour)
     try:
         report = asyncio.run(daemon.run())
@@ -120,7 +148,39 @@ def _run(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         from wireformat.report_json import report_json
 
         args.report.write_text(report_json(report), encoding="utf-8")
+    for line in _step_lines(report):
+        print(line)
     return EXIT_OK
+
+
+def _write_replay_config(config: Any) -> None:
+    """The configuration beside the tlog, for `gcs replay` (gcs.replay.CONFIG_FILE)."""
+    import json
+
+    from gcs.config import config_as_dict
+    from gcs.replay import CONFIG_FILE
+
+    path = Path(config.tlog).parent / CONFIG_FILE
+    try:
+        path.write_text(json.dumps(config_as_dict(config), indent=2) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise BadInput(f"--tlog {config.tlog}: cannot write {path}: {exc.strerror}") from None
+
+
+def _step_lines(report: Mapping[str, Any]) -> list[str]:
+    """The step-response figures of each vehicle the report has (none for other behaviours)."""
+    from gcs.behaviours.step_response import step_summary_lines
+
+    vehicles = report.get("vehicles")
+    if vehicles is None:
+        return step_summary_lines(report.get("behaviour_report") or {})
+    lines = []
+    for sid, figures in vehicles.items():
+        steps = step_summary_lines(figures.get("behaviour_report") or {})
+        if steps:
+            lines.append(f"vehicle {sid}:")
+            lines.extend(steps)
+    return lines
 
 
 # -- gcs fly ---------------------------------------------------------------------------------

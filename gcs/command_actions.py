@@ -3,9 +3,10 @@ bridge (gcs.mqtt_daemon) and the web view (gcs.web.server) run the very same han
 commands `gcs.mqtt_commands.parse_command` validated, so a command means one thing whatever its
 transport.
 
-* ``stop_behaviour`` -- the active behaviour is handed back (AUTO, if it was streaming),
-  the idle one ('none') installed and the hold set; with ``fallback_mode`` the vehicle is
-  then switched to that mode (confirmed);
+* ``stop_behaviour`` -- the active behaviour is handed back (if it was streaming: to the mode
+  command was taken from, or to ``fallback_mode`` when given), the idle one ('none')
+  installed and the hold set; with ``fallback_mode`` the vehicle is then switched to that
+  mode (confirmed) even if no behaviour held it;
 * ``start_behaviour`` -- a new instance of the named behaviour, built from the registry with
   the command's ``gains``, ``steps`` and ``start_s`` (refused with the factory's reason), is
   installed in place of the current one (handed back first if it was in command), and the
@@ -13,7 +14,8 @@ transport.
   releases the hold. A one-shot behaviour that has finished (step_response) is started again
   as a new instance from the command's arguments. The reply says whether it wants command;
 * ``track_target`` -- handed to the behaviour's optional ``track_target(args)`` hook, refused
-  when the active behaviour has none;
+  when the active behaviour has none; recorded in the tlog where it happened
+  (`Daemon.track_target`), so `gcs replay` of an MQTT-driven run reproduces its setpoints;
 * ``upload_mission`` -- uploaded with the mission protocol (item 0, home, is the vehicle's
   current position, as ArduPilot overwrites it anyway).
 
@@ -29,7 +31,7 @@ from collections.abc import Awaitable, Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from gcs.behaviour_switch import gcs_config
-from gcs.behaviours import BEHAVIOURS, TargetTaker, behaviour_names
+from gcs.behaviours import BEHAVIOURS, behaviour_names
 from gcs.config_schema import GcsConfig
 from gcs.link import LinkError, MissionItemInt
 from gcs.mqtt_commands import (
@@ -80,10 +82,11 @@ class CommandActions:
         session = self._session(command.system_id)
         pipeline = session.pipeline
         stopped = session.behaviour.name
-        # The active behaviour is handed back (AUTO) and the idle one installed; the hold
+        # The active behaviour is handed back (to fallback_mode if given, else to the mode
+        # command was taken from) and the idle one installed; the hold
         # stays set until a start_behaviour, as before run-time switching existed.
         self.daemon.switch_behaviour(command.system_id, self._gcs_config("none"), True,
-                                     "operator stop")
+                                     "operator stop", handback_mode=args.fallback_mode)
         self._announce(EventKind.BEHAVIOUR_STOPPED, command.system_id,
                                   "stopped by an operator", behaviour=stopped)
         if args.fallback_mode is None:
@@ -150,13 +153,10 @@ class CommandActions:
                 "wants_command": wants}
 
     async def track_target(self, command: OperatorCommand) -> Mapping[str, Any]:
-        session = self._session(command.system_id)
-        behaviour = session.behaviour
-        if not isinstance(behaviour, TargetTaker):
-            raise CommandRejected(f"the active behaviour {behaviour.name!r} does "
-                                  f"not take targets")
+        self._session(command.system_id)
         try:
-            result = behaviour.track_target(command.args)
+            # Through the daemon, which records it in the tlog for the replay.
+            result = self.daemon.track_target(command.system_id, command.args)
         except ValueError as exc:
             raise CommandRejected(str(exc)) from None
         return dict(result or {"target": dataclasses.asdict(command.args)})

@@ -22,17 +22,21 @@ single-vehicle daemon; with ``system_ids = "any"`` a session is opened for each 
 links accept, when its first message arrives. `report` keeps the single-vehicle format for
 one vehicle and is keyed by system id for several.
 
-The tlog (``--tlog``) is written by the pipeline task: every message the pipeline consumed,
-in the order it consumed them, and every message it sent, in the standard .tlog format
-(gcs.tlog). A replay of it (`gcs replay`) therefore sees exactly what the live pipeline saw,
-even when the inbox overflowed. The links' own housekeeping (heartbeats, TIMESYNC, parameter
-and stream requests) is not part of it.
+The tlog (``--tlog``) is the whole session in the standard .tlog format (gcs.tlog), what
+MAVProxy's and QGroundControl's hold: every message the daemon received, recorded by the
+pipeline task in the order the pipelines consumed them, and every message it sent -- its
+setpoints and mode commands, and the links' own traffic (heartbeats, TIMESYNC, parameter,
+stream, command and mission messages), handed over by each `LinkManager` as it sends them.
+A message the inbox dropped before the pipeline saw it is recorded when it is dropped,
+behind the daemon's `gcs.behaviour_switch.UNCONSUMED_TAG` STATUSTEXT, so `gcs replay` skips
+it and sees exactly what the live pipelines saw.
 
 SIGINT / SIGTERM (or `request_stop`) shut down cleanly: every pipeline hands control back to
-its autopilot first (DO_SET_MODE AUTO, retried on the vehicle clock until the HEARTBEAT shows a
-mode other than GUIDED, at most `handback_timeout_s` of wall time), then the tasks are
-cancelled and the links closed. No exception in a message ends the loop: it is counted,
-logged, and the next message is processed.
+its autopilot first (DO_SET_MODE to the mode command was taken from, or the one an operator
+chose: `gcs.setpoints.ModeManager.handback_target`; retried on the vehicle clock until the
+HEARTBEAT shows a mode other than GUIDED, at most `handback_timeout_s` of wall time), then
+the tasks are cancelled and the links closed. No exception in a message ends the loop: it is
+counted, logged, and the next message is processed.
 
 Logs are structured: ``event=NAME key=value ...`` lines, or one JSON object per line with
 ``log_format = "json"``.
@@ -51,8 +55,13 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from gcs.behaviour_switch import BehaviourSwitch, apply_switch, switch_messages
-from gcs.behaviours import Behaviour, MissionPlanner, create_behaviour
+from gcs.behaviour_switch import (
+    BehaviourSwitch,
+    apply_switch,
+    switch_messages,
+    unconsumed_marker,
+)
+from gcs.behaviours import Behaviour, MissionPlanner, TargetTaker, create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
 from gcs.config_schema import GcsConfig
@@ -280,18 +289,20 @@ class Daemon:
         await self._started.wait()
 
     def switch_behaviour(self, system_id: int, gcs: GcsConfig | None, operator_hold: bool,
-                         reason: str) -> Behaviour | None:
+                         reason: str, handback_mode: str | None = None) -> Behaviour | None:
         """Give vehicle `system_id` the behaviour `gcs` names (None: keep its behaviour) and
-        the operator hold `operator_hold`, now: the old behaviour is handed back (AUTO) if it
-        was streaming, the switch is recorded in the tlog where it happens in the message
-        sequence (gcs.behaviour_switch), so a replay reproduces it. The new behaviour (None
-        when kept); LookupError for a vehicle not served, ValueError (nothing changed) for a
-        behaviour the registry cannot build from `gcs`."""
+        the operator hold `operator_hold`, now: the old behaviour is handed back if it was
+        streaming (to `handback_mode` when an operator chose one, else to the mode command was
+        taken from: `gcs.setpoints.ModeManager`), the switch is recorded in the tlog where it
+        happens in the message sequence (gcs.behaviour_switch), so a replay reproduces it.
+        The new behaviour (None when kept); LookupError for a vehicle not served, ValueError
+        (nothing changed) for a behaviour the registry cannot build from `gcs`."""
         session = self.sessions.get(system_id)
         if session is None:
             raise LookupError(f"vehicle {system_id} is not served by this daemon")
         behaviour = None if gcs is None else create_behaviour(gcs)
-        switch = BehaviourSwitch(system_id, gcs, operator_hold, reason)
+        switch = BehaviourSwitch(system_id, gcs, operator_hold, reason,
+                                 handback_mode=handback_mode)
         self._record_switch(switch)
         old = session.behaviour.name
         out = apply_switch(session.pipeline, switch, behaviour)
@@ -308,6 +319,24 @@ class Daemon:
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{system_id}"))
         return behaviour
+
+    def track_target(self, system_id: int, target: Any) -> Any:
+        """Hand an operator's ``track_target`` (a `gcs.mqtt_commands.TrackTarget`) to vehicle
+        `system_id`'s behaviour now, recorded in the tlog here (gcs.behaviour_switch) so a
+        replay hands it over at the same point; the behaviour's answer. LookupError for a
+        vehicle not served, ValueError (nothing recorded) for a behaviour that takes no
+        targets or refuses this one."""
+        session = self.sessions.get(system_id)
+        if session is None:
+            raise LookupError(f"vehicle {system_id} is not served by this daemon")
+        behaviour = session.behaviour
+        if not isinstance(behaviour, TargetTaker):
+            raise ValueError(f"the active behaviour {behaviour.name!r} does not take targets")
+        switch = BehaviourSwitch(system_id, None, session.pipeline.operator_hold,
+                                 "operator track_target", track_target=target)
+        answer = behaviour.track_target(target)  # raises before anything is recorded
+        self._record_switch(switch)
+        return answer
 
     def _record_switch(self, switch: BehaviourSwitch) -> None:
         """Write `switch` into the tlog, here in the message sequence (gcs.behaviour_switch)."""
@@ -349,7 +378,7 @@ class Daemon:
             async with contextlib.AsyncExitStack() as stack:
                 for link_config in self._link_configs():
                     self.managers.append(await stack.enter_async_context(
-                        LinkManager(link_config)))
+                        LinkManager(link_config, record_sent=self._record_packet)))
                 mqtt_config = self.config.mqtt_config()
                 if mqtt_config is not None:
                     # The broker is never on the flight path: the bridge only queues.
@@ -407,11 +436,19 @@ class Daemon:
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{sid}"))
 
+    def _record_packet(self, packet: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write(packet)
+
     async def _pump(self, index: int, manager: LinkManager, shared: _Shared) -> None:
         with manager.subscribe_all(maxsize=INBOX_SIZE) as sub:
             async for msg in sub:
                 if len(shared.inbox) == shared.inbox.maxlen:
                     self.counters.inbox_dropped += 1
+                    if self._tlog is not None:
+                        # Received, never consumed: in the tlog, marked for the replay.
+                        self._tlog.write(self._record_codec.encode(unconsumed_marker()))
+                        self._tlog.write(raw_packet(shared.inbox[0]))
                 shared.inbox.append(msg)
                 shared.wake.set()
 
@@ -564,7 +601,7 @@ class Daemon:
         """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
         the vehicle's mission once and hand it over, then upload whatever the behaviour asks
         for, newest first, reporting each outcome back. Mission traffic goes over the link
-        directly (like the limits), so it is not in the tlog. A behaviour switched in at run
+        directly (like the limits); the tlog has it as link traffic. A behaviour switched in at run
         time (`switch_behaviour`) is served from then on, with the mission downloaded once."""
         sid = session.system_id
         downloaded: list[Any] | None = None

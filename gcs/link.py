@@ -100,9 +100,11 @@ class LinkCounters:
 class LinkManager:
     """One transport, its codec and tlog, and a `VehicleLink` per system id heard."""
 
-    def __init__(self, config: LinkConfig, monotonic: Callable[[], float] = time.monotonic
-                 ) -> None:
+    def __init__(self, config: LinkConfig, monotonic: Callable[[], float] = time.monotonic,
+                 record_sent: Callable[[bytes], None] | None = None) -> None:
         self.config = config
+        # Every packet sent is also handed here (the daemon's whole tlog, gcs.daemon).
+        self._record_sent = record_sent
         self._now = monotonic
         self.codec = MavlinkCodec(config.codec)
         self.transport: Transport = make_transport(config.url)
@@ -245,9 +247,15 @@ class LinkManager:
             sent = self.transport.send_to(packet, address)
         else:
             sent = self.transport.send(packet)
-        if sent and self._tlog is not None:
-            self._tlog.write(packet)
+        if sent:
+            self._recorded(packet)
         return sent
+
+    def _recorded(self, packet: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write(packet)
+        if self._record_sent is not None:
+            self._record_sent(packet)
 
     def broadcast(self, msg: MAVLinkMessage) -> bool:
         """Send `msg` (HEARTBEAT, TIMESYNC) once to every vehicle's address on a udpin link,
@@ -259,8 +267,8 @@ class LinkManager:
             return self.send(msg)
         packet = self.codec.encode(msg)
         sent = [self.transport.send_to(packet, address) for address in sorted(addresses)]
-        if any(sent) and self._tlog is not None:
-            self._tlog.write(packet)
+        if any(sent):
+            self._recorded(packet)
         return all(sent)
 
     def time_boot_ms(self) -> int:

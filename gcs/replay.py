@@ -1,8 +1,12 @@
 """`gcs replay`: run a recorded session's messages through a fresh pipeline and compare the
 setpoints it produces with the ones the live daemon sent.
 
-The daemon's tlog holds every message its pipeline consumed, in consumption order, and every
-message it sent (gcs.daemon). The pipeline is a deterministic function of that message
+The daemon's tlog holds every message it received and sent (gcs.daemon); the replay feeds the
+pipelines what they consumed: every received record, in the order consumed, except one the
+daemon marked as dropped by its inbox (`gcs.behaviour_switch.UNCONSUMED_TAG`). Of the sent
+records, the setpoints and the DO_SET_MODE commands are compared and counted; the links'
+own traffic (heartbeats, TIMESYNC, parameter, stream, command and mission messages) is not
+the pipeline's and is passed over. The pipeline is a deterministic function of that message
 sequence on the vehicle clock (gcs.pipeline), so the replayed SET_ATTITUDE_TARGET messages
 must equal the logged ones field for field after the same MAVLink encoding (float32); any
 difference is a bug or a different configuration, and `first_mismatch` says where.
@@ -24,7 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.behaviour_switch import SwitchAssembler, apply_switch
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.behaviour_switch import SwitchAssembler, apply_switch, is_unconsumed_marker
 from gcs.behaviours import create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec
 from gcs.config import DaemonConfig
@@ -64,6 +70,11 @@ def _fields(msg: Any) -> dict[str, Any]:
     return data
 
 
+def _is_mode_command(msg: Any) -> bool:
+    return bool(msg.get_type() == MODE_COMMAND
+                and msg.command == mavlink2.MAV_CMD_DO_SET_MODE)
+
+
 def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
     """Replay `path` through a Pipeline built from `config` (see the module docstring)."""
     stats = TlogReadStats()
@@ -79,14 +90,18 @@ def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
     reproduced: dict[int, list[Any]] = {}
     modes_logged = modes_reproduced = replayed = 0
     switches = SwitchAssembler()
+    skip_next = False
     for record in read_tlog(path, gcs_system_id=gcs_id, stats=stats):
         msg = record.msg
         answers: list[Any] = []
         if record.direction == "sent":
             if msg.get_type() == SETPOINT:
                 logged.setdefault(msg.target_system, []).append(msg)
-            elif msg.get_type() == MODE_COMMAND:
+            elif _is_mode_command(msg):
                 modes_logged += 1
+            elif is_unconsumed_marker(msg):
+                skip_next = True
+                continue
             switch = switches.feed(msg)
             if switch is None:
                 continue
@@ -95,6 +110,9 @@ def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
                 pipeline = pipelines[switch.system_id] = Pipeline(
                     config.pipeline_config(switch.system_id), create_behaviour(config.gcs))
             answers = apply_switch(pipeline, switch)
+        elif skip_next:
+            skip_next = False
+            continue
         else:
             replayed += 1
             source = msg.get_srcSystem()
@@ -109,7 +127,7 @@ def replay_tlog(path: str | Path, config: DaemonConfig) -> ReplayResult:
             if out.get_type() == SETPOINT:
                 decoded = unpacker.decode(packer.encode(out))
                 reproduced.setdefault(out.target_system, []).extend(decoded)
-            elif out.get_type() == MODE_COMMAND:
+            elif _is_mode_command(out):
                 modes_reproduced += 1
     several = len(set(logged) | set(reproduced) | set(pipelines)) > 1
     matched = 0

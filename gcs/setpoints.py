@@ -11,8 +11,11 @@ also at once when fresh information (a fused camera measurement) arrives, capped
 `max_rate_hz`, so the loop latency is the processing time and not a wait for the next tick.
 
 `ModeManager` is ArduPlane's mode dance: GUIDED when a behaviour takes command (confirmed by
-the autopilot's HEARTBEAT, re-requested every `retry_s` up to `max_requests`), AUTO (resuming
-the mission) when it hands back. A mode change nobody asked for while we are in command is a
+the autopilot's HEARTBEAT, re-requested every `retry_s` up to `max_requests`), and when it
+hands back, the mode the vehicle was in when command was taken (RTL after the mission ended,
+LOITER after an operator's fallback: handing back to AUTO there would restart the mission at
+item 1, as ArduPlane does) unless an operator chose another (`handback_mode`); AUTO only when
+the vehicle's mode was never seen. A mode change nobody asked for while we are in command is a
 pilot override: command is released at once and not taken again until the behaviour has stopped
 wanting it. Every switch is a `ModeEvent`.
 """
@@ -121,6 +124,15 @@ class ModeManager:
         self._requested_s = -math.inf
         self._requests = 0
         self._blocked = False  # overridden or refused: wait for the behaviour to let go
+        self.return_mode: str | None = None
+        """The vehicle's mode when command was last taken (None: never seen)."""
+        self.handback_mode: str | None = None
+        """The mode an operator chose to hand back to (None: `return_mode`)."""
+
+    def handback_target(self) -> str:
+        """Where a hand-back goes: the operator's choice, else the mode command was taken
+        from, else AUTO."""
+        return self.handback_mode or self.return_mode or AUTO
 
     @property
     def in_command(self) -> bool:
@@ -135,11 +147,15 @@ class ModeManager:
             self._blocked = False
         if self.state is CommandState.AUTOPILOT:
             if wants_command and not self._blocked:
+                if vehicle_mode is not None and vehicle_mode != GUIDED:
+                    self.return_mode = vehicle_mode
+                self.handback_mode = None  # an operator's choice was for the last hand-back
                 self._request(time_s, GUIDED, out, new, "behaviour takes command")
                 self.state = CommandState.REQUESTING
         elif self.state is CommandState.REQUESTING:
             if not wants_command:
-                self._request(time_s, AUTO, out, new, "behaviour let go before GUIDED")
+                self._request(time_s, self.handback_target(), out, new,
+                              "behaviour let go before GUIDED", handback=True)
                 self.state = CommandState.RELEASING
             elif vehicle_mode == GUIDED:
                 self.state = CommandState.IN_COMMAND
@@ -159,7 +175,8 @@ class ModeManager:
                 self.state = CommandState.AUTOPILOT
                 self._blocked = True
             elif not wants_command:
-                self._request(time_s, AUTO, out, new, "behaviour hands back")
+                self._request(time_s, self.handback_target(), out, new,
+                              "behaviour hands back", handback=True)
                 self.state = CommandState.RELEASING
         elif self.state is CommandState.RELEASING:
             if vehicle_mode is not None and vehicle_mode != GUIDED:
@@ -167,30 +184,32 @@ class ModeManager:
                 self.state = CommandState.AUTOPILOT
             elif time_s - self._requested_s >= self.retry_s:
                 if self._requests >= self.max_requests:
-                    new.append(ModeEvent(time_s, "refused", AUTO,
+                    new.append(ModeEvent(time_s, "refused", self.handback_target(),
                                          f"not confirmed after {self._requests} requests"))
                     self.state = CommandState.AUTOPILOT
                 else:
-                    self._request(time_s, AUTO, out, new, "retry")
+                    self._request(time_s, self.handback_target(), out, new, "retry",
+                                  handback=True)
         self.events.extend(new)
         return out, new
 
     def release(self, time_s: float, reason: str) -> tuple[list[Any], list[ModeEvent]]:
-        """Hand control back now (shutdown): AUTO if we hold or asked for GUIDED."""
+        """Hand control back now (shutdown), to `handback_target`, if we hold or asked for
+        GUIDED."""
         out: list[Any] = []
         new: list[ModeEvent] = []
         if self.state in (CommandState.IN_COMMAND, CommandState.REQUESTING,
                           CommandState.RELEASING):
-            self._request(time_s, AUTO, out, new, reason)
+            self._request(time_s, self.handback_target(), out, new, reason, handback=True)
             self.state = CommandState.RELEASING
         self.events.extend(new)
         return out, new
 
     def _request(self, time_s: float, mode: str, out: list[Any], new: list[ModeEvent],
-                 detail: str) -> None:
+                 detail: str, handback: bool = False) -> None:
         retry = detail == "retry"
         self._requests = self._requests + 1 if retry else 1
         self._requested_s = time_s
         out.append(set_mode_command(mode, self.target_system, self._requests - 1))
-        new.append(ModeEvent(time_s, "handback" if mode == AUTO and not retry else "request",
+        new.append(ModeEvent(time_s, "handback" if handback and not retry else "request",
                              mode, detail))

@@ -7,6 +7,9 @@
 * `AttitudeSample` -- ATTITUDE (rad, rad/s);
 * `PositionSample` -- GLOBAL_POSITION_INT (deg, m above MSL and home, NED velocity m/s);
 * `AirDataSample` -- VFR_HUD (airspeed, groundspeed, climb, throttle);
+* `HomeSample` -- the vehicle's home: HOME_POSITION when it sent one, else its first
+  GLOBAL_POSITION_INT fix (at the altitude of home: alt - relative_alt), the local frame's
+  origin for whatever in the daemon needs one;
 * `WindSample` -- ArduPilot's WIND (direction the wind blows FROM, as the message has it, plus
   the NED vector it blows TO for kinematics).
 
@@ -24,6 +27,8 @@ from typing import Any
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from vision.geodesy import GeodeticOrigin
 
 PLANE_MODE_NAMES: dict[int, str] = dict(mavutil.mode_mapping_apm)
 """ArduPlane custom_mode number -> name (pymavlink's table: 10 AUTO, 15 GUIDED ...)."""
@@ -89,6 +94,28 @@ class PositionSample:
 
 
 @dataclass(frozen=True)
+class HomeSample:
+    """Where the vehicle's home is (deg, m above MSL) and what said so: "HOME_POSITION", or
+    "first fix" until the vehicle sends one."""
+
+    latitude_deg: float
+    longitude_deg: float
+    altitude_msl_m: float
+    source: str
+
+    def __post_init__(self) -> None:
+        _finite("home", self.latitude_deg, self.longitude_deg, self.altitude_msl_m)
+        if not (-90.0 <= self.latitude_deg <= 90.0 and -180.0 <= self.longitude_deg <= 180.0):
+            raise ValueError(f"{self.source}: impossible home "
+                             f"{self.latitude_deg}, {self.longitude_deg}")
+
+    def origin(self) -> GeodeticOrigin:
+        """The NED frame whose origin is this home."""
+        return GeodeticOrigin.from_degrees(self.latitude_deg, self.longitude_deg,
+                                           self.altitude_msl_m)
+
+
+@dataclass(frozen=True)
 class AirDataSample:
     time_boot_ms: int
     airspeed_mps: float
@@ -134,6 +161,7 @@ class Telemetry:
     position: PositionSample | None = None
     air_data: AirDataSample | None = None
     wind: WindSample | None = None
+    home: HomeSample | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.system_id <= 255:
@@ -155,6 +183,7 @@ class TelemetryBuilder:
         self._position: PositionSample | None = None
         self._air_data: AirDataSample | None = None
         self._wind: WindSample | None = None
+        self._home: HomeSample | None = None
         self._snapshot: Telemetry | None = None
 
     def update(self, msg: Any) -> bool:
@@ -180,6 +209,14 @@ class TelemetryBuilder:
                 msg.time_boot_ms, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
                 msg.relative_alt * 1e-3, (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01), heading)
             self._time_boot_ms = msg.time_boot_ms
+            if self._home is None:
+                self._home = HomeSample(self._position.latitude_deg,
+                                        self._position.longitude_deg,
+                                        self._position.altitude_msl_m
+                                        - self._position.relative_altitude_m, "first fix")
+        elif kind == "HOME_POSITION":
+            self._home = HomeSample(msg.latitude * 1e-7, msg.longitude * 1e-7,
+                                    msg.altitude * 1e-3, "HOME_POSITION")
         elif kind == "VFR_HUD":
             self._air_data = AirDataSample(self._time_boot_ms or 0, msg.airspeed,
                                            msg.groundspeed, msg.climb, msg.throttle, msg.alt)
@@ -197,5 +234,5 @@ class TelemetryBuilder:
         if self._snapshot is None:
             self._snapshot = Telemetry(self.system_id, self._time_boot_ms, self._heartbeat,
                                        self._attitude, self._position, self._air_data,
-                                       self._wind)
+                                       self._wind, self._home)
         return self._snapshot

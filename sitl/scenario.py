@@ -28,6 +28,7 @@ from sitl.world_config import (
     TargetConfig,
     WorldConfig,
 )
+from vision.geodesy import GeodeticOrigin
 from wireformat.dataclass_loader import LoadError, between, load_dataclass
 
 # The loader's error, named for the file it reads here.
@@ -155,6 +156,20 @@ class AllocationConfig:
 
 
 @dataclass(frozen=True)
+class SiteConfig:
+    """[site]: where on Earth the simulation's NED origin lies (ArduPilot SITL's ``--home``);
+    the default is its CMAC field, Canberra."""
+
+    latitude_deg: float = field(default=-35.363261, metadata=between(-89.0, 89.0))
+    longitude_deg: float = field(default=149.165230, metadata=between(-180.0, 180.0))
+    altitude_m: float = field(default=584.0, metadata=between(-500.0, 9000.0))
+
+    def origin(self) -> GeodeticOrigin:
+        return GeodeticOrigin.from_degrees(self.latitude_deg, self.longitude_deg,
+                                           self.altitude_m)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """The whole scenario file. Later sections are added here as fields with defaults."""
 
@@ -177,6 +192,7 @@ class Scenario:
     # [[team]]: fly several aircraft (`sitl team`); empty = one aircraft.
     team: list[TeamMemberConfig] = field(default_factory=list)
     allocation: AllocationConfig | None = None
+    site: SiteConfig = field(default_factory=SiteConfig)
 
     def __post_init__(self) -> None:
         names = [m.name for m in self.team]

@@ -438,11 +438,12 @@ def vehicle_attachments(sim: Simulation, options: Any,
     urls = tuple(getattr(options, "mavlink", ()))
     attachments: list[Any] = []
     outlet: ServerOutlet | None = None
-    origin = DEFAULT_ORIGIN
+    origin = scenario.site.origin()
     if urls:
         server = MavlinkServer(with_telemetry_delay(urls, scenario.link.telemetry_delay_s,
                                                    scenario.link),
-                               system_id=system_id, signing_key=signing_key_of(options),
+                               system_id=system_id, origin=origin,
+                               signing_key=signing_key_of(options),
                                lockstep=Lockstep() if getattr(options, "lockstep", False)
                                else None)
         attachments.append(server)

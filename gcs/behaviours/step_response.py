@@ -28,8 +28,9 @@ shorten the first step.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -273,3 +274,17 @@ class StepResponseBehaviour:
                 times, np.array(values), index=self._current, axis=axis,  # type: ignore[arg-type]
                 start_time_s=self._step_start_s, end_time_s=t_end, initial_rad=initial,
                 target_rad=target, settle_fraction=self.settle_fraction))
+
+
+def step_summary_lines(behaviour_report: Mapping[str, Any]) -> list[str]:
+    """One line per step of a step_response report (`StepResponse.report`): rise time,
+    overshoot and hold (steady-state) error, in degrees; [] for another behaviour's report."""
+    lines = []
+    for m in behaviour_report.get("steps", []):
+        rise = "-" if m["rise_time_s"] is None else f"{m['rise_time_s']:.2f} s"
+        sse = ("-" if m["steady_state_error_rad"] is None
+               else f"{math.degrees(m['steady_state_error_rad']):+.2f} deg")
+        lines.append(f"  step {m['index']} {m['axis']}: {math.degrees(m['initial_rad']):+.1f} -> "
+                     f"{math.degrees(m['target_rad']):+.1f} deg, rise {rise}, overshoot "
+                     f"{m['overshoot_pct']:.1f} %, steady-state error {sse}")
+    return lines

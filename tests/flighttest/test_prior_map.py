@@ -6,9 +6,7 @@ import pytest
 
 from flighttest.prior_map import prior_map
 from flighttest.scenario import load_flight_scenario
-from gcs.allocation_service import SITL_SITE
 from guidance.obstacle_map import Circle, Rect
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from tests.gcs.conftest import ROOT
 
 
@@ -39,8 +37,3 @@ def test_a_negative_surveyed_count_is_refused() -> None:
     with pytest.raises(ValueError, match="surveyed"):
         prior.footprints_at(35.0, 5.0, surveyed=-1)
     assert isinstance(Circle(0.0, 0.0, 1.0), Circle)
-
-
-def test_the_daemons_default_site_is_the_simulators_origin() -> None:
-    # gcs may not import sitl, so it keeps its own copy of the SITL's site.
-    assert SITL_SITE == DEFAULT_ORIGIN

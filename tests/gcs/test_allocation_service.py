@@ -39,6 +39,7 @@ from gcs.allocation_service import (
     cost_weights,
     plan_allocation,
     route_mission,
+    serve_allocation,
 )
 from gcs.link import LinkConfig, LinkManager
 from gcs.mqtt import MqttBridge, MqttConfig
@@ -47,7 +48,7 @@ from gcs.operator_commands import default_registry
 from guidance.allocation import AllocationProblem, Target, solve
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
-from vision.geodesy import ned_from_geodetic
+from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
@@ -208,7 +209,7 @@ def test_route_mission_flies_through_the_targets_and_loiters_over_the_last() -> 
 
 
 async def test_solver_runs_off_the_event_loop_within_its_time_limit() -> None:
-    service = AllocationService(LinkFleet([], DEFAULT_ORIGIN), DEFAULT_ORIGIN)
+    service = AllocationService(LinkFleet([], DEFAULT_ORIGIN))
     # 16 targets with every cost term: over a second of work in the thread (Held-Karp
     # tables of 2^16 sets, every Dubins leg, the search), whichever way the search ends.
     request = replace_time(_request(16), 1.0)
@@ -377,7 +378,7 @@ async def test_allocation_over_mqtt_uploads_routes_adds_a_target_and_replans_on_
     try:
         async with LinkManager(config) as manager, _operator(broker.port) as op:
             fleet = LinkFleet([manager], DEFAULT_ORIGIN)
-            service = AllocationService(fleet, DEFAULT_ORIGIN)
+            service = AllocationService(fleet)
             mqtt = MqttConfig(broker.url, prefix=PREFIX, gcs_id="g1", backoff_initial_s=0.1,
                               backoff_max_s=0.4, seed=1, connect_timeout_s=2.0)
             async with MqttBridge(mqtt, vehicles=lambda: tuple(manager.vehicles)) as bridge:
@@ -505,3 +506,73 @@ def test_gcs_fly_team_visits_every_target_and_keeps_the_aircraft_apart(
                       if v["vehicle"] == names[share["system_id"]]]
         assert sorted(visited_by) == sorted(share["targets"])
     assert "targets visited: 7/7" in done.stdout
+
+
+# Zurich: far from the simulator's default site (Canberra), on the other side of the Earth.
+FAR_SITE = (47.397742, 8.545594, 488.0)
+
+
+@pytest.mark.integration
+@pytest.mark.external
+@pytest.mark.timeout(90)
+@pytest.mark.skipif(not mosquitto_available(), reason="needs /usr/sbin/mosquitto")
+async def test_targets_are_placed_about_the_vehicles_home_wherever_it_is_on_earth(
+        broker: MosquittoBroker, tmp_path: Path) -> None:
+    # The daemon's MQTT side (serve_allocation) over a SITL whose [site] is Zurich and whose
+    # aircraft starts 200 m north, 100 m west of it: home is there, and so is the frame.
+    port = free_udp_port()
+    scenario = tmp_path / "far.toml"
+    scenario.write_text(TEAM_SCENARIO.format(north=200.0, east=-100.0) + (
+        "[site]\nlatitude_deg = {}\nlongitude_deg = {}\naltitude_m = {}\n".format(*FAR_SITE)))
+    sitl = _spawn(["run", "--scenario", str(scenario), "--mavlink",
+                   f"udpout:127.0.0.1:{port}", "--speedup", "3",
+                   "--report-dir", str(tmp_path / "r")])
+    config = LinkConfig(f"udpin:127.0.0.1:{port}", link_timeout_s=1.5,
+                        message_rates_hz={**TEAM_RATES_HZ, "HOME_POSITION": 1.0})
+    site = GeodeticOrigin.from_degrees(*FAR_SITE)
+    home_lat, home_lon, home_alt = geodetic_from_ned(site, 200.0, -100.0, 0.0)
+    home = GeodeticOrigin(home_lat, home_lon, home_alt)
+    targets = _targets(3)
+    try:
+        async with LinkManager(config) as manager, _operator(broker.port) as op:
+            mqtt = MqttConfig(broker.url, prefix=PREFIX, gcs_id="g1", backoff_initial_s=0.1,
+                              backoff_max_s=0.4, seed=1, connect_timeout_s=2.0)
+            async with MqttBridge(mqtt, vehicles=lambda: tuple(manager.vehicles)) as bridge:
+                watcher = serve_allocation(bridge, [manager])
+                await bridge.wait_connected(10.0)
+                link = await _wait(lambda: manager.vehicle(1), 30.0)
+                await _wait(lambda: link.telemetry.home is not None
+                            and link.telemetry.home.source == "HOME_POSITION", 30.0)
+                fleet = LinkFleet([manager])  # the same rule: system 1's home
+                await _wait(lambda: fleet.position(1), 10.0)
+                pos = fleet.position(1)
+                assert pos is not None and math.hypot(pos[0], pos[1]) < 60.0, pos
+                await op.send(1, {"id": "z1", "command": "allocate",
+                                  "args": _request_args(fleet, [1], targets)})
+                reply = await op.reply("z1")
+                assert reply["accepted"], reply
+                result = reply["result"]
+                assert result["uploads"] == {"1": "ok"}
+                assert result["origin"]["latitude_deg"] == pytest.approx(
+                    math.degrees(home_lat), abs=1e-6)
+                assert result["origin"]["longitude_deg"] == pytest.approx(
+                    math.degrees(home_lon), abs=1e-6)
+                items = await link.download_mission()
+                by_id = {t["id"]: (t["north_m"], t["east_m"]) for t in targets}
+                flown = [ned_from_geodetic(home, math.radians(i.x * 1e-7),
+                                           math.radians(i.y * 1e-7), home.alt_m)[:2]
+                         for i in items[1:-1]]
+                wanted = [by_id[t] for t in result["assignment"][0]["targets"]]
+                assert flown == [pytest.approx(w, abs=0.05) for w in wanted]
+                # ... which is Zurich, not the simulator's default site.
+                assert abs(items[1].x * 1e-7 - FAR_SITE[0]) < 0.05
+                assert abs(items[1].y * 1e-7 - FAR_SITE[1]) < 0.05
+                watcher.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watcher
+    finally:
+        if sitl.poll() is None:
+            sitl.kill()
+        sitl.wait(timeout=10)
+        if sitl.stderr is not None:
+            sitl.stderr.close()

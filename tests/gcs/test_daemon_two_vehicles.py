@@ -40,7 +40,6 @@ from gcs.config import (
 from gcs.daemon import Daemon
 from gcs.replay import replay_tlog
 from gcs.tlog import read_tlog
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from tests.gcs.conftest import PYTHON, ROOT
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 
@@ -290,7 +289,7 @@ def test_any_vehicle_daemon_lists_both_over_mqtt_and_allocates_a_route_to_each(
                     return next((b for t, b in seen if t.endswith("/reply")
                                  and b.get("id") == rid), None)
 
-                fleet = LinkFleet(daemon.managers, DEFAULT_ORIGIN)
+                fleet = LinkFleet(daemon.managers)  # the daemon's frame: system 1's home
                 await _until(lambda: all(fleet.position(s) for s in (1, 2)), 30.0)
                 await client.publish(f"{_PREFIX}/vehicle/5/command", json.dumps(
                     {"id": "u1", "command": "stop_behaviour", "args": {}}), qos=1)
