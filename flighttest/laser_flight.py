@@ -38,7 +38,7 @@ from gcs.behaviours import DistanceObservation
 from gcs.link import MissionItemInt
 from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
 from sitl.laser import LaserRangefinder
-from sitl.mavlink_mission import WireItem, item_from_wire, wire_from_item
+from sitl.mavlink_mission import item_from_wire, wire_from_item
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.mission import Mission
 from sitl.sensor_streams import half_span_m
@@ -101,18 +101,6 @@ def telemetry(sim: Simulation) -> Telemetry:
     return Telemetry(1, t_ms, attitude=att, position=pos)
 
 
-def int_item_from_wire(w: WireItem) -> MissionItemInt:
-    """The ground station's MISSION_ITEM_INT fields of a vehicle-side wire item."""
-    return MissionItemInt(w.command, w.frame, w.param1, w.param2, w.param3, w.param4, w.x, w.y,
-                          w.z, w.autocontinue)
-
-
-def wire_from_int_item(i: MissionItemInt) -> WireItem:
-    """The vehicle-side wire item of a ground station's MISSION_ITEM_INT."""
-    return WireItem(i.command, i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
-                    i.autocontinue)
-
-
 def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
                         upload_delay_s: float = 1.0, duration_s: float | None = None,
                         track_every: int = 10, upload_s_per_item: float = 0.0,
@@ -133,7 +121,7 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
     laser = LaserRangefinder(world, spec, seed=scenario.seed)
     radius = half_span_m(sim)
     behaviour.mission_downloaded(
-        [home_item(sim), *(int_item_from_wire(wire_from_item(i, DEFAULT_ORIGIN))
+        [home_item(sim), *(wire_from_item(i, DEFAULT_ORIGIN)
                            for i in sim.mission.items)])
     in_flight: list[tuple[float, list[MissionItemInt]]] = []
     collided = False
@@ -164,7 +152,7 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
                 t, reading.range_m, spec.min_range_m, spec.range_m, 0, telemetry(sim)))
         while in_flight and in_flight[0][0] <= t:
             _, items = in_flight.pop(0)
-            sim.set_mission(Mission(tuple(item_from_wire(wire_from_int_item(i), DEFAULT_ORIGIN)
+            sim.set_mission(Mission(tuple(item_from_wire(i, DEFAULT_ORIGIN)
                                           for i in items[1:]), sim.mission.end_action))
             behaviour.mission_result(None)
         if not (serial_uploads and in_flight):

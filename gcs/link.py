@@ -62,7 +62,6 @@ from gcs.link_types import (
     LinkEvent,
     LinkEventKind,
     LinkTimeout,
-    MissionItemInt,
     Subscription,
     backoff_delay_s,
 )
@@ -75,6 +74,7 @@ from gcs.transport import (
     make_transport,
 )
 from gcs.vehicle_link import VehicleCounters, VehicleLink, result_name
+from wireformat.mission_item import MissionItemInt
 
 # The link's vocabulary lives in gcs.link_types and one vehicle in gcs.vehicle_link; the
 # names are importable from here too, where the rest of the daemon has always found them.

@@ -1,6 +1,7 @@
 """What the link's parts share: the SET_ATTITUDE_TARGET mask, the limit parameters, ArduPlane's
-modes, the link's errors and events, its configuration, message and event subscriptions, the
-attitude limits and the MISSION_ITEM_INT form (gcs.link's module docstring)."""
+modes, the link's errors and events, its configuration, message and event subscriptions and
+the attitude limits (gcs.link's module docstring). The mission item form both ends use is
+`wireformat.mission_item.MissionItemInt`."""
 
 from __future__ import annotations
 
@@ -289,38 +290,3 @@ class AttitudeLimits:
                 and self.pitch_min_rad < self.pitch_max_rad):
             raise ValueError(f"pitch limits must satisfy min < max, got "
                              f"{self.pitch_min_rad}, {self.pitch_max_rad} rad")
-
-
-@dataclass(frozen=True)
-class MissionItemInt:
-    """One MISSION_ITEM_INT (x, y in degE7 for global frames; z in m). Item 0 is home on
-    ArduPilot, which overwrites it; the flown items are 1..N."""
-
-    command: int
-    frame: int = mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    autocontinue: int = 1
-
-    def __post_init__(self) -> None:
-        for name in ("param1", "param2", "param3", "param4", "z"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"MissionItemInt.{name} must be finite, got "
-                                 f"{getattr(self, name)}")
-        if not (-2**31 <= self.x < 2**31 and -2**31 <= self.y < 2**31):
-            raise ValueError(f"MissionItemInt x/y must fit int32, got {self.x}, {self.y}")
-
-    @staticmethod
-    def waypoint(latitude_deg: float, longitude_deg: float, relative_altitude_m: float,
-                 acceptance_radius_m: float = 0.0) -> MissionItemInt:
-        """A NAV_WAYPOINT at a position, altitude above home."""
-        if not (-90.0 <= latitude_deg <= 90.0 and -180.0 <= longitude_deg <= 180.0):
-            raise ValueError(f"waypoint position {latitude_deg}, {longitude_deg} is impossible")
-        return MissionItemInt(mavlink2.MAV_CMD_NAV_WAYPOINT, param2=acceptance_radius_m,
-                              x=round(latitude_deg * 1e7), y=round(longitude_deg * 1e7),
-                              z=relative_altitude_m)

@@ -27,7 +27,6 @@ from gcs.link_types import (
     LinkError,
     LinkEventKind,
     LinkTimeout,
-    MissionItemInt,
     Subscription,
     message_id,
 )
@@ -35,6 +34,7 @@ from gcs.timesync import ClockMap, ClockSync
 from gcs.transport import Address, Transport
 from gcs.vehicle_state import AUTOPILOT_COMPONENT_ID, Telemetry, TelemetryBuilder
 from vision.frames import quaternion_from_euler
+from wireformat.mission_item import MissionItemInt
 
 log = logging.getLogger("gcs.link")
 
@@ -325,6 +325,8 @@ class VehicleLink:
         result when refused, LinkTimeout when the vehicle stops answering."""
         if not items:
             raise ValueError("a mission upload needs at least one item")
+        for item in items:
+            item.require_finite()  # the vehicle would refuse it half-way through
         cfg = self.manager.config
         wait_s = 1.5 * cfg.command_timeout_s if timeout_s is None else timeout_s
         allowed_silences = 1 + (cfg.command_retries if retries is None else retries)
@@ -390,10 +392,7 @@ class VehicleLink:
                     reply = await self._exchange(
                         rx, request, functools.partial(_is_mission_item, seq=seq),
                         wait_s, attempts, f"mission item {seq}")
-                    items.append(MissionItemInt(
-                        int(reply.command), int(reply.frame), float(reply.param1),
-                        float(reply.param2), float(reply.param3), float(reply.param4),
-                        int(reply.x), int(reply.y), float(reply.z), int(reply.autocontinue)))
+                    items.append(MissionItemInt.from_message(reply))
                 self.send(mav.mission_ack_encode(self.system_id, AUTOPILOT_COMPONENT_ID,
                                                  mavlink2.MAV_MISSION_ACCEPTED, mission))
         return items

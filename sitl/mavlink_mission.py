@@ -2,7 +2,8 @@
 
 ArduPilot keeps home at mission seq 0 and the flown items at 1..N; `sitl.mission` numbers
 the items from 0 without home, so ``index = seq - 1`` (DO_JUMP targets included). A
-`WireItem` is the MISSION_ITEM_INT content of one item; the vehicle stores the uploaded
+`WireItem` (`wireformat.mission_item.MissionItemInt`, the form the ground station uses too) is
+the MISSION_ITEM_INT content of one item, NaN fields and all; the vehicle stores the uploaded
 WireItems so a download returns what was uploaded, as ArduPilot does.
 
 Supported commands: NAV_WAYPOINT (16), NAV_LOITER_UNLIM (17), NAV_LOITER_TURNS (18, param1
@@ -20,7 +21,6 @@ INVALID_PARAM7, bad parameters -> INVALID_PARAM1..4, unknown command -> UNSUPPOR
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -34,6 +34,8 @@ from sitl.mission import (
 )
 from sitl.path_manager import Point3
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
+from wireformat.mission_item import MissionItemError as MissionItemError
+from wireformat.mission_item import MissionItemInt
 
 MAX_ITEM_DISTANCE_M = 100_000.0
 """Items farther than this from home are refused: the flat-earth conversion (vision.geodesy)
@@ -49,69 +51,8 @@ NAV_COMMANDS = frozenset({mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_UNLIM
                           mav.MAV_CMD_NAV_LOITER_TURNS, mav.MAV_CMD_NAV_LOITER_TIME})
 
 
-class MissionItemError(ValueError):
-    """An item the vehicle refuses, with the MAV_MISSION_RESULT code of the refusal."""
-
-    def __init__(self, result: int, reason: str) -> None:
-        super().__init__(reason)
-        self.result = result
-
-
-@dataclass(frozen=True)
-class WireItem:
-    """One mission item's MISSION_ITEM_INT fields (x, y: degE7 in global frames)."""
-
-    command: int
-    frame: int
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    autocontinue: int = 1
-
-    @staticmethod
-    def from_message(msg: object) -> WireItem:
-        """From a MISSION_ITEM_INT, or a legacy MISSION_ITEM (degrees, converted to degE7).
-
-        MissionItemError when the legacy float coordinates cannot be converted.
-        """
-        x_raw = msg.x  # type: ignore[attr-defined]
-        y_raw = msg.y  # type: ignore[attr-defined]
-        if msg.get_type() == "MISSION_ITEM":  # type: ignore[attr-defined]
-            x = _deg_e7("latitude", float(x_raw), mav.MAV_MISSION_INVALID_PARAM5_X)
-            y = _deg_e7("longitude", float(y_raw), mav.MAV_MISSION_INVALID_PARAM6_Y)
-        else:
-            x, y = int(x_raw), int(y_raw)
-        return WireItem(
-            command=int(msg.command), frame=int(msg.frame),  # type: ignore[attr-defined]
-            param1=float(msg.param1), param2=float(msg.param2),  # type: ignore[attr-defined]
-            param3=float(msg.param3), param4=float(msg.param4),  # type: ignore[attr-defined]
-            x=x, y=y, z=float(msg.z),  # type: ignore[attr-defined]
-            autocontinue=int(msg.autocontinue))  # type: ignore[attr-defined]
-
-    def to_message(self, seq: int, target_system: int, target_component: int, current: bool,
-                   legacy: bool) -> mav.MAVLink_message:
-        """MISSION_ITEM_INT (or MISSION_ITEM when `legacy`) carrying this item as `seq`."""
-        if legacy:
-            return mav.MAVLink_mission_item_message(
-                target_system, target_component, seq, self.frame, self.command, int(current),
-                self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-                self.x / 1e7, self.y / 1e7, self.z, mav.MAV_MISSION_TYPE_MISSION)
-        return mav.MAVLink_mission_item_int_message(
-            target_system, target_component, seq, self.frame, self.command, int(current),
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x, self.y, self.z, mav.MAV_MISSION_TYPE_MISSION)
-
-
-def _deg_e7(name: str, degrees: float, result: int) -> int:
-    if not math.isfinite(degrees):
-        raise MissionItemError(result, f"{name} {degrees} is not a finite number")
-    if abs(degrees) > 180.0:
-        raise MissionItemError(result, f"{name} {degrees:g} deg is impossible")
-    return round(degrees * 1e7)
+WireItem = MissionItemInt
+"""The vehicle's name for the one mission item form (`wireformat.mission_item`)."""
 
 
 def _radius(param3: float) -> float | None:

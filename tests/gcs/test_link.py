@@ -144,6 +144,13 @@ async def test_sitl_limits_modes_attitude_following_and_tlog(tmp_path: Path) -> 
             bad = MissionItemInt(mavlink2.MAV_CMD_NAV_WAYPOINT, x=950_000_000, y=0, z=100.0)
             with pytest.raises(LinkError, match="MAV_MISSION_INVALID_PARAM5_X"):
                 await vehicle.upload_mission([home, bad])
+            # A NaN item is the wire's to carry (the SITL refuses it with INVALID_PARAM7), but
+            # the ground station never sends one: refused before the MISSION_COUNT.
+            with pytest.raises(ValueError, match="z must be finite"):
+                await vehicle.upload_mission([home, MissionItemInt(
+                    mavlink2.MAV_CMD_NAV_WAYPOINT, x=home.x, y=home.y, z=float("nan"))])
+            assert [(i.x, i.y) for i in (await vehicle.download_mission())[1:]] == \
+                [(i.x, i.y) for i in square]
             with pytest.raises(ValueError, match="unknown ArduPlane mode"):
                 await vehicle.set_mode("GUIDD")
 
@@ -447,7 +454,14 @@ def test_mission_item_validation() -> None:
     with pytest.raises(ValueError, match="impossible"):
         MissionItemInt.waypoint(91.0, 0.0, 100.0)
     with pytest.raises(ValueError, match="finite"):
-        MissionItemInt(16, z=float("inf"))
+        MissionItemInt.waypoint(40.0, -111.0, float("nan"))
+    # The one form carries what the wire does (the vehicle needs NaN to refuse it) ...
+    raw = MissionItemInt(16, z=float("inf"))
+    # ... and the ground station's check refuses it before anything is sent.
+    with pytest.raises(ValueError, match="z must be finite"):
+        raw.require_finite()
+    with pytest.raises(ValueError, match="int32"):
+        MissionItemInt(16, x=2**31)
     assert issubclass(LinkError, RuntimeError)
 
 

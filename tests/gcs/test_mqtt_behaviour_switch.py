@@ -169,3 +169,67 @@ async def test_operator_switches_behaviours_on_a_sitl_through_mosquitto(
     result = replay_tlog(tlog, config)
     assert result.identical, result.first_mismatch
     assert result.setpoints_logged > 100
+
+
+TRACKING_ON_COMMAND = {
+    "behaviour": "track_target", "setpoint_rate_hz": 25.0,
+    "gains": {"settle_s": 30.0, "k1_per_s": 3.0, "eta_bar_deg": 30.0, "phi_bar_deg": 20.0,
+              "design_airspeed_mps": 13.0, "design_wind_mps": 0.0, "design_altitude_m": 60.0,
+              "camera_depression_deg": 30.0, "camera_width_px": 480, "camera_height_px": 360,
+              "on_command": 1.0}}
+
+
+async def test_replay_of_an_mqtt_track_target_run_reproduces_its_setpoints(
+        tmp_path: Path) -> None:
+    # The tracking behaviour waits for the operator; track_target (a ground point, the
+    # vehicle's search point) makes it take command. The command is in the tlog, so a
+    # replay does the same at the same point of the message sequence.
+    scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
+    port = free_udp_port()
+    tlog = tmp_path / "flight.tlog"
+    with MosquittoBroker(tmp_path) as broker:
+        config = build_config(
+            {"gcs": TRACKING_ON_COMMAND},
+            [{"connect": [f"udpin:127.0.0.1:{port}"], "tlog": str(tlog), "mqtt": broker.url,
+              "mqtt_prefix": PREFIX, "mqtt_gcs_id": "g1"}])
+        daemon = Daemon(config)
+        run = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        await daemon.wait_started()
+        sitl = subprocess.Popen(
+            [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
+             f"udpout:127.0.0.1:{port}", "--speedup", "4", "--report-dir", str(tmp_path / "r")],
+            cwd=Path(__file__).resolve().parents[2], stdin=subprocess.DEVNULL,
+            stderr=subprocess.PIPE)
+        try:
+            async with _operator(broker.port) as op:
+                await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
+                await op.wait(lambda: op.on("/1/telemetry"), 20.0)
+                pipeline = daemon.pipeline
+                t0 = pipeline.vehicle_time_s or 0.0
+                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t0 + 2.0, 20.0)
+                assert pipeline.stats.setpoints_sent == 0  # waiting for the operator
+                link = daemon.vehicle_link(1)
+                assert link is not None and link.telemetry.position is not None
+                pos = link.telemetry.position
+                await op.send(1, {"id": "t1", "command": "track_target", "args": {
+                    "latitude_deg": pos.latitude_deg + 0.002,
+                    "longitude_deg": pos.longitude_deg}})
+                answer = await op.wait(lambda: next(
+                    (r for r in op.on("/1/reply") if r["id"] == "t1"), None), 20.0)
+                assert answer["accepted"] is True, answer
+                await _wait(lambda: pipeline.stats.setpoints_sent > 100, 30.0)
+            daemon.request_stop("test")
+            await asyncio.wait_for(run, 30.0)
+        finally:
+            if not run.done():
+                daemon.request_stop("test")
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(run, 30.0)
+            if sitl.poll() is None:
+                sitl.send_signal(signal.SIGINT)
+            sitl.wait(timeout=30)
+            if sitl.stderr is not None:
+                sitl.stderr.close()
+    result = replay_tlog(tlog, config)
+    assert result.setpoints_logged > 100
+    assert result.identical, result.first_mismatch
