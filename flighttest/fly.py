@@ -37,7 +37,6 @@ from gcs.flight_status import LiveStatus
 from gcs.replay import CONFIG_FILE
 from gcs.web.screenshot import report_screenshot
 from gcs.web.snapshot import WebScene
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from wireformat.report_json import report_json
 from wireformat.video import SIDE_CAMERA
 
@@ -136,8 +135,9 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
     (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
                                           encoding="utf-8")
-    scene = WebScene.from_scenario(scenario, math.degrees(DEFAULT_ORIGIN.lat_rad),
-                                   math.degrees(DEFAULT_ORIGIN.lon_rad))
+    site = scenario.site.origin()
+    scene = WebScene.from_scenario(scenario, math.degrees(site.lat_rad),
+                                   math.degrees(site.lon_rad))
     daemon = Daemon(config, behaviour=behaviour, web_scene=scene)
     daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
     await daemon.wait_started()

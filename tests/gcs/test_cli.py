@@ -53,6 +53,14 @@ def test_a_bad_gcs_table_in_a_scenario_exits_2(tmp_path: Path,
     assert "unknown behaviour 'stepresponse'" in capsys.readouterr().err
 
 
+def test_steps_take_a_value_starting_with_a_minus_as_a_separate_argument() -> None:
+    from gcs.cli import make_parser
+
+    args = make_parser().parse_args(["run", "--steps", "-25,0,30;0,0,2", "--tlog", "x.tlog"])
+    assert args.steps == "-25,0,30;0,0,2"
+    assert make_parser().parse_args(["run", "--steps=-5,0,1"]).steps == "-5,0,1"
+
+
 def test_the_subcommand_registry_is_open() -> None:
     register_subcommand("probe_cmd", "test", lambda p: p.add_argument("--x", type=int),
                         lambda args, env: 7 if args.x == 3 else 0)
