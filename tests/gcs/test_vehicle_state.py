@@ -63,3 +63,24 @@ def test_camera_heartbeat_does_not_overwrite_the_autopilot_mode() -> None:
     builder.update(decoded(1, lambda m: m.heartbeat_encode(1, 3, 1, 10, 4)))
     assert not builder.update(decoded(1, lambda m: m.heartbeat_encode(30, 8, 0, 0, 4), 100))
     assert builder.snapshot().mode_name == "AUTO"
+
+
+def test_home_is_the_first_fix_until_the_vehicle_sends_home_position() -> None:
+    builder = TelemetryBuilder(2)
+    assert builder.snapshot().home is None
+    # 105 m above sea level, 100 m above home: home is 5 m above sea level, where it was.
+    builder.update(decoded(2, lambda m: m.global_position_int_encode(
+        1000, 473977420, 85455940, 105000, 100000, 0, 0, 0, 0)))
+    builder.update(decoded(2, lambda m: m.global_position_int_encode(
+        2000, 473987420, 85465940, 110000, 105000, 0, 0, 0, 0)))
+    home = builder.snapshot().home
+    assert home is not None and home.source == "first fix"
+    assert (home.latitude_deg, home.longitude_deg) == pytest.approx((47.397742, 8.545594))
+    assert home.altitude_msl_m == pytest.approx(5.0)
+    builder.update(decoded(2, lambda m: m.home_position_encode(
+        473970000, 85450000, 488000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0)))
+    home = builder.snapshot().home
+    assert home is not None and home.source == "HOME_POSITION"
+    assert (home.latitude_deg, home.altitude_msl_m) == pytest.approx((47.397, 488.0))
+    origin = home.origin()
+    assert math.degrees(origin.lon_rad) == pytest.approx(8.545) and origin.alt_m == 488.0

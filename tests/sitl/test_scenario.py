@@ -94,6 +94,19 @@ def test_bad_scenarios_are_refused_naming_the_key(text: str, message: str) -> No
     assert message in str(info.value)
 
 
+def test_site_places_the_origin_anywhere_on_earth_and_defaults_to_cmac() -> None:
+    s = parse_scenario(_with("[site]\nlatitude_deg = 47.397742\nlongitude_deg = 8.545594\n"
+                             "altitude_m = 488.0"))
+    origin = s.site.origin()
+    assert math.degrees(origin.lat_rad) == pytest.approx(47.397742)
+    assert math.degrees(origin.lon_rad) == pytest.approx(8.545594)
+    assert origin.alt_m == 488.0
+    default = parse_scenario(MINIMAL).site.origin()
+    assert math.degrees(default.lat_rad) == pytest.approx(-35.363261)
+    with pytest.raises(ScenarioError, match=r"site\.latitude_deg"):
+        parse_scenario(_with("[site]\nlatitude_deg = 95.0"))
+
+
 def test_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="not found"):
         load_scenario(tmp_path / "nope.toml")
