@@ -349,7 +349,9 @@ class Daemon:
 
     def _link_configs(self) -> list[LinkConfig]:
         rates = {"ATTITUDE": self.config.gcs.setpoint_rate_hz, "GLOBAL_POSITION_INT": 10.0,
-                 "VFR_HUD": 10.0, "WIND": 2.0, "SYS_STATUS": 1.0}
+                 "VFR_HUD": 10.0, "WIND": 2.0, "SYS_STATUS": 1.0,
+                 # The vehicle's home, the origin of the local frames (gcs.vehicle_state).
+                 "HOME_POSITION": 0.5}
         key = self.config.signing_secret()
         codec = CodecConfig(signing=None if key is None else SigningConfig(
             key, link_id=self.config.signing_link_id))
