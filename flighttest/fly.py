@@ -29,6 +29,7 @@ from flighttest.prior_map import prior_map
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import PriorMapUser, ReportWriter, create_behaviour
 from gcs.behaviours.avoidance import VisionAvoidance
+from gcs.behaviours.step_response import step_summary_lines
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.config_schema import GcsConfig
 from gcs.daemon import Daemon
@@ -36,7 +37,6 @@ from gcs.flight_status import LiveStatus
 from gcs.replay import CONFIG_FILE
 from gcs.web.screenshot import report_screenshot
 from gcs.web.snapshot import WebScene
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from wireformat.report_json import report_json
 from wireformat.video import SIDE_CAMERA
 
@@ -116,14 +116,7 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
         "mode switches: " + (", ".join(f"{e['kind']} {e['mode']} @ {e['time_s']:.1f} s"
                                        for e in report["mode_switches"]) or "none"),
     ]
-    steps = report.get("gcs", {}).get("behaviour_report", {}).get("steps", [])
-    for m in steps:
-        rise = "-" if m["rise_time_s"] is None else f"{m['rise_time_s']:.2f} s"
-        sse = ("-" if m["steady_state_error_rad"] is None
-               else f"{math.degrees(m['steady_state_error_rad']):+.2f} deg")
-        lines.append(f"  step {m['index']} {m['axis']}: {math.degrees(m['initial_rad']):+.1f} -> "
-                     f"{math.degrees(m['target_rad']):+.1f} deg, rise {rise}, overshoot "
-                     f"{m['overshoot_pct']:.1f} %, steady-state error {sse}")
+    lines.extend(step_summary_lines(report.get("gcs", {}).get("behaviour_report", {})))
     return lines
 
 
@@ -142,8 +135,9 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     (report_dir / REPORT_FILE).unlink(missing_ok=True)
     (report_dir / CONFIG_FILE).write_text(json.dumps(config_as_dict(config), indent=2) + "\n",
                                           encoding="utf-8")
-    scene = WebScene.from_scenario(scenario, math.degrees(DEFAULT_ORIGIN.lat_rad),
-                                   math.degrees(DEFAULT_ORIGIN.lon_rad))
+    site = scenario.site.origin()
+    scene = WebScene.from_scenario(scenario, math.degrees(site.lat_rad),
+                                   math.degrees(site.lon_rad))
     daemon = Daemon(config, behaviour=behaviour, web_scene=scene)
     daemon_task = asyncio.create_task(daemon.run(install_signal_handlers=True))
     await daemon.wait_started()

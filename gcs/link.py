@@ -73,7 +73,6 @@ from gcs.link_types import (
     LinkEvent,
     LinkEventKind,
     LinkTimeout,
-    MissionItemInt,
     Subscription,
     WarningGate,
     answers_locally,
@@ -89,6 +88,7 @@ from gcs.transport import (
     make_transport,
 )
 from gcs.vehicle_link import VehicleCounters, VehicleLink, result_name
+from wireformat.mission_item import MissionItemInt
 
 # The link's vocabulary lives in gcs.link_types and one vehicle in gcs.vehicle_link; the
 # names are importable from here too, where the rest of the daemon has always found them.
@@ -119,9 +119,11 @@ class LinkCounters:
 class LinkManager:
     """One transport, its codec and tlog, and a `VehicleLink` per system id heard."""
 
-    def __init__(self, config: LinkConfig, monotonic: Callable[[], float] = time.monotonic
-                 ) -> None:
+    def __init__(self, config: LinkConfig, monotonic: Callable[[], float] = time.monotonic,
+                 record_sent: Callable[[bytes], None] | None = None) -> None:
         self.config = config
+        # Every packet sent is also handed here (the daemon's whole tlog, gcs.daemon).
+        self._record_sent = record_sent
         self._now = monotonic
         self.codec = MavlinkCodec(config.codec)
         self.transport: Transport = make_transport(config.url, config.follow_sender)
@@ -272,9 +274,15 @@ class LinkManager:
             sent = self.transport.send_to(packet, address)
         else:
             sent = self.transport.send(packet)
-        if sent and self._tlog is not None:
-            self._tlog.write(packet)
+        if sent:
+            self._recorded(packet)
         return sent
+
+    def _recorded(self, packet: bytes) -> None:
+        if self._tlog is not None:
+            self._tlog.write(packet)
+        if self._record_sent is not None:
+            self._record_sent(packet)
 
     def broadcast(self, msg: MAVLinkMessage) -> bool:
         """Send `msg` (HEARTBEAT, TIMESYNC) once to every vehicle's address on a udpin link,
@@ -286,8 +294,8 @@ class LinkManager:
             return self.send(msg)
         packet = self.codec.encode(msg)
         sent = [self.transport.send_to(packet, address) for address in sorted(addresses)]
-        if any(sent) and self._tlog is not None:
-            self._tlog.write(packet)
+        if any(sent):
+            self._recorded(packet)
         return all(sent)
 
     def time_boot_ms(self) -> int:
