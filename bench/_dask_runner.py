@@ -20,18 +20,40 @@ def map_tasks(
     *,
     scheduler: str | None = None,
     workers: int = 2,
+    on_result: Callable[[int, Any], None] | None = None,
 ) -> list[Any]:
-    """[func(item) for item in items], computed on Dask (see the module docstring)."""
+    """[func(item) for item in items], computed on Dask (see the module docstring).
+
+    on_result(index, result) is called as each task finishes (completion order): a progress
+    bar, or results streamed to a file."""
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     if scheduler is None and workers == 0:
-        return [func(item) for item in items]
+        out = []
+        for i, item in enumerate(items):
+            out.append(func(item))
+            if on_result is not None:
+                on_result(i, out[-1])
+        return out
     # dask.distributed is untyped; imported lazily so that workers=0 needs no Dask at all.
     distributed: Any = importlib.import_module("dask.distributed")
     Client, LocalCluster = distributed.Client, distributed.LocalCluster
+
+    def gather(client: Any) -> list[Any]:
+        futures = client.map(func, list(items), pure=False)
+        if on_result is None:
+            return list(client.gather(futures))
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(futures)
+        for future in distributed.as_completed(futures):
+            i = index[future.key]
+            results[i] = future.result()
+            on_result(i, results[i])
+        return results
+
     if scheduler is not None:
         with Client(scheduler) as client:
-            return list(client.gather(client.map(func, list(items), pure=False)))
+            return gather(client)
     with (
         LocalCluster(
             n_workers=workers,
@@ -42,4 +64,4 @@ def map_tasks(
         ) as cluster,
         Client(cluster) as client,
     ):
-        return list(client.gather(client.map(func, list(items), pure=False)))
+        return gather(client)

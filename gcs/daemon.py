@@ -69,6 +69,13 @@ INBOX_SIZE = 4096
 _SETTLE_YIELDS = 2
 
 
+
+def _uses_missions(behaviour: Any) -> bool:
+    """The behaviour plans missions (`take_mission`) or reads the vehicle's
+    (`mission_downloaded`): the daemon then downloads it (`GcsDaemon._missions`)."""
+    return any(callable(getattr(behaviour, name, None))
+               for name in ("take_mission", "mission_downloaded"))
+
 class _KeyValueFormatter(logging.Formatter):
     def format(self, record: logging.LogRecord) -> str:
         fields = getattr(record, "fields", None)
@@ -297,7 +304,7 @@ class Daemon:
             self._send(session, out)
         self._log_new_events(session)
         if (behaviour is not None and self._group is not None and not session.missions_started
-                and callable(getattr(behaviour, "take_mission", None))):
+                and _uses_missions(behaviour)):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{system_id}"))
@@ -385,7 +392,7 @@ class Daemon:
         sid = session.system_id
         self._session_tasks.append(self._group.create_task(self._read_limits(session),
                                                            name=f"limits:{sid}"))
-        if callable(getattr(session.behaviour, "take_mission", None)):
+        if _uses_missions(session.behaviour):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{sid}"))
@@ -511,7 +518,8 @@ class Daemon:
                   pitch_max_rad=f"{lim.pitch_max_rad:.4f}", system_id=session.system_id)
 
     async def _missions(self, session: VehicleSession) -> None:
-        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
+        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation), or only
+        reads them (`mission_downloaded` without `take_mission`): download
         the vehicle's mission once and hand it over, then upload whatever the behaviour asks
         for, newest first, reporting each outcome back. Mission traffic goes over the link
         directly (like the limits), so it is not in the tlog. A behaviour switched in at run
@@ -521,7 +529,11 @@ class Daemon:
         served: object = None
         while True:
             behaviour: Any = session.behaviour
-            if not callable(getattr(behaviour, "take_mission", None)):
+            plans = callable(getattr(behaviour, "take_mission", None))
+            # A behaviour that only reads the mission (the vision avoidance looks along its
+            # legs) gets it handed over too, and uploads nothing.
+            if not plans and not (callable(getattr(behaviour, "mission_downloaded", None))
+                                  and served is not behaviour):
                 await self.ticks.wait(0.05)
                 continue
             vehicle = self.vehicle_link(sid)
@@ -534,12 +546,15 @@ class Daemon:
                 except LinkError as exc:
                     log_event("mission_download_failed", logging.WARNING, error=str(exc),
                               system_id=sid)
-                    await asyncio.sleep(0.2)
+                    # A reader (no plans to upload) flies on without it: ask again seldom.
+                    await asyncio.sleep(0.2 if plans else 5.0)
                     continue
                 log_event("mission_downloaded", items=len(downloaded), system_id=sid)
             if served is not behaviour:
                 served = behaviour
                 behaviour.mission_downloaded(downloaded)
+            if not plans:
+                continue
             plan = behaviour.take_mission()
             if plan is None:
                 await self.ticks.wait(0.02)

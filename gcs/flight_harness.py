@@ -17,14 +17,14 @@ DO_SET_MODE and the HEARTBEAT. The clock is the simulation's; loop latency is me
 the wall clock (time.perf_counter) from the arrival of a frame to the setpoint it caused.
 
 Truth (for the report): the aircraft's state every step, and the world's exact geometry:
-collided (sphere of half the wing span against every obstacle), min_clearance_m, the true
+collided (sphere of half the wing span against every obstacle), min_clearance_m (of that
+sphere: 0 at contact), min_altitude_m, non-finite numbers sent, the true
 range/bearing of the obstacle each estimate refers to (range_rmse_m, bearing_rmse_rad).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections import deque
@@ -47,7 +47,6 @@ from sitl.simulation import Simulation
 from sitl.video_sender import FRONT_CAMERA, SIDE_CAMERA, CameraStream, VideoSender
 from sitl.world import Cylinder, World
 from sitl.world_config import CameraConfig
-from vision.frames import wrap_pi
 
 AIRCRAFT_RADIUS_M = 1.5
 """Half the Aerosonde's 2.9 m span: the sphere the collision test uses."""
@@ -87,40 +86,150 @@ def _pack(parser: Any, msg: Any) -> bytes:
 def _truth_for_estimates(estimates: np.ndarray, truth: dict[str, np.ndarray], world: World,
                          max_range_m: float = RMSE_MAX_RANGE_M
                          ) -> tuple[float | None, float | None, np.ndarray]:
-    """RMSE of (range, bearing) estimates vs the obstacle each one most likely refers to,
-    over the estimates whose true range is at most max_range_m (where the laws act); the
-    per-estimate truth (time, range, bearing) of every estimate is returned for the plots.
+    """RMSE of (range, bearing) estimates against the obstacle each refers to, over the
+    estimates whose true range is at most max_range_m (where the laws act); the per-estimate
+    truth (time, range, bearing) of every estimate is returned for the plots.
 
-    estimates rows: (time_s, range_m, bearing_rad) of the tracker's nearest obstacle centre.
-    The true obstacle is the cylinder whose true bearing is closest to the estimate (a wrong
-    association would show as a large error, not be hidden).
+    estimates rows: (time_s, range_m, bearing_rad[, track_id, range_std_m, bearing_std_rad])
+    of the tracker's nearest obstacle. With a track id, every estimate of one track is
+    compared with the one cylinder that track is associated with (`associate_tracks`): a
+    track that jumped to another post, or a wrong range, shows as a large error. Without
+    one, each estimate is compared with the cylinder nearest in bearing.
     """
-    cylinders = [o for o in world.obstacles if isinstance(o, Cylinder)]
-    if estimates.size == 0 or not cylinders:
-        return None, None, np.empty((0, 3))
+    stats = estimate_consistency(estimates, truth, world, max_range_m)
+    return stats.range_rmse_m, stats.bearing_rmse_rad, stats.truth
+
+
+@dataclass(frozen=True)
+class EstimateConsistency:
+    """The estimator's figures over one flight against the associated true obstacles.
+
+    range_rmse_m / bearing_rmse_rad: over the estimates within max_range_m of their post;
+    nees_mean: mean normalised estimation error squared (dr/sigma_r)^2 + (db/sigma_b)^2
+    (the marginal variances; 2 on average for a consistent filter) over the same estimates;
+    truth: (time, range, bearing) of the associated post at every estimate.
+    """
+
+    range_rmse_m: float | None
+    bearing_rmse_rad: float | None
+    nees_mean: float | None
+    truth: np.ndarray
+
+
+def _estimate_positions(estimates: np.ndarray, truth: dict[str, np.ndarray]
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     t = truth["time_s"]
     idx = np.clip(np.searchsorted(t, estimates[:, 0]), 0, len(t) - 1)
     n, e, yaw = truth["north_m"][idx], truth["east_m"][idx], truth["yaw_rad"][idx]
-    rows = []
-    for k in range(len(estimates)):
-        best = None
-        for c in cylinders:
-            dn, de = c.north_m - n[k], c.east_m - e[k]
-            rng = math.hypot(dn, de)
-            brg = wrap_pi(math.atan2(de, dn) - yaw[k])
-            err = abs(wrap_pi(brg - estimates[k, 2]))
-            if best is None or err < best[0]:
-                best = (err, rng, brg)
-        assert best is not None
-        rows.append((estimates[k, 0], best[1], best[2]))
-    true = np.asarray(rows)
-    near = true[:, 1] <= max_range_m
+    b = yaw + estimates[:, 2]
+    return n, e, yaw, n + estimates[:, 1] * np.cos(b), e + estimates[:, 1] * np.sin(b)
+
+
+def associate_tracks(estimates: np.ndarray, truth: dict[str, np.ndarray],
+                     cylinders: list[Cylinder]) -> np.ndarray:
+    """Index into `cylinders` of the true post of every estimate: per track id (column 3),
+    the cylinder nearest the track's estimated positions in the median; per estimate (nearest
+    in bearing) when the rows carry no track id."""
+    n, e, yaw, en, ee = _estimate_positions(estimates, truth)
+    cn = np.array([c.north_m for c in cylinders])
+    ce = np.array([c.east_m for c in cylinders])
+    if estimates.shape[1] < 4:
+        brg = np.arctan2(ce[None, :] - e[:, None], cn[None, :] - n[:, None]) - yaw[:, None]
+        err = np.abs(np.angle(np.exp(1j * (brg - estimates[:, 2:3]))))
+        return np.asarray(np.argmin(err, axis=1))
+    out = np.zeros(len(estimates), dtype=int)
+    for track in np.unique(estimates[:, 3]):
+        rows = estimates[:, 3] == track
+        miss = np.hypot(en[rows, None] - cn[None, :], ee[rows, None] - ce[None, :])
+        out[rows] = int(np.argmin(np.median(miss, axis=0)))
+    return out
+
+
+def estimate_consistency(estimates: np.ndarray, truth: dict[str, np.ndarray], world: World,
+                         max_range_m: float = RMSE_MAX_RANGE_M) -> EstimateConsistency:
+    """`EstimateConsistency` of a flight's estimates (rows as in `_truth_for_estimates`)."""
+    cylinders = [o for o in world.obstacles if isinstance(o, Cylinder)]
+    if estimates.size == 0 or not cylinders:
+        return EstimateConsistency(None, None, None, np.empty((0, 3)))
+    n, e, yaw, _, _ = _estimate_positions(estimates, truth)
+    which = associate_tracks(estimates, truth, cylinders)
+    cn = np.array([c.north_m for c in cylinders])[which]
+    ce = np.array([c.east_m for c in cylinders])[which]
+    true_range = np.hypot(cn - n, ce - e)
+    true_bearing = np.angle(np.exp(1j * (np.arctan2(ce - e, cn - n) - yaw)))
+    true = np.column_stack([estimates[:, 0], true_range, true_bearing])
+    near = true_range <= max_range_m
     if not np.any(near):
-        return None, None, true
-    range_rmse = float(np.sqrt(np.mean((estimates[near, 1] - true[near, 1]) ** 2)))
-    bearing_err = np.array([wrap_pi(a - b) for a, b in zip(estimates[near, 2], true[near, 2],
-                                                           strict=True)])
-    return range_rmse, float(np.sqrt(np.mean(bearing_err**2))), true
+        return EstimateConsistency(None, None, None, true)
+    dr = estimates[near, 1] - true_range[near]
+    db = np.angle(np.exp(1j * (estimates[near, 2] - true_bearing[near])))
+    nees = None
+    if estimates.shape[1] >= 6:
+        sr, sb = estimates[near, 4], estimates[near, 5]
+        ok = np.isfinite(sr) & np.isfinite(sb) & (sr > 0.0) & (sb > 0.0)
+        if np.any(ok):
+            nees = float(np.mean((dr[ok] / sr[ok]) ** 2 + (db[ok] / sb[ok]) ** 2))
+    return EstimateConsistency(float(np.sqrt(np.mean(dr**2))), float(np.sqrt(np.mean(db**2))),
+                               nees, true)
+
+
+@dataclass(frozen=True)
+class SafetyCriteria:
+    """What makes a flight a success (issue 16): the aircraft's sphere keeps at least
+    required_clearance_m from every obstacle, its altitude never goes below ground_floor_m,
+    it reaches waypoints_due waypoints, sends no non-finite number, and its estimator stays
+    consistent (range RMSE <= max_range_rmse_m, bearing RMSE <= max_bearing_rmse_rad, mean
+    NEES <= max_nees against the associated posts).
+
+    The estimator limits flag divergence, not imperfection: a diverged or mis-associated
+    track (issue 16: 177 m and 0.2 rad) is far beyond them, while good flights measure 3-5 m,
+    0.02-0.06 rad and a NEES of about 20 (the filter is over-confident by about ten times
+    against the 2 of a consistent one: a known weakness, reported per run as nees_mean)."""
+
+    required_clearance_m: float = 4.0
+    ground_floor_m: float = 10.0
+    waypoints_due: int = 0
+    max_range_rmse_m: float = 25.0
+    max_bearing_rmse_rad: float = 0.1
+    max_nees: float = 200.0
+
+
+def failure_causes(report: dict[str, Any], criteria: SafetyCriteria) -> list[str]:
+    """Why a flight's report fails `criteria`, one phrase a cause; [] for a success."""
+    causes = []
+    if report.get("collided"):
+        causes.append(f"collision at {report.get('collided_at_s')} s")
+    clearance = report.get("min_clearance_m")
+    if clearance is not None and clearance < criteria.required_clearance_m:
+        causes.append(f"clearance {clearance:.2f} m < required "
+                      f"{criteria.required_clearance_m:.2f} m")
+    altitude = report.get("min_altitude_m")
+    if altitude is not None and altitude < criteria.ground_floor_m:
+        causes.append(f"altitude {altitude:.1f} m below the floor {criteria.ground_floor_m} m")
+    if report.get("waypoints_reached", 0) < criteria.waypoints_due:
+        causes.append(f"{report.get('waypoints_reached')} of {criteria.waypoints_due} "
+                      "waypoints reached")
+    if report.get("nonfinite_values_sent", 0):
+        causes.append(f"{report['nonfinite_values_sent']} non-finite values sent")
+    rr, br, nees = (report.get(k) for k in ("range_rmse_m", "bearing_rmse_rad", "nees_mean"))
+    if rr is not None and rr > criteria.max_range_rmse_m:
+        causes.append(f"estimate diverged: range RMSE {rr:.1f} m > {criteria.max_range_rmse_m}")
+    if br is not None and br > criteria.max_bearing_rmse_rad:
+        causes.append(f"estimate diverged: bearing RMSE {br:.3f} rad > "
+                      f"{criteria.max_bearing_rmse_rad}")
+    if nees is not None and nees > criteria.max_nees:
+        causes.append(f"estimator inconsistent: mean NEES {nees:.0f} > {criteria.max_nees:.0f}")
+    return causes
+
+
+def _nonfinite_values(msg: Any) -> int:
+    """How many numbers of one outgoing MAVLink message are NaN or infinite."""
+    count = 0
+    for name in msg.get_fieldnames():
+        value = getattr(msg, name)
+        values = value if isinstance(value, list | tuple) else [value]
+        count += sum(1 for v in values if isinstance(v, float) and not math.isfinite(v))
+    return count
 
 
 def fly_in_process(scenario: Scenario, duration_s: float | None = None,
@@ -143,6 +252,15 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                           azimuth_deg=cam.azimuth_deg, depression_deg=cam.depression_deg)
     pipeline = Pipeline(PipelineConfig(setpoint_rate_hz=gcs.setpoint_rate_hz, vision=vision),
                         behaviour)
+    mission_downloaded = getattr(behaviour, "mission_downloaded", None)
+    if callable(mission_downloaded):
+        # What the daemon's mission download hands over (gcs.daemon), without the link.
+        from gcs.laser_flight import home_item, int_item_from_wire
+        from sitl.mavlink_mission import wire_from_item
+        from sitl.mavlink_vehicle import DEFAULT_ORIGIN
+
+        mission_downloaded([home_item(sim), *(int_item_from_wire(wire_from_item(
+            i, DEFAULT_ORIGIN)) for i in sim.mission.items)])
     gcs_mav = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser.robust_parsing = True
@@ -162,6 +280,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     next_frame_s = 0.0
     video: deque[tuple[float, list[bytes]]] = deque()
     delay_s = scenario.link.video_delay_s
+    jitter_s = scenario.link.video_jitter_s
 
     end_s = scenario.duration_s if duration_s is None else duration_s
     steps = round(end_s / sim.control_period_s)
@@ -173,6 +292,11 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     # Wall time from a frame's arrival (its packets) to the pipeline's answer: decode,
     # segmentation, tracking, the law and the setpoint, i.e. the ground station's loop.
     frame_loop_s: list[float] = []
+    nonfinite = 0
+    # The camera frame at the closest approach so far (a snapshot for the report folder).
+    last_image: np.ndarray | None = None
+    snapshot: np.ndarray | None = None
+    snapshot_clearance = math.inf
 
     def deliver(chunks: list[bytes]) -> None:
         for chunk in chunks:
@@ -181,6 +305,8 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                     continue
                 replies = pipeline.on_message(msg, time.perf_counter())
                 if replies:
+                    nonlocal nonfinite
+                    nonfinite += sum(_nonfinite_values(r) for r in replies)
                     for reply in replies:
                         conn.inject(_pack(gcs_mav, reply))
                     pipeline.note_sent(replies, time.perf_counter())
@@ -200,13 +326,23 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                     frame.image_bgr, sim.time_boot_ms, pos[0], pos[1], pos[2],
                     float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
                     vehicle.origin)
-                video.append((now + delay_s, sender.pack_all(messages)))
+                late = delay_s + (float(rng.uniform(0.0, jitter_s)) if jitter_s > 0.0 else 0.0)
+                video.append((now + late, sender.pack_all(messages)))
+                if report_dir is not None:
+                    last_image = frame.image_bgr
+        if video and len(video) > 1 and video[-1][0] < video[-2][0]:
+            # Jitter reorders nothing: the radio is a FIFO (sitl.link_model preserve_order).
+            video[-1] = (video[-2][0], video[-1][1])
         deliver(conn.take())
         while video and video[0][0] <= now + 1e-9:
             t0 = time.perf_counter()
             deliver(video.popleft()[1])
             frame_loop_s.append(time.perf_counter() - t0)
-        clearance = float(world.clearance_m(pos)[0]) if world.obstacles else math.inf
+        # The wing-span sphere's clearance, as the SITL reports it (sitl.sensor_streams).
+        clearance = (float(world.clearance_m(pos)[0]) - AIRCRAFT_RADIUS_M if world.obstacles
+                     else math.inf)
+        if clearance < snapshot_clearance and last_image is not None:
+            snapshot_clearance, snapshot = clearance, last_image
         for key, value in (("time_s", now), ("north_m", pos[0]), ("east_m", pos[1]),
                            ("altitude_m", -pos[2]), ("yaw_rad", float(s.yaw_rad[0])),
                            ("roll_rad", float(s.roll_rad[0])), ("clearance_m", clearance)):
@@ -217,8 +353,10 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     wall = time.perf_counter() - wall0
     truth = {k: np.asarray(v) for k, v in cols.items()}
     brep = behaviour.report()
-    estimates = np.asarray(brep.pop("estimates", []), dtype=float).reshape(-1, 3)
-    range_rmse, bearing_rmse, _ = _truth_for_estimates(estimates, truth, world)
+    estimates = np.asarray(brep.pop("estimates", []), dtype=float)
+    estimates = estimates.reshape(-1, estimates.shape[1] if estimates.ndim == 2 else 3)
+    consistency = estimate_consistency(estimates, truth, world)
+    range_rmse, bearing_rmse = consistency.range_rmse_m, consistency.bearing_rmse_rad
     visited = {p.index for p in sim.passes}
     n_items = len(sim.mission.items)
     report: dict[str, Any] = {
@@ -230,11 +368,16 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
         "collided_at_s": collided_at,
         "min_clearance_m": (float(np.min(truth["clearance_m"]))
                             if truth["clearance_m"].size and world.obstacles else None),
+        "min_altitude_m": (float(np.min(truth["altitude_m"])) if truth["altitude_m"].size
+                           else None),
+        "aircraft_radius_m": AIRCRAFT_RADIUS_M,
         "waypoints_reached": sim.waypoints_reached,
         "mission_completed": len(visited) >= n_items,
         "avoidance_events": brep.get("avoidance_events", []),
         "range_rmse_m": range_rmse,
         "bearing_rmse_rad": bearing_rmse,
+        "nees_mean": consistency.nees_mean,
+        "nonfinite_values_sent": nonfinite,
         "setpoint_rate_hz": pipeline.setpoint_rate_hz(),
         "loop_latency_ms_p99": (float(np.percentile(frame_loop_s, 99) * 1e3)
                                 if frame_loop_s else None),
@@ -245,8 +388,13 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     }
     if report_dir is not None:
         report_dir.mkdir(parents=True, exist_ok=True)
-        (report_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n",
-                                                encoding="utf-8")
+        from sitl.report import report_json
+
+        (report_dir / "report.json").write_text(report_json(report), encoding="utf-8")
+        if snapshot is not None:
+            import cv2
+
+            cv2.imwrite(str(report_dir / "camera_closest_approach.png"), snapshot)
         if plots:
             from gcs.avoidance_plots import (
                 plot_altitude_profile,

@@ -30,9 +30,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import itertools
 import json
 import math
 import os
+import shutil
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -51,10 +53,21 @@ class SweepOptions:
     runs: int = 10
     duration_s: float | None = None
     start_jitter_m: float = 15.0
-    heading_jitter_deg: float = 8.0
+    heading_jitter_deg: float = 30.0
     obstacle_jitter_m: float = 8.0
-    max_wind_mps: float = 5.0
+    max_offset_m: float = 12.0
+    corner_fraction: float = 0.3
+    corner_range_m: tuple[float, float] = (100.0, 300.0)
+    two_post_fraction: float = 0.25
+    max_wind_mps: float = 8.0
+    airspeed_margin_mps: float = 2.0
+    max_airspeed_mps: float = 28.0
+    video_delay_s: tuple[float, float] = (0.1, 0.4)
+    video_jitter_s: float = 0.05
+    frame_drop: float = 0.05
     due_margin_s: float = 6.0
+    required_clearance_m: float | None = None
+    ground_floor_m: float | None = None
     gains: Mapping[str, float] = dataclasses.field(default_factory=dict)
     base_seed: int = 0
 
@@ -65,10 +78,59 @@ class SweepOptions:
                                                 and self.duration_s > 0.0):
             raise ValueError(f"--duration must be > 0, got {self.duration_s}")
         for name in ("start_jitter_m", "heading_jitter_deg", "obstacle_jitter_m",
-                     "max_wind_mps", "due_margin_s"):
+                     "max_offset_m", "max_wind_mps", "due_margin_s", "airspeed_margin_mps",
+                     "video_jitter_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        for name in ("corner_fraction", "two_post_fraction", "frame_drop"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {value}")
+        for name in ("corner_range_m", "video_delay_s"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+                raise ValueError(f"{name} must be 0 <= low <= high, got {(lo, hi)}")
+        for name in ("required_clearance_m", "ground_floor_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"--{name.replace('_', '-')[:-2]} must be >= 0, got {value}")
+
+
+def mission_legs(scenario: Scenario) -> list[tuple[float, float, float, float]]:
+    """(north0, east0, north1, east1) of the legs flown: start -> waypoint 1 -> ... -> last,
+    and last -> waypoint 1 for a looping mission."""
+    pts = [(scenario.aircraft.north_m, scenario.aircraft.east_m)]
+    pts += [(w.north_m, w.east_m) for w in scenario.waypoints]
+    legs = [(a[0], a[1], b[0], b[1]) for a, b in itertools.pairwise(pts)]
+    if scenario.mission.end_action == "loop" and len(scenario.waypoints) >= 2:
+        legs.append((pts[-1][0], pts[-1][1], pts[1][0], pts[1][1]))
+    return [leg for leg in legs if math.hypot(leg[2] - leg[0], leg[3] - leg[1]) > 1.0]
+
+
+def _leg_frame(legs: list[tuple[float, float, float, float]], north_m: float, east_m: float
+               ) -> tuple[tuple[float, float, float, float], float, float]:
+    """The leg nearest a point, and the point's (along, lateral) in that leg's frame."""
+    best: tuple[float, tuple[float, float, float, float], float, float] | None = None
+    for leg in legs:
+        n0, e0, n1, e1 = leg
+        length = math.hypot(n1 - n0, e1 - e0)
+        un, ue = (n1 - n0) / length, (e1 - e0) / length
+        along = (north_m - n0) * un + (east_m - e0) * ue
+        lateral = -(north_m - n0) * ue + (east_m - e0) * un
+        off = abs(lateral) + max(0.0, -along, along - length)
+        if best is None or off < best[0]:
+            best = (off, leg, along, lateral)
+    assert best is not None
+    return best[1], best[2], best[3]
+
+
+def _on_leg(leg: tuple[float, float, float, float], along: float, lateral: float
+            ) -> tuple[float, float]:
+    n0, e0, n1, e1 = leg
+    length = math.hypot(n1 - n0, e1 - e0)
+    un, ue = (n1 - n0) / length, (e1 - e0) / length
+    return n0 + along * un - lateral * ue, e0 + along * ue + lateral * un
 
 
 def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -> Scenario:
@@ -77,21 +139,55 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
     ac = scenario.aircraft
     heading = math.radians(ac.heading_deg)
     along, side = rng.uniform(-1.0, 1.0, 2) * options.start_jitter_m
+    floor = scenario.parameters.get("AIRSPEED_MIN", 18.0) + options.airspeed_margin_mps
+    airspeed = float(rng.uniform(floor, max(floor, options.max_airspeed_mps)))
     aircraft = dataclasses.replace(
         ac, north_m=ac.north_m + along * math.cos(heading) - side * math.sin(heading),
         east_m=ac.east_m + along * math.sin(heading) + side * math.cos(heading),
-        heading_deg=ac.heading_deg + float(rng.uniform(-1.0, 1.0)) * options.heading_jitter_deg)
-    obstacles = [dataclasses.replace(
-        o, north_m=o.north_m + float(rng.uniform(-1.0, 1.0)) * options.obstacle_jitter_m,
-        east_m=o.east_m + float(rng.uniform(-1.0, 1.0)) * options.obstacle_jitter_m)
-        for o in scenario.obstacles]
+        heading_deg=ac.heading_deg + float(rng.uniform(-1.0, 1.0)) * options.heading_jitter_deg,
+        airspeed_mps=airspeed)
+    legs = mission_legs(scenario)
+    obstacles = []
+    for o in scenario.obstacles:
+        jitter = rng.uniform(-1.0, 1.0, 2) * options.obstacle_jitter_m
+        lateral_draw, corner_draw, place_draw = rng.uniform(0.0, 1.0, 3)
+        if o.shape != "cylinder" or not legs:
+            obstacles.append(dataclasses.replace(o, north_m=o.north_m + float(jitter[0]),
+                                                 east_m=o.east_m + float(jitter[1])))
+            continue
+        # A post 0 - max_offset_m off its leg, either side; some within corner_range_m after
+        # the corner the leg starts at (the turn swings the camera onto it late).
+        leg, s_m, _ = _leg_frame(legs, o.north_m, o.east_m)
+        length = math.hypot(leg[2] - leg[0], leg[3] - leg[1])
+        lateral = (2.0 * lateral_draw - 1.0) * options.max_offset_m
+        lo, hi = options.corner_range_m
+        if corner_draw < options.corner_fraction and length > lo + 2.0 * o.radius_m:
+            s_m = lo + place_draw * (min(hi, length - 2.0 * o.radius_m) - lo)
+        else:
+            s_m = min(max(s_m + float(jitter[0]), 0.0), length)
+        n, e = _on_leg(leg, s_m, lateral)
+        obstacles.append(dataclasses.replace(o, north_m=n, east_m=e))
+    if scenario.obstacles and rng.uniform() < options.two_post_fraction:
+        # Two posts in view at once: a second one 30 - 70 m beyond a post, on the other side.
+        posts = [k for k, o in enumerate(obstacles) if o.shape == "cylinder"]
+        if posts and legs:
+            first = obstacles[posts[int(rng.integers(len(posts)))]]
+            leg, s_m, lateral = _leg_frame(legs, first.north_m, first.east_m)
+            other = -math.copysign(float(rng.uniform(0.0, options.max_offset_m)), lateral)
+            n, e = _on_leg(leg, s_m + float(rng.uniform(30.0, 70.0)), other)
+            obstacles.append(dataclasses.replace(first, north_m=n, east_m=e))
     wind = WindConfig(speed_mps=float(rng.uniform(0.0, options.max_wind_mps)),
-                      from_deg=float(rng.uniform(0.0, 360.0)), gusts=scenario.wind.gusts)
+                      from_deg=float(rng.uniform(0.0, 360.0)),
+                      gusts="moderate" if rng.uniform() < 0.5 else "light")
+    lo_s, hi_s = options.video_delay_s
+    link = dataclasses.replace(scenario.link, video_delay_s=float(rng.uniform(lo_s, hi_s)),
+                               video_jitter_s=options.video_jitter_s,
+                               frame_drop=options.frame_drop)
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
     if options.gains:
         gcs = dataclasses.replace(gcs, gains={**gcs.gains, **options.gains})
     return dataclasses.replace(scenario, aircraft=aircraft, obstacles=obstacles, wind=wind,
-                               gcs=gcs, seed=int(rng.integers(0, 2**31)),
+                               link=link, gcs=gcs, seed=int(rng.integers(0, 2**31)),
                                name=f"{scenario.name}-{index:03d}")
 
 
@@ -107,27 +203,58 @@ def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int
     return due
 
 
-def run_one(task: tuple[Scenario, float | None, float]) -> dict[str, Any]:
-    """One sweep run (a Dask task): the flight's figures and its success."""
-    from gcs.flight_harness import fly_in_process
+def criteria_for(scenario: Scenario, options: SweepOptions, waypoints: int) -> Any:
+    """The `gcs.flight_harness.SafetyCriteria` a run of `scenario` is judged by: the sweep's
+    required clearance and floor, else the scenario's [success], else half the behaviour's
+    safety_margin_m (8 m by default) and 10 m."""
+    from gcs.flight_harness import SafetyCriteria
 
-    scenario, duration_s, margin_s = task
-    duration = scenario.duration_s if duration_s is None else duration_s
+    success = scenario.success
+    gains = scenario.gcs.gains if scenario.gcs is not None else {}
+    required = options.required_clearance_m
+    if required is None:
+        required = success.required_clearance_m
+    if required is None:
+        required = 0.5 * float(gains.get("safety_margin_m", 8.0))
+    floor = options.ground_floor_m if options.ground_floor_m is not None \
+        else success.ground_floor_m
+    return SafetyCriteria(required_clearance_m=required, ground_floor_m=floor,
+                          waypoints_due=waypoints)
+
+
+def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
+    """One sweep run (a Dask task): the flight's figures, its success and the causes of a
+    failure (`gcs.flight_harness.failure_causes`). With a report root, the run's report
+    folder (report.json, ground track, estimates, camera snapshot) is written under it."""
+    from gcs.flight_harness import failure_causes, fly_in_process
+
+    scenario, options, report_root = task
+    duration = scenario.duration_s if options.duration_s is None else options.duration_s
+    report_dir = None if report_root is None else Path(report_root) / scenario.name
     try:
-        result = fly_in_process(scenario, duration_s=duration, plots=False)
+        result = fly_in_process(scenario, duration_s=duration, report_dir=report_dir,
+                                plots=report_dir is not None)
     except ValueError as exc:
-        return {"name": scenario.name, "error": str(exc), "success": False}
+        return {"name": scenario.name, "error": str(exc), "success": False,
+                "failures": [f"error: {exc}"]}
     rep = result.report
-    due = waypoints_due(scenario, duration, margin_s)
+    due = waypoints_due(scenario, duration, options.due_margin_s)
+    criteria = criteria_for(scenario, options, due)
+    causes = failure_causes(rep, criteria)
     return {
-        "name": scenario.name, "collided": rep["collided"],
-        "min_clearance_m": rep["min_clearance_m"],
+        "name": scenario.name, "seed": scenario.seed, "collided": rep["collided"],
+        "min_clearance_m": rep["min_clearance_m"], "min_altitude_m": rep["min_altitude_m"],
+        "required_clearance_m": criteria.required_clearance_m,
         "waypoints_reached": rep["waypoints_reached"], "waypoints_due": due,
-        "success": (not rep["collided"]) and rep["waypoints_reached"] >= due,
+        "success": not causes, "failures": causes,
         "avoidance_events": len(rep["avoidance_events"]),
         "range_rmse_m": rep["range_rmse_m"], "bearing_rmse_rad": rep["bearing_rmse_rad"],
+        "nees_mean": rep["nees_mean"], "nonfinite_values_sent": rep["nonfinite_values_sent"],
         "setpoint_rate_hz": rep["setpoint_rate_hz"],
         "loop_latency_ms_p99": rep["loop_latency_ms_p99"], "wall_time_s": rep["wall_time_s"],
+        "airspeed_mps": scenario.aircraft.airspeed_mps,
+        "wind_mps": scenario.wind.speed_mps, "video_delay_s": scenario.link.video_delay_s,
+        "report_dir": None if report_dir is None else str(report_dir),
     }
 
 
@@ -167,8 +294,12 @@ def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, scheduler: st
         return gather(client)
 
 
+KEEP_LOWEST = 5
+"""Report folders kept besides the failed runs': those of the lowest-clearance runs."""
+
+
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success rate, collisions and the clearance distribution of a sweep."""
+    """Success rate, collisions, the clearance distribution and the worst runs of a sweep."""
     clearances = np.array([r["min_clearance_m"] for r in results
                            if r.get("min_clearance_m") is not None], dtype=float)
 
@@ -179,29 +310,58 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
         vals = [r[key] for r in results if r.get(key) is not None]
         return float(np.mean(vals)) if vals else None
 
+    def max_of(key: str) -> float | None:
+        vals = [r[key] for r in results if r.get(key) is not None]
+        return float(np.max(vals)) if vals else None
+
     successes = sum(1 for r in results if r.get("success"))
+    ranked = sorted((r for r in results if r.get("min_clearance_m") is not None),
+                    key=lambda r: r["min_clearance_m"])
     return {
         "runs": len(results), "successes": successes,
         "success_rate": successes / len(results) if results else None,
         "collisions": sum(1 for r in results if r.get("collided")),
         "errors": sum(1 for r in results if "error" in r),
-        "min_clearance_m": {"min": pct(clearances, 0), "p5": pct(clearances, 5),
-                            "p50": pct(clearances, 50), "p95": pct(clearances, 95),
-                            "max": pct(clearances, 100)},
+        "min_clearance_m": {"min": pct(clearances, 0), "p1": pct(clearances, 1),
+                            "p5": pct(clearances, 5), "p50": pct(clearances, 50),
+                            "p95": pct(clearances, 95), "max": pct(clearances, 100)},
+        "worst_runs": [{"name": r.get("name"), "min_clearance_m": r["min_clearance_m"],
+                        "failures": r.get("failures", [])} for r in ranked[:KEEP_LOWEST]],
+        "failed_runs": [{"name": r.get("name"), "failures": r.get("failures", [])}
+                        for r in results if not r.get("success")],
         "range_rmse_m_mean": mean_of("range_rmse_m"),
+        "range_rmse_m_max": max_of("range_rmse_m"),
         "bearing_rmse_rad_mean": mean_of("bearing_rmse_rad"),
+        "nees_mean_mean": mean_of("nees_mean"),
         "loop_latency_ms_p99_mean": mean_of("loop_latency_ms_p99"),
         "wall_time_s_mean": mean_of("wall_time_s"),
     }
 
 
+def prune_report_dirs(results: list[dict[str, Any]], keep_lowest: int = KEEP_LOWEST) -> None:
+    """Delete the report folders of the runs that succeeded, except the keep_lowest runs of
+    least clearance; the survivors' paths stay in the results, the others become None."""
+    ranked = sorted((r for r in results if r.get("min_clearance_m") is not None),
+                    key=lambda r: r["min_clearance_m"])
+    keep = {r["name"] for r in ranked[:keep_lowest]} | {
+        r["name"] for r in results if not r.get("success")}
+    for r in results:
+        path = r.get("report_dir")
+        if path is not None and r["name"] not in keep:
+            shutil.rmtree(path, ignore_errors=True)
+            r["report_dir"] = None
+
+
 def sweep(scenario: Scenario, options: SweepOptions, *, scheduler: str | None = None,
-          workers: int = 2, runs_file: Path | None = None
+          workers: int = 2, runs_file: Path | None = None, report_root: Path | None = None
           ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Fly the sweep; (summary, per-run results). With runs_file, every finished run is
-    appended to it as one JSON line at once (``summarise`` of a partial file is valid)."""
-    tasks = [(randomised_scenario(scenario, i, options), options.duration_s,
-              options.due_margin_s) for i in range(options.runs)]
+    appended to it as one JSON line at once (``summarise`` of a partial file is valid).
+    With report_root, the report folders of the failed and the lowest-clearance runs are
+    kept under it (`prune_report_dirs`)."""
+    root = None if report_root is None else str(report_root)
+    tasks = [(randomised_scenario(scenario, i, options), options, root)
+             for i in range(options.runs)]
 
     def record(index: int, result: Any) -> None:
         if runs_file is not None:
@@ -210,6 +370,8 @@ def sweep(scenario: Scenario, options: SweepOptions, *, scheduler: str | None = 
 
     results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
                         on_result=record)
+    if report_root is not None:
+        prune_report_dirs(results)
     return summarise(results), results
 
 
@@ -238,10 +400,16 @@ def _configure(parser: argparse.ArgumentParser) -> None:
                         help="seconds flown per run (default: the scenario's duration)")
     parser.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                         help="override one [gcs.gains] entry (e.g. k1_per_s=0.01)")
-    parser.add_argument("--max-wind", type=float, default=5.0, help="max wind speed, m/s")
+    parser.add_argument("--max-wind", type=float, default=8.0, help="max wind speed, m/s")
+    parser.add_argument("--required-clearance", type=float, default=None,
+                        help="clearance (m) of the wing-span sphere a run must keep (default: "
+                        "the scenario's [success], else half the gains' safety_margin_m)")
+    parser.add_argument("--ground-floor", type=float, default=None,
+                        help="altitude (m) a run must stay above (default: [success], 10)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
     parser.add_argument("--report-dir", type=Path, default=None,
-                        help="write runs.jsonl (as runs finish) and sweep.json here")
+                        help="write runs.jsonl (as runs finish), sweep.json and the report "
+                        "folders of the failed and the 5 lowest-clearance runs (runs/) here")
 
 
 def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
@@ -257,7 +425,9 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
             return handle_tracking_sweep(args, scenario)
         gains = dict(parse_gain(g) for g in args.gain)
         options = SweepOptions(runs=args.runs, duration_s=args.duration, gains=gains,
-                               max_wind_mps=args.max_wind, base_seed=args.seed)
+                               max_wind_mps=args.max_wind, base_seed=args.seed,
+                               required_clearance_m=args.required_clearance,
+                               ground_floor_m=args.ground_floor)
         # Bad gains and a bad [gcs] table fail here, before any worker starts.
         create_behaviour(randomised_scenario(scenario, 0, options).gcs or GcsConfig())
         if scenario.camera is None or not scenario.camera.front.enabled:
@@ -271,7 +441,9 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         runs_file = args.report_dir / "runs.jsonl"
         runs_file.unlink(missing_ok=True)
     summary, results = sweep(scenario, options, scheduler=args.scheduler, workers=workers,
-                             runs_file=runs_file)
+                             runs_file=runs_file,
+                             report_root=None if args.report_dir is None
+                             else args.report_dir / "runs")
     summary = {"scenario": scenario.name, "duration_s": args.duration or scenario.duration_s,
                "gains_override": gains, **summary}
     if args.report_dir is not None:
@@ -286,8 +458,16 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     print(f"sweep {scenario.name}: {summary['successes']}/{summary['runs']} succeeded "
           f"({100.0 * (summary['success_rate'] or 0.0):.1f} %), {summary['collisions']} "
           f"collisions, {summary['errors']} errors")
-    print(f"min clearance (m): min {fmt(c['min'])}, p5 {fmt(c['p5'])}, p50 {fmt(c['p50'])}, "
-          f"p95 {fmt(c['p95'])}, max {fmt(c['max'])}")
+    print(f"min clearance (m): min {fmt(c['min'])}, p1 {fmt(c['p1'])}, p5 {fmt(c['p5'])}, "
+          f"p50 {fmt(c['p50'])}, p95 {fmt(c['p95'])}, max {fmt(c['max'])}")
+    for r in results:
+        if not r.get("success"):
+            where = f" (report: {r['report_dir']})" if r.get("report_dir") else ""
+            print(f"FAILED {r['name']}: {'; '.join(r.get('failures', []))}{where}")
+    kept = [r for r in results if r.get("success") and r.get("report_dir")]
+    if kept:
+        print("lowest clearance: " + ", ".join(
+            f"{r['name']} {r['min_clearance_m']:.2f} m ({r['report_dir']})" for r in kept))
     if args.json:
         print(json.dumps(summary))
     sys.stdout.flush()

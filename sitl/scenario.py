@@ -291,6 +291,17 @@ class AllocationConfig:
 
 
 @dataclass(frozen=True)
+class SuccessConfig:
+    """[success]: what makes an avoidance flight a success in `gcs sweep` and the bench
+    (gcs.flight_harness.SafetyCriteria): the clearance the aircraft's wing-span sphere must
+    keep from every obstacle (None: half the [gcs.gains] safety_margin_m) and the altitude
+    it must stay above."""
+
+    required_clearance_m: float | None = field(default=None, metadata=between(0.0, None))
+    ground_floor_m: float = field(default=10.0, metadata=between(0.0, None))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """The whole scenario file. Later sections are added here as fields with defaults."""
 
@@ -314,6 +325,7 @@ class Scenario:
     # [[team]]: fly several aircraft (`sitl team`); empty = one aircraft.
     team: list[TeamMemberConfig] = field(default_factory=list)
     allocation: AllocationConfig | None = None
+    success: SuccessConfig = field(default_factory=SuccessConfig)
 
     def __post_init__(self) -> None:
         names = [m.name for m in self.team]

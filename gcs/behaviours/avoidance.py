@@ -42,6 +42,7 @@ gains at configuration time; unknown names and gains that break the seed's const
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -79,6 +80,9 @@ from vision.camera import CameraSpec
 from vision.frames import euler_from_quaternion, wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
 from vision.messages import InertialSample
+
+ESTIMATE_COLUMNS = 6
+"""Columns of `VisionAvoidance.estimate_log` (and of a report's "estimates")."""
 
 _DEFAULTS: Mapping[str, float] = {
     # camera (must match the [vision] table / the aircraft's forward camera)
@@ -224,12 +228,17 @@ class VisionAvoidance:
         self._event_reason = ""
         self.events: list[dict[str, object]] = []
         self.counts: dict[str, int] = {}
-        self.estimate_log: list[tuple[float, float, float]] = []
+        # (time_s, range_m, bearing_rad, track_id, range_std_m, bearing_std_rad) of the
+        # nearest track each decision: what the laws flew on, for the consistency figures.
+        self.estimate_log: list[tuple[float, float, float, float, float, float]] = []
         self.frame_errors = 0
         self._last_frame_obstacles: list[FrameObstacle] = []
         self._hold_altitude_m: float | None = None
         self._alpha_rad: float | None = None
         self._alpha_time_s: float | None = None
+        self._mission_geo: list[tuple[float, float]] = []
+        self._legs: list[tuple[float, float, float, float]] | None = None
+        self._roll_rad = 0.0
 
     # -- Behaviour protocol ----------------------------------------------------------
 
@@ -265,6 +274,99 @@ class VisionAvoidance:
         self._latched_course = None
         self._setpoint = None
 
+    def mission_downloaded(self, items: list[Any]) -> None:
+        """The vehicle's mission (item 0 home, then its items; gcs.link.MissionItemInt): its
+        NAV_WAYPOINT legs are where the aircraft will fly, which the take-command test looks
+        along besides the current course (`_leg_course`)."""
+        self._mission_geo = [(math.radians(it.x * 1e-7), math.radians(it.y * 1e-7))
+                             for it in items[1:] if it.command == 16]
+        self._legs = None
+
+    def _mission_legs(self) -> list[tuple[float, float, float, float]]:
+        """(north0, east0, north1, east1) of every leg in the local frame, the closing leg
+        of a looping mission included (a leg too many only makes the test more careful)."""
+        if self._legs is None and self._origin is not None:
+            pts = [ned_from_geodetic(self._origin, lat, lon, 0.0)[:2]
+                   for lat, lon in self._mission_geo]
+            if len(pts) >= 3:
+                pts.append(pts[0])
+            self._legs = [(float(a[0]), float(a[1]), float(b[0]), float(b[1]))
+                          for a, b in itertools.pairwise(pts)
+                          if math.hypot(b[0] - a[0], b[1] - a[1]) > 1.0]
+        return self._legs or []
+
+    def _leg_course(self, own: _Own, track: TrackedObstacle, extra_m: float) -> float | None:
+        """A mission leg passes within R + extra_m of the track's centre (the aircraft will
+        fly it, even while still turning onto it): the course from the aircraft to the leg's
+        point abeam the centre (a ray the supervisor's path test then sees blocked), or
+        None."""
+        b = own.yaw_rad + track.bearing_rad
+        n = own.north_m + track.range_m * math.cos(b)
+        e = own.east_m + track.range_m * math.sin(b)
+        best: tuple[float, float] | None = None
+        for n0, e0, n1, e1 in self._mission_legs():
+            length = math.hypot(n1 - n0, e1 - e0)
+            un, ue = (n1 - n0) / length, (e1 - e0) / length
+            along = (n - n0) * un + (e - e0) * ue
+            if not -track.radius_m <= along <= length + track.radius_m:
+                continue
+            lateral = abs((n - n0) * ue - (e - e0) * un)
+            if lateral < track.radius_m + extra_m and (best is None or lateral < best[0]):
+                fn, fe = n0 + along * un - own.north_m, e0 + along * ue - own.east_m
+                course = math.atan2(fe, fn) if math.hypot(fn, fe) > 1.0 else math.atan2(ue, un)
+                best = (lateral, course)
+        return None if best is None else best[1]
+
+    def _turning_course(self, own: _Own, track: TrackedObstacle, extra_m: float
+                        ) -> float | None:
+        """The track's centre within R + extra_m of the arc the aircraft flies at its present
+        bank (turn rate g/V tan(phi)) over the time to reach it plus the TTC gate: the course
+        from the aircraft to the arc's point nearest the centre; else None."""
+        rate = 9.80665 / own.airspeed_mps * math.tan(self._roll_rad)
+        if abs(rate) < 0.02:
+            return None
+        horizon_s = track.range_m / own.airspeed_mps + self.gains["ttc_s"]
+        b = own.yaw_rad + track.bearing_rad
+        dn, de = track.range_m * math.cos(b), track.range_m * math.sin(b)
+        t = np.linspace(0.0, min(horizon_s, abs(math.pi / rate)), 64)
+        heading = own.course_rad + rate * t
+        radius = own.airspeed_mps / rate
+        pn = radius * (np.sin(heading) - math.sin(own.course_rad))
+        pe = -radius * (np.cos(heading) - math.cos(own.course_rad))
+        miss = np.hypot(pn - dn, pe - de)
+        k = int(np.argmin(miss))
+        if miss[k] >= track.radius_m + extra_m or k == 0:
+            return None
+        return math.atan2(float(pe[k]), float(pn[k]))
+
+    def _untracked_clipped(self, own: _Own, tracks: list[TrackedObstacle]
+                           ) -> list[TrackedObstacle]:
+        """Upright patches cut by one side of the image that no fresh track explains, as
+        tracks at the farthest range their visible width allows (R / sin(width / 2)).
+
+        The tracker starts no track on a clipped patch (its width gives no range), so a post
+        first seen at the border -- a turn swinging the view onto it close in -- would
+        otherwise never be answered."""
+        out = []
+        half = 0.5 * self.gains.spec.hfov_rad
+        radius = self.gains["obstacle_radius_m"]
+        gate = math.radians(6.0)
+        for ob in self._last_frame_obstacles:
+            if (ob.left_clipped == ob.right_clipped or not ob.upright
+                    or own.time_s - ob.capture_time_s > self.gains["sighting_timeout_s"]):
+                continue
+            lo = -math.pi if ob.left_clipped else ob.left_rad - gate
+            hi = math.pi if ob.right_clipped else ob.right_rad + gate
+            if any(lo <= t.bearing_rad <= hi for t in tracks):
+                continue
+            width = max(ob.right_rad - ob.left_rad, 1e-3)
+            rng = radius / math.sin(min(0.5 * width, half))
+            offset = math.asin(min(radius / rng, 1.0))
+            bearing = ob.right_rad - offset if ob.left_clipped else ob.left_rad + offset
+            out.append(TrackedObstacle(-1, own.time_s, rng, bearing, radius, math.inf,
+                                       ob.capture_time_s, ob, math.inf, -math.inf))
+        return out
+
     def use_scenario(self, scenario: Any) -> None:
         """`gcs fly` hands over the scenario: its world is the truth of `write_report_files`."""
         self._scenario = scenario
@@ -278,7 +380,7 @@ class VisionAvoidance:
         from gcs.avoidance_plots import write_truth_figures
 
         write_truth_figures(report_dir, scenario, np.asarray(
-            self.estimate_log, dtype=float).reshape(-1, 3))
+            self.estimate_log, dtype=float).reshape(-1, ESTIMATE_COLUMNS))
 
     def report(self) -> dict[str, object]:
         return {"report_fields": {"avoidance_events": list(self.events)},
@@ -312,6 +414,7 @@ class VisionAvoidance:
         if abs(att.roll_rad) >= math.pi / 2 or att.time_boot_ms == self._last_inertial_ms:
             return
         self._last_inertial_ms = att.time_boot_ms
+        self._roll_rad = att.roll_rad
         wind_n, wind_e = (0.0, 0.0) if tel.wind is None else tel.wind.velocity_to_ned_mps
         self.tracker.add_inertial(InertialSample(
             att.time_boot_ms / 1000.0, air.airspeed_mps, att.roll_rad, heading_rad=att.yaw_rad,
@@ -339,7 +442,8 @@ class VisionAvoidance:
         tracks = self.tracker.tracks()
         if tracks:
             t = tracks[0]
-            self.estimate_log.append((t.time_s, t.range_m, t.bearing_rad))
+            self.estimate_log.append((t.time_s, t.range_m, t.bearing_rad, float(t.track_id),
+                                      t.range_std_m, t.bearing_std_rad))
         try:
             setpoint, reason = self._decide(own, tracks)
         except ValueError as exc:
@@ -451,9 +555,13 @@ class SingleObstacleBehaviour(VisionAvoidance):
     def _reset_law(self) -> None:
         self.state = SupervisorState()
 
-    def _primary(self, own: _Own, tracks: list[TrackedObstacle]) -> ObstacleSighting | None:
+    def _primary(self, own: _Own, tracks: list[TrackedObstacle]
+                 ) -> tuple[ObstacleSighting | None, float]:
+        """The sighting the supervisor answers and the course it judges the path along."""
         half = 0.5 * self.gains.spec.hfov_rad
         fresh = [t for t in self._fresh(tracks, own.time_s) if abs(t.bearing_rad) < half + 0.2]
+        fresh += self._untracked_clipped(own, fresh)
+        course = self._course(own)
         if self.state.mode is not AvoidanceMode.MISSION:
             # Keep holding the obstacle the supervisor latched: the one nearest its memory.
             def miss(t: TrackedObstacle) -> float:
@@ -464,17 +572,26 @@ class SingleObstacleBehaviour(VisionAvoidance):
 
             near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
             if near:
-                return self._sighting(min(near, key=miss))
-            return self._fills_view_sighting(own.time_s)
-        course = self._course(own)
-        threats = [t for t in fresh if self._on_path(own, t, course, self.gains["clearance_m"])]
-        if threats:
-            return self._sighting(threats[0])
-        return self._fills_view_sighting(own.time_s)
+                return self._sighting(min(near, key=miss)), course
+            return self._fills_view_sighting(own.time_s), course
+        extra = self.gains["clearance_m"]
+        gate = self._threat_range_m(own)
+        # Nearest first: where the aircraft flies now (course ray), where its bank takes it,
+        # and the mission leg it is on or turning onto; the path is then judged along that.
+        for t in sorted(fresh, key=lambda t: t.range_m):
+            if t.tangent_range_m > gate:
+                continue
+            if self._on_path(own, t, course, extra):
+                return self._sighting(t), course
+            for predicted in (self._turning_course(own, t, extra),
+                              self._leg_course(own, t, extra)):
+                if predicted is not None:
+                    return self._sighting(t), predicted
+        return self._fills_view_sighting(own.time_s), course
 
     def _decide(self, own: _Own, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
-        sighting = self._primary(own, tracks)
+        sighting, course = self._primary(own, tracks)
         if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
                 and sighting.range_m > self._threat_range_m(own)):
             sighting = None
@@ -483,7 +600,6 @@ class SingleObstacleBehaviour(VisionAvoidance):
         gate = self._threat_range_m(own)
         if abs(cfg.engage_range_m - gate) > 1.0:
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
-        course = self._course(own)
         inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
                               own.airspeed_mps, course, sighting)
         was_mission = self.state.mode is AvoidanceMode.MISSION

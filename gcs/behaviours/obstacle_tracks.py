@@ -119,8 +119,35 @@ def frame_obstacles(spec: CameraSpec, image_bgr: np.ndarray, capture_time_s: flo
         raise ValueError(f"frame is {w}x{h}, the avoidance camera is "
                          f"{spec.width_px}x{spec.height_px}")
     config = SegmentationConfig(mode=SegmentationMode.OBSTACLES, min_area_px=min_area_px)
-    return [blob_obstacle(spec, b, capture_time_s, roll_rad, pitch_rad, altitude_m)
-            for b in segment(image_bgr, config)]
+    return merge_fragments([blob_obstacle(spec, b, capture_time_s, roll_rad, pitch_rad,
+                                          altitude_m) for b in segment(image_bgr, config)],
+                           2.0 / spec.focal_px)
+
+
+def merge_fragments(obstacles: list[FrameObstacle], tolerance_rad: float
+                    ) -> list[FrameObstacle]:
+    """Patches of one frame whose bearing spans overlap (within tolerance_rad) joined into one.
+
+    A far post under pixel noise segments into several short patches stacked at one bearing;
+    each would start its own track, with a range from its own (wrong) width, and the tracker
+    would then hold several estimates of one post. Patches at one bearing are one obstacle
+    to the lateral laws (a nearer post hides the farther one anyway), so their union is kept:
+    extreme angles, clipped flags or-ed, areas summed.
+    """
+    out: list[FrameObstacle] = []
+    for ob in sorted(obstacles, key=lambda o: o.left_rad):
+        if out and ob.left_rad <= out[-1].right_rad + tolerance_rad:
+            a = out[-1]
+            out[-1] = FrameObstacle(
+                a.capture_time_s, min(a.left_rad, ob.left_rad), max(a.right_rad, ob.right_rad),
+                min(a.bottom_elevation_rad, ob.bottom_elevation_rad),
+                max(a.top_elevation_rad, ob.top_elevation_rad),
+                a.left_clipped or ob.left_clipped, a.right_clipped or ob.right_clipped,
+                a.bottom_clipped or ob.bottom_clipped, a.top_clipped or ob.top_clipped,
+                a.altitude_m, a.area_px + ob.area_px)
+        else:
+            out.append(ob)
+    return out
 
 
 @dataclass(frozen=True)
@@ -167,6 +194,7 @@ class TrackedObstacle:
     last: FrameObstacle
     top_altitude_m: float
     bottom_altitude_m: float
+    bearing_std_rad: float = math.inf
 
     @property
     def tangent_range_m(self) -> float:
@@ -346,7 +374,8 @@ class ObstacleTracker:
                 bearing_rad=float(wrap_pi(est.bearing_rad)),
                 radius_m=self.config.object_radius_m, range_std_m=est.range_std_m,
                 last_seen_s=track.last_seen_s, last=track.last,
-                top_altitude_m=track.top_altitude_m, bottom_altitude_m=track.bottom_altitude_m))
+                top_altitude_m=track.top_altitude_m, bottom_altitude_m=track.bottom_altitude_m,
+                bearing_std_rad=est.bearing_std_rad))
         out.sort(key=lambda t: t.range_m)
         return out
 

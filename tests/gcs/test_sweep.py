@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from gcs.sweep import (
     SweepOptions,
+    mission_legs,
     parse_gain,
     randomised_scenario,
     summarise,
@@ -28,18 +29,43 @@ SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000), st.floats(0.0, 30.0), st.floats(0.0, 20.0))
-def test_randomised_runs_stay_inside_their_jitter_and_repeat(index: int, start: float,
-                                                             jitter: float) -> None:
+def test_randomised_runs_stay_inside_their_ranges_and_repeat(index: int, start: float,
+                                                             offset: float) -> None:
     base = load_scenario(SINGLE)
-    options = SweepOptions(start_jitter_m=start, obstacle_jitter_m=jitter, max_wind_mps=4.0)
+    options = SweepOptions(start_jitter_m=start, max_offset_m=offset, max_wind_mps=4.0)
     a = randomised_scenario(base, index, options)
     assert a == randomised_scenario(base, index, options)
     dn, de = a.aircraft.north_m - base.aircraft.north_m, a.aircraft.east_m - base.aircraft.east_m
     assert math.hypot(dn, de) <= math.sqrt(2.0) * start + 1e-9
-    for moved, orig in zip(a.obstacles, base.obstacles, strict=True):
-        assert abs(moved.north_m - orig.north_m) <= jitter + 1e-9
-        assert abs(moved.east_m - orig.east_m) <= jitter + 1e-9
-    assert 0.0 <= a.wind.speed_mps <= 4.0 and a.wind.gusts == base.wind.gusts
+    assert abs(a.aircraft.heading_deg - base.aircraft.heading_deg) <= 30.0 + 1e-9
+    # Every post within max_offset_m of a leg, a second one sometimes beside it.
+    legs = mission_legs(base)
+    assert len(base.obstacles) <= len(a.obstacles) <= len(base.obstacles) + 1
+    for moved in a.obstacles:
+        miss = min(_segment_distance(moved.north_m, moved.east_m, leg) for leg in legs)
+        assert miss <= offset + 1e-6
+    assert 0.0 <= a.wind.speed_mps <= 4.0 and a.wind.gusts in ("light", "moderate")
+    assert base.parameters["AIRSPEED_MIN"] + 2.0 <= a.aircraft.airspeed_mps <= 28.0
+    assert 0.1 <= a.link.video_delay_s <= 0.4 and a.link.frame_drop == 0.05
+    assert a.link.video_jitter_s == 0.05
+
+
+def _segment_distance(n: float, e: float, leg: tuple[float, float, float, float]) -> float:
+    n0, e0, n1, e1 = leg
+    dn, de = n1 - n0, e1 - e0
+    t = min(max(((n - n0) * dn + (e - e0) * de) / (dn * dn + de * de), 0.0), 1.0)
+    return math.hypot(n - n0 - t * dn, e - e0 - t * de)
+
+
+def test_the_variants_cover_corners_and_two_posts_in_view() -> None:
+    base = load_scenario(SINGLE)
+    runs = [randomised_scenario(base, i, SweepOptions()) for i in range(200)]
+    assert 0.15 < np.mean([len(r.obstacles) == 5 for r in runs]) < 0.35
+    # Posts at 100 - 300 m after the corner their leg starts at (the originals are at 250).
+    after = [math.hypot(o.north_m - 500.0, o.east_m) for r in runs for o in r.obstacles[1:2]]
+    assert min(after) < 130.0
+    offsets = [abs(o.east_m - 0.0) for r in runs for o in r.obstacles[:1]]
+    assert max(offsets) > 10.0 and min(offsets) < 1.0
 
 
 def test_different_runs_differ() -> None:
@@ -106,4 +132,12 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
     assert len(saved["runs"]) == 2
     streamed = [json.loads(line) for line in (tmp_path / "runs.jsonl").read_text().splitlines()]
     assert sorted(r["index"] for r in streamed) == [0, 1]
-    assert all(r["waypoints_due"] == 0 or r["success"] for r in saved["runs"])
+    for r in saved["runs"]:
+        assert r["success"] is (not r["failures"])
+        assert r["required_clearance_m"] == 4.0  # half the example's 8 m safety margin
+    # Two runs: both are among the 5 lowest, so both report folders are kept.
+    for r in saved["runs"]:
+        folder = Path(r["report_dir"])
+        assert folder.parent == tmp_path / "runs"
+        for name in ("report.json", "ground_track.png", "estimates.png"):
+            assert (folder / name).is_file()

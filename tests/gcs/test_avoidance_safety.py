@@ -1,0 +1,212 @@
+"""Avoidance that is safe under variation (issue 16): the success criterion, and the root
+causes of the flights that failed it, each driven through the behaviour or a whole flight.
+
+* a far post segmented into stacked fragments is one obstacle (one track, one range);
+* a post on the mission leg the aircraft will fly takes command even while the current
+  course misses it; a post seen only cut by the image border does too;
+* the two flights of the issue (sweep run single_obstacles-021; every post moved 6 m east
+  and 12 m south) keep at least half the safety margin.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.behaviours import create_behaviour
+from gcs.behaviours.avoidance import VisionAvoidance
+from gcs.behaviours.obstacle_tracks import frame_obstacles
+from gcs.flight_harness import (
+    SafetyCriteria,
+    estimate_consistency,
+    failure_causes,
+    fly_in_process,
+)
+from gcs.link import MissionItemInt
+from sitl.render import CameraRenderer, RenderOptions
+from sitl.scenario import GcsConfig, Scenario, WindConfig, load_scenario
+from sitl.world import Cylinder, World
+from tests.gcs.test_avoidance import GAINS, ORIGIN, SPEC, _Kinematic
+from vision.geodesy import geodetic_from_ned
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+# -- the vision front end ------------------------------------------------------------------
+
+
+def test_a_post_broken_into_stacked_fragments_is_one_obstacle() -> None:
+    image = np.full((SPEC.height_px, SPEC.width_px, 3), 200, np.uint8)
+    # A red column 3 px wide, cut twice across by noise: three patches at one bearing.
+    for top, bottom in ((30, 50), (53, 70), (74, 95)):
+        image[top:bottom, 100:103] = (0, 0, 220)
+    obstacles = frame_obstacles(SPEC, image, 1.0, 0.0, 0.0, 40.0, min_area_px=5)
+    assert len(obstacles) == 1
+    ob = obstacles[0]
+    assert ob.area_px == 3 * (20 + 17 + 21)
+    assert ob.top_elevation_rad - ob.bottom_elevation_rad > math.radians(20.0)
+
+
+# -- taking command along where the aircraft will fly --------------------------------------
+
+
+def _mission(points_ne: list[tuple[float, float]]) -> list[MissionItemInt]:
+    items = [MissionItemInt(16, x=0, y=0, z=0.0)]
+    for n, e in points_ne:
+        lat, lon, _ = geodetic_from_ned(ORIGIN, n, e, -40.0)
+        items.append(MissionItemInt(16, x=round(math.degrees(lat) * 1e7),
+                                    y=round(math.degrees(lon) * 1e7), z=40.0))
+    return items
+
+
+def _watch(behaviour: VisionAvoidance, world: World, ac: _Kinematic, duration_s: float
+           ) -> list[float]:
+    """Fly `ac` straight (the mission's course) while the behaviour watches: the times it
+    wants command."""
+    renderer = CameraRenderer(world, SPEC, RenderOptions(noise_std=2.0, seed=1))
+    queue: list[tuple[float, object]] = []
+    wanted = []
+    dt, frame_dt, next_frame, index = 0.02, 1.0 / 15.0, 0.0, 0
+    for k in range(round(duration_s / dt)):
+        t = k * dt
+        if t + 1e-9 >= next_frame:
+            next_frame += frame_dt
+            image = renderer.render(np.array([ac.north_m, ac.east_m, -ac.altitude_m]),
+                                    ac.roll_rad, 0.0, ac.yaw_rad, with_mask=False).image_bgr
+            queue.append((t + 0.33, ac.frame(image, t, index)))
+            index += 1
+        while queue and queue[0][0] <= t + 1e-9:
+            behaviour.observe_frame(queue.pop(0)[1])
+        if behaviour.wants_command(ac.inputs(t)):
+            wanted.append(t)
+        ac.step(None, dt)
+    return wanted
+
+
+def _single() -> VisionAvoidance:
+    behaviour = create_behaviour(GcsConfig(behaviour="single_obstacle", gains=dict(GAINS)))
+    assert isinstance(behaviour, VisionAvoidance)
+    return behaviour
+
+
+@pytest.mark.parametrize("with_mission", [False, True])
+def test_a_post_on_the_leg_being_joined_takes_command_though_the_course_misses_it(
+        with_mission: bool) -> None:
+    # The aircraft flies north 25 m east of the leg it is joining; the post stands on the
+    # leg 80 m ahead, 25 m off the present course (clearance_m 10 + R 5 = 15 m).
+    world = World(obstacles=(Cylinder(80.0, 0.0, 5.0, 90.0),))
+    behaviour = _single()
+    if with_mission:
+        behaviour.mission_downloaded(_mission([(0.0, 0.0), (500.0, 0.0)]))
+    wanted = _watch(behaviour, world, _Kinematic(east_m=25.0), 3.0)
+    assert bool(wanted) is with_mission
+
+
+def test_a_post_seen_only_cut_by_the_image_border_takes_command() -> None:
+    # 26.6 deg right at 67 m: its right edge lies beyond the 30 deg half view in every frame,
+    # so no track starts on it; it stands on the leg 30 m east of the course.
+    world = World(obstacles=(Cylinder(60.0, 30.0, 5.0, 90.0),))
+    behaviour = _single()
+    behaviour.mission_downloaded(_mission([(0.0, 30.0), (500.0, 30.0)]))
+    wanted = _watch(behaviour, world, _Kinematic(), 1.5)
+    assert behaviour.tracker.outcomes.get("track_started", 0) == 0
+    assert wanted
+
+
+# -- the success criterion -------------------------------------------------------------------
+
+
+def _report(**over: object) -> dict[str, object]:
+    base: dict[str, object] = {"collided": False, "min_clearance_m": 6.0,
+                               "min_altitude_m": 35.0, "waypoints_reached": 4,
+                               "nonfinite_values_sent": 0, "range_rmse_m": 2.0,
+                               "bearing_rmse_rad": 0.01, "nees_mean": 5.0}
+    return {**base, **over}
+
+
+@pytest.mark.parametrize("over, cause", [
+    ({}, None),
+    ({"min_clearance_m": 0.17}, "clearance 0.17 m < required 4.00 m"),
+    ({"collided": True, "collided_at_s": 31.7}, "collision at 31.7 s"),
+    ({"min_altitude_m": 3.0}, "below the floor"),
+    ({"waypoints_reached": 1}, "1 of 4 waypoints reached"),
+    ({"nonfinite_values_sent": 2}, "2 non-finite values sent"),
+    ({"range_rmse_m": 177.0}, "estimate diverged: range RMSE 177.0 m"),
+    ({"bearing_rmse_rad": 0.2}, "estimate diverged: bearing RMSE 0.200 rad"),
+    ({"nees_mean": 5000.0}, "estimator inconsistent"),
+])
+def test_a_run_succeeds_only_when_safe(over: dict[str, object], cause: str | None) -> None:
+    causes = failure_causes(_report(**over), SafetyCriteria(required_clearance_m=4.0,
+                                                            waypoints_due=4))
+    if cause is None:
+        assert causes == []
+    else:
+        assert len(causes) == 1 and cause in causes[0]
+
+
+def test_estimates_are_judged_against_the_post_their_track_belongs_to() -> None:
+    # Straight north at 22 m/s between two posts; one track holds the west post, but a
+    # second track jumps onto the east post's bearing with the west post's range.
+    world = World(obstacles=(Cylinder(100.0, -20.0, 5.0, 90.0), Cylinder(100.0, 20.0, 5.0, 90.0)))
+    t = np.arange(0.0, 3.0, 0.1)
+    truth = {"time_s": t, "north_m": 22.0 * t, "east_m": 0.0 * t, "yaw_rad": 0.0 * t}
+    rng = np.hypot(100.0 - 22.0 * t, 20.0)
+    west = np.arctan2(-20.0, 100.0 - 22.0 * t)
+    good = np.column_stack([t, rng, west, 0.0 * t, 1.0 + 0.0 * t, 0.01 + 0.0 * t])
+    stats = estimate_consistency(good, truth, world)
+    assert stats.range_rmse_m == pytest.approx(0.0, abs=1e-9)
+    assert stats.nees_mean == pytest.approx(0.0, abs=1e-9)
+    # The same numbers under one track id that half the time points at the east post:
+    # the association is per track, so the wrong half shows as a large error.
+    jumped = good.copy()
+    jumped[15:, 2] = -west[15:]
+    stats = estimate_consistency(jumped, truth, world)
+    assert stats.bearing_rmse_rad is not None and stats.bearing_rmse_rad > 0.2
+    assert stats.nees_mean is not None and stats.nees_mean > 100.0
+
+
+# -- the two flights of the issue ------------------------------------------------------------
+
+
+def sweep_run_021() -> Scenario:
+    """Run 021 of the issue's `gcs sweep --runs 24` (the randomisation as it was then:
+    start, heading, posts, wind and seed of that run, written out)."""
+    base = load_scenario(EXAMPLES / "single_obstacles.toml")
+    posts = [(252.330, 1.986), (502.473, 245.297), (246.284, 502.039), (-2.144, 243.899)]
+    return dataclasses.replace(
+        base, name="single_obstacles-021", seed=754659930,
+        aircraft=dataclasses.replace(base.aircraft, north_m=-2.764, east_m=13.353,
+                                     heading_deg=-5.742),
+        obstacles=[dataclasses.replace(o, north_m=n, east_m=e)
+                   for o, (n, e) in zip(base.obstacles, posts, strict=True)],
+        wind=WindConfig(speed_mps=4.552, from_deg=227.711, gusts="light"))
+
+
+def _flight_causes(scenario_name: str, duration_s: float, scenario: object) -> list[str]:
+    result = fly_in_process(scenario, duration_s=duration_s, plots=False)  # type: ignore[arg-type]
+    rep = result.report
+    assert rep["avoidance_events"], scenario_name
+    return failure_causes(rep, SafetyCriteria(required_clearance_m=4.0))
+
+
+@pytest.mark.slow
+def test_sweep_run_021_clears_the_post_after_the_first_corner() -> None:
+    """Run 021 of `gcs sweep --runs 24`: the post 245 m after the corner at waypoint 1 was
+    only ever seen cut by the image border as the turn swung the view onto it, and its far
+    neighbour split into four tracks; the aircraft flew into it at 31.7 s."""
+    assert _flight_causes("021", 36.0, sweep_run_021()) == []
+
+
+@pytest.mark.slow
+def test_posts_moved_6_m_east_and_12_m_south_are_all_taken_on() -> None:
+    """The issue's second flight: the post on the south leg (6 m east of it) was passed
+    without an avoidance event, 1.6 m from the wing-span sphere in this harness."""
+    base = load_scenario(EXAMPLES / "single_obstacles.toml")
+    moved = dataclasses.replace(base, obstacles=[
+        dataclasses.replace(o, north_m=o.north_m - 12.0, east_m=o.east_m + 6.0)
+        for o in base.obstacles])
+    assert _flight_causes("moved", 62.0, moved) == []
