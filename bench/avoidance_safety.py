@@ -52,10 +52,21 @@ def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str 
     root = None if report_dir is None else str(report_dir / name)
     tasks = [(randomised_scenario(scenario, i, options), options, root) for i in range(runs)]
     bar = tqdm(total=runs, desc=name, disable=quiet, file=sys.stderr)
+    stream = None if report_dir is None else report_dir / f"{name}.runs.jsonl"
+    if stream is not None:
+        stream.parent.mkdir(parents=True, exist_ok=True)
+        stream.unlink(missing_ok=True)
+
+    def finished(index: int, result: dict[str, Any]) -> None:
+        bar.update(1)
+        if stream is not None:  # a campaign cut short still leaves its runs
+            with stream.open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps({"index": index, **result}) + "\n")
+
     t0 = time.perf_counter()
     try:
         results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
-                            on_result=lambda i, r: bar.update(1))
+                            on_result=finished)
     finally:
         bar.close()
     if report_dir is not None:
@@ -72,6 +83,8 @@ def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str 
         "errors": summary["errors"],
         "clearance_m": {k: c[k] for k in ("min", "p1", "p5", "p50")},
         "required_clearance_m": results[0].get("required_clearance_m") if results else None,
+        "min_altitude_m": min((r["min_altitude_m"] for r in results
+                               if r.get("min_altitude_m") is not None), default=None),
         "range_rmse_m_mean": summary["range_rmse_m_mean"],
         "range_rmse_m_max": summary["range_rmse_m_max"],
         "nees_mean_mean": summary["nees_mean_mean"],
@@ -90,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scheduler", default=None)
     parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
     parser.add_argument("--report-dir", type=Path, default=None,
-                        help="keep the failed and the 5 lowest-clearance runs' folders here")
+                        help="<example>.runs.jsonl as runs finish, and the failed and the 5 "
+                        "lowest-clearance runs' folders here")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     names = [n.strip() for n in args.examples.split(",") if n.strip()]

@@ -2,7 +2,8 @@
 and winds, in parallel on Dask, and print the success rate and the clearance distribution.
 
     gcs sweep --scenario S.toml --runs N [--json] [--scheduler ADDR] [--workers W]
-              [--duration S] [--gain NAME=VALUE ...] [--report-dir DIR]
+              [--duration S] [--gain NAME=VALUE ...] [--report-dir DIR] [--index I ...]
+              [--required-clearance M] [--ground-floor M] [--max-wind MPS] [--seed N]
 
 Each run is `gcs.flight_harness.fly_in_process`: the SITL `Simulation` (6-DOF, the scenario's
 gusts), its MAVLink layer and the daemon's `Pipeline` with the scenario's behaviour, talking
@@ -10,15 +11,25 @@ MAVLink bytes in one process, the forward camera rendered and delayed by [link]
 video_delay_s. (Not a SITL subprocess plus a UDP daemon: 100 of those do not fit on two
 cores; the in-process run is the same code path minus the sockets.)
 
-Randomisation of run i (numpy Generator seeded with (base seed, i)): start moved up to
-``start_jitter_m`` sideways and along, heading +-``heading_jitter_deg``; every obstacle moved
-up to ``obstacle_jitter_m`` in north and east; wind speed uniform in [0, ``max_wind_mps``]
-from a uniform direction, the scenario's gust level kept; the scenario's seed replaced (so
-gusts and pixel noise differ).
+Randomisation of run i (numpy Generator seeded with (base seed, i); `SweepOptions`): start
+moved up to ``start_jitter_m`` sideways and along, heading +-``heading_jitter_deg`` (the
+approach angle); every post 0 - ``max_offset_m`` off its leg on either side, and with
+probability ``corner_fraction`` placed within ``corner_range_m`` after the corner its leg
+starts at; with probability ``two_post_fraction`` a second post 30-70 m beyond one of them
+on the other side (two in view at once); wind uniform in [0, ``max_wind_mps``] from a
+uniform direction, light or moderate gusts; airspeed uniform from AIRSPEED_MIN +
+``airspeed_margin_mps`` to ``max_airspeed_mps``; video delay uniform in ``video_delay_s``
+with ``video_jitter_s`` jitter and ``frame_drop``; the scenario's seed replaced (so gusts
+and pixel noise differ). ``--index`` flies only the named runs (a worst seed again).
 
-Success of a run: no collision, and every waypoint the mission is due to reach within the
-flown duration reached (due: along-path distance from the start / airspeed + ``due_margin_s``
-<= duration; with the scenario's own duration that is the whole mission).
+Success of a run (issue 16; `gcs.flight_harness.failure_causes`): the wing-span sphere keeps
+the required clearance from every obstacle (``--required-clearance``, else the scenario's
+[success], else half the gains' safety_margin_m), the altitude stays above the floor, every
+waypoint due is reached (due: along-path distance from the start / airspeed +
+``due_margin_s`` <= duration; with the scenario's own duration that is the whole mission),
+no NaN is sent, and the estimate does not diverge. Every failed run is printed with its
+causes; with ``--report-dir`` the report folders of the failed and the 5 lowest-clearance
+runs are kept under runs/.
 
 Dask: by default a LocalCluster of single-threaded worker processes on 127.0.0.1 (no
 dashboard), one per core unless ``--workers``; ``--scheduler tcp://host:port`` submits to an
@@ -70,8 +81,11 @@ class SweepOptions:
     ground_floor_m: float | None = None
     gains: Mapping[str, float] = dataclasses.field(default_factory=dict)
     base_seed: int = 0
+    indices: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
+        if any(i < 0 for i in self.indices):
+            raise ValueError(f"--index must be >= 0, got {self.indices}")
         if self.runs < 1:
             raise ValueError(f"--runs must be >= 1, got {self.runs}")
         if self.duration_s is not None and not (math.isfinite(self.duration_s)
@@ -361,7 +375,7 @@ def sweep(scenario: Scenario, options: SweepOptions, *, scheduler: str | None = 
     kept under it (`prune_report_dirs`)."""
     root = None if report_root is None else str(report_root)
     tasks = [(randomised_scenario(scenario, i, options), options, root)
-             for i in range(options.runs)]
+             for i in options.indices or range(options.runs)]
 
     def record(index: int, result: Any) -> None:
         if runs_file is not None:
@@ -407,6 +421,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ground-floor", type=float, default=None,
                         help="altitude (m) a run must stay above (default: [success], 10)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
+    parser.add_argument("--index", type=int, action="append", default=[], metavar="I",
+                        help="fly only run I of the sweep (repeatable; e.g. a worst seed)")
     parser.add_argument("--report-dir", type=Path, default=None,
                         help="write runs.jsonl (as runs finish), sweep.json and the report "
                         "folders of the failed and the 5 lowest-clearance runs (runs/) here")
@@ -427,7 +443,8 @@ def _handle(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
         options = SweepOptions(runs=args.runs, duration_s=args.duration, gains=gains,
                                max_wind_mps=args.max_wind, base_seed=args.seed,
                                required_clearance_m=args.required_clearance,
-                               ground_floor_m=args.ground_floor)
+                               ground_floor_m=args.ground_floor,
+                               indices=tuple(args.index))
         # Bad gains and a bad [gcs] table fail here, before any worker starts.
         create_behaviour(randomised_scenario(scenario, 0, options).gcs or GcsConfig())
         if scenario.camera is None or not scenario.camera.front.enabled:

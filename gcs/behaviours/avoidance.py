@@ -551,13 +551,16 @@ class SingleObstacleBehaviour(VisionAvoidance):
         super().__init__(config)
         self.supervisor = SingleObstacleSupervisor(self.gains.supervisor)
         self.state = SupervisorState()
+        self._border_turn: tuple[float, float] | None = None  # (until_s, roll sign)
 
     def _reset_law(self) -> None:
         self.state = SupervisorState()
+        self._border_turn = None
 
     def _primary(self, own: _Own, tracks: list[TrackedObstacle]
-                 ) -> tuple[ObstacleSighting | None, float]:
-        """The sighting the supervisor answers and the course it judges the path along."""
+                 ) -> tuple[ObstacleSighting | None, float, TrackedObstacle | None]:
+        """The sighting the supervisor answers, the course it judges the path along, and
+        (taking command) the threat it comes from."""
         half = 0.5 * self.gains.spec.hfov_rad
         fresh = [t for t in self._fresh(tracks, own.time_s) if abs(t.bearing_rad) < half + 0.2]
         fresh += self._untracked_clipped(own, fresh)
@@ -572,8 +575,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
 
             near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
             if near:
-                return self._sighting(min(near, key=miss)), course
-            return self._fills_view_sighting(own.time_s), course
+                return self._sighting(min(near, key=miss)), course, None
+            return self._fills_view_sighting(own.time_s), course, None
         extra = self.gains["clearance_m"]
         gate = self._threat_range_m(own)
         # Nearest first: where the aircraft flies now (course ray), where its bank takes it,
@@ -582,19 +585,32 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if t.tangent_range_m > gate:
                 continue
             if self._on_path(own, t, course, extra):
-                return self._sighting(t), course
+                return self._sighting(t), course, t
             for predicted in (self._turning_course(own, t, extra),
                               self._leg_course(own, t, extra)):
                 if predicted is not None:
-                    return self._sighting(t), predicted
-        return self._fills_view_sighting(own.time_s), course
+                    return self._sighting(t), predicted, t
+        return self._fills_view_sighting(own.time_s), course, None
 
     def _decide(self, own: _Own, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
-        sighting, course = self._primary(own, tracks)
+        sighting, course, threat = self._primary(own, tracks)
         if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
                 and sighting.range_m > self._threat_range_m(own)):
             sighting = None
+        if self.state.mode is AvoidanceMode.MISSION:
+            if sighting is not None and threat is not None and threat.track_id < 0:
+                # A threat cut by the image border, untracked: its range is only a bound
+                # (the post may be nearer) and the edge law would turn toward the hidden
+                # side. The strongest manoeuvre the limits allow, away from that border,
+                # until it is tracked (the law takes over) or gone for sighting_timeout_s.
+                sign = 1.0 if threat.last.left_clipped else -1.0
+                self._border_turn = (own.time_s + self.gains["sighting_timeout_s"], sign)
+            if self._border_turn is not None and own.time_s <= self._border_turn[0]:
+                roll = self._border_turn[1] * math.radians(self.gains["roll_limit_deg"])
+                return (AttitudeSetpoint(roll, 0.0, own.time_s),
+                        "post cut by the image border: turning away at the roll limit")
+            self._border_turn = None
         # The supervisor's engage gate is engage_range_m; widen it to the TTC gate.
         cfg = self.supervisor.config
         gate = self._threat_range_m(own)

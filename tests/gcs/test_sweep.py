@@ -141,3 +141,25 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
         assert folder.parent == tmp_path / "runs"
         for name in ("report.json", "ground_track.png", "estimates.png"):
             assert (folder / name).is_file()
+
+
+CI_RUNS = (2, 9)
+"""Runs of the default randomisation (base seed 0) that collided or came within 0.1 m in
+the first bench of issue 16 (run 009 flew into a post seen only at the image border after
+the corner at waypoint 1; run 002 passed 0.03 m from one): flown again on every CI run."""
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
+    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(SINGLE), "--workers", "2",
+            "--duration", "60", "--json", "--report-dir", str(tmp_path)]
+    for index in CI_RUNS:
+        args += ["--index", str(index)]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=400, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["runs"] == len(CI_RUNS)
+    assert summary["failed_runs"] == [] and summary["success_rate"] == 1.0
+    assert summary["min_clearance_m"]["min"] >= 4.0
+    names = sorted(r["name"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"])
+    assert names == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
