@@ -22,27 +22,36 @@ def map_tasks(
     workers: int = 2,
     progress: str | None = None,
     quiet: bool = False,
+    on_result: Callable[[int, Any], None] | None = None,
 ) -> list[Any]:
     """[func(item) for item in items], computed on Dask (see the module docstring); with
-    `progress` (its label) a bar on a terminal unless `quiet` (gcs.progress)."""
+    `progress` (its label) a bar on a terminal unless `quiet` (gcs.progress).
+
+    on_result(index, result) is called as each task finishes (completion order): results
+    streamed to a file, for instance."""
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
     if progress is not None:
         from gcs.progress import progress_bar
 
         with progress_bar(len(items), progress, quiet) as bar:
-            return _map_tasks(func, items, scheduler, workers, lambda: bar.update(1))
-    return _map_tasks(func, items, scheduler, workers, None)
+            def step(index: int, result: Any) -> None:
+                bar.update(1)
+                if on_result is not None:
+                    on_result(index, result)
+
+            return _map_tasks(func, items, scheduler, workers, step)
+    return _map_tasks(func, items, scheduler, workers, on_result)
 
 
 def _map_tasks(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str | None,
-               workers: int, step: Callable[[], object] | None) -> list[Any]:
+               workers: int, on_result: Callable[[int, Any], None] | None) -> list[Any]:
     if scheduler is None and workers == 0:
         out = []
-        for item in items:
+        for i, item in enumerate(items):
             out.append(func(item))
-            if step is not None:
-                step()
+            if on_result is not None:
+                on_result(i, out[-1])
         return out
     # dask.distributed is untyped; imported lazily so that workers=0 needs no Dask at all.
     distributed: Any = importlib.import_module("dask.distributed")
@@ -50,10 +59,15 @@ def _map_tasks(func: Callable[[Any], Any], items: Sequence[Any], scheduler: str 
 
     def gather(client: Any) -> list[Any]:
         futures = client.map(func, list(items), pure=False)
-        if step is not None:
-            for _ in distributed.as_completed(futures):
-                step()
-        return list(client.gather(futures))
+        if on_result is None:
+            return list(client.gather(futures))
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[Any] = [None] * len(futures)
+        for future in distributed.as_completed(futures):
+            i = index[future.key]
+            results[i] = future.result()
+            on_result(i, results[i])
+        return results
 
     if scheduler is not None:
         with Client(scheduler) as client:

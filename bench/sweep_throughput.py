@@ -53,8 +53,7 @@ def measure(scenario_path: Path, runs: int, workers: int, duration_s: float | No
     scenario = load_scenario(scenario_path)
     options = SweepOptions(runs=runs, duration_s=duration_s)
     duration = scenario.duration_s if duration_s is None else duration_s
-    tasks = [(randomised_scenario(scenario, i, options), duration_s, options.due_margin_s)
-             for i in range(runs)]
+    tasks = [(randomised_scenario(scenario, i, options), options, None) for i in range(runs)]
 
     def progress(index: int, result: dict[str, Any]) -> None:
         if not quiet:

@@ -17,14 +17,14 @@ DO_SET_MODE and the HEARTBEAT. The clock is the simulation's; loop latency is me
 the wall clock (time.perf_counter) from the arrival of a frame to the setpoint it caused.
 
 Truth (for the report): the aircraft's state every step, and the world's exact geometry:
-collided (sphere of half the wing span against every obstacle), min_clearance_m, the true
+collided (sphere of half the wing span against every obstacle), min_clearance_m (of that
+sphere: 0 at contact), min_altitude_m, non-finite numbers sent, the true
 range/bearing of the obstacle each estimate refers to (range_rmse_m, bearing_rmse_rad).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections import deque
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from flighttest.estimate_truth import truth_for_estimates
+from flighttest.estimate_truth import estimate_consistency
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import create_behaviour
 from gcs.config_schema import GcsConfig
@@ -83,6 +83,65 @@ def _pack(parser: Any, msg: Any) -> bytes:
     return bytes(msg.pack(parser))
 
 
+@dataclass(frozen=True)
+class SafetyCriteria:
+    """What makes a flight a success (issue 16): the aircraft's sphere keeps at least
+    required_clearance_m from every obstacle, its altitude never goes below ground_floor_m,
+    it reaches waypoints_due waypoints, sends no non-finite number, and its estimator stays
+    consistent (range RMSE <= max_range_rmse_m, bearing RMSE <= max_bearing_rmse_rad, mean
+    NEES <= max_nees against the associated posts).
+
+    The estimator limits flag divergence, not imperfection: a diverged or mis-associated
+    track (issue 16: 177 m and 0.2 rad) is far beyond them, while good flights measure 3-5 m,
+    0.02-0.06 rad and a NEES of about 20 (the filter is over-confident by about ten times
+    against the 2 of a consistent one: a known weakness, reported per run as nees_mean)."""
+
+    required_clearance_m: float = 4.0
+    ground_floor_m: float = 10.0
+    waypoints_due: int = 0
+    max_range_rmse_m: float = 25.0
+    max_bearing_rmse_rad: float = 0.1
+    max_nees: float = 200.0
+
+
+def failure_causes(report: dict[str, Any], criteria: SafetyCriteria) -> list[str]:
+    """Why a flight's report fails `criteria`, one phrase a cause; [] for a success."""
+    causes = []
+    if report.get("collided"):
+        causes.append(f"collision at {report.get('collided_at_s')} s")
+    clearance = report.get("min_clearance_m")
+    if clearance is not None and clearance < criteria.required_clearance_m:
+        causes.append(f"clearance {clearance:.2f} m < required "
+                      f"{criteria.required_clearance_m:.2f} m")
+    altitude = report.get("min_altitude_m")
+    if altitude is not None and altitude < criteria.ground_floor_m:
+        causes.append(f"altitude {altitude:.1f} m below the floor {criteria.ground_floor_m} m")
+    if report.get("waypoints_reached", 0) < criteria.waypoints_due:
+        causes.append(f"{report.get('waypoints_reached')} of {criteria.waypoints_due} "
+                      "waypoints reached")
+    if report.get("nonfinite_values_sent", 0):
+        causes.append(f"{report['nonfinite_values_sent']} non-finite values sent")
+    rr, br, nees = (report.get(k) for k in ("range_rmse_m", "bearing_rmse_rad", "nees_mean"))
+    if rr is not None and rr > criteria.max_range_rmse_m:
+        causes.append(f"estimate diverged: range RMSE {rr:.1f} m > {criteria.max_range_rmse_m}")
+    if br is not None and br > criteria.max_bearing_rmse_rad:
+        causes.append(f"estimate diverged: bearing RMSE {br:.3f} rad > "
+                      f"{criteria.max_bearing_rmse_rad}")
+    if nees is not None and nees > criteria.max_nees:
+        causes.append(f"estimator inconsistent: mean NEES {nees:.0f} > {criteria.max_nees:.0f}")
+    return causes
+
+
+def _nonfinite_values(msg: Any) -> int:
+    """How many numbers of one outgoing MAVLink message are NaN or infinite."""
+    count = 0
+    for name in msg.get_fieldnames():
+        value = getattr(msg, name)
+        values = value if isinstance(value, list | tuple) else [value]
+        count += sum(1 for v in values if isinstance(v, float) and not math.isfinite(v))
+    return count
+
+
 def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                    report_dir: Path | None = None, plots: bool = True) -> FlightResult:
     """Fly `scenario` with its [gcs] behaviour in the loop (module docstring); the report.
@@ -103,6 +162,16 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                           azimuth_deg=cam.azimuth_deg, depression_deg=cam.depression_deg)
     pipeline = Pipeline(PipelineConfig(setpoint_rate_hz=gcs.setpoint_rate_hz, vision=vision),
                         behaviour)
+    mission_downloaded = getattr(behaviour, "mission_downloaded", None)
+    if callable(mission_downloaded):
+        # What the daemon's mission download hands over (gcs.daemon), without the link.
+        from gcs.laser_flight import home_item, int_item_from_wire
+
+        from sitl.mavlink_mission import wire_from_item
+        from sitl.mavlink_vehicle import DEFAULT_ORIGIN
+
+        mission_downloaded([home_item(sim), *(int_item_from_wire(wire_from_item(
+            i, DEFAULT_ORIGIN)) for i in sim.mission.items)])
     gcs_mav = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser = MavlinkVideoParser(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser.robust_parsing = True
@@ -122,6 +191,7 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     next_frame_s = 0.0
     video: deque[tuple[float, list[bytes]]] = deque()
     delay_s = scenario.link.video_delay_s
+    jitter_s = scenario.link.video_jitter_s
 
     end_s = scenario.duration_s if duration_s is None else duration_s
     steps = round(end_s / sim.control_period_s)
@@ -133,6 +203,11 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     # Wall time from a frame's arrival (its packets) to the pipeline's answer: decode,
     # segmentation, tracking, the law and the setpoint, i.e. the ground station's loop.
     frame_loop_s: list[float] = []
+    nonfinite = 0
+    # The camera frame at the closest approach so far (a snapshot for the report folder).
+    last_image: np.ndarray | None = None
+    snapshot: np.ndarray | None = None
+    snapshot_clearance = math.inf
 
     def deliver(chunks: list[bytes]) -> None:
         for chunk in chunks:
@@ -141,6 +216,8 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                     continue
                 replies = pipeline.on_message(msg, time.perf_counter())
                 if replies:
+                    nonlocal nonfinite
+                    nonfinite += sum(_nonfinite_values(r) for r in replies)
                     for reply in replies:
                         conn.inject(_pack(gcs_mav, reply))
                     pipeline.note_sent(replies, time.perf_counter())
@@ -160,13 +237,23 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
                     frame.image_bgr, sim.time_boot_ms, pos[0], pos[1], pos[2],
                     float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
                     vehicle.origin)
-                video.append((now + delay_s, sender.pack_all(messages)))
+                late = delay_s + (float(rng.uniform(0.0, jitter_s)) if jitter_s > 0.0 else 0.0)
+                video.append((now + late, sender.pack_all(messages)))
+                if report_dir is not None:
+                    last_image = frame.image_bgr
+        if video and len(video) > 1 and video[-1][0] < video[-2][0]:
+            # Jitter reorders nothing: the radio is a FIFO (sitl.link_model preserve_order).
+            video[-1] = (video[-2][0], video[-1][1])
         deliver(conn.take())
         while video and video[0][0] <= now + 1e-9:
             t0 = time.perf_counter()
             deliver(video.popleft()[1])
             frame_loop_s.append(time.perf_counter() - t0)
-        clearance = float(world.clearance_m(pos)[0]) if world.obstacles else math.inf
+        # The wing-span sphere's clearance, as the SITL reports it (sitl.sensor_streams).
+        clearance = (float(world.clearance_m(pos)[0]) - AIRCRAFT_RADIUS_M if world.obstacles
+                     else math.inf)
+        if clearance < snapshot_clearance and last_image is not None:
+            snapshot_clearance, snapshot = clearance, last_image
         for key, value in (("time_s", now), ("north_m", pos[0]), ("east_m", pos[1]),
                            ("altitude_m", -pos[2]), ("yaw_rad", float(s.yaw_rad[0])),
                            ("roll_rad", float(s.roll_rad[0])), ("clearance_m", clearance)):
@@ -177,8 +264,10 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     wall = time.perf_counter() - wall0
     truth = {k: np.asarray(v) for k, v in cols.items()}
     brep = behaviour.report()
-    estimates = np.asarray(brep.pop("estimates", []), dtype=float).reshape(-1, 3)
-    range_rmse, bearing_rmse, _ = truth_for_estimates(estimates, truth, world)
+    estimates = np.asarray(brep.pop("estimates", []), dtype=float)
+    estimates = estimates.reshape(-1, estimates.shape[1] if estimates.ndim == 2 else 3)
+    consistency = estimate_consistency(estimates, truth, world)
+    range_rmse, bearing_rmse = consistency.range_rmse_m, consistency.bearing_rmse_rad
     visited = {p.index for p in sim.passes}
     n_items = len(sim.mission.items)
     report: dict[str, Any] = {
@@ -190,11 +279,16 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
         "collided_at_s": collided_at,
         "min_clearance_m": (float(np.min(truth["clearance_m"]))
                             if truth["clearance_m"].size and world.obstacles else None),
+        "min_altitude_m": (float(np.min(truth["altitude_m"])) if truth["altitude_m"].size
+                           else None),
+        "aircraft_radius_m": AIRCRAFT_RADIUS_M,
         "waypoints_reached": sim.waypoints_reached,
         "mission_completed": len(visited) >= n_items,
         "avoidance_events": brep.get("avoidance_events", []),
         "range_rmse_m": range_rmse,
         "bearing_rmse_rad": bearing_rmse,
+        "nees_mean": consistency.nees_mean,
+        "nonfinite_values_sent": nonfinite,
         "setpoint_rate_hz": pipeline.setpoint_rate_hz(),
         "loop_latency_ms_p99": (float(np.percentile(frame_loop_s, 99) * 1e3)
                                 if frame_loop_s else None),
@@ -205,8 +299,13 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     }
     if report_dir is not None:
         report_dir.mkdir(parents=True, exist_ok=True)
-        (report_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n",
-                                                encoding="utf-8")
+        from wireformat.report_json import report_json
+
+        (report_dir / "report.json").write_text(report_json(report), encoding="utf-8")
+        if snapshot is not None:
+            import cv2
+
+            cv2.imwrite(str(report_dir / "camera_closest_approach.png"), snapshot)
         if plots:
             from flighttest.avoidance_plots import (
                 plot_altitude_profile,

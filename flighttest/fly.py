@@ -28,7 +28,7 @@ from flighttest.avoidance_plots import write_truth_figures
 from flighttest.prior_map import prior_map
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import PriorMapUser, ReportWriter, create_behaviour
-from gcs.behaviours.avoidance import VisionAvoidance
+from gcs.behaviours.avoidance import ESTIMATE_COLUMNS, VisionAvoidance
 from gcs.behaviours.step_response import step_summary_lines
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.config_schema import GcsConfig
@@ -191,7 +191,7 @@ async def fly(scenario_path: Path, scenario: Scenario, speedup: float, report_di
     if isinstance(daemon.behaviour, VisionAvoidance):
         # Estimate errors against the SITL truth log and the world, and the flight's plots.
         write_truth_figures(report_dir, scenario, np.asarray(
-            daemon.behaviour.estimate_log, dtype=float).reshape(-1, 3))
+            daemon.behaviour.estimate_log, dtype=float).reshape(-1, ESTIMATE_COLUMNS))
     for line in summary_lines(merged):
         stdout.write(line + "\n")
     stdout.write(f"report: {report_dir / REPORT_FILE}\n")

@@ -118,7 +118,7 @@ def handle_tracking_sweep(args: argparse.Namespace, scenario: Scenario) -> int:
     from gcs.progress import progress_bar
 
     try:
-        grid = wind_grid(args.max_wind, args.runs)
+        grid = wind_grid(5.0 if args.max_wind is None else args.max_wind, args.runs)
         gains = dict(parse_gain(g) for g in args.gain)
         tasks = [(tracking_variant(scenario, i, s, d, gains), args.duration)
                  for i, (s, d) in enumerate(grid)]

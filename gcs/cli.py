@@ -294,10 +294,19 @@ def _configure_sweep(parser: argparse.ArgumentParser) -> None:
                         help="seconds flown per run (default: the scenario's duration)")
     parser.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                         help="override one [gcs.gains] entry (e.g. k1_per_s=0.01)")
-    parser.add_argument("--max-wind", type=float, default=5.0, help="max wind speed, m/s")
+    parser.add_argument("--max-wind", type=float, default=None,
+                        help="max wind speed, m/s (default: 8 for avoidance, 5 for tracking)")
+    parser.add_argument("--required-clearance", type=float, default=None,
+                        help="clearance (m) of the wing-span sphere a run must keep (default: "
+                        "the scenario's [success], else half the gains' safety_margin_m)")
+    parser.add_argument("--ground-floor", type=float, default=None,
+                        help="altitude (m) a run must stay above (default: [success], 10)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
+    parser.add_argument("--index", type=int, action="append", default=[], metavar="I",
+                        help="fly only run I of the sweep (repeatable; e.g. a worst seed)")
     parser.add_argument("--report-dir", type=Path, default=None,
-                        help="write runs.jsonl (as runs finish) and sweep.json here")
+                        help="write runs.jsonl (as runs finish), sweep.json and the report "
+                        "folders of the failed and the 5 lowest-clearance runs (runs/) here")
 
 
 def _sweep(args: argparse.Namespace, environ: Mapping[str, str]) -> int:

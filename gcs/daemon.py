@@ -61,7 +61,7 @@ from gcs.behaviour_switch import (
     switch_messages,
     unconsumed_marker,
 )
-from gcs.behaviours import Behaviour, MissionPlanner, TargetTaker, create_behaviour
+from gcs.behaviours import Behaviour, MissionPlanner, MissionReader, TargetTaker, create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
 from gcs.config_schema import GcsConfig
@@ -82,6 +82,7 @@ INBOX_SIZE = 4096
 # asyncio passes a task woken by a future through the ready queue once: two yields let it run
 # (and send) before the pipeline answers the TIMESYNC request behind it.
 _SETTLE_YIELDS = 2
+
 
 
 class _KeyValueFormatter(logging.Formatter):
@@ -325,7 +326,7 @@ class Daemon:
             self._send(session, out)
         self._log_new_events(session)
         if (behaviour is not None and self._group is not None and not session.missions_started
-                and isinstance(behaviour, MissionPlanner)):
+                and isinstance(behaviour, MissionReader)):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{system_id}"))
@@ -463,7 +464,7 @@ class Daemon:
         sid = session.system_id
         self._session_tasks.append(self._group.create_task(self._read_limits(session),
                                                            name=f"limits:{sid}"))
-        if isinstance(session.behaviour, MissionPlanner):
+        if isinstance(session.behaviour, MissionReader):
             session.missions_started = True
             self._session_tasks.append(self._group.create_task(self._missions(session),
                                                                name=f"missions:{sid}"))
@@ -643,7 +644,8 @@ class Daemon:
                   pitch_max_rad=f"{lim.pitch_max_rad:.4f}", system_id=session.system_id)
 
     async def _missions(self, session: VehicleSession) -> None:
-        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation): download
+        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation), or only
+        reads them (`mission_downloaded` without `take_mission`): download
         the vehicle's mission once and hand it over, then upload whatever the behaviour asks
         for, newest first, reporting each outcome back. Mission traffic goes over the link
         directly (like the limits); the tlog has it as link traffic. A behaviour switched in at run
@@ -653,7 +655,11 @@ class Daemon:
         served: object = None
         while True:
             behaviour = session.behaviour
-            if not isinstance(behaviour, MissionPlanner):
+            plans = isinstance(behaviour, MissionPlanner)
+            # A behaviour that only reads the mission (the vision avoidance looks along its
+            # legs) gets it handed over too, and uploads nothing.
+            if not plans and not (isinstance(behaviour, MissionReader)
+                                  and served is not behaviour):
                 await self.ticks.wait(0.05)
                 continue
             vehicle = self.vehicle_link(sid)
@@ -666,12 +672,15 @@ class Daemon:
                 except LinkError as exc:
                     log_event("mission_download_failed", logging.WARNING, error=str(exc),
                               system_id=sid)
-                    await asyncio.sleep(0.2)
+                    # A reader (no plans to upload) flies on without it: ask again seldom.
+                    await asyncio.sleep(0.2 if plans else 5.0)
                     continue
                 log_event("mission_downloaded", items=len(downloaded), system_id=sid)
-            if served is not behaviour:
+            if served is not behaviour and isinstance(behaviour, MissionReader):
                 served = behaviour
                 behaviour.mission_downloaded(downloaded)
+            if not isinstance(behaviour, MissionPlanner):
+                continue
             plan = behaviour.take_mission()
             if plan is None:
                 await self.ticks.wait(0.02)

@@ -34,6 +34,7 @@ from gcs.behaviours.interface import (
     FrameObserver,
     IdleBehaviour,
     MissionPlanner,
+    MissionReader,
     PriorMapUser,
     RawFrameObserver,
     ReportWriter,
@@ -87,6 +88,7 @@ for _name, _factory in _BUILTINS.items():
 
 __all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
            "DistanceObservation", "DistanceObserver", "FrameObservation", "FrameObserver",
-           "IdleBehaviour", "MissionPlanner", "PriorMapUser", "RawFrameObserver",
+           "IdleBehaviour", "MissionPlanner",
+    "MissionReader", "PriorMapUser", "RawFrameObserver",
            "ReportWriter", "TargetTaker", "behaviour_names", "create_behaviour",
            "register_behaviour"]

@@ -120,6 +120,14 @@ class DistanceObserver(Protocol):
 
 
 @runtime_checkable
+class MissionReader(Protocol):
+    """A behaviour that reads the vehicle's mission (the vision avoidance looks along its
+    legs): the daemon downloads it into `mission_downloaded` and uploads nothing."""
+
+    def mission_downloaded(self, items: list[MissionItemInt]) -> None: ...
+
+
+@runtime_checkable
 class MissionPlanner(Protocol):
     """A behaviour that flies by mission uploads: the daemon downloads the vehicle's mission
     into `mission_downloaded`, polls `take_mission` (item 0 = home; None: nothing new),

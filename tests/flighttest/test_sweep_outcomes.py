@@ -32,6 +32,6 @@ RECORDED_20S = {
 def test_fixed_seed_sweep_run_flies_exactly_as_recorded_before_the_speed_work(
         index: int) -> None:
     scenario = randomised_scenario(load_scenario(SINGLE), index, SweepOptions(runs=2))
-    result = run_one((scenario, 20.0, SweepOptions().due_margin_s))
+    result = run_one((scenario, SweepOptions(duration_s=20.0), None))
     assert "error" not in result
     assert {k: result[k] for k in RECORDED_20S[index]} == RECORDED_20S[index]
