@@ -1,9 +1,11 @@
-"""The sweep's flights are deterministic in their seeds, and the speed work did not move them.
+"""The sweep's flights are deterministic in their seeds, to the last bit.
 
-The expected figures were recorded with `flighttest.sweep.run_one` at commit 0d1dc4c, before the
-hot paths of issue 19 (the 6-DOF state cache, the vectorised obstacle distances, the
-direct ENCAPSULATED_DATA packer, ...) were rewritten: every one of those rewrites must give
-the same numbers to the last bit, so the comparison is exact.
+The figures were first recorded at commit 0d1dc4c, before the hot paths of issue 19 (the
+6-DOF state cache, the vectorised obstacle distances, the direct ENCAPSULATED_DATA packer, ...)
+were rewritten, and every rewrite gave the same numbers. They were recorded again after the
+autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance changes of issue
+16 (threats along the mission legs, border-clipped posts, fragment merging), which change the
+flights on purpose. A change that moves them must say why in its commit.
 """
 
 from __future__ import annotations
@@ -19,17 +21,17 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 17.678030310367838, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 3.2675918593678093,
-        "bearing_rmse_rad": 0.011731385884429613},
-    1: {"collided": False, "min_clearance_m": 15.517475395941421, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 1.4205234100801538,
-        "bearing_rmse_rad": 0.028269658250191315},
+    0: {"collided": False, "min_clearance_m": 20.199776080025433, "waypoints_reached": 0,
+        "avoidance_events": 2, "range_rmse_m": 5.076996503156726,
+        "bearing_rmse_rad": 0.024001104280109615},
+    1: {"collided": False, "min_clearance_m": 11.260345375047812, "waypoints_reached": 1,
+        "avoidance_events": 2, "range_rmse_m": 3.748539274258339,
+        "bearing_rmse_rad": 0.05864706063421018},
 }
 
 
 @pytest.mark.parametrize("index", sorted(RECORDED_20S))
-def test_fixed_seed_sweep_run_flies_exactly_as_recorded_before_the_speed_work(
+def test_fixed_seed_sweep_run_flies_exactly_as_recorded(
         index: int) -> None:
     scenario = randomised_scenario(load_scenario(SINGLE), index, SweepOptions(runs=2))
     result = run_one((scenario, SweepOptions(duration_s=20.0), None))
