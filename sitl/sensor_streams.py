@@ -53,8 +53,9 @@ from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor
 from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, DelayLine, with_bandwidth
 from sitl.link_model import LinkConfig as DelayLineConfig
 from sitl.lockstep import Lockstep
+from sitl.mavlink_server import MavlinkServer
 from sitl.mavlink_transport import parse_endpoint_url
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN, MavlinkServer
+from sitl.mavlink_vehicle_base import DEFAULT_ORIGIN
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.rtp_stream import RtpJpegSender, parse_stream_url
 from sitl.scenario import Scenario, load_scenario

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from sitl.cli import EXIT_BAD_INPUT, EXIT_OK, main, parse_run_options
-from sitl.mavlink_vehicle import COUNTERS, mavlink_attachments
+from sitl.mavlink_server import mavlink_attachments
+from sitl.mavlink_vehicle_base import COUNTERS
 from tests.sitl.mavlink_harness import scenario_text
 
 
