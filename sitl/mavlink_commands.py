@@ -10,6 +10,7 @@ from typing import Any, ClassVar
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
+from sitl.arming import FORCE_ARM_MAGIC, prearm_failures
 from sitl.mavlink_link import GcsLink
 from sitl.mavlink_mission_protocol import MissionProtocol
 from sitl.mavlink_vehicle_base import FORCE_DISARM_MAGIC
@@ -51,18 +52,35 @@ class CommandHandlers(MissionProtocol):
         return handler(self, link, p, frame)
 
     def _cmd_arm_disarm(self, link: GcsLink, p: tuple[float, ...], frame: int | None) -> int:
+        """ArduPlane's arm / disarm (`sitl.arming`): pre-arm checks unless forced; a disarm
+        in flight needs the force magic."""
         if p[0] == 1.0:
+            if self.ctx.armed:
+                return int(mav.MAV_RESULT_ACCEPTED)
+            if p[1] != FORCE_ARM_MAGIC:
+                failures = prearm_failures(self.sim, self.params.get("ARMING_CHECK") or 0.0)
+                if failures:
+                    for reason in failures:
+                        self.statustext(mav.MAV_SEVERITY_CRITICAL, f"PreArm: {reason}", link)
+                    return int(mav.MAV_RESULT_FAILED)
             self.ctx.armed = True
+            self.sim.set_armed(True)
             return int(mav.MAV_RESULT_ACCEPTED)
         if p[0] != 0.0:
             return int(mav.MAV_RESULT_DENIED)
+        if self.sim.on_ground:
+            self.ctx.armed = False
+            self.sim.set_armed(False)
+            return int(mav.MAV_RESULT_ACCEPTED)
         if p[1] != FORCE_DISARM_MAGIC:
             self.statustext(mav.MAV_SEVERITY_WARNING, "Disarm refused: flying (force with "
                             "param2 = 21196)", link)
             return int(mav.MAV_RESULT_FAILED)
         self.ctx.armed = False
-        self.statustext(mav.MAV_SEVERITY_WARNING, "Disarmed in flight: the SITL has no engine "
-                        "cut, the autopilot keeps flying", link)
+        self.sim.set_armed(False)
+        if not self.sim.ground_start:
+            self.statustext(mav.MAV_SEVERITY_WARNING, "Disarmed in flight: the SITL has no "
+                            "engine cut, the autopilot keeps flying", link)
         return int(mav.MAV_RESULT_ACCEPTED)
 
     def _set_mode(self, link: GcsLink, base_mode: float, custom_mode: float) -> int:

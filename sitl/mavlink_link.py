@@ -95,7 +95,7 @@ class GcsLink:
 
 @dataclass
 class MissionUpload:
-    """A mission upload in progress (the vehicle drives it with MISSION_REQUEST_INT)."""
+    """A mission upload in progress (the vehicle drives it with MISSION_REQUEST)."""
 
     link: GcsLink
     peer: tuple[int, int]

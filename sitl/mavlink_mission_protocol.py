@@ -88,7 +88,9 @@ class MissionProtocol(VehicleBase):
     def _request_item(self, upload: MissionUpload) -> None:
         seq = len(upload.items)
         upload.requested_wall_s = self._monotonic()
-        self.send(mav.MAVLink_mission_request_int_message(
+        # ArduPilot's MissionItemProtocol::queued_request_send asks with MISSION_REQUEST
+        # (the ground station may answer with MISSION_ITEM_INT or MISSION_ITEM).
+        self.send(mav.MAVLink_mission_request_message(
             upload.peer[0], upload.peer[1], seq, mav.MAV_MISSION_TYPE_MISSION), link=upload.link)
 
     def _service_upload(self) -> None:

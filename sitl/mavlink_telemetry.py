@@ -26,15 +26,25 @@ from vision.geodesy import GeodeticOrigin, geodetic_from_ned
 SITL_UID = int.from_bytes(b"SITLPLNE", "big")
 """AUTOPILOT_VERSION.uid: MAVSDK keys its system on it; fixed, as one SITL is one board."""
 
-# ArduPlane 4.5.0, release build (FIRMWARE_VERSION_TYPE_OFFICIAL = 255).
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255
+# ArduPlane 4.7.0-dev (FIRMWARE_VERSION_TYPE_DEV = 0), as the reference SITL reports it.
+FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | 0
 
 CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_FTP
                 | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_TERRAIN
+                | mav.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION
+                | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+"""ArduPlane 4.7's 62319. Advertised as it is, though the SITL answers MAVFTP with NAKs (the
+client falls back to the parameter protocol), fence and rally uploads with UNSUPPORTED, and
+has no terrain or compass calibration: a client must already cope with each refusal on a
+real ArduPlane built without those features."""
 
 # The sensors a fixed-wing ArduPlane reports, all present, enabled and healthy in the SITL.
 SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -49,6 +59,14 @@ SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCE
            | mav.MAV_SYS_STATUS_PREARM_CHECK)
 
 
+INITIALISING_MODE = 8
+"""ArduPlane's custom_mode while it boots (Mode::Number::INITIALISING)."""
+
+NAVIGATING_MODES = frozenset({FlightMode.AUTO, FlightMode.RTL, FlightMode.LOITER,
+                              FlightMode.GUIDED, FlightMode.CIRCLE, FlightMode.TAKEOFF})
+"""The modes ArduPlane's HEARTBEAT marks GUIDED_ENABLED."""
+
+
 @dataclass
 class TelemetryContext:
     """What the builders read besides the simulation."""
@@ -59,6 +77,12 @@ class TelemetryContext:
     armed: bool = True
     has_mission: bool = True
     mission_count: int = 0  # items without home
+    initialising: bool = False  # booting (ground start): HEARTBEAT says INITIALISING
+    on_ground: bool = False
+
+    @property
+    def flying(self) -> bool:
+        return not self.on_ground
 
     @property
     def home_geodetic(self) -> tuple[float, float, float]:
@@ -74,19 +98,37 @@ def _heading_deg(yaw_rad: float) -> float:
     return math.degrees(yaw_rad) % 360.0
 
 
-def heartbeat(ctx: TelemetryContext) -> mav.MAVLink_message:
-    """ArduPlane's HEARTBEAT: custom_mode = mode number, base_mode flags as ArduPlane sets
-    them (it never sets AUTO_ENABLED)."""
-    mode = ctx.sim.mode
-    base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode in (FlightMode.AUTO, FlightMode.RTL, FlightMode.LOITER, FlightMode.GUIDED,
-                FlightMode.CIRCLE):
+def base_mode(mode: FlightMode, armed: bool, initialising: bool = False) -> int:
+    """ArduPlane's HEARTBEAT base_mode (GCS_MAVLINK_Plane::base_mode): CUSTOM_MODE_ENABLED;
+    GUIDED_ENABLED in the navigating modes; STABILIZE_ENABLED in all but MANUAL;
+    MANUAL_INPUT_ENABLED in all (stick mixing is on by default); SAFETY_ARMED when armed --
+    none but CUSTOM_MODE_ENABLED while initialising. AUTO armed: 217, MANUAL disarmed: 65."""
+    base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if initialising:
+        return int(base)
+    base |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    if mode != FlightMode.MANUAL:
+        base |= mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode in NAVIGATING_MODES:
         base |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
-    if ctx.armed:
+    if armed:
         base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-    status = mav.MAV_STATE_ACTIVE if ctx.armed else mav.MAV_STATE_STANDBY
+    return int(base)
+
+
+def heartbeat(ctx: TelemetryContext) -> mav.MAVLink_message:
+    """ArduPlane's HEARTBEAT: custom_mode = mode number (INITIALISING = 8 while booting),
+    `base_mode`, and system_status as GCS_Plane::vehicle_system_status: CALIBRATING while
+    initialising, ACTIVE while flying (armed or not), STANDBY on the ground."""
+    mode = ctx.sim.mode
+    if ctx.initialising:
+        return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING,
+                                             mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                             base_mode(mode, False, True), INITIALISING_MODE,
+                                             mav.MAV_STATE_CALIBRATING, 3)
+    status = mav.MAV_STATE_ACTIVE if ctx.flying else mav.MAV_STATE_STANDBY
     return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                         base, int(mode), status, 3)
+                                         base_mode(mode, ctx.armed), int(mode), status, 3)
 
 
 def sys_status(ctx: TelemetryContext) -> mav.MAVLink_message:

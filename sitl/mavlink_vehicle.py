@@ -12,7 +12,7 @@ sequence numbers per link and component) and two `sitl.link_model.DelayLine`s --
 messages and downlink packets -- configured from the endpoint URL (`?delay=&loss=`), so
 delay and loss act per message on the simulation clock. Replies go to the link a request
 came on; PARAM_VALUE after a set, STATUSTEXT and streams go to every link. Stream rates
-(SRn_* parameters, REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL) are per endpoint n.
+(MAVn_* parameters, REQUEST_DATA_STREAM, SET_MESSAGE_INTERVAL) are per endpoint n.
 
 `service()` is the whole loop body: accept, read, parse, deliver due uplink messages, run
 the mission-upload retries, send due streams, deliver due downlink packets. The attachment
@@ -69,24 +69,27 @@ class MavlinkVehicle(CommandHandlers):
     """ArduPlane's MAVLink behaviour over one `Simulation`; see the module docstring."""
 
     # ------------------------------------------------------------- parameters
-    def _param_value(self, name: str) -> mav.MAVLink_message:
+    def _param_value(self, name: str, by_name: bool = False) -> mav.MAVLink_message:
+        """PARAM_VALUE of `name` with its ArduPlane type; a read by name is answered with
+        param_index 65535, as ArduPilot does (it does not look the index up)."""
         value = self.params.get(name)
         index = self.params.index_of(name)
         assert value is not None and index is not None
-        return mav.MAVLink_param_value_message(name.encode(), value, mav.MAV_PARAM_TYPE_REAL32,
-                                               len(self.params), index)
+        return mav.MAVLink_param_value_message(name.encode(), value,
+                                               self.params.param_type(name),
+                                               len(self.params), 65535 if by_name else index)
 
     def _on_param_request_list(self, link: GcsLink, msg: Any) -> None:
         for name in self.params.names:
             self.send(self._param_value(name), link=link)
 
     def _on_param_request_read(self, link: GcsLink, msg: Any) -> None:
-        name = (self.params.name_at(msg.param_index) if msg.param_index >= 0
-                else _param_name(msg.param_id))
+        by_name = msg.param_index < 0
+        name = _param_name(msg.param_id) if by_name else self.params.name_at(msg.param_index)
         if name is None or self.params.get(name) is None:
             self.counters["mavlink_rejected_param"] += 1
             return
-        self.send(self._param_value(name), link=link)
+        self.send(self._param_value(name, by_name), link=link)
 
     def _on_param_set(self, link: GcsLink, msg: Any) -> None:
         name = _param_name(msg.param_id)
@@ -96,10 +99,11 @@ class MavlinkVehicle(CommandHandlers):
             self.counters["mavlink_rejected_param"] += 1
             self.statustext(mav.MAV_SEVERITY_WARNING, f"Param refused: {reason}", link)
             if self.params.get(name) is not None:
-                self.send(self._param_value(name), link=link)
+                self.send(self._param_value(name, by_name=True), link=link)
             return
         self.params.set(name, value)
-        self.send(self._param_value(name))
+        # ArduPilot's send_parameter_value after a set also carries index -1 (65535).
+        self.send(self._param_value(name, by_name=True))
 
 
     # --------------------------------------------------------- other messages

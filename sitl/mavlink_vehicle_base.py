@@ -15,10 +15,12 @@ from typing import Any, ClassVar
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl import mavlink_telemetry as telemetry
+from sitl.arming import initialising
 from sitl.connection import Connection
 from sitl.link_figures import SetpointArrivals
 from sitl.link_model import LinkConfig
 from sitl.lockstep import Lockstep
+from sitl.mavlink_announcements import Announcer
 from sitl.mavlink_link import GcsLink, MissionUpload, StreamSchedule
 from sitl.mavlink_mission import (
     WireItem,
@@ -92,7 +94,9 @@ class VehicleBase:
         self.upload_timeout_s = upload_timeout_s
         self._monotonic = monotonic
         boot = boot_unix_usec if boot_unix_usec is not None else round(time.time() * 1e6)
-        self.ctx = telemetry.TelemetryContext(sim, origin, boot)
+        self.ctx = telemetry.TelemetryContext(sim, origin, boot, armed=sim.armed,
+                                              initialising=initialising(sim),
+                                              on_ground=sim.on_ground)
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self.links: list[GcsLink] = []
         self.lockstep: Lockstep | None = None
@@ -103,6 +107,7 @@ class VehicleBase:
         self._upload: MissionUpload | None = None
         self._last_heartbeat_s = -math.inf
         self._mode_changes_seen = len(sim.mode_changes)
+        self.announcer = Announcer()
         self._statustext_id = 0
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError("a MAVLink signing key must be exactly 32 bytes")
@@ -232,6 +237,8 @@ class VehicleBase:
     def service(self) -> None:
         """One pass: read every link, handle due messages, send due streams and packets."""
         self.read_links()
+        self.ctx.initialising = initialising(self.sim)
+        self.ctx.on_ground = self.sim.on_ground
         now = self.sim.time_s
         for link in list(self.links):
             for msg in link.uplink.pop_due(now):
@@ -250,6 +257,10 @@ class VehicleBase:
         """Re-request or time out a mission upload in progress (`MissionProtocol`)."""
 
     def _announce_mode_changes(self) -> None:
+        """Mode changes the vehicle made itself, then ArduPlane's own EKF and mission
+        STATUSTEXTs (`sitl.mavlink_announcements`)."""
+        for text in self.announcer.due(self.sim):
+            self.statustext(mav.MAV_SEVERITY_INFO, text)
         changes = self.sim.mode_changes
         for change in changes[self._mode_changes_seen:]:
             if change.reason != "command":

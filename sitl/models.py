@@ -3,11 +3,14 @@ meteorological wind directions become radians and blowing-TO vectors)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from sitl.aircraft import AircraftBatch, KinematicState
+from sitl.airframe import Airframe
+from sitl.ground import GroundStartAircraft
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.parameters import PARAMETER_SPECS
 from sitl.scenario import AircraftConfig, Scenario, WindConfig
@@ -30,6 +33,14 @@ def build_aircraft(config: AircraftConfig, wind: WindConfig | None = None,
     axes, at its physics substep), seeded with the scenario's seed.
     """
     heading_rad = math.radians(config.heading_deg)
+    if config.start == "ground":
+        def airborne(north_m: float, east_m: float, altitude_m: float, yaw_rad: float,
+                     airspeed_mps: float) -> AircraftBatch:
+            return build_aircraft(dataclasses.replace(
+                config, start="air", north_m=north_m, east_m=east_m, altitude_m=altitude_m,
+                heading_deg=math.degrees(yaw_rad), airspeed_mps=airspeed_mps), wind, seed)
+        return GroundStartAircraft(airborne, Airframe.aerosonde(), config.north_m,
+                                   config.east_m, heading_rad)
     roll_max_rad = math.radians(_SPEC["ROLL_LIMIT_DEG"].maximum)
     pitch_max_rad = math.radians(max(_SPEC["PTCH_LIM_MAX_DEG"].maximum,
                                      -_SPEC["PTCH_LIM_MIN_DEG"].minimum))

@@ -6,15 +6,18 @@ layer can send and accept them unchanged. The SITL flies four of them:
 * AUTO -- the mission (`sitl.path_manager`). Entering AUTO resumes the current item, its leg
   starting where the aircraft is.
 * GUIDED -- external roll and pitch setpoints (SET_ATTITUDE_TARGET) clamped to the roll and
-  pitch limits. A setpoint older than GUID_TIMEOUT (sim clock) hands roll and pitch back to
+  pitch limits. A setpoint older than GUIDED_TIMEOUT_S (sim clock) hands roll and pitch back to
   the autopilot, which loiters (WP_LOITER_RAD) around the guided point; the mode stays
   GUIDED. The guided point is the position when GUIDED was entered, or the DO_REPOSITION
   point (`set_guided_point`, which also enters GUIDED, as ArduPlane's DO_REPOSITION does).
 * LOITER -- circle the position where LOITER was entered, at that altitude.
-* RTL -- circle home at ALT_HOLD_RTL (or the altitude when RTL was entered if it is -1). The
+* RTL -- circle home at RTL_ALTITUDE (or the altitude when RTL was entered if it is -1). The
   orbit vector field far from its circle points at the centre, so RTL flies straight home.
 
-MANUAL, CIRCLE and FBWA need a pilot's sticks; `Navigator.set_mode` refuses them.
+* TAKEOFF, FBWA -- `sitl.takeoff_landing`: climb out at full throttle to TKOFF_ALT then
+  loiter; wings level with centred sticks.
+
+MANUAL and CIRCLE need a pilot's sticks; `Navigator.set_mode` refuses them.
 """
 
 from __future__ import annotations
@@ -28,6 +31,10 @@ from sitl.mission import Mission
 from sitl.parameters import ParameterTable
 from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
 from sitl.path_manager import PathManager, Point3
+from sitl.takeoff_landing import Takeoff, TakeoffPlan, fbwa_command
+
+GUIDED_TIMEOUT_S = 3.0
+"""A GUIDED attitude target older than this hands control back (fixed in ArduPlane's code)."""
 
 
 class FlightMode(IntEnum):
@@ -39,11 +46,13 @@ class FlightMode(IntEnum):
     AUTO = 10
     RTL = 11
     LOITER = 12
+    TAKEOFF = 13
     GUIDED = 15
 
 
 SUPPORTED_MODES: frozenset[FlightMode] = frozenset(
-    {FlightMode.AUTO, FlightMode.GUIDED, FlightMode.LOITER, FlightMode.RTL}
+    {FlightMode.AUTO, FlightMode.GUIDED, FlightMode.LOITER, FlightMode.RTL, FlightMode.FBWA,
+     FlightMode.TAKEOFF}
 )
 
 
@@ -120,6 +129,12 @@ class Navigator:
         self.mode_changes: list[ModeChange] = []
         self._time_s = time_s
         self.trim_pitch_rad = 0.0
+        self._course_rad = 0.0
+        self._takeoff: Takeoff | None = None
+
+    def start_on_ground(self) -> None:
+        """A ground start: MANUAL, as ArduPlane after boot (no mode change recorded)."""
+        self._mode = FlightMode.MANUAL
 
     def start_trimmed(self, pitch_rad: float) -> None:
         """Record the start's (trim) pitch and preload the altitude loop with it."""
@@ -185,10 +200,14 @@ class Navigator:
         elif new == FlightMode.LOITER:
             self._loiter_point = position
         elif new == FlightMode.RTL:
-            hold_cm = self.params["ALT_HOLD_RTL"]
-            altitude = (position.altitude_m if hold_cm < 0.0
-                        else self.home.altitude_m + hold_cm / 100.0)
+            hold_m = self.params["RTL_ALTITUDE"]
+            altitude = (position.altitude_m if hold_m < 0.0
+                        else self.home.altitude_m + hold_m)
             self._rtl_point = Point3(self.home.north_m, self.home.east_m, altitude)
+        elif new == FlightMode.TAKEOFF:
+            self._takeoff = Takeoff(TakeoffPlan.enter(position, self._course_rad,
+                                                      self.home.altitude_m,
+                                                      self.params["TKOFF_ALT"]))
         self._change(new, time_s, reason)
 
     def set_guided_point(self, point: Point3, time_s: float) -> None:
@@ -208,9 +227,9 @@ class Navigator:
                                           None if thrust is None else float(thrust), time_s)
 
     def guided_active(self, time_s: float) -> bool:
-        """True while a GUIDED setpoint is younger than GUID_TIMEOUT."""
+        """True while a GUIDED setpoint is younger than GUIDED_TIMEOUT_S."""
         return (self._mode == FlightMode.GUIDED and self._setpoint is not None
-                and time_s - self._setpoint.received_s <= self.params["GUID_TIMEOUT"])
+                and time_s - self._setpoint.received_s <= GUIDED_TIMEOUT_S)
 
     def _orbit(self, centre: Point3) -> OrbitPath:
         return OrbitPath(centre.north_m, centre.east_m, centre.altitude_m,
@@ -221,6 +240,12 @@ class Navigator:
         """The stabilised command for the next control period."""
         gains = OuterLoopGains.from_parameters(self.params)
         cruise = self.params["AIRSPEED_CRUISE"]
+        self._course_rad = sample.course_rad
+        if self._mode == FlightMode.FBWA:
+            return NavigatorOutput(fbwa_command(self.trim_pitch_rad, cruise), None, False, ())
+        if self._mode == FlightMode.MANUAL:
+            # No pilot: sticks centred, throttle closed (only a ground start is in MANUAL).
+            return NavigatorOutput(AttitudeCommand(0.0, 0.0, 0.0), None, False, ())
         if self.guided_active(time_s):
             assert self._setpoint is not None
             roll, pitch = OuterLoops.clamp_attitude(gains, self._setpoint.roll_rad,
@@ -244,6 +269,10 @@ class Navigator:
             path = self._orbit(self._guided_point)
         elif self._mode == FlightMode.LOITER:
             path = self._orbit(self._loiter_point)
+        elif self._mode == FlightMode.TAKEOFF and self._takeoff is not None:
+            path = self._takeoff.path(position, self.params.loiter_radius_m,
+                                      self.params.loiter_direction)
+            cruise = self._takeoff.airspeed_mps(cruise, gains.airspeed_max_mps)
         else:
             path = self._orbit(self._rtl_point)
         vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),

@@ -9,7 +9,7 @@ the reason in a STATUSTEXT when refused.
 Names follow ArduPlane where ArduPlane has the parameter. The loop gains and the vector-field
 gains have project names (``CRS_*``, ``ALT_*``, ``VF_*``): ArduPlane's L1/TECS controllers are a
 different design, so reusing their names would mislead. The GUIDED attitude-setpoint timeout is
-hard-coded to 3 s in ArduPlane; the parameter borrows ArduCopter's name ``GUID_TIMEOUT``.
+no parameter: ArduPlane fixes it at 3 s in its code (`sitl.modes.GUIDED_TIMEOUT_S`).
 """
 
 from __future__ import annotations
@@ -53,11 +53,12 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("WP_LOITER_RAD", 80.0, -1000.0, 1000.0, "m",
                   "Loiter radius of LOITER, RTL, GUIDED and loiter items; negative = "
                   "counter-clockwise (ArduPlane convention)."),
-    ParameterSpec("GUID_TIMEOUT", 3.0, 0.1, 60.0, "s",
-                  "GUIDED attitude setpoints older than this (sim clock) hand roll and pitch "
-                  "back to the autopilot, which loiters at the guided point."),
-    ParameterSpec("ALT_HOLD_RTL", -1.0, -1.0, 500000.0, "cm",
-                  "RTL altitude above home; -1 keeps the altitude at which RTL was entered."),
+    ParameterSpec("RTL_ALTITUDE", -1.0, -1.0, 5000.0, "m",
+                  "RTL altitude above home; -1 keeps the altitude at which RTL was entered "
+                  "(ArduPlane 4.5+'s name; it was ALT_HOLD_RTL, in cm)."),
+    ParameterSpec("TKOFF_ALT", 50.0, 0.0, 32767.0, "m",
+                  "TAKEOFF mode and NAV_TAKEOFF without an altitude climb to this height "
+                  "above home, then loiter."),
     ParameterSpec("CRS_KP", 2.5, 0.0, 10.0, "rad/rad",
                   "Course loop: roll command per radian of course error."),
     ParameterSpec("CRS_KI", 0.02, 0.0, 5.0, "1/s",
@@ -127,8 +128,8 @@ class ParameterTable(Mapping[str, float]):
                     f"{trial['AIRSPEED_MAX']:g}")
         if abs(trial["WP_LOITER_RAD"]) < 1.0:
             return f"{changed}: |WP_LOITER_RAD| must be at least 1 m"
-        if trial["ALT_HOLD_RTL"] < 0.0 and trial["ALT_HOLD_RTL"] != -1.0:
-            return f"{changed}: ALT_HOLD_RTL is -1 (keep altitude) or a height >= 0 cm"
+        if trial["RTL_ALTITUDE"] < 0.0 and trial["RTL_ALTITUDE"] != -1.0:
+            return f"{changed}: RTL_ALTITUDE is -1 (keep altitude) or a height >= 0 m"
         return None
 
     def check(self, name: str, value: float) -> str | None:

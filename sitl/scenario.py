@@ -38,7 +38,7 @@ OTHER_TOOLS_SECTIONS = frozenset({"gcs"})
 
 @dataclass(frozen=True)
 class AircraftConfig:
-    """[aircraft]: model and initial state (airborne, wings level)."""
+    """[aircraft]: model and initial state (airborne and wings level, or on the ground)."""
 
     airspeed_mps: float = field(metadata=between(5.0, 40.0))
     altitude_m: float = field(metadata=between(0.0, 10000.0, open_low=True))
@@ -46,6 +46,10 @@ class AircraftConfig:
     north_m: float = 0.0
     east_m: float = 0.0
     heading_deg: float = field(default=0.0, metadata=between(-360.0, 360.0))
+    start: Literal["air", "ground"] = "air"
+    """"air": armed and flying the mission (AUTO) at the start state; "ground": disarmed at
+    rest on the runway at (north_m, east_m) on heading_deg, in MANUAL (`sitl.ground`);
+    altitude_m is then unused and airspeed_mps only sets AIRSPEED_CRUISE."""
 
 
 @dataclass(frozen=True)

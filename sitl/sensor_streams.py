@@ -24,7 +24,8 @@ simulation step, works on the *true* aircraft state:
   delay applies): orientation MAV_SENSOR_ROTATION_NONE (forward, body x), min / max /
   current distance in cm (`distance_sensor_fields`), covariance = noise variance in cm^2.
 * **collisions**, every step: the aircraft is a sphere of half its wing span (Airframe
-  b / 2) tested against the true geometry and the ground (`World.collides`); the first
+  b / 2) tested against the true geometry and the ground (`World.collides`; a ground
+  start, `sitl.ground`, has the ground as its floor and tests obstacles only); the first
   contact asks the run loop to stop (`Simulation.request_stop("collision")`), so the report
   says ended_by = "collision" and collided = true. min_clearance_m is the smallest distance
   from that sphere to an obstacle surface over the run (negative: inside one).
@@ -347,7 +348,9 @@ class SensorStreams:
         if self.world.obstacles:
             clearance = float(self.world.clearance_m(position)[0]) - radius
             self.figures.min_clearance_m = min(self.figures.min_clearance_m, clearance)
-        if not self.figures.collided and self.world.collides(position[0], radius):
+        # A ground start rolls on the ground, the floor of `sitl.ground`: only obstacles count.
+        if not self.figures.collided and self.world.collides(
+                position[0], radius, include_ground=not sim.ground_start):
             self.figures.collided = True
             self.figures.collision_time_s = time_s
             sim.request_stop("collision")

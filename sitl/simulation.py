@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from sitl.aircraft import AircraftBatch, KinematicState, StabilisedCommand
 from sitl.autopilot import AttitudeCommand, OuterLoopInput
 from sitl.clock import SimClock
+from sitl.ground import GroundStartAircraft
 from sitl.mission import (
     DoJump,
     Mission,
@@ -85,6 +86,11 @@ class Simulation:
         self.home = Point3(start.north_m, start.east_m, 0.0)
         self.navigator = Navigator(self.params, mission, self.home, start)
         self.navigator.start_trimmed(float(self.aircraft.state.pitch_rad[0]))
+        self.ground_start = isinstance(aircraft, GroundStartAircraft)
+        """Started disarmed on the runway in MANUAL (`sitl.ground`); else armed in AUTO."""
+        self.armed = not self.ground_start
+        if self.ground_start:
+            self.navigator.start_on_ground()
         self.step_hooks: list[StepHook] = []
         self.passes: list[WaypointPass] = []
         self.max_cross_track_m = 0.0
@@ -154,6 +160,17 @@ class Simulation:
         return list(self._closest_m)
 
     # ---------------------------------------------------------------- commands
+    @property
+    def on_ground(self) -> bool:
+        """True while a ground-start aircraft is on the runway (before lift-off, landed)."""
+        return isinstance(self.aircraft, GroundStartAircraft) and self.aircraft.on_ground
+
+    def set_armed(self, armed: bool) -> None:
+        """Arm (the throttle works) or disarm; the MAVLink layer runs the pre-arm checks."""
+        self.armed = bool(armed)
+        if isinstance(self.aircraft, GroundStartAircraft):
+            self.aircraft.set_armed(self.armed)
+
     def set_mode(self, mode: FlightMode | int | str, reason: str = "command") -> None:
         """Switch flight mode (AUTO, GUIDED, LOITER, RTL, by enum, custom_mode number or
         name); ValueError for others. `reason` is recorded in `mode_changes`."""

@@ -29,8 +29,9 @@ GCS_COMPID = 190
 
 
 def scenario_text(model: str = "kinematic", duration_s: float = 3000.0,
-                  airspeed_mps: float = 20.0) -> str:
-    """A 500 m triangle at 100 m, looping; long enough for any test to stop it first."""
+                  airspeed_mps: float = 20.0, start: str = "air") -> str:
+    """A 500 m triangle at 100 m, looping; long enough for any test to stop it first.
+    `start` = "ground": disarmed on the runway at home in MANUAL."""
     return f"""
 name = "mavlink_{model}"
 duration_s = {duration_s}
@@ -40,6 +41,7 @@ seed = 1
 model = "{model}"
 airspeed_mps = {airspeed_mps}
 altitude_m = 100.0
+start = "{start}"
 
 [parameters]
 WP_LOITER_RAD = 120.0
@@ -161,10 +163,11 @@ class SitlProcess:
 @contextmanager
 def sitl_process(tmp_path: Path, mavlink: list[str], speedup: float = 10.0,
                  model: str = "kinematic", sysid: int = 1,
-                 extra_args: tuple[str, ...] = ()) -> Iterator[SitlProcess]:
+                 extra_args: tuple[str, ...] = (), start: str = "air"
+                 ) -> Iterator[SitlProcess]:
     """`python -m sitl run` in another process; SIGTERM and wait on exit."""
     scenario = tmp_path / "scenario.toml"
-    scenario.write_text(scenario_text(model))
+    scenario.write_text(scenario_text(model, start=start))
     report_dir = tmp_path / "report"
     cmd = [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario),
            "--speedup", str(speedup), "--report-dir", str(report_dir), "--sysid", str(sysid)]

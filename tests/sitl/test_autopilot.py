@@ -103,9 +103,9 @@ def test_every_parameter_has_an_arduplane_style_name_and_a_valid_default() -> No
     table = ParameterTable()
     assert set(table) == {spec.name for spec in PARAMETER_SPECS}
     for required in ("ROLL_LIMIT_DEG", "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG", "AIRSPEED_CRUISE",
-                     "WP_RADIUS", "WP_LOITER_RAD", "GUID_TIMEOUT"):
+                     "WP_RADIUS", "WP_LOITER_RAD", "RTL_ALTITUDE", "TKOFF_ALT"):
         assert required in table
-    assert table["GUID_TIMEOUT"] == 3.0
+    assert "GUID_TIMEOUT" not in table and "ALT_HOLD_RTL" not in table  # not ArduPlane's
 
 
 @pytest.mark.parametrize("name,value,reason", [
@@ -116,7 +116,7 @@ def test_every_parameter_has_an_arduplane_style_name_and_a_valid_default() -> No
     ("AIRSPEED_CRUISE", 35.0, "AIRSPEED_MAX"),
     ("AIRSPEED_MIN", 20.0, "AIRSPEED_MIN <= AIRSPEED_CRUISE"),
     ("WP_LOITER_RAD", 0.5, "at least 1 m"),
-    ("ALT_HOLD_RTL", -0.5, "ALT_HOLD_RTL is -1"),
+    ("RTL_ALTITUDE", -0.5, "RTL_ALTITUDE is -1"),
     ("WP_RADIUS", "10", "expected a number"),
     ("WP_RADIUS", True, "expected a number"),
     ("NO_SUCH_PARAM", 1.0, "unknown parameter"),
@@ -156,7 +156,7 @@ def test_update_applies_related_parameters_together() -> None:
 CHANGED = {
     "ROLL_LIMIT_DEG": 25.0, "PTCH_LIM_MAX_DEG": 8.0, "PTCH_LIM_MIN_DEG": -8.0,
     "AIRSPEED_CRUISE": 16.0, "AIRSPEED_MIN": 11.0, "AIRSPEED_MAX": 20.0, "WP_RADIUS": 60.0,
-    "WP_LOITER_RAD": -60.0, "GUID_TIMEOUT": 6.0, "ALT_HOLD_RTL": 4000.0, "CRS_KP": 0.8,
+    "WP_LOITER_RAD": -60.0, "RTL_ALTITUDE": 40.0, "TKOFF_ALT": 90.0, "CRS_KP": 0.8,
     "CRS_KI": 1.0, "ALT_KP": 0.01, "ALT_KI": 0.03, "ALT_KD": 0.2, "VF_CHI_INF_DEG": 2.0,
     "VF_K_LINE": 0.5, "VF_K_ORBIT": 8.0,
 }
@@ -164,7 +164,7 @@ CHANGED = {
 
 def _tour(overrides: dict[str, float]) -> np.ndarray:
     """AUTO over two legs (climbing), then GUIDED with a clamped setpoint that times out,
-    then RTL; returns the track (north, east, altitude) sampled every step."""
+    then RTL, then TAKEOFF; returns the track (north, east, altitude) sampled every step."""
     params = KinematicParams(roll_limit_rad=math.radians(80.0),
                              pitch_limit_rad=math.radians(45.0), airspeed_min_mps=5.0,
                              airspeed_max_mps=40.0)
@@ -184,6 +184,8 @@ def _tour(overrides: dict[str, float]) -> np.ndarray:
     sim.run_until(45.0)
     sim.set_mode("RTL")
     sim.run_until(60.0)
+    sim.set_mode("TAKEOFF")
+    sim.run_until(75.0)
     return np.array(track)
 
 

@@ -52,11 +52,11 @@ def plan() -> list[mav.MAVLink_message]:
 
 
 def upload(v: InProcess, items: list[mav.MAVLink_message]) -> list[Any]:
-    """Answer the vehicle's MISSION_REQUEST_INTs until it acknowledges."""
+    """Answer the vehicle's MISSION_REQUESTs until it acknowledges."""
     got = v.exchange(mav.MAVLink_mission_count_message(1, 1, len(items), 0))
     everything = list(got)
     for _ in range(len(items) + 2):
-        requests = of_type(got, "MISSION_REQUEST_INT")
+        requests = of_type(got, "MISSION_REQUEST")
         if of_type(got, "MISSION_ACK") or not requests:
             break
         got = v.exchange(items[requests[-1].seq])
@@ -159,7 +159,7 @@ def test_download_of_the_scenario_mission_starts_with_home_at_seq_0(v: InProcess
 def test_upload_replaces_the_flown_mission_and_download_returns_it(v: InProcess) -> None:
     got = upload(v, plan())
     assert [a.type for a in of_type(got, "MISSION_ACK")] == [mav.MAV_MISSION_ACCEPTED]
-    requested = [r.seq for r in of_type(got, "MISSION_REQUEST_INT")]
+    requested = [r.seq for r in of_type(got, "MISSION_REQUEST")]
     assert requested == [0, 1, 2, 3, 4]
     flown: Any = v.sim.mission.items
     assert isinstance(flown[0], NavWaypoint) and flown[0].north_m == pytest.approx(400, abs=0.01)
@@ -214,17 +214,17 @@ def test_legacy_mission_item_answers_are_accepted(v: InProcess) -> None:
 
 def test_unanswered_requests_are_retried_then_the_upload_times_out(v: InProcess) -> None:
     got = v.exchange(mav.MAVLink_mission_count_message(1, 1, 3, 0))
-    assert [r.seq for r in of_type(got, "MISSION_REQUEST_INT")] == [0]
+    assert [r.seq for r in of_type(got, "MISSION_REQUEST")] == [0]
     v.wall.now_s = 1.5
-    assert [r.seq for r in of_type(v.run(0.04), "MISSION_REQUEST_INT")] == [0]
+    assert [r.seq for r in of_type(v.run(0.04), "MISSION_REQUEST")] == [0]
     got = v.exchange(plan()[0])
-    assert [r.seq for r in of_type(got, "MISSION_REQUEST_INT")] == [1]
+    assert [r.seq for r in of_type(got, "MISSION_REQUEST")] == [1]
     got = v.exchange(plan()[0])  # a duplicate: ask again for the one we need
-    assert [r.seq for r in of_type(got, "MISSION_REQUEST_INT")] == [1]
+    assert [r.seq for r in of_type(got, "MISSION_REQUEST")] == [1]
     v.wall.now_s = 11.0
     got = v.run(0.04)
     assert [a.type for a in of_type(got, "MISSION_ACK")] == [mav.MAV_MISSION_OPERATION_CANCELLED]
-    assert of_type(v.run(3.0), "MISSION_REQUEST_INT") == []
+    assert of_type(v.run(3.0), "MISSION_REQUEST") == []
 
 
 def test_items_without_an_upload_are_counted_and_ignored(v: InProcess) -> None:

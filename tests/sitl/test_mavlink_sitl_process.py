@@ -132,7 +132,7 @@ def test_mission_upload_download_and_set_current_over_udp(sitl: Any) -> None:
              _item(3, 18, -35.3633, 149.1700, 100.0, p1=2.0)]
     udp.m.mav.mission_count_send(SYSID, 1, len(items), 0)
     while True:
-        msg = udp.wait(["MISSION_REQUEST_INT", "MISSION_ACK"])
+        msg = udp.wait(["MISSION_REQUEST", "MISSION_ACK"])
         if msg.get_type() == "MISSION_ACK":
             assert msg.type == mav.MAV_MISSION_ACCEPTED
             break
@@ -174,6 +174,8 @@ def _fly_setpoint(gcs: Gcs, roll_deg: float, pitch_deg: float, sim_s: float) -> 
 
 def test_guided_contract_follow_clamp_fall_back_and_resume(sitl: Any) -> None:
     _, tcp, _, _ = sitl
+    # ATTITUDE at 20 Hz: ArduPlane's default 1 Hz gives too few samples to judge a hold.
+    assert tcp.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 50_000).result == 0
     tcp.m.mav.mission_set_current_send(SYSID, 1, 3)
     tcp.wait("MISSION_CURRENT", condition=lambda m: m.seq == 3)
     _attitude_target(tcp, 30.0, 0.0)  # AUTO: ignored
@@ -182,7 +184,7 @@ def test_guided_contract_follow_clamp_fall_back_and_resume(sitl: Any) -> None:
     assert rolls and all(abs(r - 25.0) < 2.0 for r in rolls), rolls
     rolls = _fly_setpoint(tcp, 70.0, 3.0, 6.0)  # ROLL_LIMIT_DEG = 45
     assert rolls and all(abs(r - 45.0) < 2.0 for r in rolls), rolls
-    time.sleep(5.0 / SPEEDUP)  # > GUID_TIMEOUT = 3 s of sim time without setpoints
+    time.sleep(5.0 / SPEEDUP)  # > the fixed 3 s GUIDED timeout of sim time without setpoints
     nav = tcp.wait("NAV_CONTROLLER_OUTPUT", condition=lambda n: abs(n.nav_roll - 45.0) > 5.0)
     assert abs(nav.nav_roll) <= 45.0
     assert tcp.mode() == 15  # still GUIDED, loitering at the guided point
@@ -192,6 +194,11 @@ def test_guided_contract_follow_clamp_fall_back_and_resume(sitl: Any) -> None:
 
 def test_delay_option_delays_only_its_own_link(sitl: Any) -> None:
     _, tcp, _, slow = sitl
+    # ATTITUDE at 10 Hz on both links (ArduPlane's default 1 Hz is too coarse to time).
+    for link in (tcp, slow):
+        link.m.mav.command_long_send(SYSID, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30,
+                                     100_000, 0, 0, 0, 0, 0)
+    time.sleep(4.5 / SPEEDUP)  # the slow link's request arrives 2 s (sim) late
     tcp.drain()
     slow.drain()
     time.sleep(0.3)
@@ -211,8 +218,8 @@ def test_stream_requests_timesync_speed_and_clear_over_udp(sitl: Any) -> None:
     # 20 Hz of vehicle time, whatever the machine's load did to the wall-clock pace.
     assert (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000) == pytest.approx(20, rel=0.1)
     udp.m.mav.request_data_stream_send(SYSID, 1, mav.MAV_DATA_STREAM_EXTRA2, 0, 0)
-    udp.m.mav.param_request_read_send(SYSID, 1, b"SR1_EXTRA2", -1)
-    assert udp.wait("PARAM_VALUE", condition=lambda p: p.param_id == "SR1_EXTRA2"
+    udp.m.mav.param_request_read_send(SYSID, 1, b"MAV2_EXTRA2", -1)
+    assert udp.wait("PARAM_VALUE", condition=lambda p: p.param_id == "MAV2_EXTRA2"
                     ).param_value == 0.0
     assert udp.command(mav.MAV_CMD_REQUEST_MESSAGE, 148).result == 0
     assert udp.wait("AUTOPILOT_VERSION").flight_sw_version >> 24 == 4

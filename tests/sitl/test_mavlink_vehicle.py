@@ -15,8 +15,16 @@ from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.modes import FlightMode
+from sitl.scenario import parse_scenario
+from sitl.simulation import Simulation
 from sitl.wind_sources import SteadyWind
-from tests.sitl.mavlink_harness import InProcess, make_in_process, of_type
+from tests.sitl.mavlink_harness import (
+    FakeWallClock,
+    InProcess,
+    make_in_process,
+    of_type,
+    scenario_text,
+)
 from vision.frames import quaternion_from_euler
 from vision.geodesy import ned_from_geodetic
 
@@ -69,18 +77,20 @@ def test_heartbeat_carries_arduplane_identity_mode_and_armed_flag(v: InProcess) 
     assert of_type(v.run(1.0), "HEARTBEAT")[-1].custom_mode == 15
 
 
-def test_default_stream_rates_follow_the_srx_parameters(v: InProcess) -> None:
+def test_default_stream_rates_follow_the_mavn_parameters_at_arduplanes_1_hz(
+        v: InProcess) -> None:
     got = v.run(10.0)
     for kind, group in (("ATTITUDE", "EXTRA1"), ("SYS_STATUS", "EXT_STAT"),
                         ("GLOBAL_POSITION_INT", "POSITION"), ("WIND", "EXTRA3"),
                         ("VFR_HUD", "EXTRA2")):
         rate = v.vehicle.params.stream_rate_hz(0, group)
+        assert rate == 1.0
         assert abs(len(of_type(got, kind)) - 10.0 * rate) <= 1, kind
 
 
-def test_srx_parameter_set_changes_the_stream_rate(v: InProcess) -> None:
-    v.exchange(mav.MAVLink_param_set_message(1, 1, b"SR0_EXTRA1", 10.0,
-                                             mav.MAV_PARAM_TYPE_REAL32))
+def test_mavn_parameter_set_changes_the_stream_rate(v: InProcess) -> None:
+    v.exchange(mav.MAVLink_param_set_message(1, 1, b"MAV1_EXTRA1", 10.0,
+                                             mav.MAV_PARAM_TYPE_INT16))
     assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 50) <= 1
 
 
@@ -91,7 +101,7 @@ def test_set_message_interval_sets_disables_and_restores_a_stream(v: InProcess) 
     v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -1))
     assert of_type(v.run(3.0), "ATTITUDE") == []
     v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 0))
-    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 20) <= 1
+    assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 5) <= 1
     # An on-request message can be streamed too (MAVSDK does this with HOME_POSITION).
     v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 242, 500_000))
     assert abs(len(of_type(v.run(5.0), "HOME_POSITION")) - 10) <= 1
@@ -101,12 +111,20 @@ def test_set_message_interval_sets_disables_and_restores_a_stream(v: InProcess) 
 
 def test_get_message_interval_reports_the_effective_interval(v: InProcess) -> None:
     got = v.exchange(command_long(mav.MAV_CMD_GET_MESSAGE_INTERVAL, 30))
-    assert of_type(got, "MESSAGE_INTERVAL")[-1].interval_us == 250_000
+    assert of_type(got, "MESSAGE_INTERVAL")[-1].interval_us == 1_000_000
+
+
+def test_get_message_interval_after_an_interval_of_0_is_the_default_1_s(
+        v: InProcess) -> None:
+    v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 100_000))
+    v.exchange(command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 0))
+    got = v.exchange(command_long(mav.MAV_CMD_GET_MESSAGE_INTERVAL, 30))
+    assert of_type(got, "MESSAGE_INTERVAL")[-1].interval_us == 1_000_000
 
 
 def test_request_data_stream_sets_the_group_rate_as_arduplane(v: InProcess) -> None:
     v.exchange(mav.MAVLink_request_data_stream_message(1, 1, mav.MAV_DATA_STREAM_EXTRA1, 10, 1))
-    assert v.vehicle.params.get("SR0_EXTRA1") == 10.0
+    assert v.vehicle.params.get("MAV1_EXTRA1") == 10.0
     assert abs(len(of_type(v.run(5.0), "ATTITUDE")) - 50) <= 1
     v.exchange(mav.MAVLink_request_data_stream_message(1, 1, mav.MAV_DATA_STREAM_ALL, 0, 0))
     got = v.run(3.0)
@@ -145,7 +163,7 @@ def test_global_position_is_the_geodetic_image_of_the_ned_position(v: InProcess)
     got = v.run(6.0)
     local = {m.time_boot_ms: m for m in of_type(got, "LOCAL_POSITION_NED")}
     pairs = [(g, local[g.time_boot_ms]) for g in of_type(got, "GLOBAL_POSITION_INT")]
-    assert len(pairs) >= 20
+    assert len(pairs) >= 5  # POSITION at ArduPlane's default 1 Hz
     for g, lp in pairs:
         n, e, d = ned_from_geodetic(v.vehicle.origin, math.radians(g.lat / 1e7),
                                     math.radians(g.lon / 1e7), g.alt / 1000)
@@ -173,16 +191,36 @@ def test_param_request_list_sends_every_parameter_with_its_index(v: InProcess) -
     assert sorted(m.param_index for m in got) == list(range(len(got)))
     names = {m.param_id for m in got}
     assert {"ROLL_LIMIT_DEG", "PTCH_LIM_MAX_DEG", "PTCH_LIM_MIN_DEG", "AIRSPEED_CRUISE",
-            "GUID_TIMEOUT", "CRS_KP", "ARMING_CHECK", "SR0_EXTRA1"} <= names
+            "RTL_ALTITUDE", "TKOFF_ALT", "CRS_KP", "ARMING_CHECK", "MAV1_EXTRA1"} <= names
+    assert not {"GUID_TIMEOUT", "ALT_HOLD_RTL", "SR0_EXTRA1"} & names  # not in ArduPlane 4.7
+    types = {m.param_id: m.param_type for m in got}
+    assert types["AIRSPEED_MIN"] == mav.MAV_PARAM_TYPE_INT16
+    assert types["ARMING_CHECK"] == mav.MAV_PARAM_TYPE_INT32
+    assert types["MAV1_EXTRA1"] == mav.MAV_PARAM_TYPE_INT16
+    assert types["ROLL_LIMIT_DEG"] == mav.MAV_PARAM_TYPE_REAL32
 
 
-def test_param_request_read_by_name_and_by_index_agree(v: InProcess) -> None:
+def test_param_request_read_by_name_answers_index_65535_and_agrees_with_by_index(
+        v: InProcess) -> None:
     by_name = of_type(v.exchange(mav.MAVLink_param_request_read_message(
-        1, 1, b"GUID_TIMEOUT", -1)), "PARAM_VALUE")[-1]
+        1, 1, b"TKOFF_ALT", -1)), "PARAM_VALUE")[-1]
+    assert by_name.param_index == 65535
+    index = v.vehicle.params.index_of("TKOFF_ALT")
     by_index = of_type(v.exchange(mav.MAVLink_param_request_read_message(
-        1, 1, b"", by_name.param_index)), "PARAM_VALUE")[-1]
-    assert by_name.param_id == by_index.param_id == "GUID_TIMEOUT"
-    assert by_name.param_value == by_index.param_value == 3.0
+        1, 1, b"", index)), "PARAM_VALUE")[-1]
+    assert by_index.param_index == index
+    assert by_name.param_id == by_index.param_id == "TKOFF_ALT"
+    assert by_name.param_value == by_index.param_value == 50.0
+    assert by_name.param_type == mav.MAV_PARAM_TYPE_INT16
+
+
+def test_param_set_of_an_integer_parameter_keeps_the_integer_part_as_arduplane(
+        v: InProcess) -> None:
+    got = v.exchange(mav.MAVLink_param_set_message(1, 1, b"WP_RADIUS", 20.7,
+                                                   mav.MAV_PARAM_TYPE_INT16))
+    reply = of_type(got, "PARAM_VALUE")[-1]
+    assert reply.param_value == 20.0 and reply.param_index == 65535
+    assert v.sim.params["WP_RADIUS"] == 20.0
 
 
 def test_param_set_roll_limit_limits_the_flown_bank(v: InProcess) -> None:
@@ -211,11 +249,10 @@ def test_param_set_of_an_unknown_name_is_refused_with_a_statustext(v: InProcess)
     assert any("NO_SUCH_PARAM" in t for t in texts(got))
 
 
-def test_guid_timeout_parameter_sets_the_setpoint_lifetime(v: InProcess) -> None:
-    v.exchange(mav.MAVLink_param_set_message(1, 1, b"GUID_TIMEOUT", 1.0, 9))
+def test_guided_setpoints_live_arduplanes_fixed_3_s(v: InProcess) -> None:
     v.sim.set_mode("GUIDED")
     v.exchange(attitude_target(math.radians(10), 0.0))
-    v.run(0.8)
+    v.run(2.8)
     assert v.sim.navigator.guided_active(v.sim.time_s)
     v.run(0.4)
     assert not v.sim.navigator.guided_active(v.sim.time_s)
@@ -443,9 +480,9 @@ def test_link_delay_holds_telemetry_and_commands_on_the_sim_clock() -> None:
 
 def test_link_loss_drops_messages_and_counts_them() -> None:
     v = _vehicle_with_link(LinkConfig(packet_loss=0.5, seed=4))
-    got = v.run(20.0)
+    got = v.run(80.0)
     counters = v.vehicle.counters
-    assert 0.35 < len(of_type(got, "ATTITUDE")) / 80 < 0.65
+    assert 0.35 < len(of_type(got, "ATTITUDE")) / 80 < 0.65  # 80 sent at 1 Hz
     assert counters["mavlink_lost_downlink"] > 0
     assert counters["mavlink_messages_sent"] == len(got)
 
@@ -470,8 +507,99 @@ def test_other_components_send_through_the_same_links() -> None:
 
 def test_long_statustext_is_chunked_with_one_id(v: InProcess) -> None:
     v.vehicle.statustext(mav.MAV_SEVERITY_INFO, "x" * 120)
-    chunks = of_type(v.run(0.02), "STATUSTEXT")
+    chunks = [c for c in of_type(v.run(0.02), "STATUSTEXT") if c.text.startswith("x")]
     assert [c.chunk_seq for c in chunks] == [0, 1, 2]
     assert len({c.id for c in chunks}) == 1 and chunks[0].id != 0
     assert "".join(c.text for c in chunks) == "x" * 120
 
+
+
+# ------------------------------------------------------- ArduPlane 4.7 details
+@pytest.mark.parametrize(("mode", "armed", "base_mode"), [
+    ("AUTO", True, 217), ("GUIDED", True, 217), ("RTL", True, 217), ("LOITER", True, 217),
+    ("TAKEOFF", True, 217), ("FBWA", True, 209), ("AUTO", False, 89), ("FBWA", False, 81),
+])
+def test_heartbeat_base_mode_is_arduplanes(v: InProcess, mode: str, armed: bool,
+                                           base_mode: int) -> None:
+    v.sim.set_mode(mode)
+    if not armed:
+        v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196))
+    hb = of_type(v.run(1.1), "HEARTBEAT")[-1]
+    assert hb.base_mode == base_mode
+    # ArduPlane reports ACTIVE while flying, armed or not.
+    assert hb.system_status == mav.MAV_STATE_ACTIVE
+
+
+def test_autopilot_version_is_arduplane_4_7_with_its_capabilities(v: InProcess) -> None:
+    got = v.exchange(command_long(mav.MAV_CMD_REQUEST_MESSAGE, 148))
+    version = of_type(got, "AUTOPILOT_VERSION")[-1]
+    assert version.flight_sw_version == 0x04070000
+    assert version.capabilities == 62319
+
+
+def test_fbwa_and_takeoff_are_accepted_by_number(v: InProcess) -> None:
+    for number in (5, 13):
+        got = v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, number))
+        assert ack_of(got, mav.MAV_CMD_DO_SET_MODE).result == mav.MAV_RESULT_ACCEPTED
+        assert of_type(v.run(1.1), "HEARTBEAT")[-1].custom_mode == number
+
+
+def test_ekf_and_mission_progress_statustexts_as_arduplane() -> None:
+    v = make_in_process()
+    got = v.run(150.0)
+    said = texts(got)
+    assert [t for t in said if t.startswith("EKF3")] == [
+        "EKF3 IMU0 initialised", "EKF3 IMU0 tilt alignment complete",
+        "EKF3 IMU0 MAG0 initial yaw alignment complete", "EKF3 IMU0 origin set",
+        "EKF3 IMU0 is using GPS"]
+    assert "Mission: 1 WP" in said and "Mission: 2 WP" in said
+    reached = [t for t in said if t.startswith("Reached waypoint #1 dist ")]
+    assert reached and reached[0].endswith("m")
+    assert said.index("Mission: 1 WP") < said.index(reached[0]) < said.index("Mission: 2 WP")
+
+
+# -------------------------------------------------------------- ground start
+def _ground_vehicle() -> InProcess:
+    sim = Simulation.from_scenario(parse_scenario(scenario_text("kinematic", start="ground")))
+    wall = FakeWallClock()
+    vehicle = MavlinkVehicle(sim, monotonic=wall, boot_unix_usec=1_700_000_000_000_000)
+    conn = LoopbackConnection()
+    vehicle.add_connection(conn)
+    sim.add_step_hook(lambda t, s: vehicle.service())
+    return InProcess(sim, vehicle, conn, wall)
+
+
+def test_ground_start_boots_initialising_then_manual_disarmed_standby() -> None:
+    v = _ground_vehicle()
+    beats = of_type(v.run(3.1), "HEARTBEAT")
+    assert [(h.custom_mode, h.base_mode, h.system_status) for h in beats] == [
+        (8, 1, mav.MAV_STATE_CALIBRATING), (8, 1, mav.MAV_STATE_CALIBRATING),
+        (0, 65, mav.MAV_STATE_STANDBY), (0, 65, mav.MAV_STATE_STANDBY)]
+
+
+def test_arming_runs_the_prearm_checks_and_force_skips_them() -> None:
+    v = _ground_vehicle()
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_FAILED
+    assert "PreArm: AHRS: waiting for home" in texts(got)
+    assert not v.vehicle.armed and not v.sim.armed
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED
+    assert v.vehicle.armed and v.sim.armed
+    # On the ground a disarm needs no force.
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED
+    v.run(2.5)
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED
+    hb = of_type(v.run(1.1), "HEARTBEAT")[-1]
+    assert (hb.custom_mode, hb.base_mode, hb.system_status) == (0, 193,
+                                                                 mav.MAV_STATE_STANDBY)
+
+
+def test_arming_check_0_disables_the_prearm_checks() -> None:
+    v = _ground_vehicle()
+    v.exchange(mav.MAVLink_param_set_message(1, 1, b"ARMING_CHECK", 0.0,
+                                             mav.MAV_PARAM_TYPE_INT32))
+    got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED

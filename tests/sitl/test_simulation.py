@@ -102,14 +102,13 @@ def test_guided_setpoints_are_followed_clamped_and_time_out_into_a_loiter() -> N
     assert p.altitude_m == pytest.approx(entry.altitude_m, abs=2.0)
 
 
-def test_guided_timeout_follows_the_parameter_on_the_sim_clock() -> None:
+def test_guided_timeout_is_arduplanes_fixed_3_s_on_the_sim_clock() -> None:
     sim = _kinematic()
-    sim.params.set("GUID_TIMEOUT", 1.0)
     sim.set_mode(FlightMode.GUIDED)
     sim.set_attitude_target(0.4, 0.0)
-    sim.run_until(0.9)
+    sim.run_until(2.9)
     assert sim.last_command.roll_rad == pytest.approx(0.4)
-    sim.run_until(1.2)
+    sim.run_until(3.2)
     assert sim.last_command.roll_rad != pytest.approx(0.4)
 
 
@@ -270,3 +269,32 @@ def test_leaving_guided_forgets_the_setpoint() -> None:
     sim.set_mode("GUIDED")
     sim.run_until(2.0)
     assert sim.last_command.roll_rad != pytest.approx(0.2)
+
+
+def test_takeoff_mode_climbs_at_full_throttle_to_tkoff_alt_then_loiters() -> None:
+    sim = _kinematic()
+    sim.params.set("TKOFF_ALT", 140.0)
+    target = sim.home.altitude_m + 140.0
+    sim.set_mode("TAKEOFF")
+    sim.run_until(3.0)
+    assert sim.last_command.airspeed_mps == sim.params["AIRSPEED_MAX"]
+    assert sim.last_command.pitch_rad > 0.0
+    sim.run_until(120.0)
+    assert sim.mode == FlightMode.TAKEOFF
+    assert sim.position.altitude_m == pytest.approx(target, abs=3.0)
+    assert sim.last_command.airspeed_mps == sim.params["AIRSPEED_CRUISE"]
+    takeoff = sim.navigator._takeoff
+    assert takeoff is not None and takeoff.loiter_centre is not None
+    c = takeoff.loiter_centre
+    p = sim.position
+    assert math.hypot(p.north_m - c.north_m, p.east_m - c.east_m) == pytest.approx(
+        sim.params.loiter_radius_m, abs=6.0)
+
+
+def test_fbwa_without_sticks_flies_wings_level_at_the_trim_pitch() -> None:
+    sim = _kinematic()
+    sim.set_mode("FBWA")
+    sim.run_until(10.0)
+    assert sim.last_command.roll_rad == 0.0
+    assert abs(float(sim.state.roll_rad[0])) < math.radians(1.0)
+    assert sim.last_command.pitch_rad == sim.navigator.trim_pitch_rad
