@@ -29,6 +29,7 @@ from sitl.mission import (
 )
 from sitl.modes import FlightMode
 from sitl.simulation import Simulation
+from sitl.takeoff_landing import NavTakeoff
 
 EKF_TEXTS: tuple[tuple[float, str], ...] = (
     (0.5, "EKF3 IMU0 initialised"),
@@ -42,6 +43,8 @@ EKF_TEXTS: tuple[tuple[float, str], ...] = (
 
 def item_type_name(item: MissionItem) -> str:
     """AP_Mission's short name of a mission command."""
+    if isinstance(item, NavTakeoff):
+        return "Takeoff"
     if isinstance(item, NavWaypoint):
         return "WP"
     if isinstance(item, NavLoiterTurns):

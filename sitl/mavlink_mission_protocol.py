@@ -4,13 +4,16 @@ re-requests on the wall clock), clear, set current, and GUIDED's "fly to here" i
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.mavlink_link import GcsLink, MissionUpload
 from sitl.mavlink_mission import (
+    GLOBAL_FRAMES,
     MAX_MISSION_ITEMS,
+    RELATIVE_FRAMES,
     MissionItemError,
     WireItem,
     home_wire_item,
@@ -19,6 +22,28 @@ from sitl.mavlink_mission import (
 from sitl.mavlink_vehicle_base import VehicleBase
 from sitl.mission import DoJump, Mission, MissionItem, NavLoiterUnlimited
 from sitl.modes import FlightMode
+from sitl.path_manager import Point3
+from sitl.takeoff_landing import NavTakeoff
+from vision.geodesy import GeodeticOrigin
+
+
+def _item_from_wire(wire: WireItem, origin: GeodeticOrigin, home: Point3) -> MissionItem:
+    """`item_from_wire`, plus MAV_CMD_NAV_TAKEOFF (param7 = altitude; its latitude and
+    longitude are ignored, as ArduPlane ignores them) as a `NavTakeoff` over home."""
+    if wire.command != mav.MAV_CMD_NAV_TAKEOFF:
+        return item_from_wire(wire, origin)
+    if wire.frame in RELATIVE_FRAMES:
+        altitude_m = wire.z
+    elif wire.frame in GLOBAL_FRAMES:
+        altitude_m = wire.z - origin.alt_m
+    else:
+        raise MissionItemError(mav.MAV_MISSION_UNSUPPORTED_FRAME,
+                               f"frame {wire.frame} (use GLOBAL_RELATIVE_ALT or GLOBAL)")
+    if not (math.isfinite(altitude_m) and 0.0 < altitude_m <= 10_000.0):
+        raise MissionItemError(mav.MAV_MISSION_INVALID_PARAM7,
+                               f"takeoff altitude {altitude_m:g} m above home outside "
+                               "(0, 10000]")
+    return NavTakeoff(home.north_m, home.east_m, altitude_m)
 
 
 class MissionProtocol(VehicleBase):
@@ -152,7 +177,7 @@ class MissionProtocol(VehicleBase):
         try:
             wire = WireItem.from_message(msg)
             if seq > 0:
-                item_from_wire(wire, self.origin)
+                _item_from_wire(wire, self.origin, self.sim.home)
         except MissionItemError as exc:
             self._upload = None
             self.counters["mavlink_rejected_mission_item"] += 1
@@ -167,7 +192,8 @@ class MissionProtocol(VehicleBase):
         self._upload = None
         items = upload.items[1:]  # seq 0 is home: ArduPilot keeps its own
         try:
-            mission = Mission(tuple(item_from_wire(w, self.origin) for w in items),
+            mission = Mission(tuple(_item_from_wire(w, self.origin, self.sim.home)
+                                    for w in items),
                               self.sim.mission.end_action)
         except ValueError as exc:
             self.counters["mavlink_rejected_mission_item"] += 1

@@ -31,7 +31,7 @@ from sitl.mission import Mission
 from sitl.parameters import ParameterTable
 from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
 from sitl.path_manager import PathManager, Point3
-from sitl.takeoff_landing import Takeoff, TakeoffPlan, fbwa_command
+from sitl.takeoff_landing import NavTakeoff, Takeoff, TakeoffPlan, fbwa_command
 
 GUIDED_TIMEOUT_S = 3.0
 """A GUIDED attitude target older than this hands control back (fixed in ArduPlane's code)."""
@@ -131,6 +131,7 @@ class Navigator:
         self.trim_pitch_rad = 0.0
         self._course_rad = 0.0
         self._takeoff: Takeoff | None = None
+        self._takeoff_item: int | None = None
 
     def start_on_ground(self) -> None:
         """A ground start: MANUAL, as ArduPlane after boot (no mode change recorded)."""
@@ -205,6 +206,7 @@ class Navigator:
                         else self.home.altitude_m + hold_m)
             self._rtl_point = Point3(self.home.north_m, self.home.east_m, altitude)
         elif new == FlightMode.TAKEOFF:
+            self._takeoff_item = None
             self._takeoff = Takeoff(TakeoffPlan.enter(position, self._course_rad,
                                                       self.home.altitude_m,
                                                       self.params["TKOFF_ALT"]))
@@ -235,6 +237,31 @@ class Navigator:
         return OrbitPath(centre.north_m, centre.east_m, centre.altitude_m,
                          self.params.loiter_radius_m, self.params.loiter_direction)
 
+    def _auto_takeoff(self, item: NavTakeoff, position: Point3, sample: OuterLoopInput,
+                      groundspeed_mps: float, gains: OuterLoopGains, cruise: float,
+                      time_s: float, dt_s: float) -> NavigatorOutput:
+        """AUTO on a NAV_TAKEOFF item: TAKEOFF's climb to the item's altitude; once there,
+        the next item (its leg starting here) and the takeoff counted as reached."""
+        index = self.current_item
+        plan = TakeoffPlan(position, self._course_rad, self.home.altitude_m + item.altitude_m)
+        if self._takeoff is None or self._takeoff_item != index:
+            self._takeoff = Takeoff(plan)
+            self._takeoff_item = index
+        takeoff = self._takeoff
+        path = takeoff.path(position, self.params.loiter_radius_m, self.params.loiter_direction)
+        reached: tuple[int, ...] = ()
+        if takeoff.complete and index + 1 < len(self.mission.items):
+            self._manager.set_current(index + 1, position)
+            self._takeoff_item = None
+            reached = (index,)
+        vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),
+                              self.params["VF_K_LINE"], self.params["VF_K_ORBIT"])
+        guidance = follow(path, position.north_m, position.east_m, groundspeed_mps, vf)
+        command = self.loops.command(gains, sample, guidance.course_rad, guidance.altitude_m,
+                                     takeoff.airspeed_mps(cruise, gains.airspeed_max_mps),
+                                     guidance.roll_feedforward_rad, dt_s)
+        return NavigatorOutput(command, guidance, False, reached)
+
     def step(self, position: Point3, sample: OuterLoopInput, groundspeed_mps: float,
              time_s: float, dt_s: float) -> NavigatorOutput:
         """The stabilised command for the next control period."""
@@ -257,6 +284,10 @@ class Navigator:
             self.loops.reset(gains, self.trim_pitch_rad)
             return NavigatorOutput(AttitudeCommand(roll, pitch, airspeed), None, True, ())
         reached: tuple[int, ...] = ()
+        item = self.mission.items[self.current_item] if self.mission.items else None
+        if self._mode == FlightMode.AUTO and isinstance(item, NavTakeoff):
+            return self._auto_takeoff(item, position, sample, groundspeed_mps, gains, cruise,
+                                      time_s, dt_s)
         if self._mode == FlightMode.AUTO:
             out = self._manager.update(position, dt_s, self.params["WP_RADIUS"],
                                        self.params["WP_LOITER_RAD"])

@@ -10,6 +10,9 @@ FBWA (mode 5) with centred sticks: wings level and the trim pitch, the throttle 
 cruise airspeed. ArduPlane's FBWA takes the throttle from the pilot's stick; with no pilot
 the SITL holds the cruise speed instead (docs/mavlink-vehicle.md).
 
+NAV_TAKEOFF (`NavTakeoff`) in AUTO flies the same climb to the item's altitude, then AUTO
+goes on to the next item, as ArduPlane's takeoff item completes at its altitude.
+
 Pure: positions and parameters in, paths and commands out.
 """
 
@@ -19,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 from sitl.autopilot import AttitudeCommand
+from sitl.mission import NavWaypoint
 from sitl.path_follower import LinePath, OrbitPath
 from sitl.path_manager import Point3
 
@@ -29,6 +33,13 @@ height reached, less a small margin, before it levels off)."""
 CLIMB_LINE_LENGTH_M = 10_000.0
 """Length of the climb-out line along the entry heading (never reached: the climb ends
 first)."""
+
+
+@dataclass(frozen=True)
+class NavTakeoff(NavWaypoint):
+    """MAV_CMD_NAV_TAKEOFF as ArduPlane flies it: climb on the present heading at full
+    throttle to `altitude_m` above home, then go on to the next item. Its point is home
+    (ArduPlane ignores a takeoff item's latitude and longitude)."""
 
 
 @dataclass(frozen=True)

@@ -603,3 +603,28 @@ def test_arming_check_0_disables_the_prearm_checks() -> None:
                                              mav.MAV_PARAM_TYPE_INT32))
     got = v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
     assert ack_of(got, mav.MAV_CMD_COMPONENT_ARM_DISARM).result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_nav_takeoff_item_climbs_from_the_runway_then_auto_flies_on() -> None:
+    from tests.sitl.test_mavlink_mission import item_int, upload
+    v = _ground_vehicle()
+    items = [item_int(0, mav.MAV_CMD_NAV_WAYPOINT),
+             # QGC sends a takeoff item at lat/lon 0: ArduPlane ignores them.
+             mav.MAVLink_mission_item_int_message(1, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                                  mav.MAV_CMD_NAV_TAKEOFF, 0, 1, 10.0, 0, 0,
+                                                  0, 0, 0, 40.0, 0),
+             item_int(2, mav.MAV_CMD_NAV_WAYPOINT, 500.0, 0.0, 100.0),
+             item_int(3, mav.MAV_CMD_NAV_WAYPOINT, 500.0, 500.0, 100.0)]
+    got = upload(v, items)
+    assert [a.type for a in of_type(got, "MISSION_ACK")] == [mav.MAV_MISSION_ACCEPTED]
+    v.run(2.5)
+    v.exchange(command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    v.exchange(command_long(mav.MAV_CMD_DO_SET_MODE, 1, 10))
+    v.run(2.0)
+    assert not v.sim.on_ground and v.sim.current_item == 0
+    assert v.sim.position.altitude_m > 5.0
+    v.run(60.0)
+    said = texts(v.inbox)
+    assert said.index("Mission: 1 Takeoff") < said.index("Mission: 2 WP")
+    assert v.sim.passes[0].index == 0  # the takeoff item, complete at its altitude
+    assert any(t.startswith("Reached waypoint #2 dist") for t in said)

@@ -75,7 +75,7 @@ def test_simulation_log_matches_the_state_it_flew(tmp_path: Path) -> None:
     np.testing.assert_allclose(log["time_boot_ms"], np.round(log["time_s"] * 1000.0))
     guided = np.array([m == "GUIDED" for m in log.mode])
     assert guided.sum() == 40 and not guided[:60].any()
-    # Active until GUID_TIMEOUT (3 s) after the setpoint received at 6 s.
+    # Active until the fixed GUIDED timeout (3 s) after the setpoint received at 6 s.
     active = guided & (log["time_s"] - 6.0 <= 3.0 + 1e-9)
     np.testing.assert_array_equal(log["guided_active"] == 1, active)
     np.testing.assert_allclose(log["sp_roll_rad"][guided], 0.3)
