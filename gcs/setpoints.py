@@ -7,7 +7,7 @@ the vehicle time the setpoint was computed for, so that a replay of a recording 
 very same bytes.
 
 `SetpointSchedule` decides when a setpoint is due: at `rate_hz` (>= 10 Hz, ArduPlane drops a
-GUIDED attitude target after a few seconds of silence and the SITL's GUID_TIMEOUT is 3 s), and
+GUIDED attitude target after a few seconds of silence and ArduPlane fixes that at 3 s), and
 also at once when fresh information (a fused camera measurement) arrives, capped at
 `max_rate_hz`, so the loop latency is the processing time and not a wait for the next tick.
 

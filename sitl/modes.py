@@ -6,15 +6,18 @@ layer can send and accept them unchanged. The SITL flies four of them:
 * AUTO -- the mission (`sitl.path_manager`). Entering AUTO resumes the current item, its leg
   starting where the aircraft is.
 * GUIDED -- external roll and pitch setpoints (SET_ATTITUDE_TARGET) clamped to the roll and
-  pitch limits. A setpoint older than GUID_TIMEOUT (sim clock) hands roll and pitch back to
+  pitch limits. A setpoint older than GUIDED_TIMEOUT_S (sim clock) hands roll and pitch back to
   the autopilot, which loiters (WP_LOITER_RAD) around the guided point; the mode stays
   GUIDED. The guided point is the position when GUIDED was entered, or the DO_REPOSITION
   point (`set_guided_point`, which also enters GUIDED, as ArduPlane's DO_REPOSITION does).
 * LOITER -- circle the position where LOITER was entered, at that altitude.
-* RTL -- circle home at ALT_HOLD_RTL (or the altitude when RTL was entered if it is -1). The
+* RTL -- circle home at RTL_ALTITUDE (or the altitude when RTL was entered if it is -1). The
   orbit vector field far from its circle points at the centre, so RTL flies straight home.
 
-MANUAL, CIRCLE and FBWA need a pilot's sticks; `Navigator.set_mode` refuses them.
+* TAKEOFF, FBWA -- `sitl.takeoff_landing`: climb out at full throttle to TKOFF_ALT then
+  loiter; wings level with centred sticks.
+
+MANUAL and CIRCLE need a pilot's sticks; `Navigator.set_mode` refuses them.
 
 In every mode the command then goes through ArduPlane's stall prevention and the roll-limit
 protection of `sitl.autopilot`: the roll limit shrinks to the load-factor limit at the
@@ -46,6 +49,10 @@ from sitl.mission import Mission
 from sitl.parameters import ParameterTable
 from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
 from sitl.path_manager import PathManager, Point3
+from sitl.takeoff_landing import NavTakeoff, Takeoff, TakeoffPlan, fbwa_command
+
+GUIDED_TIMEOUT_S = 3.0
+"""A GUIDED attitude target older than this hands control back (fixed in ArduPlane's code)."""
 
 AIRSPEED_SMOOTHING_S = 0.45
 """Time constant of the airspeed stall prevention reads (ArduPlane: 0.8/0.2 at 10 Hz)."""
@@ -60,11 +67,13 @@ class FlightMode(IntEnum):
     AUTO = 10
     RTL = 11
     LOITER = 12
+    TAKEOFF = 13
     GUIDED = 15
 
 
 SUPPORTED_MODES: frozenset[FlightMode] = frozenset(
-    {FlightMode.AUTO, FlightMode.GUIDED, FlightMode.LOITER, FlightMode.RTL}
+    {FlightMode.AUTO, FlightMode.GUIDED, FlightMode.LOITER, FlightMode.RTL, FlightMode.FBWA,
+     FlightMode.TAKEOFF}
 )
 
 
@@ -173,6 +182,13 @@ class Navigator:
         # TECS-like energy-holding airspeed in GUIDED with the thrust ignored: for a model
         # whose height costs speed (the 6-DOF), not for the kinematic one.
         self.energy_throttle = False
+        self._course_rad = 0.0
+        self._takeoff: Takeoff | None = None
+        self._takeoff_item: int | None = None
+
+    def start_on_ground(self) -> None:
+        """A ground start: MANUAL, as ArduPlane after boot (no mode change recorded)."""
+        self._mode = FlightMode.MANUAL
 
     def start_trimmed(self, pitch_rad: float) -> None:
         """Record the start's (trim) pitch and preload the altitude loop with it."""
@@ -238,10 +254,15 @@ class Navigator:
         elif new == FlightMode.LOITER:
             self._loiter_point = position
         elif new == FlightMode.RTL:
-            hold_cm = self.params["ALT_HOLD_RTL"]
-            altitude = (position.altitude_m if hold_cm < 0.0
-                        else self.home.altitude_m + hold_cm / 100.0)
+            hold_m = self.params["RTL_ALTITUDE"]
+            altitude = (position.altitude_m if hold_m < 0.0
+                        else self.home.altitude_m + hold_m)
             self._rtl_point = Point3(self.home.north_m, self.home.east_m, altitude)
+        elif new == FlightMode.TAKEOFF:
+            self._takeoff_item = None
+            self._takeoff = Takeoff(TakeoffPlan.enter(position, self._course_rad,
+                                                      self.home.altitude_m,
+                                                      self.params["TKOFF_ALT"]))
         self._change(new, time_s, reason)
 
     def set_guided_point(self, point: Point3, time_s: float) -> None:
@@ -264,9 +285,9 @@ class Navigator:
             time_s, None if rudder_fraction is None else float(rudder_fraction))
 
     def guided_active(self, time_s: float) -> bool:
-        """True while a GUIDED setpoint is younger than GUID_TIMEOUT."""
+        """True while a GUIDED setpoint is younger than GUIDED_TIMEOUT_S."""
         return (self._mode == FlightMode.GUIDED and self._setpoint is not None
-                and time_s - self._setpoint.received_s <= self.params["GUID_TIMEOUT"])
+                and time_s - self._setpoint.received_s <= GUIDED_TIMEOUT_S)
 
     def _orbit(self, centre: Point3) -> OrbitPath:
         return OrbitPath(centre.north_m, centre.east_m, centre.altitude_m,
@@ -289,6 +310,31 @@ class Navigator:
                                      gains.airspeed_min_mps)
         return replace(gains, roll_limit_rad=limit)
 
+    def _auto_takeoff(self, item: NavTakeoff, position: Point3, sample: OuterLoopInput,
+                      groundspeed_mps: float, gains: OuterLoopGains, cruise: float,
+                      time_s: float, dt_s: float) -> NavigatorOutput:
+        """AUTO on a NAV_TAKEOFF item: TAKEOFF's climb to the item's altitude; once there,
+        the next item (its leg starting here) and the takeoff counted as reached."""
+        index = self.current_item
+        plan = TakeoffPlan(position, self._course_rad, self.home.altitude_m + item.altitude_m)
+        if self._takeoff is None or self._takeoff_item != index:
+            self._takeoff = Takeoff(plan)
+            self._takeoff_item = index
+        takeoff = self._takeoff
+        path = takeoff.path(position, self.params.loiter_radius_m, self.params.loiter_direction)
+        reached: tuple[int, ...] = ()
+        if takeoff.complete and index + 1 < len(self.mission.items):
+            self._manager.set_current(index + 1, position)
+            self._takeoff_item = None
+            reached = (index,)
+        vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),
+                              self.params["VF_K_LINE"], self.params["VF_K_ORBIT"])
+        guidance = follow(path, position.north_m, position.east_m, groundspeed_mps, vf)
+        command = self.loops.command(gains, sample, guidance.course_rad, guidance.altitude_m,
+                                     takeoff.airspeed_mps(cruise, gains.airspeed_max_mps),
+                                     guidance.roll_feedforward_rad, dt_s)
+        return NavigatorOutput(command, guidance, False, reached)
+
     def step(self, position: Point3, sample: OuterLoopInput, groundspeed_mps: float,
              time_s: float, dt_s: float) -> NavigatorOutput:
         """The stabilised command for the next control period."""
@@ -307,6 +353,12 @@ class Navigator:
     def _step(self, gains: OuterLoopGains, position: Point3, sample: OuterLoopInput,
               groundspeed_mps: float, time_s: float, dt_s: float) -> NavigatorOutput:
         cruise = self.params["AIRSPEED_CRUISE"]
+        self._course_rad = sample.course_rad
+        if self._mode == FlightMode.FBWA:
+            return NavigatorOutput(fbwa_command(self.trim_pitch_rad, cruise), None, False, ())
+        if self._mode == FlightMode.MANUAL:
+            # No pilot: sticks centred, throttle closed (only a ground start is in MANUAL).
+            return NavigatorOutput(AttitudeCommand(0.0, 0.0, 0.0), None, False, ())
         if self.guided_active(time_s):
             assert self._setpoint is not None
             roll, pitch = OuterLoops.clamp_attitude(gains, self._setpoint.roll_rad,
@@ -332,6 +384,10 @@ class Navigator:
                                    None, True, ())
         self._guided_altitude_ref_m = None
         reached: tuple[int, ...] = ()
+        item = self.mission.items[self.current_item] if self.mission.items else None
+        if self._mode == FlightMode.AUTO and isinstance(item, NavTakeoff):
+            return self._auto_takeoff(item, position, sample, groundspeed_mps, gains, cruise,
+                                      time_s, dt_s)
         if self._mode == FlightMode.AUTO:
             out = self._manager.update(position, dt_s, self.params["WP_RADIUS"],
                                        self.params["WP_LOITER_RAD"], groundspeed_mps)
@@ -344,6 +400,10 @@ class Navigator:
             path = self._orbit(self._guided_point)
         elif self._mode == FlightMode.LOITER:
             path = self._orbit(self._loiter_point)
+        elif self._mode == FlightMode.TAKEOFF and self._takeoff is not None:
+            path = self._takeoff.path(position, self.params.loiter_radius_m,
+                                      self.params.loiter_direction)
+            cruise = self._takeoff.airspeed_mps(cruise, gains.airspeed_max_mps)
         else:
             path = self._orbit(self._rtl_point)
         vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),

@@ -24,7 +24,8 @@ simulation step, works on the *true* aircraft state:
   delay applies): orientation MAV_SENSOR_ROTATION_NONE (forward, body x), min / max /
   current distance in cm (`distance_sensor_fields`), covariance = noise variance in cm^2.
 * **collisions**, every step: the aircraft is a sphere of half its wing span (Airframe
-  b / 2) tested against the true geometry and the ground (`World.collides`); the first
+  b / 2) tested against the true geometry and the ground (`World.collides`; a ground
+  start, `sitl.ground`, has the ground as its floor and tests obstacles only); the first
   contact asks the run loop to stop (`Simulation.request_stop("collision")`), so the report
   says ended_by = "collision" and collided = true. min_clearance_m is the smallest distance
   from that sphere to an obstacle surface over the run (negative: inside one).
@@ -53,8 +54,9 @@ from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor
 from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, DelayLine, with_bandwidth
 from sitl.link_model import LinkConfig as DelayLineConfig
 from sitl.lockstep import Lockstep
+from sitl.mavlink_server import MavlinkServer
 from sitl.mavlink_transport import parse_endpoint_url
-from sitl.mavlink_vehicle import DEFAULT_ORIGIN, MavlinkServer
+from sitl.mavlink_vehicle_base import DEFAULT_ORIGIN
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.rtp_stream import RtpJpegSender, parse_stream_url
 from sitl.scenario import Scenario, load_scenario
@@ -346,7 +348,9 @@ class SensorStreams:
         if self.world.obstacles:
             clearance = float(self.world.clearance_m(position)[0]) - radius
             self.figures.min_clearance_m = min(self.figures.min_clearance_m, clearance)
-        if not self.figures.collided and self.world.collides(position[0], radius):
+        # A ground start rolls on the ground, the floor of `sitl.ground`: only obstacles count.
+        if not self.figures.collided and self.world.collides(
+                position[0], radius, include_ground=not sim.ground_start):
             self.figures.collided = True
             self.figures.collision_time_s = time_s
             sim.request_stop("collision")
