@@ -83,7 +83,7 @@ def _watch(behaviour: VisionAvoidance, world: World, ac: _Kinematic, duration_s:
             queue.append((t + 0.33, ac.frame(image, t, index)))
             index += 1
         while queue and queue[0][0] <= t + 1e-9:
-            behaviour.observe_frame(queue.pop(0)[1])
+            behaviour.observe_raw_frame(queue.pop(0)[1])
         if behaviour.wants_command(ac.inputs(t)):
             wanted.append(t)
         ac.step(None, dt)
