@@ -188,7 +188,9 @@ def test_pipeline_hands_distance_sensor_readings_to_the_behaviour() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(along=st.floats(100.0, 149.0), lateral=st.floats(-20.0, 20.0))
+# along <= 148 m: with 20 m aside the return stays inside the laser's 150 m (at 149 m and 18 m
+# it lay past the end of the beam, a reading the behaviour rightly ignores).
+@given(along=st.floats(100.0, 148.0), lateral=st.floats(-20.0, 20.0))
 def test_reactive_upload_goes_round_the_point_and_ends_on_the_original_path(
         along: float, lateral: float) -> None:
     """One return ahead: the uploaded path ends at the original waypoint and keeps from the
