@@ -165,13 +165,12 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     mission_downloaded = getattr(behaviour, "mission_downloaded", None)
     if callable(mission_downloaded):
         # What the daemon's mission download hands over (gcs.daemon), without the link.
-        from gcs.laser_flight import home_item, int_item_from_wire
-
+        from flighttest.laser_flight import home_item
         from sitl.mavlink_mission import wire_from_item
         from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 
-        mission_downloaded([home_item(sim), *(int_item_from_wire(wire_from_item(
-            i, DEFAULT_ORIGIN)) for i in sim.mission.items)])
+        mission_downloaded([home_item(sim), *(wire_from_item(i, DEFAULT_ORIGIN)
+                                              for i in sim.mission.items)])
     gcs_mav = mav.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser = MavlinkVideoParser(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
     gcs_parser.robust_parsing = True
