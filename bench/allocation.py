@@ -3,7 +3,7 @@
 Each run draws 3 vehicles (position and heading) and 7 targets uniformly on a 3000 ft square
 and solves it to optimality with the four costs of the seed: min-max (eq 5.1), collision
 (eq 5.12, beta = 1e6 ft^3), arrival time (eq 5.13 with its erratum, gamma = 15000 ft^3 on gaps
-in feet flown, see guidance.allocation) and combined (eq 5.14).  Vehicles fly 13 m/s with a
+in feet flown, see guidance.allocation_problem) and combined (eq 5.14).  Vehicles fly 13 m/s with a
 30 m turn radius (the seed gives neither).  Printed beside the seed's figures:
 
 * separation / arrival-gap increase and min-max increase of each cost over the min-max run,
@@ -40,18 +40,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _dask_runner import map_tasks
 
-from guidance.allocation import (
+from guidance.allocation_bruteforce import bruteforce, minmax_bruteforce
+from guidance.allocation_cost import AllocationModel
+from guidance.allocation_problem import (
     FOOT_M,
     SEED_SPEED_MPS,
-    AllocationModel,
     AllocationProblem,
     CostWeights,
     Routes,
     Target,
     Vehicle,
-    solve,
 )
-from guidance.allocation_bruteforce import bruteforce, minmax_bruteforce
+from guidance.allocation_search import solve
 
 COSTS = ("minmax", "collision", "arrival", "combined")
 SEED = {

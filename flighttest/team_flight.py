@@ -37,7 +37,7 @@ from gcs.allocation_service import (
     cost_weights,
 )
 from gcs.link import LinkConfig, LinkManager
-from guidance.allocation import Target
+from guidance.allocation_problem import Target
 from sitl.report import TRUTH_LOG_FILE
 from sitl.team_report import Track, path_length_m
 from sitl.truth_log import read_truth_log

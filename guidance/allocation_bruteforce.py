@@ -17,20 +17,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Iterator
-from functools import lru_cache
 
 import numpy as np
-from numpy.typing import NDArray
 
-from guidance.allocation import AllocationModel, AllocationProblem, CostParts, Routes
+from guidance.allocation_cost import AllocationModel, permutations_table
+from guidance.allocation_problem import AllocationProblem, CostParts, IntArray, Routes
 from vision.frames import FloatArray
-
-IntArray = NDArray[np.int64]
-
-
-@lru_cache(maxsize=16)
-def _perms(n: int) -> IntArray:
-    return np.array(list(itertools.permutations(range(n))), dtype=np.int64).reshape(-1, n)
 
 
 def compositions(total: int, parts: int) -> Iterator[tuple[int, ...]]:
@@ -56,7 +48,7 @@ def minmax_table(
     score inf.
     """
     n_t, n_v = model.n_targets, model.n_vehicles
-    perms = _perms(n_t)
+    perms = permutations_table(n_t)
     steps = model.dist_tt[perms[:, :-1], perms[:, 1:]]
     prefix = np.concatenate([np.zeros((perms.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
     cuts = list(compositions(n_t, n_v))

@@ -45,7 +45,8 @@ from gcs.link import LinkConfig, LinkManager
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_commands import CommandRejected, parse_command
 from gcs.operator_commands import default_registry
-from guidance.allocation import AllocationProblem, Target, solve
+from guidance.allocation_problem import AllocationProblem, Target
+from guidance.allocation_search import solve
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic

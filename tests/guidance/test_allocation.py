@@ -10,21 +10,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from guidance.allocation import (
-    SEED_MAP_SIDE_M,
-    AllocationModel,
-    AllocationProblem,
-    CostWeights,
-    Target,
-    Vehicle,
-    solve,
-)
 from guidance.allocation_bruteforce import (
     all_assignments,
     bruteforce,
     count_assignments,
     minmax_bruteforce,
 )
+from guidance.allocation_cost import AllocationModel
+from guidance.allocation_problem import (
+    SEED_MAP_SIDE_M,
+    AllocationProblem,
+    CostWeights,
+    Target,
+    Vehicle,
+)
+from guidance.allocation_search import solve
 from guidance.separation import min_separation
 
 # Strong weights so that the collision and arrival terms move the optimum away from the min-max
