@@ -29,13 +29,9 @@ from typing import Any, TextIO
 
 from flighttest.fly import REPORT_FILE, TLOG_FILE, free_udp_port
 from flighttest.scenario import FlightScenario as Scenario
-from gcs.allocation_service import (
-    AllocationRequest,
-    AllocationService,
-    LinkFleet,
-    VehiclePose,
-    cost_weights,
-)
+from gcs.allocation_fleet import LinkFleet
+from gcs.allocation_request import AllocationRequest, VehiclePose, cost_weights
+from gcs.allocation_service import AllocationService
 from gcs.link import LinkConfig, LinkManager
 from guidance.allocation_problem import Target
 from sitl.report import TRUTH_LOG_FILE

@@ -1,9 +1,9 @@
 """The daemon's operator commands: the behaviour and mission commands of `gcs.mqtt_commands`
-and the task allocation's (`gcs.allocation_service`, whose argument schemas live with it)."""
+and the task allocation's (`gcs.allocation_commands`, whose argument schemas live with it)."""
 
 from __future__ import annotations
 
-from gcs.allocation_service import allocation_command_specs
+from gcs.allocation_commands import allocation_command_specs
 from gcs.mqtt_commands import BUILTIN_COMMANDS, CommandRegistry
 
 

@@ -29,18 +29,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flighttest.fly import free_udp_port
 from flighttest.team_flight import TEAM_RATES_HZ
-from gcs.allocation_service import (
-    MAX_TIME_LIMIT_S,
-    AllocateArgs,
-    AllocationRequest,
-    AllocationService,
-    LinkFleet,
-    VehiclePose,
-    cost_weights,
-    plan_allocation,
-    route_mission,
-    serve_allocation,
-)
+from gcs.allocation_commands import AllocateArgs
+from gcs.allocation_fleet import LinkFleet, route_mission
+from gcs.allocation_plan import plan_allocation
+from gcs.allocation_request import MAX_TIME_LIMIT_S, AllocationRequest, VehiclePose, cost_weights
+from gcs.allocation_service import AllocationService, serve_allocation
 from gcs.link import LinkConfig, LinkManager
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_commands import CommandRejected, parse_command

@@ -27,7 +27,7 @@ import pytest
 
 from flighttest.fly import free_udp_port
 from flighttest.scenario import load_flight_scenario
-from gcs.allocation_service import LinkFleet
+from gcs.allocation_fleet import LinkFleet
 from gcs.config import (
     ConfigError,
     add_config_flags,
