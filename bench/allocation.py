@@ -16,7 +16,7 @@ in feet flown, see guidance.allocation_problem) and combined (eq 5.14).  Vehicle
 * the same min-max comparison on 4 vehicles x 12 targets, where enumeration is out of reach and
   the unbounded branch and bound gives the optimum.
 
-Runs are spread over Dask (bench/_dask_runner.py): a local process cluster by default, an
+Runs are spread over Dask (flighttest/task_map.py): a local process cluster by default, an
 existing scheduler with --scheduler ADDRESS, in-process with --workers 0.
 
     .venv/bin/python bench/allocation.py [--instances 100] [--large-instances 20] [--json]
@@ -36,10 +36,10 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _dask_runner import map_tasks
-
+from flighttest.task_map import map_tasks
+from gcs.progress import progress_bar
 from guidance.allocation_bruteforce import bruteforce, minmax_bruteforce
 from guidance.allocation_cost import AllocationModel
 from guidance.allocation_problem import (
@@ -425,8 +425,9 @@ def main(argv: list[str] | None = None) -> None:
         for i in range(args.large_instances)
     ]
     tasks = [("small", s) for s in small_specs] + [("large", s) for s in large_specs]
-    results = map_tasks(_run_task, tasks, scheduler=args.scheduler, workers=args.workers,
-                        progress="allocation", quiet=args.json)
+    with progress_bar(len(tasks), "allocation", args.json) as bar:
+        results = map_tasks(_run_task, tasks, scheduler=args.scheduler, workers=args.workers,
+                            on_result=lambda _i, _r: bar.update(1))
     small = [r for (kind, _), r in zip(tasks, results, strict=True) if kind == "small"]
     large = [r for (kind, _), r in zip(tasks, results, strict=True) if kind == "large"]
     figures = summarise(small, large)

@@ -15,7 +15,7 @@ clearance (half its safety margin unless its [success] says otherwise), the alti
 above the floor, every waypoint due is reached, no NaN is sent, the estimate does not
 diverge.
 
-Runs go to Dask (bench/_dask_runner.py: a local process cluster, or --scheduler); a tqdm
+Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler); a tqdm
 bar on stderr shows progress, silent with --json. Printed per example: success rate,
 contacts (clearance 0), the clearance distribution (min, p1, p5, p50), the estimator's RMSE
 and NEES, and the worst runs (name, clearance, causes); with --json one JSON object on the
@@ -35,9 +35,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench._dask_runner import map_tasks  # noqa: E402
 from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
 from flighttest.sweep import SweepOptions, randomised_scenario, run_one, summarise  # noqa: E402
+from flighttest.task_map import map_tasks  # noqa: E402
 
 CAMERA_EXAMPLES = ("single_obstacles", "two_obstacles", "underpass")
 

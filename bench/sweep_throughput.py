@@ -35,7 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from flighttest.scenario import load_flight_scenario as load_scenario
-from flighttest.sweep import SweepOptions, map_tasks, randomised_scenario, run_one, summarise
+from flighttest.sweep import SweepOptions, randomised_scenario, run_one, summarise
+from flighttest.task_map import map_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -40,14 +40,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import itertools
 import json
 import math
 import os
 import shutil
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from flighttest.scenario import FlightScenario as Scenario
+from flighttest.task_map import map_tasks
 from gcs.behaviours import create_behaviour
 from gcs.config_schema import GcsConfig
 from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput
@@ -275,42 +275,6 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         "wind_mps": scenario.wind.speed_mps, "video_delay_s": scenario.link.video_delay_s,
         "report_dir": None if report_dir is None else str(report_dir),
     }
-
-
-def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, scheduler: str | None,
-              workers: int, on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
-    """[func(item) for item in items] on Dask: a local process cluster, an existing
-    scheduler, or (workers 0) in this process. on_result(index, result) is called as each
-    task finishes (in completion order), so a long campaign leaves its results behind."""
-    if workers < 0:
-        raise ValueError(f"--workers must be >= 0, got {workers}")
-    if scheduler is None and workers == 0:
-        out = []
-        for i, item in enumerate(items):
-            out.append(func(item))
-            if on_result is not None:
-                on_result(i, out[-1])
-        return out
-    distributed: Any = importlib.import_module("dask.distributed")
-
-    def gather(client: Any) -> list[Any]:
-        futures = client.map(func, list(items), pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        results: list[Any] = [None] * len(futures)
-        for future in distributed.as_completed(futures):
-            i = index[future.key]
-            results[i] = future.result()
-            if on_result is not None:
-                on_result(i, results[i])
-        return results
-
-    if scheduler is not None:
-        with distributed.Client(scheduler) as client:
-            return gather(client)
-    with (distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None) as cluster,
-          distributed.Client(cluster) as client):
-        return gather(client)
 
 
 KEEP_LOWEST = 5

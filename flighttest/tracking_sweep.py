@@ -10,7 +10,7 @@ Vw / Va over wind speeds and directions.
   ``--runs`` evenly spaced from North (calm air is flown once, its direction is moot);
 * each run is `flighttest.flight_harness.fly_in_process` (the SITL, its MAVLink layer and the
   daemon's pipeline in one process, the side camera rendered and delayed), mapped over Dask
-  by `flighttest.sweep.map_tasks`, the scenario's gusts kept and its seed varied per run;
+  by `flighttest.task_map.map_tasks`, the scenario's gusts kept and its seed varied per run;
 * each run's design check uses its own wind (``design_wind_mps`` = the run's speed): a wind not
   below the airspeed is refused at configuration and shows as ``refused`` with the reason,
   which is the behaviour's stated answer to it.
@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from flighttest.scenario import FlightScenario as Scenario
-from flighttest.sweep import map_tasks, parse_gain
+from flighttest.sweep import parse_gain
+from flighttest.task_map import map_tasks
 from gcs.behaviours import create_behaviour
 from gcs.config_schema import GcsConfig
 from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput

@@ -14,13 +14,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("vision", "guidance", "wireformat", "sitl", "gcs", "flighttest")
+# bench/ scripts may import every package; no package imports them (the sweeps' one Dask
+# mapper is flighttest.task_map, which bench uses).
 FORBIDDEN = {
-    "vision": {"guidance", "wireformat", "sitl", "gcs", "flighttest"},
-    "guidance": {"wireformat", "sitl", "gcs", "flighttest"},
-    "wireformat": {"guidance", "sitl", "gcs", "flighttest"},
-    "sitl": {"guidance", "gcs", "flighttest"},
-    "gcs": {"sitl", "flighttest"},
-    "flighttest": set(),
+    "vision": {"guidance", "wireformat", "sitl", "gcs", "flighttest", "bench"},
+    "guidance": {"wireformat", "sitl", "gcs", "flighttest", "bench"},
+    "wireformat": {"guidance", "sitl", "gcs", "flighttest", "bench"},
+    "sitl": {"guidance", "gcs", "flighttest", "bench"},
+    "gcs": {"sitl", "flighttest", "bench"},
+    "flighttest": {"bench"},
 }
 # The command-line face may start a flight test, lazily, inside the subcommands that fly one.
 LAZY_EXCEPTIONS = {("gcs/cli.py", "_fly"), ("gcs/cli.py", "_sweep")}
