@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from guidance.allocation_problem import MAX_TARGETS, CostWeights, Target, Vehicle
+from guidance.allocation_problem import MAX_TARGETS, CostWeights, Target, Vehicle, repeated
 
 MAX_TIME_LIMIT_S = 30.0
 """Longest solver time limit accepted (the MQTT handler's own timeout is 60 s)."""
@@ -113,12 +113,10 @@ class AllocationRequest:
             raise ValueError(f"at most {MAX_VEHICLES} vehicles, got {len(self.vehicles)}")
         if len(self.targets) > MAX_TARGETS:
             raise ValueError(f"at most {MAX_TARGETS} targets, got {len(self.targets)}")
-        ids = [v.system_id for v in self.vehicles]
-        dupes = sorted({i for i in ids if ids.count(i) > 1})
+        dupes = repeated([v.system_id for v in self.vehicles])
         if dupes:
             raise ValueError(f"duplicate vehicle system_id(s) {dupes}")
-        names = [t.id for t in self.targets]
-        dup_names = sorted({i for i in names if names.count(i) > 1})
+        dup_names = repeated([t.id for t in self.targets])
         if dup_names:
             raise ValueError(f"duplicate target id(s) {dup_names}")
         check_time_limit(self.time_limit_s)

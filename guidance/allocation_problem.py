@@ -23,7 +23,9 @@ bound that minimises it is `guidance.allocation_search`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +33,7 @@ from numpy.typing import NDArray
 IntArray = NDArray[np.int64]
 Routes = tuple[tuple[int, ...], ...]
 """Target indices per vehicle, in problem order."""
+T = TypeVar("T", str, int)
 
 FOOT_M = 0.3048
 SEED_BETA_M3 = 1.0e6 * FOOT_M**3
@@ -46,6 +49,11 @@ SEED_MAP_SIDE_M = 3000.0 * FOOT_M
 MAX_TARGETS = 16
 # The collision and arrival costs enumerate the orders of each route's set: 9! = 362,880.
 MAX_ORDERED_SET = 9
+
+
+def repeated(ids: Sequence[T]) -> list[T]:
+    """The ids that occur more than once in `ids`, sorted, each once."""
+    return sorted({i for i in ids if ids.count(i) > 1})
 
 
 def _finite(owner: str, **values: float) -> None:
@@ -160,8 +168,7 @@ class AllocationProblem:
                 f"got {len(self.targets)}"
             )
         for kind, items in (("vehicle", self.vehicles), ("target", self.targets)):
-            ids = [item.id for item in items]
-            dupes = sorted({i for i in ids if ids.count(i) > 1})
+            dupes = repeated([item.id for item in items])
             if dupes:
                 raise ValueError(f"duplicate {kind} ids: {dupes}")
         _finite("AllocationProblem", separation_step_s=self.separation_step_s)

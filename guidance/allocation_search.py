@@ -183,18 +183,14 @@ class _Search:
                 for bit in self.bits:
                     if not masks[a] & bit:
                         continue
-                    trial = list(masks)
-                    trial[a] ^= bit
-                    trial[b] |= bit
+                    trial = _moved(masks, bit, a, b)
                     trial_score = score(trial)
                     if trial_score < current:
                         masks, current, improved = trial, trial_score, True
                         continue
                     for bit2 in self.bits:
                         if masks[b] & bit2:
-                            trial2 = list(trial)
-                            trial2[b] ^= bit2
-                            trial2[a] |= bit2
+                            trial2 = _moved(trial, bit2, b, a)
                             trial_score = score(trial2)
                             if trial_score < current:
                                 masks, current, improved = trial2, trial_score, True
@@ -299,6 +295,14 @@ class _Search:
         batch.cursor += 1
         if batch.cursor < batch.keys.size:
             self.push(float(batch.keys[batch.cursor]), 2, self.model.n_targets + 1, batch)
+
+
+def _moved(masks: Sequence[int], bit: int, source: int, dest: int) -> list[int]:
+    """`masks` with the target `bit` moved from vehicle `source`'s set to `dest`'s."""
+    out = list(masks)
+    out[source] ^= bit
+    out[dest] |= bit
+    return out
 
 
 class _Batch:

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-MAX_TCP_BACKLOG_BYTES = 512 * 1024
-"""Bytes queued for a slow TCP client beyond which new packets are dropped (as a full UART
-drops them on a real autopilot) instead of growing memory."""
+MAX_BACKLOG_BYTES = 512 * 1024
+"""Bytes queued for a slow peer (a TCP client, a serial device) beyond which new packets are
+dropped (as a full UART drops them on a real autopilot) instead of growing memory."""
 
 
 class Connection(ABC):
@@ -39,3 +39,44 @@ class Connection(ABC):
 
     def close(self) -> None:
         self.closed = True
+
+
+class BackloggedConnection(Connection):
+    """A peer whose writes may be partial (a stream socket, a serial device): the bytes the
+    kernel does not take yet wait in a backlog of at most `MAX_BACKLOG_BYTES`, and a packet
+    that would overflow it is dropped whole and counted."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self._backlog = bytearray()
+
+    @abstractmethod
+    def _write(self, data: bytearray) -> int:
+        """Hand `data` to the kernel; the number of bytes it took. BlockingIOError or
+        InterruptedError when it takes none now, another OSError when the peer is gone."""
+
+    @abstractmethod
+    def _write_failed(self) -> None:
+        """What a failed write (an OSError other than would-block) does to this peer."""
+
+    def send(self, data: bytes) -> bool:
+        if self.closed:
+            return False
+        if len(self._backlog) + len(data) > MAX_BACKLOG_BYTES:
+            self.packets_dropped += 1
+            return False
+        self._backlog.extend(data)
+        self.flush()
+        return True
+
+    def flush(self) -> None:
+        while self._backlog and not self.closed:
+            try:
+                written = self._write(self._backlog)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self._write_failed()
+                return
+            self.bytes_sent += written
+            del self._backlog[:written]

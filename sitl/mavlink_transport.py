@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 from urllib.parse import parse_qs
 
-from sitl.connection import MAX_TCP_BACKLOG_BYTES, Connection
+from sitl.connection import BackloggedConnection, Connection
 from sitl.link_model import UART_BITS_PER_BYTE, LinkConfig, uart_link_config
 
 EndpointKind = Literal["tcpin", "udpout", "udpin", "serial"]
@@ -175,15 +175,14 @@ class LoopbackConnection(Connection):
         """Nothing is ever queued: `send` hands bytes over at once."""
 
 
-class TcpConnection(Connection):
-    """An accepted TCP client."""
+class TcpConnection(BackloggedConnection):
+    """An accepted TCP client; a failed write closes it."""
 
     def __init__(self, sock: socket.socket, name: str) -> None:
         super().__init__(name)
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock = sock
-        self._backlog = bytearray()
 
     def recv(self) -> list[bytes]:
         chunks: list[bytes] = []
@@ -204,27 +203,11 @@ class TcpConnection(Connection):
             chunks.append(data)
         return chunks
 
-    def send(self, data: bytes) -> bool:
-        if self.closed:
-            return False
-        if len(self._backlog) + len(data) > MAX_TCP_BACKLOG_BYTES:
-            self.packets_dropped += 1
-            return False
-        self._backlog.extend(data)
-        self.flush()
-        return True
+    def _write(self, data: bytearray) -> int:
+        return self.sock.send(data)
 
-    def flush(self) -> None:
-        while self._backlog and not self.closed:
-            try:
-                sent = self.sock.send(self._backlog)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.close()
-                return
-            self.bytes_sent += sent
-            del self._backlog[:sent]
+    def _write_failed(self) -> None:
+        self.close()
 
     def fileno(self) -> int | None:
         return None if self.closed else self.sock.fileno()

@@ -1,7 +1,7 @@
 """The SITL's end of a serial telemetry link: a UART device (a USB radio, a pseudo-terminal).
 
 ``--mavlink serial:DEVICE:BAUD`` opens DEVICE with pyserial (8N1, no flow control), makes its
-descriptor non-blocking and serves it as one `sitl.connection.Connection`, as a
+descriptor non-blocking and serves it as one `sitl.connection.BackloggedConnection`, as a
 flight controller serves the radio on its TELEM port.
 
 The baud rate is a throughput limit, modelled at the sender on the simulation clock: a UART
@@ -24,13 +24,15 @@ import contextlib
 import os
 from typing import Any
 
-from sitl.connection import MAX_TCP_BACKLOG_BYTES, Connection
+from sitl.connection import BackloggedConnection
 
 _READ_BYTES = 4096
 
 
-class SerialConnection(Connection):
-    """A serial device, read and written through its non-blocking file descriptor."""
+class SerialConnection(BackloggedConnection):
+    """A serial device, read and written through its non-blocking file descriptor; a failed
+    write loses the backlog (nobody on the other end: a radio with no ground station loses
+    the bytes) and counts one drop."""
 
     def __init__(self, device: str, baud: int, name: str) -> None:
         super().__init__(name)
@@ -43,7 +45,6 @@ class SerialConnection(Connection):
             raise OSError(f"cannot open serial device {device!r}: {exc}") from exc
         self._fd = int(self._port.fileno())
         os.set_blocking(self._fd, False)
-        self._backlog = bytearray()
 
     def recv(self) -> list[bytes]:
         chunks: list[bytes] = []
@@ -63,29 +64,12 @@ class SerialConnection(Connection):
                 break
         return chunks
 
-    def send(self, data: bytes) -> bool:
-        if self.closed:
-            return False
-        if len(self._backlog) + len(data) > MAX_TCP_BACKLOG_BYTES:
-            self.packets_dropped += 1
-            return False
-        self._backlog.extend(data)
-        self.flush()
-        return True
+    def _write(self, data: bytearray) -> int:
+        return os.write(self._fd, data)
 
-    def flush(self) -> None:
-        while self._backlog and not self.closed:
-            try:
-                written = os.write(self._fd, self._backlog)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                # Nobody on the other end: a radio with no ground station loses the bytes.
-                self.packets_dropped += 1
-                self._backlog.clear()
-                return
-            self.bytes_sent += written
-            del self._backlog[:written]
+    def _write_failed(self) -> None:
+        self.packets_dropped += 1
+        self._backlog.clear()
 
     def fileno(self) -> int | None:
         return None if self.closed else self._fd
