@@ -31,7 +31,7 @@ from collections.abc import Awaitable, Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from gcs.behaviour_switch import gcs_config
-from gcs.behaviours import BEHAVIOURS, behaviour_names
+from gcs.behaviours import BEHAVIOURS, OneShot, behaviour_names
 from gcs.config_schema import GcsConfig
 from gcs.link import LinkError, MissionItemInt
 from gcs.mqtt_commands import (
@@ -120,7 +120,7 @@ class CommandActions:
         session = self._session(command.system_id)
         loaded = session.behaviour
         name = args.behaviour
-        finished = bool(getattr(loaded, "finished", False))
+        finished = isinstance(loaded, OneShot) and loaded.finished
         if name == "none":
             raise CommandRejected("behaviour 'none' never takes command (stop_behaviour "
                                   "hands back)")
@@ -138,8 +138,8 @@ class CommandActions:
                 self.daemon.switch_behaviour(command.system_id, self._gcs_config(name, args),
                                              False, f"operator start {name}")
         except ValueError as exc:
-            if name == loaded.name and finished:
-                ended = getattr(loaded, "ended_by", "") or "done"
+            if name == loaded.name and isinstance(loaded, OneShot) and loaded.finished:
+                ended = loaded.ended_by or "done"
                 raise CommandRejected(f"behaviour {name!r} has finished ({ended}); a new run "
                                       f"is built from the command's arguments: {exc}") from None
             raise CommandRejected(f"behaviour {name!r} refused: {exc}") from None

@@ -37,6 +37,7 @@ from gcs.behaviours import (
     DistanceObserver,
     FrameObservation,
     FrameObserver,
+    OneShot,
     RawFrameObserver,
 )
 from gcs.latency import LatencyTracker
@@ -446,7 +447,7 @@ class Pipeline:
                 out.append(attitude_target(clamped, t_ms, self.config.target_system))
                 self.stats.setpoints_sent += 1
                 self._setpoint_times[-1].append(inputs.time_s)
-            elif getattr(self.behaviour, "finished", False):
+            elif isinstance(self.behaviour, OneShot) and self.behaviour.finished:
                 # A one-shot behaviour that ended in this step hands back on this tick, not
                 # on the next one (which may be a HEARTBEAT a setpoint period later).
                 out.extend(self._update_modes(inputs)[0])

@@ -3,8 +3,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from typing import Any
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Protocol
 
 from sitl.link_figures import link_report
 from sitl.lockstep import Lockstep
@@ -17,9 +18,27 @@ from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.mavlink_vehicle_base import DEFAULT_ORIGIN
 from sitl.simulation import Simulation
 from vision.geodesy import GeodeticOrigin
-from wireformat.signing import (
-    signing_key_of,
-)
+from wireformat.signing import signing_key_of
+
+
+class ServeOptions(Protocol):
+    """What the attachment factories read of a run's options (`sitl.cli.RunOptions`, which
+    this module cannot import: the command line imports the factories)."""
+
+    @property
+    def scenario(self) -> Path: ...
+
+    @property
+    def mavlink(self) -> Sequence[str]: ...
+
+    @property
+    def sysid(self) -> int: ...
+
+    @property
+    def signing_key_file(self) -> Path | None: ...
+
+    @property
+    def lockstep(self) -> bool: ...
 
 
 class MavlinkServer:
@@ -72,25 +91,24 @@ class MavlinkServer:
 
     def stop(self, sim: Simulation) -> None:
         if self.vehicle is not None:
-            extras = getattr(sim, "report_extras", None)
-            if isinstance(extras, dict):
-                extras.update(self.vehicle.counters)
-                extras.update(self.vehicle.signing_report())
-                extras.update(self.vehicle.setpoints.report())
-                extras.update(link_report(self.vehicle.links_seen))
-                if self.lockstep is not None:
-                    extras.update(self.lockstep.counters.as_report())
+            extras = sim.report_extras
+            extras.update(self.vehicle.counters)
+            extras.update(self.vehicle.signing_report())
+            extras.update(self.vehicle.setpoints.report())
+            extras.update(link_report(self.vehicle.links_seen))
+            if self.lockstep is not None:
+                extras.update(self.lockstep.counters.as_report())
         self.close()
 
 
-def mavlink_attachments(sim: Simulation, options: Any) -> list[MavlinkServer]:
+def mavlink_attachments(sim: Simulation, options: ServeOptions) -> list[MavlinkServer]:
     """An attachment factory serving the MAVLink layer alone: one MavlinkServer for all
     ``--mavlink`` URLs. (`sitl run` uses `sitl.sensor_streams.vehicle_attachments`, which
     builds the same server with the scenario's telemetry delay, then the sensors.)"""
-    urls = tuple(getattr(options, "mavlink", ()))
+    urls = tuple(options.mavlink)
     if not urls:
         return []
-    return [MavlinkServer(urls, system_id=int(getattr(options, "sysid", 1)),
+    return [MavlinkServer(urls, system_id=options.sysid,
                           signing_key=signing_key_of(options))]
 
 

@@ -135,7 +135,7 @@ def write_report(report_dir: Path, sim: Simulation, scenario: Scenario, wall_tim
     if truth.exists():
         plot_ground_track(truth, sim, f"{scenario.name} ({scenario.aircraft.model})",
                           report_dir / GROUND_TRACK_FILE, scenario.world())
-    for name, image in getattr(sim, "report_images", {}).items():
+    for name, image in sim.report_images.items():
         if not cv2.imwrite(str(report_dir / f"{name}.png"), image):
             raise ValueError(f"could not write the report image {name}.png")
     return report

@@ -54,7 +54,7 @@ from sitl.laser import LaserRangefinder, LaserSpec, RateSampler, distance_sensor
 from sitl.link_model import DEFAULT_VIDEO_QUEUE_S, DelayLine, with_bandwidth
 from sitl.link_model import LinkConfig as DelayLineConfig
 from sitl.lockstep import Lockstep
-from sitl.mavlink_server import MavlinkServer
+from sitl.mavlink_server import MavlinkServer, ServeOptions
 from sitl.mavlink_transport import parse_endpoint_url
 from sitl.mavlink_vehicle_base import DEFAULT_ORIGIN
 from sitl.render import CameraRenderer, RenderOptions
@@ -432,14 +432,14 @@ def with_telemetry_delay(urls: Sequence[str], telemetry_delay_s: float,
     return parsed
 
 
-def vehicle_attachments(sim: Simulation, options: Any,
+def vehicle_attachments(sim: Simulation, options: ServeOptions,
                         scenario: Scenario | None = None) -> list[Any]:
     """`sitl.cli` attachment factory: the MAVLink server of ``--mavlink`` (if any), then the
     sensor streams of the scenario (`options.scenario`, reloaded when not given)."""
     if scenario is None:
         scenario = load_scenario(options.scenario)
-    system_id = int(getattr(options, "sysid", 1))
-    urls = tuple(getattr(options, "mavlink", ()))
+    system_id = options.sysid
+    urls = tuple(options.mavlink)
     attachments: list[Any] = []
     outlet: ServerOutlet | None = None
     origin = scenario.site.origin()
@@ -448,7 +448,7 @@ def vehicle_attachments(sim: Simulation, options: Any,
                                                    scenario.link),
                                system_id=system_id, origin=origin,
                                signing_key=signing_key_of(options),
-                               lockstep=Lockstep() if getattr(options, "lockstep", False)
+                               lockstep=Lockstep() if options.lockstep
                                else None)
         attachments.append(server)
         outlet = ServerOutlet(server)

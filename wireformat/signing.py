@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -109,9 +109,16 @@ def load_key_file(path: str | Path) -> bytes:
     return key_from_hex(text, f"signing key file {file}")
 
 
-def signing_key_of(options: Any) -> bytes | None:
-    """The key of run options with a ``signing_key_file`` attribute (None: no signing)."""
-    path = getattr(options, "signing_key_file", None)
+class SigningOptions(Protocol):
+    """Run options that may name a signing key file (`sitl.cli.RunOptions`)."""
+
+    @property
+    def signing_key_file(self) -> Path | None: ...
+
+
+def signing_key_of(options: SigningOptions) -> bytes | None:
+    """The key of the options' ``signing_key_file`` (None: no signing)."""
+    path = options.signing_key_file
     return None if path is None else load_key_file(path)
 
 

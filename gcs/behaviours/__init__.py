@@ -11,8 +11,9 @@ flight report.
 
 Optional hooks are explicit Protocols, checked with isinstance: `FrameObserver`,
 `RawFrameObserver`, `DistanceObserver` (the pipeline), `MissionPlanner` (the daemon's mission
-uploads), `TargetTaker` (the operator's track_target command), `PriorMapUser` and
-`ReportWriter` (the flight test, `flighttest.fly`); gcs.behaviours.interface defines them.
+uploads), `TargetTaker` (the operator's track_target command), `OneShot` (a behaviour that
+ends on its own: the pipeline and the operator's start), `PriorMapUser` and `ReportWriter`
+(the flight test, `flighttest.fly`); gcs.behaviours.interface defines them.
 
 Behaviours are created by name from the `[gcs]` table (`gcs.config_schema.GcsConfig`) through
 `BEHAVIOURS`: a guidance law plugs in with ``register_behaviour("single_obstacle", factory)``
@@ -35,6 +36,7 @@ from gcs.behaviours.interface import (
     IdleBehaviour,
     MissionPlanner,
     MissionReader,
+    OneShot,
     PriorMapUser,
     RawFrameObserver,
     ReportWriter,
@@ -88,7 +90,7 @@ for _name, _factory in _BUILTINS.items():
 
 __all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
            "DistanceObservation", "DistanceObserver", "FrameObservation", "FrameObserver",
-           "IdleBehaviour", "MissionPlanner",
-    "MissionReader", "PriorMapUser", "RawFrameObserver",
+           "IdleBehaviour", "MissionPlanner", "MissionReader", "OneShot", "PriorMapUser",
+           "RawFrameObserver",
            "ReportWriter", "TargetTaker", "behaviour_names", "create_behaviour",
            "register_behaviour"]

@@ -11,6 +11,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits, MissionItemInt
+from gcs.mqtt_commands import TrackTarget
 from gcs.vehicle_state import Telemetry
 from guidance.messages import AttitudeSetpoint
 from guidance.obstacle_map import PriorMap
@@ -145,7 +146,7 @@ class TargetTaker(Protocol):
     """A behaviour that takes the operator's ``track_target`` command (gcs.mqtt_daemon hands
     its `TrackTarget` arguments); the reply's fields, ValueError to refuse."""
 
-    def track_target(self, args: Any) -> dict[str, object]: ...
+    def track_target(self, args: TrackTarget) -> dict[str, object]: ...
 
 
 @runtime_checkable
@@ -160,6 +161,19 @@ class ReportWriter(Protocol):
     """A behaviour that writes its own files (plots) into a flight's report folder."""
 
     def write_report_files(self, report_dir: Path) -> object: ...
+
+
+@runtime_checkable
+class OneShot(Protocol):
+    """A behaviour that ends on its own (the step script): `finished` once it has, and how
+    (`ended_by`, None while it runs). The pipeline hands back on the tick it finishes; an
+    operator's start builds a new run of a finished one instead of resuming it."""
+
+    @property
+    def finished(self) -> bool: ...
+
+    @property
+    def ended_by(self) -> str | None: ...
 
 
 class IdleBehaviour:

@@ -59,6 +59,7 @@ from gcs.behaviours.tracking_geometry import (
     relative_geometry,
 )
 from gcs.config_schema import GcsConfig
+from gcs.mqtt_commands import TrackTarget
 from guidance.messages import AttitudeSetpoint
 from guidance.target_tracking import (
     TrackingLimits,
@@ -218,14 +219,12 @@ class TrackingBehaviour:
         self.stopped = True
         self.ended_by = "operator"
 
-    def track_target(self, args: Any) -> dict[str, object]:
+    def track_target(self, args: TrackTarget) -> dict[str, object]:
         """The MQTT ``track_target`` command (gcs.mqtt_daemon hands its `TrackTarget` here):
         arm tracking now. ``target_id`` 0 is the largest red patch, the only target this
         behaviour follows; a latitude / longitude is where to loiter and search (the law
         orbits it) until the camera sees the target. ValueError for anything else."""
-        target_id = getattr(args, "target_id", None)
-        lat = getattr(args, "latitude_deg", None)
-        lon = getattr(args, "longitude_deg", None)
+        target_id, lat, lon = args.target_id, args.latitude_deg, args.longitude_deg
         if target_id is not None and target_id != 0:
             raise ValueError(f"track_target follows target_id 0 (the largest red patch) only, "
                              f"got {target_id}")
