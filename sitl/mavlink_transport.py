@@ -175,7 +175,21 @@ class LoopbackConnection(Connection):
         """Nothing is ever queued: `send` hands bytes over at once."""
 
 
-class TcpConnection(BackloggedConnection):
+class _SocketConnection(Connection):
+    """A connection over one socket it owns: waited on through it, closed with it."""
+
+    sock: socket.socket
+
+    def fileno(self) -> int | None:
+        return None if self.closed else self.sock.fileno()
+
+    def close(self) -> None:
+        if not self.closed:
+            super().close()
+            self.sock.close()
+
+
+class TcpConnection(_SocketConnection, BackloggedConnection):
     """An accepted TCP client; a failed write closes it."""
 
     def __init__(self, sock: socket.socket, name: str) -> None:
@@ -209,16 +223,7 @@ class TcpConnection(BackloggedConnection):
     def _write_failed(self) -> None:
         self.close()
 
-    def fileno(self) -> int | None:
-        return None if self.closed else self.sock.fileno()
-
-    def close(self) -> None:
-        if not self.closed:
-            super().close()
-            self.sock.close()
-
-
-class UdpConnection(Connection):
+class UdpConnection(_SocketConnection):
     """A UDP socket with a peer: fixed (udpout) or the last one heard from (udpin)."""
 
     def __init__(self, sock: socket.socket, name: str,
@@ -262,14 +267,6 @@ class UdpConnection(Connection):
 
     def flush(self) -> None:
         """Datagrams are never queued: a full socket buffer drops them in `send`."""
-
-    def fileno(self) -> int | None:
-        return None if self.closed else self.sock.fileno()
-
-    def close(self) -> None:
-        if not self.closed:
-            super().close()
-            self.sock.close()
 
 
 class Endpoint:
