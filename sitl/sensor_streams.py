@@ -61,6 +61,7 @@ from sitl.render import CameraRenderer, RenderOptions
 from sitl.rtp_stream import RtpJpegSender, parse_stream_url
 from sitl.scenario import Scenario, load_scenario
 from sitl.simulation import Simulation
+from sitl.sixdof import SixDofBatch
 from sitl.video_sender import VideoSender
 from sitl.world import World
 from sitl.world_config import CameraConfig, RadioLinkConfig
@@ -92,9 +93,8 @@ def half_span_m(sim: Simulation) -> float:
     The kinematic model has no airframe of its own; it flies the Aerosonde's numbers, so the
     Aerosonde's span is used.
     """
-    airframe = getattr(sim.aircraft, "airframe", None)
-    if not isinstance(airframe, Airframe):
-        airframe = Airframe.aerosonde()
+    aircraft = sim.aircraft
+    airframe = aircraft.airframe if isinstance(aircraft, SixDofBatch) else Airframe.aerosonde()
     return 0.5 * airframe.span_m
 
 
