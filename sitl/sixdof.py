@@ -38,8 +38,8 @@ from sitl.dynamics import (
     STATE_NAMES,
     air_data,
     drag_coefficient,
-    rk4_fields,
 )
+from sitl.dynamics_batch import BatchDynamics
 from sitl.dynamics_scalar import make_scalar_rk4
 from sitl.elementwise import ARRAY_OPS, SCALAR_OPS, Field, Ops
 from sitl.trim import TrimResult, trim
@@ -227,6 +227,109 @@ def inner_loop_controls(
     return (elevator, aileron, rudder, throttle), (i_roll, i_va, i_beta)
 
 
+def _clip_into(a: FloatArray, lo: float, hi: float, out: FloatArray) -> None:
+    """out = min(max(a, lo), hi), the clip of `sitl.elementwise.ARRAY_OPS`."""
+    np.maximum(a, lo, out=out)
+    np.minimum(out, hi, out=out)
+
+
+class BatchInnerLoops:
+    """`inner_loop_controls` (ARRAY_OPS) for N aircraft over preallocated (N,) buffers.
+
+    The same expressions, evaluated with `out=` so a batch step allocates nothing; the
+    air data and sin(phi), cos(theta) come from `sitl.dynamics_batch.BatchDynamics.air` of
+    the same state. tests/sitl/test_dynamics_batch.py checks it against
+    `inner_loop_controls`.
+    """
+
+    def __init__(self, gains: InnerLoopGains, trim_delta: tuple[float, float, float, float],
+                 n: int) -> None:
+        self.gains = gains
+        self.trim_delta = trim_delta
+        e = np.empty
+        self._e_roll, self._e_pitch, self._e_va = e(n), e(n), e(n)
+        self._sg, self._q_turn, self._tmp = e(n), e(n), e(n)
+        self._a_raw, self._r_raw, self._t_raw = e(n), e(n), e(n)
+        self._same = np.empty(n, dtype=bool)
+
+    def __call__(
+        self, x: FloatArray, sin_phi: FloatArray, cos_theta: FloatArray, va: FloatArray,
+        beta: FloatArray, command: tuple[FloatArray, FloatArray, FloatArray],
+        integrators: FloatArray, h: float, rudder: tuple[FloatArray, FloatArray] | None,
+        out: FloatArray,
+    ) -> None:
+        """Controls (4, N) into `out` and the (3, N) `integrators` advanced in place, from
+        x (12, N); `rudder` (deflection, weight) as in `inner_loop_controls`, None for none."""
+        g = self.gains
+        td0, td1, td2, td3 = self.trim_delta
+        roll_c, pitch_c, va_c = command
+        e_roll, e_pitch, e_va = self._e_roll, self._e_pitch, self._e_va
+        sg, q_turn, tmp, same = self._sg, self._q_turn, self._tmp, self._same
+        _clip_into(roll_c, -g.roll_limit_rad, g.roll_limit_rad, e_roll)
+        e_roll -= x[6]
+        _clip_into(pitch_c, -g.pitch_limit_rad, g.pitch_limit_rad, e_pitch)
+        e_pitch -= x[7]
+        np.subtract(va_c, va, out=e_va)
+        np.maximum(va, 1.0, out=sg)
+        np.divide(g.gravity_mps2, sg, out=sg)
+        sg *= sin_phi
+        sg *= cos_theta
+        _clip_into(x[6], -_MAX_BANK_FOR_TURN_RATE_RAD, _MAX_BANK_FOR_TURN_RATE_RAD, q_turn)
+        np.tan(q_turn, out=q_turn)
+        q_turn *= sg
+        elevator, aileron, rudder_out, throttle = out
+        np.subtract(x[10], q_turn, out=tmp)
+        tmp *= g.kd_pitch
+        np.multiply(e_pitch, g.kp_pitch, out=elevator)
+        elevator += td0
+        elevator -= tmp
+        _clip_into(elevator, -g.elevator_limit_rad, g.elevator_limit_rad, elevator)
+        r_raw = self._r_raw
+        np.subtract(x[11], sg, out=tmp)
+        tmp *= g.k_yaw_damper
+        np.subtract(td2, tmp, out=r_raw)
+        np.multiply(integrators[2], g.ki_sideslip, out=tmp)
+        r_raw += tmp
+        if rudder is not None:
+            r_value, r_weight = rudder
+            np.subtract(1.0, r_weight, out=tmp)
+            r_raw *= tmp
+            np.multiply(r_weight, r_value, out=tmp)
+            r_raw += tmp
+        _clip_into(r_raw, -g.rudder_limit_rad, g.rudder_limit_rad, rudder_out)
+        a_raw = self._a_raw
+        np.multiply(e_roll, g.kp_roll, out=a_raw)
+        a_raw += td1
+        np.multiply(integrators[0], g.ki_roll, out=tmp)
+        a_raw += tmp
+        np.multiply(x[9], g.kd_roll, out=tmp)
+        a_raw -= tmp
+        _clip_into(a_raw, -g.aileron_limit_rad, g.aileron_limit_rad, aileron)
+        t_raw = self._t_raw
+        np.multiply(e_va, g.kp_airspeed, out=t_raw)
+        t_raw += td3
+        np.multiply(integrators[1], g.ki_airspeed, out=tmp)
+        t_raw += tmp
+        _clip_into(t_raw, 0.0, 1.0, throttle)
+        # Anti-windup: integrate only while the actuator is not saturated.
+        np.equal(aileron, a_raw, out=same)
+        e_roll *= h
+        e_roll *= same
+        integrators[0] += e_roll
+        np.equal(throttle, t_raw, out=same)
+        e_va *= h
+        e_va *= same
+        integrators[1] += e_va
+        # The sideslip integrator rests while a direct rudder demand flies the rudder.
+        np.equal(rudder_out, r_raw, out=same)
+        np.multiply(beta, h, out=tmp)
+        tmp *= same
+        if rudder is not None:
+            np.subtract(1.0, rudder[1], out=e_roll)
+            tmp *= e_roll
+        integrators[2] += tmp
+
+
 ScalarInnerLoops = Callable[
     [tuple[float, ...], tuple[float, float, float], tuple[float, float, float],
      tuple[float, float, float], tuple[float, float, float], float, tuple[float, float]],
@@ -312,6 +415,11 @@ def _rudder_override(fraction: FloatArray | None, limit_rad: float, n: int
     return deflection, finite.astype(np.float64)
 
 
+def _rows_view(arr: FloatArray) -> FloatArray:
+    """An (N, k) array as the transposed view of a C-contiguous (k, N) copy."""
+    return np.ascontiguousarray(arr.T).T
+
+
 CONTROL_COLUMNS: tuple[str, ...] = ("elevator_rad", "aileron_rad", "rudder_rad", "throttle")
 
 
@@ -361,11 +469,13 @@ class SixDofBatch:
         x[:, 3] += ct * (cy * wind[:, 0] + sy * wind[:, 1]) - st * wind[:, 2]
         x[:, 4] += -sy * wind[:, 0] + cy * wind[:, 1]
         x[:, 5] += st * (cy * wind[:, 0] + sy * wind[:, 1]) + ct * wind[:, 2]
-        self._x = x
-        self._delta = np.tile(self.trim.delta, (n, 1))
-        self._integrators = np.zeros((n, 3))
+        # The arrays are (N, k) views of (k, N) rows, the layout the batch step works on.
+        self._x = _rows_view(x)
+        self._delta = _rows_view(np.tile(self.trim.delta, (n, 1)))
+        self._integrators = _rows_view(np.zeros((n, 3)))
         self._wind = wind
         self._gust = np.zeros((n, 3)) if gusts is None else gusts.current()
+        self._batch: tuple[BatchDynamics, BatchInnerLoops] | None = None
         self._scalar_rk4 = make_scalar_rk4(self.airframe)
         d = self.trim.delta
         self._trim_delta = (float(d[0]), float(d[1]), float(d[2]), float(d[3]))
@@ -488,9 +598,9 @@ class SixDofBatch:
         if np.any(va_c <= 0.0):
             raise ValueError(f"command.airspeed_mps must be positive, got {va_c}")
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
-        self._step_array(roll_c, pitch_c, va_c, wind, dt_s / substeps, substeps,
-                         _rudder_override(command.rudder_fraction, self.gains.rudder_limit_rad,
-                                          self._n))
+        rudder = (None if command.rudder_fraction is None else _rudder_override(
+            command.rudder_fraction, self.gains.rudder_limit_rad, self._n))
+        self._step_array(roll_c, pitch_c, va_c, wind, dt_s / substeps, substeps, rudder)
         self._wind = wind
         if not np.isfinite(self._x).all():
             bad = np.flatnonzero(~np.all(np.isfinite(self._x), axis=1))
@@ -528,24 +638,21 @@ class SixDofBatch:
 
     def _step_array(self, roll_c: FloatArray, pitch_c: FloatArray, va_c: FloatArray,
                     wind: FloatArray, h: float, substeps: int,
-                    rudder: tuple[FloatArray, FloatArray]) -> None:
-        ops = ARRAY_OPS
-        x = tuple(self._x[:, i] for i in range(12))
+                    rudder: tuple[FloatArray, FloatArray] | None) -> None:
+        if self._batch is None:
+            self._batch = (BatchDynamics(self.airframe, self._n),
+                           BatchInnerLoops(self.gains, self._trim_delta, self._n))
+        dyn, loops = self._batch
+        x, delta, integ = self._x.T, self._delta.T, self._integrators.T
         cmd = (roll_c, pitch_c, va_c)
-        w = (wind[:, 0], wind[:, 1], wind[:, 2])
-        gust = (self._gust[:, 0], self._gust[:, 1], self._gust[:, 2])
-        integ = (self._integrators[:, 0], self._integrators[:, 1], self._integrators[:, 2])
-        trim_delta = self._trim_delta
-        delta: tuple[Field, ...] = tuple(self._delta[:, i] for i in range(4))
+        wind_rows = wind.T
+        dyn.set_air(wind_rows, self._gust.T)
+        sin, cos = dyn.sin, dyn.cos
         for _ in range(substeps):
-            va, _, beta, _, _, _ = air_data(x, w, gust, ops)
-            delta, integ = inner_loop_controls(x, (va, beta), cmd, trim_delta, integ,
-                                               self.gains, h, ops, rudder)
-            x = rk4_fields(x, delta, w, gust, self.airframe, ops, h)
+            dyn.air(x)
+            loops(x, sin[0], cos[1], dyn.va, dyn.beta, cmd, integ, h, rudder, delta)
+            dyn.set_controls(delta)
+            dyn.rk4(x, h, x)
             if self._gusts is not None:
-                g = self._gusts.step(h)
-                gust = (g[:, 0], g[:, 1], g[:, 2])
-        self._x = np.column_stack(x)
-        self._delta = np.column_stack(delta)
-        self._integrators = np.column_stack(integ)
-        self._gust = np.column_stack(gust)
+                self._gust = self._gusts.step(h)
+                dyn.set_air(wind_rows, self._gust.T)

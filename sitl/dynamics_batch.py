@@ -1,0 +1,341 @@
+"""The 6-DOF derivative, RK4 step and inner loops of N aircraft over stacked (k, N) arrays.
+
+The same equations as `sitl.dynamics` (Beard & McLain 1st ed. eq 2.8, 3.14-3.17, 4.9-4.11,
+4.18-4.20, seed A.2/A.6 errata fixed) and `sitl.sixdof.inner_loop_controls`, arranged for a
+batch: the state is one (12, N) array (a row per state column), every intermediate has a
+preallocated buffer written with `out=`, and the coefficient sums and the rotational
+dynamics are small matrix products over stacked rows. For N in the hundreds numpy's fixed
+cost per call dominates an elementwise expression, so the arrangement keeps the number of
+calls per derivative low. It exists only for speed; tests/sitl/test_dynamics_batch.py
+checks it against `sitl.dynamics` and `sitl.sixdof.inner_loop_controls` to 1e-12.
+
+Two identities replace the slowest calls (numpy's float64 sin and cos cost several times
+its tan): sin x = 2t / (1 + t^2), cos x = (1 - t^2) / (1 + t^2) with t = tan(x / 2), for
+the three Euler angles in one call; and sin alpha = w_r / |(u_r, w_r)|,
+cos alpha = u_r / |(u_r, w_r)| for alpha = atan2(w_r, u_r) (cos alpha = 1 when both are
+zero, as atan2(0, 0) = 0). Both agree with the direct functions to a few ulps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sitl.airframe import Airframe
+from sitl.dynamics import MIN_AIRSPEED_FOR_AERO_MPS
+from vision.frames import FloatArray
+
+
+class BatchDynamics:
+    """Buffers and constants for the derivative of N aircraft of one airframe.
+
+    `set_air` holds the wind (3, N) NED and gust (3, N) body, `set_controls` the controls
+    (4, N) of the next RK4 step; `air(x)` evaluates the attitude and air data of a (12, N)
+    state into the buffers, which `rk4` reuses for its first stage (the inner loops read
+    them in between).
+    """
+
+    def __init__(self, af: Airframe, n: int) -> None:
+        self.af = af
+        self.n = n
+        e = np.empty
+        self._t = e((3, n))
+        self._k = e((3, n))
+        self.sin = e((3, n))  # sin phi, sin theta, sin psi
+        self.cos = e((3, n))  # cos phi, cos theta, cos psi
+        self._a = e((3, n))
+        self._e = np.zeros((3, n))
+        self.rot = e((3, 3, n))  # body -> NED, rot[i, j]
+        self._tmp3 = e((3, n))
+        self.vrel = e((3, n))  # u_r, v_r, w_r
+        self._sq = e((3, n))
+        self._hyp = e(n)
+        self.va2 = e(n)
+        self.va = e(n)
+        self._vs = e(n)
+        self._inv = e(n)
+        # Rows of the coefficient sums: p b/2Va, q c/2Va, r b/2Va, beta, alpha, d_e, d_a, d_r, 1.
+        self.terms = np.ones((9, n))
+        self._coef = e((6, n))
+        self._ca = e(n)
+        self._sa = e(n)
+        self._zero = np.empty(n, dtype=bool)
+        self._sigma = e(n)
+        self._den = e(n)
+        self._cl_lin = e(n)
+        self._flat = e(n)
+        self._c_l = e(n)
+        self._c_d = e(n)
+        self._qs = e(n)
+        self._w4 = e((4, n))
+        self._fx = e(n)
+        self._fz = e(n)
+        self._r1 = e(n)
+        self._r2 = e(n)
+        self._qr = e(n)
+        self._rates = e((7, n))  # p q, q r, p r, p^2 - r^2, l, m, n
+        self._stage = e((12, n))
+        self._k1 = e((12, n))
+        self._k2 = e((12, n))
+        self._k3 = e((12, n))
+        self._k4 = e((12, n))
+        self._wind = np.zeros((3, n))
+        self._gust = np.zeros((3, n))
+        self._ell_prop = e(n)
+        self._thrust_c = e(n)
+        self._air_of: FloatArray | None = None
+        g1, g2, g3, g4, g5, g6, g7, g8 = af.gammas
+        self._gamma = np.array([
+            [g1, -g2, 0.0, 0.0, g3, 0.0, g4],
+            [0.0, 0.0, g5, -g6, 0.0, 1.0 / af.jy_kgm2, 0.0],
+            [g7, -g1, 0.0, 0.0, g4, 0.0, g8],
+        ])
+        # Rows: C_L, C_D (the parts beyond C_L(alpha), C_D(alpha)), C_Y, C_l, C_m, C_n.
+        self._coef_matrix = np.array([
+            [0.0, af.c_l_q, 0.0, 0.0, 0.0, af.c_l_delta_e, 0.0, 0.0, 0.0],
+            [0.0, af.c_d_q, 0.0, 0.0, 0.0, af.c_d_delta_e, 0.0, 0.0, 0.0],
+            [af.c_y_p, 0.0, af.c_y_r, af.c_y_beta, 0.0, 0.0, af.c_y_delta_a, af.c_y_delta_r,
+             af.c_y0],
+            [af.c_ell_p, 0.0, af.c_ell_r, af.c_ell_beta, 0.0, 0.0, af.c_ell_delta_a,
+             af.c_ell_delta_r, af.c_ell0],
+            [0.0, af.c_m_q, 0.0, 0.0, af.c_m_alpha, af.c_m_delta_e, 0.0, 0.0, af.c_m0],
+            [af.c_n_p, 0.0, af.c_n_r, af.c_n_beta, 0.0, 0.0, af.c_n_delta_a, af.c_n_delta_r,
+             af.c_n0],
+        ])
+        self._half_len = np.array([[af.span_m / 2.0], [af.chord_m / 2.0], [af.span_m / 2.0]])
+        m = af.mass_kg
+        self._moment_len = np.array([[m * af.span_m], [m * af.chord_m], [m * af.span_m]])
+        self._blend_2k = 2.0 * math.exp(af.blend_m * af.alpha0_rad)
+        self._blend_k2 = math.exp(2.0 * af.blend_m * af.alpha0_rad)
+        self._k_induced = 1.0 / (math.pi * af.oswald_efficiency * af.aspect_ratio)
+        self._half_rho_s_m = 0.5 * af.air_density_kgpm3 * af.wing_area_m2 / m
+        self._half_rho_sprop_m = 0.5 * af.air_density_kgpm3 * af.prop_area_m2 * af.c_prop / m
+        self._g = af.gravity_mps2
+
+    def set_air(self, wind: FloatArray, gust: FloatArray) -> None:
+        """Hold the wind (3, N) NED, blowing TO, and the gust (3, N) in body axes."""
+        self._wind[...] = wind
+        self._gust[...] = gust
+        self._air_of = None
+
+    def set_controls(self, delta: FloatArray) -> None:
+        """Hold the controls (4, N) [d_e, d_a, d_r, d_t] for the next step."""
+        af = self.af
+        self.terms[5] = delta[0]
+        self.terms[6] = delta[1]
+        self.terms[7] = delta[2]
+        np.multiply(delta[3], af.k_motor_mps, out=self._thrust_c)
+        np.square(self._thrust_c, out=self._thrust_c)
+        self._thrust_c *= self._half_rho_sprop_m
+        np.multiply(delta[3], af.k_omega, out=self._ell_prop)
+        np.square(self._ell_prop, out=self._ell_prop)
+        self._ell_prop *= -af.k_tp
+
+    def air(self, x: FloatArray) -> None:
+        """Attitude (sin, cos, rot) and air data (vrel, va, alpha, beta) of x (12, N)."""
+        t, k, sn, cs = self._t, self._k, self.sin, self.cos
+        np.multiply(x[6:9], 0.5, out=t)
+        np.tan(t, out=t)
+        np.multiply(t, t, out=k)
+        k += 1.0
+        np.divide(2.0, k, out=k)
+        np.multiply(t, k, out=sn)
+        np.subtract(k, 1.0, out=cs)
+        sr, sp, sy = sn
+        cr, cp, cy = cs
+        a, e, rot, tmp = self._a, self._e, self.rot, self._tmp3
+        a[0] = cp
+        np.multiply(sr, sp, out=a[1])
+        np.multiply(cr, sp, out=a[2])
+        np.negative(cr, out=e[1])
+        e[2] = sr
+        np.multiply(a, cy, out=rot[0])
+        np.multiply(e, sy, out=tmp)
+        rot[0] += tmp
+        np.multiply(a, sy, out=rot[1])
+        np.multiply(e, cy, out=tmp)
+        rot[1] -= tmp
+        np.negative(sp, out=rot[2, 0])
+        np.multiply(sr, cp, out=rot[2, 1])
+        np.multiply(cr, cp, out=rot[2, 2])
+        # Air-relative velocity (Beard & McLain eq 2.8): (u, v, w) - R^T w_ned - gust.
+        w, vrel = self._wind, self.vrel
+        np.multiply(rot[0], w[0], out=vrel)
+        np.multiply(rot[1], w[1], out=tmp)
+        vrel += tmp
+        np.multiply(rot[2], w[2], out=tmp)
+        vrel += tmp
+        np.subtract(x[3:6], vrel, out=vrel)
+        vrel -= self._gust
+        sq, va2 = self._sq, self.va2
+        np.multiply(vrel, vrel, out=sq)
+        np.add(sq[0], sq[1], out=va2)
+        va2 += sq[2]
+        np.sqrt(va2, out=self.va)
+        np.maximum(self.va, MIN_AIRSPEED_FOR_AERO_MPS, out=self._vs)
+        terms = self.terms
+        np.arctan2(vrel[2], vrel[0], out=terms[4])
+        np.divide(vrel[1], self._vs, out=terms[3])
+        np.minimum(terms[3], 1.0, out=terms[3])
+        np.maximum(terms[3], -1.0, out=terms[3])
+        np.arcsin(terms[3], out=terms[3])
+        self._air_of = x
+
+    @property
+    def alpha(self) -> FloatArray:
+        alpha: FloatArray = self.terms[4]
+        return alpha
+
+    @property
+    def beta(self) -> FloatArray:
+        beta: FloatArray = self.terms[3]
+        return beta
+
+    def rates(self, x: FloatArray, out: FloatArray) -> None:
+        """x_dot (12, N) into `out`, from the buffers `air(x)` filled."""
+        vrel, terms = self.vrel, self.terms
+        alpha = terms[4]
+        hyp, ca, sa, zero = self._hyp, self._ca, self._sa, self._zero
+        np.multiply(vrel[0], vrel[0], out=hyp)
+        hyp += self._sq[2]
+        np.sqrt(hyp, out=hyp)
+        np.equal(hyp, 0.0, out=zero)
+        hyp += zero
+        np.add(vrel[0], zero, out=ca)
+        ca /= hyp
+        np.divide(vrel[2], hyp, out=sa)
+        # sigma(alpha), eq 4.10: with e_- e_+ = exp(2 M alpha0) = K^2 and
+        # e_- + e_+ = 2 K cosh(M alpha), sigma = (1 + 2 K cosh) / (1 + 2 K cosh + K^2).
+        sigma, den = self._sigma, self._den
+        np.multiply(alpha, self.af.blend_m, out=sigma)
+        np.cosh(sigma, out=sigma)
+        sigma *= self._blend_2k
+        sigma += 1.0
+        np.add(sigma, self._blend_k2, out=den)
+        sigma /= den
+        af = self.af
+        cl_lin, flat, c_l, c_d = self._cl_lin, self._flat, self._c_l, self._c_d
+        np.multiply(alpha, af.c_l_alpha, out=cl_lin)
+        cl_lin += af.c_l0
+        # 2 sign(alpha) sin^2 alpha cos alpha: sign(alpha) sin alpha = |sin alpha|.
+        np.abs(sa, out=flat)
+        flat *= sa
+        flat *= ca
+        flat *= 2.0
+        flat -= cl_lin
+        flat *= sigma
+        np.add(cl_lin, flat, out=c_l)
+        np.multiply(cl_lin, cl_lin, out=c_d)
+        c_d *= self._k_induced
+        c_d += af.c_d_p
+        np.divide(1.0, self._vs, out=self._inv)
+        np.multiply(x[9:12], self._half_len, out=terms[0:3])
+        terms[0:3] *= self._inv
+        coef = self._coef
+        np.matmul(self._coef_matrix, terms, out=coef)
+        coef[0] += c_l
+        coef[1] += c_d
+        # Forces per unit mass: qS/m, g, thrust/m; the moments scale qS/m back by m.
+        qs, w4, fx, fz, tmp = self._qs, self._w4, self._fx, self._fz, self._r1
+        np.multiply(self.va2, self._half_rho_s_m, out=qs)
+        # fx/m = qS/m (C_L sa - C_D ca) - g sin(theta) + thrust/m, thrust = k (kt^2 - Va^2).
+        np.multiply(coef[0], sa, out=fx)
+        np.multiply(coef[1], ca, out=tmp)
+        fx -= tmp
+        fx *= qs
+        rot = self.rot
+        np.multiply(rot[2, 0], self._g, out=tmp)
+        fx += tmp
+        fx += self._thrust_c
+        np.multiply(self.va2, self._half_rho_sprop_m, out=tmp)
+        fx -= tmp
+        np.multiply(coef[1], sa, out=fz)
+        np.multiply(coef[0], ca, out=tmp)
+        fz += tmp
+        fz *= qs
+        np.multiply(rot[2, 2], self._g, out=tmp)
+        np.subtract(tmp, fz, out=fz)
+        np.multiply(coef[2:6], qs, out=w4)
+        rates = self._rates
+        np.multiply(w4[1:4], self._moment_len, out=rates[4:7])
+        rates[4] += self._ell_prop
+        # fy/m = qS/m C_Y + g cos(theta) sin(phi)
+        fy = w4[0]
+        np.multiply(rot[2, 1], self._g, out=tmp)
+        fy += tmp
+        u, v, w = x[3], x[4], x[5]
+        p, q, r = x[9], x[10], x[11]
+        # Position: R (u, v, w).
+        pos = out[0:3]
+        np.multiply(rot[:, 0], u, out=pos)
+        t3 = self._tmp3
+        np.multiply(rot[:, 1], v, out=t3)
+        pos += t3
+        np.multiply(rot[:, 2], w, out=t3)
+        pos += t3
+        # Velocity: (u, v, w) x (p, q, r) + F / m.
+        r2 = self._r2
+        np.multiply(r, v, out=out[3])
+        np.multiply(q, w, out=r2)
+        out[3] -= r2
+        out[3] += fx
+        np.multiply(p, w, out=out[4])
+        np.multiply(r, u, out=r2)
+        out[4] -= r2
+        out[4] += fy
+        np.multiply(q, u, out=out[5])
+        np.multiply(p, v, out=r2)
+        out[5] -= r2
+        out[5] += fz
+        # Euler angle kinematics.
+        sr, sp, _ = self.sin
+        cr, cp, _ = self.cos
+        qr = self._qr
+        np.multiply(q, sr, out=qr)
+        np.multiply(r, cr, out=r2)
+        qr += r2
+        np.divide(qr, cp, out=out[8])
+        np.multiply(out[8], sp, out=out[6])
+        out[6] += p
+        np.multiply(q, cr, out=out[7])
+        np.multiply(r, sr, out=r2)
+        out[7] -= r2
+        # Rotational dynamics: Gamma terms (eq 3.13, seed A.6 erratum) as one product.
+        np.multiply(p, q, out=rates[0])
+        np.multiply(q, r, out=rates[1])
+        np.multiply(p, r, out=rates[2])
+        np.multiply(p, p, out=rates[3])
+        np.multiply(r, r, out=r2)
+        rates[3] -= r2
+        np.matmul(self._gamma, rates, out=out[9:12])
+
+    def derivative(self, x: FloatArray, out: FloatArray) -> None:
+        """x_dot (12, N) of x (12, N) at the held inputs."""
+        if self._air_of is not x:
+            self.air(x)
+        self.rates(x, out)
+
+    def rk4(self, x: FloatArray, h: float, out: FloatArray) -> None:
+        """One classical RK4 step of length h from x (12, N) into `out` (may be x)."""
+        k1, k2, k3, k4, stage = self._k1, self._k2, self._k3, self._k4, self._stage
+        self.derivative(x, k1)
+        np.multiply(k1, 0.5 * h, out=stage)
+        stage += x
+        self.air(stage)
+        self.rates(stage, k2)
+        np.multiply(k2, 0.5 * h, out=stage)
+        stage += x
+        self.air(stage)
+        self.rates(stage, k3)
+        np.multiply(k3, h, out=stage)
+        stage += x
+        self.air(stage)
+        self.rates(stage, k4)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        k2 *= h / 6.0
+        np.add(x, k2, out=out)
+        self._air_of = None
