@@ -47,7 +47,7 @@ import numpy as np
 
 from vision.frames import FloatArray
 from vision.messages import BearingMeasurement, InertialSample, RangeBearingEstimate
-from vision.range_bearing_ekf import RangeBearingEkf
+from vision.range_bearing_ekf import FlatInputs, RangeBearingEkf, flat_inputs
 
 
 class Outcome(Enum):
@@ -105,6 +105,7 @@ class OosmEkf:
         self._samples: list[InertialSample] = []
         self._times: list[float] = []
         self._inputs: list[InertialSample] = []  # input of the interval ending at each sample
+        self._flat_inputs: list[FlatInputs] = []  # the same as the flat prediction reads them
         self._snapshots: list[_Snapshot | None] = []  # state after all events <= sample time
         self._anchor: _Snapshot | None = None  # the initial state, at its capture time
         self._meas: list[tuple[float, int, BearingMeasurement]] = []
@@ -155,7 +156,7 @@ class OosmEkf:
     def _predict(self, x: State, p: State, u: InertialSample, dt_s: float
                  ) -> tuple[State, State]:
         if self._flat:
-            return self.ekf.predict_flat(x, p, u, dt_s)
+            return self.ekf.flat_predictor(x, p, flat_inputs(u), dt_s)
         return self.ekf.predict(x, p, u, dt_s)
 
     def _update(self, x: State, p: State, z: BearingMeasurement, u: InertialSample
@@ -173,6 +174,7 @@ class OosmEkf:
         if self._samples and u.time_s <= self._times[-1]:
             return self._count(Outcome.BACKWARDS)
         self._inputs.append(self._interval_input(u))
+        self._flat_inputs.append(flat_inputs(self._inputs[-1]))
         self._samples.append(u)
         self._times.append(u.time_s)
         self._snapshots.append(None)
@@ -318,30 +320,44 @@ class OosmEkf:
     ) -> Outcome:
         """From `start`, process samples k.. and the stored measurements after it, in order."""
         x, p, now = start.x, start.P, start.time_s
-        meas, times, inputs, snapshots = self._meas, self._times, self._inputs, self._snapshots
+        meas, times, snapshots = self._meas, self._times, self._snapshots
         j = bisect.bisect_right(meas, (start.time_s, math.inf))
         n_samples, n_meas = len(times), len(meas)
-        predict = self.ekf.predict_flat if self._flat else self._predict
+        # The flat filter's samples are predicted from their floats, directly.
+        if self._flat:
+            predict: Any = self.ekf.flat_predictor
+            inputs: list[Any] = self._flat_inputs
+        else:
+            predict, inputs = self._predict, self._inputs
+        samples_in = self._inputs
         update = self._update
         new_snapshot = tuple.__new__
         outcome = Outcome.FUSED
         try:
-            while k < n_samples or j < n_meas:
-                next_sample = times[k] if k < n_samples else math.inf
-                if j < n_meas and meas[j][0] <= next_sample:
-                    mt, seq, z = meas[j]
-                    u = self._input_for(mt)
-                    x, p = predict(x, p, u, mt - now)
-                    x, p, accepted = update(x, p, z, u)
-                    now = mt
-                    if watch == (mt, seq):
-                        outcome = Outcome.FUSED if accepted else Outcome.GATED
-                    j += 1
-                else:
-                    x, p = predict(x, p, inputs[k], next_sample - now)
-                    now = next_sample
+            while True:
+                # The samples before the next stored measurement (one at a sample's time
+                # comes first), then that measurement.
+                next_meas = meas[j][0] if j < n_meas else math.inf
+                while k < n_samples:
+                    t = times[k]
+                    if t >= next_meas:
+                        break
+                    x, p = predict(x, p, inputs[k], t - now)
+                    now = t
                     snapshots[k] = new_snapshot(_Snapshot, (now, x, p))
                     k += 1
+                if j >= n_meas:
+                    break
+                mt, seq, z = meas[j]
+                ku = bisect.bisect_left(times, mt)
+                if ku >= n_samples:
+                    ku = n_samples - 1
+                x, p = predict(x, p, inputs[ku], mt - now)
+                x, p, accepted = update(x, p, z, samples_in[ku])
+                now = mt
+                if watch == (mt, seq):
+                    outcome = Outcome.FUSED if accepted else Outcome.GATED
+                j += 1
         except ValueError:
             self._lose_track(numerical=True)
             return Outcome.GATED
@@ -355,6 +371,7 @@ class OosmEkf:
         del self._samples[:excess]
         del self._times[:excess]
         del self._inputs[:excess]
+        del self._flat_inputs[:excess]
         del self._snapshots[:excess]
         base = self._times[0]
         # Measurements up to the oldest snapshot are already folded into it.

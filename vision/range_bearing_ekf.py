@@ -48,8 +48,9 @@ to the covariance's scale) over random states, covariances, inputs and measureme
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from filterpy.kalman import predict as kf_predict
@@ -198,41 +199,91 @@ def _wrap_float(angle: float) -> float:
 _Cov2 = tuple[float, float, float, float]  # (P00, P01, P10, P11)
 
 
-def _predict_single(
-    rho: float, eta: float, p: _Cov2, u: InertialSample, dt_s: float, model: RelativeModel,
-    q_range: float, q_bearing: float,
-) -> tuple[float, float, _Cov2]:
-    """Closed-form single-object prediction: `discrete_transition` and filterpy's
-    F P F' + Q, written out for the 2x2 case with floats (same model, same sub-steps)."""
-    steps = max(1, math.ceil(dt_s / model.max_step_s - 1e-9))
-    h = dt_s / steps
-    va, wn, we = u.airspeed_mps, u.wind_north_mps, u.wind_east_mps
-    psi, psi_dot, az = u.heading_rad, u.turn_rate_radps, model.camera_azimuth_rad
-    cos, sin, pi, two_pi = math.cos, math.sin, math.pi, 2.0 * math.pi
-    # F_total, accumulated as F_step @ F_total.
-    f00, f01, f10, f11 = 1.0, 0.0, 0.0, 1.0
-    for _ in range(steps):
-        look = az + eta
-        los = psi + look
-        cl, sl = cos(los), sin(los)
-        c = va * cos(look) + wn * cl + we * sl
-        s = va * sin(look) + wn * sl - we * cl
-        a01 = s * h
-        a10 = -s / (rho * rho) * h
-        a11 = 1.0 + c / rho * h
-        # eta wrapped as _wrap_float does, inlined (this loop is the OOSM replay's cost).
-        rho, eta = rho + -c * h, (eta + (s / rho - psi_dot) * h + pi) % two_pi - pi
-        f00, f01, f10, f11 = (
-            f00 + a01 * f10, f01 + a01 * f11, a10 * f00 + a11 * f10, a10 * f01 + a11 * f11,
-        )
-    p00, p01, p10, p11 = p
-    # (F P) F' + Q, the order filterpy multiplies in.
-    g00, g01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11
-    g10, g11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
-    return rho, eta, (
-        g00 * f00 + g01 * f01 + q_range * dt_s, g00 * f10 + g01 * f11,
-        g10 * f00 + g11 * f01, g10 * f10 + g11 * f11 + q_bearing * dt_s,
-    )
+FlatInputs = tuple[float, float, float, float, float]
+"""An `InertialSample` as the prediction reads it: (Va, wind N, wind E, psi, psi_dot)."""
+
+FlatPredictor = Callable[[tuple[float, float], "_Cov2", FlatInputs, float],
+                         tuple[tuple[float, float], "_Cov2"]]
+
+
+def flat_inputs(u: InertialSample) -> FlatInputs:
+    """The floats of u the closed-form prediction uses (turn rate resolved once)."""
+    return (u.airspeed_mps, u.wind_north_mps, u.wind_east_mps, u.heading_rad,
+            u.turn_rate_radps)
+
+
+def make_flat_predictor(model: RelativeModel, q_range: float, q_bearing: float
+                        ) -> FlatPredictor:
+    """The single-object prediction on floats, predict(x, P, inputs, dt_s) -> (x, P) with
+    x = (rho, eta), P = (P00, P01, P10, P11), inputs from `flat_inputs`: `discrete_transition`
+    and filterpy's F P F' + Q written out for the 2x2 case (same model, same sub-steps, the
+    same numbers). Raises ValueError as `RangeBearingEkf.predict` does."""
+    az, max_step, min_range = model.camera_azimuth_rad, model.max_step_s, model.min_range_m
+    cos, sin, ceil, isfinite = math.cos, math.sin, math.ceil, math.isfinite
+    pi, two_pi = math.pi, 2.0 * math.pi
+
+    def predict(x: tuple[float, float], p: _Cov2, inputs: FlatInputs, dt_s: float
+                ) -> tuple[tuple[float, float], _Cov2]:
+        if not dt_s > 0.0:
+            if dt_s == 0.0:
+                return x, p
+            raise ValueError(f"dt must be finite and >= 0, got {dt_s}")
+        va, wn, we, psi, psi_dot = inputs
+        rho, eta = x
+        try:
+            steps = ceil(dt_s / max_step - 1e-9)
+            if steps <= 1:
+                # One sub-step: F_total = F_step, the general loop's products with the
+                # identity (1.0 * a and a + 0.0 are exact) left out.
+                h = dt_s
+                look = az + eta
+                los = psi + look
+                cl, sl = cos(los), sin(los)
+                c = va * cos(look) + wn * cl + we * sl
+                s = va * sin(look) + wn * sl - we * cl
+                f01 = s * h
+                f10 = -s / (rho * rho) * h
+                f11 = 1.0 + c / rho * h
+                rho, eta = rho + -c * h, (eta + (s / rho - psi_dot) * h + pi) % two_pi - pi
+                p00, p01, p10, p11 = p
+                g00, g01 = p00 + f01 * p10, p01 + f01 * p11
+                g10, g11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+                p = (g00 + g01 * f01 + q_range * dt_s, g00 * f10 + g01 * f11,
+                     g10 + g11 * f01, g10 * f10 + g11 * f11 + q_bearing * dt_s)
+            else:
+                h = dt_s / steps
+                # F_total, accumulated as F_step @ F_total.
+                f00, f01, f10, f11 = 1.0, 0.0, 0.0, 1.0
+                for _ in range(steps):
+                    look = az + eta
+                    los = psi + look
+                    cl, sl = cos(los), sin(los)
+                    c = va * cos(look) + wn * cl + we * sl
+                    s = va * sin(look) + wn * sl - we * cl
+                    a01 = s * h
+                    a10 = -s / (rho * rho) * h
+                    a11 = 1.0 + c / rho * h
+                    # eta wrapped as _wrap_float does, inlined.
+                    rho, eta = rho + -c * h, (eta + (s / rho - psi_dot) * h + pi) % two_pi - pi
+                    f00, f01, f10, f11 = (
+                        f00 + a01 * f10, f01 + a01 * f11, a10 * f00 + a11 * f10,
+                        a10 * f01 + a11 * f11,
+                    )
+                p00, p01, p10, p11 = p
+                # (F P) F' + Q, the order filterpy multiplies in.
+                g00, g01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11
+                g10, g11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+                p = (g00 * f00 + g01 * f01 + q_range * dt_s, g00 * f10 + g01 * f11,
+                     g10 * f00 + g11 * f01, g10 * f10 + g11 * f11 + q_bearing * dt_s)
+        except (ArithmeticError, ValueError) as exc:  # 1/rho at rho = 0, cos(inf), ...
+            raise ValueError("prediction is not finite") from exc
+        if rho < min_range:
+            raise ValueError(f"range estimate fell below {min_range} m")
+        if not isfinite(rho + eta + p[0] + p[1] + p[2] + p[3]):
+            raise ValueError("prediction is not finite")
+        return (rho, eta), p
+
+    return predict
 
 
 def _update_single(
@@ -335,26 +386,17 @@ class RangeBearingEkf:
         self, x: tuple[float, float], p: _Cov2, u: InertialSample, dt_s: float
     ) -> tuple[tuple[float, float], _Cov2]:
         """`predict` of the single-object filter on floats: x = (rho, eta), P as
-        (P00, P01, P10, P11). The same numbers as `predict`, without building arrays (the
-        OOSM replay calls it once per replayed sample)."""
-        if not dt_s > 0.0:
-            if dt_s == 0.0:
-                return x, p
-            raise ValueError(f"dt must be finite and >= 0, got {dt_s}")
-        model = self.model
-        if model.n_objects != 1:
+        (P00, P01, P10, P11). The same numbers as `predict`, without building arrays; the
+        OOSM replay calls `flat_predictor` itself, once per replayed sample."""
+        if self.model.n_objects != 1:
             raise ValueError("predict_flat is the single-object filter's")
-        try:
-            rho, eta, p = _predict_single(x[0], x[1], p, u, dt_s, model,
-                                          self.noise.range_psd_m2ps,
-                                          self.noise.bearing_psd_rad2ps)
-        except (ArithmeticError, ValueError) as exc:  # 1/rho at rho = 0, cos(inf), ...
-            raise ValueError("prediction is not finite") from exc
-        if rho < model.min_range_m:
-            raise ValueError(f"range estimate fell below {model.min_range_m} m")
-        if not math.isfinite(rho + eta + p[0] + p[1] + p[2] + p[3]):
-            raise ValueError("prediction is not finite")
-        return (rho, eta), p
+        return self.flat_predictor(x, p, flat_inputs(u), dt_s)
+
+    @cached_property
+    def flat_predictor(self) -> FlatPredictor:
+        """`make_flat_predictor` of this filter's model and noise (built once)."""
+        return make_flat_predictor(self.model, self.noise.range_psd_m2ps,
+                                   self.noise.bearing_psd_rad2ps)
 
     def measurement_model(
         self, x: FloatArray, z: BearingMeasurement, u: InertialSample
