@@ -40,8 +40,6 @@ class BatchDynamics:
         self.af = af
         self.n = n
         e = np.empty
-        self._t = e((3, n))
-        self._k = e((3, n))
         self.sin = e((3, n))  # sin phi, sin theta, sin psi
         self.cos = e((3, n))  # cos phi, cos theta, cos psi
         self._a = e((3, n))
@@ -79,7 +77,6 @@ class BatchDynamics:
         self._k1 = e((12, n))
         self._k2 = e((12, n))
         self._k3 = e((12, n))
-        self._k4 = e((12, n))
         self._wind = np.zeros((3, n))
         self._gust = np.zeros((3, n))
         self._ell_prop = e(n)
@@ -134,14 +131,15 @@ class BatchDynamics:
 
     def air(self, x: FloatArray) -> None:
         """Attitude (sin, cos, rot) and air data (vrel, va, alpha, beta) of x (12, N)."""
-        t, k, sn, cs = self._t, self._k, self.sin, self.cos
-        np.multiply(x[6:9], 0.5, out=t)
-        np.tan(t, out=t)
-        np.multiply(t, t, out=k)
-        k += 1.0
-        np.divide(2.0, k, out=k)
-        np.multiply(t, k, out=sn)
-        np.subtract(k, 1.0, out=cs)
+        sn, cs = self.sin, self.cos
+        # t = tan(x / 2) in sn, 2 / (1 + t^2) in cs, then sin = t cs, cos = cs - 1.
+        np.multiply(x[6:9], 0.5, out=sn)
+        np.tan(sn, out=sn)
+        np.multiply(sn, sn, out=cs)
+        cs += 1.0
+        np.divide(2.0, cs, out=cs)
+        sn *= cs
+        cs -= 1.0
         sr, sp, sy = sn
         cr, cp, cy = cs
         a, e, rot, tmp = self._a, self._e, self.rot, self._tmp3
@@ -318,7 +316,7 @@ class BatchDynamics:
 
     def rk4(self, x: FloatArray, h: float, out: FloatArray) -> None:
         """One classical RK4 step of length h from x (12, N) into `out` (may be x)."""
-        k1, k2, k3, k4, stage = self._k1, self._k2, self._k3, self._k4, self._stage
+        k1, k2, k3, stage = self._k1, self._k2, self._k3, self._stage
         self.derivative(x, k1)
         np.multiply(k1, 0.5 * h, out=stage)
         stage += x
@@ -330,12 +328,12 @@ class BatchDynamics:
         self.rates(stage, k3)
         np.multiply(k3, h, out=stage)
         stage += x
-        self.air(stage)
-        self.rates(stage, k4)
         k2 += k3
+        self.air(stage)
+        self.rates(stage, k3)  # k4
         k2 *= 2.0
         k2 += k1
-        k2 += k4
+        k2 += k3
         k2 *= h / 6.0
         np.add(x, k2, out=out)
         self._air_of = None
