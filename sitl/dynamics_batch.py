@@ -119,9 +119,7 @@ class BatchDynamics:
     def set_controls(self, delta: FloatArray) -> None:
         """Hold the controls (4, N) [d_e, d_a, d_r, d_t] for the next step."""
         af = self.af
-        self.terms[5] = delta[0]
-        self.terms[6] = delta[1]
-        self.terms[7] = delta[2]
+        self.terms[5:8] = delta[0:3]
         np.multiply(delta[3], af.k_motor_mps, out=self._thrust_c)
         np.square(self._thrust_c, out=self._thrust_c)
         self._thrust_c *= self._half_rho_sprop_m
