@@ -9,11 +9,10 @@ cost per call dominates an elementwise expression, so the arrangement keeps the 
 calls per derivative low. It exists only for speed; tests/sitl/test_dynamics_batch.py
 checks it against `sitl.dynamics` and `sitl.sixdof.inner_loop_controls` to 1e-12.
 
-Two identities replace the slowest calls (numpy's float64 sin and cos cost several times
-its tan): sin x = 2t / (1 + t^2), cos x = (1 - t^2) / (1 + t^2) with t = tan(x / 2), for
-the three Euler angles in one call; and sin alpha = w_r / |(u_r, w_r)|,
-cos alpha = u_r / |(u_r, w_r)| for alpha = atan2(w_r, u_r) (cos alpha = 1 when both are
-zero, as atan2(0, 0) = 0). Both agree with the direct functions to a few ulps.
+One identity replaces the slowest calls (numpy's float64 sin and cos cost several times
+its tan): sin x = 2t / (1 + t^2), cos x = (1 - t^2) / (1 + t^2) = 2 / (1 + t^2) - 1 with
+t = tan(x / 2), for the three Euler angles in one call and for the angle of attack; it
+agrees with the direct functions to a few ulps (tested), at x = +-pi too.
 """
 
 from __future__ import annotations
@@ -48,7 +47,6 @@ class BatchDynamics:
         self._tmp3 = e((3, n))
         self.vrel = e((3, n))  # u_r, v_r, w_r
         self._sq = e((3, n))
-        self._hyp = e(n)
         self.va2 = e(n)
         self.va = e(n)
         self._vs = e(n)
@@ -58,7 +56,6 @@ class BatchDynamics:
         self._coef = e((6, n))
         self._ca = e(n)
         self._sa = e(n)
-        self._zero = np.empty(n, dtype=bool)
         self._sigma = e(n)
         self._den = e(n)
         self._cl_lin = e(n)
@@ -192,15 +189,14 @@ class BatchDynamics:
         """x_dot (12, N) into `out`, from the buffers `air(x)` filled."""
         vrel, terms = self.vrel, self.terms
         alpha = terms[4]
-        hyp, ca, sa, zero = self._hyp, self._ca, self._sa, self._zero
-        np.multiply(vrel[0], vrel[0], out=hyp)
-        hyp += self._sq[2]
-        np.sqrt(hyp, out=hyp)
-        np.equal(hyp, 0.0, out=zero)
-        hyp += zero
-        np.add(vrel[0], zero, out=ca)
-        ca /= hyp
-        np.divide(vrel[2], hyp, out=sa)
+        sa, ca = self._sa, self._ca
+        np.multiply(alpha, 0.5, out=sa)
+        np.tan(sa, out=sa)
+        np.multiply(sa, sa, out=ca)
+        ca += 1.0
+        np.divide(2.0, ca, out=ca)
+        sa *= ca
+        ca -= 1.0
         # sigma(alpha), eq 4.10: with e_- e_+ = exp(2 M alpha0) = K^2 and
         # e_- + e_+ = 2 K cosh(M alpha), sigma = (1 + 2 K cosh) / (1 + 2 K cosh + K^2).
         sigma, den = self._sigma, self._den
