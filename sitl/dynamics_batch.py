@@ -187,7 +187,7 @@ class BatchDynamics:
 
     def rates(self, x: FloatArray, out: FloatArray) -> None:
         """x_dot (12, N) into `out`, from the buffers `air(x)` filled."""
-        vrel, terms = self.vrel, self.terms
+        terms = self.terms
         alpha = terms[4]
         sa, ca = self._sa, self._ca
         np.multiply(alpha, 0.5, out=sa)
