@@ -112,6 +112,7 @@ class OosmEkf:
         self._seq = 0
         self._pending: dict[float, dict[int, BearingMeasurement]] = {}
         self._live: _Snapshot | None = None
+        self._estimate_memo: tuple[_Snapshot, int, RangeBearingEstimate] | None = None
         self._lost_at_s: float | None = None
         self._last_fused_s = -math.inf
 
@@ -131,14 +132,32 @@ class OosmEkf:
         return self._arrays(self._live)
 
     def estimate(self, object_index: int = 0) -> RangeBearingEstimate | None:
-        """Range and bearing of one object at the filter's current time."""
-        if self._live is None:
+        """Range and bearing of one object at the filter's current time. The estimate (its
+        covariance read-only) is built once per filter state: the tracker asks for it several
+        times between two inertial samples."""
+        live = self._live
+        if live is None:
             return None
+        memo = self._estimate_memo
+        if memo is not None and memo[0] is live and memo[1] == object_index:
+            return memo[2]
+        if self._flat and object_index == 0:
+            p = live.P
+            cov = np.array(((p[0], p[1]), (p[2], p[3])), dtype=np.float64)
+            est = RangeBearingEstimate(time_s=live.time_s, range_m=live.x[0],
+                                       bearing_rad=live.x[1], covariance=cov, object_index=0)
+        else:
+            est = self._estimate_from_arrays(live, object_index)
+        est.covariance.setflags(write=False)
+        self._estimate_memo = (live, object_index, est)
+        return est
+
+    def _estimate_from_arrays(self, live: _Snapshot, object_index: int) -> RangeBearingEstimate:
         i = object_index
         sl = slice(2 * i, 2 * i + 2)
-        x, p = self._arrays(self._live)
+        x, p = self._arrays(live)
         return RangeBearingEstimate(
-            time_s=self._live.time_s,
+            time_s=live.time_s,
             range_m=float(x[2 * i]),
             bearing_rad=float(x[2 * i + 1]),
             covariance=p[sl, sl].copy(),

@@ -357,3 +357,26 @@ def test_two_obstacle_oosm_with_variable_delay_equals_undelayed_two_obstacle_fil
     assert state is not None
     np.testing.assert_allclose(state[0], x, atol=1e-9)
     np.testing.assert_allclose(state[1], p, atol=1e-9)
+
+
+def test_estimate_is_built_once_per_state_and_equals_the_state_arrays() -> None:
+    samples, measurements = scenario(3)
+    f = OosmEkf(EKF)
+    for u in samples[:3]:
+        f.add_inertial(u)
+    assert f.add_measurement(measurements[0]) is Outcome.INITIALISED
+    for u, z in zip(samples[3:20], measurements[2:], strict=False):
+        f.add_inertial(u)
+        f.add_measurement(z)
+        est = f.estimate()
+        assert est is not None and f.estimate() is est
+        state = f.state
+        assert state is not None
+        x, p = state
+        assert (est.range_m, est.bearing_rad) == (x[0], x[1])
+        np.testing.assert_array_equal(est.covariance, p)
+        with pytest.raises(ValueError, match="read-only"):
+            est.covariance[0, 0] = 0.0
+    before = f.estimate()
+    f.add_inertial(samples[20])
+    assert f.estimate() is not before
