@@ -117,62 +117,62 @@ class BatchDynamics:
         """Hold the controls (4, N) [d_e, d_a, d_r, d_t] for the next step."""
         af = self.af
         self.terms[5:8] = delta[0:3]
-        np.multiply(delta[3], af.k_motor_mps, out=self._thrust_c)
-        np.square(self._thrust_c, out=self._thrust_c)
+        np.multiply(delta[3], af.k_motor_mps, self._thrust_c)
+        np.square(self._thrust_c, self._thrust_c)
         self._thrust_c *= self._half_rho_sprop_m
-        np.multiply(delta[3], af.k_omega, out=self._ell_prop)
-        np.square(self._ell_prop, out=self._ell_prop)
+        np.multiply(delta[3], af.k_omega, self._ell_prop)
+        np.square(self._ell_prop, self._ell_prop)
         self._ell_prop *= -af.k_tp
 
     def air(self, x: FloatArray) -> None:
         """Attitude (sin, cos, rot) and air data (vrel, va, alpha, beta) of x (12, N)."""
         sn, cs = self.sin, self.cos
         # t = tan(x / 2) in sn, 2 / (1 + t^2) in cs, then sin = t cs, cos = cs - 1.
-        np.multiply(x[6:9], 0.5, out=sn)
-        np.tan(sn, out=sn)
-        np.multiply(sn, sn, out=cs)
+        np.multiply(x[6:9], 0.5, sn)
+        np.tan(sn, sn)
+        np.multiply(sn, sn, cs)
         cs += 1.0
-        np.divide(2.0, cs, out=cs)
+        np.divide(2.0, cs, cs)
         sn *= cs
         cs -= 1.0
         sr, sp, sy = sn
         cr, cp, cy = cs
         a, e, rot, tmp = self._a, self._e, self.rot, self._tmp3
         a[0] = cp
-        np.multiply(sr, sp, out=a[1])
-        np.multiply(cr, sp, out=a[2])
-        np.negative(cr, out=e[1])
+        np.multiply(sr, sp, a[1])
+        np.multiply(cr, sp, a[2])
+        np.negative(cr, e[1])
         e[2] = sr
-        np.multiply(a, cy, out=rot[0])
-        np.multiply(e, sy, out=tmp)
+        np.multiply(a, cy, rot[0])
+        np.multiply(e, sy, tmp)
         rot[0] += tmp
-        np.multiply(a, sy, out=rot[1])
-        np.multiply(e, cy, out=tmp)
+        np.multiply(a, sy, rot[1])
+        np.multiply(e, cy, tmp)
         rot[1] -= tmp
-        np.negative(sp, out=rot[2, 0])
-        np.multiply(sr, cp, out=rot[2, 1])
-        np.multiply(cr, cp, out=rot[2, 2])
+        np.negative(sp, rot[2, 0])
+        np.multiply(sr, cp, rot[2, 1])
+        np.multiply(cr, cp, rot[2, 2])
         # Air-relative velocity (Beard & McLain eq 2.8): (u, v, w) - R^T w_ned - gust.
         w, vrel = self._wind, self.vrel
-        np.multiply(rot[0], w[0], out=vrel)
-        np.multiply(rot[1], w[1], out=tmp)
+        np.multiply(rot[0], w[0], vrel)
+        np.multiply(rot[1], w[1], tmp)
         vrel += tmp
-        np.multiply(rot[2], w[2], out=tmp)
+        np.multiply(rot[2], w[2], tmp)
         vrel += tmp
-        np.subtract(x[3:6], vrel, out=vrel)
+        np.subtract(x[3:6], vrel, vrel)
         vrel -= self._gust
         sq, va2 = self._sq, self.va2
-        np.multiply(vrel, vrel, out=sq)
-        np.add(sq[0], sq[1], out=va2)
+        np.multiply(vrel, vrel, sq)
+        np.add(sq[0], sq[1], va2)
         va2 += sq[2]
-        np.sqrt(va2, out=self.va)
+        np.sqrt(va2, self.va)
         np.maximum(self.va, MIN_AIRSPEED_FOR_AERO_MPS, out=self._vs)
         terms = self.terms
-        np.arctan2(vrel[2], vrel[0], out=terms[4])
-        np.divide(vrel[1], self._vs, out=terms[3])
+        np.arctan2(vrel[2], vrel[0], terms[4])
+        np.divide(vrel[1], self._vs, terms[3])
         np.minimum(terms[3], 1.0, out=terms[3])
         np.maximum(terms[3], -1.0, out=terms[3])
-        np.arcsin(terms[3], out=terms[3])
+        np.arcsin(terms[3], terms[3])
         self._air_of = x
 
     @property
@@ -190,117 +190,117 @@ class BatchDynamics:
         terms = self.terms
         alpha = terms[4]
         sa, ca = self._sa, self._ca
-        np.multiply(alpha, 0.5, out=sa)
-        np.tan(sa, out=sa)
-        np.multiply(sa, sa, out=ca)
+        np.multiply(alpha, 0.5, sa)
+        np.tan(sa, sa)
+        np.multiply(sa, sa, ca)
         ca += 1.0
-        np.divide(2.0, ca, out=ca)
+        np.divide(2.0, ca, ca)
         sa *= ca
         ca -= 1.0
         # sigma(alpha), eq 4.10: with e_- e_+ = exp(2 M alpha0) = K^2 and
         # e_- + e_+ = 2 K cosh(M alpha), sigma = (1 + 2 K cosh) / (1 + 2 K cosh + K^2).
         sigma, den = self._sigma, self._den
-        np.multiply(alpha, self.af.blend_m, out=sigma)
-        np.cosh(sigma, out=sigma)
+        np.multiply(alpha, self.af.blend_m, sigma)
+        np.cosh(sigma, sigma)
         sigma *= self._blend_2k
         sigma += 1.0
-        np.add(sigma, self._blend_k2, out=den)
+        np.add(sigma, self._blend_k2, den)
         sigma /= den
         af = self.af
         cl_lin, flat, c_l, c_d = self._cl_lin, self._flat, self._c_l, self._c_d
-        np.multiply(alpha, af.c_l_alpha, out=cl_lin)
+        np.multiply(alpha, af.c_l_alpha, cl_lin)
         cl_lin += af.c_l0
         # 2 sign(alpha) sin^2 alpha cos alpha: sign(alpha) sin alpha = |sin alpha|.
-        np.abs(sa, out=flat)
+        np.abs(sa, flat)
         flat *= sa
         flat *= ca
         flat *= 2.0
         flat -= cl_lin
         flat *= sigma
-        np.add(cl_lin, flat, out=c_l)
-        np.multiply(cl_lin, cl_lin, out=c_d)
+        np.add(cl_lin, flat, c_l)
+        np.multiply(cl_lin, cl_lin, c_d)
         c_d *= self._k_induced
         c_d += af.c_d_p
-        np.divide(1.0, self._vs, out=self._inv)
-        np.multiply(x[9:12], self._half_len, out=terms[0:3])
+        np.divide(1.0, self._vs, self._inv)
+        np.multiply(x[9:12], self._half_len, terms[0:3])
         terms[0:3] *= self._inv
         coef = self._coef
-        np.matmul(self._coef_matrix, terms, out=coef)
+        np.matmul(self._coef_matrix, terms, coef)
         coef[0] += c_l
         coef[1] += c_d
         # Forces per unit mass: qS/m, g, thrust/m; the moments scale qS/m back by m.
         qs, w4, fx, fz, tmp = self._qs, self._w4, self._fx, self._fz, self._r1
-        np.multiply(self.va2, self._half_rho_s_m, out=qs)
+        np.multiply(self.va2, self._half_rho_s_m, qs)
         # fx/m = qS/m (C_L sa - C_D ca) - g sin(theta) + thrust/m, thrust = k (kt^2 - Va^2).
-        np.multiply(coef[0], sa, out=fx)
-        np.multiply(coef[1], ca, out=tmp)
+        np.multiply(coef[0], sa, fx)
+        np.multiply(coef[1], ca, tmp)
         fx -= tmp
         fx *= qs
         rot = self.rot
-        np.multiply(rot[2, 0], self._g, out=tmp)
+        np.multiply(rot[2, 0], self._g, tmp)
         fx += tmp
         fx += self._thrust_c
-        np.multiply(self.va2, self._half_rho_sprop_m, out=tmp)
+        np.multiply(self.va2, self._half_rho_sprop_m, tmp)
         fx -= tmp
-        np.multiply(coef[1], sa, out=fz)
-        np.multiply(coef[0], ca, out=tmp)
+        np.multiply(coef[1], sa, fz)
+        np.multiply(coef[0], ca, tmp)
         fz += tmp
         fz *= qs
-        np.multiply(rot[2, 2], self._g, out=tmp)
-        np.subtract(tmp, fz, out=fz)
-        np.multiply(coef[2:6], qs, out=w4)
+        np.multiply(rot[2, 2], self._g, tmp)
+        np.subtract(tmp, fz, fz)
+        np.multiply(coef[2:6], qs, w4)
         rates = self._rates
-        np.multiply(w4[1:4], self._moment_len, out=rates[4:7])
+        np.multiply(w4[1:4], self._moment_len, rates[4:7])
         rates[4] += self._ell_prop
         # fy/m = qS/m C_Y + g cos(theta) sin(phi)
         fy = w4[0]
-        np.multiply(rot[2, 1], self._g, out=tmp)
+        np.multiply(rot[2, 1], self._g, tmp)
         fy += tmp
         u, v, w = x[3], x[4], x[5]
         p, q, r = x[9], x[10], x[11]
         # Position: R (u, v, w).
         pos = out[0:3]
-        np.multiply(rot[:, 0], u, out=pos)
+        np.multiply(rot[:, 0], u, pos)
         t3 = self._tmp3
-        np.multiply(rot[:, 1], v, out=t3)
+        np.multiply(rot[:, 1], v, t3)
         pos += t3
-        np.multiply(rot[:, 2], w, out=t3)
+        np.multiply(rot[:, 2], w, t3)
         pos += t3
         # Velocity: (u, v, w) x (p, q, r) + F / m.
         r2 = self._r2
-        np.multiply(r, v, out=out[3])
-        np.multiply(q, w, out=r2)
+        np.multiply(r, v, out[3])
+        np.multiply(q, w, r2)
         out[3] -= r2
         out[3] += fx
-        np.multiply(p, w, out=out[4])
-        np.multiply(r, u, out=r2)
+        np.multiply(p, w, out[4])
+        np.multiply(r, u, r2)
         out[4] -= r2
         out[4] += fy
-        np.multiply(q, u, out=out[5])
-        np.multiply(p, v, out=r2)
+        np.multiply(q, u, out[5])
+        np.multiply(p, v, r2)
         out[5] -= r2
         out[5] += fz
         # Euler angle kinematics.
         sr, sp, _ = self.sin
         cr, cp, _ = self.cos
         qr = self._qr
-        np.multiply(q, sr, out=qr)
-        np.multiply(r, cr, out=r2)
+        np.multiply(q, sr, qr)
+        np.multiply(r, cr, r2)
         qr += r2
-        np.divide(qr, cp, out=out[8])
-        np.multiply(out[8], sp, out=out[6])
+        np.divide(qr, cp, out[8])
+        np.multiply(out[8], sp, out[6])
         out[6] += p
-        np.multiply(q, cr, out=out[7])
-        np.multiply(r, sr, out=r2)
+        np.multiply(q, cr, out[7])
+        np.multiply(r, sr, r2)
         out[7] -= r2
         # Rotational dynamics: Gamma terms (eq 3.13, seed A.6 erratum) as one product.
-        np.multiply(p, q, out=rates[0])
-        np.multiply(q, r, out=rates[1])
-        np.multiply(p, r, out=rates[2])
-        np.multiply(p, p, out=rates[3])
-        np.multiply(r, r, out=r2)
+        np.multiply(p, q, rates[0])
+        np.multiply(q, r, rates[1])
+        np.multiply(p, r, rates[2])
+        np.multiply(p, p, rates[3])
+        np.multiply(r, r, r2)
         rates[3] -= r2
-        np.matmul(self._gamma, rates, out=out[9:12])
+        np.matmul(self._gamma, rates, out[9:12])
 
     def derivative(self, x: FloatArray, out: FloatArray) -> None:
         """x_dot (12, N) of x (12, N) at the held inputs."""
@@ -312,15 +312,15 @@ class BatchDynamics:
         """One classical RK4 step of length h from x (12, N) into `out` (may be x)."""
         k1, k2, k3, stage = self._k1, self._k2, self._k3, self._stage
         self.derivative(x, k1)
-        np.multiply(k1, 0.5 * h, out=stage)
+        np.multiply(k1, 0.5 * h, stage)
         stage += x
         self.air(stage)
         self.rates(stage, k2)
-        np.multiply(k2, 0.5 * h, out=stage)
+        np.multiply(k2, 0.5 * h, stage)
         stage += x
         self.air(stage)
         self.rates(stage, k3)
-        np.multiply(k3, h, out=stage)
+        np.multiply(k3, h, stage)
         stage += x
         k2 += k3
         self.air(stage)
@@ -329,5 +329,5 @@ class BatchDynamics:
         k2 += k1
         k2 += k3
         k2 *= h / 6.0
-        np.add(x, k2, out=out)
+        np.add(x, k2, out)
         self._air_of = None

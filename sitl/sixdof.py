@@ -269,63 +269,63 @@ class BatchInnerLoops:
         e_roll -= x[6]
         _clip_into(pitch_c, -g.pitch_limit_rad, g.pitch_limit_rad, e_pitch)
         e_pitch -= x[7]
-        np.subtract(va_c, va, out=e_va)
+        np.subtract(va_c, va, e_va)
         np.maximum(va, 1.0, out=sg)
-        np.divide(g.gravity_mps2, sg, out=sg)
+        np.divide(g.gravity_mps2, sg, sg)
         sg *= sin_phi
         sg *= cos_theta
         _clip_into(x[6], -_MAX_BANK_FOR_TURN_RATE_RAD, _MAX_BANK_FOR_TURN_RATE_RAD, q_turn)
-        np.tan(q_turn, out=q_turn)
+        np.tan(q_turn, q_turn)
         q_turn *= sg
         elevator, aileron, rudder_out, throttle = out
-        np.subtract(x[10], q_turn, out=tmp)
+        np.subtract(x[10], q_turn, tmp)
         tmp *= g.kd_pitch
-        np.multiply(e_pitch, g.kp_pitch, out=elevator)
+        np.multiply(e_pitch, g.kp_pitch, elevator)
         elevator += td0
         elevator -= tmp
         _clip_into(elevator, -g.elevator_limit_rad, g.elevator_limit_rad, elevator)
         r_raw = self._r_raw
-        np.subtract(x[11], sg, out=tmp)
+        np.subtract(x[11], sg, tmp)
         tmp *= g.k_yaw_damper
-        np.subtract(td2, tmp, out=r_raw)
-        np.multiply(integrators[2], g.ki_sideslip, out=tmp)
+        np.subtract(td2, tmp, r_raw)
+        np.multiply(integrators[2], g.ki_sideslip, tmp)
         r_raw += tmp
         if rudder is not None:
             r_value, r_weight = rudder
-            np.subtract(1.0, r_weight, out=tmp)
+            np.subtract(1.0, r_weight, tmp)
             r_raw *= tmp
-            np.multiply(r_weight, r_value, out=tmp)
+            np.multiply(r_weight, r_value, tmp)
             r_raw += tmp
         _clip_into(r_raw, -g.rudder_limit_rad, g.rudder_limit_rad, rudder_out)
         a_raw = self._a_raw
-        np.multiply(e_roll, g.kp_roll, out=a_raw)
+        np.multiply(e_roll, g.kp_roll, a_raw)
         a_raw += td1
-        np.multiply(integrators[0], g.ki_roll, out=tmp)
+        np.multiply(integrators[0], g.ki_roll, tmp)
         a_raw += tmp
-        np.multiply(x[9], g.kd_roll, out=tmp)
+        np.multiply(x[9], g.kd_roll, tmp)
         a_raw -= tmp
         _clip_into(a_raw, -g.aileron_limit_rad, g.aileron_limit_rad, aileron)
         t_raw = self._t_raw
-        np.multiply(e_va, g.kp_airspeed, out=t_raw)
+        np.multiply(e_va, g.kp_airspeed, t_raw)
         t_raw += td3
-        np.multiply(integrators[1], g.ki_airspeed, out=tmp)
+        np.multiply(integrators[1], g.ki_airspeed, tmp)
         t_raw += tmp
         _clip_into(t_raw, 0.0, 1.0, throttle)
         # Anti-windup: integrate only while the actuator is not saturated.
-        np.equal(aileron, a_raw, out=same)
+        np.equal(aileron, a_raw, same)
         e_roll *= h
         e_roll *= same
         integrators[0] += e_roll
-        np.equal(throttle, t_raw, out=same)
+        np.equal(throttle, t_raw, same)
         e_va *= h
         e_va *= same
         integrators[1] += e_va
         # The sideslip integrator rests while a direct rudder demand flies the rudder.
-        np.equal(rudder_out, r_raw, out=same)
-        np.multiply(beta, h, out=tmp)
+        np.equal(rudder_out, r_raw, same)
+        np.multiply(beta, h, tmp)
         tmp *= same
         if rudder is not None:
-            np.subtract(1.0, rudder[1], out=e_roll)
+            np.subtract(1.0, rudder[1], e_roll)
             tmp *= e_roll
         integrators[2] += tmp
 
