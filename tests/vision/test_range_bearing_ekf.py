@@ -317,5 +317,8 @@ def test_closed_form_update_equals_filterpy(
     rf, rr = fast.update(x, p, z, u), ref.update(x, p, z, u)
     assert rf.mahalanobis_sq == pytest.approx(rr.mahalanobis_sq, rel=1e-9)
     assert rf.accepted == rr.accepted
-    _close_at_scale(rf.x, rr.x)
-    _close_at_scale(rf.P, rr.P)
+    # The closed form and filterpy's Joseph form round differently, and the gap grows with
+    # the innovation covariance's condition number (correlations to 0.9 here): hypothesis
+    # found 1.04e-12 of the largest entry, so 1e-10 still catches any algebraic slip.
+    _close_at_scale(rf.x, rr.x, tol=1e-10)
+    _close_at_scale(rf.P, rr.P, tol=1e-10)
