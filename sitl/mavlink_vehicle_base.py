@@ -258,15 +258,23 @@ class VehicleBase:
 
     def _announce_mode_changes(self) -> None:
         """Mode changes the vehicle made itself, then ArduPlane's own EKF and mission
-        STATUSTEXTs (`sitl.mavlink_announcements`)."""
+        STATUSTEXTs (`sitl.mavlink_announcements`); after any mode change, commanded or
+        not, a HEARTBEAT to every link at once, as ArduPlane's `Plane::set_mode` queues
+        one (`gcs().send_message(MSG_HEARTBEAT)`) behind the COMMAND_ACK it has already
+        sent. The 1 Hz heartbeat keeps its own schedule."""
         for text in self.announcer.due(self.sim):
             self.statustext(mav.MAV_SEVERITY_INFO, text)
         changes = self.sim.mode_changes
-        for change in changes[self._mode_changes_seen:]:
+        fresh = changes[self._mode_changes_seen:]
+        for change in fresh:
             if change.reason != "command":
                 self.statustext(mav.MAV_SEVERITY_INFO, f"Mode {change.new.name} "
                                 f"({change.reason})")
         self._mode_changes_seen = len(changes)
+        if fresh:
+            heartbeat = self._build(mav.MAVLINK_MSG_ID_HEARTBEAT)
+            if heartbeat is not None:
+                self.send(heartbeat)
 
     def _build(self, msg_id: int) -> mav.MAVLink_message | None:
         builder = telemetry.BUILDERS.get(msg_id)

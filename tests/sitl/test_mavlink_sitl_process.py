@@ -194,6 +194,29 @@ def test_guided_contract_follow_clamp_fall_back_and_resume(sitl: Any) -> None:
     assert tcp.wait("MISSION_CURRENT", condition=lambda m: m.mission_mode == 1).seq == 3
 
 
+def test_a_mode_change_is_confirmed_by_a_heartbeat_before_the_next_control_step(
+        sitl: Any) -> None:
+    """ArduPlane queues a HEARTBEAT on every mode change; the daemon confirms GUIDED by the
+    HEARTBEAT, so it must not wait for the 1 Hz one. With ATTITUDE sent every control step,
+    none may arrive between the ACK and that HEARTBEAT."""
+    _, tcp, _, _ = sitl
+    assert tcp.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20_000).result == 0
+    try:
+        for mode in (15, 10, 15, 10):
+            tcp.drain()
+            tcp.m.mav.command_long_send(SYSID, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, mode,
+                                        0, 0, 0, 0, 0)
+            tcp.wait("COMMAND_ACK", condition=lambda a: a.command == mav.MAV_CMD_DO_SET_MODE)
+            between = []
+            while (msg := tcp.wait(["HEARTBEAT", "ATTITUDE"])).get_type() != "HEARTBEAT" \
+                    or msg.get_srcComponent() != 1:
+                between.append(msg.get_type())
+            assert msg.custom_mode == mode
+            assert "ATTITUDE" not in between, between
+    finally:
+        assert tcp.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 50_000).result == 0
+
+
 def test_delay_option_delays_only_its_own_link(sitl: Any) -> None:
     _, tcp, _, slow = sitl
     # ATTITUDE at 10 Hz on both links (ArduPlane's default 1 Hz is too coarse to time).

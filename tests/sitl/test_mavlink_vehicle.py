@@ -79,6 +79,26 @@ def test_heartbeat_carries_arduplane_identity_mode_and_armed_flag(v: InProcess) 
     assert of_type(v.run(1.0), "HEARTBEAT")[-1].custom_mode == 15
 
 
+def test_a_mode_change_sends_a_heartbeat_right_behind_its_ack_as_arduplane(
+        v: InProcess) -> None:
+    v.run(0.5)  # between two 1 Hz heartbeats
+    for request, ack_id, mode in (
+            (command_long(mav.MAV_CMD_DO_SET_MODE, 1, 15), mav.MAV_CMD_DO_SET_MODE, 15),
+            (mav.MAVLink_set_mode_message(1, 1, 10), mav.MAVLINK_MSG_ID_SET_MODE, 10)):
+        v.send(request)
+        got = v.run(v.sim.control_period_s)  # one control step
+        kinds = [(m.get_type(), getattr(m, "command", None)) for m in got]
+        ack_at = kinds.index(("COMMAND_ACK", ack_id))
+        beats = [i for i, m in enumerate(got) if m.get_type() == "HEARTBEAT"]
+        assert len(beats) == 1 and beats[0] > ack_at
+        assert got[beats[0]].custom_mode == mode
+    # A change the vehicle makes itself is announced the same way (ArduPlane's set_mode).
+    v.sim.set_mode("LOITER", reason="failsafe")
+    assert of_type(v.run(v.sim.control_period_s), "HEARTBEAT")[-1].custom_mode == 12
+    # The 1 Hz schedule is kept: the next regular one is due at 1.02 s.
+    assert len(of_type(v.run(1.0), "HEARTBEAT")) == 1
+
+
 def test_default_stream_rates_follow_the_mavn_parameters_at_arduplanes_1_hz(
         v: InProcess) -> None:
     got = v.run(10.0)
