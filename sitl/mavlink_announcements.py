@@ -11,6 +11,9 @@ the mission's end), worded as ArduPlane words them:
   is 0), type as `Mission_Command::type()` names it ("WP", "LoitTurns", "LoitTime",
   "LoitUnlim", "Takeoff");
 * a waypoint reached (Plane::verify_nav_wp): "Reached waypoint #<seq> dist <d>m";
+* the autopilot's own notices (`Navigator.notices`): a NAV_LAND's "Landing approach start
+  at <h>m", "Landing glide slope <a> degrees", "Flare ...", "Auto disarmed" and "Distance
+  from LAND point=<d>m" (sitl.takeoff_landing);
 * the mission's end (Plane::exit_mission_callback): "Mission complete, changing mode to RTL"
   when the mission ends in RTL, "Mission complete" otherwise.
 """
@@ -22,6 +25,7 @@ from dataclasses import dataclass, field
 from sitl.mission import (
     DoJump,
     MissionItem,
+    NavLand,
     NavLoiterTime,
     NavLoiterTurns,
     NavLoiterUnlimited,
@@ -45,6 +49,8 @@ def item_type_name(item: MissionItem) -> str:
     """AP_Mission's short name of a mission command."""
     if isinstance(item, NavTakeoff):
         return "Takeoff"
+    if isinstance(item, NavLand):
+        return "Land"
     if isinstance(item, NavWaypoint):
         return "WP"
     if isinstance(item, NavLoiterTurns):
@@ -67,6 +73,7 @@ class Announcer:
     passes_seen: int = 0
     mission_id: int = 0
     complete_sent: bool = False
+    notices_seen: int = 0
     _mission: object = field(default=None, repr=False)
 
     def due(self, sim: Simulation) -> list[str]:
@@ -80,6 +87,9 @@ class Announcer:
             self._mission = sim.mission
             self.current_item = None
             self.complete_sent = False
+        notices = sim.navigator.notices
+        texts.extend(notices[self.notices_seen:])
+        self.notices_seen = len(notices)
         for p in sim.passes[self.passes_seen:]:
             texts.append(f"Reached waypoint #{p.index + 1} dist {round(p.distance_m)}m")
         self.passes_seen = len(sim.passes)

@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl.mission import (
     DoJump,
     MissionItem,
+    NavLand,
     NavLoiterTime,
     NavLoiterTurns,
     NavLoiterUnlimited,
@@ -66,8 +67,10 @@ def _radius(param3: float) -> float | None:
     return param3
 
 
-def _position(item: WireItem, origin: GeodeticOrigin) -> tuple[float, float, float]:
-    """(north_m, east_m, altitude above home m) of a navigation item."""
+def _position(item: WireItem, origin: GeodeticOrigin, on_ground: bool = False
+              ) -> tuple[float, float, float]:
+    """(north_m, east_m, altitude above home m) of a navigation item; `on_ground` lets the
+    altitude be 0 (a landing point)."""
     lat_deg, lon_deg = item.x / 1e7, item.y / 1e7
     if not -90.0 <= lat_deg <= 90.0:
         raise MissionItemError(mav.MAV_MISSION_INVALID_PARAM5_X,
@@ -89,10 +92,19 @@ def _position(item: WireItem, origin: GeodeticOrigin) -> tuple[float, float, flo
     if math.hypot(north, east) > MAX_ITEM_DISTANCE_M:
         raise MissionItemError(mav.MAV_MISSION_INVALID_PARAM5_X,
                                f"item {math.hypot(north, east) / 1000:.0f} km from home")
+    if on_ground and 0.0 <= altitude_m <= 10_000.0:
+        return north, east, altitude_m
     if not 0.0 < altitude_m <= 10_000.0:
         raise MissionItemError(mav.MAV_MISSION_INVALID_PARAM7,
                                f"altitude {altitude_m:g} m above home outside (0, 10000]")
     return north, east, altitude_m
+
+
+def land_from_wire(item: WireItem, origin: GeodeticOrigin) -> NavLand:
+    """MAV_CMD_NAV_LAND (21): the landing point x, y at altitude z (0 = home's height).
+    param1 (abort altitude) and param4 (yaw) are not used by a slope landing."""
+    north, east, altitude = _position(item, origin, on_ground=True)
+    return NavLand(north, east, altitude)
 
 
 def item_from_wire(item: WireItem, origin: GeodeticOrigin) -> MissionItem:
@@ -147,6 +159,8 @@ def wire_from_item(item: MissionItem, origin: GeodeticOrigin) -> WireItem:
     lat, lon, _ = geodetic_from_ned(origin, item.north_m, item.east_m, 0.0)
     x, y = round(math.degrees(lat) * 1e7), round(math.degrees(lon) * 1e7)
     frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    if isinstance(item, NavLand):
+        return WireItem(mav.MAV_CMD_NAV_LAND, frame, x=x, y=y, z=item.altitude_m)
     if isinstance(item, NavWaypoint):
         return WireItem(mav.MAV_CMD_NAV_WAYPOINT, frame, param2=item.acceptance_radius_m,
                         param3=item.pass_by_m, x=x, y=y, z=item.altitude_m)

@@ -18,6 +18,7 @@ from sitl.mavlink_mission import (
     WireItem,
     home_wire_item,
     item_from_wire,
+    land_from_wire,
 )
 from sitl.mavlink_vehicle_base import VehicleBase
 from sitl.mission import DoJump, Mission, MissionItem, NavLoiterUnlimited
@@ -27,9 +28,18 @@ from sitl.takeoff_landing import NavTakeoff
 from vision.geodesy import GeodeticOrigin
 
 
-def _item_from_wire(wire: WireItem, origin: GeodeticOrigin, home: Point3) -> MissionItem:
+def _item_from_wire(wire: WireItem, origin: GeodeticOrigin, home: Point3,
+                    runway: bool = True) -> MissionItem:
     """`item_from_wire`, plus MAV_CMD_NAV_TAKEOFF (param7 = altitude; its latitude and
-    longitude are ignored, as ArduPlane ignores them) as a `NavTakeoff` over home."""
+    longitude are ignored, as ArduPlane ignores them) as a `NavTakeoff` over home, and
+    MAV_CMD_NAV_LAND (`land_from_wire`), refused (UNSUPPORTED) unless the aircraft can
+    land (`Simulation.can_land`: the 6-DOF on the runway of ``start = "ground"``)."""
+    if wire.command == mav.MAV_CMD_NAV_LAND:
+        if not runway:
+            raise MissionItemError(mav.MAV_MISSION_UNSUPPORTED,
+                                   "NAV_LAND needs model = \"6dof\" and start = "
+                                   "\"ground\" (a runway to touch down on)")
+        return land_from_wire(wire, origin)
     if wire.command != mav.MAV_CMD_NAV_TAKEOFF:
         return item_from_wire(wire, origin)
     if wire.frame in RELATIVE_FRAMES:
@@ -177,7 +187,7 @@ class MissionProtocol(VehicleBase):
         try:
             wire = WireItem.from_message(msg)
             if seq > 0:
-                _item_from_wire(wire, self.origin, self.sim.home)
+                _item_from_wire(wire, self.origin, self.sim.home, self.sim.can_land)
         except MissionItemError as exc:
             self._upload = None
             self.counters["mavlink_rejected_mission_item"] += 1
@@ -192,8 +202,8 @@ class MissionProtocol(VehicleBase):
         self._upload = None
         items = upload.items[1:]  # seq 0 is home: ArduPilot keeps its own
         try:
-            mission = Mission(tuple(_item_from_wire(w, self.origin, self.sim.home)
-                                    for w in items),
+            mission = Mission(tuple(_item_from_wire(w, self.origin, self.sim.home,
+                                                    self.sim.can_land) for w in items),
                               self.sim.mission.end_action)
         except ValueError as exc:
             self.counters["mavlink_rejected_mission_item"] += 1

@@ -44,6 +44,8 @@ PARAM_TYPES: Mapping[str, int] = {
     "WP_RADIUS": mav.MAV_PARAM_TYPE_INT16,
     "WP_LOITER_RAD": mav.MAV_PARAM_TYPE_INT16,
     "TKOFF_ALT": mav.MAV_PARAM_TYPE_INT16,
+    "LAND_DISARMDELAY": mav.MAV_PARAM_TYPE_INT8,
+    "LEVEL_ROLL_LIMIT": mav.MAV_PARAM_TYPE_INT8,
     "ARMING_CHECK": mav.MAV_PARAM_TYPE_INT32,
 }
 """ArduPlane's AP_Int* parameters among those served (the MAV<n>_* rates are INT16 too);

@@ -270,6 +270,22 @@ def autopilot_version(ctx: TelemetryContext) -> mav.MAVLink_message:
         SITL_UID, [0] * 18)
 
 
+def extended_sys_state(ctx: TelemetryContext) -> mav.MAVLink_message:
+    """EXTENDED_SYS_STATE as ArduPlane 4.7 fills it (GCS_MAVLINK_Plane::landed_state): no
+    VTOL state; ON_GROUND unless flying, then TAKEOFF while taking off, LANDING while
+    landing (a NAV_LAND before touchdown), IN_AIR otherwise."""
+    nav = ctx.sim.navigator
+    if not ctx.flying:
+        landed = mav.MAV_LANDED_STATE_ON_GROUND
+    elif nav.is_taking_off:
+        landed = mav.MAV_LANDED_STATE_TAKEOFF
+    elif nav.is_landing:
+        landed = mav.MAV_LANDED_STATE_LANDING
+    else:
+        landed = mav.MAV_LANDED_STATE_IN_AIR
+    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
 Builder = Callable[[TelemetryContext], mav.MAVLink_message]
 
 BUILDERS: Mapping[int, Builder] = {
@@ -287,6 +303,7 @@ BUILDERS: Mapping[int, Builder] = {
     mav.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     mav.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
 }
 
 STREAMED: Mapping[int, str] = {
@@ -305,4 +322,5 @@ STREAMED: Mapping[int, str] = {
 
 ON_REQUEST = frozenset(set(BUILDERS) - set(STREAMED) - {mav.MAVLINK_MSG_ID_HEARTBEAT})
 """Messages with a builder but no default stream (HOME_POSITION, AUTOPILOT_VERSION,
-ATTITUDE_QUATERNION): sent on REQUEST_MESSAGE or at a SET_MESSAGE_INTERVAL rate."""
+ATTITUDE_QUATERNION, EXTENDED_SYS_STATE -- in none of ArduPlane's stream groups either):
+sent on REQUEST_MESSAGE or at a SET_MESSAGE_INTERVAL rate."""

@@ -238,6 +238,8 @@ class VehicleBase:
         """One pass: read every link, handle due messages, send due streams and packets."""
         self.read_links()
         self.ctx.initialising = initialising(self.sim)
+        # The vehicle disarms itself after a landing (LAND_DISARMDELAY).
+        self.ctx.armed = self.sim.armed
         self.ctx.on_ground = self.sim.on_ground
         now = self.sim.time_s
         for link in list(self.links):

@@ -52,6 +52,20 @@ class NavWaypoint:
                 raise ValueError(f"NavWaypoint: {name} must lie in [0, 255] m, got {value}")
 
 
+@dataclass(frozen=True)
+class NavLand(NavWaypoint):
+    """MAV_CMD_NAV_LAND as ArduPlane's slope landing flies it (`sitl.takeoff_landing`):
+    down the glide slope from the previous waypoint to this point, flare, touch down, roll
+    to a stop and disarm after LAND_DISARMDELAY. The item never completes (ArduPlane stays
+    on it). altitude_m is the landing point's height above home, usually 0."""
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (self.north_m, self.east_m, self.altitude_m)):
+            raise ValueError(f"NavLand: position must be finite, got {self}")
+        if not 0.0 <= self.altitude_m <= 10_000.0:
+            raise ValueError(f"NavLand: altitude_m must lie in [0, 10000], got {self.altitude_m}")
+
+
 def _check_radius(kind: str, radius_m: float | None) -> None:
     if radius_m is not None and not (math.isfinite(radius_m) and abs(radius_m) >= 1.0):
         raise ValueError(f"{kind}: radius_m must be finite with |radius_m| >= 1, got {radius_m}")

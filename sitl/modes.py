@@ -45,11 +45,19 @@ from sitl.autopilot import (
     stall_roll_limit_rad,
     underspeed_pitch_rad,
 )
-from sitl.mission import Mission
+from sitl.mission import Mission, NavLand
 from sitl.parameters import ParameterTable
 from sitl.path_follower import GuidanceCommand, OrbitPath, VectorFieldGains, follow
 from sitl.path_manager import PathManager, Point3
-from sitl.takeoff_landing import NavTakeoff, Takeoff, TakeoffPlan, fbwa_command
+from sitl.takeoff_landing import (
+    Landing,
+    LandingParameters,
+    LandingStage,
+    NavTakeoff,
+    Takeoff,
+    TakeoffPlan,
+    fbwa_command,
+)
 
 GUIDED_TIMEOUT_S = 3.0
 """A GUIDED attitude target older than this hands control back (fixed in ArduPlane's code)."""
@@ -185,6 +193,13 @@ class Navigator:
         self._course_rad = 0.0
         self._takeoff: Takeoff | None = None
         self._takeoff_item: int | None = None
+        self._landing: Landing | None = None
+        self._landing_item: int | None = None
+        self._landing_texts_seen = 0
+        self._on_ground = False
+        self._last_pitch_cmd_rad = 0.0
+        self.notices: list[str] = []
+        """STATUSTEXTs the autopilot sends on its own (the landing's), in order."""
 
     def start_on_ground(self) -> None:
         """A ground start: MANUAL, as ArduPlane after boot (no mode change recorded)."""
@@ -225,10 +240,33 @@ class Navigator:
     def set_mission(self, mission: Mission, position: Point3) -> None:
         """Replace the mission (a MAVLink upload); AUTO continues at item 0 from `position`."""
         self._manager = PathManager(mission, position)
+        self._landing = None
 
     def set_current_item(self, index: int, position: Point3) -> None:
         """MISSION_SET_CURRENT: fly item `index` next, its leg starting at `position`."""
         self._manager.set_current(index, position)
+        self._landing = None
+
+    @property
+    def landing(self) -> Landing | None:
+        """The NAV_LAND being flown in AUTO, or the last one (None: none yet)."""
+        return self._landing
+
+    @property
+    def is_landing(self) -> bool:
+        """In AUTO on a NAV_LAND and not yet on the runway (ArduPlane's is_landing)."""
+        item = self.mission.items[self.current_item] if self.mission.items else None
+        return (self._mode == FlightMode.AUTO and isinstance(item, NavLand)
+                and not (self._landing is not None
+                         and self._landing.stage == LandingStage.ROLLOUT))
+
+    @property
+    def is_taking_off(self) -> bool:
+        """Climbing out in TAKEOFF or on a NAV_TAKEOFF (ArduPlane's is_taking_off)."""
+        if self._mode == FlightMode.TAKEOFF:
+            return self._takeoff is not None and not self._takeoff.complete
+        item = self.mission.items[self.current_item] if self.mission.items else None
+        return self._mode == FlightMode.AUTO and isinstance(item, NavTakeoff)
 
     def _change(self, new: FlightMode, time_s: float, reason: str) -> None:
         if new != self._mode:
@@ -248,6 +286,7 @@ class Navigator:
             self._setpoint = None
         if new == FlightMode.AUTO:
             self._manager.restart_leg(position)
+            self._landing = None  # a resumed landing starts its slope here
         elif new == FlightMode.GUIDED:
             self._guided_point = position
             self._setpoint = None
@@ -283,6 +322,11 @@ class Navigator:
         self._setpoint = AttitudeSetpoint(
             float(roll_rad), float(pitch_rad), None if thrust is None else float(thrust),
             time_s, None if rudder_fraction is None else float(rudder_fraction))
+
+    def is_landing_item(self) -> bool:
+        """True when the current mission item is a NAV_LAND."""
+        return bool(self.mission.items) and isinstance(self.mission.items[self.current_item],
+                                                       NavLand)
 
     def guided_active(self, time_s: float) -> bool:
         """True while a GUIDED setpoint is younger than GUIDED_TIMEOUT_S."""
@@ -335,19 +379,70 @@ class Navigator:
                                      guidance.roll_feedforward_rad, dt_s)
         return NavigatorOutput(command, guidance, False, reached)
 
+    def landing_parameters(self) -> LandingParameters:
+        """The LAND_* / TECS_LAND_* parameters; the approach airspeed within the limits."""
+        p = self.params
+        approach = p["TECS_LAND_ARSPD"]
+        if approach < 0.0:
+            approach = p["AIRSPEED_CRUISE"]
+        return LandingParameters(
+            p["LAND_FLARE_ALT"], p["LAND_FLARE_SEC"], math.radians(p["LAND_PITCH_DEG"]),
+            clamp(approach, p["AIRSPEED_MIN"], p["AIRSPEED_MAX"]), p["TECS_LAND_SINK"],
+            math.radians(p["LEVEL_ROLL_LIMIT"]))
+
+    def _auto_land(self, item: NavLand, position: Point3, sample: OuterLoopInput,
+                   groundspeed_mps: float, gains: OuterLoopGains, on_ground: bool,
+                   dt_s: float) -> NavigatorOutput:
+        """AUTO on a NAV_LAND item (`sitl.takeoff_landing.Landing`)."""
+        index = self.current_item
+        if self._landing is None or self._landing_item != index:
+            self._landing = Landing(item, self._manager.leg_start, position, groundspeed_mps,
+                                    self.landing_parameters())
+            self._landing_item = index
+            self._landing_texts_seen = 0
+        landing = self._landing
+        demand = landing.update(position, sample.course_rad, sample.climb_rate_mps,
+                                groundspeed_mps, on_ground, self._last_pitch_cmd_rad, dt_s)
+        self.notices.extend(landing.texts[self._landing_texts_seen:])
+        self._landing_texts_seen = len(landing.texts)
+        if landing.stage == LandingStage.ROLLOUT:
+            # On the wheels: wings and nose level, throttle closed, brakes on.
+            self.loops.reset(gains, 0.0)
+            return NavigatorOutput(AttitudeCommand(0.0, 0.0, demand.airspeed_mps), None,
+                                   False, ())
+        if demand.roll_limit_rad is not None:
+            gains = replace(gains, roll_limit_rad=max(min(gains.roll_limit_rad,
+                                                          demand.roll_limit_rad), 1e-3))
+        vf = VectorFieldGains(math.radians(self.params["VF_CHI_INF_DEG"]),
+                              self.params["VF_K_LINE"], self.params["VF_K_ORBIT"])
+        guidance = follow(demand.path, position.north_m, position.east_m, groundspeed_mps, vf)
+        command = self.loops.command(gains, sample, guidance.course_rad, demand.altitude_m,
+                                     demand.airspeed_mps, guidance.roll_feedforward_rad, dt_s)
+        if demand.pitch_rad is not None:
+            command = replace(command, pitch_rad=clamp(demand.pitch_rad, gains.pitch_min_rad,
+                                                       gains.pitch_max_rad))
+        if demand.throttle_closed:
+            command = replace(command, airspeed_mps=demand.airspeed_mps)
+        return NavigatorOutput(command, guidance, False, ())
+
     def step(self, position: Point3, sample: OuterLoopInput, groundspeed_mps: float,
-             time_s: float, dt_s: float) -> NavigatorOutput:
-        """The stabilised command for the next control period."""
+             time_s: float, dt_s: float, on_ground: bool = False) -> NavigatorOutput:
+        """The stabilised command for the next control period (`on_ground`: the wheels are
+        on the runway, which ends a landing's flare)."""
         gains = self.stall_limited_gains(sample, dt_s)
+        self._on_ground = on_ground
         out = self._step(gains, position, sample, groundspeed_mps, time_s, dt_s)
         shaped = out.command.roll_rad
         if self.roll_reference is not None:
             shaped = self.roll_reference.update(shaped, dt_s)
         roll = roll_limit_protected_rad(shaped, gains.roll_limit_rad, sample.roll_rad)
         pitch = out.command.pitch_rad
-        if sample.airspeed_mps is not None:
+        flaring = (self._mode == FlightMode.AUTO and self._landing is not None
+                   and self._landing.flaring and self.is_landing_item())
+        if sample.airspeed_mps is not None and not flaring:
             pitch = underspeed_pitch_rad(pitch, sample.airspeed_mps, gains.airspeed_min_mps,
                                          gains.pitch_min_rad)
+        self._last_pitch_cmd_rad = pitch
         return replace(out, command=replace(out.command, roll_rad=roll, pitch_rad=pitch))
 
     def _step(self, gains: OuterLoopGains, position: Point3, sample: OuterLoopInput,
@@ -385,6 +480,9 @@ class Navigator:
         self._guided_altitude_ref_m = None
         reached: tuple[int, ...] = ()
         item = self.mission.items[self.current_item] if self.mission.items else None
+        if self._mode == FlightMode.AUTO and isinstance(item, NavLand):
+            return self._auto_land(item, position, sample, groundspeed_mps, gains,
+                                   self._on_ground, dt_s)
         if self._mode == FlightMode.AUTO and isinstance(item, NavTakeoff):
             return self._auto_takeoff(item, position, sample, groundspeed_mps, gains, cruise,
                                       time_s, dt_s)

@@ -62,6 +62,24 @@ PARAMETER_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("TKOFF_ALT", 50.0, 0.0, 32767.0, "m",
                   "TAKEOFF mode and NAV_TAKEOFF without an altitude climb to this height "
                   "above home, then loiter."),
+    ParameterSpec("LAND_FLARE_ALT", 3.0, 0.0, 30.0, "m",
+                  "NAV_LAND: flare at this height above the landing point (ArduPlane's)."),
+    ParameterSpec("LAND_FLARE_SEC", 2.0, 0.0, 10.0, "s",
+                  "NAV_LAND: flare this many seconds of the measured sink rate above the "
+                  "landing point, past half the final leg; 0 = by LAND_FLARE_ALT only."),
+    ParameterSpec("LAND_PITCH_DEG", 0.0, -20.0, 20.0, "deg",
+                  "NAV_LAND: lowest pitch in the flare (ArduPlane 4.5+'s name; it was "
+                  "LAND_PITCH_CD)."),
+    ParameterSpec("LAND_DISARMDELAY", 20.0, 0.0, 127.0, "s",
+                  "NAV_LAND: disarm this long after the aircraft stopped flying (on the "
+                  "runway); 0 = never."),
+    ParameterSpec("TECS_LAND_ARSPD", -1.0, -1.0, 127.0, "m/s",
+                  "NAV_LAND: airspeed on the approach; -1 = AIRSPEED_CRUISE. Commands stay "
+                  "within AIRSPEED_MIN..MAX."),
+    ParameterSpec("TECS_LAND_SINK", 0.25, 0.0, 2.0, "m/s",
+                  "NAV_LAND: sink rate the flare brings the aircraft down to at touchdown."),
+    ParameterSpec("LEVEL_ROLL_LIMIT", 5.0, 0.0, 45.0, "deg",
+                  "NAV_LAND: bank limit in the flare (the wings held near level)."),
     ParameterSpec("CRS_KP", 2.5, 0.0, 10.0, "rad/rad",
                   "Course loop: roll command per radian of course error."),
     ParameterSpec("CRS_KI", 0.02, 0.0, 5.0, "1/s",

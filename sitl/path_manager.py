@@ -32,6 +32,7 @@ from sitl.mission import (
     DoJump,
     Mission,
     NavItem,
+    NavLand,
     NavLoiterTime,
     NavLoiterTurns,
     NavLoiterUnlimited,
@@ -114,6 +115,12 @@ class PathManager:
     def current_index(self) -> int:
         """Index of the navigation item being flown (never a DO_JUMP)."""
         return self._current
+
+    @property
+    def leg_start(self) -> Point3:
+        """Where the current item's leg starts (the previous waypoint, or where the aircraft
+        was when the item became current)."""
+        return self._leg_start
 
     @property
     def finished(self) -> bool:
@@ -246,6 +253,8 @@ class PathManager:
 
     def _item_done(self, item: NavItem, position: Point3, dt_s: float, wp_radius_m: float,
                    loiter_radius_m: float) -> bool:
+        if isinstance(item, NavLand):
+            return False  # ArduPlane's landing item never completes
         if isinstance(item, NavWaypoint):
             return self._waypoint_reached(item, position, wp_radius_m)
         if isinstance(item, NavLoiterUnlimited):

@@ -6,7 +6,9 @@ report.json keys: scenario, model, seed, ended_by ("duration", "sigint", "sigter
 seconds), speedup, waypoints_reached, waypoint_passes (time_s, index, distance_m),
 closest_approach_m (per mission item, null for DO_JUMP), max_cross_track_m (distance to the
 nearest mission leg in AUTO, from the first waypoint on), mode_changes (time_s, from, to,
-reason), final_mode, truth_log, then whatever the attachments put in
+reason), final_mode, landing (a NAV_LAND's touchdown_time_s, touchdown_sink_mps,
+touchdown_distance_m / _along_m / _cross_m from the landing point, stop_time_s,
+stop_distance_m, disarm_time_s; null without one), truth_log, then whatever the attachments put in
 `Simulation.report_extras`: the MAVLink layer's mavlink_* counters; the sensor streams'
 collided, collision_time_s, min_clearance_m, frames_sent, frames_dropped, laser_samples,
 laser_returns, cameras (per camera), video_link (sitl/sensor_streams.py). ended_by is then also
@@ -66,6 +68,8 @@ def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_
             for c in sim.mode_changes
         ],
         "final_mode": sim.mode.name,
+        "landing": (None if sim.landing_record is None else
+                    {k: finite_or_none(v) for k, v in sim.landing_record.items()}),
         "truth_log": TRUTH_LOG_FILE,
         **sim.report_extras,
     }

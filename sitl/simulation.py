@@ -110,6 +110,9 @@ class Simulation:
         self.report_images: dict[str, NDArray[np.uint8]] = {}
         # Set by `request_stop` (a collision): the run loop ends after the current step.
         self.stop_reason: str | None = None
+        self.landing_record: dict[str, float] | None = None
+        """A NAV_LAND's touchdown (time, sink rate, distances from the landing point), its
+        stop and its disarm; None until one touches down. In report.json as `landing`."""
 
     # ----------------------------------------------------------------- reading
     @property
@@ -171,6 +174,13 @@ class Simulation:
     def on_ground(self) -> bool:
         """True while a ground-start aircraft is on the runway (before lift-off, landed)."""
         return isinstance(self.aircraft, GroundStartAircraft) and self.aircraft.on_ground
+
+    @property
+    def can_land(self) -> bool:
+        """True when a NAV_LAND can touch down: a runway (ground start) under an aircraft
+        whose height costs speed (the 6-DOF). The kinematic model's pitch is its flight
+        path, so it could not flare."""
+        return self.ground_start and self.navigator.energy_throttle
 
     def set_armed(self, armed: bool) -> None:
         """Arm (the throttle works) or disarm; the MAVLink layer runs the pre-arm checks."""
@@ -239,7 +249,9 @@ class Simulation:
         sample = OuterLoopInput(course, position.altitude_m, float(state.climb_rate_mps[0]),
                                 float(state.airspeed_mps[0]), float(state.roll_rad[0]))
         dt = self.clock.period_s
-        out = self.navigator.step(position, sample, groundspeed, self.time_s, dt)
+        out = self.navigator.step(position, sample, groundspeed, self.time_s, dt,
+                                  self.on_ground)
+        self._follow_landing(position, groundspeed)
         for index in out.reached:
             item = self.mission.items[index]
             distance = (math.inf if isinstance(item, DoJump) else
@@ -262,6 +274,41 @@ class Simulation:
                       out.guided_active)
         for hook in self.step_hooks:
             hook(self.time_s, new_state)
+
+    def _follow_landing(self, position: Point3, groundspeed_mps: float) -> None:
+        """Record a NAV_LAND's touchdown and stop; disarm LAND_DISARMDELAY after the
+        touchdown (ArduPlane's disarm_if_autoland_complete: the delay runs from the last
+        moment the aircraft was flying), with ArduPlane's two STATUSTEXTs."""
+        landing = self.navigator.landing
+        if landing is None or landing.touchdown is None or not self.navigator.is_landing_item():
+            return
+        land = landing.slope.land
+        if self.landing_record is None:
+            touch = landing.touchdown
+            bearing = landing.slope.bearing_rad
+            dn, de = touch.north_m - land.north_m, touch.east_m - land.east_m
+            sink = (self.aircraft.touchdown_sink_mps
+                    if isinstance(self.aircraft, GroundStartAircraft) else None)
+            self.landing_record = {
+                "touchdown_time_s": self.time_s,
+                "touchdown_sink_mps": math.nan if sink is None else float(sink),
+                "touchdown_distance_m": math.hypot(dn, de),
+                "touchdown_along_m": dn * math.cos(bearing) + de * math.sin(bearing),
+                "touchdown_cross_m": -dn * math.sin(bearing) + de * math.cos(bearing),
+            }
+        record = self.landing_record
+        if "stop_time_s" not in record and groundspeed_mps < 0.1:
+            record["stop_time_s"] = self.time_s
+            record["stop_distance_m"] = math.hypot(position.north_m - land.north_m,
+                                                   position.east_m - land.east_m)
+        delay = self.params["LAND_DISARMDELAY"]
+        if (self.armed and delay > 0.0
+                and self.time_s - record["touchdown_time_s"] >= delay - 1e-9):
+            self.set_armed(False)
+            record["disarm_time_s"] = self.time_s
+            distance = math.hypot(position.north_m - land.north_m, position.east_m - land.east_m)
+            self.navigator.notices.append("Auto disarmed")
+            self.navigator.notices.append(f"Distance from LAND point={distance:.2f}m")
 
     def run_until(self, time_s: float, should_stop: Callable[[], bool] | None = None) -> bool:
         """Step until the clock reaches `time_s`; False if `should_stop()` ended it early."""

@@ -14,10 +14,11 @@ from hypothesis import strategies as st
 from sitl.aircraft import StabilisedCommand
 from sitl.autopilot import OuterLoopGains, OuterLoopInput, OuterLoops
 from sitl.kinematic import KinematicBatch, KinematicParams
-from sitl.mission import Mission, NavWaypoint
+from sitl.mission import Mission, NavLand, NavWaypoint
 from sitl.parameters import PARAMETER_SPECS, ParameterTable
 from sitl.scenario import parse_scenario
 from sitl.simulation import Simulation
+from sitl.takeoff_landing import NavTakeoff
 from sitl.wind_sources import SteadyWind
 from tests.sitl.mavlink_harness import scenario_text
 
@@ -191,8 +192,49 @@ def _tour(overrides: dict[str, float]) -> np.ndarray:
     return np.array(track)
 
 
+# The landing's parameters, each changing a 6-DOF NAV_LAND (`_landing_tour`).
+LANDING_CHANGED = {
+    "LAND_FLARE_ALT": 8.0, "LAND_FLARE_SEC": 6.0, "LAND_PITCH_DEG": 15.0,
+    "LAND_DISARMDELAY": 2.0, "TECS_LAND_ARSPD": 25.0, "TECS_LAND_SINK": 1.5,
+    "LEVEL_ROLL_LIMIT": 0.0,
+}
+
+
+def _landing_tour(overrides: dict[str, float]) -> tuple[np.ndarray, list[bool]]:
+    """A 6-DOF ground start: NAV_TAKEOFF, a waypoint, NAV_LAND in a crosswind, then the
+    roll-out; returns the track and the armed flag of every step."""
+    sim = Simulation.from_scenario(parse_scenario(scenario_text("6dof", start="ground")),
+                                   wind=SteadyWind(0.0, -3.0))
+    sim.params.update(overrides)
+    sim.set_mission(Mission((NavTakeoff(0.0, 0.0, 30.0), NavWaypoint(500.0, 0.0, 30.0),
+                             NavLand(1100.0, 0.0, 0.0))))
+    track: list[tuple[float, float, float]] = []
+    armed: list[bool] = []
+
+    def record(t: float, s: object) -> None:
+        track.append((sim.position.north_m, sim.position.east_m, sim.position.altitude_m))
+        armed.append(sim.armed)
+
+    sim.add_step_hook(record)
+    sim.set_armed(True)
+    sim.set_mode("AUTO")
+    sim.run_until(95.0)
+    return np.array(track), armed
+
+
+def test_every_landing_parameter_changes_the_landing() -> None:
+    reference, reference_armed = _landing_tour({"LAND_DISARMDELAY": 5.0})
+    assert not reference_armed[-1]  # landed and disarmed within the tour
+    for name, value in LANDING_CHANGED.items():
+        overrides = {"LAND_DISARMDELAY": 5.0, name: value}
+        track, armed = _landing_tour(overrides)
+        gap_m = float(np.max(np.linalg.norm(track - reference, axis=1)))
+        assert gap_m > 0.5 or armed != reference_armed, (
+            f"{name} = {value} left the landing unchanged ({gap_m:.2f} m)")
+
+
 def test_every_parameter_changes_the_flight() -> None:
-    assert set(CHANGED) == {spec.name for spec in PARAMETER_SPECS}
+    assert set(CHANGED) | set(LANDING_CHANGED) == {spec.name for spec in PARAMETER_SPECS}
     reference = _tour({})
     for name, value in CHANGED.items():
         overrides = {name: value}
