@@ -5,7 +5,9 @@ The figures were first recorded at commit 0d1dc4c, before the hot paths of issue
 were rewritten, and every rewrite gave the same numbers. They were recorded again after the
 autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance changes of issue
 16 (threats along the mission legs, border-clipped posts, fragment merging), which change the
-flights on purpose. A change that moves them must say why in its commit.
+flights on purpose, and again when the SITL began to send a HEARTBEAT on every mode change as
+ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a control step,
+not at the next 1 Hz beat, so its mode manager moves on sooner). A change that moves them must say why in its commit.
 """
 
 from __future__ import annotations
@@ -21,12 +23,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 20.199776080025433, "waypoints_reached": 0,
+    0: {"collided": False, "min_clearance_m": 22.86122362751642, "waypoints_reached": 0,
         "avoidance_events": 2, "range_rmse_m": 5.076996503156726,
         "bearing_rmse_rad": 0.024001104280109615},
-    1: {"collided": False, "min_clearance_m": 11.260345375047812, "waypoints_reached": 1,
-        "avoidance_events": 2, "range_rmse_m": 3.748539274258339,
-        "bearing_rmse_rad": 0.05864706063421018},
+    1: {"collided": False, "min_clearance_m": 12.042258429376485, "waypoints_reached": 1,
+        "avoidance_events": 2, "range_rmse_m": 3.7627143020379004,
+        "bearing_rmse_rad": 0.058925938041482696},
 }
 
 
