@@ -210,3 +210,26 @@ def test_the_landing_item_never_completes_in_the_path_manager() -> None:
     sim.run_until(120.0)
     assert sim.current_item == 2 and sim.on_ground
     assert [p.index for p in sim.passes] == [0, 1]
+
+
+@pytest.mark.parametrize("wind_north_mps,wind_east_mps", [
+    (-4.0, 0.0), (4.0, 0.0), (0.0, -3.0), (0.0, 5.0)])
+def test_a_landing_in_head_tail_and_crosswind_touches_down_on_the_line(
+        wind_north_mps: float, wind_east_mps: float) -> None:
+    """Landing north in steady wind (wind_* the air's velocity, NED). Measured: headwind 4 m/s
+    0.5 m short, tailwind 4 m/s 31.0 m past, crosswinds 3 and 5 m/s 14.3 / 12.8 m past and
+    0.4 / 0.7 m off the line; sink 1.64-1.79 m/s."""
+    from sitl.wind_sources import SteadyWind
+    sim = Simulation.from_scenario(parse_scenario(scenario_text("6dof", start="ground")),
+                                   wind=SteadyWind(wind_north_mps, wind_east_mps))
+    sim.params.update({"LAND_DISARMDELAY": 5.0})
+    sim.set_mission(Mission((NavTakeoff(0.0, 0.0, 30.0), NavWaypoint(500.0, 0.0, 30.0),
+                             NavLand(1100.0, 0.0, 0.0))))
+    sim.set_armed(True)
+    sim.set_mode("AUTO")
+    sim.run_until(110.0)
+    record = sim.landing_record
+    assert record is not None and not sim.armed and sim.on_ground
+    assert -10.0 <= record["touchdown_along_m"] <= 45.0
+    assert abs(record["touchdown_cross_m"]) <= 3.0
+    assert 0.0 < record["touchdown_sink_mps"] <= 2.5
