@@ -201,6 +201,9 @@ def test_a_mode_change_is_confirmed_by_a_heartbeat_before_the_next_control_step(
     none may arrive between the ACK and that HEARTBEAT."""
     _, tcp, _, _ = sitl
     assert tcp.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 20_000).result == 0
+    # From AUTO: a request for the mode the vehicle is in changes nothing and, as on
+    # ArduPlane (set_mode returns early), sends no HEARTBEAT.
+    assert tcp.command(mav.MAV_CMD_DO_SET_MODE, 1, 10).result == mav.MAV_RESULT_ACCEPTED
     try:
         for mode in (15, 10, 15, 10):
             tcp.drain()
