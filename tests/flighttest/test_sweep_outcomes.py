@@ -7,7 +7,8 @@ autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance ch
 16 (threats along the mission legs, border-clipped posts, fragment merging), which change the
 flights on purpose, and again when the SITL began to send a HEARTBEAT on every mode change as
 ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a control step,
-not at the next 1 Hz beat, so its mode manager moves on sooner). A change that moves them must say why in its commit.
+not at the next 1 Hz beat, so its mode manager moves on sooner). A change that moves them
+must say why in its commit.
 """
 
 from __future__ import annotations
