@@ -36,6 +36,7 @@ from typing import Any, Literal
 from gcs.config_schema import GcsConfig
 from gcs.mqtt import MqttConfig
 from gcs.pipeline import PipelineConfig, VisionConfig
+from gcs.safety_floor import SafetyConfig
 from gcs.web.address import WebConfig, parse_web_address
 from wireformat.dataclass_loader import LoadError, between, load_dataclass
 from wireformat.signing import key_from_hex, load_key_file
@@ -67,6 +68,7 @@ class DaemonConfig:
         else refused); None: each system id locks onto the address of its first HEARTBEAT.
     follow_sender: answer each vehicle wherever it last spoke from (opt-in: on an unsigned
         link anyone who reaches the port then takes the replies; docs/gcs-link.md).
+    safety: the floor kept under every behaviour and the take-command gate (gcs.safety_floor).
     video: cameras taken from video streams instead of MAVLink, each ``CAMERA=URL``
         (gcs.stream_camera); video_latency_s: the streams' calibrated latency (glass to
         decoder of the fastest frame), subtracted from their capture times.
@@ -101,6 +103,7 @@ class DaemonConfig:
     video: list[str] = field(default_factory=list)
     video_latency_s: float = field(default=0.0, metadata=between(0.0, 10.0))
     vision: VisionConfig = field(default_factory=VisionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     gcs: GcsConfig = field(default_factory=GcsConfig)
 
     def __post_init__(self) -> None:
@@ -191,7 +194,8 @@ class DaemonConfig:
         return PipelineConfig(target_system=system_id,
                               setpoint_rate_hz=self.gcs.setpoint_rate_hz,
                               max_frame_age_s=self.max_frame_age_s,
-                              mode_retry_s=self.mode_retry_s, vision=self.vision)
+                              mode_retry_s=self.mode_retry_s, vision=self.vision,
+                              safety=self.safety)
 
 
 def config_keys(cls: type = DaemonConfig, prefix: str = "") -> dict[str, Any]:

@@ -174,6 +174,15 @@ class PipelineTicks:
             await asyncio.wait_for(self._event.wait(), timeout_s)
 
 
+SAFETY_EVENTS: dict[str, tuple[str, int]] = {
+    "waiting": ("take_command_waiting", logging.WARNING),
+    "cleared": ("take_command_cleared", logging.INFO),
+    "floor": ("safety_floor", logging.WARNING),
+    "no_progress": ("safety_no_progress", logging.WARNING),
+    "recovered": ("safety_recovered", logging.WARNING),
+}
+"""gcs.safety_floor.SafetyEvent kind -> (log event, level)."""
+
 BehaviourFactory = Callable[[int], Behaviour]
 """system id -> a new behaviour for that vehicle."""
 
@@ -616,6 +625,15 @@ class Daemon:
             session.events_logged += 1
             log_event("mode_" + e.kind, mode=e.mode, vehicle_time_s=f"{e.time_s:.3f}",
                       detail=e.detail, system_id=session.system_id)
+        safety = session.pipeline.safety
+        new = min(safety.events_total - session.safety_logged, len(safety.events))
+        session.safety_logged = safety.events_total
+        for s in safety.events[len(safety.events) - new:]:
+            name, level = SAFETY_EVENTS[s.kind]
+            log_event(name, level, reason=s.reason, detail=s.detail,
+                      **({"action": s.action} if s.action else {}),
+                      **({"held_back_ticks": s.held_back} if s.kind == "waiting" else {}),
+                      vehicle_time_s=f"{s.time_s:.3f}", system_id=session.system_id)
 
     async def _read_limits(self, session: VehicleSession) -> None:
         """Ask vehicle `session` for its attitude limits until its pipeline has them (the
@@ -770,6 +788,7 @@ class Daemon:
             "estimator_outcomes": dict(p.estimator.outcomes),
             "limits_read": session.limits_read,
             "handed_back": session.handed_back,
+            "safety": p.safety.report(),
             "behaviour_report": session.behaviour.report(),
             **({} if self.streams is None or session.system_id != self.cameras_system_id
                else {"video_streams": self.streams.report()}),

@@ -37,10 +37,12 @@ from gcs.behaviours import (
     DistanceObserver,
     FrameObservation,
     FrameObserver,
+    ProgressReporter,
     RawFrameObserver,
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
+from gcs.safety_floor import SafetyConfig, SafetyMonitor
 from gcs.setpoints import (
     GUIDED,
     CommandState,
@@ -116,6 +118,7 @@ class PipelineConfig:
     max_frame_age_s: float = 1.0
     mode_retry_s: float = 2.0
     vision: VisionConfig = field(default_factory=VisionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
         if not 1 <= self.target_system <= 255:
@@ -270,6 +273,7 @@ class Pipeline:
         self.vision = VisionStage(config.vision)
         self.estimator = EstimatorStage(config.vision)
         self.modes = ModeManager(config.target_system, retry_s=config.mode_retry_s)
+        self.safety = SafetyMonitor(config.safety)
         self.schedule = SetpointSchedule(config.setpoint_rate_hz, config.max_setpoint_rate_hz)
         self.limits: AttitudeLimits | None = None
         self.clock_map: ClockMap | None = None
@@ -439,7 +443,8 @@ class Pipeline:
         out, taking = self._update_modes(inputs)
         if ((setpoints or taking) and self.streaming
                 and self.schedule.due(inputs.time_s, fresh)):
-            setpoint = self.behaviour.step(inputs)
+            setpoint = (self.safety.climb_setpoint(inputs.time_s, inputs.limits)
+                        if self.safety.climbing else self.behaviour.step(inputs))
             if setpoint is not None:
                 clamped = clamp_setpoint(setpoint, inputs.limits)
                 t_ms = round(inputs.time_s * 1000.0)
@@ -453,16 +458,35 @@ class Pipeline:
         return out
 
     def _update_modes(self, inputs: BehaviourInputs) -> tuple[list[Any], bool]:
-        """Advance the ModeManager: (mode commands to send, whether GUIDED was just asked)."""
+        """Advance the ModeManager: (mode commands to send, whether GUIDED was just asked).
+
+        The safety floor (gcs.safety_floor) comes between the behaviour and the mode manager:
+        command is taken only when its gate allows, and let go when its floor trips."""
         wants = (not self._stopping and not self.operator_hold
                  and self.behaviour.wants_command(inputs))
+        telemetry = inputs.telemetry
+        safety = self.safety
+        reason = ""
+        if not wants:
+            safety.let_go()
+        elif safety.blocked:
+            wants = False
+        elif self.modes.state is CommandState.AUTOPILOT:
+            wants = safety.may_take_command(inputs.time_s, telemetry)
+        elif self.streaming:
+            signal = (self.behaviour.progress()
+                      if isinstance(self.behaviour, ProgressReporter) else None)
+            trip = safety.check(inputs.time_s, telemetry, signal)
+            if trip is not None and trip.action == "handback":
+                wants = False
+                reason = f"safety_floor: {trip.reason}"
         was_in_command = self.modes.in_command
-        out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
+        out, events = self.modes.update(inputs.time_s, wants, telemetry.mode_name)
         self.stats.mode_commands_sent += len(out)
         taking = False
         for event in events:
             if event.kind in ("override", "handback") and was_in_command:
-                self.behaviour.hand_back(inputs, event.kind)
+                self.behaviour.hand_back(inputs, reason or event.kind)
             if (event.kind == "request" and event.mode == GUIDED
                     and event.detail != "retry"):
                 # The stream starts with the GUIDED request, not its confirmation: ArduPlane
@@ -470,6 +494,7 @@ class Pipeline:
                 # and the one sent right behind DO_SET_MODE is there the moment the mode
                 # changes -- no guided loiter in the ~1 s before the HEARTBEAT confirms it.
                 taking = True
+                safety.start(inputs.time_s, telemetry)
                 self.schedule.reset()
                 self._setpoint_times.append([])
         return out, taking

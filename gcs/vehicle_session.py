@@ -20,4 +20,5 @@ class VehicleSession:
     limits_read: bool = False
     handed_back: bool | None = None
     events_logged: int = 0
+    safety_logged: int = 0
     missions_started: bool = False

@@ -10,6 +10,8 @@
 * `HomeSample` -- the vehicle's home: HOME_POSITION when it sent one, else its first
   GLOBAL_POSITION_INT fix (at the altitude of home: alt - relative_alt), the local frame's
   origin for whatever in the daemon needs one;
+* `LandedStateSample` -- EXTENDED_SYS_STATE's landed_state (MAV_LANDED_STATE), when the
+  vehicle sends it (ArduPlane's HEARTBEAT system_status says STANDBY on the ground instead);
 * `WindSample` -- ArduPilot's WIND (direction the wind blows FROM, as the message has it, plus
   the NED vector it blows TO for kinematics).
 
@@ -151,6 +153,20 @@ class WindSample:
 
 
 @dataclass(frozen=True)
+class LandedStateSample:
+    """EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE: 0 undefined, 1 on the ground, 2 in
+    the air, 3 taking off, 4 landing), at the time_boot_ms of the latest timed message."""
+
+    time_boot_ms: int
+    landed_state: int
+
+    @property
+    def name(self) -> str:
+        entry = mavlink2.enums["MAV_LANDED_STATE"].get(self.landed_state)
+        return entry.name if entry is not None else f"MAV_LANDED_STATE {self.landed_state}"
+
+
+@dataclass(frozen=True)
 class Telemetry:
     """Latest known state of one vehicle; a sample is None until its message has arrived."""
 
@@ -162,6 +178,7 @@ class Telemetry:
     air_data: AirDataSample | None = None
     wind: WindSample | None = None
     home: HomeSample | None = None
+    landed: LandedStateSample | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.system_id <= 255:
@@ -184,6 +201,7 @@ class TelemetryBuilder:
         self._air_data: AirDataSample | None = None
         self._wind: WindSample | None = None
         self._home: HomeSample | None = None
+        self._landed: LandedStateSample | None = None
         self._snapshot: Telemetry | None = None
 
     def update(self, msg: Any) -> bool:
@@ -220,6 +238,8 @@ class TelemetryBuilder:
         elif kind == "VFR_HUD":
             self._air_data = AirDataSample(self._time_boot_ms or 0, msg.airspeed,
                                            msg.groundspeed, msg.climb, msg.throttle, msg.alt)
+        elif kind == "EXTENDED_SYS_STATE":
+            self._landed = LandedStateSample(self._time_boot_ms or 0, int(msg.landed_state))
         elif kind == "WIND":
             _finite("WIND", msg.direction)
             self._wind = WindSample(self._time_boot_ms or 0, math.radians(msg.direction % 360.0),
@@ -234,5 +254,5 @@ class TelemetryBuilder:
         if self._snapshot is None:
             self._snapshot = Telemetry(self.system_id, self._time_boot_ms, self._heartbeat,
                                        self._attitude, self._position, self._air_data,
-                                       self._wind, self._home)
+                                       self._wind, self._home, self._landed)
         return self._snapshot

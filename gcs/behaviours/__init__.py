@@ -10,7 +10,8 @@ pipeline then switches the autopilot to GUIDED); while the pipeline holds comman
 flight report.
 
 Optional hooks are explicit Protocols, checked with isinstance: `FrameObserver`,
-`RawFrameObserver`, `DistanceObserver` (the pipeline), `MissionPlanner` (the daemon's mission
+`RawFrameObserver`, `DistanceObserver`, `ProgressReporter` (the pipeline and its safety
+floor), `MissionPlanner` (the daemon's mission
 uploads), `TargetTaker` (the operator's track_target command), `PriorMapUser` and
 `ReportWriter` (the flight test, `flighttest.fly`); gcs.behaviours.interface defines them.
 
@@ -36,6 +37,7 @@ from gcs.behaviours.interface import (
     MissionPlanner,
     MissionReader,
     PriorMapUser,
+    ProgressReporter,
     RawFrameObserver,
     ReportWriter,
     TargetTaker,
@@ -89,6 +91,6 @@ for _name, _factory in _BUILTINS.items():
 __all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
            "DistanceObservation", "DistanceObserver", "FrameObservation", "FrameObserver",
            "IdleBehaviour", "MissionPlanner",
-    "MissionReader", "PriorMapUser", "RawFrameObserver",
+    "MissionReader", "PriorMapUser", "ProgressReporter", "RawFrameObserver",
            "ReportWriter", "TargetTaker", "behaviour_names", "create_behaviour",
            "register_behaviour"]

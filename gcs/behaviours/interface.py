@@ -149,6 +149,15 @@ class TargetTaker(Protocol):
 
 
 @runtime_checkable
+class ProgressReporter(Protocol):
+    """A behaviour with a progress signal of its own for the daemon's safety floor
+    (gcs.safety_floor): a number that grows as the behaviour gets on (the time its target was
+    last seen, waypoints passed); while it grows the behaviour is making progress."""
+
+    def progress(self) -> float: ...
+
+
+@runtime_checkable
 class PriorMapUser(Protocol):
     """A behaviour that plans through, or checks its guarantee against, an a priori map."""
 

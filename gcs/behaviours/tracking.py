@@ -382,6 +382,11 @@ class TrackingBehaviour:
         self._record(t, aircraft, target, rho, eta, roll, phase, heading, att.yaw_rad)
         return AttitudeSetpoint(roll, pitch, t)
 
+    def progress(self) -> float:
+        """The safety floor's progress signal (gcs.safety_floor): the vehicle time the
+        target was last seen, so orbiting a target in view is progress."""
+        return -math.inf if self.last_seen_s is None else self.last_seen_s
+
     def hand_back(self, inputs: BehaviourInputs, reason: str) -> None:
         self._in_command = False
         if reason in ("override", "shutdown") or self.stopped:

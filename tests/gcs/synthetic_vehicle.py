@@ -57,6 +57,15 @@ class SyntheticVehicle:
         return self._one(mavlink2.MAVLink_vfr_hud_message(airspeed_mps, airspeed_mps, 0, 50,
                                                           100.0, 0.0))
 
+    def position(self, t_s: float = 0.0, relative_alt_m: float = 100.0) -> Any:
+        """GLOBAL_POSITION_INT over ORIGIN at `relative_alt_m` above home, at rest (the
+        daemon takes command only of a vehicle it knows to be above its minimum height)."""
+        lat = round(math.degrees(ORIGIN.lat_rad) * 1e7)
+        lon = round(math.degrees(ORIGIN.lon_rad) * 1e7)
+        return self._one(mavlink2.MAVLink_global_position_int_message(
+            round(t_s * 1000), lat, lon, round((ORIGIN.alt_m + relative_alt_m) * 1000),
+            round(relative_alt_m * 1000), 0, 0, 0, 65535))
+
     def param(self, name: str, value: float) -> Any:
         return self._one(mavlink2.MAVLink_param_value_message(
             name.encode("ascii"), value, mavlink2.MAV_PARAM_TYPE_REAL32, 3, 0))

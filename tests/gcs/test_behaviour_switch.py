@@ -54,7 +54,10 @@ class Vehicle:
         self.sent: list[Any] = []
         self.consumed: list[Any] = []
         self.events: list[tuple[str, int]] = []  # (what, index in self.sent when it happened)
-        self._feed_all([*self.synthetic.limits(), self.synthetic.vfr_hud()])
+        # A vehicle's first HEARTBEAT comes before its streams: the daemon takes command only
+        # of a vehicle it knows to be armed and flying (gcs.safety_floor).
+        self._feed_all([*self.synthetic.limits(), self.synthetic.vfr_hud(),
+                        self.synthetic.heartbeat(self.mode), self.synthetic.position()])
 
     def _feed_all(self, messages: list[Any]) -> None:
         for msg in messages:

@@ -33,6 +33,7 @@ def _fly(pipeline: Pipeline, vehicle: SyntheticVehicle, seconds: float, mode: li
         for m in vehicle.limits():
             out += pipeline.on_message(m)
     out += pipeline.on_message(vehicle.vfr_hud())
+    out += pipeline.on_message(vehicle.position(start_s))
     n = round(seconds * rate_hz)
     for k in range(n):
         t = start_s + k / rate_hz
