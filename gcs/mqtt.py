@@ -22,7 +22,7 @@ is full. Inbound messages are bounded by aiomqtt's queue
 
 Status: ``<prefix>/gcs/<id>/status`` is retained; it says online after each connect, offline
 on a clean exit, and the broker publishes the same offline object as our last will when the
-connection dies.
+connection dies; `publish_health` adds the daemon's link health to it (and to every later one).
 
 Credentials come from the config or from the environment (``GCS_MQTT_USERNAME``,
 ``GCS_MQTT_PASSWORD``), never from the URL (a URL with ``user:pass@`` is refused so that
@@ -286,6 +286,7 @@ class MqttBridge:
         self._commands: set[asyncio.Task[None]] = set()
         self._last_telemetry: dict[int, Telemetry] = {}
         self._connected_event = asyncio.Event()
+        self._health: dict[str, Any] | None = None
 
     # ----------------------------------------------------------------- lifecycle
     async def __aenter__(self) -> MqttBridge:
@@ -363,6 +364,12 @@ class MqttBridge:
         topic = self.topics.gcs_events if system_id is None else self.topics.events(system_id)
         self._put(topic, json_bytes(body), 1, False, False)
 
+    def publish_health(self, health: Mapping[str, Any]) -> None:
+        """The daemon's link health (refusal counters, safety floor) into the retained status;
+        kept, so the status of every later connect carries it too."""
+        self._health = dict(health)
+        self._put(self.topics.status, self._status(True, ""), 1, True, False)
+
     def _put(self, topic: str, payload: bytes, qos: int, retain: bool, volatile: bool) -> None:
         if volatile and not self._connected:
             self.stats.dropped_offline += 1
@@ -381,7 +388,8 @@ class MqttBridge:
 
     def _status(self, online: bool, reason: str) -> bytes:
         return json_bytes(status_payload(online, self.config.gcs_id,
-                                         self._wall() if online or reason else None, reason))
+                                         self._wall() if online or reason else None, reason,
+                                         self._health))
 
     # ----------------------------------------------------------------- supervision
     def _spawn(self, name: str, coro: Awaitable[None]) -> asyncio.Task[None]:

@@ -6,7 +6,9 @@ is configured. It owns one `gcs.mqtt.MqttBridge` and two tasks of its own:
 * ``mqtt:link-events`` -- forwards every link's LINK_LOST / LINK_BACK / VEHICLE_FOUND;
 * ``mqtt:sampler`` -- 5 Hz: mode events of the pipeline (GUIDED confirmed, hand-back,
   pilot override start and end), the latest detection and estimate when they changed, the
-  active behaviour when it changed, frames dropped and signature refusals (as deltas).
+  active behaviour when it changed, frames dropped and signature refusals (as deltas); and
+  the link health in the retained status topic when it changed, at most once a second
+  (`gcs.link_health`: every link's refusals by reason, each vehicle's safety floor).
 
 With several vehicles (`DaemonConfig.system_ids`) all of this is per vehicle: each is in the
 known-vehicles list once heard, its events come from its own pipeline under its own system id,
@@ -42,6 +44,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import math
+import time
 from types import TracebackType
 from typing import Any
 
@@ -50,6 +54,7 @@ import numpy as np
 from gcs.command_actions import CommandActions
 from gcs.daemon_control import DaemonControl
 from gcs.link import LinkEventKind
+from gcs.link_health import link_health
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_messages import EventKind
 from gcs.vehicle_session import VehicleSession
@@ -61,6 +66,7 @@ _LINK_EVENTS = {LinkEventKind.LINK_LOST: EventKind.LINK_LOST,
                 LinkEventKind.LINK_BACK: EventKind.LINK_BACK,
                 LinkEventKind.VEHICLE_FOUND: EventKind.LINK_BACK}
 _SAMPLE_PERIOD_S = 0.2
+_HEALTH_PERIOD_S = 1.0
 
 
 @dataclasses.dataclass
@@ -88,6 +94,8 @@ class DaemonMqtt:
         self._tasks: list[asyncio.Task[None]] = []
         self._seen: dict[int, _Seen] = {}
         self._signing_refused = 0
+        self._health: dict[str, Any] | None = None
+        self._health_s = -math.inf
 
     async def __aenter__(self) -> DaemonMqtt:
         await self.bridge.__aenter__()
@@ -163,6 +171,11 @@ class DaemonMqtt:
                                       packets_refused=refused - self._signing_refused,
                                       packets_refused_total=refused)
             self._signing_refused = refused
+        now = time.monotonic()
+        health = link_health(daemon)
+        if health != self._health and now - self._health_s >= _HEALTH_PERIOD_S:
+            self._health, self._health_s = health, now
+            self.bridge.publish_health(health)
 
     def _sample_vehicle(self, session: VehicleSession, seen: _Seen) -> None:
         pipeline = session.pipeline

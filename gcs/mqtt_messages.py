@@ -6,7 +6,8 @@ id; ``G`` = the daemon's id):
 ====================================  =====  ========  =======================================
 topic                                 QoS    retained  payload
 ====================================  =====  ========  =======================================
-``P/gcs/G/status``                    1      yes       online/offline (also the last will)
+``P/gcs/G/status``                    1      yes       online/offline (also the last will),
+                                                       link health (`status_payload`)
 ``P/gcs/G/events``                    1      no        events of the daemon itself
 ``P/vehicle/S/telemetry``             0      no        `telemetry_payload`, 5 Hz
 ``P/vehicle/S/detections``            0      no        vision detections of one frame
@@ -188,8 +189,14 @@ def event_payload(kind: EventKind | str, system_id: int | None, time_unix_s: flo
 
 
 def status_payload(online: bool, gcs_id: str, time_unix_s: float | None,
-                   reason: str = "") -> dict[str, Any]:
-    """The retained status (the last will has ``online`` false and no time)."""
-    return {"online": online, "gcs_id": gcs_id,
-            "time_unix_s": None if time_unix_s is None else round(time_unix_s, 3),
-            "reason": reason}
+                   reason: str = "", health: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The retained status (the last will has ``online`` false and no time). `health` is the
+    daemon's link health as last published: ``refusals`` (frames the links refused, by reason:
+    signing, peer, clock, parse, system), ``safety`` per vehicle (the floor's trips by reason,
+    what the take-command gate waits for); republished when it changes."""
+    body: dict[str, Any] = {"online": online, "gcs_id": gcs_id,
+                            "time_unix_s": None if time_unix_s is None
+                            else round(time_unix_s, 3), "reason": reason}
+    if health is not None:
+        body.update(health)
+    return body

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gcs.link_health import vehicle_safety
 from gcs.setpoints import CommandState
 from vision.frames import euler_from_quaternion
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
@@ -254,6 +255,7 @@ def vehicle_state(daemon: DaemonControl, session: VehicleSession, frame: LocalFr
                     messages=vehicle.counters.messages,
                     sequence_gaps=vehicle.counters.sequence_gaps,
                     lost_events=vehicle.counters.lost_events)
+    link["refusals"] = daemon.refusals()
     rx = pipeline.receiver.stats
     state = pipeline.modes.state
     return {
@@ -283,4 +285,5 @@ def vehicle_state(daemon: DaemonControl, session: VehicleSession, frame: LocalFr
         "frames_dropped": (pipeline.stats.frames_stale + pipeline.stats.frames_future
                            + rx.frames_dropped + rx.handshakes_refused),
         "link": link,
+        "safety": vehicle_safety(session),
     }

@@ -110,6 +110,19 @@ function showStatus(v) {
   $("link").textContent = l.connected
     ? `${l.alive ? "alive" : "LOST"}, heard ${fmt(l.last_heard_s, 2, " s")} ago, ${l.messages} msgs, ${l.sequence_gaps} gaps`
     : "not heard yet";
+  // Link health: what the links refused, by reason (signing, peer, clock, parse, system).
+  const r = l.refusals || {};
+  $("refusals").textContent = Object.keys(r).length
+    ? Object.entries(r).map(([k, n]) => `${k} ${n}`).join(", ")
+    : "-";
+  const s = v.safety || {};
+  const trips = Object.entries(s.trips || {}).map(([k, n]) => `${k} ${n}`).join(", ");
+  const last = s.last_trip;
+  $("safety").textContent = [
+    s.waiting ? `waiting: ${s.waiting}` : "",
+    trips ? `floor trips: ${trips}` : "no floor trips",
+    last ? `last: ${last.action} at ${fmt(last.vehicle_time_s, 1, " s")} (${last.detail})` : "",
+  ].filter(Boolean).join("; ");
 }
 
 function updateCamera(v) {

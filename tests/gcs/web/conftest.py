@@ -12,7 +12,7 @@ import subprocess
 import sys
 import time
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -125,6 +125,7 @@ class LiveStation:
     gcs: subprocess.Popen[bytes]
     sitl: subprocess.Popen[bytes]
     report_dir: Path
+    udp_port: int = 0
 
     def vehicles(self) -> list[dict[str, Any]]:
         return list(get_json(self.base_url + "api/vehicles"))
@@ -142,9 +143,10 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 
 @contextlib.contextmanager
 def live_station(tmp: Path, duration_s: float = 120.0, speedup: float = 3.0,
-                 token: str | None = TOKEN) -> Iterator[LiveStation]:
+                 token: str | None = TOKEN, flags: Sequence[str] = ()) -> Iterator[LiveStation]:
     """`gcs run` (behaviour none, web view on a free loopback port, the token from
-    GCS_WEB_TOKEN) and `sitl run` flying `WEB_SCENARIO`, until the block ends."""
+    GCS_WEB_TOKEN, more `flags`) and `sitl run` flying `WEB_SCENARIO`, until the block
+    ends."""
     scenario = write_web_scenario(tmp / "web.toml", duration=duration_s)
     udp, web = free_udp_port(), free_tcp_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("GCS_")}
@@ -152,7 +154,8 @@ def live_station(tmp: Path, duration_s: float = 120.0, speedup: float = 3.0,
         env["GCS_WEB_TOKEN"] = token
     gcs = subprocess.Popen(
         [sys.executable, "-m", "gcs", "run", "--connect", f"udpin:127.0.0.1:{udp}", "--web",
-         f"127.0.0.1:{web}", "--gcs-behaviour", "none", *VISION_FLAGS], cwd=ROOT, env=env,
+         f"127.0.0.1:{web}", "--gcs-behaviour", "none", *VISION_FLAGS, *flags], cwd=ROOT,
+        env=env,
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     base = f"http://127.0.0.1:{web}/"
     sitl: subprocess.Popen[bytes] | None = None
@@ -163,7 +166,7 @@ def live_station(tmp: Path, duration_s: float = 120.0, speedup: float = 3.0,
              f"udpout:127.0.0.1:{udp}", "--speedup", str(speedup), "--report-dir",
              str(tmp / "sitl")], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL)
-        station = LiveStation(base, gcs, sitl, tmp / "sitl")
+        station = LiveStation(base, gcs, sitl, tmp / "sitl", udp)
         wait_for(lambda: any(v["vehicle_time_s"] and v["cameras"] and v["north_m"] is not None
                              for v in station.vehicles()), 40.0, "telemetry and video")
         yield station
