@@ -396,10 +396,12 @@ class LinkManager:
             vehicle.needs_streams = True
             self.emit_event(LinkEventKind.LINK_BACK, system_id,
                         f"after {now - vehicle.last_rx_s:.1f} s of silence")
-        vehicle._on_message(msg, now, address)
+        accepted = vehicle._on_message(msg, now, address)
         if vehicle.needs_streams:
             vehicle.needs_streams = False
             self.start_task(f"streams:{system_id}", self._request_streams(vehicle))
+        if not accepted:
+            return
         msg_type = msg.get_type()
         for sub in self._all_subscriptions:
             if sub.wants(msg_type):

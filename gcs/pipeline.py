@@ -14,7 +14,9 @@ no sockets, no clock of its own and no randomness: every decision is a function 
 messages in the order they arrived, timed by the vehicle's clock (time_boot_ms of the
 autopilot's messages; the frame receiver runs on that clock too). That is what lets `gcs
 replay` feed a tlog through a new Pipeline and get the setpoints of the flight byte for byte.
-The local clock enters only as `local_s`, for the latency figures.
+The local clock enters only as `local_s`, for the latency figures. A vehicle that reboots
+starts its clock again: once the link has confirmed the step back, the pipeline times
+everything on the new clock (`_restart_clock`).
 
 Stale frames: a frame captured more than `max_frame_age_s` (vehicle clock) before the newest
 telemetry is dropped and counted instead of being processed late; one stamped more than that
@@ -42,6 +44,7 @@ from gcs.behaviours import (
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
+from gcs.link_types import REBOOT_STEP_BACK_MS
 from gcs.safety_floor import SafetyConfig, SafetyMonitor
 from gcs.setpoints import (
     GUIDED,
@@ -253,6 +256,7 @@ class PipelineStats:
     measurements_fused: int = 0
     setpoints_sent: int = 0
     mode_commands_sent: int = 0
+    clock_restarts: int = 0
     last_error: str = ""
 
 
@@ -319,13 +323,32 @@ class Pipeline:
         if msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID:
             t_ms = getattr(msg, "time_boot_ms", None)
             if isinstance(t_ms, int):
-                self.vehicle_time_s = max(self.vehicle_time_s or 0.0, t_ms / 1000.0)
+                t_s = t_ms / 1000.0
+                if (self.vehicle_time_s is not None
+                        and t_s < self.vehicle_time_s - REBOOT_STEP_BACK_MS / 1000.0):
+                    self._restart_clock(t_s)
+                self.vehicle_time_s = max(self.vehicle_time_s or 0.0, t_s)
         if kind == "ATTITUDE":
             self.estimator.add_telemetry(self.telemetry.snapshot())
             return self._tick(fresh=False)
-        if kind == "HEARTBEAT":
-            return self._tick(fresh=False, setpoints=False)
+        # A HEARTBEAT's mode is acted on at the next ATTITUDE tick, not at the HEARTBEAT: it
+        # carries no time, and the first one of a vehicle back after silence (rebooted, its
+        # new clock not yet confirmed by the link) would be timed on the old clock.
         return []
+
+    def _restart_clock(self, time_s: float) -> None:
+        """The vehicle rebooted (its clock went back, and the link, which holds a step back
+        until the vehicle confirms it, passed it: gcs.vehicle_link): from here everything is
+        timed on the new clock -- mode events, the setpoint schedule, the safety floor, the
+        estimator (its history is of the old clock) and the setpoint-rate stretches."""
+        self.stats.clock_restarts += 1
+        self.vehicle_time_s = time_s
+        self.modes.restart_clock(time_s)
+        self.safety.restart_clock(time_s)
+        self.schedule.reset()
+        self.estimator = EstimatorStage(self.config.vision)
+        if self.streaming:
+            self._setpoint_times.append([])
 
     def _on_param(self, msg: Any) -> None:
         raw = msg.param_id
@@ -436,13 +459,12 @@ class Pipeline:
         return BehaviourInputs(self.vehicle_time_s, self.telemetry.snapshot(),
                                self.estimator.estimate(), self.limits)
 
-    def _tick(self, fresh: bool, setpoints: bool = True) -> list[Any]:
+    def _tick(self, fresh: bool) -> list[Any]:
         inputs = self.inputs()
         if inputs is None:
             return []
-        out, taking = self._update_modes(inputs)
-        if ((setpoints or taking) and self.streaming
-                and self.schedule.due(inputs.time_s, fresh)):
+        out, _ = self._update_modes(inputs)
+        if self.streaming and self.schedule.due(inputs.time_s, fresh):
             setpoint = (self.safety.climb_setpoint(inputs.time_s, inputs.limits)
                         if self.safety.climbing else self.behaviour.step(inputs))
             if setpoint is not None:
@@ -453,7 +475,7 @@ class Pipeline:
                 self._setpoint_times[-1].append(inputs.time_s)
             elif getattr(self.behaviour, "finished", False):
                 # A one-shot behaviour that ended in this step hands back on this tick, not
-                # on the next one (which may be a HEARTBEAT a setpoint period later).
+                # on the next one a setpoint period later.
                 out.extend(self._update_modes(inputs)[0])
         return out
 

@@ -231,6 +231,12 @@ class SafetyMonitor:
             return self._trip(time_s, "no_progress", "no_progress", detail, "handback")
         return None
 
+    def restart_clock(self, time_s: float) -> None:
+        """The vehicle rebooted: its clock reads `time_s` now; progress and the log's rate
+        limit are timed from here."""
+        self._progress_s = time_s
+        self._logged_s.clear()
+
     def climb_setpoint(self, time_s: float, limits: AttitudeLimits) -> AttitudeSetpoint:
         """Wings level, nose up by `climb_pitch_deg` within the vehicle's pitch limit."""
         return AttitudeSetpoint(0.0, min(math.radians(self.config.climb_pitch_deg),

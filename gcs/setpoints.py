@@ -200,6 +200,12 @@ class ModeManager:
         self.events.extend(new)
         return out, new
 
+    def restart_clock(self, time_s: float) -> None:
+        """The vehicle rebooted: its clock reads `time_s` now, and a request pending is timed
+        from here (its retry would otherwise wait for the new clock to pass the old one)."""
+        if math.isfinite(self._requested_s):
+            self._requested_s = time_s
+
     def release(self, time_s: float, reason: str) -> tuple[list[Any], list[ModeEvent]]:
         """Hand control back now (shutdown), to `handback_target`, if we hold or asked for
         GUIDED."""

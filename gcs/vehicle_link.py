@@ -140,7 +140,9 @@ class VehicleLink:
         self._subscriptions.append(sub)
         return sub
 
-    def _on_message(self, msg: MAVLinkMessage, now_s: float, address: Address) -> None:
+    def _on_message(self, msg: MAVLinkMessage, now_s: float, address: Address) -> bool:
+        """Take one frame of this vehicle; False when its clock refused it (a suspect time:
+        `_clock_accepts`), so that it reaches no subscriber, the link's or the manager's."""
         self.counters.messages += 1
         self.last_rx_s = now_s
         if address is not None:
@@ -159,7 +161,7 @@ class VehicleLink:
         time_boot_ms = getattr(msg, "time_boot_ms", None)
         if (isinstance(time_boot_ms, int) and component == AUTOPILOT_COMPONENT_ID
                 and not self._clock_accepts(time_boot_ms, now_s)):
-            return
+            return False
         try:
             self._builder.update(msg)
         except ValueError as exc:
@@ -170,6 +172,7 @@ class VehicleLink:
         for sub in self._subscriptions:
             if sub.wants(msg_type):
                 sub.put(msg)
+        return True
 
     def _clock_accepts(self, time_boot_ms: int, now_s: float) -> bool:
         """Whether a frame stamped `time_boot_ms` may reach telemetry and subscribers.

@@ -169,7 +169,8 @@ def test_replacing_with_idle_hands_back_and_a_finished_one_shot_restarts_as_new(
     pipeline = _pipeline(gcs_config("step_response", steps=[{"roll_deg": 15.0,
                                                              "hold_s": 1.0}]))
     vehicle = Vehicle(pipeline)
-    vehicle.fly(3.0)
+    # The HEARTBEAT at 3 s shows AUTO again; the pipeline acts on it at the next ATTITUDE.
+    vehicle.fly(3.04)
     first = pipeline.behaviour
     assert first.report()["ended_by"] == "done" and pipeline.modes.state is \
         CommandState.AUTOPILOT
