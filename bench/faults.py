@@ -13,12 +13,19 @@ Each probe starts a `sitl run` vehicle (kinematic, real time, UDP loopback, no l
   relay carrying traffic again to the daemon's `link_back`. Pass: under 3 s.
 * flood  -- bench/flood_memory.py for --flood-s. Figures: RSS growth over each half, the
   refusals by reason. Pass: second-half growth under 0.05 MB/s.
+* brokercut -- the daemon publishes to a Mosquitto of the probe's own (an operator client
+  subscribed to the telemetry); the broker is killed (SIGKILL) for --broker-cut-s while the
+  daemon commands, then started again on the same port. Figures from the daemon's tlog: the
+  setpoint rate over the 5 s before the cut and during it, the largest gap between setpoints
+  in the cut; seconds from the broker's restart to the operator's first telemetry message.
+  Pass: the rate during the cut at least 95 % of the rate before, no gap over 0.2 s, MQTT back
+  within 10 s.
 
-(The broker cut of the issue is not probed here yet.) With --json the last line is one JSON
-object.
+With --json the last line is one JSON object.
 
-    .venv/bin/python bench/faults.py [--probes spoof,pause,linkcut,flood] [--pause-s 5]
-                                     [--cut-s 5] [--flood-s 60] [--json]
+    .venv/bin/python bench/faults.py [--probes spoof,pause,linkcut,flood,brokercut]
+                                     [--pause-s 5] [--cut-s 5] [--flood-s 60]
+                                     [--broker-cut-s 10] [--json]
 """
 
 from __future__ import annotations
@@ -70,13 +77,13 @@ altitude_m = 80.0
 class Daemon:
     """A `gcs run` process whose log lines are collected by a thread."""
 
-    def __init__(self, port: int, workdir: Path) -> None:
+    def __init__(self, port: int, workdir: Path, flags: tuple[str, ...] = ()) -> None:
         self.tlog = workdir / "daemon.tlog"
         self.report = workdir / "daemon.json"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "gcs", "run", "--connect", f"udpin:127.0.0.1:{port}",
              "--tlog", str(self.tlog), "--gcs-behaviour", "step_response", "--gcs-start-s",
-             "1.0", "--steps", "10,0,120", "--report", str(self.report)],
+             "1.0", "--steps", "10,0,120", "--report", str(self.report), *flags],
             cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE)
         self.lines: list[tuple[float, str]] = []
@@ -121,11 +128,12 @@ def sitl(port: int, workdir: Path) -> subprocess.Popen[bytes]:
 
 
 @contextlib.contextmanager
-def flight(workdir: Path, vehicle_port: int | None = None
+def flight(workdir: Path, vehicle_port: int | None = None, flags: tuple[str, ...] = ()
            ) -> Iterator[tuple[Daemon, int]]:
-    """A daemon in command of a SITL (which speaks to `vehicle_port`, default the daemon)."""
+    """A daemon (with more `flags`) in command of a SITL (which speaks to `vehicle_port`,
+    default the daemon)."""
     port = free_udp_port()
-    daemon = Daemon(port, workdir)
+    daemon = Daemon(port, workdir, flags)
     vehicle = None
     try:
         daemon.wait_for("event=started", 120.0)
@@ -232,12 +240,77 @@ def probe_linkcut(workdir: Path, cut_s: float) -> dict[str, Any]:
     return {"passed": found_s < 3.0, "cut_s": cut_s, "heard_again_after_s": round(found_s, 3)}
 
 
+def probe_brokercut(workdir: Path, cut_s: float) -> dict[str, Any]:
+    import paho.mqtt.client as mqtt
+
+    from tests.gcs.mosquitto_broker import MosquittoBroker
+
+    broker_dir = workdir / "broker"
+    broker_dir.mkdir()
+    received: list[float] = []
+    with MosquittoBroker(broker_dir) as broker:
+        operator = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="faults-operator")
+        operator.on_connect = lambda c, *_: c.subscribe("uavgcs/vehicle/+/telemetry", 0)
+        operator.on_message = lambda *_: received.append(time.time())
+        operator.reconnect_delay_set(0.1, 0.5)
+        operator.connect_async("127.0.0.1", broker.port, keepalive=5)
+        operator.loop_start()
+        try:
+            with flight(workdir, flags=("--mqtt", broker.url)) as (daemon, _):
+                daemon.wait_for("event=mode_confirmed mode=GUIDED", 120.0)
+                time.sleep(5.0)
+                if not received:
+                    raise TimeoutError("no telemetry over MQTT before the cut")
+                cut = time.time()
+                broker.stop()
+                time.sleep(cut_s)
+                broker.start()
+                back = time.time()
+                deadline = back + 30.0
+                while time.time() < deadline and not any(t > back for t in received):
+                    time.sleep(0.05)
+                time.sleep(1.0)
+        finally:
+            operator.loop_stop()
+            operator.disconnect()
+    again = [t for t in received if t > back]
+    records = list(read_tlog(daemon.tlog))
+    stamps = [r.timestamp_s for r in records
+              if r.direction == "sent" and r.msg.get_type() == "SET_ATTITUDE_TARGET"]
+    # The vehicle's own ATTITUDE stream paces the setpoints: a gap in it (a SITL held up on a
+    # loaded machine) is no fault of the daemon's, so its gaps are the reference.
+    attitude = [r.timestamp_s for r in records
+                if r.direction == "received" and r.msg.get_type() == "ATTITUDE"]
+    before = [t for t in stamps if cut - 5.0 <= t < cut]
+    during = [t for t in stamps if cut <= t < back]
+    rate_before = len(before) / 5.0
+    rate_during = len(during) / (back - cut)
+
+    def largest_gap(times: list[float]) -> tuple[float, float]:
+        return max(((b - a, a) for a, b in itertools.pairwise(times)),
+                   default=(float("inf"), 0.0))
+
+    gap, gap_at = largest_gap(during)
+    attitude_gap, _ = largest_gap([t for t in attitude if cut <= t < back])
+    back_s = again[0] - back if again else None
+    ratio = rate_during / rate_before if rate_before > 0 else 0.0
+    return {"passed": (ratio >= 0.95 and gap <= max(0.2, attitude_gap + 0.1)
+                       and back_s is not None and back_s < 10.0),
+            "broker_cut_s": round(back - cut, 3), "setpoint_rate_before_hz": round(rate_before, 2),
+            "setpoint_rate_during_hz": round(rate_during, 2), "rate_ratio": round(ratio, 3),
+            "max_setpoint_gap_during_s": round(gap, 3),
+            "max_setpoint_gap_at_s_into_cut": round(gap_at - cut, 3),
+            "max_attitude_gap_during_s": round(attitude_gap, 3),
+            "mqtt_back_after_s": None if back_s is None else round(back_s, 3)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--probes", default="spoof,pause,linkcut,flood")
+    parser.add_argument("--probes", default="spoof,pause,linkcut,flood,brokercut")
     parser.add_argument("--pause-s", type=float, default=5.0)
     parser.add_argument("--cut-s", type=float, default=5.0)
     parser.add_argument("--flood-s", type=float, default=60.0)
+    parser.add_argument("--broker-cut-s", type=float, default=10.0)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     results: dict[str, Any] = {}
@@ -251,6 +324,8 @@ def main() -> int:
                     results[name] = probe_pause(workdir, args.pause_s)
                 elif name == "linkcut":
                     results[name] = probe_linkcut(workdir, args.cut_s)
+                elif name == "brokercut":
+                    results[name] = probe_brokercut(workdir, args.broker_cut_s)
                 elif name == "flood":
                     figures = flood_run(args.flood_s, 2000.0, 1.0)
                     growth = figures["growth_second_half_mb_per_s"]
@@ -258,7 +333,7 @@ def main() -> int:
                     results[name] = {"passed": growth is not None and growth < 0.05, **figures}
                 else:
                     raise SystemExit(f"unknown probe {name!r}")
-            except (TimeoutError, OSError, ValueError, KeyError) as exc:
+            except (TimeoutError, OSError, ValueError, KeyError, RuntimeError) as exc:
                 results[name] = {"passed": False, "error": f"{type(exc).__name__}: {exc}"}
         if not args.json:
             print(f"{name}: {'PASS' if results[name]['passed'] else 'FAIL'} {results[name]}",

@@ -22,6 +22,7 @@ from gcs.config import build_config
 from gcs.daemon import Daemon
 from gcs.tlog import read_tlog
 from tests.gcs.conftest import PYTHON, ROOT, sitl_process, write_scenario
+from tests.gcs.mosquitto_broker import mosquitto_available
 
 PAUSE_S = 5.0
 
@@ -169,14 +170,19 @@ def test_an_unsigned_network_link_is_warned_about_at_start_a_loopback_one_is_not
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_the_fault_bench_s_spoof_and_link_cut_probes_pass_against_a_live_sitl() -> None:
-    """bench/faults.py, short: the spoof and link-cut probes (the pause and flood probes run
-    above as tests of their own)."""
-    done = subprocess.run([PYTHON, str(ROOT / "bench/faults.py"), "--probes", "spoof,linkcut",
-                           "--cut-s", "4", "--json"], cwd=ROOT, capture_output=True, text=True,
-                          timeout=400)
+@pytest.mark.skipif(not mosquitto_available(), reason="needs mosquitto (Debian package)")
+def test_the_fault_bench_s_spoof_link_cut_and_broker_cut_probes_pass_against_a_live_sitl(
+        ) -> None:
+    """bench/faults.py, short: the spoof, link-cut and broker-cut probes (the pause and flood
+    probes run above as tests of their own)."""
+    done = subprocess.run([PYTHON, str(ROOT / "bench/faults.py"), "--probes",
+                           "spoof,linkcut,brokercut", "--cut-s", "4", "--broker-cut-s", "4",
+                           "--json"], cwd=ROOT, capture_output=True, text=True, timeout=500)
     figures = json.loads(done.stdout.strip().splitlines()[-1])
     assert figures["passed"] is True and done.returncode == 0, figures
     assert figures["spoof"]["refused_peer"] == 6
     assert figures["spoof"]["datagrams_to_spoofer"] == 0
     assert figures["linkcut"]["heard_again_after_s"] < 3.0
+    # The broker killed for 4 s while the daemon commands: the setpoints go on, MQTT comes back.
+    assert figures["brokercut"]["rate_ratio"] >= 0.95
+    assert figures["brokercut"]["mqtt_back_after_s"] < 10.0
