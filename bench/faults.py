@@ -101,8 +101,12 @@ class Daemon:
             for stamp, line in list(self.lines):
                 if text in line:
                     return stamp
+            if self.proc.poll() is not None:
+                break
             time.sleep(0.05)
-        raise TimeoutError(f"daemon never logged {text!r}")
+        tail = "".join(line for _, line in self.lines[-5:])
+        raise TimeoutError(f"daemon never logged {text!r} (exit status {self.proc.poll()}; "
+                           f"last lines: {tail!r})")
 
     def stop(self) -> dict[str, Any]:
         if self.proc.poll() is None:

@@ -128,7 +128,8 @@ def _run_config(args: argparse.Namespace, environ: Mapping[str, str]) -> Any:
 
 def _run(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     from gcs.behaviours import create_behaviour
-    from gcs.daemon import Daemon, configure_logging
+    from gcs.daemon import Daemon
+    from gcs.daemon_log import configure_logging
 
     config = _run_config(args, environ)
     try:
@@ -202,7 +203,7 @@ def _fly(args: argparse.Namespace, environ: Mapping[str, str]) -> int:
     from flighttest.fly import fly
     from flighttest.scenario import load_flight_scenario
     from flighttest.team_flight import fly_team
-    from gcs.daemon import configure_logging
+    from gcs.daemon_log import configure_logging
     from wireformat.dataclass_loader import LoadError
 
     try:

@@ -46,13 +46,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import signal
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from gcs.behaviour_switch import (
@@ -61,11 +59,14 @@ from gcs.behaviour_switch import (
     switch_messages,
     unconsumed_marker,
 )
-from gcs.behaviours import Behaviour, MissionPlanner, MissionReader, TargetTaker, create_behaviour
+from gcs.behaviours import Behaviour, MissionReader, TargetTaker, create_behaviour
 from gcs.codec import CodecConfig, MavlinkCodec, MAVLinkMessage, SigningConfig, raw_packet
 from gcs.config import DaemonConfig
 from gcs.config_schema import GcsConfig
-from gcs.link import LIMIT_PARAMETERS, LinkConfig, LinkError, LinkManager, VehicleLink
+from gcs.daemon_inbox import INBOX_SIZE, Inbox, PipelineTicks
+from gcs.daemon_log import log_event, log_session_events
+from gcs.daemon_report import daemon_figures, vehicle_figures
+from gcs.link import LinkConfig, LinkManager, VehicleLink
 from gcs.link_types import unsafe_link_warning
 from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
@@ -74,57 +75,13 @@ from gcs.stream_camera import StreamCameras, reading_vehicle_s
 from gcs.tlog import TlogWriter
 from gcs.transport import UdpTransport
 from gcs.vehicle_session import VehicleSession
+from gcs.vehicle_tasks import read_limits, serve_missions
 from gcs.video_receiver import ReceivedFrame
 
-log = logging.getLogger("gcs.daemon")
-
-INBOX_SIZE = 4096
 # asyncio passes a task woken by a future through the ready queue once: two yields let it run
 # (and send) before the pipeline answers the TIMESYNC request behind it.
 _SETTLE_YIELDS = 2
 
-
-
-class _KeyValueFormatter(logging.Formatter):
-    def format(self, record: logging.LogRecord) -> str:
-        fields = getattr(record, "fields", None)
-        base = f"{self.formatTime(record)} {record.levelname.lower()} {record.name}"
-        if isinstance(fields, dict):
-            items = " ".join(f"{k}={_kv(v)}" for k, v in fields.items())
-            return f"{base} event={record.getMessage()} {items}".rstrip()
-        return f"{base} msg={_kv(record.getMessage())}"
-
-
-class _JsonFormatter(logging.Formatter):
-    def format(self, record: logging.LogRecord) -> str:
-        fields = getattr(record, "fields", None)
-        out: dict[str, Any] = {"time": record.created, "level": record.levelname.lower(),
-                               "logger": record.name}
-        if isinstance(fields, dict):
-            out["event"] = record.getMessage()
-            out.update(fields)
-        else:
-            out["msg"] = record.getMessage()
-        return json.dumps(out, default=str)
-
-
-def _kv(value: object) -> str:
-    text = str(value)
-    return json.dumps(text) if (" " in text or "=" in text or not text) else text
-
-
-def configure_logging(log_format: str, level: int = logging.INFO) -> None:
-    """Structured logs on stderr for the gcs.* loggers."""
-    handler = logging.StreamHandler()
-    handler.setFormatter(_JsonFormatter() if log_format == "json" else _KeyValueFormatter())
-    root = logging.getLogger("gcs")
-    root.handlers[:] = [handler]
-    root.setLevel(level)
-    root.propagate = False
-
-
-def log_event(event: str, level: int = logging.INFO, **fields: object) -> None:
-    log.log(level, event, extra={"fields": fields})
 
 
 @dataclass
@@ -139,49 +96,6 @@ class DaemonCounters:
     stopped_by: str = ""
     handed_back: bool | None = None
 
-
-@dataclass
-class _Shared:
-    stop: asyncio.Event = field(default_factory=asyncio.Event)
-    inbox: deque[MAVLinkMessage] = field(default_factory=lambda: deque(maxlen=INBOX_SIZE))
-    wake: asyncio.Event = field(default_factory=asyncio.Event)
-    # (system id, message type) -> time_boot_ms of the latest such message put in the inbox.
-    newest_ms: dict[tuple[int, str], int] = field(default_factory=dict)
-
-
-FRESHEST_ONLY = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT"})
-"""Telemetry a newer copy of which makes an older one worthless: after a stall the pipeline
-skips every one of these with a later one of its vehicle already in the inbox, so it computes
-one setpoint from the newest state instead of one for each queued ATTITUDE. Ordered by the
-vehicle's clock (the link only passes sane times); in lockstep the inbox never holds two."""
-
-
-class PipelineTicks:
-    """Wakes the tasks that act on the pipeline's state (mission uploads) each time the
-    pipeline has consumed messages, so they act at a point of the message stream rather than
-    at a moment of the wall clock."""
-
-    def __init__(self) -> None:
-        self._event = asyncio.Event()
-
-    def notify(self) -> None:
-        self._event.set()
-        self._event = asyncio.Event()
-
-    async def wait(self, timeout_s: float) -> None:
-        """Until the next notify, or `timeout_s` of wall time at most."""
-        with contextlib.suppress(TimeoutError):
-            await asyncio.wait_for(self._event.wait(), timeout_s)
-
-
-SAFETY_EVENTS: dict[str, tuple[str, int]] = {
-    "waiting": ("take_command_waiting", logging.WARNING),
-    "cleared": ("take_command_cleared", logging.INFO),
-    "floor": ("safety_floor", logging.WARNING),
-    "no_progress": ("safety_no_progress", logging.WARNING),
-    "recovered": ("safety_recovered", logging.WARNING),
-}
-"""gcs.safety_floor.SafetyEvent kind -> (log event, level)."""
 
 BehaviourFactory = Callable[[int], Behaviour]
 """system id -> a new behaviour for that vehicle."""
@@ -217,7 +131,7 @@ class Daemon:
         self.managers: list[LinkManager] = []
         self.handback_timeout_s = handback_timeout_s
         self._now = monotonic
-        self._shared: _Shared | None = None
+        self._inbox: Inbox | None = None
         self._stop_reason = ""
         self._tlog: TlogWriter | None = None
         self._started = asyncio.Event()
@@ -303,8 +217,8 @@ class Daemon:
         """Begin the clean shutdown (hand back, then close); safe from a signal handler."""
         if not self._stop_reason:
             self._stop_reason = reason
-        if self._shared is not None:
-            self._shared.stop.set()
+        if self._inbox is not None:
+            self._inbox.stop.set()
 
     async def wait_started(self) -> None:
         await self._started.wait()
@@ -333,7 +247,7 @@ class Daemon:
                   operator_hold=operator_hold, reason=reason, system_id=system_id)
         if out:
             self._send(session, out)
-        self._log_new_events(session)
+        log_session_events(session)
         if (behaviour is not None and self._group is not None and not session.missions_started
                 and isinstance(behaviour, MissionReader)):
             session.missions_started = True
@@ -397,10 +311,10 @@ class Daemon:
 
     async def run(self, install_signal_handlers: bool = True) -> dict[str, Any]:
         """Run until stopped; the daemon's report (`report`)."""
-        shared = _Shared()
-        self._shared = shared
+        inbox = Inbox()
+        self._inbox = inbox
         if self._stop_reason:
-            shared.stop.set()
+            inbox.stop.set()
         loop = asyncio.get_running_loop()
         installed: list[signal.Signals] = []
         if install_signal_handlers:
@@ -436,9 +350,9 @@ class Daemon:
                           behaviour=self.behaviour.name, target_system=ids)
                 async with asyncio.TaskGroup() as group:
                     self._group = group
-                    tasks = [group.create_task(self._pump(i, m, shared), name=f"link:pump:{i}")
+                    tasks = [group.create_task(self._pump(m, inbox), name=f"link:pump:{i}")
                              for i, m in enumerate(self.managers)]
-                    tasks.append(group.create_task(self._consume(shared), name="pipeline"))
+                    tasks.append(group.create_task(self._consume(inbox), name="pipeline"))
                     tasks.append(group.create_task(self._watchdog(), name="watchdog"))
                     if self.streams is not None:
                         tasks.append(group.create_task(self._run_streams(self.streams),
@@ -446,7 +360,7 @@ class Daemon:
                     for session in self.sessions.values():
                         self._start_session_tasks(session)
                     self._started.set()
-                    await shared.stop.wait()
+                    await inbox.stop.wait()
                     self.counters.stopped_by = self._stop_reason or "request"
                     log_event("stopping", reason=self.counters.stopped_by)
                     await self._hand_back_all()
@@ -489,28 +403,22 @@ class Daemon:
             self._tlog.write(self._record_codec.encode(unconsumed_marker()))
             self._tlog.write(raw_packet(msg))
 
-    async def _pump(self, index: int, manager: LinkManager, shared: _Shared) -> None:
+    async def _pump(self, manager: LinkManager, inbox: Inbox) -> None:
         with manager.subscribe_all(maxsize=INBOX_SIZE) as sub:
             async for msg in sub:
-                if len(shared.inbox) == shared.inbox.maxlen:
+                dropped = inbox.put(msg)
+                if dropped is not None:
                     self.counters.inbox_dropped += 1
-                    self._record_unconsumed(shared.inbox[0])
-                msg_type = msg.get_type()
-                if msg_type in FRESHEST_ONLY:
-                    shared.newest_ms[(msg.get_srcSystem(), msg_type)] = msg.time_boot_ms
-                shared.inbox.append(msg)
-                shared.wake.set()
+                    self._record_unconsumed(dropped)
 
-    async def _consume(self, shared: _Shared) -> None:
+    async def _consume(self, inbox: Inbox) -> None:
         while True:
-            await shared.wake.wait()
-            shared.wake.clear()
+            await inbox.wake.wait()
+            inbox.wake.clear()
             done = 0
-            while shared.inbox:
-                msg = shared.inbox.popleft()
-                msg_type = msg.get_type()
-                if (msg_type in FRESHEST_ONLY and msg.time_boot_ms
-                        < shared.newest_ms.get((msg.get_srcSystem(), msg_type), -1)):
+            while inbox.messages:
+                msg = inbox.messages.popleft()
+                if inbox.is_stale(msg):
                     self.counters.stale_dropped += 1
                     self._record_unconsumed(msg)
                     continue
@@ -555,7 +463,7 @@ class Daemon:
             out = session.pipeline.on_frame(frame, self._now())
             if out:
                 self._send(session, out)
-            self._log_new_events(session)
+            log_session_events(session)
 
         await streams.run(vehicle_s, deliver)
 
@@ -594,7 +502,7 @@ class Daemon:
             return
         if out:
             self._send(session, out)
-        self._log_new_events(session)
+        log_session_events(session)
 
     def _send(self, session: VehicleSession, messages: list[MAVLinkMessage]) -> None:
         """Send `messages` to `session`'s vehicle: over the first link that has heard it (the
@@ -618,100 +526,12 @@ class Daemon:
         if self.web is not None:
             self.web.on_sent(session.system_id, messages)
 
-    def _log_new_events(self, session: VehicleSession) -> None:
-        events = session.pipeline.modes.events
-        while session.events_logged < len(events):
-            e = events[session.events_logged]
-            session.events_logged += 1
-            log_event("mode_" + e.kind, mode=e.mode, vehicle_time_s=f"{e.time_s:.3f}",
-                      detail=e.detail, system_id=session.system_id)
-        safety = session.pipeline.safety
-        new = min(safety.events_total - session.safety_logged, len(safety.events))
-        session.safety_logged = safety.events_total
-        for s in safety.events[len(safety.events) - new:]:
-            name, level = SAFETY_EVENTS[s.kind]
-            log_event(name, level, reason=s.reason, detail=s.detail,
-                      **({"action": s.action} if s.action else {}),
-                      **({"held_back_ticks": s.held_back} if s.kind == "waiting" else {}),
-                      vehicle_time_s=f"{s.time_s:.3f}", system_id=session.system_id)
-
     async def _read_limits(self, session: VehicleSession) -> None:
-        """Ask vehicle `session` for its attitude limits until its pipeline has them (the
-        answers reach the pipeline through the message stream, so a replay sees them too)."""
-        pipeline = session.pipeline
-        while pipeline.limits is None:
-            vehicle = self.vehicle_link(session.system_id)
-            if vehicle is None:
-                await self.ticks.wait(0.1)
-                continue
-            try:
-                await vehicle.read_parameters(LIMIT_PARAMETERS)
-            except LinkError as exc:
-                log_event("limits_unavailable", logging.WARNING, error=str(exc),
-                          system_id=session.system_id)
-            # The pipeline consumes the PARAM_VALUE answers shortly after the link did.
-            for _ in range(20):
-                if pipeline.limits is not None:
-                    break
-                await self.ticks.wait(0.05)
-        session.limits_read = True
+        await read_limits(session, self.vehicle_link, self.ticks)
         self.counters.limits_read = all(s.limits_read for s in self.sessions.values())
-        lim = pipeline.limits
-        log_event("limits", roll_max_rad=f"{lim.roll_max_rad:.4f}",
-                  pitch_min_rad=f"{lim.pitch_min_rad:.4f}",
-                  pitch_max_rad=f"{lim.pitch_max_rad:.4f}", system_id=session.system_id)
 
     async def _missions(self, session: VehicleSession) -> None:
-        """For a behaviour that plans missions (gcs.behaviours.DistanceObservation), or only
-        reads them (`mission_downloaded` without `take_mission`): download
-        the vehicle's mission once and hand it over, then upload whatever the behaviour asks
-        for, newest first, reporting each outcome back. Mission traffic goes over the link
-        directly (like the limits); the tlog has it as link traffic. A behaviour switched in at run
-        time (`switch_behaviour`) is served from then on, with the mission downloaded once."""
-        sid = session.system_id
-        downloaded: list[Any] | None = None
-        served: object = None
-        while True:
-            behaviour = session.behaviour
-            plans = isinstance(behaviour, MissionPlanner)
-            # A behaviour that only reads the mission (the vision avoidance looks along its
-            # legs) gets it handed over too, and uploads nothing.
-            if not plans and not (isinstance(behaviour, MissionReader)
-                                  and served is not behaviour):
-                await self.ticks.wait(0.05)
-                continue
-            vehicle = self.vehicle_link(sid)
-            if vehicle is None or not vehicle.alive:
-                await self.ticks.wait(0.05)
-                continue
-            if downloaded is None:
-                try:
-                    downloaded = await vehicle.download_mission()
-                except LinkError as exc:
-                    log_event("mission_download_failed", logging.WARNING, error=str(exc),
-                              system_id=sid)
-                    # A reader (no plans to upload) flies on without it: ask again seldom.
-                    await asyncio.sleep(0.2 if plans else 5.0)
-                    continue
-                log_event("mission_downloaded", items=len(downloaded), system_id=sid)
-            if served is not behaviour and isinstance(behaviour, MissionReader):
-                served = behaviour
-                behaviour.mission_downloaded(downloaded)
-            if not isinstance(behaviour, MissionPlanner):
-                continue
-            plan = behaviour.take_mission()
-            if plan is None:
-                await self.ticks.wait(0.02)
-                continue
-            error: str | None = None
-            try:
-                await vehicle.upload_mission(plan)
-            except LinkError as exc:
-                error = str(exc)
-            behaviour.mission_result(error)
-            log_event("mission_uploaded" if error is None else "mission_upload_failed",
-                      logging.INFO if error is None else logging.WARNING, items=len(plan),
-                      error=error or "", system_id=sid)
+        await serve_missions(session, self.vehicle_link, self.ticks)
 
     async def _watchdog(self) -> None:
         """Stop with ``link_lost`` once every vehicle heard has been silent for
@@ -751,7 +571,7 @@ class Daemon:
                       system_id=session.system_id)
             return
         self._send(session, out)
-        self._log_new_events(session)
+        log_session_events(session)
         deadline = self._now() + self.handback_timeout_s
         while self._now() < deadline:
             if session.pipeline.modes.state is CommandState.AUTOPILOT:
@@ -765,58 +585,15 @@ class Daemon:
     # -- figures -----------------------------------------------------------------------------
 
     def vehicle_report(self, session: VehicleSession) -> dict[str, Any]:
-        """One vehicle's figures (the flight report of a single-vehicle daemon, without the
-        daemon's own counters)."""
-        p = session.pipeline
-        lat = p.latency.summary()
-        rx = p.receiver.stats
-        dropped = (p.stats.frames_stale + p.stats.frames_future + rx.frames_dropped
-                   + rx.handshakes_refused)
-        return {
-            "behaviour": session.behaviour.name,
-            "setpoint_rate_hz": p.setpoint_rate_hz(),
-            "setpoints_sent": p.stats.setpoints_sent,
-            "loop_latency_ms_p50": lat.received_to_sent_ms["p50"],
-            "loop_latency_ms_p99": lat.received_to_sent_ms["p99"],
-            "capture_to_received_ms": lat.capture_to_received_ms,
-            "capture_to_setpoint_ms": lat.capture_to_sent_ms,
-            "mode_switches": p.mode_events(),
-            "frames_received": p.stats.frames_received,
-            "frames_dropped": dropped,
-            "pipeline": asdict(p.stats),
-            "video_receiver": asdict(rx),
-            "estimator_outcomes": dict(p.estimator.outcomes),
-            "limits_read": session.limits_read,
-            "handed_back": session.handed_back,
-            "safety": p.safety.report(),
-            "behaviour_report": session.behaviour.report(),
-            **({} if self.streams is None or session.system_id != self.cameras_system_id
-               else {"video_streams": self.streams.report()}),
-        }
+        """One vehicle's figures (`gcs.daemon_report.vehicle_figures`)."""
+        streams = (None if self.streams is None or session.system_id != self.cameras_system_id
+                   else self.streams.report())
+        return vehicle_figures(session, streams)
 
     def report(self) -> dict[str, Any]:
-        """The daemon's figures for the flight report: with one vehicle, its figures plus
-        ``daemon`` (the counters); with several (or none yet), ``vehicles`` = system id (as
-        text, as JSON keys are) -> that vehicle's figures, their totals (``setpoints_sent``,
-        ``frames_received``, ``frames_dropped``), ``system_ids`` and ``daemon``."""
+        """The daemon's figures for the flight report (`gcs.daemon_report.daemon_figures`)."""
         sessions = list(self.sessions.values())
-        if len(sessions) == 1:
-            single = self.vehicle_report(sessions[0])
-            del single["limits_read"], single["handed_back"]
-            single["daemon"] = asdict(self.counters)
-            single["refusals"] = self.refusals()
-            if self.web is not None:
-                single["web"] = self.web.report()
-            return single
-        vehicles = {str(s.system_id): self.vehicle_report(s) for s in sessions}
-        return {
-            "behaviour": self.behaviour.name,
-            "system_ids": [s.system_id for s in sessions],
-            "setpoints_sent": sum(v["setpoints_sent"] for v in vehicles.values()),
-            "frames_received": sum(v["frames_received"] for v in vehicles.values()),
-            "frames_dropped": sum(v["frames_dropped"] for v in vehicles.values()),
-            "vehicles": vehicles,
-            "daemon": asdict(self.counters),
-            "refusals": self.refusals(),
-            **({} if self.web is None else {"web": self.web.report()}),
-        }
+        return daemon_figures([self.vehicle_report(s) for s in sessions],
+                              [s.system_id for s in sessions], self.behaviour.name,
+                              asdict(self.counters), self.refusals(),
+                              None if self.web is None else self.web.report())

@@ -8,6 +8,7 @@ operator's commands.
 * `gcs.web.snapshot` -- the JSON state of one vehicle, read from the daemon, with no I/O;
 * `gcs.web.overlay` -- a camera frame with the blobs, bearing lines, estimates and the
   behaviour's reason drawn on it, as JPEG;
+* `gcs.web.mjpeg` -- the camera streams: the newest overlaid frame of each watched camera;
 * `gcs.web.server` -- the server itself (`WebServer`), its endpoints and its clients' queues;
 * ``static/`` -- the page (hand-written HTML, CSS and JavaScript: no library, no CDN).
 

@@ -15,9 +15,9 @@ Nothing here is on the flight path. The daemon calls `WebServer.on_sent` with wh
   WebSocket client's queue without waiting: each queue is bounded (`CLIENT_QUEUE`), the oldest
   message is dropped when it is full (counted), and a client's own sender task does the
   awaiting, so a stalled browser only loses its own messages;
-* a camera's frames are drawn and JPEG-encoded in a worker thread (gcs.web.overlay) at most
-  `MJPEG_FPS` times a second while someone watches, and each viewer is sent the newest one
-  when it is ready for it (slow viewers skip frames);
+* a camera's frames are drawn and JPEG-encoded in a worker thread at most `MJPEG_FPS` times a
+  second while someone watches, and each viewer is sent the newest one when it is ready for it
+  (slow viewers skip frames: gcs.web.mjpeg);
 * without a `WebScene` the mission's waypoints are downloaded once per vehicle over its link
   (which serialises mission transfers, so a behaviour's own planning is not disturbed).
 
@@ -51,7 +51,7 @@ from gcs.command_actions import CommandActions
 from gcs.mqtt_commands import CommandRejected, OperatorCommand, parse_command
 from gcs.operator_commands import default_registry
 from gcs.web.address import WebConfig
-from gcs.web.overlay import OverlayText, marks_from_estimates, overlay_jpeg
+from gcs.web.mjpeg import MjpegStreams
 from gcs.web.snapshot import LocalFrame, WebScene, vehicle_state
 
 if TYPE_CHECKING:
@@ -65,7 +65,6 @@ PUSH_HZ = 10.0
 """WebSocket state pushes per second (the issue asks for 5 Hz or more)."""
 CLIENT_QUEUE = 64
 """Messages waiting for one WebSocket client at most; the oldest goes first when full."""
-MJPEG_FPS = 10.0
 MAX_WS_MESSAGE_BYTES = 64 * 1024
 COMMAND_TIMEOUT_S = 30.0
 EVENT_LOG = 500
@@ -120,17 +119,6 @@ class _Client:
 
 
 @dataclass
-class _Camera:
-    """The newest overlaid JPEG of one (vehicle, camera), while somebody watches."""
-
-    jpeg: bytes | None = None
-    seq: int = 0
-    viewers: int = 0
-    ready: asyncio.Event = field(default_factory=asyncio.Event)
-    task: asyncio.Task[None] | None = None
-
-
-@dataclass
 class _Seen:
     """What the sampler has already reported of one vehicle."""
 
@@ -162,7 +150,6 @@ class WebServer:
         self._now = monotonic
         self._frame = LocalFrame(scene)
         self._clients: set[_Client] = set()
-        self._cameras: dict[tuple[int, int], _Camera] = {}
         self._last_setpoint: dict[int, Any] = {}
         self._seen: dict[int, _Seen] = {}
         self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_LOG)
@@ -172,6 +159,7 @@ class WebServer:
         self._tasks: list[asyncio.Task[None]] = []
         self._command_tasks: set[asyncio.Task[None]] = set()
         self._logged: set[str] = set()
+        self._mjpeg = MjpegStreams(daemon, lambda: self._latest, self.stats, self._log_once)
         self._registry = default_registry()
         self._handlers = CommandActions(daemon, self._announce).handlers()
         self._runner: web.AppRunner | None = None
@@ -210,8 +198,7 @@ class WebServer:
 
     async def __aexit__(self, exc_type: type[BaseException] | None,
                         exc: BaseException | None, tb: TracebackType | None) -> None:
-        tasks = self._tasks + list(self._command_tasks) + [
-            c.task for c in self._cameras.values() if c.task is not None]
+        tasks = self._tasks + list(self._command_tasks) + self._mjpeg.tasks()
         for task in tasks:
             task.cancel()
         for task in tasks:
@@ -425,84 +412,8 @@ class WebServer:
                             content_type="application/json")
 
     async def _video(self, request: web.Request) -> web.StreamResponse:
-        sid = int(request.match_info["system_id"])
-        camera_id = int(request.match_info["camera"])
-        if sid not in self.daemon.sessions:
-            raise web.HTTPNotFound(text=f"vehicle {sid} is not served by this daemon\n")
-        if not 0 <= camera_id <= 255:
-            raise web.HTTPNotFound(text=f"camera {camera_id}: MAVLink camera ids are 0..255\n")
-        key = (sid, camera_id)
-        cam = self._cameras.setdefault(key, _Camera())
-        cam.viewers += 1
-        self.stats.mjpeg_clients += 1
-        if cam.task is None or cam.task.done():
-            cam.task = asyncio.create_task(self._encode_camera(key, cam),
-                                           name=f"web:camera:{sid}:{camera_id}")
-        response = web.StreamResponse(headers={
-            "Content-Type": "multipart/x-mixed-replace; boundary=frame",
-            "Cache-Control": "no-store"})
-        try:
-            await response.prepare(request)
-            # Each part ends with the next boundary: a browser shows a part once it has seen
-            # the boundary after it, so the newest frame shows now, not one frame later.
-            await response.write(b"--frame\r\n")
-            sent = 0
-            while True:
-                if cam.seq == sent:
-                    cam.ready.clear()
-                    await cam.ready.wait()
-                    continue
-                jpeg, sent = cam.jpeg, cam.seq
-                if jpeg is None:
-                    continue
-                await response.write(b"Content-Type: image/jpeg\r\nContent-Length: "
-                                     + str(len(jpeg)).encode() + b"\r\n\r\n" + jpeg
-                                     + b"\r\n--frame\r\n")
-        except ConnectionResetError:
-            pass  # the viewer went away
-        finally:
-            cam.viewers -= 1
-            self.stats.mjpeg_clients -= 1
-        return response
-
-    async def _encode_camera(self, key: tuple[int, int], cam: _Camera) -> None:
-        """While `cam` has viewers: the newest frame of that camera, overlaid and encoded in a
-        worker thread, at most MJPEG_FPS a second."""
-        sid, camera_id = key
-        loop = asyncio.get_running_loop()
-        last: object = None
-        while cam.viewers > 0:
-            await asyncio.sleep(1.0 / MJPEG_FPS)
-            session = self.daemon.sessions.get(sid)
-            if session is None:
-                continue
-            frame = getattr(session.pipeline, "last_frames", {}).get(camera_id)
-            if frame is None or frame is last:
-                continue
-            last = frame
-            vision = session.pipeline.config.vision
-            # The sampler's newest state (at most 1 / PUSH_HZ old): nothing recomputed here.
-            state = self._latest.get(sid)
-            if state is None:
-                continue
-            own_camera = vision.camera_id in (0, camera_id)
-            marks = (marks_from_estimates(state["estimates"], math.radians(vision.azimuth_deg))
-                     if own_camera else [])
-            hfov = math.radians(vision.hfov_deg)
-            text = OverlayText(state["behaviour"], state["command_state"], state["reason"],
-                               state["mode"])
-            try:
-                jpeg = await loop.run_in_executor(None, overlay_jpeg, frame.image, hfov,
-                                                  vision.min_area_px, marks, text)
-            except Exception as exc:  # a frame the overlay cannot draw: show the next one
-                self.stats.mjpeg_errors += 1
-                self._log_once("mjpeg_error", error=f"{type(exc).__name__}: {exc}")
-                continue
-            cam.jpeg = jpeg
-            cam.seq += 1
-            self.stats.mjpeg_frames_encoded += 1
-            cam.ready.set()
-        cam.task = None
+        return await self._mjpeg.stream(request, int(request.match_info["system_id"]),
+                                        int(request.match_info["camera"]))
 
     # ------------------------------------------------------------------ WebSocket
     async def _ws(self, request: web.Request) -> web.WebSocketResponse:
