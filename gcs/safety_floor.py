@@ -54,6 +54,8 @@ GROUND_HEIGHT_M = 3.0
 whatever its messages say (no fixed wing flies at walking pace)."""
 GROUND_SPEED_MPS = 5.0
 EVENTS_KEPT = 256
+CLIMB_LIMIT_S = 30.0
+"""A climb that has not reached the recovery height after this long hands back anyway."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,7 @@ class SafetyMonitor:
         self._best_m = 0.0
         self._best_signal: float | None = None
         self._progress_s = 0.0
+        self._climb_s = 0.0
 
     # -- the gate ------------------------------------------------------------------------
 
@@ -205,17 +208,18 @@ class SafetyMonitor:
         cfg = self.config
         pos = telemetry.position
         if self.climbing:
-            if pos is not None and pos.relative_altitude_m >= cfg.min_altitude_m \
-                    + cfg.recover_margin_m:
+            height = None if pos is None else pos.relative_altitude_m
+            timed_out = time_s - self._climb_s > CLIMB_LIMIT_S
+            if timed_out or (height is not None
+                             and height >= cfg.min_altitude_m + cfg.recover_margin_m):
                 self.climbing = False
                 self.blocked = True
-                detail = (f"climbed to {pos.relative_altitude_m:.1f} m above home: handed "
-                          "back")
+                where = "unknown" if height is None else f"{height:.1f} m above home"
+                detail = (f"climb not done after {CLIMB_LIMIT_S:g} s ({where}): handed back"
+                          if timed_out else f"climbed to {where}: handed back")
                 self._event(SafetyEvent(time_s, "recovered", "altitude", detail, "handback"))
                 return Trip("altitude", detail, "handback")
             return None
-        if self.blocked:
-            return Trip("blocked", "", "handback")
         if pos is not None:
             predicted = pos.relative_altitude_m - cfg.lookahead_s * pos.velocity_ned_mps[2]
             if predicted < cfg.min_altitude_m:
@@ -235,6 +239,7 @@ class SafetyMonitor:
         """The vehicle rebooted: its clock reads `time_s` now; progress and the log's rate
         limit are timed from here."""
         self._progress_s = time_s
+        self._climb_s = time_s
         self._logged_s.clear()
 
     def climb_setpoint(self, time_s: float, limits: AttitudeLimits) -> AttitudeSetpoint:
@@ -266,6 +271,7 @@ class SafetyMonitor:
         self._event(event)
         if action == "climb":
             self.climbing = True
+            self._climb_s = time_s
         else:
             self.blocked = True
         return Trip(reason, detail, action)
