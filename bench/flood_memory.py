@@ -128,11 +128,13 @@ def run(duration_s: float, rate_hz: float, sample_s: float) -> dict[str, Any]:
             sent = int((flooder.stdout.read() if flooder.stdout else b"0").strip() or 0)
         finally:
             daemon.send_signal(signal.SIGTERM)
+            stop_started = time.monotonic()
             try:
-                _, tail = daemon.communicate(timeout=20)
+                _, tail = daemon.communicate(timeout=60)
             except subprocess.TimeoutExpired:
                 daemon.kill()
                 _, tail = daemon.communicate()
+            stop_s = time.monotonic() - stop_started
         log_lines = tail.count(b"\n")
         report = json.loads(report_path.read_text()) if report_path.exists() else {}
     half = len(samples) // 2
@@ -151,6 +153,7 @@ def run(duration_s: float, rate_hz: float, sample_s: float) -> dict[str, Any]:
         "growth_second_half_mb_per_s": slope(samples[half:]),
         "daemon_log_lines_after_start": log_lines,
         "refusals": report.get("refusals"),
+        "daemon_exit_status": daemon.returncode, "daemon_stop_s": round(stop_s, 2),
         "samples": samples,
     }
 
