@@ -14,7 +14,9 @@ no sockets, no clock of its own and no randomness: every decision is a function 
 messages in the order they arrived, timed by the vehicle's clock (time_boot_ms of the
 autopilot's messages; the frame receiver runs on that clock too). That is what lets `gcs
 replay` feed a tlog through a new Pipeline and get the setpoints of the flight byte for byte.
-The local clock enters only as `local_s`, for the latency figures.
+The local clock enters only as `local_s`, for the latency figures. A vehicle that reboots
+starts its clock again: once the link has confirmed the step back, the pipeline times
+everything on the new clock (`_restart_clock`).
 
 Stale frames: a frame captured more than `max_frame_age_s` (vehicle clock) before the newest
 telemetry is dropped and counted instead of being processed late; one stamped more than that
@@ -38,10 +40,13 @@ from gcs.behaviours import (
     FrameObservation,
     FrameObserver,
     OneShot,
+    ProgressReporter,
     RawFrameObserver,
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
+from gcs.link_types import REBOOT_STEP_BACK_MS
+from gcs.safety_floor import SafetyConfig, SafetyMonitor
 from gcs.setpoints import (
     GUIDED,
     CommandState,
@@ -117,6 +122,7 @@ class PipelineConfig:
     max_frame_age_s: float = 1.0
     mode_retry_s: float = 2.0
     vision: VisionConfig = field(default_factory=VisionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
         if not 1 <= self.target_system <= 255:
@@ -251,6 +257,7 @@ class PipelineStats:
     measurements_fused: int = 0
     setpoints_sent: int = 0
     mode_commands_sent: int = 0
+    clock_restarts: int = 0
     last_error: str = ""
 
 
@@ -271,6 +278,7 @@ class Pipeline:
         self.vision = VisionStage(config.vision)
         self.estimator = EstimatorStage(config.vision)
         self.modes = ModeManager(config.target_system, retry_s=config.mode_retry_s)
+        self.safety = SafetyMonitor(config.safety)
         self.schedule = SetpointSchedule(config.setpoint_rate_hz, config.max_setpoint_rate_hz)
         self.limits: AttitudeLimits | None = None
         self.clock_map: ClockMap | None = None
@@ -316,13 +324,32 @@ class Pipeline:
         if msg.get_srcComponent() == AUTOPILOT_COMPONENT_ID:
             t_ms = getattr(msg, "time_boot_ms", None)
             if isinstance(t_ms, int):
-                self.vehicle_time_s = max(self.vehicle_time_s or 0.0, t_ms / 1000.0)
+                t_s = t_ms / 1000.0
+                if (self.vehicle_time_s is not None
+                        and t_s < self.vehicle_time_s - REBOOT_STEP_BACK_MS / 1000.0):
+                    self._restart_clock(t_s)
+                self.vehicle_time_s = max(self.vehicle_time_s or 0.0, t_s)
         if kind == "ATTITUDE":
             self.estimator.add_telemetry(self.telemetry.snapshot())
             return self._tick(fresh=False)
-        if kind == "HEARTBEAT":
-            return self._tick(fresh=False, setpoints=False)
+        # A HEARTBEAT's mode is acted on at the next ATTITUDE tick, not at the HEARTBEAT: it
+        # carries no time, and the first one of a vehicle back after silence (rebooted, its
+        # new clock not yet confirmed by the link) would be timed on the old clock.
         return []
+
+    def _restart_clock(self, time_s: float) -> None:
+        """The vehicle rebooted (its clock went back, and the link, which holds a step back
+        until the vehicle confirms it, passed it: gcs.vehicle_link): from here everything is
+        timed on the new clock -- mode events, the setpoint schedule, the safety floor, the
+        estimator (its history is of the old clock) and the setpoint-rate stretches."""
+        self.stats.clock_restarts += 1
+        self.vehicle_time_s = time_s
+        self.modes.restart_clock(time_s)
+        self.safety.restart_clock(time_s)
+        self.schedule.reset()
+        self.estimator = EstimatorStage(self.config.vision)
+        if self.streaming:
+            self._setpoint_times.append([])
 
     def _on_param(self, msg: Any) -> None:
         raw = msg.param_id
@@ -433,14 +460,14 @@ class Pipeline:
         return BehaviourInputs(self.vehicle_time_s, self.telemetry.snapshot(),
                                self.estimator.estimate(), self.limits)
 
-    def _tick(self, fresh: bool, setpoints: bool = True) -> list[Any]:
+    def _tick(self, fresh: bool) -> list[Any]:
         inputs = self.inputs()
         if inputs is None:
             return []
-        out, taking = self._update_modes(inputs)
-        if ((setpoints or taking) and self.streaming
-                and self.schedule.due(inputs.time_s, fresh)):
-            setpoint = self.behaviour.step(inputs)
+        out, _ = self._update_modes(inputs)
+        if self.streaming and self.schedule.due(inputs.time_s, fresh):
+            setpoint = (self.safety.climb_setpoint(inputs.time_s, inputs.limits)
+                        if self.safety.climbing else self.behaviour.step(inputs))
             if setpoint is not None:
                 clamped = clamp_setpoint(setpoint, inputs.limits)
                 t_ms = round(inputs.time_s * 1000.0)
@@ -449,21 +476,40 @@ class Pipeline:
                 self._setpoint_times[-1].append(inputs.time_s)
             elif isinstance(self.behaviour, OneShot) and self.behaviour.finished:
                 # A one-shot behaviour that ended in this step hands back on this tick, not
-                # on the next one (which may be a HEARTBEAT a setpoint period later).
+                # on the next one a setpoint period later.
                 out.extend(self._update_modes(inputs)[0])
         return out
 
     def _update_modes(self, inputs: BehaviourInputs) -> tuple[list[Any], bool]:
-        """Advance the ModeManager: (mode commands to send, whether GUIDED was just asked)."""
+        """Advance the ModeManager: (mode commands to send, whether GUIDED was just asked).
+
+        The safety floor (gcs.safety_floor) comes between the behaviour and the mode manager:
+        command is taken only when its gate allows, and let go when its floor trips."""
         wants = (not self._stopping and not self.operator_hold
                  and self.behaviour.wants_command(inputs))
+        telemetry = inputs.telemetry
+        safety = self.safety
+        reason = ""
+        if not wants:
+            safety.let_go()
+        elif safety.blocked:
+            wants = False
+        elif self.modes.state is CommandState.AUTOPILOT:
+            wants = safety.may_take_command(inputs.time_s, telemetry)
+        elif self.streaming:
+            signal = (self.behaviour.progress()
+                      if isinstance(self.behaviour, ProgressReporter) else None)
+            trip = safety.check(inputs.time_s, telemetry, signal)
+            if trip is not None and trip.action == "handback":
+                wants = False
+                reason = f"safety_floor: {trip.reason}"
         was_in_command = self.modes.in_command
-        out, events = self.modes.update(inputs.time_s, wants, self.telemetry.snapshot().mode_name)
+        out, events = self.modes.update(inputs.time_s, wants, telemetry.mode_name)
         self.stats.mode_commands_sent += len(out)
         taking = False
         for event in events:
             if event.kind in ("override", "handback") and was_in_command:
-                self.behaviour.hand_back(inputs, event.kind)
+                self.behaviour.hand_back(inputs, reason or event.kind)
             if (event.kind == "request" and event.mode == GUIDED
                     and event.detail != "retry"):
                 # The stream starts with the GUIDED request, not its confirmation: ArduPlane
@@ -471,6 +517,7 @@ class Pipeline:
                 # and the one sent right behind DO_SET_MODE is there the moment the mode
                 # changes -- no guided loiter in the ~1 s before the HEARTBEAT confirms it.
                 taking = True
+                safety.start(inputs.time_s, telemetry)
                 self.schedule.reset()
                 self._setpoint_times.append([])
         return out, taking

@@ -10,10 +10,11 @@ pipeline then switches the autopilot to GUIDED); while the pipeline holds comman
 flight report.
 
 Optional hooks are explicit Protocols, checked with isinstance: `FrameObserver`,
-`RawFrameObserver`, `DistanceObserver` (the pipeline), `MissionPlanner` (the daemon's mission
-uploads), `TargetTaker` (the operator's track_target command), `OneShot` (a behaviour that
-ends on its own: the pipeline and the operator's start), `PriorMapUser` and `ReportWriter`
-(the flight test, `flighttest.fly`); gcs.behaviours.interface defines them.
+`RawFrameObserver`, `DistanceObserver`, `ProgressReporter` (the pipeline and its safety
+floor), `MissionPlanner` (the daemon's mission uploads), `TargetTaker` (the operator's
+track_target command), `OneShot` (a behaviour that ends on its own: the pipeline and the
+operator's start), `PriorMapUser` and `ReportWriter` (the flight test, `flighttest.fly`);
+gcs.behaviours.interface defines them.
 
 Behaviours are created by name from the `[gcs]` table (`gcs.config_schema.GcsConfig`) through
 `BEHAVIOURS`: a guidance law plugs in with ``register_behaviour("single_obstacle", factory)``
@@ -38,6 +39,7 @@ from gcs.behaviours.interface import (
     MissionReader,
     OneShot,
     PriorMapUser,
+    ProgressReporter,
     RawFrameObserver,
     ReportWriter,
     TargetTaker,
@@ -91,6 +93,6 @@ for _name, _factory in _BUILTINS.items():
 __all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
            "DistanceObservation", "DistanceObserver", "FrameObservation", "FrameObserver",
            "IdleBehaviour", "MissionPlanner", "MissionReader", "OneShot", "PriorMapUser",
-           "RawFrameObserver",
+           "ProgressReporter", "RawFrameObserver",
            "ReportWriter", "TargetTaker", "behaviour_names", "create_behaviour",
            "register_behaviour"]
