@@ -155,7 +155,13 @@ class ObstacleSighting:
 
 @dataclass(frozen=True)
 class SupervisorInput:
-    """What the supervisor sees each step: own state, the mission's course, the sighting."""
+    """What the supervisor sees each step: own state, the mission's course, the sighting.
+
+    pass_side: the side to take command on, when the caller already knows it (an obstacle
+    taken on again soon after a hand-back keeps the side it was being passed on: choosing
+    afresh from a course that points at it can pick the other side and cut across its
+    front); None lets the supervisor choose (`_choose_side`).
+    """
 
     time_s: float
     north_m: float
@@ -164,6 +170,7 @@ class SupervisorInput:
     airspeed_mps: float
     mission_course_rad: float
     sighting: ObstacleSighting | None = None
+    pass_side: PassSide | None = None
 
     def __post_init__(self) -> None:
         for name in ("time_s", "north_m", "east_m", "yaw_rad", "mission_course_rad"):
@@ -353,7 +360,7 @@ class SingleObstacleSupervisor:
                 return state, SupervisorOutput(AvoidanceMode.MISSION, None, "no obstacle near")
             if _ray_miss_distance_m(inp, disc) > disc.radius_m + cfg.clearance_m:
                 return state, SupervisorOutput(AvoidanceMode.MISSION, None, "path clear")
-            side = _choose_side(inp, disc, cfg.gains)
+            side = inp.pass_side or _choose_side(inp, disc, cfg.gains)
             state = replace(state, mode=AvoidanceMode.AVOIDING, side=side)
 
         if state.side is None:

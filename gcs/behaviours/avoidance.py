@@ -64,7 +64,7 @@ from gcs.behaviours.obstacle_tracks import (
 from gcs.config_schema import GcsConfig
 from guidance.decision_2d import DecisionConfig, DecisionMode, ScanLine, decide_2d
 from guidance.decision_3d import Decision3DConfig, PitchGains, decide_3d, pitch_rate_radps
-from guidance.messages import AttitudeSetpoint, EdgeEstimate
+from guidance.messages import AttitudeSetpoint, EdgeEstimate, PassSide
 from guidance.single_obstacle import (
     AvoidanceMode,
     ObstacleSighting,
@@ -79,6 +79,9 @@ from vision.camera import CameraSpec
 from vision.frames import euler_from_quaternion, wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
 from vision.messages import InertialSample
+
+_SIDE_MEMORY_S = 10.0
+"""How long a handed-back obstacle's pass side is kept for taking it on again."""
 
 ESTIMATE_COLUMNS = 6
 """Columns of `VisionAvoidance.estimate_log` (and of a report's "estimates")."""
@@ -295,25 +298,38 @@ class VisionAvoidance:
         return self._legs or []
 
     def _leg_course(self, own: _Own, track: TrackedObstacle, extra_m: float) -> float | None:
-        """A mission leg passes within R + extra_m of the track's centre (the aircraft will
-        fly it, even while still turning onto it): the course from the aircraft to the leg's
-        point abeam the centre (a ray the supervisor's path test then sees blocked), or
-        None."""
+        """A mission leg passes within R + extra_m of the track's centre ahead of the
+        aircraft (it will fly that leg, even while still turning onto it): the course to the
+        leg's point abeam the centre (`_leg_course_to`), or None."""
         b = own.yaw_rad + track.bearing_rad
-        n = own.north_m + track.range_m * math.cos(b)
-        e = own.east_m + track.range_m * math.sin(b)
+        return self._leg_course_to(own, own.north_m + track.range_m * math.cos(b),
+                                   own.east_m + track.range_m * math.sin(b), track.radius_m,
+                                   extra_m)
+
+    def _leg_course_to(self, own: _Own, north_m: float, east_m: float, radius_m: float,
+                       extra_m: float, past_course: bool = False) -> float | None:
+        """The course from the aircraft to the point of the nearest mission leg abeam a disc
+        (centre north_m, east_m), if that leg passes within radius_m + extra_m of the centre
+        and the aircraft is not yet abeam the centre along it: a ray the supervisor's path
+        test sees blocked. Once abeam: the leg's own course if `past_course` (a ray that
+        leaves the disc behind), else None. None when no leg near the disc."""
         best: tuple[float, float] | None = None
         for n0, e0, n1, e1 in self._mission_legs():
             length = math.hypot(n1 - n0, e1 - e0)
             un, ue = (n1 - n0) / length, (e1 - e0) / length
-            along = (n - n0) * un + (e - e0) * ue
-            if not -track.radius_m <= along <= length + track.radius_m:
+            along = (north_m - n0) * un + (east_m - e0) * ue
+            if not -radius_m <= along <= length + radius_m:
                 continue
-            lateral = abs((n - n0) * ue - (e - e0) * un)
-            if lateral < track.radius_m + extra_m and (best is None or lateral < best[0]):
-                fn, fe = n0 + along * un - own.north_m, e0 + along * ue - own.east_m
-                course = math.atan2(fe, fn) if math.hypot(fn, fe) > 1.0 else math.atan2(ue, un)
-                best = (lateral, course)
+            lateral = abs((north_m - n0) * ue - (east_m - e0) * un)
+            if lateral >= radius_m + extra_m or (best is not None and lateral >= best[0]):
+                continue
+            if (own.north_m - n0) * un + (own.east_m - e0) * ue >= along:
+                if past_course:
+                    best = (lateral, math.atan2(ue, un))
+                continue
+            fn, fe = n0 + along * un - own.north_m, e0 + along * ue - own.east_m
+            course = math.atan2(fe, fn) if math.hypot(fn, fe) > 1.0 else math.atan2(ue, un)
+            best = (lateral, course)
         return None if best is None else best[1]
 
     def _turning_course(self, own: _Own, track: TrackedObstacle, extra_m: float
@@ -536,6 +552,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
         self.supervisor = SingleObstacleSupervisor(self.gains.supervisor)
         self.state = SupervisorState()
         self._border_turn: tuple[float, float] | None = None  # (until_s, roll sign)
+        # (time_s, north_m, east_m, side) of the last obstacle handed back
+        self._released: tuple[float, float, float, PassSide] | None = None
 
     def _reset_law(self) -> None:
         self.state = SupervisorState()
@@ -546,10 +564,13 @@ class SingleObstacleBehaviour(VisionAvoidance):
         """The sighting the supervisor answers, the course it judges the path along, and
         (taking command) the threat it comes from."""
         half = 0.5 * self.gains.spec.hfov_rad
-        fresh = [t for t in self._fresh(tracks, own.time_s) if abs(t.bearing_rad) < half + 0.2]
-        fresh += self._untracked_clipped(own, fresh)
+        recent = self._fresh(tracks, own.time_s)
+        fresh = [t for t in recent if abs(t.bearing_rad) < half + 0.2]
         course = self._course(own)
         if self.state.mode is not AvoidanceMode.MISSION:
+            # No border-clipped stand-ins here: their range is only an upper bound, and
+            # the post being passed, cut by the border as it leaves the view, would drag
+            # the remembered disc out to that bound (the law then turns back toward it).
             # Keep holding the obstacle the supervisor latched: the one nearest its memory.
             def miss(t: TrackedObstacle) -> float:
                 b = own.yaw_rad + t.bearing_rad
@@ -561,6 +582,10 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if near:
                 return self._sighting(min(near, key=miss)), course, None
             return self._fills_view_sighting(own.time_s), course, None
+        # A patch a recent track explains is no stand-in, wherever the track's bearing has
+        # moved since (it may have left the gate above while its patch is still cut by
+        # the border).
+        fresh += self._untracked_clipped(own, recent)
         extra = self.gains["clearance_m"]
         gate = self._threat_range_m(own)
         # Nearest first: where the aircraft flies now (course ray), where its bank takes it,
@@ -600,16 +625,46 @@ class SingleObstacleBehaviour(VisionAvoidance):
         gate = self._threat_range_m(own)
         if abs(cfg.engage_range_m - gate) > 1.0:
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
-        inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
-                              own.airspeed_mps, course, sighting)
         was_mission = self.state.mode is AvoidanceMode.MISSION
+        if not was_mission:
+            # The mission flies back onto its leg once handed back: judge the path along
+            # that leg, not along the course latched at take-command. Before abeam the
+            # obstacle still stands on it (a turn away makes the latched course miss the
+            # post while the turn back onto the leg runs into it); from abeam on, the leg
+            # leaves it behind, and holding on would only circle it (Theorem 3.2.1).
+            st = self.state
+            ahead = self._leg_course_to(own, st.obstacle_north_m, st.obstacle_east_m,
+                                        st.obstacle_radius_m, self.gains["clearance_m"]
+                                        + self.gains["release_margin_m"], past_course=True)
+            if ahead is not None:
+                course = ahead
+        inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
+                              own.airspeed_mps, course, sighting,
+                              self._remembered_side(own, threat) if was_mission else None)
+        before = self.state
         self.state, out = self.supervisor.step(self.state, inp)
         if out.setpoint is None:
+            if before.side is not None:
+                self._released = (own.time_s, before.obstacle_north_m, before.obstacle_east_m,
+                                  before.side)
             self._latched_course = None
             return None, out.reason
         if was_mission:
             self._latched_course = course
         return out.setpoint, out.reason
+
+    def _remembered_side(self, own: _Own, threat: TrackedObstacle | None) -> PassSide | None:
+        """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on,
+        if `threat` is that obstacle (its centre within 3 R + 10 m of where it was)."""
+        if self._released is None or threat is None:
+            return None
+        time_s, north_m, east_m, side = self._released
+        if own.time_s - time_s > _SIDE_MEMORY_S:
+            return None
+        b = own.yaw_rad + threat.bearing_rad
+        miss = math.hypot(own.north_m + threat.range_m * math.cos(b) - north_m,
+                          own.east_m + threat.range_m * math.sin(b) - east_m)
+        return side if miss < 3.0 * threat.radius_m + 10.0 else None
 
 
 class TwoObstaclesBehaviour(SingleObstacleBehaviour):

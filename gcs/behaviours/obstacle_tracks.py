@@ -223,13 +223,20 @@ class _Track:
     last_seen_s: float
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
-    bearing_history: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=64))
+    # (time_s, bearing_rad, range_m) of the estimate at every inertial sample
+    bearing_history: deque[tuple[float, float, float]] = field(
+        default_factory=lambda: deque(maxlen=64))
 
     def bearing_at(self, time_s: float) -> float | None:
         if not self.bearing_history:
             return None
         best = min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))
         return best[1]
+
+    def range_at(self, time_s: float) -> float | None:
+        if not self.bearing_history:
+            return None
+        return min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))[2]
 
 
 class ObstacleTracker:
@@ -262,7 +269,7 @@ class ObstacleTracker:
                 self._tracks.remove(track)
                 self._count("track_dropped")
                 continue
-            track.bearing_history.append((est.time_s, est.bearing_rad))
+            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
 
     def add_frame(self, obstacles: list[FrameObstacle]) -> None:
         """The patches of one frame (all with the same capture time)."""
@@ -293,9 +300,26 @@ class ObstacleTracker:
                 miss = abs(bearing - ob.mid_rad)
                 if miss > half + self.config.gate_rad:
                     continue
+            if not self._size_fits(track, ob):
+                continue
             if best is None or miss < best[0]:
                 best = (miss, track)
         return None if best is None else best[1]
+
+    def _size_fits(self, track: _Track, ob: FrameObstacle) -> bool:
+        """An unclipped patch's angular width is within half of the larger of it and the
+        track's predicted 2 asin(R / rho) at capture, plus 3 pixels of noise: a near post
+        lined up behind (or in front of) a far one, at the same bearing, is another
+        obstacle, not an update of the far one's track (which would refresh that track and
+        leave the near post untracked, believed hundreds of metres away)."""
+        if ob.left_clipped or ob.right_clipped or not ob.upright:
+            return True
+        rng = track.range_at(ob.capture_time_s)
+        if rng is None:
+            return True
+        predicted = 2.0 * math.asin(min(self.config.object_radius_m / max(rng, 1e-6), 1.0))
+        size = ob.right_rad - ob.left_rad
+        return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
         if ob.left_clipped or ob.right_clipped or not ob.upright:
@@ -332,7 +356,7 @@ class ObstacleTracker:
         self._set_extent(track, ob)
         est = filt.estimate()
         assert est is not None
-        track.bearing_history.append((est.time_s, est.bearing_rad))
+        track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
         self._tracks.append(track)
         self._count("track_started")
         return track

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -26,14 +27,18 @@ from flighttest.flight_harness import (
 from flighttest.scenario import FlightScenario as Scenario
 from flighttest.scenario import load_flight_scenario as load_scenario
 from gcs.behaviours import create_behaviour
-from gcs.behaviours.avoidance import VisionAvoidance
-from gcs.behaviours.obstacle_tracks import frame_obstacles
+from gcs.behaviours.avoidance import SingleObstacleBehaviour, VisionAvoidance
+from gcs.behaviours.avoidance import _Own as Own
+from gcs.behaviours.obstacle_tracks import FrameObstacle, TrackedObstacle, frame_obstacles
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
+from guidance.messages import PassSide
+from guidance.single_obstacle import AvoidanceMode, SupervisorState
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.scenario import WindConfig
 from sitl.world import Cylinder, World
 from tests.gcs.test_avoidance import GAINS, ORIGIN, SPEC, _Kinematic
+from vision.frames import wrap_pi
 from vision.geodesy import geodetic_from_ned
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -213,3 +218,78 @@ def test_posts_moved_6_m_east_and_12_m_south_are_all_taken_on() -> None:
         dataclasses.replace(o, north_m=o.north_m - 12.0, east_m=o.east_m + 6.0)
         for o in base.obstacles])
     assert _flight_causes("moved", 62.0, moved) == []
+
+
+# -- the demo's flight (`make demo`): one take-command a post, and the post kept clear ------
+
+
+def _avoiding(behaviour: VisionAvoidance, side: PassSide, time_s: float,
+              latched_course_rad: float) -> None:
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour.state = SupervisorState(AvoidanceMode.AVOIDING, side, 0.0, 0.0, 5.0,
+                                      time_s - 0.4)
+    behaviour._latched_course = latched_course_rad
+
+
+def _own(time_s: float, north_m: float, east_m: float, yaw_deg: float) -> Own:
+    yaw = math.radians(yaw_deg)
+    return Own(time_s, north_m, east_m, 40.0, yaw, 0.1, yaw, 22.0, 0.0)
+
+
+def test_a_post_cut_by_the_border_as_it_is_passed_stays_where_it_was() -> None:
+    # The demo's second post (at 33.8 s): passing it on its left, its track's bearing has
+    # moved past the gate while its patch, captured 0.35 s ago, is still cut by the right
+    # border. Its visible width puts a stand-in at R / sin(width / 2) = 45 m, 22 m beyond
+    # the post: remembered there, the law turned back toward the post (5.6 m to the sphere).
+    behaviour = _single()
+    _avoiding(behaviour, PassSide.LEFT, 10.0, math.radians(107.0))
+    patch = FrameObstacle(9.65, 0.315, 0.537, -0.23, 0.55, False, True, True, True, 40.6, 16693)
+    behaviour._last_frame_obstacles = [patch]
+    track = TrackedObstacle(2, 10.0, 23.2, math.radians(42.7), 5.0, 1.0, 9.65, patch,
+                            math.inf, -math.inf, 0.01)
+    behaviour._decide(_own(10.0, 10.0, -22.0, 75.0), [track])
+    st = behaviour.state
+    assert st.mode is not AvoidanceMode.MISSION
+    assert math.hypot(st.obstacle_north_m, st.obstacle_east_m) < 1.0
+
+
+def test_command_is_kept_while_the_leg_being_rejoined_still_runs_into_the_post() -> None:
+    # The demo's fourth post (at 80.4 s): 49 m before it and 11 m north of its westward
+    # leg, out of view, the course latched at take-command (-78 deg) misses it by 21 m,
+    # while the mission, handed back, turns onto the leg and into the post. It handed
+    # back there, took command again 0.6 s later on the other side and passed at 2.0 m.
+    behaviour = _single()
+    behaviour._origin = ORIGIN
+    behaviour.mission_downloaded(_mission([(0.0, 250.0), (0.0, -250.0)]))
+    _avoiding(behaviour, PassSide.RIGHT, 10.0, math.radians(-78.0))
+    setpoint, reason = behaviour._decide(_own(10.0, 11.3, 49.1, -68.0), [])
+    assert setpoint is not None, reason
+    # Abeam, the leg leaves the post behind: handed back, not circled.
+    setpoint, reason = behaviour._decide(_own(11.0, 14.0, -0.5, -90.0), [])
+    assert setpoint is None and "passed" in reason
+
+
+def test_a_post_taken_on_again_soon_after_keeps_its_side() -> None:
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._released = (10.0, 0.0, 0.0, PassSide.RIGHT)
+    own = _own(11.0, 16.0, 34.0, -85.0)
+    track = TrackedObstacle(3, 11.0, math.hypot(16.0, 34.0), wrap_pi(
+        math.atan2(-34.0, -16.0) - own.yaw_rad), 5.0, 1.0, 11.0, FrameObstacle(
+        10.7, -0.6, -0.45, -0.2, 0.5, True, False, True, True, 40.0, 9000),
+        math.inf, -math.inf, 0.01)
+    assert behaviour._remembered_side(own, track) is PassSide.RIGHT
+    assert behaviour._remembered_side(replace(own, time_s=25.0), track) is None
+
+
+@pytest.mark.slow
+def test_the_demo_flight_takes_command_once_a_post_and_keeps_them_clear() -> None:
+    """`make demo` (single_obstacles as shipped) through its fourth post: with the
+    threats along the legs it took command seven times in 81-109 s, handing back in
+    front of a post and taking it on again on the other side, and kept 1.97 m."""
+    result = fly_in_process(load_scenario(EXAMPLES / "single_obstacles.toml"),
+                            duration_s=86.0, plots=False)
+    rep = result.report
+    events = rep["avoidance_events"]
+    assert isinstance(events, list) and len(events) == 4, events
+    assert failure_causes(rep, SafetyCriteria(required_clearance_m=4.0)) == []

@@ -21,7 +21,13 @@ from flighttest.flight_harness import fly_in_process
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, create_behaviour
 from gcs.behaviours.avoidance import AvoidanceGains, SingleObstacleBehaviour, VisionAvoidance
-from gcs.behaviours.obstacle_tracks import frame_obstacles, ray_circle_depth_m
+from gcs.behaviours.obstacle_tracks import (
+    FrameObstacle,
+    ObstacleTracker,
+    TrackerConfig,
+    frame_obstacles,
+    ray_circle_depth_m,
+)
 from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
@@ -31,6 +37,7 @@ from sitl.world import Cylinder, World
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from vision.messages import InertialSample
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SPEC = CameraSpec(160, 120, math.radians(60.0), 0.0, 0.0)
@@ -449,3 +456,30 @@ def test_avoid_3d_keeps_the_deck_while_committed_and_releases_past_it() -> None:
     assert reason.startswith("committed under the overhead obstacle")
     _, reason = b._decide(_Own(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert not reason.startswith("committed under the overhead obstacle")
+
+
+def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
+    # Sweep run 014: after the corner, the post 70 m ahead came into view at the bearing of
+    # the far post 500 m beyond it; its patches (7 deg wide where the far post's are 1 deg)
+    # joined the far post's track, so no track ever held the near post, and the aircraft
+    # flew into it believing it 500 m away.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+
+    def patch(time_s: float, range_m: float, bearing_rad: float) -> FrameObstacle:
+        half = math.asin(5.0 / range_m)
+        return FrameObstacle(time_s, bearing_rad - half, bearing_rad + half, -0.3, 0.5,
+                             False, False, True, True, 40.0, round(2e4 * half))
+
+    for k in range(200):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            capture = t - 0.33
+            far = patch(capture, 520.0 - 22.0 * capture, 0.09)
+            near = [] if t < 2.0 else [patch(capture, 120.0 - 22.0 * capture, 0.0)]
+            tracker.add_frame([far, *near])
+    tracks = {t.track_id: t.range_m for t in tracker.tracks()}
+    assert tracks.keys() == {0, 1}
+    assert tracks[0] > 300.0  # the far post's track, started first, still on the far post
+    assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0

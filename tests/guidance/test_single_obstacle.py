@@ -330,3 +330,15 @@ def test_supervisor_output_always_finite_and_within_limits(
         assert math.isfinite(out.setpoint.roll_rad) and math.isfinite(out.setpoint.pitch_rad)
         assert abs(out.setpoint.roll_rad) <= config.gains.roll_limit_rad
         assert out.setpoint.pitch_rad in (config.cruise_pitch_rad, config.climb_pitch_rad)
+
+
+@pytest.mark.parametrize("side", [PassSide.LEFT, PassSide.RIGHT])
+def test_a_given_pass_side_is_the_one_taken(side: PassSide) -> None:
+    # Dead ahead, the choice itself is a tie; the caller's side (an obstacle taken on
+    # again after a hand-back) wins, and its roll turns that way.
+    sup = SingleObstacleSupervisor(SupervisorConfig())
+    seen = ObstacleSighting(40.0, -0.1, 0.1)
+    state, out = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, 0.0, seen,
+                                                             pass_side=side))
+    assert state.side is side and out.setpoint is not None
+    assert math.copysign(1.0, out.setpoint.roll_rad) == -side.sign
