@@ -28,8 +28,8 @@ from flighttest.avoidance_plots import write_truth_figures
 from flighttest.prior_map import prior_map
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import PriorMapUser, ReportWriter, create_behaviour
-from gcs.behaviours.avoidance import ESTIMATE_COLUMNS, VisionAvoidance
 from gcs.behaviours.step_response import step_summary_lines
+from gcs.behaviours.vision_avoidance import ESTIMATE_COLUMNS, VisionAvoidance
 from gcs.config import DaemonConfig, build_config, config_as_dict
 from gcs.config_schema import GcsConfig
 from gcs.daemon import Daemon

@@ -27,9 +27,10 @@ from flighttest.flight_harness import (
 from flighttest.scenario import FlightScenario as Scenario
 from flighttest.scenario import load_flight_scenario as load_scenario
 from gcs.behaviours import create_behaviour
-from gcs.behaviours.avoidance import SingleObstacleBehaviour, VisionAvoidance
-from gcs.behaviours.avoidance import _Own as Own
+from gcs.behaviours.edge_avoidance import SingleObstacleBehaviour
+from gcs.behaviours.interface import BehaviourInputs
 from gcs.behaviours.obstacle_tracks import FrameObstacle, TrackedObstacle, frame_obstacles
+from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
 from guidance.messages import PassSide
@@ -231,9 +232,9 @@ def _avoiding(behaviour: VisionAvoidance, side: PassSide, time_s: float,
     behaviour._latched_course = latched_course_rad
 
 
-def _own(time_s: float, north_m: float, east_m: float, yaw_deg: float) -> Own:
+def _own(time_s: float, north_m: float, east_m: float, yaw_deg: float) -> OwnState:
     yaw = math.radians(yaw_deg)
-    return Own(time_s, north_m, east_m, 40.0, yaw, 0.1, yaw, 22.0, 0.0)
+    return OwnState(time_s, north_m, east_m, 40.0, yaw, 0.1, yaw, 22.0, 0.0)
 
 
 def test_a_post_cut_by_the_border_as_it_is_passed_stays_where_it_was() -> None:
@@ -293,3 +294,39 @@ def test_the_demo_flight_takes_command_once_a_post_and_keeps_them_clear() -> Non
     events = rep["avoidance_events"]
     assert isinstance(events, list) and len(events) == 4, events
     assert failure_causes(rep, SafetyCriteria(required_clearance_m=4.0)) == []
+
+
+@dataclasses.dataclass
+class _Slipping(_Kinematic):
+    """Flies 20 deg right of its nose (sideslip in gusts), GPS reporting that velocity."""
+
+    slip_rad: float = math.radians(20.0)
+
+    def step(self, roll_cmd: float | None, dt: float) -> None:
+        course = self.yaw_rad + self.slip_rad
+        self.north_m += self.airspeed_mps * math.cos(course) * dt
+        self.east_m += self.airspeed_mps * math.sin(course) * dt
+
+    def inputs(self, time_s: float) -> BehaviourInputs:
+        base = super().inputs(time_s)
+        pos = base.telemetry.position
+        assert pos is not None
+        course = self.yaw_rad + self.slip_rad
+        v = (self.airspeed_mps * math.cos(course), self.airspeed_mps * math.sin(course), 0.0)
+        tel = dataclasses.replace(base.telemetry, position=dataclasses.replace(
+            pos, velocity_ned_mps=v))
+        return dataclasses.replace(base, telemetry=tel)
+
+
+def test_a_post_is_tracked_on_the_ground_velocity_through_sideslip() -> None:
+    # Sweep run 001: in moderate gusts the nose flew 20 deg off the course; propagated on
+    # airspeed along the nose (and the wind estimate), the post after the last corner was
+    # placed 25 m from where it stood and the aircraft flew into it.
+    post = Cylinder(150.0, 40.0, 5.0, 90.0)
+    ac = _Slipping(yaw_rad=math.radians(-5.0))
+    behaviour = _single()
+    _watch(behaviour, World(obstacles=(post,)), ac, 4.0)
+    track = behaviour.tracker.tracks()[0]
+    dn, de = post.north_m - ac.north_m, post.east_m - ac.east_m
+    assert abs(track.range_m - math.hypot(dn, de)) < 6.0
+    assert abs(wrap_pi(track.bearing_rad - (math.atan2(de, dn) - ac.yaw_rad))) < math.radians(2.0)

@@ -143,10 +143,13 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
             assert (folder / name).is_file()
 
 
-CI_RUNS = (2, 9)
+CI_RUNS = (1, 2, 9, 14)
 """Runs of the default randomisation (base seed 0) that collided or came within 0.1 m in
-the first bench of issue 16 (run 009 flew into a post seen only at the image border after
-the corner at waypoint 1; run 002 passed 0.03 m from one): flown again on every CI run."""
+the benches of issue 16: run 009 flew into a post seen only at the image border after the
+corner at waypoint 1, run 002 passed 0.03 m from one; run 014 into a post after the first
+corner lined up with the post 500 m beyond it (one track held both); run 001 into the post
+after the last corner, tracked on the nose's direction while it slipped 20 deg off the
+course. Flown again on every CI run."""
 
 
 @pytest.mark.slow
@@ -155,7 +158,7 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
             "--duration", "60", "--json", "--report-dir", str(tmp_path)]
     for index in CI_RUNS:
         args += ["--index", str(index)]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=400, cwd=ROOT)
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["runs"] == len(CI_RUNS)

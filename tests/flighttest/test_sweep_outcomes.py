@@ -5,7 +5,10 @@ The figures were first recorded at commit 0d1dc4c, before the hot paths of issue
 were rewritten, and every rewrite gave the same numbers. They were recorded again after the
 autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance changes of issue
 16 (threats along the mission legs, border-clipped posts, fragment merging), which change the
-flights on purpose. A change that moves them must say why in its commit.
+flights on purpose, and again after the second round of issue 16 (one take-command a post:
+the first 20 s hold one event where the old threat test took command twice; tracks
+propagated on the GPS ground velocity: the bearing RMSE falls from 0.024 / 0.059 rad to
+0.010 / 0.018 rad). A change that moves them must say why in its commit.
 """
 
 from __future__ import annotations
@@ -21,12 +24,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 20.199776080025433, "waypoints_reached": 0,
-        "avoidance_events": 2, "range_rmse_m": 5.076996503156726,
-        "bearing_rmse_rad": 0.024001104280109615},
-    1: {"collided": False, "min_clearance_m": 11.260345375047812, "waypoints_reached": 1,
-        "avoidance_events": 2, "range_rmse_m": 3.748539274258339,
-        "bearing_rmse_rad": 0.05864706063421018},
+    0: {"collided": False, "min_clearance_m": 13.303020179122804, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 5.7031058623343736,
+        "bearing_rmse_rad": 0.009546511491051778},
+    1: {"collided": False, "min_clearance_m": 13.304816482066144, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 5.714715563175802,
+        "bearing_rmse_rad": 0.017621564748277915},
 }
 
 

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from flighttest.flight_harness import fly_in_process
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, create_behaviour
-from gcs.behaviours.avoidance import AvoidanceGains, SingleObstacleBehaviour, VisionAvoidance
+from gcs.behaviours.avoidance_gains import AvoidanceGains
+from gcs.behaviours.edge_avoidance import SingleObstacleBehaviour
 from gcs.behaviours.obstacle_tracks import (
     FrameObstacle,
     ObstacleTracker,
@@ -28,6 +29,7 @@ from gcs.behaviours.obstacle_tracks import (
     frame_obstacles,
     ray_circle_depth_m,
 )
+from gcs.behaviours.vision_avoidance import VisionAvoidance
 from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
@@ -382,7 +384,8 @@ def test_parallax_ranger_refuses_a_short_baseline_and_an_edge_on_the_horizon() -
 def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
                    deck_along_m: float = 400.0, own_along_m: float = 250.0) -> tuple[str, float]:
     """avoid_3d's first command for a deck ranged from exact parallax observations."""
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
         **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
@@ -393,7 +396,7 @@ def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
         s = own_along_m - 22.0 * 0.066 * (19 - k)
         b.ranger.add(0.066 * k, s, altitude_m, math.atan2(bottom_m - altitude_m, deck_along_m - s),
                      math.atan2(top_m - altitude_m, deck_along_m - s))
-    own = _Own(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
+    own = OwnState(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None
     return reason, setpoint.pitch_rad - math.radians(8.0)
@@ -412,7 +415,7 @@ def _ranged_deck_behaviour(bottom_m: float = 24.0, top_m: float = 64.0,
                            deck_along_m: float = 400.0) -> object:
     """avoid_3d with a deck ranged from exact parallax observations at 40 m, ending at
     along-course 250 m and time 1.254 s."""
-    from gcs.behaviours.avoidance import Avoid3DBehaviour
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
 
     b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
         **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
@@ -430,12 +433,13 @@ def test_avoid_3d_under_the_deck_pushes_a_pull_out_climb_back_down() -> None:
     # Close in below the deck's bottom and climbing 5 deg after pulling out of the dive
     # (alpha 8 deg): the commanded flight path must point down toward the level below the
     # deck, not hold the climb into its bottom.
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = _ranged_deck_behaviour()
     assert isinstance(b, Avoid3DBehaviour)
     pitch, gamma = math.radians(13.0), math.radians(5.0)
-    own = _Own(1.3, 350.0, 0.0, 20.0, 0.0, pitch, 0.0, 22.0, gamma)
+    own = OwnState(1.3, 350.0, 0.0, 20.0, 0.0, pitch, 0.0, 22.0, gamma)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None and reason.startswith("committed under the overhead obstacle")
     assert setpoint.pitch_rad - (pitch - gamma) < 0.0
@@ -445,16 +449,17 @@ def test_avoid_3d_keeps_the_deck_while_committed_and_releases_past_it() -> None:
     # The deck's edge unseen for longer than 2 hold_s while under it: the last solution is
     # kept (forgetting it handed the aircraft to a mission climbing into it); a hold_s
     # flight past its near face releases the commitment.
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = _ranged_deck_behaviour()
     assert isinstance(b, Avoid3DBehaviour)
     level = math.radians(8.0)
-    _, reason = b._decide(_Own(1.3, 350.0, 0.0, 20.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(1.3, 350.0, 0.0, 20.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert reason.startswith("committed under the overhead obstacle")
-    _, reason = b._decide(_Own(5.5, 390.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(5.5, 390.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert reason.startswith("committed under the overhead obstacle")
-    _, reason = b._decide(_Own(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert not reason.startswith("committed under the overhead obstacle")
 
 

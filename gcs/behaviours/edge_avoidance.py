@@ -1,0 +1,272 @@
+"""The edge-holding avoidance behaviours: ``single_obstacle`` (seed 3.2, eq 3.10/3.11,
+under `guidance.single_obstacle.SingleObstacleSupervisor`) and ``two_obstacles`` (seed 3.3,
+eq 3.20, between the nearest posts left and right); see `gcs.behaviours.avoidance`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from gcs.behaviours.obstacle_tracks import TrackedObstacle
+from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
+from gcs.config_schema import GcsConfig
+from guidance.messages import AttitudeSetpoint, EdgeEstimate, PassSide
+from guidance.single_obstacle import (
+    AvoidanceMode,
+    ObstacleSighting,
+    SingleObstacleSupervisor,
+    SupervisorInput,
+    SupervisorState,
+)
+from guidance.two_obstacles import two_obstacle_command
+from vision.frames import wrap_pi
+
+_SIDE_MEMORY_S = 10.0
+"""How long a handed-back obstacle's pass side is kept for taking it on again."""
+
+
+class SingleObstacleBehaviour(VisionAvoidance):
+    """``single_obstacle``: seed 3.2 under its take-command supervisor (module docstring)."""
+
+    name = "single_obstacle"
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self.supervisor = SingleObstacleSupervisor(self.gains.supervisor)
+        self.state = SupervisorState()
+        self._border_turn: tuple[float, float] | None = None  # (until_s, roll sign)
+        # (time_s, north_m, east_m, side) of the last obstacle handed back
+        self._released: tuple[float, float, float, PassSide] | None = None
+
+    def _reset_law(self) -> None:
+        self.state = SupervisorState()
+        self._border_turn = None
+
+    def _primary(self, own: OwnState, tracks: list[TrackedObstacle]
+                 ) -> tuple[ObstacleSighting | None, float, TrackedObstacle | None]:
+        """The sighting the supervisor answers, the course it judges the path along, and
+        (taking command) the threat it comes from."""
+        half = 0.5 * self.gains.spec.hfov_rad
+        recent = self._fresh(tracks, own.time_s)
+        fresh = [t for t in recent if abs(t.bearing_rad) < half + 0.2]
+        course = self._course(own)
+        if self.state.mode is not AvoidanceMode.MISSION:
+            # No border-clipped stand-ins here: their range is only an upper bound, and
+            # the post being passed, cut by the border as it leaves the view, would drag
+            # the remembered disc out to that bound (the law then turns back toward it).
+            # Keep holding the obstacle the supervisor latched: the one nearest its memory.
+            def miss(t: TrackedObstacle) -> float:
+                b = own.yaw_rad + t.bearing_rad
+                n = own.north_m + t.range_m * math.cos(b) - self.state.obstacle_north_m
+                e = own.east_m + t.range_m * math.sin(b) - self.state.obstacle_east_m
+                return math.hypot(n, e)
+
+            near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
+            if near:
+                return self._sighting(min(near, key=miss)), course, None
+            return self._fills_view_sighting(own.time_s), course, None
+        # A patch a recent track explains is no stand-in, wherever the track's bearing has
+        # moved since (it may have left the gate above while its patch is still cut by
+        # the border).
+        fresh += self._untracked_clipped(own, recent)
+        extra = self.gains["clearance_m"]
+        gate = self._threat_range_m(own)
+        # Nearest first: where the aircraft flies now (course ray), where its bank takes it,
+        # and the mission leg it is on or turning onto; the path is then judged along that.
+        for t in sorted(fresh, key=lambda t: t.range_m):
+            if t.tangent_range_m > gate:
+                continue
+            if self._on_path(own, t, course, extra):
+                return self._sighting(t), course, t
+            for predicted in (self._turning_course(own, t, extra),
+                              self._leg_course(own, t, extra)):
+                if predicted is not None:
+                    return self._sighting(t), predicted, t
+        return self._fills_view_sighting(own.time_s), course, None
+
+    def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        sighting, course, threat = self._primary(own, tracks)
+        if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
+                and sighting.range_m > self._threat_range_m(own)):
+            sighting = None
+        if self.state.mode is AvoidanceMode.MISSION:
+            if sighting is not None and threat is not None and threat.track_id < 0:
+                # A threat cut by the image border, untracked: its range is only a bound
+                # (the post may be nearer) and the edge law would turn toward the hidden
+                # side. The strongest manoeuvre the limits allow, away from that border,
+                # until it is tracked (the law takes over) or gone for sighting_timeout_s.
+                sign = 1.0 if threat.last.left_clipped else -1.0
+                self._border_turn = (own.time_s + self.gains["sighting_timeout_s"], sign)
+            if self._border_turn is not None and own.time_s <= self._border_turn[0]:
+                roll = self._border_turn[1] * math.radians(self.gains["roll_limit_deg"])
+                return (AttitudeSetpoint(roll, 0.0, own.time_s),
+                        "post cut by the image border: turning away at the roll limit")
+            self._border_turn = None
+        # The supervisor's engage gate is engage_range_m; widen it to the TTC gate.
+        cfg = self.supervisor.config
+        gate = self._threat_range_m(own)
+        if abs(cfg.engage_range_m - gate) > 1.0:
+            self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
+        was_mission = self.state.mode is AvoidanceMode.MISSION
+        if not was_mission:
+            # The mission flies back onto its leg once handed back: judge the path along
+            # that leg, not along the course latched at take-command. Before abeam the
+            # obstacle still stands on it (a turn away makes the latched course miss the
+            # post while the turn back onto the leg runs into it); from abeam on, the leg
+            # leaves it behind, and holding on would only circle it (Theorem 3.2.1).
+            st = self.state
+            ahead = self._leg_course_to(own, st.obstacle_north_m, st.obstacle_east_m,
+                                        st.obstacle_radius_m, self.gains["clearance_m"]
+                                        + self.gains["release_margin_m"], past_course=True)
+            if ahead is not None:
+                course = ahead
+        inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
+                              own.airspeed_mps, course, sighting,
+                              self._remembered_side(own, threat) if was_mission else None)
+        before = self.state
+        self.state, out = self.supervisor.step(self.state, inp)
+        if out.setpoint is None:
+            if before.side is not None:
+                self._released = (own.time_s, before.obstacle_north_m, before.obstacle_east_m,
+                                  before.side)
+            self._latched_course = None
+            return None, out.reason
+        if was_mission:
+            self._latched_course = course
+        return out.setpoint, out.reason
+
+    def _remembered_side(self, own: OwnState, threat: TrackedObstacle | None) -> PassSide | None:
+        """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on,
+        if `threat` is that obstacle (its centre within 3 R + 10 m of where it was)."""
+        if self._released is None or threat is None:
+            return None
+        time_s, north_m, east_m, side = self._released
+        if own.time_s - time_s > _SIDE_MEMORY_S:
+            return None
+        b = own.yaw_rad + threat.bearing_rad
+        miss = math.hypot(own.north_m + threat.range_m * math.cos(b) - north_m,
+                          own.east_m + threat.range_m * math.sin(b) - east_m)
+        return side if miss < 3.0 * threat.radius_m + 10.0 else None
+
+
+class TwoObstaclesBehaviour(SingleObstacleBehaviour):
+    """``two_obstacles``: fly between the nearest obstacle left and right of the path with
+    the law of seed 3.3; a lone obstacle on the path goes to the single-obstacle supervisor.
+
+    The pair's centres are remembered in the local frame while it is tracked: at an acute
+    approach the nearer post leaves the image (and its track is lost) before the gap is
+    reached, and the law then flies the remembered positions seen from the aircraft now.
+    Command is handed back `hold_s` after the aircraft is past both posts along the latched
+    course (or when the pair has not been tracked for twice `coast_timeout_s`).
+    """
+
+    name = "two_obstacles"
+
+    def __init__(self, config: GcsConfig) -> None:
+        super().__init__(config)
+        self._memory: tuple[tuple[float, float], tuple[float, float]] | None = None
+        self._pair_last_s = -math.inf
+        self._passed_s: float | None = None
+
+    def _reset_law(self) -> None:
+        super()._reset_law()
+        self._memory = None
+        self._passed_s = None
+
+    def _pair_tracks(self, own: OwnState, tracks: list[TrackedObstacle]
+                     ) -> tuple[TrackedObstacle, TrackedObstacle] | None:
+        course = self._course(own)
+        gate = self._threat_range_m(own)
+        live = tracks if self._memory is not None else self._fresh(tracks, own.time_s)
+        near = [t for t in live if t.range_m <= gate]
+        left = [t for t in near if wrap_pi(own.yaw_rad + t.bearing_rad - course) < 0.0]
+        right = [t for t in near if wrap_pi(own.yaw_rad + t.bearing_rad - course) >= 0.0]
+        if not left or not right:
+            return None
+        a, b = left[0], right[0]
+        gap = _distance_between(a, b) - a.radius_m - b.radius_m
+        if gap < self.gains["min_gap_m"]:
+            return None
+        return a, b
+
+    @staticmethod
+    def _world(own: OwnState, t: TrackedObstacle) -> tuple[float, float]:
+        b = own.yaw_rad + t.bearing_rad
+        return own.north_m + t.range_m * math.cos(b), own.east_m + t.range_m * math.sin(b)
+
+    def _past(self, own: OwnState) -> bool:
+        """Beyond both remembered posts (plus their radius and 5 m) along the latched course."""
+        if self._memory is None:
+            return False
+        c = self._course(own)
+        un, ue = math.cos(c), math.sin(c)
+        radius = self.gains["obstacle_radius_m"]
+        ahead = max((n - own.north_m) * un + (e - own.east_m) * ue for n, e in self._memory)
+        return ahead < -(radius + 5.0)
+
+    def _law(self, own: OwnState, left: EdgeEstimate, right: EdgeEstimate, note: str
+             ) -> tuple[AttitudeSetpoint, str]:
+        cmd = two_obstacle_command(left, right, self.gains.two)
+        self.last_two_command = cmd
+        reason = f"between two obstacles{note}" + (" (3.22 clamp active)" if cmd.acos_clamped
+                                                   else "")
+        return AttitudeSetpoint(cmd.roll_rad, 0.0, own.time_s), reason
+
+    def _remembered_edges(self, own: OwnState) -> tuple[EdgeEstimate, EdgeEstimate] | None:
+        assert self._memory is not None
+        radius = self.gains["obstacle_radius_m"]
+        edges = []
+        for (n, e), sign in zip(self._memory, (1.0, -1.0), strict=True):
+            rng = math.hypot(n - own.north_m, e - own.east_m)
+            if rng <= radius + 1.0:
+                return None
+            centre = wrap_pi(math.atan2(e - own.east_m, n - own.north_m) - own.yaw_rad)
+            edge = wrap_pi(centre + sign * math.asin(radius / rng))
+            edges.append(EdgeEstimate(math.sqrt(rng**2 - radius**2), edge))
+        return edges[0], edges[1]
+
+    def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
+                ) -> tuple[AttitudeSetpoint | None, str]:
+        pair = self._pair_tracks(own, tracks) if self._passed_s is None else None
+        if self.state.mode is not AvoidanceMode.MISSION:
+            if pair is None:
+                return super()._decide(own, tracks)
+            # A second obstacle has come into range beside the one being avoided: the
+            # single-obstacle pass would turn toward it; the gap between them is the way.
+            self.state = SupervisorState()
+        if pair is not None:
+            if self._memory is None and self._latched_course is None:
+                self._latched_course = own.course_rad
+            self._memory = (self._world(own, pair[0]), self._world(own, pair[1]))
+            self._pair_last_s = own.time_s
+        if self._memory is None:
+            return super()._decide(own, tracks)
+        if self._passed_s is None and self._past(own):
+            self._passed_s = own.time_s
+        if self._passed_s is not None:
+            if own.time_s - self._passed_s <= self.gains["hold_s"]:
+                return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
+            self._reset_law()
+            self._latched_course = None
+            return None, "passed between the obstacles"
+        if own.time_s - self._pair_last_s > 2.0 * self.gains["coast_timeout_s"]:
+            self._reset_law()
+            self._latched_course = None
+            return None, "pair lost beyond the coast timeout"
+        if pair is not None:
+            left_ob, right_ob = pair
+            return self._law(own, EdgeEstimate(left_ob.tangent_range_m, left_ob.right_edge_rad),
+                             EdgeEstimate(right_ob.tangent_range_m, right_ob.left_edge_rad), "")
+        edges = self._remembered_edges(own)
+        if edges is None:
+            return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
+        return self._law(own, edges[0], edges[1], " (remembered)")
+
+
+def _distance_between(a: TrackedObstacle, b: TrackedObstacle) -> float:
+    ax, ay = a.range_m * math.cos(a.bearing_rad), a.range_m * math.sin(a.bearing_rad)
+    bx, by = b.range_m * math.cos(b.bearing_rad), b.range_m * math.sin(b.bearing_rad)
+    return math.hypot(ax - bx, ay - by)
+
+
