@@ -26,7 +26,8 @@ _SIDE_MEMORY_S = 10.0
 
 
 class SingleObstacleBehaviour(VisionAvoidance):
-    """``single_obstacle``: seed 3.2 under its take-command supervisor (module docstring)."""
+    """``single_obstacle``: seed 3.2 under its take-command supervisor (the take-command and
+    hand-back rules: `gcs.behaviours.avoidance`)."""
 
     name = "single_obstacle"
 
