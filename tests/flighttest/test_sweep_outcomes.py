@@ -5,10 +5,11 @@ The figures were first recorded at commit 0d1dc4c, before the hot paths of issue
 were rewritten, and every rewrite gave the same numbers. They were recorded again after the
 autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance changes of issue
 16 (threats along the mission legs, border-clipped posts, fragment merging), which change the
-flights on purpose, and again when the SITL began to send a HEARTBEAT on every mode change as
+flights on purpose, again when the SITL began to send a HEARTBEAT on every mode change as
 ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a control step,
-not at the next 1 Hz beat, so its mode manager moves on sooner). A change that moves them
-must say why in its commit.
+not at the next 1 Hz beat, so its mode manager moves on sooner), and again after the second
+round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity).
+A change that moves them must say why in its commit.
 """
 
 from __future__ import annotations
@@ -24,12 +25,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 22.86122362751642, "waypoints_reached": 0,
-        "avoidance_events": 2, "range_rmse_m": 5.076996503156726,
-        "bearing_rmse_rad": 0.024001104280109615},
-    1: {"collided": False, "min_clearance_m": 12.042258429376485, "waypoints_reached": 1,
-        "avoidance_events": 2, "range_rmse_m": 3.7627143020379004,
-        "bearing_rmse_rad": 0.058925938041482696},
+    0: {"collided": False, "min_clearance_m": 13.303020179122804, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 5.7031058623343736,
+        "bearing_rmse_rad": 0.009546511491051778},
+    1: {"collided": False, "min_clearance_m": 13.304816482066144, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 5.714715563175802,
+        "bearing_rmse_rad": 0.017621564748277915},
 }
 
 

@@ -20,8 +20,16 @@ from hypothesis import strategies as st
 from flighttest.flight_harness import fly_in_process
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import BehaviourInputs, create_behaviour
-from gcs.behaviours.avoidance import AvoidanceGains, SingleObstacleBehaviour, VisionAvoidance
-from gcs.behaviours.obstacle_tracks import frame_obstacles, ray_circle_depth_m
+from gcs.behaviours.avoidance_gains import AvoidanceGains
+from gcs.behaviours.edge_avoidance import SingleObstacleBehaviour
+from gcs.behaviours.obstacle_tracks import (
+    FrameObstacle,
+    ObstacleTracker,
+    TrackerConfig,
+    frame_obstacles,
+    ray_circle_depth_m,
+)
+from gcs.behaviours.vision_avoidance import VisionAvoidance
 from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
@@ -31,6 +39,7 @@ from sitl.world import Cylinder, World
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from vision.messages import InertialSample
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SPEC = CameraSpec(160, 120, math.radians(60.0), 0.0, 0.0)
@@ -375,7 +384,8 @@ def test_parallax_ranger_refuses_a_short_baseline_and_an_edge_on_the_horizon() -
 def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
                    deck_along_m: float = 400.0, own_along_m: float = 250.0) -> tuple[str, float]:
     """avoid_3d's first command for a deck ranged from exact parallax observations."""
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
         **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
@@ -386,7 +396,7 @@ def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
         s = own_along_m - 22.0 * 0.066 * (19 - k)
         b.ranger.add(0.066 * k, s, altitude_m, math.atan2(bottom_m - altitude_m, deck_along_m - s),
                      math.atan2(top_m - altitude_m, deck_along_m - s))
-    own = _Own(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
+    own = OwnState(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None
     return reason, setpoint.pitch_rad - math.radians(8.0)
@@ -405,7 +415,7 @@ def _ranged_deck_behaviour(bottom_m: float = 24.0, top_m: float = 64.0,
                            deck_along_m: float = 400.0) -> object:
     """avoid_3d with a deck ranged from exact parallax observations at 40 m, ending at
     along-course 250 m and time 1.254 s."""
-    from gcs.behaviours.avoidance import Avoid3DBehaviour
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
 
     b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
         **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
@@ -423,12 +433,13 @@ def test_avoid_3d_under_the_deck_pushes_a_pull_out_climb_back_down() -> None:
     # Close in below the deck's bottom and climbing 5 deg after pulling out of the dive
     # (alpha 8 deg): the commanded flight path must point down toward the level below the
     # deck, not hold the climb into its bottom.
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = _ranged_deck_behaviour()
     assert isinstance(b, Avoid3DBehaviour)
     pitch, gamma = math.radians(13.0), math.radians(5.0)
-    own = _Own(1.3, 350.0, 0.0, 20.0, 0.0, pitch, 0.0, 22.0, gamma)
+    own = OwnState(1.3, 350.0, 0.0, 20.0, 0.0, pitch, 0.0, 22.0, gamma)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None and reason.startswith("committed under the overhead obstacle")
     assert setpoint.pitch_rad - (pitch - gamma) < 0.0
@@ -438,14 +449,42 @@ def test_avoid_3d_keeps_the_deck_while_committed_and_releases_past_it() -> None:
     # The deck's edge unseen for longer than 2 hold_s while under it: the last solution is
     # kept (forgetting it handed the aircraft to a mission climbing into it); a hold_s
     # flight past its near face releases the commitment.
-    from gcs.behaviours.avoidance import Avoid3DBehaviour, _Own
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
 
     b = _ranged_deck_behaviour()
     assert isinstance(b, Avoid3DBehaviour)
     level = math.radians(8.0)
-    _, reason = b._decide(_Own(1.3, 350.0, 0.0, 20.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(1.3, 350.0, 0.0, 20.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert reason.startswith("committed under the overhead obstacle")
-    _, reason = b._decide(_Own(5.5, 390.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(5.5, 390.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert reason.startswith("committed under the overhead obstacle")
-    _, reason = b._decide(_Own(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
+    _, reason = b._decide(OwnState(7.5, 440.0, 0.0, 19.0, 0.0, level, 0.0, 22.0, 0.0), [])
     assert not reason.startswith("committed under the overhead obstacle")
+
+
+def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
+    # Sweep run 014: after the corner, the post 70 m ahead came into view at the bearing of
+    # the far post 500 m beyond it; its patches (7 deg wide where the far post's are 1 deg)
+    # joined the far post's track, so no track ever held the near post, and the aircraft
+    # flew into it believing it 500 m away.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+
+    def patch(time_s: float, range_m: float, bearing_rad: float) -> FrameObstacle:
+        half = math.asin(5.0 / range_m)
+        return FrameObstacle(time_s, bearing_rad - half, bearing_rad + half, -0.3, 0.5,
+                             False, False, True, True, 40.0, round(2e4 * half))
+
+    for k in range(200):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            capture = t - 0.33
+            far = patch(capture, 520.0 - 22.0 * capture, 0.09)
+            near = [] if t < 2.0 else [patch(capture, 120.0 - 22.0 * capture, 0.0)]
+            tracker.add_frame([far, *near])
+    tracks = {t.track_id: t.range_m for t in tracker.tracks()}
+    assert tracks.keys() == {0, 1}
+    assert tracks[0] > 300.0  # the far post's track, started first, still on the far post
+    assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0
