@@ -104,15 +104,19 @@ def telemetry(sim: Simulation) -> Telemetry:
 def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
                         upload_delay_s: float = 1.0, duration_s: float | None = None,
                         track_every: int = 10, upload_s_per_item: float = 0.0,
-                        serial_uploads: bool = True) -> LaserFlight:
+                        serial_uploads: bool = True, dropout: float = 0.0) -> LaserFlight:
     """Fly `scenario` (it needs a [laser]) with `behaviour` planning its missions (module doc);
-    the flight ends at `duration_s` (default the scenario's) or at the first collision."""
+    the flight ends at `duration_s` (default the scenario's) or at the first collision.
+    `dropout` is the probability that a reading is lost on the link before the ground station
+    sees it (independent per reading, drawn from the scenario's seed)."""
     if scenario.laser is None:
         raise ValueError(f"scenario {scenario.name!r} has no [laser]")
     for name, value in (("upload_delay_s", upload_delay_s),
                         ("upload_s_per_item", upload_s_per_item)):
         if not (math.isfinite(value) and value >= 0.0):
             raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    if not 0.0 <= dropout < 1.0:
+        raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
     if track_every < 1:
         raise ValueError(f"track_every must be >= 1, got {track_every!r}")
     sim = Simulation.from_scenario(scenario)
@@ -120,6 +124,7 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
     spec = scenario.laser.to_spec()
     laser = LaserRangefinder(world, spec, seed=scenario.seed)
     radius = half_span_m(sim)
+    lost = np.random.default_rng([scenario.seed, 0x10557])
     behaviour.mission_downloaded(
         [home_item(sim), *(wire_from_item(i, DEFAULT_ORIGIN)
                            for i in sim.mission.items)])
@@ -145,7 +150,7 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
             break
         reading = laser.step(t, pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
                              float(s.yaw_rad[0]))
-        if reading is not None:
+        if reading is not None and not (dropout and lost.random() < dropout):
             if reading.range_m is not None and reading.hit_index >= 0:
                 seen.add(reading.hit_index)
             behaviour.observe_distance(DistanceObservation(
