@@ -31,9 +31,10 @@ detours fits the flight's duration (`building` ends 975 m along a 1200 m leg by 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -52,7 +53,7 @@ _MARGIN_GAIN = {"laser_reactive": ("replan_clearance_m", 10.0),
                 "scanning": ("threat_clearance_m", 12.0), "rrt": ("margin_m", 12.0)}
 _GOAL_DUE = {"rrt_city"}
 _DETOUR_FACTOR = 1.3
-_GUSTS = ("none", "light", "moderate")
+_GUSTS: tuple[Literal["none", "light", "moderate"], ...] = ("none", "light", "moderate")
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,7 @@ def goal_due(example: str, scenario: FlightScenario) -> bool:
         return False
     ac = scenario.aircraft
     pts = [(ac.north_m, ac.east_m), *((w.north_m, w.east_m) for w in scenario.waypoints)]
-    length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False))
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
     ground = ac.airspeed_mps - scenario.wind.speed_mps
     return ground > 0.0 and _DETOUR_FACTOR * length / ground <= scenario.duration_s
 

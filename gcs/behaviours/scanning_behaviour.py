@@ -41,7 +41,10 @@ _SCANNING_GAINS = {"turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ah
                    "laser_range_m": 150.0, "require_detection_guarantee": 1.0,
                    "threat_clearance_m": 12.0, "arc_step_deg": 15.0, "escape_length_m": 0.0,
                    "max_gap_deg": 12.0, "collision_radius_m": 1.5, "altitude_error_m": 1.0,
-                   "beam_pitch_deg": 1.0, "roof_margin_m": 1.0}
+                   "beam_pitch_deg": 1.0, "roof_margin_m": 1.0, "return_depth_m": 20.0}
+# Spacing of the points that stand for the solid behind a return (return_depth_m).
+_DEPTH_STEP_M = 4.0
+_MAX_DEPTH_POINTS = 8192
 
 
 def vertical_report(vertical: VerticalClearance, band_m: tuple[float, float],
@@ -115,8 +118,13 @@ class ScanningBehaviour(LaserMissionBehaviour):
 
     def __init__(self, spec: ScanSpec, threat_clearance_m: float, arc_step_deg: float,
                  escape_length_m: float, max_gap_deg: float,
-                 vertical: VerticalClearance | None = None) -> None:
+                 vertical: VerticalClearance | None = None,
+                 return_depth_m: float = _SCANNING_GAINS["return_depth_m"]) -> None:
         super().__init__()
+        if not (math.isfinite(return_depth_m) and return_depth_m >= 0.0):
+            raise ValueError(f"scanning: return_depth_m must be >= 0, got {return_depth_m!r}")
+        self.return_depth_m = return_depth_m
+        self._behind: list[tuple[float, float]] = []
         for name, v in (("threat_clearance_m", threat_clearance_m),
                         ("arc_step_deg", arc_step_deg), ("max_gap_deg", max_gap_deg)):
             if not (math.isfinite(v) and v > 0.0):
@@ -159,7 +167,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
         threat_clearance_m, arc_step_deg (threat-check sampling), escape_length_m,
         max_gap_deg (largest heading gap an orbit sweep may leave), and the vertical
         assumption's collision_radius_m, altitude_error_m, beam_pitch_deg, roof_margin_m
-        (`VerticalClearance`)."""
+        (`VerticalClearance`), return_depth_m (how far behind each return along the beam the
+        obstacle is taken to be solid: `_depth_points`)."""
         if config.steps:
             raise ValueError("behaviour 'scanning' takes no steps")
         g = checked_gains(config.gains, _SCANNING_GAINS, cls.name)
@@ -172,7 +181,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
         vertical = VerticalClearance(g["collision_radius_m"], g["altitude_error_m"],
                                      math.radians(g["beam_pitch_deg"]), g["roof_margin_m"])
         return cls(spec, g["threat_clearance_m"], g["arc_step_deg"], g["escape_length_m"],
-                   g["max_gap_deg"], vertical)
+                   g["max_gap_deg"], vertical, g["return_depth_m"])
 
     def _update_guarantee(self) -> None:
         """Theorem 2.2.1's bounds with the range flown, and the vertical assumption: checked
@@ -264,12 +273,18 @@ class ScanningBehaviour(LaserMissionBehaviour):
 
     def on_reading(self, obs: DistanceObservation, pose: Pose2,
                    located: LocatedReturn | None) -> None:
+        depth = np.empty((0, 2))
+        if located is not None and located.status is ReturnStatus.ACCEPTED \
+                and located.point_ned is not None:
+            depth = self._depth_points(pose, located.point_ned)
+            self._behind.extend((float(n), float(e)) for n, e in depth)
+            del self._behind[:-_MAX_DEPTH_POINTS]
         if self.state == "join":
             self._join(pose)
         elif self.state == "follow":
             self._advance(pose)
             if located is not None and located.status is ReturnStatus.ACCEPTED \
-                    and located.point_ned is not None and self._threat(pose, located):
+                    and located.point_ned is not None and self._threat(pose, located, depth):
                 self._start_orbit(pose, located)
             elif any(0 <= c - self._arc_index <= 1 for c in self._corners):
                 self._start_orbit(pose, None)
@@ -307,10 +322,35 @@ class ScanningBehaviour(LaserMissionBehaviour):
         out: FloatArray = np.vstack([pose.ne[None, :], rest])
         return out
 
-    def _threat(self, pose: Pose2, located: LocatedReturn) -> bool:
+    def _depth_points(self, pose: Pose2, point_ned: tuple[float, float, float]) -> FloatArray:
+        """Points every 4 m from the return to `return_depth_m` behind it along the beam's
+        horizontal direction. A single beam sees the near face only: the obstacle is solid
+        behind it (as the rrt behaviour's pop-ups are), so a path that passes a face's points
+        by the threat clearance can still cross the unseen body behind them."""
+        p = np.array(point_ned[:2])
+        beam = p - pose.ne
+        norm = float(np.hypot(*beam))
+        if self.return_depth_m <= 0.0 or norm < 1e-6:
+            return np.empty((0, 2))
+        steps = np.arange(1, math.ceil(self.return_depth_m / _DEPTH_STEP_M) + 1) * _DEPTH_STEP_M
+        steps = np.minimum(steps, self.return_depth_m)
+        out: FloatArray = p + steps[:, None] * (beam / norm)
+        return out
+
+    def _obstacle_points(self) -> FloatArray:
+        """Every return so far and the solid taken behind each (`_depth_points`)."""
+        pts = self.memory.points_ne() if self.memory is not None else np.empty((0, 2))
+        if not self._behind:
+            return pts
+        out: FloatArray = np.vstack([pts, np.array(self._behind)])
+        return out
+
+    def _threat(self, pose: Pose2, located: LocatedReturn, depth: FloatArray) -> bool:
+        """Does the return, or the solid behind it, lie within the threat clearance of the
+        path still to fly?"""
         assert located.point_ned is not None
-        p = np.array(located.point_ned[:2])[None, :]
-        return bool(distance_to_polyline_m(p, self._remaining_path(pose))[0]
+        p = np.vstack([np.array(located.point_ned[:2])[None, :], depth])
+        return bool(np.min(distance_to_polyline_m(p, self._remaining_path(pose)))
                     < self.threat_clearance_m)
 
     def _circle_free(self, circle: ScanCircle) -> bool:
@@ -322,7 +362,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
         no escape at all."""
         if self.memory is None:
             return True
-        return circle_clearance_m(circle, self.spec.turn_radius_m, self.memory.points_ne()) \
+        return circle_clearance_m(circle, self.spec.turn_radius_m, self._obstacle_points()) \
             >= self.threat_clearance_m
 
     def _next_circle_free(self) -> bool:
@@ -358,7 +398,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
                 self._no_free_orbit_reported = True
             return
         else:
-            pts = self.memory.points_ne() if self.memory is not None else np.empty((0, 2))
+            pts = self._obstacle_points()
             choices = on or [int(np.argmin(errors))]
             clear = [circle_clearance_m(near[i].circle, self.spec.turn_radius_m, pts)
                      for i in choices]

@@ -1,0 +1,81 @@
+"""The laser examples under variation (issue 16): the variants, their judgement, and the
+worst seeds of bench/laser_safety.py flown again (fixed seeds, CI-sized)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+
+from flighttest.laser_variants import (
+    LASER_EXAMPLES,
+    fly_variant,
+    goal_due,
+    randomised_laser_scenario,
+    required_clearance_m,
+    summarise_laser,
+)
+from flighttest.scenario import load_flight_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _example(name: str):  # type: ignore[no-untyped-def]
+    return load_flight_scenario(ROOT / "examples" / f"{name}.toml")
+
+
+@pytest.mark.parametrize("name", LASER_EXAMPLES)
+def test_variants_are_reproducible_and_stay_within_their_ranges(name: str) -> None:
+    base = _example(name)
+    a = [randomised_laser_scenario(name, base, i, 7) for i in range(40)]
+    b = [randomised_laser_scenario(name, base, i, 7) for i in range(40)]
+    assert a == b
+    assert len({v.scenario.seed for v in a}) == 40
+    for v in a:
+        s = v.scenario
+        assert abs(s.aircraft.heading_deg - base.aircraft.heading_deg) <= 30.0
+        assert abs(s.aircraft.east_m - base.aircraft.east_m) <= 20.0
+        assert 0.0 <= s.wind.speed_mps <= 8.0 and s.wind.gusts in ("none", "light", "moderate")
+        assert s.laser is not None and 0.05 <= s.laser.noise_m <= 0.5
+        assert 0.0 <= v.dropout <= 0.1 and 0.5 <= v.upload_delay_s <= 2.0
+    winds = [v.scenario.wind.from_deg for v in a]
+    assert min(winds) < -90.0 and max(winds) > 90.0  # from every side
+
+
+def test_required_clearance_is_half_the_behaviours_margin() -> None:
+    assert required_clearance_m(_example("building")) == 5.0  # replan_clearance_m 10
+    assert required_clearance_m(_example("city_laser")) == 6.0  # threat_clearance_m 12
+    assert required_clearance_m(_example("rrt_city")) == 6.0  # margin_m 12
+
+
+def test_goal_is_due_only_where_the_mission_fits_the_duration() -> None:
+    rrt = _example("rrt_city")
+    assert goal_due("rrt_city", rrt)
+    headwind = dataclasses.replace(rrt, wind=dataclasses.replace(rrt.wind, speed_mps=6.0))
+    assert not goal_due("rrt_city", headwind)  # 1.3 * 1020 m at 7 m/s > 110 s
+    assert not goal_due("building", _example("building"))  # 1200 m leg, 75 s at 13 m/s
+
+
+def test_a_contact_fails_the_run_and_counts_in_the_summary() -> None:
+    ok = {"name": "a", "index": 0, "seed": 1, "success": True, "failures": [],
+          "collided": False, "min_clearance_m": 9.0, "required_clearance_m": 6.0,
+          "goal_due": True, "reached_goal": True, "progress": 1.0}
+    hit = {**ok, "name": "b", "index": 1, "seed": 2, "success": False, "collided": True,
+           "min_clearance_m": 0.0, "failures": ["contact with obstacle 3 at 20.0 s"]}
+    s = summarise_laser([ok, hit])
+    assert s["success_rate"] == 0.5 and s["contacts"] == 1
+    assert s["clearance_m"]["min"] == 0.0 and s["worst_runs"][0]["name"] == "b"
+    assert s["failed_runs"] == [{"name": "b", "index": 1,
+                                 "failures": ["contact with obstacle 3 at 20.0 s"]}]
+
+
+def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() -> None:
+    """Bench seed 0, run 1: the building 170 m ahead returned its south face at 146 m, 14 m
+    from the scanning path, so no threat by the 12 m clearance; the path then crossed the
+    20 m of building behind that face and the aircraft hit it at 15.6 s. Now each return is
+    taken as solid `return_depth_m` behind it along the beam."""
+    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 1, 0))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
