@@ -16,7 +16,9 @@ it is due.
 Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler); a tqdm
 bar on stderr shows progress, silent with --json. Printed per example: success rate,
 contacts, the clearance distribution (min, p1, p5, p50) and the worst runs (name, seed,
-clearance, causes); with --json one JSON object on the last line.
+clearance, causes), and the same counts over the runs whose wind lies inside the turn
+envelope of the behaviour's radius (flighttest.laser_variants.turn_envelope_wind_mps); with
+--json one JSON object on the last line.
 """
 
 from __future__ import annotations
@@ -108,7 +110,10 @@ def main(argv: list[str] | None = None) -> int:
               f"({100.0 * (f['success_rate'] or 0.0):.1f} %), {f['contacts']} contacts; "
               f"clearance (m) min {fmt(c['min'])} p1 {fmt(c['p1'])} p5 {fmt(c['p5'])} "
               f"p50 {fmt(c['p50'])} (required {fmt(f['required_clearance_m'])}); goal reached "
-              f"{f['goal_reached_when_due']}/{f['goal_due']} where due")
+              f"{f['goal_reached_when_due']}/{f['goal_due']} where due; within the turn "
+              f"envelope's wind: {f['in_turn_envelope']['successes']}/"
+              f"{f['in_turn_envelope']['runs']} succeeded, "
+              f"{f['in_turn_envelope']['contacts']} contacts")
         for w in f["worst_runs"]:
             print(f"  worst {w['name']} (seed {w['seed']}): {fmt(w['min_clearance_m'])} m "
                   f"{'; '.join(w['failures']) or 'success'}")

@@ -26,6 +26,11 @@ of rrt), every number uploaded is finite, and the goal is reached when it is due
 only when the straight path at the worst ground speed (airspeed less wind) with 30 % for
 detours fits the flight's duration (`building` ends 975 m along a 1200 m leg by design;
 `city_laser`'s scanning orbits leave it short of its goal as shipped).
+
+Each run also says whether its steady wind lies inside the turn envelope of the behaviour's
+radius R (`turn_envelope_wind_mps`): the examples' R = 30 m at 13 m/s and 40 deg of bank
+hold a ground circle only up to about 2.7 m/s of wind, and the summary counts those runs
+apart.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ LASER_EXAMPLES = ("building", "city_laser", "rrt_city")
 _MARGIN_GAIN = {"laser_reactive": ("replan_clearance_m", 10.0),
                 "scanning": ("threat_clearance_m", 12.0), "rrt": ("margin_m", 12.0)}
 _GOAL_DUE = {"rrt_city"}
+_G_MPS2 = 9.80665
 _DETOUR_FACTOR = 1.3
 _GUSTS: tuple[Literal["none", "light", "moderate"], ...] = ("none", "light", "moderate")
 
@@ -127,6 +133,18 @@ def required_clearance_m(scenario: FlightScenario) -> float:
     assert scenario.gcs is not None
     gain, default = _MARGIN_GAIN[scenario.gcs.behaviour]
     return 0.5 * float(scenario.gcs.gains.get(gain, default))
+
+
+def turn_envelope_wind_mps(scenario: FlightScenario) -> float:
+    """The steadiest wind in which the behaviour's circles of radius R can be held over the
+    ground: flying downwind at V_a + w, a ground circle of radius R needs
+    tan(phi) = (V_a + w)^2 / (g R) (coordinated turn, seed eq 4.5), so with the bank limit
+    phi_max the wind may be at most sqrt(g R tan(phi_max)) - V_a. Beyond it the downwind
+    half of every orbit and detour is flown wider than planned."""
+    assert scenario.gcs is not None
+    radius = float(scenario.gcs.gains.get("turn_radius_m", 30.0))
+    phi = math.radians(float(scenario.parameters.get("ROLL_LIMIT_DEG", 45.0)))
+    return math.sqrt(_G_MPS2 * radius * math.tan(phi)) - scenario.aircraft.airspeed_mps
 
 
 def goal_due(example: str, scenario: FlightScenario) -> bool:
@@ -212,6 +230,7 @@ def fly_variant(variant: LaserVariant) -> dict[str, Any]:
         "wind_from_deg": scenario.wind.from_deg, "gusts": scenario.wind.gusts,
         "upload_delay_s": variant.upload_delay_s, "dropout": variant.dropout,
         "final_altitude_m": -down,
+        "in_turn_envelope": scenario.wind.speed_mps <= turn_envelope_wind_mps(scenario),
     }
 
 
@@ -224,6 +243,7 @@ def summarise_laser(results: list[dict[str, Any]], worst: int = 5) -> dict[str, 
         return float(np.percentile(clear, q)) if clear.size else None
 
     ranked = sorted(results, key=lambda r: r["min_clearance_m"])
+    inside = [r for r in results if r.get("in_turn_envelope")]
     failed = [r for r in results if not r["success"]]
     return {
         "runs": len(results), "successes": len(results) - len(failed),
@@ -234,6 +254,9 @@ def summarise_laser(results: list[dict[str, Any]], worst: int = 5) -> dict[str, 
         "required_clearance_m": results[0]["required_clearance_m"] if results else None,
         "goal_due": sum(1 for r in results if r["goal_due"]),
         "goal_reached_when_due": sum(1 for r in results if r["goal_due"] and r["reached_goal"]),
+        "in_turn_envelope": {"runs": len(inside),
+                             "successes": sum(1 for r in inside if r["success"]),
+                             "contacts": sum(1 for r in inside if r["collided"])},
         "progress_mean": float(np.mean([r["progress"] for r in results])) if results else None,
         "worst_runs": [{"name": r["name"], "index": r["index"], "seed": r["seed"],
                         "min_clearance_m": r["min_clearance_m"], "failures": r["failures"]}
@@ -244,4 +267,5 @@ def summarise_laser(results: list[dict[str, Any]], worst: int = 5) -> dict[str, 
 
 
 __all__ = ["LASER_EXAMPLES", "LaserVariant", "fly_variant", "goal_due",
-           "randomised_laser_scenario", "required_clearance_m", "summarise_laser"]
+           "randomised_laser_scenario", "required_clearance_m", "summarise_laser",
+           "turn_envelope_wind_mps"]

@@ -16,6 +16,7 @@ from flighttest.laser_variants import (
     randomised_laser_scenario,
     required_clearance_m,
     summarise_laser,
+    turn_envelope_wind_mps,
 )
 from flighttest.scenario import load_flight_scenario
 
@@ -79,3 +80,11 @@ def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() ->
     r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 1, 0))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
+
+
+def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_limit() -> None:
+    s = _example("city_laser")
+    w = turn_envelope_wind_mps(s)
+    # R = 30 m, 40 deg, 13 m/s: (13 + w)^2 = 9.80665 * 30 * tan(40 deg)
+    assert (13.0 + w) ** 2 == pytest.approx(9.80665 * 30.0 * math.tan(math.radians(40.0)))
+    assert 2.5 < w < 2.9
