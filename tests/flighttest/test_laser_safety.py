@@ -88,3 +88,22 @@ def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_lim
     # R = 30 m, 40 deg, 13 m/s: (13 + w)^2 = 9.80665 * 30 * tan(40 deg)
     assert (13.0 + w) ** 2 == pytest.approx(9.80665 * 30.0 * math.tan(math.radians(40.0)))
     assert 2.5 < w < 2.9
+
+
+# The worst runs of `bench/laser_safety.py --seed 0` that no change has fixed yet: each must
+# still fail as described (strict), so a fix shows here first.
+_OPEN = [
+    pytest.param("building", 9, id="building-0009-crab-swings-the-beam-off-the-track"),
+    pytest.param("building", 49, id="building-0049-track-grazes-an-unseen-edge"),
+    pytest.param("city_laser", 0, id="city_laser-0000-orbit-blown-downwind-6.5mps"),
+]
+
+
+@pytest.mark.xfail(strict=True, reason="open (docs/avoidance-laws.md, laser examples): a "
+                   "forward beam on a straight track is blind to an edge within the "
+                   "airframe's reach of the track, or off the track by the crab angle; R = "
+                   "30 m is held over the ground only in wind below 2.7 m/s")
+@pytest.mark.parametrize(("name", "index"), _OPEN)
+def test_worst_bench_seed_keeps_the_required_clearance(name: str, index: int) -> None:
+    r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
+    assert r["success"], r["failures"]
