@@ -742,3 +742,52 @@ def test_city_generator_leaves_no_roof_in_the_band(seed: int, low: float, width:
     # Without a band the city is the one it always was (other scenarios rely on that).
     assert [o.height_m for o in generate_city(spec)] == [
         o.height_m for o in generate_city(dataclasses.replace(spec, no_roof_to_m=-1.0))]
+
+
+@pytest.mark.parametrize("depth_m", [0.0, 20.0])
+def test_a_scanning_threat_counts_the_solid_behind_a_return_along_the_beam(
+        depth_m: float) -> None:
+    """Variant 1 of bench/laser_safety.py on city_laser: a building's near face returned
+    points 14 m from the scanning path (no threat by the 12 m clearance) while the path
+    crossed the building's unseen body behind the face. With return_depth_m the return is
+    solid behind it along the beam, so the same reading is a threat and the aircraft orbits;
+    with no depth (the old rule) it flies on."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2,
+                  return_depth_m=depth_m)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
+    assert b.take_mission() is not None
+    arc = b._arcs[b._arc_index]
+    pos = _on_arc(arc, 0.5)
+    assert b.last_pose is not None
+    path = b._remaining_path(b.last_pose)
+    # A face point 100-140 m ahead, 13-15 m from the path, whose 20 m behind it along the
+    # beam from `pos` comes within 8 m of the path.
+    found = None
+    for north in np.arange(pos[0] + 100.0, pos[0] + 140.0, 1.0):
+        for east in np.arange(-40.0, 40.0, 0.5):
+            q = np.array([north, east])
+            if not 13.0 <= distance_to_polyline_m(q[None, :], path)[0] <= 15.0:
+                continue
+            beam = (q - pos) / float(np.hypot(*(q - pos)))
+            behind = q + np.linspace(4.0, 20.0, 5)[:, None] * beam
+            if np.min(distance_to_polyline_m(behind, path)) < 8.0:
+                found = q
+                break
+        if found is not None:
+            break
+    assert found is not None
+    aim = found - pos
+    b.observe_distance(_reading(2.0, pos[0], pos[1], math.atan2(aim[1], aim[0]),
+                                float(np.hypot(*aim))))
+    items = b.take_mission()
+    if depth_m > 0.0:
+        assert b.state == "orbit" and any(e["kind"] == "detection" for e in b.events)
+        assert items is not None and items[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+    else:
+        assert b.state == "follow" and items is None
+
+
+def test_a_negative_return_depth_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="return_depth_m"):
+        _scanning(return_depth_m=-1.0)
