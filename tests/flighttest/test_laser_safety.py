@@ -4,7 +4,11 @@ worst seeds of bench/laser_safety.py flown again (fixed seeds, CI-sized)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -107,3 +111,21 @@ _OPEN = [
 def test_worst_bench_seed_keeps_the_required_clearance(name: str, index: int) -> None:
     r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
     assert r["success"], r["failures"]
+
+
+def test_bench_prints_its_figures_as_json_on_the_last_line() -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, str(ROOT / "bench/laser_safety.py"), "--examples",
+                           "building", "--runs", "1", "--workers", "0", "--seed", "0",
+                           "--json"], capture_output=True, text=True, env=env, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    (example,) = figures["examples"]
+    assert example["example"] == "building" and example["runs"] == 1
+    assert example["required_clearance_m"] == 5.0
+    assert set(example["clearance_m"]) == {"min", "p1", "p5", "p50"}
+    bad = subprocess.run([sys.executable, str(ROOT / "bench/laser_safety.py"), "--examples",
+                          "single_obstacles"], capture_output=True, text=True, env=env,
+                         timeout=60, check=False)
+    assert bad.returncode == 2 and "laser examples" in bad.stderr
