@@ -1,0 +1,131 @@
+"""The laser examples under variation (issue 16): the variants, their judgement, and the
+worst seeds of bench/laser_safety.py flown again (fixed seeds, CI-sized)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flighttest.laser_variants import (
+    LASER_EXAMPLES,
+    fly_variant,
+    goal_due,
+    randomised_laser_scenario,
+    required_clearance_m,
+    summarise_laser,
+    turn_envelope_wind_mps,
+)
+from flighttest.scenario import load_flight_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _example(name: str):  # type: ignore[no-untyped-def]
+    return load_flight_scenario(ROOT / "examples" / f"{name}.toml")
+
+
+@pytest.mark.parametrize("name", LASER_EXAMPLES)
+def test_variants_are_reproducible_and_stay_within_their_ranges(name: str) -> None:
+    base = _example(name)
+    a = [randomised_laser_scenario(name, base, i, 7) for i in range(40)]
+    b = [randomised_laser_scenario(name, base, i, 7) for i in range(40)]
+    assert a == b
+    assert len({v.scenario.seed for v in a}) == 40
+    for v in a:
+        s = v.scenario
+        assert abs(s.aircraft.heading_deg - base.aircraft.heading_deg) <= 30.0
+        assert abs(s.aircraft.east_m - base.aircraft.east_m) <= 20.0
+        assert 0.0 <= s.wind.speed_mps <= 8.0 and s.wind.gusts in ("none", "light", "moderate")
+        assert s.laser is not None and 0.05 <= s.laser.noise_m <= 0.5
+        assert 0.0 <= v.dropout <= 0.1 and 0.5 <= v.upload_delay_s <= 2.0
+    winds = [v.scenario.wind.from_deg for v in a]
+    assert min(winds) < -90.0 and max(winds) > 90.0  # from every side
+
+
+def test_required_clearance_is_half_the_behaviours_margin() -> None:
+    assert required_clearance_m(_example("building")) == 5.0  # replan_clearance_m 10
+    assert required_clearance_m(_example("city_laser")) == 6.0  # threat_clearance_m 12
+    assert required_clearance_m(_example("rrt_city")) == 6.0  # margin_m 12
+
+
+def test_goal_is_due_only_where_the_mission_fits_the_duration() -> None:
+    rrt = _example("rrt_city")
+    assert goal_due("rrt_city", rrt)
+    headwind = dataclasses.replace(rrt, wind=dataclasses.replace(rrt.wind, speed_mps=6.0))
+    assert not goal_due("rrt_city", headwind)  # 1.3 * 1020 m at 7 m/s > 110 s
+    assert not goal_due("building", _example("building"))  # 1200 m leg, 75 s at 13 m/s
+
+
+def test_a_contact_fails_the_run_and_counts_in_the_summary() -> None:
+    ok = {"name": "a", "index": 0, "seed": 1, "success": True, "failures": [],
+          "collided": False, "min_clearance_m": 9.0, "required_clearance_m": 6.0,
+          "goal_due": True, "reached_goal": True, "progress": 1.0}
+    hit = {**ok, "name": "b", "index": 1, "seed": 2, "success": False, "collided": True,
+           "min_clearance_m": 0.0, "failures": ["contact with obstacle 3 at 20.0 s"]}
+    s = summarise_laser([ok, hit])
+    assert s["success_rate"] == 0.5 and s["contacts"] == 1
+    assert s["clearance_m"]["min"] == 0.0 and s["worst_runs"][0]["name"] == "b"
+    assert s["failed_runs"] == [{"name": "b", "index": 1,
+                                 "failures": ["contact with obstacle 3 at 20.0 s"]}]
+
+
+def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() -> None:
+    """Bench seed 0, run 1: the building 170 m ahead returned its south face at 146 m, 14 m
+    from the scanning path, so no threat by the 12 m clearance; the path then crossed the
+    20 m of building behind that face and the aircraft hit it at 15.6 s. Now each return is
+    taken as solid `return_depth_m` behind it along the beam."""
+    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 1, 0))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
+
+
+def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_limit() -> None:
+    s = _example("city_laser")
+    w = turn_envelope_wind_mps(s)
+    # R = 30 m, 40 deg, 13 m/s: (13 + w)^2 = 9.80665 * 30 * tan(40 deg)
+    assert (13.0 + w) ** 2 == pytest.approx(9.80665 * 30.0 * math.tan(math.radians(40.0)))
+    assert 2.5 < w < 2.9
+
+
+# The worst runs of `bench/laser_safety.py --seed 0` that no change has fixed yet: each must
+# still fail as described (strict), so a fix shows here first.
+_OPEN = [
+    pytest.param("building", 9, id="building-0009-crab-swings-the-beam-off-the-track"),
+    pytest.param("building", 49, id="building-0049-track-grazes-an-unseen-edge"),
+    pytest.param("city_laser", 0, id="city_laser-0000-orbit-blown-downwind-6.5mps"),
+]
+
+
+@pytest.mark.xfail(strict=True, reason="open (docs/avoidance-laws.md, laser examples): a "
+                   "forward beam on a straight track is blind to an edge within the "
+                   "airframe's reach of the track, or off the track by the crab angle; R = "
+                   "30 m is held over the ground only in wind below 2.7 m/s")
+@pytest.mark.parametrize(("name", "index"), _OPEN)
+def test_worst_bench_seed_keeps_the_required_clearance(name: str, index: int) -> None:
+    r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
+    assert r["success"], r["failures"]
+
+
+def test_bench_prints_its_figures_as_json_on_the_last_line() -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, str(ROOT / "bench/laser_safety.py"), "--examples",
+                           "building", "--runs", "1", "--workers", "0", "--seed", "0",
+                           "--json"], capture_output=True, text=True, env=env, timeout=300,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout.strip().splitlines()[-1])
+    (example,) = figures["examples"]
+    assert example["example"] == "building" and example["runs"] == 1
+    assert example["required_clearance_m"] == 5.0
+    assert set(example["clearance_m"]) == {"min", "p1", "p5", "p50"}
+    bad = subprocess.run([sys.executable, str(ROOT / "bench/laser_safety.py"), "--examples",
+                          "single_obstacles"], capture_output=True, text=True, env=env,
+                         timeout=60, check=False)
+    assert bad.returncode == 2 and "laser examples" in bad.stderr
