@@ -3,7 +3,7 @@
 The peers the project's `sitl.sixdof.SixDofBatch` is measured against, written the way one
 would write them without tuning: the same equations (Beard & McLain 1st ed. eq 3.14-3.17,
 4.9-4.11, 4.18-4.20 with the seed's A.2 / A.6 errata fixed, as `sitl.dynamics`), the same
-successive-loop-closure inner loops (the gains of `sitl.sixdof.design_inner_loops`) and
+successive-loop-closure inner loops (the gains of `sitl.inner_loops.design_inner_loops`) and
 the same classical RK4 at 100 Hz:
 
 * `PlainRk4Aircraft`: one aircraft in plain Python, the state a list, the derivative built
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from sitl.airframe import Airframe
-from sitl.sixdof import InnerLoopGains
+from sitl.inner_loops import InnerLoopGains
 from sitl.trim import TrimResult
 
 Vector = list[float]

@@ -17,10 +17,11 @@ import numpy as np
 
 from gcs.behaviours.step_response import step_metrics
 from sitl.airframe import Airframe
+from sitl.inner_loops import InnerLoopDesign
 from sitl.mission import Mission, NavWaypoint
 from sitl.parameters import ParameterTable
 from sitl.simulation import Simulation
-from sitl.sixdof import InnerLoopDesign, SixDofBatch
+from sitl.sixdof import SixDofBatch
 from sitl.stall import default_airspeed_min_mps, stall_speed_mps
 
 STEPS: tuple[tuple[float, float, float], ...] = (

@@ -16,10 +16,11 @@ import sys
 import numpy as np
 
 from sitl.airframe import Airframe
+from sitl.inner_loops import InnerLoopDesign
 from sitl.mission import Mission, NavWaypoint
 from sitl.parameters import ParameterTable
 from sitl.simulation import Simulation
-from sitl.sixdof import InnerLoopDesign, SixDofBatch
+from sitl.sixdof import SixDofBatch
 from sitl.stall import default_airspeed_min_mps, max_lift_coefficient, stall_speed_mps
 
 

@@ -1,13 +1,13 @@
 """The 6-DOF derivative, RK4 step and inner loops of N aircraft over stacked (k, N) arrays.
 
 The same equations as `sitl.dynamics` (Beard & McLain 1st ed. eq 2.8, 3.14-3.17, 4.9-4.11,
-4.18-4.20, seed A.2/A.6 errata fixed) and `sitl.sixdof.inner_loop_controls`, arranged for a
+4.18-4.20, seed A.2/A.6 errata fixed) and `sitl.inner_loops.inner_loop_controls`, arranged for a
 batch: the state is one (12, N) array (a row per state column), every intermediate has a
 preallocated buffer written with `out=`, and the coefficient sums and the rotational
 dynamics are small matrix products over stacked rows. For N in the hundreds numpy's fixed
 cost per call dominates an elementwise expression, so the arrangement keeps the number of
 calls per derivative low. It exists only for speed; tests/sitl/test_dynamics_batch.py
-checks it against `sitl.dynamics` and `sitl.sixdof.inner_loop_controls` to 1e-12.
+checks it against `sitl.dynamics` and `sitl.inner_loops.inner_loop_controls` to 1e-12.
 
 One identity replaces the slowest calls (numpy's float64 sin and cos cost several times
 its tan): sin x = 2t / (1 + t^2), cos x = (1 - t^2) / (1 + t^2) = 2 / (1 + t^2) - 1 with

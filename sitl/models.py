@@ -11,10 +11,11 @@ import numpy as np
 from sitl.aircraft import AircraftBatch, KinematicState
 from sitl.airframe import Airframe
 from sitl.ground import GroundStartAircraft
+from sitl.inner_loops import InnerLoopDesign
 from sitl.kinematic import KinematicBatch, KinematicParams
 from sitl.parameters import PARAMETER_SPECS
 from sitl.scenario import AircraftConfig, Scenario, WindConfig
-from sitl.sixdof import InnerLoopDesign, SixDofBatch
+from sitl.sixdof import SixDofBatch
 from sitl.wind import GustModel, wind_ned_from_meteo
 from sitl.wind_sources import SteadyWind, WindSource
 from vision.frames import FloatArray, rotation_ned_from_body_batch

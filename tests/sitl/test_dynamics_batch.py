@@ -13,7 +13,8 @@ from sitl.aircraft import StabilisedCommand
 from sitl.airframe import Airframe
 from sitl.dynamics_batch import BatchDynamics
 from sitl.elementwise import ARRAY_OPS
-from sitl.sixdof import BatchInnerLoops, SixDofBatch, inner_loop_controls
+from sitl.inner_loops import BatchInnerLoops, inner_loop_controls
+from sitl.sixdof import SixDofBatch
 from tests.sitl.test_dynamics import _random_states
 
 AF = Airframe.aerosonde()

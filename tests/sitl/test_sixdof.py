@@ -10,8 +10,9 @@ import pytest
 from sitl import dynamics
 from sitl.aircraft import StabilisedCommand
 from sitl.airframe import Airframe
+from sitl.inner_loops import transfer_coefficients
 from sitl.kinematic import GRAVITY_MPS2, KinematicBatch
-from sitl.sixdof import SixDofBatch, transfer_coefficients
+from sitl.sixdof import SixDofBatch
 from sitl.trim import trim
 from sitl.wind import GustModel
 

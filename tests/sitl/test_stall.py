@@ -15,12 +15,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl.airframe import Airframe
 from sitl.autopilot import STALL_PREVENTION_MIN_ROLL_RAD, stall_roll_limit_rad
+from sitl.inner_loops import InnerLoopDesign
 from sitl.mission import Mission, NavWaypoint
 from sitl.modes import FlightMode
 from sitl.parameters import ParameterTable
 from sitl.scenario import ScenarioError, parse_scenario
 from sitl.simulation import Simulation
-from sitl.sixdof import InnerLoopDesign, SixDofBatch
+from sitl.sixdof import SixDofBatch
 from sitl.stall import (
     STALL_MARGIN,
     default_airspeed_min_mps,
