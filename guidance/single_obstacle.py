@@ -310,13 +310,21 @@ def _model_edge(inp: SupervisorInput, disc: _Disc, side: PassSide) -> EdgeEstima
 
 
 def _choose_side(inp: SupervisorInput, disc: _Disc, gains: SingleObstacleGains) -> PassSide:
-    """The side whose held-edge heading deviates least from the mission course."""
+    """The side whose held-edge heading is the smaller turn from the present heading.
+
+    Holding an edge at eta_d means flying the heading yaw + (edge bearing - eta_d), so the
+    turn a side asks for is its edge bearing minus its eta_d, from the nose. That turn is
+    what must be flown before the post is reached; the mission course the path is judged
+    along says nothing about it (a course predicted along a turn or to a leg points at the
+    post by construction, which makes the two sides a coin toss: sweep run 039 chose the
+    side 49 deg of turn away, against the wind's drift, and hit the post). Both are yaw
+    angles, so the crab angle of a crosswind cancels out."""
     left = _model_edge(inp, disc, PassSide.LEFT)
     right = _model_edge(inp, disc, PassSide.RIGHT)
     eta_d = gains.edge_bearing_rad
-    dev_left = wrap_pi(inp.yaw_rad + left.bearing_rad - eta_d - inp.mission_course_rad)
-    dev_right = wrap_pi(inp.yaw_rad + right.bearing_rad + eta_d - inp.mission_course_rad)
-    return PassSide.LEFT if abs(dev_left) <= abs(dev_right) else PassSide.RIGHT
+    turn_left = wrap_pi(left.bearing_rad - eta_d)
+    turn_right = wrap_pi(right.bearing_rad + eta_d)
+    return PassSide.LEFT if abs(turn_left) <= abs(turn_right) else PassSide.RIGHT
 
 
 class SingleObstacleSupervisor:

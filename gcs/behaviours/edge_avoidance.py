@@ -109,6 +109,16 @@ class SingleObstacleBehaviour(VisionAvoidance):
         gate = self._threat_range_m(own)
         if abs(cfg.engage_range_m - gate) > 1.0:
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
+        if self.state.mode is not AvoidanceMode.MISSION:
+            other = self._other_threat(own, tracks)
+            if other is not None:
+                # The held post no longer stands on the way flown, another does: answer
+                # that one as a new take-command (its own side), not the held one until
+                # it is passed and the other is too close to turn from (sweep run 036:
+                # the second post of a pair, 30 m beyond the first on the side it was
+                # passed on, taken on at 30 m when the first was handed back).
+                self.state = SupervisorState()
+                sighting, course, threat = self._sighting(other), own.course_rad, other
         was_mission = self.state.mode is AvoidanceMode.MISSION
         if not was_mission:
             # The mission flies back onto its leg once handed back: judge the path along
@@ -136,6 +146,30 @@ class SingleObstacleBehaviour(VisionAvoidance):
         if was_mission:
             self._latched_course = course
         return out.setpoint, out.reason
+
+    def _other_threat(self, own: OwnState, tracks: list[TrackedObstacle]
+                      ) -> TrackedObstacle | None:
+        """While avoiding: the nearest fresh track, not the held post (its centre farther
+        than 3 R + 10 m from the remembered one), within the take-command gate and on the
+        present ground course (within R + clearance_m), when the held post's remembered
+        disc is not (the course ray misses it by R + clearance_m, or it is behind)."""
+        st = self.state
+        extra = self.gains["clearance_m"]
+        dn, de = st.obstacle_north_m - own.north_m, st.obstacle_east_m - own.east_m
+        un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
+        if dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < st.obstacle_radius_m + extra:
+            return None
+        half = 0.5 * self.gains.spec.hfov_rad
+        gate = self._threat_range_m(own)
+        for t in self._fresh(tracks, own.time_s):
+            b = own.yaw_rad + t.bearing_rad
+            miss = math.hypot(own.north_m + t.range_m * math.cos(b) - st.obstacle_north_m,
+                              own.east_m + t.range_m * math.sin(b) - st.obstacle_east_m)
+            if (abs(t.bearing_rad) < half + 0.2 and miss >= 3.0 * t.radius_m + 10.0
+                    and t.tangent_range_m <= gate
+                    and self._on_path(own, t, own.course_rad, extra)):
+                return t
+        return None
 
     def _remembered_side(self, own: OwnState, threat: TrackedObstacle | None) -> PassSide | None:
         """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on,

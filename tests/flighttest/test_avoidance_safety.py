@@ -330,3 +330,45 @@ def test_a_post_is_tracked_on_the_ground_velocity_through_sideslip() -> None:
     dn, de = post.north_m - ac.north_m, post.east_m - ac.east_m
     assert abs(track.range_m - math.hypot(dn, de)) < 6.0
     assert abs(wrap_pi(track.bearing_rad - (math.atan2(de, dn) - ac.yaw_rad))) < math.radians(2.0)
+
+
+def _pair_run_036(course_deg: float) -> tuple[VisionAvoidance, TrackedObstacle, OwnState]:
+    """Sweep run 036 at 61.8 s (behaviour frame): passing the first post of a pair (its
+    disc at 241 N 502 E) on its right at 20.7 m/s, the second post 30 m beyond it, at
+    213 N 488 E, stands 74 m ahead, 12.7 deg left of the nose."""
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour.state = SupervisorState(AvoidanceMode.COASTING, PassSide.RIGHT, 241.0, 502.0,
+                                      5.0, 61.5)
+    behaviour._latched_course = math.radians(-176.0)
+    yaw = math.radians(-166.0)
+    own = OwnState(61.8, 287.0, 489.0, 40.0, yaw, 0.1, math.radians(course_deg), 20.7, 0.0)
+    width = 2.0 * math.asin(5.0 / 74.0)
+    bearing = math.radians(-12.7)
+    patch = FrameObstacle(61.5, bearing - 0.5 * width, bearing + 0.5 * width, -0.1, 0.3,
+                          False, False, False, False, 40.0, 900)
+    second = TrackedObstacle(8, 61.8, 74.0, bearing, 5.0, 2.0, 61.5, patch, math.inf,
+                             -math.inf, 0.01)
+    return behaviour, second, own
+
+
+def test_a_second_post_on_the_way_flown_is_answered_before_the_first_is_passed() -> None:
+    # The held post's disc is 16 m off the course flown (-176 deg), the second post 3 m:
+    # holding on to the first until it was handed back took the second on at 30 m, too
+    # late to turn (contact at 65.1 s). It is answered now, on the side of the smaller
+    # turn from the nose (it is left of it: passed on its right, a right turn).
+    behaviour, second, own = _pair_run_036(-176.0)
+    setpoint, reason = behaviour._decide(own, [second])
+    st = behaviour.state
+    assert setpoint is not None, reason
+    assert math.hypot(st.obstacle_north_m - 213.0, st.obstacle_east_m - 488.0) < 3.0
+    assert st.side is PassSide.RIGHT and setpoint.roll_rad > 0.0
+
+
+def test_the_held_post_is_kept_while_the_way_flown_still_runs_into_it() -> None:
+    # The same, flying 12 deg further left (-188 deg): both posts stand on the course (the
+    # first's disc 6 m off it, the second's 12 m); the nearer, held one keeps command.
+    behaviour, second, own = _pair_run_036(-188.0)
+    behaviour._decide(own, [second])
+    st = behaviour.state
+    assert math.hypot(st.obstacle_north_m - 241.0, st.obstacle_east_m - 502.0) < 1.0

@@ -342,3 +342,28 @@ def test_a_given_pass_side_is_the_one_taken(side: PassSide) -> None:
                                                              pass_side=side))
     assert state.side is side and out.setpoint is not None
     assert math.copysign(1.0, out.setpoint.roll_rad) == -side.sign
+
+
+def test_the_side_is_the_smaller_turn_from_the_nose_not_from_a_course_at_the_post() -> None:
+    # Sweep run 039 at take-command (25.3 m/s, 6 m/s crosswind, turning back onto the leg):
+    # the post 89 m ahead, 8 deg left of the nose; the course predicted along the turn
+    # (93.8 deg) points at the post. Passing it on the left asks for a 36 deg turn left,
+    # on the right for a 20 deg turn right: the right it is (the left flew into the post).
+    sup = SingleObstacleSupervisor(SupervisorConfig(engage_range_m=100.0))
+    seen = ObstacleSighting(88.87, -0.19684, -0.08443)
+    inp = SupervisorInput(35.48, 502.0, 170.0, math.radians(101.9), 25.3, math.radians(93.8),
+                          seen)
+    state, out = sup.step(SupervisorState(), inp)
+    assert state.side is PassSide.RIGHT and out.setpoint is not None
+    assert out.setpoint.roll_rad > 0.0
+
+
+@given(st.floats(-0.4, 0.4).filter(lambda b: abs(b) > 0.01), st.floats(-1.0, 1.0))
+def test_a_post_off_the_nose_is_passed_on_the_side_away_from_it(bearing: float,
+                                                                course: float) -> None:
+    # Whatever course the path is judged along: a post left of the nose is passed on its
+    # right (held-edge turn |b| - half - eta_d against |b| + half + eta_d), and vice versa.
+    sup = SingleObstacleSupervisor(SupervisorConfig(clearance_m=1e3))
+    seen = ObstacleSighting(50.0, bearing - 0.1, bearing + 0.1)
+    state, _ = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, course, seen))
+    assert state.side is (PassSide.RIGHT if bearing < 0.0 else PassSide.LEFT)
