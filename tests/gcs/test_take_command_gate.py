@@ -27,7 +27,7 @@ MIN_ALTITUDE_M = 30.0
 
 GROUND_SCENARIO = """
 name = "ground_gate"
-duration_s = 150
+duration_s = 240
 seed = 4
 [aircraft]
 model = "6dof"
@@ -51,14 +51,29 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _command(m: Any, command: int, *params: float, timeout_s: float = 10.0) -> Any:
+def _drain(m: Any) -> None:
+    """Read what queued on the operator's socket while the test was not reading: a full
+    receive buffer drops the datagrams that arrive next, the COMMAND_ACK among them."""
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and m.recv_match(blocking=False) is not None:
+        pass
+
+
+def _command(m: Any, command: int, *params: float, timeout_s: float = 20.0) -> Any:
+    """COMMAND_LONG as the MAVLink command protocol has a GCS send it: resent (confirmation
+    counting up) each second until its COMMAND_ACK arrives, since UDP may lose either."""
+    _drain(m)
     p = [*params, *([0.0] * (7 - len(params)))]
-    m.mav.command_long_send(1, 1, command, 0, *p)
     deadline = time.monotonic() + timeout_s
+    confirmation = 0
     while time.monotonic() < deadline:
-        ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
-        if ack is not None and ack.command == command:
-            return ack
+        m.mav.command_long_send(1, 1, command, confirmation, *p)
+        resend_at = min(deadline, time.monotonic() + 1.0)
+        while time.monotonic() < resend_at:
+            ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+            if ack is not None and ack.command == command:
+                return ack
+        confirmation = min(confirmation + 1, 255)
     raise AssertionError(f"no COMMAND_ACK for {command}")
 
 
@@ -71,7 +86,10 @@ def test_the_daemon_waits_on_the_ground_and_takes_command_above_the_minimum(
     scenario = tmp_path / "ground.toml"
     scenario.write_text(GROUND_SCENARIO)
     daemon = DaemonProcess(tmp_path, "--gcs-behaviour", "step_response", "--gcs-start-s", "1",
-                           "--steps=10,0,5", "--safety-min-altitude-m", str(MIN_ALTITUDE_M))
+                           "--steps=10,0,5", "--safety-min-altitude-m", str(MIN_ALTITUDE_M),
+                           # Each reason once, however long the wall clock lets the vehicle's
+                           # clock run before the test arms it (the repeat is tested as a rule).
+                           "--safety-repeat-s", "3600")
     operator_port = _free_port()
     operator = mavutil.mavlink_connection(f"udpin:127.0.0.1:{operator_port}",
                                           source_system=254, source_component=190)
@@ -80,7 +98,7 @@ def test_the_daemon_waits_on_the_ground_and_takes_command_above_the_minimum(
         daemon.wait_for("event=started", 60.0)
         sitl = sitl_lockstep(scenario, [f"udpout:127.0.0.1:{daemon.port}",
                                         f"udpout:127.0.0.1:{operator_port}"], tmp_path / "r",
-                             speedup=5.0)
+                             speedup=3.0)
         daemon.wait_for("event=take_command_waiting reason=disarmed", 60.0)
         # Disarmed for a while: the reason is said once, and nothing is asked of the vehicle.
         time.sleep(3.0)
