@@ -20,6 +20,7 @@ the mission's end), worded as ArduPlane words them:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from sitl.mission import (
@@ -45,22 +46,25 @@ EKF_TEXTS: tuple[tuple[float, str], ...] = (
 """(boot time s, text): the EKF's start-up messages, on the sim clock."""
 
 
+ITEM_TYPE_NAMES: Mapping[type[object], str] = {
+    NavTakeoff: "Takeoff",
+    NavLand: "Land",
+    NavWaypoint: "WP",
+    NavLoiterTurns: "LoitTurns",
+    NavLoiterTime: "LoitTime",
+    NavLoiterUnlimited: "LoitUnlim",
+    DoJump: "Jump",
+}
+"""Mission item class -> AP_Mission's short name of its command (`Mission_Command::type()`)."""
+
+
 def item_type_name(item: MissionItem) -> str:
-    """AP_Mission's short name of a mission command."""
-    if isinstance(item, NavTakeoff):
-        return "Takeoff"
-    if isinstance(item, NavLand):
-        return "Land"
-    if isinstance(item, NavWaypoint):
-        return "WP"
-    if isinstance(item, NavLoiterTurns):
-        return "LoitTurns"
-    if isinstance(item, NavLoiterTime):
-        return "LoitTime"
-    if isinstance(item, NavLoiterUnlimited):
-        return "LoitUnlim"
-    if isinstance(item, DoJump):
-        return "Jump"
+    """AP_Mission's short name of a mission command: that of the item's nearest class in
+    `ITEM_TYPE_NAMES` (a NavTakeoff and a NavLand are NavWaypoints too), else the class name."""
+    for cls in type(item).__mro__:
+        name = ITEM_TYPE_NAMES.get(cls)
+        if name is not None:
+            return name
     return type(item).__name__
 
 
