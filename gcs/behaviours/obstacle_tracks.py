@@ -403,6 +403,19 @@ class ObstacleTracker:
         out.sort(key=lambda t: t.range_m)
         return out
 
+    def track_covariances(self) -> dict[int, FloatArray]:
+        """track id -> its filter's (range, bearing) covariance now, for every live track with
+        an estimate (`tracks()` hands out the range sigma only): a snapshot for displays, of
+        read-only copies, so that nothing done to it reaches the filters."""
+        out: dict[int, FloatArray] = {}
+        for track in self._tracks:
+            est = track.filter.estimate()
+            if est is not None:
+                cov = np.array(est.covariance, dtype=float)
+                cov.setflags(write=False)
+                out[track.track_id] = cov
+        return out
+
 
 def ray_circle_depth_m(bearing_rad: FloatArray, centre_range_m: float, centre_bearing_rad: float,
                        radius_m: float) -> FloatArray:

@@ -160,6 +160,11 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self.orbits = 0
         self._no_free_orbit_reported = False
 
+    @property
+    def reason(self) -> str:
+        """Why the path flown now was chosen ('' before the first path)."""
+        return self._reason
+
     @classmethod
     def from_config(cls, config: GcsConfig) -> ScanningBehaviour:
         """From [gcs] gains turn_radius_m, max_deviation_deg, circles_ahead, laser_range_m,

@@ -88,6 +88,11 @@ class VisionAvoidance:
         self._legs: list[tuple[float, float, float, float]] | None = None
         self._roll_rad = 0.0
 
+    @property
+    def reason(self) -> str:
+        """Why the behaviour does what it does now (its last decision's reason)."""
+        return self._reason
+
     # -- Behaviour protocol ----------------------------------------------------------
 
     def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gcs.behaviours.obstacle_tracks import ObstacleTracker
 from gcs.link_health import vehicle_safety
 from gcs.setpoints import CommandState
 from vision.frames import euler_from_quaternion
@@ -177,17 +178,6 @@ def _estimate(source: str, ident: int, range_m: float, bearing_rad: float, look_
     return out
 
 
-def _track_covariances(tracker: Any) -> dict[int, np.ndarray]:
-    """track id -> its filter's (range, bearing) covariance. `tracks()` hands out the range
-    sigma only, so the filters are read where the tracker keeps them."""
-    out: dict[int, np.ndarray] = {}
-    for track in getattr(tracker, "_tracks", ()):
-        est = track.filter.estimate()
-        if est is not None:
-            out[int(track.track_id)] = np.asarray(est.covariance, dtype=float)
-    return out
-
-
 def estimates(session: VehicleSession,
               own: tuple[float, float, float, float] | None) -> list[dict[str, Any]]:
     """The pipeline's OOSM-EKF estimate and the behaviour's obstacle tracks (if it has a
@@ -201,10 +191,9 @@ def estimates(session: VehicleSession,
                              azimuth + est.bearing_rad, np.asarray(est.covariance), own,
                              {"time_s": _finite(est.time_s, 3)}))
     tracker = getattr(session.behaviour, "tracker", None)
-    tracks = getattr(tracker, "tracks", None)
-    if callable(tracks):
-        covs = _track_covariances(tracker)
-        for t in tracks():
+    if isinstance(tracker, ObstacleTracker):
+        covs = tracker.track_covariances()
+        for t in tracker.tracks():
             cov = covs.get(int(t.track_id), np.diag([t.range_std_m**2, 0.0]))
             out.append(_estimate("track", int(t.track_id), t.range_m, t.bearing_rad,
                                  t.bearing_rad, cov, own,
@@ -215,11 +204,9 @@ def estimates(session: VehicleSession,
 
 
 def behaviour_reason(behaviour: object) -> str:
-    """Why the behaviour does what it does now: its decision reason when it keeps one (the
-    avoidance and laser behaviours hold it as ``_reason``), else ''."""
-    reason = getattr(behaviour, "reason", None)
-    if not isinstance(reason, str):
-        reason = getattr(behaviour, "_reason", "")
+    """Why the behaviour does what it does now: its ``reason`` when it keeps one (the vision
+    avoidance and scanning behaviours), else ''."""
+    reason = getattr(behaviour, "reason", "")
     return reason if isinstance(reason, str) else ""
 
 

@@ -1,5 +1,6 @@
 """The web view's geometry: a polar estimate's covariance carried to north/east, its
-ellipse, the time to collision, the clearance to the true obstacles."""
+ellipse, the time to collision, the clearance to the true obstacles; and what it shows of a
+behaviour's obstacle tracks and decision reason."""
 
 from __future__ import annotations
 
@@ -10,13 +11,25 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs.behaviours import create_behaviour
+from gcs.behaviours.obstacle_tracks import FrameObstacle
+from gcs.behaviours.scanning_behaviour import ScanningBehaviour
+from gcs.behaviours.vision_avoidance import VisionAvoidance
+from gcs.config_schema import GcsConfig
+from gcs.pipeline import Pipeline, PipelineConfig
+from gcs.vehicle_session import VehicleSession
 from gcs.web.snapshot import (
     SceneObstacle,
     WebScene,
+    behaviour_reason,
     covariance_ne,
     ellipse,
+    estimates,
     time_to_collision_s,
 )
+from tests.gcs.test_laser_avoidance import _home as laser_home
+from tests.gcs.test_laser_avoidance import _item as laser_item
+from vision.messages import InertialSample
 
 
 @settings(max_examples=50, deadline=None)
@@ -73,3 +86,66 @@ def test_scene_reads_a_scenario_by_attribute() -> None:
     first = scene.obstacles[0]
     assert (first.north_m, first.east_m, first.radius_m) == (250.0, 0.0, 5.0)
     assert scene.as_json()["obstacles"][0]["shape"] == "cylinder"
+
+
+def _tracking_session() -> tuple[VehicleSession, VisionAvoidance]:
+    """A single_obstacle behaviour in a pipeline whose tracker has followed two posts ahead
+    (one 150 m off, one 400 m off) for 3 s of straight flight at 22 m/s."""
+    behaviour = create_behaviour(GcsConfig(behaviour="single_obstacle", gains={
+        "width_px": 320.0, "height_px": 240.0, "hfov_deg": 60.0, "obstacle_radius_m": 5.0}))
+    assert isinstance(behaviour, VisionAvoidance)
+    tracker = behaviour.tracker
+
+    def patch(time_s: float, range_m: float, bearing_rad: float) -> FrameObstacle:
+        half = math.asin(5.0 / range_m)
+        return FrameObstacle(time_s, bearing_rad - half, bearing_rad + half, -0.3, 0.5,
+                             False, False, True, True, 40.0, round(2e4 * half))
+
+    for k in range(150):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            capture = t - 0.33
+            tracker.add_frame([patch(capture, 400.0 - 22.0 * capture, 0.09),
+                               patch(capture, 150.0 - 22.0 * capture, -0.05)])
+    return VehicleSession(1, behaviour, Pipeline(PipelineConfig(), behaviour)), behaviour
+
+
+def test_the_view_shows_each_track_with_its_filters_covariance_and_the_reason() -> None:
+    session, behaviour = _tracking_session()
+    covariances = behaviour.tracker.track_covariances()
+    tracks = behaviour.tracker.tracks()
+    assert len(tracks) == 2 and covariances.keys() == {t.track_id for t in tracks}
+    shown = estimates(session, (0.0, 0.0, 0.0, 22.0))
+    assert [e["source"] for e in shown] == ["track", "track"]  # no pipeline estimate yet
+    for e, t in zip(shown, tracks, strict=True):
+        assert e["id"] == t.track_id and e["range_m"] == pytest.approx(t.range_m, abs=0.01)
+        cov = covariances[t.track_id]
+        assert cov.shape == (2, 2) and cov[0, 0] == pytest.approx(t.range_std_m**2)
+        np.testing.assert_allclose(e["covariance_rb"], cov, rtol=0.0, atol=1e-6)
+        assert e["range_std_m"] == pytest.approx(t.range_std_m, abs=0.01)
+    assert behaviour_reason(session.behaviour) == behaviour.reason == "no obstacle"
+    assert behaviour_reason(object()) == ""
+
+
+def test_the_tracks_covariances_are_a_read_only_snapshot() -> None:
+    _, behaviour = _tracking_session()
+    tracker = behaviour.tracker
+    snapshot = tracker.track_covariances()
+    before = {k: v.copy() for k, v in snapshot.items()}
+    some = next(iter(snapshot.values()))
+    with pytest.raises(ValueError, match="read-only"):
+        some[0, 0] = 0.0
+    snapshot.clear()
+    again = tracker.track_covariances()
+    assert again.keys() == before.keys()
+    for k, v in before.items():
+        np.testing.assert_array_equal(again[k], v)
+
+
+def test_the_view_shows_the_scanning_behaviours_reason_for_its_path() -> None:
+    behaviour = create_behaviour(GcsConfig(behaviour="scanning"))
+    assert isinstance(behaviour, ScanningBehaviour)
+    assert behaviour_reason(behaviour) == ""
+    behaviour.mission_downloaded([laser_home(), laser_item(600.0, 0.0)])
+    assert behaviour_reason(behaviour) == behaviour.reason == "scanning path of the mission"
