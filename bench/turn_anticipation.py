@@ -9,77 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flighttest.turn_scenarios import corner_scenario, polygon_scenario
 from sitl.scenario import parse_scenario
 from sitl.simulation import Simulation
-
-
-def corner_scenario(turn_deg: float, airspeed_mps: float, wind_mps: float, wind_from_deg: float,
-                    seed: int, pass_by_m: float = 0.0, leg_m: float = 500.0) -> str:
-    """Two legs meeting at the origin with a change of direction of `turn_deg` (to the right),
-    flown from a start 100 m before the first leg; the mission ends in a loiter."""
-    out = math.radians(turn_deg)
-    return f"""
-name = "corner"
-duration_s = 600
-seed = {seed}
-[aircraft]
-model = "6dof"
-airspeed_mps = {airspeed_mps}
-altitude_m = 100.0
-north_m = {-leg_m - 100.0}
-[wind]
-speed_mps = {wind_mps}
-from_deg = {wind_from_deg}
-gusts = "light"
-[mission]
-end_action = "loiter"
-[[waypoints]]
-north_m = {-leg_m}
-east_m = 0.0
-altitude_m = 100.0
-[[waypoints]]
-north_m = 0.0
-east_m = 0.0
-altitude_m = 100.0
-pass_by_m = {pass_by_m}
-[[waypoints]]
-north_m = {leg_m * math.cos(out):.3f}
-east_m = {leg_m * math.sin(out):.3f}
-altitude_m = 100.0
-"""
-
-
-def polygon_scenario(sides: int, radius_m: float, airspeed_mps: float, wind_mps: float,
-                     wind_from_deg: float, seed: int) -> str:
-    """A regular polygon flown clockwise in a loop, the aircraft starting on its last vertex
-    heading for the first."""
-    points = [(radius_m * math.cos(2 * math.pi * k / sides),
-               radius_m * math.sin(2 * math.pi * k / sides)) for k in range(sides)]
-    start_n, start_e = points[-1]
-    heading = math.degrees(math.atan2(points[0][1] - start_e, points[0][0] - start_n))
-    waypoints = "".join(
-        f"\n[[waypoints]]\nnorth_m = {n:.3f}\neast_m = {e:.3f}\naltitude_m = 100.0\n"
-        for n, e in points)
-    return f"""
-name = "polygon"
-duration_s = 600
-seed = {seed}
-[aircraft]
-model = "6dof"
-airspeed_mps = {airspeed_mps}
-altitude_m = 100.0
-north_m = {start_n:.3f}
-east_m = {start_e:.3f}
-heading_deg = {heading:.3f}
-[wind]
-speed_mps = {wind_mps}
-from_deg = {wind_from_deg}
-gusts = "light"
-{waypoints}
-"""
 
 
 def fly_corner(turn_deg: float, airspeed_mps: float, wind_mps: float, wind_from_deg: float,
