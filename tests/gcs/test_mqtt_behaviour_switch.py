@@ -12,19 +12,20 @@ import json
 import math
 import signal
 import subprocess
-import sys
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from flighttest.fly import free_udp_port
-from gcs.config import build_config
+from gcs.config import DaemonConfig, build_config
 from gcs.daemon import Daemon
 from gcs.replay import replay_tlog
 from gcs.setpoints import CommandState
 from gcs.tlog import read_tlog
-from tests.gcs.conftest import write_scenario
+from tests.gcs.conftest import sitl_process, write_scenario
 from tests.gcs.mosquitto_broker import MosquittoBroker, mosquitto_available
 from tests.gcs.synthetic_vehicle import roll_of
 from tests.gcs.test_mqtt import PREFIX, _operator, _wait
@@ -40,6 +41,71 @@ FOLLOW_MARGIN_RAD = math.radians(4.0)
 """How far outside [roll at takeover, setpoint] the roll may go right after takeover (the
 SITL's roll loop settles without overshoot; its guided loiter would bank to ROLL_LIMIT_DEG,
 35 deg in this scenario)."""
+
+
+@dataclass
+class SwitchFlight:
+    """A daemon on `broker` (its [gcs] table given) and the `sitl run` process it flies,
+    MAVLink over UDP loopback at 4x speed; the daemon's tlog at `tlog`, the SITL's report in
+    `report_dir`."""
+
+    broker: MosquittoBroker
+    config: DaemonConfig
+    daemon: Daemon
+    run: asyncio.Task[dict[str, Any]]
+    sitl: subprocess.Popen[bytes]
+    tlog: Path
+    report_dir: Path
+
+    async def stop(self) -> dict[str, Any]:
+        """Stop the daemon (its report), then the SITL (it writes its report on SIGINT)."""
+        self.daemon.request_stop("test")
+        try:
+            return await asyncio.wait_for(self.run, 30.0)
+        finally:
+            await self.close()
+
+    async def close(self) -> None:
+        """Stop whatever still runs, a failed test's flight too."""
+        if not self.run.done():
+            self.daemon.request_stop("test")
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.run, 30.0)
+        if self.sitl.poll() is None:
+            self.sitl.send_signal(signal.SIGINT)
+        self.sitl.wait(timeout=30)
+        if self.sitl.stderr is not None:
+            self.sitl.stderr.close()
+
+
+StartFlight = Callable[[dict[str, Any]], Awaitable[SwitchFlight]]
+"""The `switch_flight` fixture: start(gcs table) -> its SwitchFlight."""
+
+
+@pytest.fixture
+async def switch_flight(tmp_path: Path, broker: MosquittoBroker) -> AsyncIterator[StartFlight]:
+    """start(gcs table) -> a SwitchFlight on the conftest's 300 s kinematic scenario, the
+    daemon started before the SITL; whatever is left running is stopped afterwards."""
+    flights: list[SwitchFlight] = []
+
+    async def start(gcs: dict[str, Any]) -> SwitchFlight:
+        scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
+        port = free_udp_port()
+        tlog = tmp_path / "flight.tlog"
+        config = build_config(
+            {"gcs": gcs},
+            [{"connect": [f"udpin:127.0.0.1:{port}"], "tlog": str(tlog), "mqtt": broker.url,
+              "mqtt_prefix": PREFIX, "mqtt_gcs_id": "g1"}])
+        daemon = Daemon(config)
+        run = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        await daemon.wait_started()
+        sitl = sitl_process(scenario, port, tmp_path / "r", speedup=4.0)
+        flights.append(SwitchFlight(broker, config, daemon, run, sitl, tlog, tmp_path / "r"))
+        return flights[-1]
+
+    yield start
+    for flight in flights:
+        await flight.close()
 
 
 def _takeover_excursions(tlog: Path, window_s: float = 2.0) -> list[float]:
@@ -71,102 +137,76 @@ def _takeover_excursions(tlog: Path, window_s: float = 2.0) -> list[float]:
 
 
 async def test_operator_switches_behaviours_on_a_sitl_through_mosquitto(
-        tmp_path: Path) -> None:
-    scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
-    port = free_udp_port()
-    tlog = tmp_path / "flight.tlog"
-    with MosquittoBroker(tmp_path) as broker:
-        config = build_config(
-            {"gcs": {"behaviour": "none"}},
-            [{"connect": [f"udpin:127.0.0.1:{port}"], "tlog": str(tlog), "mqtt": broker.url,
-              "mqtt_prefix": PREFIX, "mqtt_gcs_id": "g1"}])
-        daemon = Daemon(config)
-        run = asyncio.create_task(daemon.run(install_signal_handlers=False))
-        await daemon.wait_started()
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
-             f"udpout:127.0.0.1:{port}", "--speedup", "4", "--report-dir", str(tmp_path / "r")],
-            cwd=Path(__file__).resolve().parents[2], stdin=subprocess.DEVNULL,
-            stderr=subprocess.PIPE)
-        try:
-            async with _operator(broker.port) as op:
-                def reply(request_id: str) -> Any:
-                    return next((r for r in op.on("/1/reply") if r["id"] == request_id), None)
+        switch_flight: StartFlight) -> None:
+    flight = await switch_flight({"behaviour": "none"})
+    daemon = flight.daemon
+    async with _operator(flight.broker.port) as op:
+        def reply(request_id: str) -> Any:
+            return next((r for r in op.on("/1/reply") if r["id"] == request_id), None)
 
-                async def ask(request_id: str, args: dict[str, Any],
-                              command: str = "start_behaviour") -> Any:
-                    await op.send(1, {"id": request_id, "command": command, "args": args})
-                    return await op.wait(lambda: reply(request_id), 20.0)
+        async def ask(request_id: str, args: dict[str, Any],
+                      command: str = "start_behaviour") -> Any:
+            await op.send(1, {"id": request_id, "command": command, "args": args})
+            return await op.wait(lambda: reply(request_id), 20.0)
 
-                await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
-                await op.wait(lambda: op.on("/1/telemetry"), 20.0)
-                pipeline = daemon.pipeline
+        await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
+        await op.wait(lambda: op.on("/1/telemetry"), 20.0)
+        pipeline = daemon.pipeline
 
-                bad = await ask("bad-name", {"behaviour": "orbit"})
-                assert bad["accepted"] is False
-                assert "orbit" in bad["reason"] and "step_response" in bad["reason"]
-                bad = await ask("bad-gain", {"behaviour": "step_response",
-                                             "gains": {"k_psi": 2.0},
-                                             "steps": [{"roll_deg": 10, "hold_s": 5}]})
-                assert bad["accepted"] is False and "unknown gain" in bad["reason"]
-                bad = await ask("bad-steps", {"behaviour": "step_response"})
-                assert bad["accepted"] is False and "at least one step" in bad["reason"]
-                assert daemon.behaviour.name == "none"
-                assert pipeline.modes.state is CommandState.AUTOPILOT
+        bad = await ask("bad-name", {"behaviour": "orbit"})
+        assert bad["accepted"] is False
+        assert "orbit" in bad["reason"] and "step_response" in bad["reason"]
+        bad = await ask("bad-gain", {"behaviour": "step_response",
+                                     "gains": {"k_psi": 2.0},
+                                     "steps": [{"roll_deg": 10, "hold_s": 5}]})
+        assert bad["accepted"] is False and "unknown gain" in bad["reason"]
+        bad = await ask("bad-steps", {"behaviour": "step_response"})
+        assert bad["accepted"] is False and "at least one step" in bad["reason"]
+        assert daemon.behaviour.name == "none"
+        assert pipeline.modes.state is CommandState.AUTOPILOT
 
-                started = await ask("start-1", {"behaviour": "step_response",
-                                                "steps": [{"roll_deg": 10, "hold_s": 600}]})
-                assert started["accepted"] is True, started
-                assert started["result"]["replaced"] == "none"
-                assert started["result"]["new_instance"] is True
-                await _wait(lambda: pipeline.modes.in_command, 20.0)
-                await op.wait(lambda: [t for t in op.on("/1/telemetry")
-                                       if t.get("mode") == "GUIDED"], 20.0)
-                streamed = pipeline.stats.setpoints_sent
-                t_guided = pipeline.vehicle_time_s or 0.0
-                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_guided + 3.0, 20.0)
-                assert pipeline.stats.setpoints_sent > streamed + 50
-                assert op.on("/1/setpoint")
+        started = await ask("start-1", {"behaviour": "step_response",
+                                        "steps": [{"roll_deg": 10, "hold_s": 600}]})
+        assert started["accepted"] is True, started
+        assert started["result"]["replaced"] == "none"
+        assert started["result"]["new_instance"] is True
+        await _wait(lambda: pipeline.modes.in_command, 20.0)
+        await op.wait(lambda: [t for t in op.on("/1/telemetry")
+                               if t.get("mode") == "GUIDED"], 20.0)
+        streamed = pipeline.stats.setpoints_sent
+        t_guided = pipeline.vehicle_time_s or 0.0
+        await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_guided + 3.0, 20.0)
+        assert pipeline.stats.setpoints_sent > streamed + 50
+        assert op.on("/1/setpoint")
 
-                stopped = await ask("stop-1", {}, "stop_behaviour")
-                assert stopped["accepted"] is True
-                assert stopped["result"]["stopped"] == "step_response"
-                await _wait(lambda: pipeline.modes.state is CommandState.AUTOPILOT, 20.0)
-                await op.wait(lambda: [t for t in op.on("/1/telemetry")[-3:]
-                                       if t.get("mode") == "AUTO"], 20.0)
-                assert daemon.behaviour.name == "none"
-                first = daemon.vehicle_report(daemon.sessions[1])
-                assert first["behaviour"] == "none"
+        stopped = await ask("stop-1", {}, "stop_behaviour")
+        assert stopped["accepted"] is True
+        assert stopped["result"]["stopped"] == "step_response"
+        await _wait(lambda: pipeline.modes.state is CommandState.AUTOPILOT, 20.0)
+        await op.wait(lambda: [t for t in op.on("/1/telemetry")[-3:]
+                               if t.get("mode") == "AUTO"], 20.0)
+        assert daemon.behaviour.name == "none"
+        first = daemon.vehicle_report(daemon.sessions[1])
+        assert first["behaviour"] == "none"
 
-                again = await ask("start-2", {"behaviour": "step_response",
-                                              "steps": [{"roll_deg": -10, "hold_s": 600}]})
-                assert again["accepted"] is True and again["result"]["new_instance"] is True
-                await _wait(lambda: pipeline.modes.in_command, 20.0)
-                t_again = pipeline.vehicle_time_s or 0.0
-                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_again + 2.5, 20.0)
-                assert daemon.behaviour.name == "step_response"
-            daemon.request_stop("test")
-            report = await asyncio.wait_for(run, 30.0)
-        finally:
-            if not run.done():
-                daemon.request_stop("test")
-                with contextlib.suppress(Exception):
-                    await asyncio.wait_for(run, 30.0)
-            if sitl.poll() is None:
-                sitl.send_signal(signal.SIGINT)
-            sitl.wait(timeout=30)
-            if sitl.stderr is not None:
-                sitl.stderr.close()
+        again = await ask("start-2", {"behaviour": "step_response",
+                                      "steps": [{"roll_deg": -10, "hold_s": 600}]})
+        assert again["accepted"] is True and again["result"]["new_instance"] is True
+        await _wait(lambda: pipeline.modes.in_command, 20.0)
+        t_again = pipeline.vehicle_time_s or 0.0
+        await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t_again + 2.5, 20.0)
+        assert daemon.behaviour.name == "step_response"
+    report = await flight.stop()
     assert report["daemon"]["pipeline_errors"] == 0 and report["daemon"]["handed_back"]
-    sitl_report = json.loads((tmp_path / "r" / "report.json").read_text())
+    sitl_report = json.loads((flight.report_dir / "report.json").read_text())
     changes = [(c["from"], c["to"]) for c in sitl_report["mode_changes"]]
     assert changes == [("AUTO", "GUIDED"), ("GUIDED", "AUTO")] * 2
     # The setpoint is there when GUIDED begins: the roll heads for it at once.
-    excursions = _takeover_excursions(tlog)
+    excursions = _takeover_excursions(flight.tlog)
     assert len(excursions) == 2
     assert max(excursions) < FOLLOW_MARGIN_RAD, [math.degrees(e) for e in excursions]
     # The switches are in the tlog, so the replay reproduces every setpoint across them.
-    result = replay_tlog(tlog, config)
+    result = replay_tlog(flight.tlog, flight.config)
     assert result.identical, result.first_mismatch
     assert result.setpoints_logged > 100
 
@@ -180,56 +220,30 @@ TRACKING_ON_COMMAND = {
 
 
 async def test_replay_of_an_mqtt_track_target_run_reproduces_its_setpoints(
-        tmp_path: Path) -> None:
+        switch_flight: StartFlight) -> None:
     # The tracking behaviour waits for the operator; track_target (a ground point, the
     # vehicle's search point) makes it take command. The command is in the tlog, so a
     # replay does the same at the same point of the message sequence.
-    scenario = write_scenario(tmp_path / "s.toml", duration=300.0)
-    port = free_udp_port()
-    tlog = tmp_path / "flight.tlog"
-    with MosquittoBroker(tmp_path) as broker:
-        config = build_config(
-            {"gcs": TRACKING_ON_COMMAND},
-            [{"connect": [f"udpin:127.0.0.1:{port}"], "tlog": str(tlog), "mqtt": broker.url,
-              "mqtt_prefix": PREFIX, "mqtt_gcs_id": "g1"}])
-        daemon = Daemon(config)
-        run = asyncio.create_task(daemon.run(install_signal_handlers=False))
-        await daemon.wait_started()
-        sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
-             f"udpout:127.0.0.1:{port}", "--speedup", "4", "--report-dir", str(tmp_path / "r")],
-            cwd=Path(__file__).resolve().parents[2], stdin=subprocess.DEVNULL,
-            stderr=subprocess.PIPE)
-        try:
-            async with _operator(broker.port) as op:
-                await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
-                await op.wait(lambda: op.on("/1/telemetry"), 20.0)
-                pipeline = daemon.pipeline
-                t0 = pipeline.vehicle_time_s or 0.0
-                await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t0 + 2.0, 20.0)
-                assert pipeline.stats.setpoints_sent == 0  # waiting for the operator
-                link = daemon.vehicle_link(1)
-                assert link is not None and link.telemetry.position is not None
-                pos = link.telemetry.position
-                await op.send(1, {"id": "t1", "command": "track_target", "args": {
-                    "latitude_deg": pos.latitude_deg + 0.002,
-                    "longitude_deg": pos.longitude_deg}})
-                answer = await op.wait(lambda: next(
-                    (r for r in op.on("/1/reply") if r["id"] == "t1"), None), 20.0)
-                assert answer["accepted"] is True, answer
-                await _wait(lambda: pipeline.stats.setpoints_sent > 100, 30.0)
-            daemon.request_stop("test")
-            await asyncio.wait_for(run, 30.0)
-        finally:
-            if not run.done():
-                daemon.request_stop("test")
-                with contextlib.suppress(Exception):
-                    await asyncio.wait_for(run, 30.0)
-            if sitl.poll() is None:
-                sitl.send_signal(signal.SIGINT)
-            sitl.wait(timeout=30)
-            if sitl.stderr is not None:
-                sitl.stderr.close()
-    result = replay_tlog(tlog, config)
+    flight = await switch_flight(TRACKING_ON_COMMAND)
+    daemon = flight.daemon
+    async with _operator(flight.broker.port) as op:
+        await _wait(lambda: daemon.sessions[1].limits_read, 40.0)
+        await op.wait(lambda: op.on("/1/telemetry"), 20.0)
+        pipeline = daemon.pipeline
+        t0 = pipeline.vehicle_time_s or 0.0
+        await _wait(lambda: (pipeline.vehicle_time_s or 0.0) > t0 + 2.0, 20.0)
+        assert pipeline.stats.setpoints_sent == 0  # waiting for the operator
+        link = daemon.vehicle_link(1)
+        assert link is not None and link.telemetry.position is not None
+        pos = link.telemetry.position
+        await op.send(1, {"id": "t1", "command": "track_target", "args": {
+            "latitude_deg": pos.latitude_deg + 0.002,
+            "longitude_deg": pos.longitude_deg}})
+        answer = await op.wait(lambda: next(
+            (r for r in op.on("/1/reply") if r["id"] == "t1"), None), 20.0)
+        assert answer["accepted"] is True, answer
+        await _wait(lambda: pipeline.stats.setpoints_sent > 100, 30.0)
+    await flight.stop()
+    result = replay_tlog(flight.tlog, flight.config)
     assert result.setpoints_logged > 100
     assert result.identical, result.first_mismatch
