@@ -15,8 +15,9 @@ clearance (half its safety margin unless its [success] says otherwise), the alti
 above the floor, every waypoint due is reached, no NaN is sent, the estimate does not
 diverge.
 
-Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler); a tqdm
-bar on stderr shows progress, silent with --json. Printed per example: success rate,
+Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler) through
+the safety benches' front end (flighttest.safety_bench: a progress bar on stderr when stdout
+is a terminal, none with --json). Printed per example: success rate,
 contacts (clearance 0), the clearance distribution (min, p1, p5, p50), the estimator's RMSE
 and NEES, and the worst runs (name, clearance, causes); with --json one JSON object on the
 last line. Camera examples only: the laser examples fly another harness (gcs.laser_flight,
@@ -25,19 +26,29 @@ bench/laser_sweep.py).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flighttest.scenario import load_flight_scenario as load_scenario  # noqa: E402
-from flighttest.sweep import SweepOptions, randomised_scenario, run_one, summarise  # noqa: E402
-from flighttest.task_map import map_tasks  # noqa: E402
+from flighttest.safety_bench import (  # noqa: E402
+    append_json_line,
+    fly_example,
+    parse_safety_args,
+    print_example,
+    safety_parser,
+)
+from flighttest.scenario import load_flight_scenario  # noqa: E402
+from flighttest.sweep import (  # noqa: E402
+    SweepOptions,
+    prune_report_dirs,
+    randomised_scenario,
+    run_one,
+    summarise,
+)
 
 CAMERA_EXAMPLES = ("single_obstacles", "two_obstacles", "underpass")
 
@@ -45,33 +56,22 @@ CAMERA_EXAMPLES = ("single_obstacles", "two_obstacles", "underpass")
 def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str | None,
                   report_dir: Path | None, quiet: bool) -> dict[str, Any]:
     """The figures of one example's `runs` randomised flights."""
-    from tqdm import tqdm
-
-    scenario = load_scenario(ROOT / "examples" / f"{name}.toml")
+    scenario = load_flight_scenario(ROOT / "examples" / f"{name}.toml")
     options = SweepOptions(runs=runs, base_seed=seed)
     root = None if report_dir is None else str(report_dir / name)
     tasks = [(randomised_scenario(scenario, i, options), options, root) for i in range(runs)]
-    bar = tqdm(total=runs, desc=name, disable=quiet, file=sys.stderr)
     stream = None if report_dir is None else report_dir / f"{name}.runs.jsonl"
     if stream is not None:
         stream.parent.mkdir(parents=True, exist_ok=True)
         stream.unlink(missing_ok=True)
 
     def finished(index: int, result: dict[str, Any]) -> None:
-        bar.update(1)
-        if stream is not None:  # a campaign cut short still leaves its runs
-            with stream.open("a", encoding="utf-8") as fh:
-                fh.write(json.dumps({"index": index, **result}) + "\n")
+        if stream is not None:
+            append_json_line(stream, {"index": index, **result})
 
-    t0 = time.perf_counter()
-    try:
-        results = map_tasks(run_one, tasks, scheduler=scheduler, workers=workers,
-                            on_result=finished)
-    finally:
-        bar.close()
+    results, wall_s = fly_example(name, run_one, tasks, scheduler=scheduler, workers=workers,
+                                  quiet=quiet, on_run=finished)
     if report_dir is not None:
-        from flighttest.sweep import prune_report_dirs
-
         prune_report_dirs(results)
     summary = summarise(results)
     c = summary["min_clearance_m"]
@@ -90,46 +90,21 @@ def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str 
         "nees_mean_mean": summary["nees_mean_mean"],
         "worst_runs": summary["worst_runs"],
         "failed_runs": summary["failed_runs"],
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": wall_s,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--examples", default=",".join(CAMERA_EXAMPLES),
-                        help="comma-separated example names (camera examples)")
-    parser.add_argument("--runs", type=int, default=1000, help="flights per example")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--scheduler", default=None)
-    parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
+    parser = safety_parser(__doc__.split("\n\n")[0], "camera", CAMERA_EXAMPLES, 1000)
     parser.add_argument("--report-dir", type=Path, default=None,
                         help="<example>.runs.jsonl as runs finish, and the failed and the 5 "
                         "lowest-clearance runs' folders here")
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
-    names = [n.strip() for n in args.examples.split(",") if n.strip()]
-    unknown = [n for n in names if n not in CAMERA_EXAMPLES]
-    if unknown or args.runs < 1:
-        parser.error(f"--examples must name camera examples {CAMERA_EXAMPLES} and --runs "
-                     f"must be >= 1 (got {unknown}, {args.runs})")
+    args, names = parse_safety_args(parser, "camera", CAMERA_EXAMPLES, argv)
     figures = []
     for name in names:
-        f = bench_example(name, args.runs, args.seed, args.workers, args.scheduler,
-                          args.report_dir, quiet=args.json)
-        figures.append(f)
-        c = f["clearance_m"]
-
-        def fmt(v: float | None) -> str:
-            return "-" if v is None else f"{v:.2f}"
-
-        print(f"{name}: {f['successes']}/{f['runs']} succeeded "
-              f"({100.0 * (f['success_rate'] or 0.0):.1f} %), {f['contacts']} contacts; "
-              f"clearance (m) min {fmt(c['min'])} p1 {fmt(c['p1'])} p5 {fmt(c['p5'])} "
-              f"p50 {fmt(c['p50'])} (required {fmt(f['required_clearance_m'])})")
-        for w in f["worst_runs"]:
-            print(f"  worst {w['name']}: {fmt(w['min_clearance_m'])} m "
-                  f"{'; '.join(w['failures']) or 'success'}")
-        sys.stdout.flush()
+        figures.append(bench_example(name, args.runs, args.seed, args.workers, args.scheduler,
+                                     args.report_dir, quiet=args.json))
+        print_example(name, figures[-1])
     if args.json:
         print(json.dumps({"examples": figures}))
     return 0

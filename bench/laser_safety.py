@@ -13,8 +13,9 @@ and judged by `flighttest.laser_variants.fly_variant`: no contact of the wing-sp
 clearance >= half the behaviour's clearance margin, finite uploads, the goal reached where
 it is due.
 
-Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler); a tqdm
-bar on stderr shows progress, silent with --json. Printed per example: success rate,
+Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler) through
+the safety benches' front end (flighttest.safety_bench: a progress bar on stderr when stdout
+is a terminal, none with --json). Printed per example: success rate,
 contacts, the clearance distribution (min, p1, p5, p50) and the worst runs (name, seed,
 clearance, causes), and the same counts over the runs whose wind lies inside the turn
 envelope of the behaviour's radius (flighttest.laser_variants.turn_envelope_wind_mps); with
@@ -23,11 +24,9 @@ envelope of the behaviour's radius (flighttest.laser_variants.turn_envelope_wind
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
-import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -41,33 +40,29 @@ from flighttest.laser_variants import (  # noqa: E402
     randomised_laser_scenario,
     summarise_laser,
 )
+from flighttest.safety_bench import (  # noqa: E402
+    append_json_line,
+    fly_example,
+    parse_safety_args,
+    print_example,
+    safety_parser,
+)
 from flighttest.scenario import load_flight_scenario  # noqa: E402
-from flighttest.task_map import map_tasks  # noqa: E402
 
 
 def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str | None,
                   runs_file: Path | None, quiet: bool) -> dict[str, Any]:
     """The figures of one example's `runs` randomised flights."""
-    from tqdm import tqdm
-
     scenario = load_flight_scenario(ROOT / "examples" / f"{name}.toml")
     tasks = [randomised_laser_scenario(name, scenario, i, seed) for i in range(runs)]
-    bar = tqdm(total=runs, desc=name, disable=quiet, file=sys.stderr)
 
     def finished(index: int, result: dict[str, Any]) -> None:
-        bar.update(1)
-        if runs_file is not None:  # a campaign cut short still leaves its runs
-            with runs_file.open("a", encoding="utf-8") as fh:
-                fh.write(json.dumps(result) + "\n")
+        if runs_file is not None:
+            append_json_line(runs_file, result)
 
-    t0 = time.perf_counter()
-    try:
-        results = map_tasks(fly_variant, tasks, scheduler=scheduler, workers=workers,
-                            on_result=finished)
-    finally:
-        bar.close()
-    return {"example": name, "base_seed": seed, **summarise_laser(results),
-            "wall_s": time.perf_counter() - t0}
+    results, wall_s = fly_example(name, fly_variant, tasks, scheduler=scheduler,
+                                  workers=workers, quiet=quiet, on_run=finished)
+    return {"example": name, "base_seed": seed, **summarise_laser(results), "wall_s": wall_s}
 
 
 def _commit() -> str:
@@ -77,22 +72,10 @@ def _commit() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--examples", default=",".join(LASER_EXAMPLES),
-                        help="comma-separated laser example names")
-    parser.add_argument("--runs", type=int, default=100, help="flights per example")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--scheduler", default=None)
-    parser.add_argument("--seed", type=int, default=0, help="base seed of the randomisation")
+    parser = safety_parser(__doc__.split("\n\n")[0], "laser", LASER_EXAMPLES, 100)
     parser.add_argument("--runs-file", type=Path, default=None,
                         help="append each finished run here as one JSON line")
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
-    names = [n.strip() for n in args.examples.split(",") if n.strip()]
-    unknown = [n for n in names if n not in LASER_EXAMPLES]
-    if unknown or not names or args.runs < 1 or args.workers < 0:
-        parser.error(f"--examples must name laser examples {LASER_EXAMPLES}, --runs must be "
-                     f">= 1 and --workers >= 0 (got {unknown}, {args.runs}, {args.workers})")
+    args, names = parse_safety_args(parser, "laser", LASER_EXAMPLES, argv)
     if args.runs_file is not None:
         args.runs_file.parent.mkdir(parents=True, exist_ok=True)
         args.runs_file.unlink(missing_ok=True)
@@ -101,23 +84,10 @@ def main(argv: list[str] | None = None) -> int:
         f = bench_example(name, args.runs, args.seed, args.workers, args.scheduler,
                           args.runs_file, quiet=args.json)
         figures.append(f)
-        c = f["clearance_m"]
-
-        def fmt(v: float | None) -> str:
-            return "-" if v is None else f"{v:.2f}"
-
-        print(f"{name}: {f['successes']}/{f['runs']} succeeded "
-              f"({100.0 * (f['success_rate'] or 0.0):.1f} %), {f['contacts']} contacts; "
-              f"clearance (m) min {fmt(c['min'])} p1 {fmt(c['p1'])} p5 {fmt(c['p5'])} "
-              f"p50 {fmt(c['p50'])} (required {fmt(f['required_clearance_m'])}); goal reached "
-              f"{f['goal_reached_when_due']}/{f['goal_due']} where due; within the turn "
-              f"envelope's wind: {f['in_turn_envelope']['successes']}/"
-              f"{f['in_turn_envelope']['runs']} succeeded, "
-              f"{f['in_turn_envelope']['contacts']} contacts")
-        for w in f["worst_runs"]:
-            print(f"  worst {w['name']} (seed {w['seed']}): {fmt(w['min_clearance_m'])} m "
-                  f"{'; '.join(w['failures']) or 'success'}")
-        sys.stdout.flush()
+        envelope = f["in_turn_envelope"]
+        print_example(name, f, f"; goal reached {f['goal_reached_when_due']}/{f['goal_due']} "
+                      f"where due; within the turn envelope's wind: {envelope['successes']}/"
+                      f"{envelope['runs']} succeeded, {envelope['contacts']} contacts")
     if args.json:
         print(json.dumps({"examples": figures, "commit": _commit(),
                           "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")}))
