@@ -8,6 +8,26 @@ from __future__ import annotations
 import math
 
 
+def _scenario(name: str, seed: int, airspeed_mps: float, start: str, wind_mps: float,
+              wind_from_deg: float, rest: str) -> str:
+    """The TOML both scenarios share: the 6-DOF at `airspeed_mps` and 100 m from `start`
+    (its position lines), the wind with light gusts, then `rest` (mission and waypoints)."""
+    return f"""
+name = "{name}"
+duration_s = 600
+seed = {seed}
+[aircraft]
+model = "6dof"
+airspeed_mps = {airspeed_mps}
+altitude_m = 100.0
+{start}
+[wind]
+speed_mps = {wind_mps}
+from_deg = {wind_from_deg}
+gusts = "light"
+{rest}"""
+
+
 def corner_scenario(turn_deg: float, airspeed_mps: float, wind_mps: float, wind_from_deg: float,
                     seed: int, pass_by_m: float = 0.0, leg_m: float = 500.0,
                     lead_in_m: float = 100.0) -> str:
@@ -16,20 +36,8 @@ def corner_scenario(turn_deg: float, airspeed_mps: float, wind_mps: float, wind_
     has `pass_by_m` (NAV_WAYPOINT param3: > 0 flies through it); the mission ends in a
     loiter."""
     out = math.radians(turn_deg)
-    return f"""
-name = "corner"
-duration_s = 600
-seed = {seed}
-[aircraft]
-model = "6dof"
-airspeed_mps = {airspeed_mps}
-altitude_m = 100.0
-north_m = {-leg_m - lead_in_m}
-[wind]
-speed_mps = {wind_mps}
-from_deg = {wind_from_deg}
-gusts = "light"
-[mission]
+    return _scenario("corner", seed, airspeed_mps, f"north_m = {-leg_m - lead_in_m}", wind_mps,
+                     wind_from_deg, f"""[mission]
 end_action = "loiter"
 [[waypoints]]
 north_m = {-leg_m}
@@ -44,7 +52,7 @@ pass_by_m = {pass_by_m}
 north_m = {leg_m * math.cos(out):.3f}
 east_m = {leg_m * math.sin(out):.3f}
 altitude_m = 100.0
-"""
+""")
 
 
 def polygon_scenario(sides: int, radius_m: float, airspeed_mps: float, wind_mps: float,
@@ -59,20 +67,6 @@ def polygon_scenario(sides: int, radius_m: float, airspeed_mps: float, wind_mps:
     waypoints = "".join(
         f"\n[[waypoints]]\nnorth_m = {n:.3f}\neast_m = {e:.3f}\naltitude_m = 100.0\n"
         f"pass_by_m = {pass_by_m}\n" for n, e in points)
-    return f"""
-name = "polygon"
-duration_s = 600
-seed = {seed}
-[aircraft]
-model = "6dof"
-airspeed_mps = {airspeed_mps}
-altitude_m = 100.0
-north_m = {start_n:.3f}
-east_m = {start_e:.3f}
-heading_deg = {heading:.3f}
-[wind]
-speed_mps = {wind_mps}
-from_deg = {wind_from_deg}
-gusts = "light"
-{waypoints}
-"""
+    return _scenario("polygon", seed, airspeed_mps,
+                     f"north_m = {start_n:.3f}\neast_m = {start_e:.3f}\n"
+                     f"heading_deg = {heading:.3f}", wind_mps, wind_from_deg, waypoints + "\n")
