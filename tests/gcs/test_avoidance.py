@@ -23,7 +23,6 @@ from gcs.behaviours import BehaviourInputs, create_behaviour
 from gcs.behaviours.avoidance_gains import AvoidanceGains
 from gcs.behaviours.edge_avoidance import SingleObstacleBehaviour
 from gcs.behaviours.obstacle_tracks import (
-    FrameObstacle,
     ObstacleTracker,
     TrackerConfig,
     frame_obstacles,
@@ -36,10 +35,10 @@ from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Tel
 from gcs.video_receiver import CapturePosition, ReceivedFrame
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.world import Cylinder, World
+from tests.gcs.post_sightings import fly_past_posts
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
-from vision.messages import InertialSample
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SPEC = CameraSpec(160, 120, math.radians(60.0), 0.0, 0.0)
@@ -470,20 +469,7 @@ def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
     # flew into it believing it 500 m away.
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
-
-    def patch(time_s: float, range_m: float, bearing_rad: float) -> FrameObstacle:
-        half = math.asin(5.0 / range_m)
-        return FrameObstacle(time_s, bearing_rad - half, bearing_rad + half, -0.3, 0.5,
-                             False, False, True, True, 40.0, round(2e4 * half))
-
-    for k in range(200):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0 and t >= 0.4:
-            capture = t - 0.33
-            far = patch(capture, 520.0 - 22.0 * capture, 0.09)
-            near = [] if t < 2.0 else [patch(capture, 120.0 - 22.0 * capture, 0.0)]
-            tracker.add_frame([far, *near])
+    fly_past_posts(tracker, [(520.0, 0.09, 0.0), (120.0, 0.0, 2.0)], 200)  # near from 2 s
     tracks = {t.track_id: t.range_m for t in tracker.tracks()}
     assert tracks.keys() == {0, 1}
     assert tracks[0] > 300.0  # the far post's track, started first, still on the far post

@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.behaviours import create_behaviour
-from gcs.behaviours.obstacle_tracks import FrameObstacle
 from gcs.behaviours.scanning_behaviour import ScanningBehaviour
 from gcs.behaviours.vision_avoidance import VisionAvoidance
 from gcs.config_schema import GcsConfig
@@ -27,9 +26,9 @@ from gcs.web.snapshot import (
     estimates,
     time_to_collision_s,
 )
+from tests.gcs.post_sightings import fly_past_posts
 from tests.gcs.test_laser_avoidance import _home as laser_home
 from tests.gcs.test_laser_avoidance import _item as laser_item
-from vision.messages import InertialSample
 
 
 @settings(max_examples=50, deadline=None)
@@ -94,20 +93,7 @@ def _tracking_session() -> tuple[VehicleSession, VisionAvoidance]:
     behaviour = create_behaviour(GcsConfig(behaviour="single_obstacle", gains={
         "width_px": 320.0, "height_px": 240.0, "hfov_deg": 60.0, "obstacle_radius_m": 5.0}))
     assert isinstance(behaviour, VisionAvoidance)
-    tracker = behaviour.tracker
-
-    def patch(time_s: float, range_m: float, bearing_rad: float) -> FrameObstacle:
-        half = math.asin(5.0 / range_m)
-        return FrameObstacle(time_s, bearing_rad - half, bearing_rad + half, -0.3, 0.5,
-                             False, False, True, True, 40.0, round(2e4 * half))
-
-    for k in range(150):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0 and t >= 0.4:
-            capture = t - 0.33
-            tracker.add_frame([patch(capture, 400.0 - 22.0 * capture, 0.09),
-                               patch(capture, 150.0 - 22.0 * capture, -0.05)])
+    fly_past_posts(behaviour.tracker, [(400.0, 0.09, 0.0), (150.0, -0.05, 0.0)], 150)
     return VehicleSession(1, behaviour, Pipeline(PipelineConfig(), behaviour)), behaviour
 
 
