@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -147,7 +148,21 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
     """Fly `scenario` with its [gcs] behaviour in the loop (module docstring); the report.
 
     ValueError for a scenario that cannot be flown this way (no front camera, bad [gcs]).
+    OpenCV runs on this thread alone during the flight (its setting is restored after):
+    the flight draws, encodes and decodes one small frame at a time, where OpenCV's worker
+    threads only add hand-offs (the same pixels, ~10-20 % less CPU per frame measured),
+    and a sweep already keeps every core busy with one flight a worker process.
     """
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return _fly(scenario, duration_s, report_dir, plots)
+    finally:
+        cv2.setNumThreads(threads)
+
+
+def _fly(scenario: Scenario, duration_s: float | None, report_dir: Path | None,
+         plots: bool) -> FlightResult:
     gcs = scenario.gcs if scenario.gcs is not None else GcsConfig()
     behaviour = create_behaviour(gcs)
     cam, stream = _camera(scenario)
@@ -232,12 +247,12 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
             if not rng.random() < scenario.link.frame_drop:
                 frame = renderer.render(pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
                                         float(s.yaw_rad[0]), now, with_mask=False)
-                messages = sender.frame_messages(
+                packets = sender.frame_packets(
                     frame.image_bgr, sim.time_boot_ms, pos[0], pos[1], pos[2],
                     float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
                     vehicle.origin)
                 late = delay_s + (float(rng.uniform(0.0, jitter_s)) if jitter_s > 0.0 else 0.0)
-                video.append((now + late, sender.pack_all(messages)))
+                video.append((now + late, packets))
                 if report_dir is not None:
                     last_image = frame.image_bgr
         if video and len(video) > 1 and video[-1][0] < video[-2][0]:
@@ -249,15 +264,18 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
             deliver(video.popleft()[1])
             frame_loop_s.append(time.perf_counter() - t0)
         # The wing-span sphere's clearance, as the SITL reports it (sitl.sensor_streams).
-        clearance = (float(world.clearance_m(pos)[0]) - AIRCRAFT_RADIUS_M if world.obstacles
-                     else math.inf)
+        # One distance evaluation a step serves both the clearance and the collision:
+        # `World.collides` is the centre's obstacle distance or height below the radius.
+        centre_m = float(world.clearance_m(pos)[0]) if world.obstacles else math.inf
+        clearance = centre_m - AIRCRAFT_RADIUS_M if world.obstacles else math.inf
         if clearance < snapshot_clearance and last_image is not None:
             snapshot_clearance, snapshot = clearance, last_image
         for key, value in (("time_s", now), ("north_m", pos[0]), ("east_m", pos[1]),
                            ("altitude_m", -pos[2]), ("yaw_rad", float(s.yaw_rad[0])),
                            ("roll_rad", float(s.roll_rad[0])), ("clearance_m", clearance)):
             cols[key].append(float(value))
-        if world.collides(pos, AIRCRAFT_RADIUS_M):
+        if (centre_m < AIRCRAFT_RADIUS_M
+                or float(world.height_above_ground_m(pos)[0]) < AIRCRAFT_RADIUS_M):
             collided, collided_at = True, now
             break
     wall = time.perf_counter() - wall0
@@ -302,8 +320,6 @@ def fly_in_process(scenario: Scenario, duration_s: float | None = None,
 
         (report_dir / "report.json").write_text(report_json(report), encoding="utf-8")
         if snapshot is not None:
-            import cv2
-
             cv2.imwrite(str(report_dir / "camera_closest_approach.png"), snapshot)
         if plots:
             from flighttest.avoidance_plots import (

@@ -54,6 +54,7 @@ from sitl.render_geometry import (
     GROUND_ID,
     ObstacleDistances,
     clip_polygon,
+    clip_polygon_floats,
     fill_pixel_centres,
     obstacle_mesh,
     shade_bgr,
@@ -166,6 +167,7 @@ class CameraRenderer:
             np.array([np.pad(face, (0, max(len(g) for g in m.faces) - len(face)), mode="edge")
                       for face in m.faces]) for m in self._meshes
         ]
+        self._face_lists = [[face.tolist() for face in m.faces] for m in self._meshes]
         face_counts = [len(m.faces) for m in self._meshes]
         self._face_ends = np.cumsum(face_counts, dtype=np.int64)
         self._face_starts = self._face_ends - np.asarray(face_counts, dtype=np.int64)
@@ -499,6 +501,14 @@ class CameraRenderer:
         v = cy + f * pts_cam[:, 1] / pts_cam[:, 2]
         return np.round(np.column_stack([u, v]) * _SCALE).astype(np.int32)
 
+    def _project_floats(self, pts_cam: list[list[float]]) -> NDArray[np.int32]:
+        """`_project` on plain floats: the same IEEE operations in the same order (and
+        round-half-even rounding), so the same fixed-point vertices."""
+        f = self.spec.focal_px
+        cx, cy = self.spec.principal_point_px
+        return np.array([[round((cx + f * x / z) * _SCALE), round((cy + f * y / z) * _SCALE)]
+                         for x, y, z in pts_cam], dtype=np.int32)
+
     def _draw_mesh(
         self,
         image: UInt8Array,
@@ -508,20 +518,24 @@ class CameraRenderer:
     ) -> None:
         mesh = self._meshes[index]
         # Only the planes some vertex is outside of can cut a face; a face with all its
-        # vertices inside is drawn from the projected vertices as it is.
-        cutting = self._planes[view.outside.any(axis=0)]
+        # vertices inside is drawn from the projected vertices as it is. The cut faces
+        # (most of a post whose top leaves the frame) are clipped and projected on floats.
+        cutting = self._planes[view.outside.any(axis=0)].tolist()
         outline = []
         face_inside = view.vertex_inside[self._face_padded[index]]
         whole = face_inside.all(axis=1).tolist()
+        verts: list[list[float]] | None = None
+        faces = self._face_lists[index]
         for k in view.facing:
-            face = mesh.faces[k]
             if whole[k]:
-                pts = view.projected[face]
+                pts = view.projected[mesh.faces[k]]
             else:
-                poly = clip_polygon(view.cam_verts[face], cutting)
+                if verts is None:
+                    verts = view.cam_verts.tolist()
+                poly = clip_polygon_floats([verts[v] for v in faces[k]], cutting)
                 if len(poly) < 3:
                     continue
-                pts = self._project(poly)
+                pts = self._project_floats(poly)
             cv2.fillPoly(image, [pts], mesh.colors_bgr[k], cv2.LINE_8, _SHIFT)
             outline.append(pts)
         if mask is not None and outline:

@@ -112,17 +112,24 @@ def obstacle_mesh(ob: Obstacle, ground_down_m: float, segments: int) -> Mesh:
 
 def clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
     """Sutherland-Hodgman: the part of a convex polygon (k, 3) where planes @ [p, 1] >= 0."""
+    pts = clip_polygon_floats(poly.tolist(), planes.tolist())
+    return np.array(pts, dtype=float).reshape(-1, 3)
+
+
+def clip_polygon_floats(pts: list[list[float]],
+                        planes: list[list[float]]) -> list[list[float]]:
+    """`clip_polygon` on plain floats: the vertices [x, y, z] of the clipped polygon ([]
+    when nothing is left; fewer than 3 when it degenerates)."""
     # Plain floats: the polygons are a handful of vertices, where numpy's per-call cost
     # would dominate.
-    pts: list[list[float]] = poly.tolist()
-    for nx, ny, nz, d in planes.tolist():
+    for nx, ny, nz, d in planes:
         if len(pts) < 3:
             break
         dist = [nx * x + ny * y + nz * z + d for x, y, z in pts]
         if min(dist) >= 0.0:
             continue
         if max(dist) < 0.0:
-            return np.empty((0, 3))
+            return []
         out: list[list[float]] = []
         k = len(pts)
         for i in range(k):
@@ -136,7 +143,7 @@ def clip_polygon(poly: FloatArray, planes: FloatArray) -> FloatArray:
                 out.append([pi[0] + t * (pj[0] - pi[0]), pi[1] + t * (pj[1] - pi[1]),
                             pi[2] + t * (pj[2] - pi[2])])
         pts = out
-    return np.array(pts, dtype=float).reshape(-1, 3)
+    return pts
 
 
 def fill_pixel_centres(mask: UInt16Array, poly_px: FloatArray, value: int) -> None:

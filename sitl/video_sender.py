@@ -46,6 +46,7 @@ _ENCAPSULATED_CRC_EXTRA = mavlink2.MAVLink_encapsulated_data_message.crc_extra
 _HEADER = struct.Struct("<BBBBBBBHB")
 _SEQNR = struct.Struct("<H")
 _CRC = struct.Struct("<H")
+_ENCAPSULATED_CRC_EXTRA_BYTE = bytes((_ENCAPSULATED_CRC_EXTRA,))
 
 
 @dataclass(frozen=True)
@@ -118,10 +119,11 @@ def camera_image_captured(
     )
 
 
-def image_transfer_messages(
+def transfer_handshake(
     jpeg: bytes, width: int, height: int, jpg_quality: int
-) -> list[mavlink2.MAVLink_message]:
-    """DATA_TRANSMISSION_HANDSHAKE then the ENCAPSULATED_DATA packets carrying `jpeg`."""
+) -> mavlink2.MAVLink_data_transmission_handshake_message:
+    """The DATA_TRANSMISSION_HANDSHAKE announcing `jpeg` (its size and packet count); a
+    ValueError for an empty JPEG, a bad size or quality, or more packets than a seqnr counts."""
     check_quality(jpg_quality)
     if not jpeg:
         raise ValueError("image_transfer_messages: the JPEG is empty")
@@ -133,21 +135,32 @@ def image_transfer_messages(
             f"image_transfer_messages: {len(jpeg)} bytes need {packets} packets, more than "
             f"the {MAX_PACKETS_PER_IMAGE} a uint16 seqnr can number"
         )
+    return mavlink2.MAVLink_data_transmission_handshake_message(
+        type=mavlink2.MAVLINK_DATA_STREAM_IMG_JPEG,
+        size=len(jpeg),
+        width=width,
+        height=height,
+        packets=packets,
+        payload=ENCAPSULATED_PAYLOAD_BYTES,
+        jpg_quality=jpg_quality,
+    )
+
+
+def _padded_chunks(jpeg: bytes) -> list[bytes]:
+    """`jpeg` cut into ENCAPSULATED_DATA's 253-byte chunks, the last one zero-padded."""
+    size = ENCAPSULATED_PAYLOAD_BYTES
+    packets = -(-len(jpeg) // size)
+    padded = jpeg + bytes(packets * size - len(jpeg))
+    return [padded[start : start + size] for start in range(0, packets * size, size)]
+
+
+def image_transfer_messages(
+    jpeg: bytes, width: int, height: int, jpg_quality: int
+) -> list[mavlink2.MAVLink_message]:
+    """DATA_TRANSMISSION_HANDSHAKE then the ENCAPSULATED_DATA packets carrying `jpeg`."""
     messages: list[mavlink2.MAVLink_message] = [
-        mavlink2.MAVLink_data_transmission_handshake_message(
-            type=mavlink2.MAVLINK_DATA_STREAM_IMG_JPEG,
-            size=len(jpeg),
-            width=width,
-            height=height,
-            packets=packets,
-            payload=ENCAPSULATED_PAYLOAD_BYTES,
-            jpg_quality=jpg_quality,
-        )
-    ]
-    padded = jpeg + bytes(packets * ENCAPSULATED_PAYLOAD_BYTES - len(jpeg))
-    for seqnr in range(packets):
-        start = seqnr * ENCAPSULATED_PAYLOAD_BYTES
-        chunk = padded[start : start + ENCAPSULATED_PAYLOAD_BYTES]
+        transfer_handshake(jpeg, width, height, jpg_quality)]
+    for seqnr, chunk in enumerate(_padded_chunks(jpeg)):
         messages.append(mavlink2.MAVLink_encapsulated_data_message(seqnr=seqnr, data=chunk))
     return messages
 
@@ -162,9 +175,10 @@ def pack_encapsulated_data(seq: int, system_id: int, component_id: int, seqnr: i
     payload = (_SEQNR.pack(seqnr) + chunk).rstrip(b"\0") or b"\0"
     header = _HEADER.pack(_MAVLINK2_STX, len(payload), 0, 0, seq, system_id, component_id,
                           _ENCAPSULATED_ID & 0xFFFF, _ENCAPSULATED_ID >> 16)
-    crc = x25crc(header[1:] + payload)
-    crc.accumulate(bytes((_ENCAPSULATED_CRC_EXTRA,)))
-    return header + payload + _CRC.pack(crc.crc)
+    # The X.25 CRC runs over the bytes in order, so one pass over header, payload and the
+    # CRC extra equals pymavlink's two.
+    crc = x25crc(header[1:] + payload + _ENCAPSULATED_CRC_EXTRA_BYTE).crc
+    return header + payload + _CRC.pack(crc)
 
 
 def camera_heartbeat() -> mavlink2.MAVLink_heartbeat_message:
@@ -237,6 +251,44 @@ class VideoSender:
         messages.extend(image_transfer_messages(jpeg, width, height, self.camera.jpeg_quality))
         self.next_image_index = capture.image_index + 1
         return messages
+
+    def frame_packets(
+        self,
+        frame_bgr: NDArray[np.uint8],
+        time_boot_ms: int,
+        north_m: float,
+        east_m: float,
+        down_m: float,
+        roll_rad: float,
+        pitch_rad: float,
+        yaw_rad: float,
+        origin: GeodeticOrigin,
+    ) -> list[bytes]:
+        """The wire bytes of one frame's group: `pack_all(frame_messages(...))`, byte for
+        byte and on the same sequence numbers, with the ENCAPSULATED_DATA packets packed
+        straight from the JPEG's slices (`pack_encapsulated_data`) instead of through ~25
+        message objects a frame. A signing packer takes the message path."""
+        if self._mav.signing.sign_outgoing:
+            return self.pack_all(self.frame_messages(
+                frame_bgr, time_boot_ms, north_m, east_m, down_m, roll_rad, pitch_rad,
+                yaw_rad, origin))
+        jpeg = encode_jpeg(frame_bgr, self.camera.jpeg_quality)
+        height, width = frame_bgr.shape[:2]
+        capture = CaptureInfo(
+            time_boot_ms=time_boot_ms, image_index=self.next_image_index, north_m=north_m,
+            east_m=east_m, down_m=down_m, roll_rad=roll_rad, pitch_rad=pitch_rad,
+            yaw_rad=yaw_rad, origin=origin,
+        )
+        handshake = transfer_handshake(jpeg, width, height, self.camera.jpeg_quality)
+        out = [self.pack(camera_image_captured(self.camera, capture)), self.pack(handshake)]
+        self.next_image_index = capture.image_index + 1
+        mav = self._mav
+        sysid, compid, seq = mav.srcSystem, mav.srcComponent, mav.seq
+        for seqnr, chunk in enumerate(_padded_chunks(jpeg)):
+            out.append(pack_encapsulated_data(seq, sysid, compid, seqnr, chunk))
+            seq = (seq + 1) % 256
+        mav.seq = seq
+        return out
 
     def heartbeat(self) -> mavlink2.MAVLink_heartbeat_message:
         """This camera's HEARTBEAT message."""

@@ -290,3 +290,22 @@ def test_ground_is_textured_near_the_camera_and_fades_into_the_horizon_haze() ->
     # Haze brightens the ground steadily towards the horizon.
     bands = [gray[r : r + 20].mean() for r in (440, 360, 300, 260)]
     assert bands == sorted(bands)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.floats(-500.0, 500.0), st.floats(-500.0, 500.0),
+                          st.floats(0.2, 2000.0)), min_size=3, max_size=8),
+       st.lists(st.booleans(), min_size=5, max_size=5))
+def test_clipping_and_projection_on_floats_equal_the_array_versions(
+        points: list[tuple[float, float, float]], use_plane: list[bool]) -> None:
+    from sitl.render_geometry import clip_polygon, clip_polygon_floats
+
+    renderer = CameraRenderer(World(), CameraSpec(320, 240, math.radians(60.0)))
+    planes = renderer._planes[np.array(use_plane)]
+    poly = np.array(points, dtype=float)
+    clipped = clip_polygon(poly, planes)
+    floats = clip_polygon_floats(poly.tolist(), planes.tolist())
+    assert np.array_equal(np.array(floats, dtype=float).reshape(-1, 3), clipped)
+    if len(clipped):
+        # Bit for bit the same fixed-point vertices (the flights' pixels depend on it).
+        assert np.array_equal(renderer._project_floats(floats), renderer._project(clipped))

@@ -188,3 +188,23 @@ def test_direct_encapsulated_data_packing_is_byte_for_byte_pymavlinks(
     mav.seq = seq
     expected = bytes(mavlink2.MAVLink_encapsulated_data_message(seqnr=seqnr, data=chunk).pack(mav))
     assert pack_encapsulated_data(seq, sysid, compid, seqnr, chunk) == expected
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_frame_packets_are_byte_for_byte_the_packed_message_group(signed: bool) -> None:
+    direct, generic = VideoSender(FRONT_CAMERA, system_id=3), VideoSender(FRONT_CAMERA, 3)
+    if signed:
+        for sender in (direct, generic):
+            sender._mav.signing.secret_key = bytes(range(32))
+            sender._mav.signing.sign_outgoing = True
+            sender._mav.signing.timestamp = 1
+    # Started near the end of the sequence numbers, which wrap past 255 on the way.
+    direct._mav.seq = generic._mav.seq = 250
+    for k in range(12):
+        frame = _scene(160, 120, seed=k)
+        pose = (5000 + 67 * k, 1.0, 2.0, -30.0, 0.1, 0.0, 1.0, HOME)
+        assert direct.frame_packets(frame, *pose) == generic.pack_all(
+            generic.frame_messages(frame, *pose))
+        assert direct.next_image_index == generic.next_image_index == k + 1
+    with pytest.raises(ValueError, match="uint8"):
+        direct.frame_packets(np.zeros((4, 4, 3)), *pose)
