@@ -302,11 +302,13 @@ class VehicleBase:
             if not targets:
                 continue
             for msg_id in (*telemetry.STREAMED, *schedule.interval_s):
-                interval = self._interval_s(index, msg_id)
-                if interval is None or msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
-                    continue
+                # A stream not yet due is skipped before its interval is looked up (a send
+                # sets its next due time, so only streams due or never sent reach it).
                 due = schedule.next_due_s.get(msg_id, -math.inf)
-                if now < due - 1e-9:
+                if now < due - 1e-9 or msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
+                    continue
+                interval = self._interval_s(index, msg_id)
+                if interval is None:
                     continue
                 # Due times advance by the interval, not from the send instant, so a rate
                 # that is no divisor of the control rate is still kept on average.
