@@ -49,6 +49,7 @@ from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.simulation import Simulation
 from sitl.video_sender import VideoSender
+from sitl.world import World
 from sitl.world_config import CameraConfig
 from wireformat.video import FRONT_CAMERA, SIDE_CAMERA, CameraStream
 
@@ -141,6 +142,17 @@ def _nonfinite_values(msg: Any) -> int:
         values = value if isinstance(value, list | tuple) else [value]
         count += sum(1 for v in values if isinstance(v, float) and not math.isfinite(v))
     return count
+
+
+def sphere_truth(world: World, position_ned: np.ndarray, radius_m: float) -> tuple[float, bool]:
+    """(clearance, collided) of a sphere at `position_ned`: the clearance of its surface to
+    the nearest obstacle as the SITL reports it (sitl.sensor_streams; +inf without
+    obstacles) and `world.collides(position_ned, radius_m)`, from one distance evaluation:
+    a sphere collides when its centre's obstacle distance or height is below its radius."""
+    centre_m = float(world.clearance_m(position_ned)[0]) if world.obstacles else math.inf
+    collided = (centre_m < radius_m
+                or float(world.height_above_ground_m(position_ned)[0]) < radius_m)
+    return (centre_m - radius_m if world.obstacles else math.inf), collided
 
 
 def fly_in_process(scenario: Scenario, duration_s: float | None = None,
@@ -263,19 +275,14 @@ def _fly(scenario: Scenario, duration_s: float | None, report_dir: Path | None,
             t0 = time.perf_counter()
             deliver(video.popleft()[1])
             frame_loop_s.append(time.perf_counter() - t0)
-        # The wing-span sphere's clearance, as the SITL reports it (sitl.sensor_streams).
-        # One distance evaluation a step serves both the clearance and the collision:
-        # `World.collides` is the centre's obstacle distance or height below the radius.
-        centre_m = float(world.clearance_m(pos)[0]) if world.obstacles else math.inf
-        clearance = centre_m - AIRCRAFT_RADIUS_M if world.obstacles else math.inf
+        clearance, hit = sphere_truth(world, pos, AIRCRAFT_RADIUS_M)
         if clearance < snapshot_clearance and last_image is not None:
             snapshot_clearance, snapshot = clearance, last_image
         for key, value in (("time_s", now), ("north_m", pos[0]), ("east_m", pos[1]),
                            ("altitude_m", -pos[2]), ("yaw_rad", float(s.yaw_rad[0])),
                            ("roll_rad", float(s.roll_rad[0])), ("clearance_m", clearance)):
             cols[key].append(float(value))
-        if (centre_m < AIRCRAFT_RADIUS_M
-                or float(world.height_above_ground_m(pos)[0]) < AIRCRAFT_RADIUS_M):
+        if hit:
             collided, collided_at = True, now
             break
     wall = time.perf_counter() - wall0
