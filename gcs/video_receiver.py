@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-from pymavlink.generator.mavcrc import x25crc
+from pymavlink.generator.mavcrc import mcrf4xx, x25crc
 
 from wireformat.video import ENCAPSULATED_PAYLOAD_BYTES
 
@@ -55,20 +55,36 @@ _ENCAPSULATED_HEADER_ID = bytes((_ENCAPSULATED_ID & 0xFF, (_ENCAPSULATED_ID >> 8
                                  _ENCAPSULATED_ID >> 16))
 _ENCAPSULATED_CRC_EXTRA = bytes((mavlink2.MAVLink_encapsulated_data_message.crc_extra,))
 _ENCAPSULATED_PAYLOAD_LEN = 2 + ENCAPSULATED_PAYLOAD_BYTES
+_ENCAPSULATED_CLASS = mavlink2.MAVLink_encapsulated_data_message
+_ENCAPSULATED_NEW = object.__new__
+# Every attribute but the header, buffers, CRC and fields, as the constructor leaves them.
+_ENCAPSULATED_TEMPLATE = {
+    k: v for k, v in _ENCAPSULATED_CLASS(0, b"").__dict__.items()
+    if k not in ("_header", "_payload", "_msgbuf", "_crc", "seqnr", "data")}
+
+
+def _crc_with_extra(crc_bytes: bytes, extra: bytes) -> int:
+    """X.25 CRC (CRC-16/MCRF4XX) of a packet's bytes after the magic, then its CRC extra."""
+    if mcrf4xx is not None:
+        return int(mcrf4xx(extra, mcrf4xx(crc_bytes, 0xFFFF)))
+    return int(x25crc(crc_bytes + extra).crc)
 
 
 class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
-    """pymavlink's MAVLink 2 parser, with unsigned ENCAPSULATED_DATA packets decoded directly.
+    """pymavlink's MAVLink 2 parser, with whole unsigned packets decoded without its state
+    machine and unsigned ENCAPSULATED_DATA packets decoded directly.
 
-    A flight's video is ~40,000 of those packets; pymavlink's generic path steps a state
-    machine per call and unpacks each packet into 255 integers to rebuild the data as a
-    list. This one checks the same things (length, X.25 CRC with the message's CRC extra)
-    and builds the same message, with `data` as the 253 bytes themselves (`VideoReceiver`
-    takes either), and keeps the parser's counters as pymavlink would. A buffer holding
-    exactly one such packet (what a link delivers datagram by datagram) skips the state
-    machine too. Every other packet, a signed one, one with a bad CRC, and every packet
-    while a signing key is set, goes through pymavlink's own code, errors and counters
-    included.
+    A flight's video is ~40,000 ENCAPSULATED_DATA packets; pymavlink's generic path steps a
+    state machine per call and unpacks each packet into 255 integers to rebuild the data as
+    a list. This one checks the same things (length, X.25 CRC with the message's CRC extra,
+    computed once over the packet) and builds the same message, with `data` as the 253
+    bytes themselves (`VideoReceiver` takes either), and keeps the parser's counters as
+    pymavlink would. A buffer holding exactly one whole unsigned MAVLink 2 packet (what a
+    link delivers datagram by datagram), of any message, skips the state machine: it goes
+    to `decode` (pymavlink's for every other message) as the state machine would hand it
+    over. Everything else -- a signed packet, a bad CRC or any other decode error, a cut,
+    joined or junk-prefixed buffer, every packet while bytes are pending or a signing key is
+    set -- goes through pymavlink's own code, errors and counters included.
     """
 
     def _decode_encapsulated(self, buf: Any) -> Any:
@@ -78,28 +94,44 @@ class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
                 and self.signing.secret_key is None):
             return None
         crc = buf[-2] | (buf[-1] << 8)
-        check = x25crc(buf[1:-2])
-        check.accumulate(_ENCAPSULATED_CRC_EXTRA)
-        if crc != check.crc:
+        if crc != _crc_with_extra(bytes(buf[1:-2]), _ENCAPSULATED_CRC_EXTRA):
             return None
         payload = bytes(buf[10:-2]).ljust(_ENCAPSULATED_PAYLOAD_LEN, b"\0")
-        msg = mavlink2.MAVLink_encapsulated_data_message(
-            payload[0] | (payload[1] << 8), payload[2:_ENCAPSULATED_PAYLOAD_LEN])
         msgbuf = bytearray(buf)
-        msg._signed = False
-        msg._msgbuf = msgbuf
-        msg._payload = msgbuf[6:-2]
-        msg._crc = crc
-        msg._header = mavlink2.MAVLink_header(
-            _ENCAPSULATED_ID, 0, buf[3], buf[1], buf[4], buf[5], buf[6])
+        # The attributes MAVLink_encapsulated_data_message.__init__ and pymavlink's decode
+        # give a decoded message, set in one step (the instance is a plain __dict__ object).
+        msg = _ENCAPSULATED_NEW(_ENCAPSULATED_CLASS)
+        msg.__dict__.update(_ENCAPSULATED_TEMPLATE)
+        msg.__dict__.update(
+            _header=mavlink2.MAVLink_header(
+                _ENCAPSULATED_ID, 0, buf[3], buf[1], buf[4], buf[5], buf[6]),
+            _payload=msgbuf[6:-2], _msgbuf=msgbuf, _crc=crc,
+            seqnr=payload[0] | (payload[1] << 8), data=payload[2:_ENCAPSULATED_PAYLOAD_LEN])
         return msg
 
     def decode(self, msgbuf: bytearray) -> Any:
         msg = self._decode_encapsulated(msgbuf)
         return msg if msg is not None else super().decode(msgbuf)
 
+    def _decode_whole_packet(self, s: Any) -> Any:
+        """The message of a buffer that is exactly one whole unsigned MAVLink 2 packet
+        decoding without error, as pymavlink's state machine would return it; else None."""
+        n = len(s)
+        if not (n >= 12 and s[0] == mavlink2.PROTOCOL_MARKER_V2 and s[2] == 0
+                and s[1] == n - 12 and self.signing.secret_key is None):
+            return None
+        msg = self._decode_encapsulated(s)
+        if msg is not None:
+            return msg
+        try:
+            # Unsigned and no key: pymavlink's decode changes no parser state, so after an
+            # error the buffer can still go through the state machine from the start.
+            return super().decode(bytearray(s))
+        except mavlink2.MAVError:
+            return None
+
     def parse_buffer(self, s: Any) -> Any:
-        msg = self._decode_encapsulated(s) if self.buf_len() == 0 else None
+        msg = self._decode_whole_packet(s) if self.buf_len() == 0 else None
         if msg is None:
             return super().parse_buffer(s)
         # What pymavlink's parse_char and its legacy state machine leave behind for it.

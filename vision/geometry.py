@@ -16,6 +16,7 @@ azimuth and depression are zero (tested).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -61,19 +62,31 @@ def bearing_elevation_from_pixels(
     uv = np.atleast_2d(np.asarray(pixels_uv, dtype=float))
     if uv.shape[1] != 2:
         raise ValueError(f"pixels must be (N, 2), got shape {uv.shape}")
-    if not np.all(np.isfinite(uv)):
+    if not np.isfinite(uv).all():
         raise ValueError("pixel coordinates must be finite")
     cx, cy = spec.principal_point_px
     f = spec.focal_px
-    rays_cam = np.column_stack([(uv[:, 0] - cx) / f, (uv[:, 1] - cy) / f, np.ones(len(uv))])
+    rays_cam = np.empty((len(uv), 3))
+    np.divide(uv[:, 0] - cx, f, out=rays_cam[:, 0])
+    np.divide(uv[:, 1] - cy, f, out=rays_cam[:, 1])
+    rays_cam[:, 2] = 1.0
     r_level_from_cam = rotation_ned_from_body(roll_rad, pitch_rad, 0.0) @ (
-        spec.rotation_camera_from_body().T
+        _camera_from_body(spec).T
     )
     rays = rays_cam @ r_level_from_cam.T
     azimuth = np.arctan2(rays[:, 1], rays[:, 0]) - spec.azimuth_rad
     bearing = (azimuth + np.pi) % (2.0 * np.pi) - np.pi
     elevation = np.arctan2(-rays[:, 2], np.hypot(rays[:, 0], rays[:, 1]))
     return bearing, elevation
+
+
+@functools.lru_cache(maxsize=32)
+def _camera_from_body(spec: CameraSpec) -> FloatArray:
+    """`spec.rotation_camera_from_body()`, read-only, computed once per camera: a frame's
+    bearings need it for every blob, and the mount does not move."""
+    rotation = spec.rotation_camera_from_body()
+    rotation.flags.writeable = False
+    return rotation
 
 
 def bearing_elevation_from_pixel(

@@ -21,8 +21,10 @@ are a ValueError; a black or saturated frame is valid and simply has no red in i
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import cast
 
 import cv2
 import numpy as np
@@ -95,28 +97,46 @@ def _check_frame(frame_bgr: NDArray[np.generic]) -> None:
 def colour_mask(frame_bgr: UInt8Array, colour: ColourThreshold = RED) -> UInt8Array:
     """The 0/255 mask of pixels whose HSV falls inside `colour` (no morphology)."""
     _check_frame(frame_bgr)
+    return _colour_mask(frame_bgr, colour)
+
+
+def _colour_mask(frame_bgr: UInt8Array, colour: ColourThreshold) -> UInt8Array:
+    """`colour_mask` of a frame already checked."""
     hsv = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV)
     mask: UInt8Array | None = None
-    for lo, hi in colour.hue_ranges:
-        part: UInt8Array = np.asarray(
-            cv2.inRange(
-                hsv,
-                np.array([lo, colour.saturation_min, colour.value_min], dtype=np.uint8),
-                np.array([hi, colour.saturation_max, colour.value_max], dtype=np.uint8),
-            ),
-            dtype=np.uint8,
-        )
-        mask = part if mask is None else np.asarray(cv2.bitwise_or(mask, part), dtype=np.uint8)
+    for lo, hi in _hsv_bounds(colour):
+        # cv2's stubs type every result as a generic array; these are uint8 masks.
+        part = cast(UInt8Array, cv2.inRange(hsv, lo, hi))
+        mask = part if mask is None else cast(UInt8Array, cv2.bitwise_or(mask, part))
     assert mask is not None
     return mask
+
+
+@functools.lru_cache(maxsize=32)
+def _hsv_bounds(colour: ColourThreshold) -> tuple[tuple[UInt8Array, UInt8Array], ...]:
+    """cv2.inRange's (lower, upper) HSV bounds of each hue interval, built once per colour."""
+    bounds = []
+    for lo, hi in colour.hue_ranges:
+        lower = np.array([lo, colour.saturation_min, colour.value_min], dtype=np.uint8)
+        upper = np.array([hi, colour.saturation_max, colour.value_max], dtype=np.uint8)
+        lower.flags.writeable = upper.flags.writeable = False
+        bounds.append((lower, upper))
+    return tuple(bounds)
+
+
+@functools.lru_cache(maxsize=8)
+def _opening_kernel(opening_kernel_px: int) -> UInt8Array:
+    kernel = np.ones((opening_kernel_px, opening_kernel_px), dtype=np.uint8)
+    kernel.flags.writeable = False
+    return kernel
 
 
 def clean_mask(mask: UInt8Array, opening_kernel_px: int) -> UInt8Array:
     """Morphological opening (erode then dilate): removes speckle smaller than the kernel."""
     if opening_kernel_px <= 1:
         return mask
-    kernel = np.ones((opening_kernel_px, opening_kernel_px), dtype=np.uint8)
-    return np.asarray(cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel), dtype=np.uint8)
+    return cast(UInt8Array, cv2.morphologyEx(mask, cv2.MORPH_OPEN,
+                                             _opening_kernel(opening_kernel_px)))
 
 
 def _clean_mask_window(
@@ -139,14 +159,14 @@ def _clean_mask_window(
     k = cfg.opening_kernel_px
     rows, cols = frame_bgr.shape[:2]
     if k <= 1:
-        return colour_mask(frame_bgr, cfg.colour), 0, 0
+        return _colour_mask(frame_bgr, cfg.colour), 0, 0
     if rows % 2 == 0 and cols % 2 == 0:
         # Nearest-neighbour halving with fx = fy = 0.5 samples exactly the even-even pixels
         # (source index 2 i), several times faster than numpy's strided copy.
         sampled = cv2.resize(frame_bgr, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_NEAREST)
     else:
         sampled = np.ascontiguousarray(frame_bgr[::2, ::2])
-    lattice = colour_mask(np.asarray(sampled, dtype=np.uint8), cfg.colour)
+    lattice = _colour_mask(cast(UInt8Array, sampled), cfg.colour)
     lx, ly, lw, lh = cv2.boundingRect(lattice)
     if lw == 0 or lh == 0:
         return np.zeros((0, 0), dtype=np.uint8), 0, 0
@@ -157,7 +177,7 @@ def _clean_mask_window(
     by1 = min(2 * (ly + lh - 1) + near + 1, rows)
     wx0, wy0 = max(bx0 - reach, 0), max(by0 - reach, 0)
     wx1, wy1 = min(bx1 + reach, cols), min(by1 + reach, rows)
-    opened = clean_mask(colour_mask(frame_bgr[wy0:wy1, wx0:wx1], cfg.colour), k)
+    opened = clean_mask(_colour_mask(frame_bgr[wy0:wy1, wx0:wx1], cfg.colour), k)
     return opened[by0 - wy0 : by1 - wy0, bx0 - wx0 : bx1 - wx0], bx0, by0
 
 

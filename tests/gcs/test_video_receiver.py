@@ -508,6 +508,28 @@ def test_heartbeats_between_groups_keep_the_sequence_rule_satisfied() -> None:
     assert receiver.stats.chunks_wrong_sequence == 0 and receiver.stats.frames_dropped == 0
 
 
+def _telemetry_packets() -> list[bytes]:
+    """Non-video packets a ground station also parses: telemetry, a string field, arrays, a
+    MAVLink 1 packet, a signed one and an id no dialect knows (decoded as unknown)."""
+    mav = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=1)
+    out = [mav.heartbeat_encode(1, 3, 81, 10, 4).pack(mav),
+           mav.attitude_encode(1234, 0.1, -0.2, 1.5, 0.01, 0.02, -0.03).pack(mav),
+           mav.param_value_encode(b"ROLL_LIMIT_DEG", 45.0, 9, 300, 7).pack(mav),
+           mav.mission_current_encode(2).pack(mav),
+           mav.heartbeat_encode(1, 3, 81, 10, 4).pack(mav, force_mavlink1=True)]
+    unknown = bytearray(out[3])
+    unknown[7:10] = bytes((0x39, 0x30, 0x00))  # msgid 12345: not in the dialect
+    out.append(bytes(unknown))
+    signer = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=1)
+    signer.signing.secret_key = bytes(range(32))
+    signer.signing.sign_outgoing = True
+    out.append(signer.attitude_encode(99, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(signer))
+    return out
+
+
+TELEMETRY = _telemetry_packets()
+
+
 def _parse_chunks(parser: mavlink2.MAVLink, chunks: list[bytes]) -> list[mavlink2.MAVLink_message]:
     out: list[mavlink2.MAVLink_message] = []
     for chunk in chunks:
@@ -520,6 +542,8 @@ def _parse_chunks(parser: mavlink2.MAVLink, chunks: list[bytes]) -> list[mavlink
 def test_video_parser_decodes_what_pymavlink_decodes_with_the_same_counters(
         data: st.DataObject) -> None:
     packets = [p for f in FRAMES + SIDE_FRAMES for p in f.packets]
+    for i, t in enumerate(TELEMETRY):
+        packets.insert(data.draw(st.integers(0, len(packets)), label=f"at{i}"), t)
     chunks: list[bytes] = []
     for p in packets[: data.draw(st.integers(1, len(packets)), label="n")]:
         action = data.draw(st.sampled_from(["keep", "keep", "flip", "cut", "junk", "join"]))
@@ -544,5 +568,9 @@ def test_video_parser_decodes_what_pymavlink_decodes_with_the_same_counters(
             assert (b.seqnr, bytes(b.data), b.get_seq(), b.get_srcSystem(),
                     b.get_srcComponent()) == (a.seqnr, bytes(a.data), a.get_seq(),
                                               a.get_srcSystem(), a.get_srcComponent())
+        elif a.get_type() not in ("BAD_DATA", "UNKNOWN_12345"):
+            assert b.to_dict() == a.to_dict() and vars(b.get_header()) == vars(a.get_header())
+            assert (b.get_crc(), b.get_payload(), b.get_signed()) == (
+                a.get_crc(), a.get_payload(), a.get_signed())
     for counter in ("total_packets_received", "total_receive_errors", "total_bytes_received"):
         assert getattr(fast, counter) == getattr(reference, counter)
