@@ -349,21 +349,20 @@ class VideoReceiver:
     def feed(self, msg: Any, now_s: float) -> list[ReceivedFrame]:
         """Consume one decoded MAVLink message received at `now_s`; frames it completes."""
         self.expire(now_s)
-        out: list[ReceivedFrame] = []
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.stats.link_errors += 1
-            return out
+            return []
         source: Source = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        if kind == "ENCAPSULATED_DATA":
+            # Checked first: ~23 of a frame's 25 packets.
+            frame = self._on_chunk(source, msg, now_s)
+            return [] if frame is None else [frame]
         if kind == "CAMERA_IMAGE_CAPTURED":
             self._on_capture(source, msg, now_s)
         elif kind == "DATA_TRANSMISSION_HANDSHAKE":
             self._on_handshake(source, msg, now_s)
-        elif kind == "ENCAPSULATED_DATA":
-            frame = self._on_chunk(source, msg, now_s)
-            if frame is not None:
-                out.append(frame)
-        return out
+        return []
 
     def expire(self, now_s: float) -> int:
         """Drop the incomplete frames whose timeout has passed at `now_s`; how many it dropped."""
@@ -473,7 +472,9 @@ class VideoReceiver:
             # source (whose own handshake was lost) or a forgery. It must not fill a gap here.
             self.stats.chunks_wrong_sequence += 1
             return None
-        raw = bytes(msg.data)
+        raw = msg.data
+        if type(raw) is not bytes:  # pymavlink's decode gives a list of ints
+            raw = bytes(raw)
         if len(raw) != ENCAPSULATED_PAYLOAD_BYTES:
             self.stats.chunks_out_of_range += 1
             return None
