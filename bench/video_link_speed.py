@@ -3,7 +3,9 @@
 Sender, per frame: JPEG-encode the BGR frame and build + pack the MAVLink group
 (CAMERA_IMAGE_CAPTURED, DATA_TRANSMISSION_HANDSHAKE, ENCAPSULATED_DATA x N) to bytes.
 Receiver, per frame: pymavlink `parse_buffer` of those bytes, reassembly, JPEG decode
-(`gcs.video_receiver.VideoReceiver.feed_bytes`).
+(`gcs.video_receiver.VideoReceiver.feed_bytes`), the group's bytes at once; and the same
+with each packet fed on its own, as a link delivers datagrams and the sweep flights do
+(`receiver_per_packet_ms`, `receiver_per_packet_parse_reassemble_ms`; CPU time).
 
 Frames are a synthetic 640x480 scene (sky, textured ground, red obstacles) panning a few
 pixels per frame, so every frame is a different JPEG of realistic size. Prints ms/frame
@@ -69,9 +71,10 @@ def run(n_frames: int, quality: int, width: int, height: int) -> dict[str, float
     camera = CameraStream(FRONT_CAMERA.camera_id, FRONT_CAMERA.component_id, quality)
     sender = VideoSender(camera, system_id=1)
     receiver = VideoReceiver()
+    per_packet = VideoReceiver()
     home = GeodeticOrigin.from_degrees(40.2338, -111.6585, 1387.0)
 
-    encode_s, group_s, receive_s, decode_s = [], [], [], []
+    encode_s, group_s, receive_s, decode_s, packet_cpu_s, decode_cpu_s = [], [], [], [], [], []
     packets, wire_bytes, jpeg_bytes = [], [], []
     completed = 0
     for k, frame in enumerate(frames):
@@ -83,7 +86,8 @@ def run(n_frames: int, quality: int, width: int, height: int) -> dict[str, float
         jpeg = encode_jpeg(frame, quality)
         t1 = time.perf_counter()
         messages = sender.jpeg_messages(jpeg, width, height, capture)
-        wire = b"".join(sender.pack_all(messages))
+        datagrams = sender.pack_all(messages)
+        wire = b"".join(datagrams)
         t2 = time.perf_counter()
         encode_s.append(t1 - t0)
         group_s.append(t2 - t1)
@@ -91,8 +95,14 @@ def run(n_frames: int, quality: int, width: int, height: int) -> dict[str, float
         out = receiver.feed_bytes(wire, k / FPS)
         t4 = time.perf_counter()
         # Decode alone, to split the receiver's cost into protocol work and JPEG work.
+        d0 = time.process_time()
         cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+        decode_cpu_s.append(time.process_time() - d0)
         t5 = time.perf_counter()
+        c0 = time.process_time()
+        for datagram in datagrams:
+            per_packet.feed_bytes(datagram, k / FPS)
+        packet_cpu_s.append(time.process_time() - c0)
         receive_s.append(t4 - t3)
         decode_s.append(t5 - t4)
         completed += len(out)
@@ -123,6 +133,10 @@ def run(n_frames: int, quality: int, width: int, height: int) -> dict[str, float
         "receiver_p95_ms": _percentile_ms(receive_s, 95),
         "receiver_jpeg_decode_ms": float(np.mean(decode_s) * 1e3),
         "receiver_parse_reassemble_ms": receiver_ms - float(np.mean(decode_s) * 1e3),
+        "receiver_per_packet_ms": float(np.mean(packet_cpu_s) * 1e3),
+        "receiver_per_packet_parse_reassemble_ms": float(
+            (np.mean(packet_cpu_s) - np.mean(decode_cpu_s)) * 1e3),
+        "receiver_frames_per_packet_reassembled": float(per_packet.stats.frames_completed),
         "sender_core_fraction_at_30fps": sender_ms * FPS / 1e3,
         "receiver_core_fraction_at_30fps": receiver_ms * FPS / 1e3,
     }
@@ -155,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
           f"decode {f['receiver_jpeg_decode_ms']:.2f}, "
           f"parse+reassemble {f['receiver_parse_reassemble_ms']:.2f}) "
           f"-> {100 * f['receiver_core_fraction_at_30fps']:.1f} % of a core at 30 fps")  # fmt: skip
+    print(f"  receiver, packet by packet {f['receiver_per_packet_ms']:.2f} ms/frame CPU "
+          f"(parse+reassemble {f['receiver_per_packet_parse_reassemble_ms']:.2f})")
     print(f"  frames reassembled: {figures['frames_reassembled']:.0f}/{figures['frames']:.0f}")
     if args.json:
         print(json.dumps(figures, sort_keys=True))

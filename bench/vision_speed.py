@@ -4,6 +4,8 @@
   synthetic frame with three red obstacles, single OpenCV thread, at 640x480 and 1280x720;
 * the daemon's vision path, gcs.pipeline.VisionStage.process, on JPEG round-tripped SITL
   renders of a red cylinder (the frames of bench/loop_latency.py), single OpenCV thread;
+* the exact pixel-to-bearing geometry (vision.geometry.bearing_elevation_from_pixels) of a
+  blob of 150 lit pixels, the call a sweep flight makes per segmented blob;
 * EKF predict + update of the functional core (one inertial step and one camera update);
 * OOSM-EKF cost of one fused measurement that is as old as the window allows, for windows
   of 10, 33 and 100 inertial samples: restore + update + replay of the whole window; the
@@ -28,6 +30,8 @@ import time
 import cv2
 import numpy as np
 
+from vision.camera import CameraSpec
+from vision.geometry import bearing_elevation_from_pixels
 from vision.messages import BearingMeasurement, InertialSample
 from vision.oosm import OosmConfig, OosmEkf
 from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
@@ -101,6 +105,22 @@ def vision_stage_ms(batches: int = 7, per_batch: int = 30) -> float:
     return best * 1e3
 
 
+def bearing_geometry_us(pixels: int = 150, repeats: int = 400, batches: int = 7) -> float:
+    """Best per-call CPU time of bearing_elevation_from_pixels on a blob of `pixels` pixels
+    of a 320x240 sweep camera, rolled and pitched."""
+    spec = CameraSpec(320, 240, math.radians(60.0))
+    rng = np.random.default_rng(5)
+    uv = np.column_stack([rng.integers(140, 180, pixels), rng.integers(60, 200, pixels)])
+    uv = uv.astype(np.float64)
+    best = math.inf
+    for _ in range(batches):
+        start = time.process_time()
+        for _ in range(repeats):
+            bearing_elevation_from_pixels(spec, uv, 0.3, 0.05)
+        best = min(best, (time.process_time() - start) / repeats)
+    return best * 1e6
+
+
 def ekf_step_us(repeats: int = 500, batches: int = 7) -> float:
     ekf = RangeBearingEkf(RelativeModel(object_radius_m=2.0))
     x, p = np.array([60.0, 0.1]), np.diag([4.0, 1e-4])
@@ -146,6 +166,7 @@ def main() -> None:
     fps_hd = segmentation_fps(1280, 720)
     stage_ms = vision_stage_ms()
     step = ekf_step_us()
+    geometry = bearing_geometry_us()
     oosm = {w: oosm_fuse_us(w) for w in (10, 33, 100)}
     # The replay of 33 samples against filterpy's, side by side and interleaved (the machine
     # is shared): medians of 7 rounds of 100 fused measurements each.
@@ -158,6 +179,7 @@ def main() -> None:
     print(f"segmentation 1280x720: {fps_hd:8.1f} fps (1 thread)")
     print(f"daemon VisionStage:    {stage_ms:8.3f} ms per 640x480 frame (1 thread)")
     print(f"EKF predict + update:  {step:8.1f} us (reference ~23 us)")
+    print(f"bearing geometry:      {geometry:8.1f} us per blob of 150 pixels")
     for w, us in oosm.items():
         print(f"OOSM fuse, window {w:3d}: {us:8.1f} us per fused measurement "
               f"({us / w:5.1f} us per replayed sample)")
@@ -168,6 +190,7 @@ def main() -> None:
             "segmentation_fps_1280x720": fps_hd,
             "vision_stage_ms_640x480": stage_ms,
             "ekf_predict_update_us": step,
+            "bearing_geometry_us_150px": geometry,
             "oosm_fuse_us": {str(w): us for w, us in oosm.items()},
             "oosm_fuse_us_per_sample_w33": oosm[33] / 33,
             "oosm_fuse_us_w33_filterpy": oosm_filterpy,

@@ -55,12 +55,6 @@ _ENCAPSULATED_HEADER_ID = bytes((_ENCAPSULATED_ID & 0xFF, (_ENCAPSULATED_ID >> 8
                                  _ENCAPSULATED_ID >> 16))
 _ENCAPSULATED_CRC_EXTRA = bytes((mavlink2.MAVLink_encapsulated_data_message.crc_extra,))
 _ENCAPSULATED_PAYLOAD_LEN = 2 + ENCAPSULATED_PAYLOAD_BYTES
-_ENCAPSULATED_CLASS = mavlink2.MAVLink_encapsulated_data_message
-_ENCAPSULATED_NEW = object.__new__
-# Every attribute but the header, buffers, CRC and fields, as the constructor leaves them.
-_ENCAPSULATED_TEMPLATE = {
-    k: v for k, v in _ENCAPSULATED_CLASS(0, b"").__dict__.items()
-    if k not in ("_header", "_payload", "_msgbuf", "_crc", "seqnr", "data")}
 
 
 def _crc_with_extra(crc_bytes: bytes, extra: bytes) -> int:
@@ -97,16 +91,15 @@ class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
         if crc != _crc_with_extra(bytes(buf[1:-2]), _ENCAPSULATED_CRC_EXTRA):
             return None
         payload = bytes(buf[10:-2]).ljust(_ENCAPSULATED_PAYLOAD_LEN, b"\0")
+        msg = mavlink2.MAVLink_encapsulated_data_message(
+            payload[0] | (payload[1] << 8), payload[2:_ENCAPSULATED_PAYLOAD_LEN])
         msgbuf = bytearray(buf)
-        # The attributes MAVLink_encapsulated_data_message.__init__ and pymavlink's decode
-        # give a decoded message, set in one step (the instance is a plain __dict__ object).
-        msg = _ENCAPSULATED_NEW(_ENCAPSULATED_CLASS)
-        msg.__dict__.update(_ENCAPSULATED_TEMPLATE)
-        msg.__dict__.update(
-            _header=mavlink2.MAVLink_header(
-                _ENCAPSULATED_ID, 0, buf[3], buf[1], buf[4], buf[5], buf[6]),
-            _payload=msgbuf[6:-2], _msgbuf=msgbuf, _crc=crc,
-            seqnr=payload[0] | (payload[1] << 8), data=payload[2:_ENCAPSULATED_PAYLOAD_LEN])
+        msg._signed = False
+        msg._msgbuf = msgbuf
+        msg._payload = msgbuf[6:-2]
+        msg._crc = crc
+        msg._header = mavlink2.MAVLink_header(
+            _ENCAPSULATED_ID, 0, buf[3], buf[1], buf[4], buf[5], buf[6])
         return msg
 
     def decode(self, msgbuf: bytearray) -> Any:
