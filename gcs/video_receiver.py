@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-from pymavlink.generator.mavcrc import x25crc
+from pymavlink.generator.mavcrc import mcrf4xx, x25crc
 
 from wireformat.video import ENCAPSULATED_PAYLOAD_BYTES
 
@@ -57,18 +57,28 @@ _ENCAPSULATED_CRC_EXTRA = bytes((mavlink2.MAVLink_encapsulated_data_message.crc_
 _ENCAPSULATED_PAYLOAD_LEN = 2 + ENCAPSULATED_PAYLOAD_BYTES
 
 
-class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
-    """pymavlink's MAVLink 2 parser, with unsigned ENCAPSULATED_DATA packets decoded directly.
+def _crc_with_extra(crc_bytes: bytes, extra: bytes) -> int:
+    """X.25 CRC (CRC-16/MCRF4XX) of a packet's bytes after the magic, then its CRC extra."""
+    if mcrf4xx is not None:
+        return int(mcrf4xx(extra, mcrf4xx(crc_bytes, 0xFFFF)))
+    return int(x25crc(crc_bytes + extra).crc)
 
-    A flight's video is ~40,000 of those packets; pymavlink's generic path steps a state
-    machine per call and unpacks each packet into 255 integers to rebuild the data as a
-    list. This one checks the same things (length, X.25 CRC with the message's CRC extra)
-    and builds the same message, with `data` as the 253 bytes themselves (`VideoReceiver`
-    takes either), and keeps the parser's counters as pymavlink would. A buffer holding
-    exactly one such packet (what a link delivers datagram by datagram) skips the state
-    machine too. Every other packet, a signed one, one with a bad CRC, and every packet
-    while a signing key is set, goes through pymavlink's own code, errors and counters
-    included.
+
+class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
+    """pymavlink's MAVLink 2 parser, with whole unsigned packets decoded without its state
+    machine and unsigned ENCAPSULATED_DATA packets decoded directly.
+
+    A flight's video is ~40,000 ENCAPSULATED_DATA packets; pymavlink's generic path steps a
+    state machine per call and unpacks each packet into 255 integers to rebuild the data as
+    a list. This one checks the same things (length, X.25 CRC with the message's CRC extra,
+    computed once over the packet) and builds the same message, with `data` as the 253
+    bytes themselves (`VideoReceiver` takes either), and keeps the parser's counters as
+    pymavlink would. A buffer holding exactly one whole unsigned MAVLink 2 packet (what a
+    link delivers datagram by datagram), of any message, skips the state machine: it goes
+    to `decode` (pymavlink's for every other message) as the state machine would hand it
+    over. Everything else -- a signed packet, a bad CRC or any other decode error, a cut,
+    joined or junk-prefixed buffer, every packet while bytes are pending or a signing key is
+    set -- goes through pymavlink's own code, errors and counters included.
     """
 
     def _decode_encapsulated(self, buf: Any) -> Any:
@@ -78,9 +88,7 @@ class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
                 and self.signing.secret_key is None):
             return None
         crc = buf[-2] | (buf[-1] << 8)
-        check = x25crc(buf[1:-2])
-        check.accumulate(_ENCAPSULATED_CRC_EXTRA)
-        if crc != check.crc:
+        if crc != _crc_with_extra(bytes(buf[1:-2]), _ENCAPSULATED_CRC_EXTRA):
             return None
         payload = bytes(buf[10:-2]).ljust(_ENCAPSULATED_PAYLOAD_LEN, b"\0")
         msg = mavlink2.MAVLink_encapsulated_data_message(
@@ -98,8 +106,25 @@ class MavlinkVideoParser(mavlink2.MAVLink):  # type: ignore[misc]
         msg = self._decode_encapsulated(msgbuf)
         return msg if msg is not None else super().decode(msgbuf)
 
+    def _decode_whole_packet(self, s: Any) -> Any:
+        """The message of a buffer that is exactly one whole unsigned MAVLink 2 packet
+        decoding without error, as pymavlink's state machine would return it; else None."""
+        n = len(s)
+        if not (n >= 12 and s[0] == mavlink2.PROTOCOL_MARKER_V2 and s[2] == 0
+                and s[1] == n - 12 and self.signing.secret_key is None):
+            return None
+        msg = self._decode_encapsulated(s)
+        if msg is not None:
+            return msg
+        try:
+            # Unsigned and no key: pymavlink's decode changes no parser state, so after an
+            # error the buffer can still go through the state machine from the start.
+            return super().decode(bytearray(s))
+        except mavlink2.MAVError:
+            return None
+
     def parse_buffer(self, s: Any) -> Any:
-        msg = self._decode_encapsulated(s) if self.buf_len() == 0 else None
+        msg = self._decode_whole_packet(s) if self.buf_len() == 0 else None
         if msg is None:
             return super().parse_buffer(s)
         # What pymavlink's parse_char and its legacy state machine leave behind for it.
@@ -317,21 +342,20 @@ class VideoReceiver:
     def feed(self, msg: Any, now_s: float) -> list[ReceivedFrame]:
         """Consume one decoded MAVLink message received at `now_s`; frames it completes."""
         self.expire(now_s)
-        out: list[ReceivedFrame] = []
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.stats.link_errors += 1
-            return out
+            return []
         source: Source = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        if kind == "ENCAPSULATED_DATA":
+            # Checked first: ~23 of a frame's 25 packets.
+            frame = self._on_chunk(source, msg, now_s)
+            return [] if frame is None else [frame]
         if kind == "CAMERA_IMAGE_CAPTURED":
             self._on_capture(source, msg, now_s)
         elif kind == "DATA_TRANSMISSION_HANDSHAKE":
             self._on_handshake(source, msg, now_s)
-        elif kind == "ENCAPSULATED_DATA":
-            frame = self._on_chunk(source, msg, now_s)
-            if frame is not None:
-                out.append(frame)
-        return out
+        return []
 
     def expire(self, now_s: float) -> int:
         """Drop the incomplete frames whose timeout has passed at `now_s`; how many it dropped."""
@@ -441,7 +465,9 @@ class VideoReceiver:
             # source (whose own handshake was lost) or a forgery. It must not fill a gap here.
             self.stats.chunks_wrong_sequence += 1
             return None
-        raw = bytes(msg.data)
+        raw = msg.data
+        if type(raw) is not bytes:  # pymavlink's decode gives a list of ints
+            raw = bytes(raw)
         if len(raw) != ENCAPSULATED_PAYLOAD_BYTES:
             self.stats.chunks_out_of_range += 1
             return None
