@@ -158,9 +158,6 @@ class TrackerConfig:
     gate_rad: a patch joins a track whose bearing at capture lies within its half width plus
     this. drop_after_s: a track unseen this long is dropped. history_s: inertial samples kept
     for starting a new track's filter at a late patch's capture time (> the video delay).
-    reinit_after_gated: a track whose filter gates this many of its patches in a row has gone
-    wrong (its prediction no longer explains what is seen) and is started again from the
-    patch; with the 0.9973 gate a consistent filter gates three in a row once in 5e7 frames.
     """
 
     object_radius_m: float = 5.0
@@ -169,7 +166,6 @@ class TrackerConfig:
     history_s: float = 2.0
     pixel_noise_px: float = 1.0
     lost_after_s: float = 2.0
-    reinit_after_gated: int = 3
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
@@ -177,9 +173,6 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"TrackerConfig.{name} must be finite and > 0, got {value}")
-        if self.reinit_after_gated < 1:
-            raise ValueError("TrackerConfig.reinit_after_gated must be >= 1, got "
-                             f"{self.reinit_after_gated}")
 
 
 @dataclass(frozen=True)
@@ -230,7 +223,6 @@ class _Track:
     last_seen_s: float
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
-    gated_in_a_row: int = 0
     # (time_s, bearing_rad, range_m) of the estimate at every inertial sample
     bearing_history: deque[tuple[float, float, float]] = field(
         default_factory=lambda: deque(maxlen=64))
@@ -373,30 +365,11 @@ class ObstacleTracker:
         track.last = ob
         track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
         z = self._measurement(ob)
-        if z is None:
-            self._count("clipped_not_fused")
+        if z is not None:
+            self._count(track.filter.add_measurement(z))
         else:
-            outcome = track.filter.add_measurement(z)
-            self._count(outcome)
-            if outcome is Outcome.FUSED:
-                track.gated_in_a_row = 0
-            elif outcome is Outcome.GATED:
-                track.gated_in_a_row += 1
-                if track.gated_in_a_row >= self.config.reinit_after_gated:
-                    self._reinitialise(track, ob)
-                    return
+            self._count("clipped_not_fused")
         self._set_extent(track, ob)
-
-    def _reinitialise(self, track: _Track, ob: FrameObstacle) -> None:
-        """A track gone wrong replaced by a new one started from the patch it could not fuse
-        (only dropped when the patch gives no range: cut by the border, not upright). Run
-        two_obstacles-007: three posts in line seen as one patch, the filter's range closing
-        at the ground speed while the patch hardly grew; every patch was gated for 1.6 s while
-        the track, still refreshed by them, predicted the post at 28 m (truth 200 m)."""
-        self._tracks.remove(track)
-        self._count("track_reinitialised")
-        if not (ob.left_clipped or ob.right_clipped) and ob.upright:
-            self._start(ob)
 
     def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:
         est = track.filter.estimate()
