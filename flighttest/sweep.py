@@ -21,6 +21,12 @@ uniform direction, light or moderate gusts; airspeed uniform from AIRSPEED_MIN +
 ``airspeed_margin_mps`` to ``max_airspeed_mps``; video delay uniform in ``video_delay_s``
 with ``video_jitter_s`` jitter and ``frame_drop``; the scenario's seed replaced (so gusts
 and pixel noise differ). ``--index`` flies only the named runs (a worst seed again).
+A scenario with an overhead box (an overpass deck, examples/underpass.toml) varies what
+matters to a dive under it instead of its posts (`_overpass_variant`): the deck
+``deck_shift_m`` along its leg, its bottom in ``deck_base_m``, its thickness in
+``deck_height_m``, its depth in ``deck_length_m``, its yaw +-``deck_yaw_deg`` (the angle the
+path crosses it at), its unseen (not red) pillars and trees ``scenery_offset_m`` off the leg;
+start, heading, airspeed, wind and video vary as above.
 
 Success of a run (issue 16; `flighttest.flight_harness.failure_causes`): the wing-span sphere keeps
 the required clearance from every obstacle (``--required-clearance``, else the scenario's
@@ -82,6 +88,12 @@ class SweepOptions:
     video_jitter_s: float = 0.05
     frame_drop: float = 0.05
     due_margin_s: float = 6.0
+    deck_shift_m: float = 50.0
+    deck_base_m: tuple[float, float] = (24.0, 32.0)
+    deck_height_m: tuple[float, float] = (30.0, 50.0)
+    deck_length_m: tuple[float, float] = (8.0, 20.0)
+    deck_yaw_deg: float = 15.0
+    scenery_offset_m: tuple[float, float] = (20.0, 40.0)
     required_clearance_m: float | None = None
     ground_floor_m: float | None = None
     gains: Mapping[str, float] = dataclasses.field(default_factory=dict)
@@ -98,7 +110,7 @@ class SweepOptions:
             raise ValueError(f"--duration must be > 0, got {self.duration_s}")
         for name in ("start_jitter_m", "heading_jitter_deg", "obstacle_jitter_m",
                      "max_offset_m", "max_wind_mps", "due_margin_s", "airspeed_margin_mps",
-                     "video_jitter_s"):
+                     "video_jitter_s", "deck_shift_m", "deck_yaw_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value}")
@@ -106,7 +118,8 @@ class SweepOptions:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value}")
-        for name in ("corner_range_m", "video_delay_s"):
+        for name in ("corner_range_m", "video_delay_s", "deck_base_m", "deck_height_m",
+                     "deck_length_m", "scenery_offset_m"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
                 raise ValueError(f"{name} must be 0 <= low <= high, got {(lo, hi)}")
@@ -152,22 +165,66 @@ def _on_leg(leg: tuple[float, float, float, float], along: float, lateral: float
     return n0 + along * un - lateral * ue, e0 + along * ue + lateral * un
 
 
-def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -> Scenario:
-    """Run `index`'s variant of `scenario` (module docstring); deterministic in the index."""
-    rng = np.random.default_rng([options.base_seed, index])
-    ac = scenario.aircraft
-    heading = math.radians(ac.heading_deg)
-    along, side = rng.uniform(-1.0, 1.0, 2) * options.start_jitter_m
-    floor = scenario.parameters.get("AIRSPEED_MIN", 18.0) + options.airspeed_margin_mps
-    airspeed = float(rng.uniform(floor, max(floor, options.max_airspeed_mps)))
-    aircraft = dataclasses.replace(
-        ac, north_m=ac.north_m + along * math.cos(heading) - side * math.sin(heading),
-        east_m=ac.east_m + along * math.sin(heading) + side * math.cos(heading),
-        heading_deg=ac.heading_deg + float(rng.uniform(-1.0, 1.0)) * options.heading_jitter_deg,
-        airspeed_mps=airspeed)
-    legs = mission_legs(scenario)
+def _overhead(o: Any) -> bool:
+    """A box above the ground (an overpass deck, seed Fig 3.19)."""
+    return bool(o.shape == "box" and o.base_m > 0.0)
+
+
+def _overpass_variant(originals: list[Any], legs: list[tuple[float, float, float, float]],
+                      rng: np.random.Generator, options: SweepOptions) -> list[Any]:
+    """The obstacles of a run of an overpass scenario (module docstring).
+
+    The deck is hundreds of metres wide: moving it sideways changes nothing, so what varies is
+    what the dive under it depends on: where along the leg it stands (``deck_shift_m``), its
+    bottom and thickness (``deck_base_m``, ``deck_height_m``), its depth along the path
+    (``deck_length_m``) and the angle the path crosses it at (+-``deck_yaw_deg``). The other
+    obstacles are scenery the camera does not segment (not red): its pillars stay under the
+    deck and reach its bottom, the rest stands along the path, all ``scenery_offset_m`` off
+    the leg on their own side (an unseen post on the path would test nothing but luck).
+    """
+    deck = next(o for o in originals if _overhead(o))
+    leg, s_deck, lat_deck = _leg_frame(legs, deck.north_m, deck.east_m)
+    shift, yaw_draw = rng.uniform(-1.0, 1.0, 2)
+    base = float(rng.uniform(*options.deck_base_m))
+    height = float(rng.uniform(*options.deck_height_m))
+    length = float(rng.uniform(*options.deck_length_m))
+    yaw_deg = deck.yaw_deg + float(yaw_draw) * options.deck_yaw_deg
+    s_new = s_deck + float(shift) * options.deck_shift_m
+    dn, de = _on_leg(leg, s_new, lat_deck)
+    moved = dataclasses.replace(deck, north_m=dn, east_m=de, base_m=base, height_m=height,
+                                length_m=length, yaw_deg=yaw_deg)
+    yaw = math.radians(yaw_deg)
+    out = []
+    for o in originals:
+        if o is deck:
+            out.append(moved)
+            continue
+        offset_draw, along_draw = rng.uniform(0.0, 1.0, 2)
+        _, s_m, lateral = _leg_frame(legs, o.north_m, o.east_m)
+        side = 1.0 if lateral >= 0.0 else -1.0
+        offset = float(offset_draw) * (options.scenery_offset_m[1] - options.scenery_offset_m[0])
+        offset += options.scenery_offset_m[0]
+        if o.shape == "cylinder" and abs(s_m - s_deck) < 0.5 * deck.length_m + o.radius_m \
+                and o.base_m + o.height_m >= deck.base_m:
+            # A pillar: under the deck, across it (along its width, offset off the leg),
+            # up to its bottom.
+            across = offset / math.cos(yaw - math.atan2(leg[3] - leg[1], leg[2] - leg[0]))
+            out.append(dataclasses.replace(o, north_m=dn - side * across * math.sin(yaw),
+                                           east_m=de + side * across * math.cos(yaw),
+                                           height_m=base - o.base_m))
+            continue
+        n, e = _on_leg(leg, s_m + float(shift) * options.deck_shift_m
+                       + (2.0 * float(along_draw) - 1.0) * options.obstacle_jitter_m,
+                       side * offset)
+        out.append(dataclasses.replace(o, north_m=n, east_m=e))
+    return out
+
+
+def _post_variant(originals: list[Any], legs: list[tuple[float, float, float, float]],
+                  rng: np.random.Generator, options: SweepOptions) -> list[Any]:
+    """The posts of a run (module docstring): off their leg, after a corner, two in view."""
     obstacles = []
-    for o in scenario.obstacles:
+    for o in originals:
         jitter = rng.uniform(-1.0, 1.0, 2) * options.obstacle_jitter_m
         lateral_draw, corner_draw, place_draw = rng.uniform(0.0, 1.0, 3)
         if o.shape != "cylinder" or not legs:
@@ -186,7 +243,7 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
             s_m = min(max(s_m + float(jitter[0]), 0.0), length)
         n, e = _on_leg(leg, s_m, lateral)
         obstacles.append(dataclasses.replace(o, north_m=n, east_m=e))
-    if scenario.obstacles and rng.uniform() < options.two_post_fraction:
+    if originals and rng.uniform() < options.two_post_fraction:
         # Two posts in view at once: a second one 30 - 70 m beyond a post, on the other side.
         posts = [k for k, o in enumerate(obstacles) if o.shape == "cylinder"]
         if posts and legs:
@@ -195,6 +252,27 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
             other = -math.copysign(float(rng.uniform(0.0, options.max_offset_m)), lateral)
             n, e = _on_leg(leg, s_m + float(rng.uniform(30.0, 70.0)), other)
             obstacles.append(dataclasses.replace(first, north_m=n, east_m=e))
+    return obstacles
+
+
+def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -> Scenario:
+    """Run `index`'s variant of `scenario` (module docstring); deterministic in the index."""
+    rng = np.random.default_rng([options.base_seed, index])
+    ac = scenario.aircraft
+    heading = math.radians(ac.heading_deg)
+    along, side = rng.uniform(-1.0, 1.0, 2) * options.start_jitter_m
+    floor = scenario.parameters.get("AIRSPEED_MIN", 18.0) + options.airspeed_margin_mps
+    airspeed = float(rng.uniform(floor, max(floor, options.max_airspeed_mps)))
+    aircraft = dataclasses.replace(
+        ac, north_m=ac.north_m + along * math.cos(heading) - side * math.sin(heading),
+        east_m=ac.east_m + along * math.sin(heading) + side * math.cos(heading),
+        heading_deg=ac.heading_deg + float(rng.uniform(-1.0, 1.0)) * options.heading_jitter_deg,
+        airspeed_mps=airspeed)
+    legs = mission_legs(scenario)
+    if legs and any(_overhead(o) for o in scenario.obstacles):
+        obstacles = _overpass_variant(scenario.obstacles, legs, rng, options)
+    else:
+        obstacles = _post_variant(scenario.obstacles, legs, rng, options)
     wind = WindConfig(speed_mps=float(rng.uniform(0.0, options.max_wind_mps)),
                       from_deg=float(rng.uniform(0.0, 360.0)),
                       gusts="moderate" if rng.uniform() < 0.5 else "light")

@@ -193,3 +193,47 @@ def _open_sky_gap(path_bearing_rad: float, range_m: float) -> Gap:
     """A line with no obstacle: an unbounded gap on the mission's bearing at range_m."""
     edge = EdgeEstimate(range_m, path_bearing_rad)
     return Gap(edge, edge, math.inf, path_bearing_rad, range_m)
+
+
+def floor_flight_path_rad(altitude_m: float, floor_m: float, time_constant_s: float,
+                          airspeed_mps: float) -> float:
+    """The steepest descent a floor allows: the flight-path angle of h_dot = -(h - f) / T.
+
+    A daemon's altitude floor (`gcs.safety_floor`) trips when h + L h_dot < f, L its look-ahead.
+    Descending on h_dot = -(h - f) / T gives h(t) = f + (h0 - f) exp(-t / T), and then
+    h + L h_dot = f + (h - f)(1 - L / T) >= f for every T >= L: the floor never trips and the
+    aircraft still closes on any target above f. 0 at or below the floor (no forced climb).
+    """
+    require_positive("time_constant_s", time_constant_s)
+    require_positive("airspeed_mps", airspeed_mps)
+    sink = max(altitude_m - floor_m, 0.0) / time_constant_s
+    return -math.asin(min(sink / airspeed_mps, 1.0))
+
+
+def descent_distance_m(altitude_m: float, target_m: float, floor_m: float,
+                       time_constant_s: float, airspeed_mps: float, max_dive_rad: float) -> float:
+    """Distance flown from altitude_m down to target_m at the steeper of the dive limit and
+    the floor's law (`floor_flight_path_rad`): h_dot = -min(V sin(dive), (h - f) / T).
+
+    Above h_s = f + T V sin(dive) the dive limit binds (straight line), below it the
+    exponential: t = T ln((h - f) / (target - f)). inf for a target at or under the floor,
+    0 for a target at or above the altitude.
+    """
+    require_positive("time_constant_s", time_constant_s)
+    require_positive("airspeed_mps", airspeed_mps)
+    require_positive("max_dive_rad", max_dive_rad)
+    if target_m >= altitude_m:
+        return 0.0
+    if target_m <= floor_m:
+        return math.inf
+    sink = airspeed_mps * math.sin(max_dive_rad)
+    switch_m = floor_m + time_constant_s * sink
+    t_s = 0.0
+    h = altitude_m
+    if h > switch_m:
+        straight_to = max(switch_m, target_m)
+        t_s += (h - straight_to) / sink
+        h = straight_to
+    if h > target_m:
+        t_s += time_constant_s * math.log((h - floor_m) / (target_m - floor_m))
+    return airspeed_mps * t_s

@@ -4,7 +4,9 @@ elevations, with an overhead deck ranged by parallax); see `gcs.behaviours.avoid
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -17,12 +19,36 @@ from gcs.behaviours.obstacle_tracks import (
 )
 from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
 from gcs.config_schema import GcsConfig
+from gcs.safety_floor import SafetyConfig
 from guidance.decision_2d import DecisionMode, ScanLine, decide_2d
-from guidance.decision_3d import Decision3DConfig, decide_3d, pitch_rate_radps
+from guidance.decision_3d import (
+    Decision3DConfig,
+    decide_3d,
+    descent_distance_m,
+    floor_flight_path_rad,
+    pitch_rate_radps,
+)
 from guidance.messages import AttitudeSetpoint
 from vision.camera import CameraSpec
 from vision.frames import wrap_pi
 from vision.geodesy import ned_from_geodetic
+
+FLOOR_MARGIN_M = 1.0
+"""Height kept above the daemon's altitude floor by a dive (gusts, the pitch loop's error)."""
+FLOOR_LAG_S = 2.0
+"""Added to the floor's look-ahead in the descent law's time constant: the flight path
+follows the commanded one late (about 1 s behind, and it overshoots the pull-out), and the
+floor predicts from the sink actually flown; with 1 s the floor tripped at 26 m/s in a
+moderate gust (overpass run 001)."""
+DECK_MIN_PARALLAX_RAD = 0.01
+"""A deck solution is flown on only once its bottom edge's elevation has changed this much
+over the ranger's window (about 5 px of the 640 px, 60 deg camera): with less, (X, H) is
+known only along the line tan(e) (X - s) = H - h and the fit lands anywhere on it (an early
+solve of sweep run 000 put the deck 25 m ahead at the aircraft's height, and it dove)."""
+FLIGHT_PATH_GAIN = 1.0
+"""Pitch setpoint per radian of flight-path error in the dive under a deck."""
+DECK_REACT_S = 1.5
+"""Margin of the deck's engage range over the descent itself: the pitch loop's response."""
 
 
 class Avoid2DBehaviour(VisionAvoidance):
@@ -117,6 +143,72 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
         self._committed = False
+        self._edge_elevations: deque[tuple[float, float]] = deque()
+        defaults = SafetyConfig()
+        self.floor_m = defaults.min_altitude_m
+        self.floor_lookahead_s = defaults.lookahead_s
+
+    def safety_floor(self, min_altitude_m: float, lookahead_s: float) -> None:
+        """The daemon's altitude floor (gcs.safety_floor: [safety] min_altitude_m,
+        lookahead_s): the dive under a deck stays inside it (`floor_flight_path_rad`), since
+        a trip hands the aircraft back to a mission that climbs into the deck."""
+        self.floor_m = min_altitude_m
+        self.floor_lookahead_s = lookahead_s
+
+    def _floor_gamma(self, own: OwnState) -> float:
+        """The steepest flight path the floor allows now (`floor_flight_path_rad`)."""
+        return floor_flight_path_rad(own.altitude_m, self.floor_m + FLOOR_MARGIN_M,
+                                     self.floor_lookahead_s + FLOOR_LAG_S, own.airspeed_mps)
+
+    def _fly_under(self, own: OwnState) -> tuple[AttitudeSetpoint | None, str]:
+        """The dive under the deck: to vertical_margin_m below its bottom on altitude
+        feedback (both ways: the pull-out of the dive leaves the aircraft climbing), no
+        steeper than the dive limit and the floor's law (`floor_flight_path_rad`), until a
+        hold_s flight past its near face."""
+        assert self.deck is not None
+        self._committed = True
+        target_m = self.deck.bottom_m - self.gains["vertical_margin_m"]
+        self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m),
+                                  -self.gains.pitch.max_dive_rad, self._floor_gamma(own)), 0.05)
+        # The trim alpha alone leaves the flight path to the airframe: after the dive the
+        # extra speed flew it 6 deg above the command for 3 s (overpass run 000), so the
+        # flight-path error is fed back too, proportionally (not integrated: see _trim_alpha).
+        pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * (
+            self._gamma_cmd - own.flight_path_rad)
+        return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2), own.time_s),
+                          "committed under the overhead obstacle: holding the flight path")
+
+    def _trim_alpha(self, own: OwnState) -> float:
+        """The angle of attack added to a commanded flight path to make a pitch setpoint:
+        the 1 s low-pass of pitch - flight path (`_track_alpha`). The instantaneous one made
+        the setpoint pitch + (gamma_cmd - gamma), an integrator of the flight-path error at
+        the control rate behind the pitch loop's and the flight path's lags: the sweep's
+        dives swung the pitch setpoint between -19 and +22 deg and the altitude by +-4 m
+        under the deck (runs 000 and 001 of the overpass variants)."""
+        if self._alpha_rad is None:
+            return own.pitch_rad - own.flight_path_rad
+        return self._alpha_rad
+
+    def _deck_engage_m(self, own: OwnState) -> float:
+        """Range at which the deck must block the path: the distance the floor-limited
+        descent (`descent_distance_m`) needs from here to 0.5 m above the dive's target, plus
+        DECK_REACT_S of flight; 0 without a deck or when no descent is due."""
+        needed = self._descent_needed_m(own)
+        return 0.0 if needed in (0.0, math.inf) else needed
+
+    def _descent_needed_m(self, own: OwnState) -> float:
+        """Distance the floor-limited descent needs to 0.5 m above the dive's target plus
+        DECK_REACT_S of flight (inf: the target is under the floor; 0: no descent due)."""
+        if self.deck is None:
+            return 0.0
+        target = self.deck.bottom_m - self.gains["vertical_margin_m"] + 0.5
+        floor = self.floor_m + FLOOR_MARGIN_M
+        if target >= own.altitude_m:
+            return 0.0
+        return descent_distance_m(own.altitude_m, target, floor,
+                                  self.floor_lookahead_s + FLOOR_LAG_S, own.airspeed_mps,
+                                  self.gains.pitch.max_dive_rad) \
+            + DECK_REACT_S * own.airspeed_mps
 
     def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
         if not super().observe_raw_frame(frame, spec):
@@ -128,14 +220,45 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             return True
         ob = max(wide, key=lambda o: o.area_px)
         if self._axis is None:
-            c = self._own_now.course_rad
-            self._axis = (math.cos(c), math.sin(c))
+            self._axis = self._deck_axis(self._own_now)
         pos = frame.position
         north, east, _ = ned_from_geodetic(self._origin, pos.lat_rad, pos.lon_rad, 0.0)
         along = north * self._axis[0] + east * self._axis[1]
         self.ranger.add(ob.capture_time_s, along, pos.relative_alt_m, ob.bottom_elevation_rad,
                         None if ob.top_clipped else ob.top_elevation_rad)
+        self._edge_elevations.append((ob.capture_time_s, ob.bottom_elevation_rad))
+        while self._edge_elevations[0][0] < ob.capture_time_s - self.ranger.window_s:
+            self._edge_elevations.popleft()
         return True
+
+    def _deck_axis(self, own: OwnState) -> tuple[float, float]:
+        """The along-course axis of the deck's ranging: the mission leg the aircraft is on
+        (where it will fly under the deck, even while still turning onto it), else its
+        course. The ranger takes the axis as the edge's normal: a course 30 deg off the leg
+        at first sight (the sweep's approach angles) would shorten every range by 13 %."""
+        best: tuple[float, tuple[float, float]] | None = None
+        for n0, e0, n1, e1 in self._mission_legs():
+            length = math.hypot(n1 - n0, e1 - e0)
+            un, ue = (n1 - n0) / length, (e1 - e0) / length
+            along = (own.north_m - n0) * un + (own.east_m - e0) * ue
+            lateral = abs((own.north_m - n0) * ue - (own.east_m - e0) * un)
+            if 0.0 <= along <= length and (best is None or lateral < best[0]):
+                best = (lateral, (un, ue))
+        if best is not None:
+            return best[1]
+        if self._origin is not None:
+            # A one-waypoint mission has no leg: the waypoint the course points nearest to.
+            ahead: tuple[float, float] | None = None
+            for lat, lon in self._mission_geo:
+                n, e, _ = ned_from_geodetic(self._origin, lat, lon, 0.0)
+                dn, de = float(n) - own.north_m, float(e) - own.east_m
+                off = abs(wrap_pi(math.atan2(de, dn) - own.course_rad))
+                if math.hypot(dn, de) > 50.0 and off < math.pi / 2 and (
+                        ahead is None or off < ahead[0]):
+                    ahead = (off, math.atan2(de, dn))
+            if ahead is not None:
+                return math.cos(ahead[1]), math.sin(ahead[1])
+        return math.cos(own.course_rad), math.sin(own.course_rad)
 
     def _reset_law(self) -> None:
         super()._reset_law()
@@ -152,12 +275,20 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             self.deck = None
             return None
         solution = self.ranger.solve()
-        if solution is not None:
+        along = own.north_m * self._axis[0] + own.east_m * self._axis[1]
+        if solution is not None and (self.deck is not None
+                                     or self._edge_parallax_rad() >= DECK_MIN_PARALLAX_RAD):
             self.deck = solution
         if self.deck is None:
             return None
-        along = own.north_m * self._axis[0] + own.east_m * self._axis[1]
         return self.deck.along_m - along
+
+    def _edge_parallax_rad(self) -> float:
+        """How much the deck's bottom edge has moved in the image over the ranger's window."""
+        if not self._edge_elevations:
+            return 0.0
+        values = [e for _, e in self._edge_elevations]
+        return max(values) - min(values)
 
     def _lines(self, own: OwnState, fresh: list[TrackedObstacle]) -> list[ScanLine]:
         lines = [self._line(fresh, math.radians(e), own.altitude_m) for e in self.elevations_deg]
@@ -165,10 +296,15 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         if deck_range is None or self.deck is None or deck_range <= 0.0:
             return lines
         margin = self.gains["vertical_margin_m"]
+        # A line under the deck the floor-limited descent cannot reach the height under it
+        # by the deck's face on is as blocked as the deck itself: too far to turn (it spans
+        # the view), Algorithm 2 then climbs over it instead.
+        under_reachable = self._descent_needed_m(own) <= deck_range
         out = []
         for line in lines:
             up = own.altitude_m + deck_range * math.tan(line.elevation_rad)
-            if self.deck.bottom_m - margin <= up <= self.deck.top_m + margin:
+            if (self.deck.bottom_m - margin <= up <= self.deck.top_m + margin
+                    or (up < self.deck.bottom_m - margin and not under_reachable)):
                 depth = np.minimum(line.depths_m, deck_range)
                 line = ScanLine(line.bearings_rad, depth, line.elevation_rad)
             out.append(line)
@@ -199,22 +335,15 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
                      or own.altitude_m < self.deck.bottom_m)):
             # Committed to the dive under the deck: close in, its margin band blocks every
             # line, and the seed's no-gap fallback (climb) would fly into it; from below its
-            # bottom within 3 s no climb clears its top either. Fly to vertical_margin_m below
-            # the deck on altitude feedback (both ways: the pull-out of the dive leaves the
-            # aircraft climbing) until a hold_s flight past its near face.
-            self._committed = True
-            target_m = self.deck.bottom_m - self.gains["vertical_margin_m"]
-            self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m),
-                                      -self.gains.pitch.max_dive_rad), 0.05)
-            # The current pitch - flight path, as in the gap law below: the low-passed alpha
-            # is inflated by the pull-out (pitch leads the flight path) and would hold the
-            # climb; this way the pitch setpoint moves by the flight-path error.
-            alpha = own.pitch_rad - own.flight_path_rad
-            pitch = self._gamma_cmd + alpha
-            return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2),
-                                                    own.time_s),
-                              "committed under the overhead obstacle: holding the flight path")
-        config = Decision3DConfig(plane=self.gains.plane, pitch=self.gains.pitch)
+            # bottom within 3 s no climb clears its top either.
+            return self._fly_under(own)
+        plane = self.gains.plane
+        engage = self._deck_engage_m(own)
+        if engage > plane.safe_distance_m:
+            # At a higher airspeed, or lower floor room, the descent under the deck needs
+            # more than safe_distance_m: the deck blocks the path from that far.
+            plane = dataclasses.replace(plane, safe_distance_m=engage)
+        config = Decision3DConfig(plane=plane, pitch=self.gains.pitch)
         # alpha is not ~0 on the Aerosonde (about 8 deg nose up in level flight): the law's
         # vertical angle is taken from the flight path, not the nose (seed 3.3.1 assumes
         # they coincide), and the pitch setpoint adds the current alpha back.
@@ -229,6 +358,14 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             self._gamma_cmd = None
             return self._hold(own, AttitudeSetpoint(sp.roll_rad, sp.pitch_rad, own.time_s),
                               "no feasible gap: maximum roll and climb")
+        if (self.deck is not None and deck_range is not None and deck_range > 0.0
+                and decision.line_elevation_rad is not None and own.altitude_m
+                + deck_range * math.tan(decision.line_elevation_rad) < self.deck.bottom_m):
+            # Algorithm 2 chose to pass under the deck: fly the descent to its target now.
+            # Eq 3.26 steers onto the ray of a scan line 2.5 deg apart from the next, not
+            # to an altitude: its dives pulled up halfway as the chosen line changed and
+            # reached the height under the deck only past its face (overpass run 000).
+            return self._fly_under(own)
         # Eq 3.26 is a pitch *rate*: integrate it into a commanded flight-path angle that
         # persists between ticks (integrating from the measured angle each tick would
         # leave the command within rate x dt of the aircraft and never get there).
@@ -237,11 +374,12 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         rate = pitch_rate_radps(decision.gap.midpoint_range_m, decision.eta_theta_rad,
                                 own.airspeed_mps, self.gains.pitch)
         limits = self.gains.pitch
-        self._gamma_cmd = min(max(self._gamma_cmd + rate * dt, -limits.max_dive_rad),
-                              limits.max_climb_rad)
-        alpha = own.pitch_rad - own.flight_path_rad
+        self._gamma_cmd = min(max(self._gamma_cmd + rate * dt, -limits.max_dive_rad,
+                                  self._floor_gamma(own)), limits.max_climb_rad)
+        alpha = self._trim_alpha(own)
         pitch = min(max(self._gamma_cmd + alpha, -1.2), 1.2)
         return self._hold(own, AttitudeSetpoint(sp.roll_rad, pitch, own.time_s),
                           "flying the cheapest gap")
+
 
 

@@ -68,6 +68,40 @@ def test_the_variants_cover_corners_and_two_posts_in_view() -> None:
     assert max(offsets) > 10.0 and min(offsets) < 1.0
 
 
+UNDERPASS = ROOT / "examples" / "underpass.toml"
+
+
+def test_underpass_variants_vary_the_deck_and_keep_unseen_scenery_off_the_path() -> None:
+    base = load_flight_scenario(UNDERPASS)
+    options = SweepOptions()
+    legs = mission_legs(base)
+    runs = [randomised_scenario(base, i, options) for i in range(200)]
+    decks, pillars = [], []
+    for r in runs:
+        assert len(r.obstacles) == len(base.obstacles)  # no second post: nothing red to pair
+        deck = r.obstacles[0]
+        assert deck.shape == "box" and deck.color == "red" and deck.width_m == 400.0
+        decks.append((deck.north_m, deck.base_m, deck.height_m, deck.length_m, deck.yaw_deg))
+        for o in r.obstacles[1:]:
+            # Not red: the camera never sees them, so they stay off the path.
+            miss = min(_segment_distance(o.north_m, o.east_m, leg) for leg in legs)
+            assert options.scenery_offset_m[0] - 1e-6 <= miss <= options.scenery_offset_m[1] + 1e-6
+        pillars += [o for o in r.obstacles[1:3]]
+        assert all(p.height_m == pytest.approx(deck.base_m) for p in r.obstacles[1:3])
+    north, bottom, height, length, yaw = np.asarray(decks).T
+    assert 350.0 <= north.min() < 360.0 and 440.0 < north.max() <= 450.0
+    assert 24.0 <= bottom.min() < 25.0 and 31.0 < bottom.max() <= 32.0
+    assert height.min() >= 30.0 and height.max() <= 50.0
+    assert length.min() >= 8.0 and length.max() <= 20.0
+    assert -15.0 <= yaw.min() < -13.0 and 13.0 < yaw.max() <= 15.0
+    assert {p.color for p in pillars} == {"gray"}
+    # The approach, the airspeed, the wind and the video vary as for the posts.
+    headings = [r.aircraft.heading_deg for r in runs]
+    assert min(headings) < -25.0 and max(headings) > 25.0
+    assert max(r.wind.speed_mps for r in runs) > 7.0
+    assert min(r.link.video_delay_s for r in runs) < 0.12
+
+
 def test_different_runs_differ() -> None:
     base = load_flight_scenario(SINGLE)
     a, b = (randomised_scenario(base, i, SweepOptions()) for i in (0, 1))
@@ -168,3 +202,4 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
     assert summary["min_clearance_m"]["min"] >= 4.0
     names = sorted(r["name"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"])
     assert names == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
+

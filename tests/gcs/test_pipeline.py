@@ -212,3 +212,12 @@ def test_vision_stage_undistorts_with_the_configured_lens_calibration(tmp_path: 
     assert abs(m_raw.bearing_rad - truth) > 3.0 * pixel
     with pytest.raises(ValueError, match="calibration file not found"):
         VisionConfig(calibration_file=str(tmp_path / "missing.yaml"))
+
+
+def test_pipeline_tells_a_diving_behaviour_the_altitude_floor_it_keeps() -> None:
+    from gcs.safety_floor import SafetyConfig
+
+    behaviour = create_behaviour(GcsConfig(behaviour="avoid_3d"))
+    Pipeline(PipelineConfig(safety=SafetyConfig(min_altitude_m=22.0, lookahead_s=3.5)),
+             behaviour)
+    assert (behaviour.floor_m, behaviour.floor_lookahead_s) == (22.0, 3.5)  # type: ignore[attr-defined]

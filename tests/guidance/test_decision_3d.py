@@ -14,6 +14,8 @@ from guidance.decision_3d import (
     Decision3DConfig,
     PitchGains,
     decide_3d,
+    descent_distance_m,
+    floor_flight_path_rad,
     gap_cost,
     pitch_rate_radps,
     pitch_setpoint_rad,
@@ -211,3 +213,41 @@ def test_setpoints_always_finite_and_within_limits(
     assert math.isfinite(sp.roll_rad) and math.isfinite(sp.pitch_rad)
     assert abs(sp.roll_rad) <= CONFIG.plane.roll_limit_rad
     assert -CONFIG.pitch.max_dive_rad <= sp.pitch_rad <= CONFIG.pitch.max_climb_rad
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(18.0, 80.0), st.floats(15.0, 30.0), st.floats(0.5, 4.0), st.floats(0.0, 2.0))
+def test_the_floor_descent_never_trips_a_look_ahead_floor(altitude_m: float, airspeed_mps: float,
+                                                         lookahead_s: float, lag_s: float) -> None:
+    # h_dot = -(h - f) / T with T >= L keeps h + L h_dot >= f all the way down (theorem in
+    # floor_flight_path_rad), and the aircraft still closes on a target above the floor.
+    floor_m, dt = 15.0, 0.01
+    h, t_s = altitude_m, 0.0
+    while t_s < 30.0:
+        gamma = floor_flight_path_rad(h, floor_m, lookahead_s + lag_s, airspeed_mps)
+        climb = airspeed_mps * math.sin(gamma)
+        assert h + lookahead_s * climb >= floor_m - 1e-9
+        h += climb * dt
+        t_s += dt
+    assert floor_m <= h < floor_m + 0.1 * (altitude_m - floor_m) + 0.5
+    assert floor_flight_path_rad(floor_m - 3.0, floor_m, 2.0, 22.0) == 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(20.0, 80.0), st.floats(0.05, 0.95), st.floats(15.0, 30.0),
+       st.floats(math.radians(5.0), math.radians(20.0)))
+def test_descent_distance_is_the_distance_the_floor_descent_flies(
+        altitude_m: float, fraction: float, airspeed_mps: float, dive_rad: float) -> None:
+    floor_m, tau = 15.0, 3.0
+    target_m = floor_m + 0.2 + fraction * (altitude_m - floor_m - 0.2)
+    h, x, dt = altitude_m, 0.0, 0.002
+    while h > target_m:
+        gamma = max(-dive_rad, floor_flight_path_rad(h, floor_m, tau, airspeed_mps))
+        h += airspeed_mps * math.sin(gamma) * dt
+        x += airspeed_mps * dt
+    assert descent_distance_m(altitude_m, target_m, floor_m, tau, airspeed_mps,
+                              dive_rad) == pytest.approx(x, rel=1e-2, abs=0.2)
+    assert descent_distance_m(altitude_m, altitude_m + 1.0, floor_m, tau, airspeed_mps,
+                              dive_rad) == 0.0
+    assert descent_distance_m(altitude_m, floor_m, floor_m, tau, airspeed_mps,
+                              dive_rad) == math.inf
