@@ -299,7 +299,11 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         # A line under the deck the floor-limited descent cannot reach the height under it
         # by the deck's face on is as blocked as the deck itself: too far to turn (it spans
         # the view), Algorithm 2 then climbs over it instead.
-        under_reachable = self._descent_needed_m(own) <= deck_range
+        # (The descent itself, without DECK_REACT_S: the path is blocked from the range the
+        # descent plus DECK_REACT_S needs, and the same figure here refused every dive line at
+        # the moment the deck came to block it: overpass runs 002 and 003 hit its face.)
+        under_reachable = (self._descent_needed_m(own) - DECK_REACT_S * own.airspeed_mps
+                           <= deck_range)
         out = []
         for line in lines:
             up = own.altitude_m + deck_range * math.tan(line.elevation_rad)

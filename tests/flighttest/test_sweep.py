@@ -203,3 +203,32 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
     names = sorted(r["name"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"])
     assert names == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
 
+
+
+UNDERPASS_CI_RUNS = (1, 3)
+"""Runs of the overpass variants (base seed 0) that hit the deck before the session-5 fixes
+(docs/avoidance-laws.md, "The underpass under variation"): run 001 (26 m/s) dove at the limit,
+tripped the daemon's altitude floor, and the mission climbed into the deck's face; run 003
+likewise at 23 m/s. Both must pass under the deck with the required clearance and above
+the floor. Their estimate criterion still fails (a post track born on the deck in the first
+turn, tracker-side, left open): the test names those causes and allows only them."""
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_the_worst_underpass_runs_found_is_safe(tmp_path: Path) -> None:
+    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(UNDERPASS), "--workers",
+            "2", "--duration", "30", "--json", "--report-dir", str(tmp_path)]
+    for index in UNDERPASS_CI_RUNS:
+        args += ["--index", str(index)]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["runs"] == len(UNDERPASS_CI_RUNS) and summary["collisions"] == 0
+    assert summary["min_clearance_m"]["min"] >= 4.0
+    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    assert sorted(r["name"] for r in runs) == [f"underpass-{i:03d}" for i in UNDERPASS_CI_RUNS]
+    for r in runs:
+        # Under the deck and above the daemon's floor (15 m): no hand-back mid-dive.
+        assert r["min_altitude_m"] > 15.0
+        assert all(c.startswith(("estimate diverged", "estimator inconsistent"))
+                   for c in r["failures"]), r["failures"]
