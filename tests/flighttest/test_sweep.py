@@ -210,8 +210,8 @@ UNDERPASS_CI_RUNS = (1, 3)
 (docs/avoidance-laws.md, "The underpass under variation"): run 001 (26 m/s) dove at the limit,
 tripped the daemon's altitude floor, and the mission climbed into the deck's face; run 003
 (22.6 m/s) hit the deck at 15.8 s. Both must pass under the deck with the required
-clearance and above the floor. Their estimate criterion still fails (a post track born on the deck in the first
-turn, tracker-side, left open): the test names those causes and allows only them."""
+clearance and above the floor. Their estimate criterion still fails (a post track born on
+the deck in the first turn, tracker-side, left open): the test allows only those causes."""
 
 
 @pytest.mark.slow
