@@ -37,6 +37,7 @@ from gcs.behaviours import (
     BehaviourInputs,
     DistanceObservation,
     DistanceObserver,
+    FloorAware,
     FrameObservation,
     FrameObserver,
     OneShot,
@@ -279,11 +280,8 @@ class Pipeline:
         self.estimator = EstimatorStage(config.vision)
         self.modes = ModeManager(config.target_system, retry_s=config.mode_retry_s)
         self.safety = SafetyMonitor(config.safety)
-        floor_known = getattr(behaviour, "safety_floor", None)
-        if callable(floor_known):
-            # A behaviour that trades altitude (a dive under an overpass) plans inside the
-            # floor that would otherwise take command from it mid-manoeuvre.
-            floor_known(config.safety.min_altitude_m, config.safety.lookahead_s)
+        if isinstance(behaviour, FloorAware):
+            behaviour.safety_floor(config.safety.min_altitude_m, config.safety.lookahead_s)
         self.schedule = SetpointSchedule(config.setpoint_rate_hz, config.max_setpoint_rate_hz)
         self.limits: AttitudeLimits | None = None
         self.clock_map: ClockMap | None = None

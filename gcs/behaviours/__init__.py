@@ -10,8 +10,8 @@ pipeline then switches the autopilot to GUIDED); while the pipeline holds comman
 flight report.
 
 Optional hooks are explicit Protocols, checked with isinstance: `FrameObserver`,
-`RawFrameObserver`, `DistanceObserver`, `ProgressReporter` (the pipeline and its safety
-floor), `MissionPlanner` (the daemon's mission uploads), `TargetTaker` (the operator's
+`RawFrameObserver`, `DistanceObserver`, `ProgressReporter` and `FloorAware` (the pipeline and
+its safety floor), `MissionPlanner` (the daemon's mission uploads), `TargetTaker` (the operator's
 track_target command), `OneShot` (a behaviour that ends on its own: the pipeline and the
 operator's start), `PriorMapUser` and `ReportWriter` (the flight test, `flighttest.fly`);
 gcs.behaviours.interface defines them.
@@ -32,6 +32,7 @@ from gcs.behaviours.interface import (
     BehaviourInputs,
     DistanceObservation,
     DistanceObserver,
+    FloorAware,
     FrameObservation,
     FrameObserver,
     IdleBehaviour,
@@ -91,7 +92,8 @@ for _name, _factory in _BUILTINS.items():
     register_behaviour(_name, _factory)
 
 __all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
-           "DistanceObservation", "DistanceObserver", "FrameObservation", "FrameObserver",
+           "DistanceObservation", "DistanceObserver", "FloorAware", "FrameObservation",
+           "FrameObserver",
            "IdleBehaviour", "MissionPlanner", "MissionReader", "OneShot", "PriorMapUser",
            "ProgressReporter", "RawFrameObserver",
            "ReportWriter", "TargetTaker", "behaviour_names", "create_behaviour",

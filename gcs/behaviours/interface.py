@@ -159,6 +159,15 @@ class ProgressReporter(Protocol):
 
 
 @runtime_checkable
+class FloorAware(Protocol):
+    """A behaviour that trades altitude (the dive under an overpass) and so plans inside the
+    daemon's altitude floor (gcs.safety_floor: `min_altitude_m`, `lookahead_s`), which would
+    otherwise take command from it mid-manoeuvre."""
+
+    def safety_floor(self, min_altitude_m: float, lookahead_s: float) -> None: ...
+
+
+@runtime_checkable
 class PriorMapUser(Protocol):
     """A behaviour that plans through, or checks its guarantee against, an a priori map."""
 
