@@ -5,8 +5,8 @@ What runs, in sim time (no sockets, no subprocesses, so a sweep of flights fits 
 
     Simulation (the scenario's model, mission and world)
       -> sitl.laser.LaserRangefinder on the true pose
-      -> DistanceObservation with the telemetry the vehicle would send (GLOBAL_POSITION_INT and
-         ATTITUDE of this step) -> behaviour.observe_distance
+      -> DistanceObservation with the telemetry the vehicle would send (GLOBAL_POSITION_INT,
+         ATTITUDE and VFR_HUD of this step) -> behaviour.observe_distance
       -> behaviour.take_mission -> converted with the vehicle's own wire conversion
          (sitl.mavlink_mission) and applied `upload_delay_s + upload_s_per_item * items`
          later -> behaviour.mission_result.
@@ -36,7 +36,7 @@ import numpy as np
 from flighttest.scenario import FlightScenario as Scenario
 from gcs.behaviours import DistanceObservation
 from gcs.link import MissionItemInt
-from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
+from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from sitl.laser import LaserRangefinder
 from sitl.mavlink_mission import item_from_wire, wire_from_item
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
@@ -88,7 +88,8 @@ def home_item(sim: Simulation) -> MissionItemInt:
 
 
 def telemetry(sim: Simulation) -> Telemetry:
-    """GLOBAL_POSITION_INT and ATTITUDE of aircraft 0 at this step, as the pipeline keeps them."""
+    """GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of aircraft 0 at this step, as the pipeline
+    keeps them."""
     s = sim.state
     t_ms = sim.time_boot_ms
     lat, lon, alt = geodetic_from_ned(DEFAULT_ORIGIN, float(s.north_m[0]), float(s.east_m[0]),
@@ -98,7 +99,9 @@ def telemetry(sim: Simulation) -> Telemetry:
                          (float(v[0]), float(v[1]), float(v[2])), float(s.yaw_rad[0]))
     att = AttitudeSample(t_ms, float(s.roll_rad[0]), float(s.pitch_rad[0]), float(s.yaw_rad[0]),
                          0.0, 0.0, 0.0)
-    return Telemetry(1, t_ms, attitude=att, position=pos)
+    air = AirDataSample(t_ms, float(s.airspeed_mps[0]), math.hypot(float(v[0]), float(v[1])),
+                        -float(v[2]), 0, -float(s.down_m[0]))
+    return Telemetry(1, t_ms, attitude=att, position=pos, air_data=air)
 
 
 def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,

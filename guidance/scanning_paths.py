@@ -105,6 +105,16 @@ def scan_bounds(
     return ScanBounds(min_dev, min_range, psi > min_dev, laser_range_m >= min_range)
 
 
+def guaranteed_radius_m(max_deviation_rad: float, circles_ahead: int,
+                        laser_range_m: float) -> float:
+    """The largest R for which Theorem 2.2.1's range bound (`scan_bounds`) holds: with
+    c = 2Rk, k = sqrt(n^2 sin^2 psi_m + cos^2 psi_m), L^2 >= c^2 + 2Rc = 4R^2 k (k + 1), so
+    R <= L / (2 sqrt(k (k + 1)))."""
+    k = math.sqrt(circles_ahead ** 2 * math.sin(max_deviation_rad) ** 2
+                  + math.cos(max_deviation_rad) ** 2)
+    return laser_range_m / (2.0 * math.sqrt(k * (k + 1.0)))
+
+
 @dataclass(frozen=True)
 class ScanSpec:
     """Design of a scanning path: radius R, deviation psi_m, lookahead n circles, laser range L.

@@ -21,6 +21,7 @@ from guidance.laser_reactive import (
     ReturnStatus,
 )
 from guidance.messages import AttitudeSetpoint
+from guidance.wind_turns import WindTracker, WindTurnSizing
 from vision.frames import FloatArray
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
@@ -45,6 +46,21 @@ class Pose2:
     @property
     def ne(self) -> FloatArray:
         return np.array([self.north_m, self.east_m])
+
+
+WIND_SIZING_GAINS = {"roll_limit_deg": 40.0, "wind_radius_margin": 1.25}
+"""The gains every laser behaviour takes to size its turn radius for the wind measured:
+the autopilot's bank limit (ROLL_LIMIT_DEG) and the margin on the flyable radius."""
+
+
+def wind_sizing(gains: Mapping[str, float], behaviour: str) -> WindTurnSizing:
+    """The `WindTurnSizing` of a behaviour's turn_radius_m, roll_limit_deg and
+    wind_radius_margin; ValueError naming the behaviour when they are out of range."""
+    try:
+        return WindTurnSizing(gains["turn_radius_m"], math.radians(gains["roll_limit_deg"]),
+                              gains["wind_radius_margin"])
+    except ValueError as exc:
+        raise ValueError(f"behaviour {behaviour!r}: {exc}") from exc
 
 
 def checked_gains(gains: Mapping[str, float], known: dict[str, float],
@@ -161,6 +177,9 @@ class LaserMissionBehaviour:
         self.upload_delay_max_s = 0.0
         self._queued_at_s: float | None = None
         self._measure_delay = False
+        self.wind = WindTracker()
+        self.sizing: WindTurnSizing | None = None
+        self.radius_max_m = 0.0
 
     # -- the Behaviour protocol: never in attitude command ----------------------------------
 
@@ -285,6 +304,7 @@ class LaserMissionBehaviour:
             return
         self.last_time_s = obs.time_s
         self.last_pose = pose
+        self._note_wind(obs)
         if self._measure_delay and self._queued_at_s is not None:
             # Vehicle time from planning to the first reading after the upload's ACK: an
             # upper bound of when the vehicle started flying the new mission.
@@ -309,6 +329,37 @@ class LaserMissionBehaviour:
                 self.counters[key] += 1
         if self.origin is not None and self.original_ne.shape[0] >= 2:
             self.on_reading(obs, pose, located)
+
+    def _note_wind(self, obs: DistanceObservation) -> None:
+        """Feed the wind estimate with the reading's telemetry: GPS ground velocity, heading
+        and the VFR_HUD airspeed (without VFR_HUD there is no estimate, and the configured
+        radius stands)."""
+        tel = obs.telemetry
+        pos, att, air = tel.position, tel.attitude, tel.air_data
+        if pos is None or att is None or air is None or not air.airspeed_mps > 1.0:
+            return
+        vn, ve, _ = pos.velocity_ned_mps
+        try:
+            self.wind.add(pos.time_boot_ms / 1000.0, (vn, ve), att.yaw_rad, air.airspeed_mps)
+        except ValueError:
+            self.counters["bad_wind_samples"] = self.counters.get("bad_wind_samples", 0) + 1
+
+    def planning_radius_m(self) -> float:
+        """The turn radius to plan with now: the configured one, or the radius a circle
+        needs in the wind measured (`WindTurnSizing.radius_m`) when that is larger."""
+        assert self.sizing is not None
+        speed, airspeed = self.wind.speed_mps, self.wind.airspeed_mps
+        if speed is None or airspeed is None:
+            return self.sizing.design_radius_m
+        radius = self.sizing.radius_m(airspeed, speed)
+        self.radius_max_m = max(self.radius_max_m, radius)
+        return radius
+
+    def wind_fields(self) -> dict[str, object]:
+        """The wind estimate and the radius it sized, for the report."""
+        w = self.wind.wind
+        return {"wind_estimate_ne_mps": None if w is None else [w.north_mps, w.east_mps],
+                "planning_radius_max_m": self.radius_max_m or None}
 
     # -- hooks of the concrete behaviours ---------------------------------------------------
 
@@ -349,6 +400,7 @@ class LaserMissionBehaviour:
             "original_leg": None if self._original_track is None
             else self._original_track.segment,
             "mission_upload_delay_s": self.upload_delay_s,
+            **self.wind_fields(),
         }
         fields.update(self.extra_fields())
         return {"counters": dict(self.counters), "events_dropped": self.events_dropped,

@@ -3,16 +3,19 @@ orbit and escape, and the detection guarantee with its vertical assumption."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from gcs.behaviours.interface import DistanceObservation
 from gcs.behaviours.laser_mission import (
+    WIND_SIZING_GAINS,
     LaserMissionBehaviour,
     Pose2,
     checked_gains,
     distance_to_polyline_m,
+    wind_sizing,
 )
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
@@ -30,10 +33,12 @@ from guidance.scanning_paths import (
     VerticalClearance,
     circle_clearance_m,
     free_escape_headings,
+    guaranteed_radius_m,
     scan_bounds,
     scanning_path,
     tops_in_band,
 )
+from guidance.wind_turns import WindTurnSizing
 from vision.frames import FloatArray, wrap_pi
 
 _TWO_PI = 2.0 * math.pi
@@ -41,7 +46,8 @@ _SCANNING_GAINS = {"turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ah
                    "laser_range_m": 150.0, "require_detection_guarantee": 1.0,
                    "threat_clearance_m": 12.0, "arc_step_deg": 15.0, "escape_length_m": 0.0,
                    "max_gap_deg": 12.0, "collision_radius_m": 1.5, "altitude_error_m": 1.0,
-                   "beam_pitch_deg": 1.0, "roof_margin_m": 1.0, "return_depth_m": 20.0}
+                   "beam_pitch_deg": 1.0, "roof_margin_m": 1.0, "return_depth_m": 20.0,
+                   **WIND_SIZING_GAINS}
 # Spacing of the points that stand for the solid behind a return (return_depth_m).
 _DEPTH_STEP_M = 4.0
 _MAX_DEPTH_POINTS = 8192
@@ -119,8 +125,14 @@ class ScanningBehaviour(LaserMissionBehaviour):
     def __init__(self, spec: ScanSpec, threat_clearance_m: float, arc_step_deg: float,
                  escape_length_m: float, max_gap_deg: float,
                  vertical: VerticalClearance | None = None,
-                 return_depth_m: float = _SCANNING_GAINS["return_depth_m"]) -> None:
+                 return_depth_m: float = _SCANNING_GAINS["return_depth_m"],
+                 sizing: WindTurnSizing | None = None) -> None:
         super().__init__()
+        self.sizing = sizing if sizing is not None else WindTurnSizing(
+            spec.turn_radius_m, math.radians(WIND_SIZING_GAINS["roll_limit_deg"]),
+            WIND_SIZING_GAINS["wind_radius_margin"])
+        self.design_spec = spec
+        self.resizes = 0
         if not (math.isfinite(return_depth_m) and return_depth_m >= 0.0):
             raise ValueError(f"scanning: return_depth_m must be >= 0, got {return_depth_m!r}")
         self.return_depth_m = return_depth_m
@@ -140,7 +152,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self.guarantee: dict[str, object] = {}
         self._update_guarantee()
         self.threat_clearance_m = threat_clearance_m
-        self.step_m = spec.turn_radius_m * math.radians(arc_step_deg)
+        self._arc_step_rad = math.radians(arc_step_deg)
+        self.step_m = spec.turn_radius_m * self._arc_step_rad
         self.escape_length_m = escape_length_m if escape_length_m > 0.0 else spec.laser_range_m
         self.max_gap_rad = math.radians(max_gap_deg)
         self.state = "waiting"
@@ -168,7 +181,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
         max_gap_deg (largest heading gap an orbit sweep may leave), and the vertical
         assumption's collision_radius_m, altitude_error_m, beam_pitch_deg, roof_margin_m
         (`VerticalClearance`), return_depth_m (how far behind each return along the beam the
-        obstacle is taken to be solid: `_depth_points`)."""
+        obstacle is taken to be solid: `_depth_points`), roll_limit_deg and
+        wind_radius_margin (the radius sized for the wind: `wind_sizing`, `_resize`)."""
         if config.steps:
             raise ValueError("behaviour 'scanning' takes no steps")
         g = checked_gains(config.gains, _SCANNING_GAINS, cls.name)
@@ -181,7 +195,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
         vertical = VerticalClearance(g["collision_radius_m"], g["altitude_error_m"],
                                      math.radians(g["beam_pitch_deg"]), g["roof_margin_m"])
         return cls(spec, g["threat_clearance_m"], g["arc_step_deg"], g["escape_length_m"],
-                   g["max_gap_deg"], vertical, g["return_depth_m"])
+                   g["max_gap_deg"], vertical, g["return_depth_m"], wind_sizing(g, cls.name))
 
     def _update_guarantee(self) -> None:
         """Theorem 2.2.1's bounds with the range flown, and the vertical assumption: checked
@@ -295,8 +309,51 @@ class ScanningBehaviour(LaserMissionBehaviour):
         elif self.state == "escape":
             self._escape_step(pose)
 
+    def _resize(self, radius_m: float) -> None:
+        """Fly circles of `radius_m` (the wind's flyable radius, `planning_radius_m`), but no
+        larger than Theorem 2.2.1 allows with the configured n and the range flown
+        (`guaranteed_radius_m`): the guarantee is what the behaviour is for, and circles of
+        60 m (8 m/s) in a city of 50 m streets flew into buildings on the bench (city_laser
+        runs 0009, 0011, with n reduced and no guarantee). A wind beyond that envelope is
+        reported; the arcs' spacing and the threat sampling follow R."""
+        design = self.design_spec
+        # Just inside the bound, so that rounding does not break it.
+        cap = (1.0 - 1e-9) * guaranteed_radius_m(design.max_deviation_rad,
+                                                 design.circles_ahead, self._laser_range_m)
+        radius = max(design.turn_radius_m, min(radius_m, cap))
+        self.spec = dataclasses.replace(design, turn_radius_m=radius)
+        self.bounds = scan_bounds(radius, self.spec.max_deviation_rad,
+                                  self.spec.circles_ahead, self._laser_range_m)
+        self.step_m = radius * self._arc_step_rad
+        self._update_guarantee()
+        self.resizes += 1
+        self.event("turn_radius_for_wind",
+                   f"R {radius:.1f} m for {self.wind.speed_mps or 0.0:.1f} m/s of wind "
+                   f"(flyable {radius_m:.1f} m, Theorem 2.2.1 allows {cap:.1f} m)")
+        if radius_m > cap:
+            self.event("wind_beyond_scanning_envelope",
+                       f"circles of {radius:.1f} m are flown wider than planned downwind")
+
+    def _resize_for_wind(self) -> bool:
+        """Resize (`_resize`) when the wind's radius differs materially from the one flown
+        (`WindTurnSizing.changed`); True when it did. Only at the join, before any circle is
+        flown: re-laying the path in flight put the aircraft on circles nobody had scanned
+        (the invariant that the circle flown is a scanned escape went, and bench runs
+        city_laser 0002, 0006, 0010 failed that way), and an escape leaves along the orbit
+        circle, whose radius is the one it was flown with.
+        """
+        assert self.sizing is not None
+        radius = self.planning_radius_m()
+        if not self.sizing.changed(self.spec.turn_radius_m, radius):
+            return False
+        self._resize(radius)
+        return True
+
     def _join(self, pose: Pose2) -> None:
-        """Upload the path from the first arc starting at least R ahead of the aircraft."""
+        """Upload the path from the first arc starting at least R ahead of the aircraft,
+        sized for the wind measured by then (`_resize_for_wind`)."""
+        if self._resize_for_wind():
+            self._set_path(self.original_ne, "scanning path of the mission, sized for the wind")
         d = np.array([math.cos(pose.course_rad), math.sin(pose.course_rad)])
         first = next((k for k, a in enumerate(self._arcs)
                       if float((np.array(a.start_ne) - pose.ne) @ d) >= self.spec.turn_radius_m),
@@ -542,4 +599,5 @@ class ScanningBehaviour(LaserMissionBehaviour):
 
     def extra_fields(self) -> dict[str, object]:
         return {"detection_guarantee": self.guarantee, "scan_orbits": self.orbits,
+                "turn_radius_m": self.spec.turn_radius_m, "wind_resizes": self.resizes,
                 "scan_escapes": self.escapes, "scan_state": self.state}

@@ -30,9 +30,10 @@ from gcs.codec import MavlinkCodec
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
 from gcs.pipeline import Pipeline, PipelineConfig
-from gcs.vehicle_state import AttitudeSample, PositionSample, Telemetry
+from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from guidance.obstacle_map import ObstacleMap
-from guidance.scanning_paths import circle_clearance_m, tops_in_band
+from guidance.scanning_paths import circle_clearance_m, guaranteed_radius_m, tops_in_band
+from guidance.wind_turns import WindTurnSizing
 from sitl.city import generate_city
 from tests.gcs.conftest import PYTHON, ROOT
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
@@ -791,3 +792,56 @@ def test_a_scanning_threat_counts_the_solid_behind_a_return_along_the_beam(
 def test_a_negative_return_depth_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match="return_depth_m"):
         _scanning(return_depth_m=-1.0)
+
+
+def _windy_reading(t_s: float, north_m: float, yaw_rad: float, wind_ne: tuple[float, float],
+                   airspeed_mps: float | None = 13.0) -> DistanceObservation:
+    """A no-return reading whose GPS velocity is the air velocity plus the wind, with
+    VFR_HUD's airspeed (none: no VFR_HUD)."""
+    va = 13.0 if airspeed_mps is None else airspeed_mps
+    lat, lon, _ = geodetic_from_ned(HOME, north_m, 0.0, -ALT_M)
+    t_ms = round(t_s * 1000)
+    v = (va * math.cos(yaw_rad) + wind_ne[0], va * math.sin(yaw_rad) + wind_ne[1], 0.0)
+    pos = PositionSample(t_ms, math.degrees(lat), math.degrees(lon), HOME.alt_m + ALT_M, ALT_M,
+                         v, yaw_rad)
+    att = AttitudeSample(t_ms, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0)
+    air = None if airspeed_mps is None else AirDataSample(t_ms, va, math.hypot(v[0], v[1]),
+                                                          0.0, 50, ALT_M)
+    return DistanceObservation(t_s, None, 0.2, 150.0, 0,
+                               Telemetry(1, t_ms, attitude=att, position=pos, air_data=air))
+
+
+def test_the_planning_radius_is_sized_for_the_wind_the_telemetry_shows() -> None:
+    # 8 m/s from the east: the turn radius grows to 1.25 (13 + 8)^2 / (g tan 40 deg).
+    b = _reactive()
+    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    for k in range(30):
+        b.observe_distance(_windy_reading(0.1 * k, 1.3 * k, 0.3, (0.0, -8.0)))
+    expected = WindTurnSizing(30.0, math.radians(40.0), 1.25).radius_m(13.0, 8.0)
+    assert b.planning_radius_m() == pytest.approx(expected, rel=1e-6)
+    fields = b.report()["report_fields"]
+    assert fields["wind_estimate_ne_mps"] == pytest.approx([0.0, -8.0], abs=1e-3)
+    # Without VFR_HUD there is no airspeed and no estimate: the configured radius stands.
+    quiet = _reactive()
+    quiet.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    quiet.observe_distance(_windy_reading(0.0, 0.0, 0.3, (0.0, -8.0), airspeed_mps=None))
+    assert quiet.planning_radius_m() == 30.0
+
+
+def test_the_scanning_radius_grows_with_the_wind_only_as_far_as_the_guarantee_holds() -> None:
+    b = create_behaviour(GcsConfig(behaviour="scanning", gains={
+        "turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ahead": 2,
+        "laser_range_m": 150.0}))
+    assert isinstance(b, ScanningBehaviour)
+    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.observe_distance(_windy_reading(0.0, 0.0, 0.0, (0.0, -8.0)))
+    fields = b.report()["report_fields"]
+    cap = guaranteed_radius_m(math.radians(50.0), 2, 150.0)
+    assert fields["turn_radius_m"] == pytest.approx(cap)  # 35.7 m; the wind wants 67 m
+    assert fields["detection_guarantee"]["holds"] is True
+    kinds = [e["kind"] for e in fields["planner_events"]]
+    assert "wind_beyond_scanning_envelope" in kinds
+    plan = b.take_mission()
+    assert plan is not None
+    loiters = [i for i in plan if i.command == mavlink2.MAV_CMD_NAV_LOITER_TURNS]
+    assert loiters and all(abs(abs(i.param3) - cap) < 1e-3 for i in loiters)

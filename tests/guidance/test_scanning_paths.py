@@ -21,6 +21,7 @@ from guidance.scanning_paths import (
     circle_clearance_m,
     escape_path,
     free_escape_headings,
+    guaranteed_radius_m,
     orbit_scan_arc,
     scan_bounds,
     scanning_path,
@@ -363,3 +364,12 @@ def test_vertical_clearance_refuses_bad_numbers_by_name(kwargs: dict[str, float]
         VerticalClearance(**{**base, **kwargs})
     with pytest.raises(ValueError, match="below"):
         VerticalClearance(**base).band_m(40.0, 35.0, 150.0)
+
+
+@pytest.mark.parametrize("n,psi_deg,laser_m", [(1, 50.0, 150.0), (2, 50.0, 150.0),
+                                               (3, 40.0, 300.0)])
+def test_the_guaranteed_radius_is_where_the_range_bound_stops_holding(
+        n: int, psi_deg: float, laser_m: float) -> None:
+    r = guaranteed_radius_m(math.radians(psi_deg), n, laser_m)
+    assert scan_bounds(0.999 * r, math.radians(psi_deg), n, laser_m).range_ok
+    assert not scan_bounds(1.001 * r, math.radians(psi_deg), n, laser_m).range_ok
