@@ -49,7 +49,7 @@ class Pose2:
 
 
 WIND_SIZING_GAINS = {"roll_limit_deg": 40.0, "wind_radius_margin": 1.25}
-"""The gains every laser behaviour takes to size its turn radius for the wind measured:
+"""The gains laser_reactive and scanning take to size their turn radius for the wind measured:
 the autopilot's bank limit (ROLL_LIMIT_DEG) and the margin on the flyable radius."""
 
 

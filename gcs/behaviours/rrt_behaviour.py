@@ -3,21 +3,18 @@ the known map, then the tiers of Fig 3.1."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 
 from gcs.behaviours.interface import DistanceObservation
 from gcs.behaviours.laser_mission import (
-    WIND_SIZING_GAINS,
     LaserMissionBehaviour,
     PolylineTrack,
     Pose2,
     checked_gains,
     cumulative_length_m,
     distance_to_polyline_m,
-    wind_sizing,
 )
 from gcs.config_schema import GcsConfig
 from gcs.link import MissionItemInt
@@ -46,7 +43,7 @@ _RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iteratio
               "local_iterations": 150.0, "known_obstacles": 0.0, "vertical_margin_m": 5.0,
               "popup_radius_m": 4.0, "popup_depth_m": 20.0, "sample_step_m": 10.0,
               "z_l_m": 90.0, "z_w_m": 55.0, "map_margin_m": 150.0, "first_lead_s": 6.0,
-              "seed": 1.0, **WIND_SIZING_GAINS}
+              "seed": 1.0}
 
 
 def simplify_polyline(points_ne: FloatArray, tolerance_m: float) -> FloatArray:
@@ -101,8 +98,6 @@ class RRTBehaviour(LaserMissionBehaviour):
         self.rrt = RRTConfig(gains["turn_radius_m"], gains["margin_m"], gains["step_m"])
         self.local = LocalPlannerConfig(self.rrt, iterations=int(gains["local_iterations"]))
         self.reactive = ReactiveConfig(gains["turn_radius_m"], gains["z_l_m"], gains["z_w_m"])
-        self.sizing = wind_sizing(gains, self.name)
-        self.wind_replans = 0
         self.thresholds = TierThresholds()
         self.rng = np.random.default_rng(int(gains["seed"]))
         self.prior: PriorMap | None = None
@@ -127,8 +122,7 @@ class RRTBehaviour(LaserMissionBehaviour):
         """From [gcs] gains turn_radius_m, margin_m, step_m, iterations, local_iterations,
         known_obstacles, vertical_margin_m, popup_radius_m, popup_depth_m, sample_step_m,
         z_l_m, z_w_m
-        (reactive tier; z_l >= 3R), map_margin_m, first_lead_s, seed, roll_limit_deg and
-        wind_radius_margin (the radius sized for the wind: `wind_sizing`, `_size_for_wind`)."""
+        (reactive tier; z_l >= 3R), map_margin_m, first_lead_s, seed."""
         if config.steps:
             raise ValueError("behaviour 'rrt' takes no steps")
         g = checked_gains(config.gains, _RRT_GAINS, cls.name)
@@ -257,29 +251,8 @@ class RRTBehaviour(LaserMissionBehaviour):
         out: FloatArray = simplify_polyline(dense, 0.5)[1:]
         return out
 
-    def _size_for_wind(self) -> bool:
-        """Plan with the radius the wind measured needs (`planning_radius_m`) once it
-        differs materially from the one in use; True when it changed. The Dubins turns of
-        the RRT*, its step (kept the configured multiple of R, so an extension still fits a
-        turn) and the reactive tier's R and z_l >= 3R (Theorem 2.1.1) follow it."""
-        radius = self.planning_radius_m()
-        assert self.sizing is not None
-        if not self.sizing.changed(self.rrt.turn_radius_m, radius):
-            return False
-        g = self.gains
-        scale = radius / g["turn_radius_m"]
-        self.rrt = dataclasses.replace(self.rrt, turn_radius_m=radius,
-                                       step_m=g["step_m"] * max(scale, 1.0))
-        self.local = dataclasses.replace(self.local, rrt=self.rrt)
-        self.reactive = dataclasses.replace(self.reactive, turn_radius_m=radius,
-                                            z_l_m=max(g["z_l_m"], 3.0 * radius))
-        self.event("turn_radius_for_wind",
-                   f"R {radius:.1f} m for {self.wind.speed_mps or 0.0:.1f} m/s of wind")
-        return True
-
     def on_reading(self, obs: DistanceObservation, pose: Pose2,
                    located: LocatedReturn | None) -> None:
-        resized = self._size_for_wind()
         if self._need_plan:
             self._need_plan = False
             self._plan_global(pose, "a priori")
@@ -287,10 +260,6 @@ class RRTBehaviour(LaserMissionBehaviour):
         if self._track is None:
             return
         self._track.advance(pose.ne)
-        if resized and self._tier is Tier.NONE:
-            self.wind_replans += 1
-            if self._plan_global(pose, "wind changed: the turns re-sized,"):
-                return
         popup = (located is not None and located.status is ReturnStatus.ACCEPTED
                  and located.point_ned is not None and self._is_popup(located.point_ned))
         if popup:
@@ -433,7 +402,6 @@ class RRTBehaviour(LaserMissionBehaviour):
         return {"known_obstacles_in_map": len(self.known), "popup_points": len(self.popups),
                 "tier_decisions": dict(self.tier_counts),
                 "tier_handovers": self.handovers, "plans_kept": self.plans_kept,
-                "turn_radius_m": self.rrt.turn_radius_m, "wind_replans": self.wind_replans,
                 "first_threat": self.first_threat,
                 "planned_length_m": self.planned_length_m,
                 "planned_min_clearance_m": self.planned_min_clearance_m}

@@ -99,14 +99,22 @@ def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_lim
 _OPEN = [
     pytest.param("building", 9, id="building-0009-crab-swings-the-beam-off-the-track"),
     pytest.param("building", 49, id="building-0049-track-grazes-an-unseen-edge"),
-    pytest.param("city_laser", 0, id="city_laser-0000-orbit-blown-downwind-6.5mps"),
 ]
+
+
+def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -> None:
+    """Bench seed 0, run 0 (6.5 m/s): circles of 30 m, flyable only below 2.7 m/s, were blown
+    downwind into a building. The scanning radius is now sized for the wind measured at the
+    join, inside Theorem 2.2.1 (35.7 m)."""
+    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 0, 0))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0
 
 
 @pytest.mark.xfail(strict=True, reason="open (docs/avoidance-laws.md, laser examples): a "
                    "forward beam on a straight track is blind to an edge within the "
-                   "airframe's reach of the track, or off the track by the crab angle; R = "
-                   "30 m is held over the ground only in wind below 2.7 m/s")
+                   "airframe's reach of the track, or off the track by the crab angle (the "
+                   "beam is body-fixed: no gimbal to point it along the course)")
 @pytest.mark.parametrize(("name", "index"), _OPEN)
 def test_worst_bench_seed_keeps_the_required_clearance(name: str, index: int) -> None:
     r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
