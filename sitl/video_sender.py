@@ -225,20 +225,21 @@ class VideoSender:
         origin: GeodeticOrigin,
     ) -> list[mavlink2.MAVLink_message]:
         """The full message group of one BGR frame, JPEG-encoded at the camera's quality."""
-        jpeg = encode_jpeg(frame_bgr, self.camera.jpeg_quality)
+        jpeg, capture = self._encode(frame_bgr, time_boot_ms, north_m, east_m, down_m,
+                                     roll_rad, pitch_rad, yaw_rad, origin)
         height, width = frame_bgr.shape[:2]
-        capture = CaptureInfo(
-            time_boot_ms=time_boot_ms,
-            image_index=self.next_image_index,
-            north_m=north_m,
-            east_m=east_m,
-            down_m=down_m,
-            roll_rad=roll_rad,
-            pitch_rad=pitch_rad,
-            yaw_rad=yaw_rad,
-            origin=origin,
-        )
         return self.jpeg_messages(jpeg, width, height, capture)
+
+    def _encode(self, frame_bgr: NDArray[np.uint8], time_boot_ms: int, north_m: float,
+                east_m: float, down_m: float, roll_rad: float, pitch_rad: float,
+                yaw_rad: float, origin: GeodeticOrigin) -> tuple[bytes, CaptureInfo]:
+        """The frame's JPEG at the camera's quality and its capture record (the next index)."""
+        capture = CaptureInfo(
+            time_boot_ms=time_boot_ms, image_index=self.next_image_index, north_m=north_m,
+            east_m=east_m, down_m=down_m, roll_rad=roll_rad, pitch_rad=pitch_rad,
+            yaw_rad=yaw_rad, origin=origin,
+        )
+        return encode_jpeg(frame_bgr, self.camera.jpeg_quality), capture
 
     def jpeg_messages(
         self, jpeg: bytes, width: int, height: int, capture: CaptureInfo
@@ -272,13 +273,9 @@ class VideoSender:
             return self.pack_all(self.frame_messages(
                 frame_bgr, time_boot_ms, north_m, east_m, down_m, roll_rad, pitch_rad,
                 yaw_rad, origin))
-        jpeg = encode_jpeg(frame_bgr, self.camera.jpeg_quality)
+        jpeg, capture = self._encode(frame_bgr, time_boot_ms, north_m, east_m, down_m,
+                                     roll_rad, pitch_rad, yaw_rad, origin)
         height, width = frame_bgr.shape[:2]
-        capture = CaptureInfo(
-            time_boot_ms=time_boot_ms, image_index=self.next_image_index, north_m=north_m,
-            east_m=east_m, down_m=down_m, roll_rad=roll_rad, pitch_rad=pitch_rad,
-            yaw_rad=yaw_rad, origin=origin,
-        )
         handshake = transfer_handshake(jpeg, width, height, self.camera.jpeg_quality)
         out = [self.pack(camera_image_captured(self.camera, capture)), self.pack(handshake)]
         self.next_image_index = capture.image_index + 1
