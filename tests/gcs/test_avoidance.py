@@ -381,7 +381,8 @@ def test_parallax_ranger_refuses_a_short_baseline_and_an_edge_on_the_horizon() -
 
 
 def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
-                   deck_along_m: float = 400.0, own_along_m: float = 250.0) -> tuple[str, float]:
+                   deck_along_m: float = 400.0, own_along_m: float = 250.0,
+                   floor_m: float = 5.0) -> tuple[str, float]:
     """avoid_3d's first command for a deck ranged from exact parallax observations."""
     from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
     from gcs.behaviours.vision_avoidance import OwnState
@@ -390,11 +391,14 @@ def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
         **GAINS, "engage_range_m": 160.0, "safe_distance_m": 170.0, "max_dive_deg": 14.0,
         "max_climb_deg": 14.0}))
     assert isinstance(b, Avoid3DBehaviour)
+    b.safety_floor(floor_m, 2.0)
     b._axis = (1.0, 0.0)
     for k in range(20):
         s = own_along_m - 22.0 * 0.066 * (19 - k)
-        b.ranger.add(0.066 * k, s, altitude_m, math.atan2(bottom_m - altitude_m, deck_along_m - s),
+        bottom_rad = math.atan2(bottom_m - altitude_m, deck_along_m - s)
+        b.ranger.add(0.066 * k, s, altitude_m, bottom_rad,
                      math.atan2(top_m - altitude_m, deck_along_m - s))
+        b._edge_elevations.append((0.066 * k, bottom_rad))
     own = OwnState(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None
@@ -402,9 +406,14 @@ def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
 
 
 def test_avoid_3d_dives_under_a_tall_deck_and_climbs_over_a_low_one() -> None:
-    # Fig 3.19: climbing over 64 m costs more than diving under 24 m.
+    # Fig 3.19: climbing over 64 m costs more than diving under 24 m (a daemon floor of 5 m
+    # leaves the descent room within the deck's 150 m), and the dive is flown at once.
     reason, pitch_change = _deck_decision(bottom_m=24.0, top_m=64.0)
-    assert reason == "flying the cheapest gap" and pitch_change < 0.0
+    assert reason.startswith("committed under the overhead obstacle") and pitch_change < 0.0
+    # The daemon's default floor (15 m, 2 s ahead) leaves no descent to 18 m within 150 m
+    # that it would not trip on: the line under the deck is refused and the climb flown.
+    reason, pitch_change = _deck_decision(bottom_m=24.0, top_m=64.0, floor_m=15.0)
+    assert reason == "flying the cheapest gap" and pitch_change > 0.0
     # A low deck (bottom 12 m): no room below with the margin, over the top is cheaper.
     reason, pitch_change = _deck_decision(bottom_m=12.0, top_m=44.0)
     assert reason == "flying the cheapest gap" and pitch_change > 0.0
@@ -423,8 +432,9 @@ def _ranged_deck_behaviour(bottom_m: float = 24.0, top_m: float = 64.0,
     b._axis = (1.0, 0.0)
     for k in range(20):
         s = 250.0 - 22.0 * 0.066 * (19 - k)
-        b.ranger.add(0.066 * k, s, 40.0, math.atan2(bottom_m - 40.0, deck_along_m - s),
-                     math.atan2(top_m - 40.0, deck_along_m - s))
+        bottom_rad = math.atan2(bottom_m - 40.0, deck_along_m - s)
+        b.ranger.add(0.066 * k, s, 40.0, bottom_rad, math.atan2(top_m - 40.0, deck_along_m - s))
+        b._edge_elevations.append((0.066 * k, bottom_rad))
     return b
 
 
