@@ -81,6 +81,12 @@ from gcs.video_receiver import ReceivedFrame
 # asyncio passes a task woken by a future through the ready queue once: two yields let it run
 # (and send) before the pipeline answers the TIMESYNC request behind it.
 _SETTLE_YIELDS = 2
+# A consumer pass this much later than the last one means the daemon itself stood still (a
+# SIGSTOP, an overloaded machine): the link's reader is let at the kernel's backlog first
+# (its callback, the reader task and the pump are one loop turn each) so that the copies of
+# FRESHEST_ONLY telemetry queued before the stall are skipped as stale, not acted on.
+_STALL_S = 0.5
+_CATCH_UP_YIELDS = 8
 
 
 
@@ -412,8 +418,12 @@ class Daemon:
                     self._record_unconsumed(dropped)
 
     async def _consume(self, inbox: Inbox) -> None:
+        last_pass_s = self._now()
         while True:
             await inbox.wake.wait()
+            if self._now() - last_pass_s > _STALL_S:
+                for _ in range(_CATCH_UP_YIELDS):
+                    await asyncio.sleep(0)
             inbox.wake.clear()
             done = 0
             while inbox.messages:
@@ -437,6 +447,7 @@ class Daemon:
                     await asyncio.sleep(0)
             self.ticks.notify()
             await asyncio.sleep(0)
+            last_pass_s = self._now()
 
     async def _run_streams(self, streams: StreamCameras) -> None:
         """Start the capture threads and feed their frames to the stream's vehicle."""
