@@ -184,6 +184,7 @@ class Navigator:
         self._time_s = time_s
         self.trim_pitch_rad = 0.0
         self._smoothed_airspeed_mps: float | None = None
+        self._gains_at: tuple[int, OuterLoopGains] | None = None
         self._guided_altitude_ref_m: float | None = None
         # ArduPlane's roll step response (`RollReference`), when the aircraft asks for it.
         self.roll_reference: RollReference | None = None
@@ -210,7 +211,7 @@ class Navigator:
         if not math.isfinite(pitch_rad):
             raise ValueError(f"trim pitch must be finite, got {pitch_rad}")
         self.trim_pitch_rad = pitch_rad
-        self.loops.reset(OuterLoopGains.from_parameters(self.params), pitch_rad)
+        self.loops.reset(self.parameter_gains(), pitch_rad)
 
     @property
     def mode(self) -> FlightMode:
@@ -341,7 +342,7 @@ class Navigator:
         """The parameters' gains with the roll limit of stall prevention at the smoothed
         airspeed (first-order, AIRSPEED_SMOOTHING_S, as ArduPlane smooths its airspeed for
         `update_load_factor`); unchanged when the sample has no airspeed."""
-        gains = OuterLoopGains.from_parameters(self.params)
+        gains = self.parameter_gains()
         if sample.airspeed_mps is None:
             return gains
         if self._smoothed_airspeed_mps is None:
@@ -352,7 +353,15 @@ class Navigator:
                                                      - self._smoothed_airspeed_mps)
         limit = stall_roll_limit_rad(gains.roll_limit_rad, self._smoothed_airspeed_mps,
                                      gains.airspeed_min_mps)
-        return replace(gains, roll_limit_rad=limit)
+        return gains if limit == gains.roll_limit_rad else replace(gains, roll_limit_rad=limit)
+
+    def parameter_gains(self) -> OuterLoopGains:
+        """`OuterLoopGains.from_parameters` of the table, built again only once it changed
+        (the outer loops read it every substep; a parameter set reaches the next one)."""
+        version = self.params.version
+        if self._gains_at is None or self._gains_at[0] != version:
+            self._gains_at = (version, OuterLoopGains.from_parameters(self.params))
+        return self._gains_at[1]
 
     def _auto_takeoff(self, item: NavTakeoff, position: Point3, sample: OuterLoopInput,
                       groundspeed_mps: float, gains: OuterLoopGains, cruise: float,

@@ -111,6 +111,8 @@ class ParameterTable(Mapping[str, float]):
         that cannot stall: with it, AIRSPEED_MIN below it and a cruise below AIRSPEED_MIN are
         refused naming it, and AIRSPEED_MIN defaults to `airspeed_min_default_mps`."""
         self._values: dict[str, float] = {spec.name: spec.default for spec in PARAMETER_SPECS}
+        self.version = 0
+        """Counts the accepted updates: what is derived from the table is rebuilt when it moves."""
         if stall_speed_mps is not None and not (math.isfinite(stall_speed_mps)
                                                 and stall_speed_mps > 0.0):
             raise ValueError(f"stall_speed_mps must be positive and finite, got {stall_speed_mps}")
@@ -198,6 +200,7 @@ class ParameterTable(Mapping[str, float]):
         if reason is not None:
             raise ValueError(reason)
         self._values.update({name: float(value) for name, value in values.items()})
+        self.version += 1
 
     def as_dict(self) -> dict[str, float]:
         """A copy of all current values."""

@@ -176,3 +176,21 @@ def test_the_flown_bank_stays_within_roll_limit_deg_in_every_mode(mode: str) -> 
         worst = max(worst, abs(math.degrees(float(sim.state.roll_rad[0]))))
     assert sim.mode == FlightMode[mode]
     assert 40.0 < worst <= 45.0
+
+
+def test_the_outer_loop_gains_follow_a_parameter_set_and_are_reused_until_one() -> None:
+    from sitl.modes import Navigator
+    from sitl.path_manager import Point3
+
+    params = ParameterTable()
+    home = Point3(0.0, 0.0, 50.0)
+    nav = Navigator(params, Mission((NavWaypoint(500.0, 0.0, 50.0),)), home, home)
+    first = nav.parameter_gains()
+    assert nav.parameter_gains() is first
+    params.set("ROLL_LIMIT_DEG", 30.0)
+    moved = nav.parameter_gains()
+    assert moved.roll_limit_rad == pytest.approx(math.radians(30.0))
+    assert moved.course_kp == first.course_kp and nav.parameter_gains() is moved
+    with pytest.raises(ValueError):
+        params.set("ROLL_LIMIT_DEG", float("nan"))
+    assert nav.parameter_gains() is moved
