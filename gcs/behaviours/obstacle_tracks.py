@@ -481,6 +481,14 @@ class ParallaxRanger:
     def clear(self) -> None:
         self._obs.clear()
 
+    def bottom_elevation_span_rad(self) -> float:
+        """How far the bottom edge has moved in the image over the window (max - min of its
+        elevation; 0 with no observation): the parallax a solution rests on."""
+        if not self._obs:
+            return 0.0
+        values = [o[3] for o in self._obs]
+        return max(values) - min(values)
+
     @property
     def last_time_s(self) -> float | None:
         return self._obs[-1][0] if self._obs else None

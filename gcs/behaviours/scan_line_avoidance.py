@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -143,7 +142,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
         self._committed = False
-        self._edge_elevations: deque[tuple[float, float]] = deque()
         defaults = SafetyConfig()
         self.floor_m = defaults.min_altitude_m
         self.floor_lookahead_s = defaults.lookahead_s
@@ -226,9 +224,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         along = north * self._axis[0] + east * self._axis[1]
         self.ranger.add(ob.capture_time_s, along, pos.relative_alt_m, ob.bottom_elevation_rad,
                         None if ob.top_clipped else ob.top_elevation_rad)
-        self._edge_elevations.append((ob.capture_time_s, ob.bottom_elevation_rad))
-        while self._edge_elevations[0][0] < ob.capture_time_s - self.ranger.window_s:
-            self._edge_elevations.popleft()
         return True
 
     def _deck_axis(self, own: OwnState) -> tuple[float, float]:
@@ -277,18 +272,12 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         solution = self.ranger.solve()
         along = own.north_m * self._axis[0] + own.east_m * self._axis[1]
         if solution is not None and (self.deck is not None
-                                     or self._edge_parallax_rad() >= DECK_MIN_PARALLAX_RAD):
+                                     or self.ranger.bottom_elevation_span_rad()
+                                     >= DECK_MIN_PARALLAX_RAD):
             self.deck = solution
         if self.deck is None:
             return None
         return self.deck.along_m - along
-
-    def _edge_parallax_rad(self) -> float:
-        """How much the deck's bottom edge has moved in the image over the ranger's window."""
-        if not self._edge_elevations:
-            return 0.0
-        values = [e for _, e in self._edge_elevations]
-        return max(values) - min(values)
 
     def _lines(self, own: OwnState, fresh: list[TrackedObstacle]) -> list[ScanLine]:
         lines = [self._line(fresh, math.radians(e), own.altitude_m) for e in self.elevations_deg]

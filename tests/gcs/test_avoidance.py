@@ -398,7 +398,6 @@ def _deck_decision(bottom_m: float, top_m: float, altitude_m: float = 40.0,
         bottom_rad = math.atan2(bottom_m - altitude_m, deck_along_m - s)
         b.ranger.add(0.066 * k, s, altitude_m, bottom_rad,
                      math.atan2(top_m - altitude_m, deck_along_m - s))
-        b._edge_elevations.append((0.066 * k, bottom_rad))
     own = OwnState(19 * 0.066, own_along_m, 0.0, altitude_m, 0.0, math.radians(8.0), 0.0, 22.0, 0.0)
     setpoint, reason = b._decide(own, [])
     assert setpoint is not None
@@ -434,7 +433,6 @@ def _ranged_deck_behaviour(bottom_m: float = 24.0, top_m: float = 64.0,
         s = 250.0 - 22.0 * 0.066 * (19 - k)
         bottom_rad = math.atan2(bottom_m - 40.0, deck_along_m - s)
         b.ranger.add(0.066 * k, s, 40.0, bottom_rad, math.atan2(top_m - 40.0, deck_along_m - s))
-        b._edge_elevations.append((0.066 * k, bottom_rad))
     return b
 
 
