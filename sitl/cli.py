@@ -249,6 +249,8 @@ def run(options: RunOptions, stderr: TextIO) -> int:
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         stop_signal.append(signum)
+        # Also through the simulation, so a step holding in lockstep ends now (sitl.lockstep).
+        sim.request_stop("sigint" if signum == signal.SIGINT else "sigterm")
 
     previous = {s: signal.signal(s, on_signal) for s in EXIT_SIGNAL}
     attachments: list[Attachment] = []

@@ -16,6 +16,10 @@ last few requests counts for joining). The first step waits up to
 `join_timeout_s` of wall time for one to answer, so the flight starts with the daemon listening.
 One that stays silent for `timeout_s` (stopped, crashed, or not in lockstep at all) leaves the
 lockstep, is counted, and the simulation goes on paced by ``--speedup`` alone.
+
+A hold also ends, uncounted, once the run is asked to stop (SIGTERM, SIGINT, a collision):
+a ground station that has stopped answering because it is itself shutting down must not keep the
+SITL waiting out the timeout, nor be reported as a lockstep failure.
 """
 
 from __future__ import annotations
@@ -98,9 +102,11 @@ class Lockstep:
         return True
 
     def end_step(self, time_s: float, links: Sequence[LockstepLink],
-                 read: Callable[[], None]) -> None:
+                 read: Callable[[], None],
+                 stopping: Callable[[], bool] = lambda: False) -> None:
         """Request an answer from every link for the step ending at `time_s` and hold until the
-        members have answered; `read` reads every link once (feeding `on_reply`)."""
+        members have answered; `read` reads every link once (feeding `on_reply`). The hold ends
+        early, and nobody is counted silent, once `stopping()` is true (the run is ending)."""
         self._stamp = round(time_s * 1e9)
         self._recent.append(self._stamp)
         self._answered = set()
@@ -109,13 +115,13 @@ class Lockstep:
         start = self._monotonic()
         if self._joining:
             self._hold(links, read, start + self.join_timeout_s, request,
-                       done=lambda: bool(self._answered))
+                       done=lambda: bool(self._answered) or stopping())
             self._joining = False
         elif self.members:
             self._hold(links, read, start + self.timeout_s, request,
-                       done=lambda: self.members <= self._answered)
+                       done=lambda: self.members <= self._answered or stopping())
             silent = self.members - self._answered
-            if silent:
+            if silent and not stopping():
                 self.counters.timeouts += len(silent)
                 self.members -= silent
         self.counters.steps_waited += 1

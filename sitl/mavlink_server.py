@@ -57,6 +57,7 @@ class MavlinkServer:
         self.vehicle: MavlinkVehicle | None = None
         self.signing_key = signing_key
         self.lockstep = lockstep
+        self._sim: Simulation | None = None
 
     def start(self, sim: Simulation) -> None:
         self.vehicle = MavlinkVehicle(sim, system_id=self.system_id, origin=self.origin,
@@ -68,7 +69,11 @@ class MavlinkServer:
         except OSError as exc:
             self.close()
             raise ValueError(f"cannot open MAVLink endpoint: {exc}") from None
+        self._sim = sim
         sim.add_step_hook(self._on_step)
+
+    def _stopping(self) -> bool:
+        return self._sim is not None and self._sim.stop_reason is not None
 
     def _on_step(self, time_s: float, state: object) -> None:
         vehicle = self.vehicle
@@ -79,7 +84,7 @@ class MavlinkServer:
                 vehicle.add_connection(connection, index)
         vehicle.service()
         if self.lockstep is not None:
-            self.lockstep.end_step(time_s, vehicle.links, vehicle.read_links)
+            self.lockstep.end_step(time_s, vehicle.links, vehicle.read_links, self._stopping)
 
     def close(self) -> None:
         for endpoint in self.endpoints:

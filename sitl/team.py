@@ -46,6 +46,7 @@ from wireformat.report_json import report_json
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
+_SIGNAL_NAMES = {signal.SIGINT: "sigint", signal.SIGTERM: "sigterm"}
 TEAM_TRACK_FILE = "team_track.png"
 
 
@@ -136,6 +137,8 @@ def run_team(scenario_path: Path, scenario: Scenario, urls: tuple[str, ...], spe
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         stop_signal.append(signum)
+        for m in members:  # a member holding in lockstep ends its step now (sitl.lockstep)
+            m.sim.request_stop(_SIGNAL_NAMES[signal.Signals(signum)])
 
     previous = {s: signal.signal(s, on_signal) for s in EXIT_SIGNAL}
     status = EXIT_OK
@@ -166,10 +169,10 @@ def run_team(scenario_path: Path, scenario: Scenario, urls: tuple[str, ...], spe
                     m.ended_by = m.sim.stop_reason
             pacer.pace(max(m.sim.time_s for m in flying))
         if stop_signal:
-            ended_by = "sigint" if stop_signal[0] == signal.SIGINT else "sigterm"
+            ended_by = _SIGNAL_NAMES[signal.Signals(stop_signal[0])]
             status = EXIT_SIGNAL.get(signal.Signals(stop_signal[0]), EXIT_FAILED)
             for m in members:
-                if m.sim.stop_reason is None:
+                if m.sim.stop_reason in (None, ended_by):
                     m.ended_by = ended_by
         elif all(m.sim.stop_reason is not None for m in members):
             ended_by = "all_stopped"

@@ -119,6 +119,17 @@ def test_nobody_answering_the_join_lets_the_run_go_on_after_the_join_timeout() -
     assert lockstep.members == set() and lockstep.counters.joined == 0
 
 
+def test_a_hold_ends_uncounted_once_the_run_is_stopping() -> None:
+    lockstep, links, clock = _lockstep_with([1])
+    lockstep.end_step(0.02, links, lambda: _read_all(links))
+    links[0].answer_after_reads = None
+    before = clock.now_s
+    lockstep.end_step(0.04, links, lambda: _read_all(links),
+                      stopping=lambda: clock.now_s >= before + 0.3)
+    assert clock.now_s - before == pytest.approx(0.3, abs=0.015)  # not the 1 s timeout
+    assert lockstep.members == {links[0].link_id} and lockstep.counters.timeouts == 0
+
+
 def test_bad_timeouts_are_refused() -> None:
     with pytest.raises(ValueError, match="timeout_s"):
         Lockstep(timeout_s=0.0)
@@ -170,6 +181,10 @@ def test_a_sitl_process_in_lockstep_holds_its_clock_while_the_ground_station_is_
             assert held == [] or max(held) <= last_ms + 20
             resumed, resumed_ms = _recv_times(sock, parser, 1.0, answer=True)
             assert resumed and resumed_ms > last_ms + 100
+            # Stopped while it holds for an answer: the hold ends at the SIGTERM, uncounted,
+            # instead of waiting out the timeout and calling the ground station silent.
+            _recv_times(sock, parser, 0.3, answer=False)
             report = sitl.stop()
+    assert report["ended_by"] == "sigterm"
     assert report["lockstep_joined"] == 1 and report["lockstep_timeouts"] == 0
     assert report["lockstep_steps_waited"] > 50
