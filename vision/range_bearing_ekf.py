@@ -53,9 +53,7 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from vision.frames import FloatArray
 from vision.geometry import range_from_angular_size
@@ -322,8 +320,13 @@ def _cov2(P: FloatArray) -> _Cov2:
 
 @lru_cache(maxsize=64)
 def gate_threshold(probability: float, dof: int) -> float:
-    """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate."""
-    return float(chi2.ppf(probability, dof))
+    """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate,
+    F^-1(p; k) = 2 P^-1(k/2, p) with P the regularised lower incomplete gamma function (what
+    scipy.stats.chi2.ppf evaluates, to the bit, without importing scipy.stats)."""
+    if not (0.0 <= probability <= 1.0 and dof >= 1):
+        raise ValueError(f"gate_threshold needs 0 <= probability <= 1 and dof >= 1, "
+                         f"got {probability}, {dof}")
+    return float(2.0 * gammaincinv(dof / 2, probability))
 
 
 @dataclass(frozen=True)
@@ -369,6 +372,10 @@ class RangeBearingEkf:
         q = np.zeros((self.model.dim_x, self.model.dim_x))
         q[0::2, 0::2] = np.eye(self.model.n_objects) * self.noise.range_psd_m2ps * dt_s
         q[1::2, 1::2] = np.eye(self.model.n_objects) * self.noise.bearing_psd_rad2ps * dt_s
+        # Imported here, not at the top: filterpy pulls in scipy.stats (about 1 s of start-up
+        # for every daemon, SITL and sweep worker) and only the multi-object path needs it.
+        from filterpy.kalman import predict as kf_predict
+
         _, p_new = kf_predict(x, P, f, q)
         if float(x_new[0::2].min()) < self.model.min_range_m:
             raise ValueError(f"range estimate fell below {self.model.min_range_m} m")
@@ -458,6 +465,8 @@ class RangeBearingEkf:
             return UpdateResult(x, P, False, d2)
         # filterpy's linear update computes y = z - H x; feeding z' = y + H x makes its
         # residual the EKF's nonlinear (and angle-wrapped) innovation.
+        from filterpy.kalman import update as kf_update  # here, not at the top: see predict
+
         x_new, p_new = kf_update(x, P, y + h_mat @ x, r_mat, h_mat)
         x_new = np.asarray(x_new, dtype=np.float64)
         x_new[1::2] = _wrap(x_new[1::2])

@@ -15,6 +15,7 @@ from vision.range_bearing_ekf import (
     RangeBearingEkf,
     RelativeModel,
     discrete_transition,
+    gate_threshold,
     state_derivative,
     state_jacobian,
 )
@@ -322,3 +323,17 @@ def test_closed_form_update_equals_filterpy(
     # found 1.04e-12 of the largest entry, so 1e-10 still catches any algebraic slip.
     _close_at_scale(rf.x, rr.x, tol=1e-10)
     _close_at_scale(rf.P, rr.P, tol=1e-10)
+
+
+@given(st.floats(0.0, 1.0), st.integers(1, 6))
+def test_the_gate_threshold_is_scipys_chi_square_quantile_to_the_bit(
+        probability: float, dof: int) -> None:
+    from scipy.stats import chi2
+
+    assert gate_threshold(probability, dof) == float(chi2.ppf(probability, dof))
+
+
+@pytest.mark.parametrize(("probability", "dof"), [(-0.1, 2), (1.5, 2), (math.nan, 2), (0.9, 0)])
+def test_a_gate_threshold_out_of_its_domain_is_refused(probability: float, dof: int) -> None:
+    with pytest.raises(ValueError, match="gate_threshold"):
+        gate_threshold(probability, dof)
