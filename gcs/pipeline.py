@@ -34,15 +34,11 @@ import numpy as np
 
 from gcs.behaviours import (
     Behaviour,
+    BehaviourHooks,
     BehaviourInputs,
     DistanceObservation,
-    DistanceObserver,
     FloorAware,
     FrameObservation,
-    FrameObserver,
-    OneShot,
-    ProgressReporter,
-    RawFrameObserver,
 )
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
@@ -271,7 +267,8 @@ class Pipeline:
     def __init__(self, config: PipelineConfig, behaviour: Behaviour,
                  receiver_limits: ReceiverLimits | None = None) -> None:
         self.config = config
-        self.behaviour = behaviour
+        self._behaviour = behaviour
+        self._hooks = BehaviourHooks.of(behaviour)
         self.stats = PipelineStats()
         self.latency = LatencyTracker()
         self.telemetry = TelemetryBuilder(config.target_system)
@@ -294,6 +291,15 @@ class Pipeline:
         command, and lets go of it if it holds it, until cleared."""
         self.last_frames: dict[int, ReceivedFrame] = {}
         """The newest frame of each camera id (the web view draws it; gcs.web)."""
+
+    @property
+    def behaviour(self) -> Behaviour:
+        return self._behaviour
+
+    @behaviour.setter
+    def behaviour(self, behaviour: Behaviour) -> None:
+        self._behaviour = behaviour
+        self._hooks = BehaviourHooks.of(behaviour)
 
     # -- input ---------------------------------------------------------------------------
 
@@ -371,8 +377,8 @@ class Pipeline:
 
     def _on_distance(self, msg: Any) -> None:
         """Hand a DISTANCE_SENSOR reading to a `DistanceObserver` behaviour."""
-        behaviour = self.behaviour
-        if not isinstance(behaviour, DistanceObserver):
+        behaviour = self._hooks.distances
+        if behaviour is None:
             return
         max_m = msg.max_distance / 100.0
         current_m = msg.current_distance / 100.0
@@ -408,8 +414,8 @@ class Pipeline:
         # the pipeline's vision stage is skipped and the frame drives a fresh tick; the
         # next setpoint sent (this tick's, or the next ATTITUDE tick's when the schedule
         # has just sent one) closes the frame's latency loop.
-        if isinstance(self.behaviour, RawFrameObserver) and self.behaviour.observe_raw_frame(
-                frame, self.vision.spec) is True:
+        raw = self._hooks.raw_frames
+        if raw is not None and raw.observe_raw_frame(frame, self.vision.spec) is True:
             self.stats.frames_processed += 1
             captured = (None if self.clock_map is None else
                         self.clock_map.local_s_from_time_boot_ms(frame.capture_time_boot_ms))
@@ -445,8 +451,8 @@ class Pipeline:
 
     def _observe(self, frame: ReceivedFrame) -> None:
         """Hand the frame's detection to a `FrameObserver` behaviour."""
-        behaviour = self.behaviour
-        if not isinstance(behaviour, FrameObserver):
+        behaviour = self._hooks.frames
+        if behaviour is None:
             return
         roll, pitch, yaw = euler_from_quaternion(frame.attitude_q)
         pos = frame.position
@@ -477,7 +483,7 @@ class Pipeline:
                 out.append(attitude_target(clamped, t_ms, self.config.target_system))
                 self.stats.setpoints_sent += 1
                 self._setpoint_times[-1].append(inputs.time_s)
-            elif isinstance(self.behaviour, OneShot) and self.behaviour.finished:
+            elif self._hooks.one_shot is not None and self._hooks.one_shot.finished:
                 # A one-shot behaviour that ended in this step hands back on this tick, not
                 # on the next one a setpoint period later.
                 out.extend(self._update_modes(inputs)[0])
@@ -500,8 +506,8 @@ class Pipeline:
         elif self.modes.state is CommandState.AUTOPILOT:
             wants = safety.may_take_command(inputs.time_s, telemetry)
         elif self.streaming:
-            signal = (self.behaviour.progress()
-                      if isinstance(self.behaviour, ProgressReporter) else None)
+            reporter = self._hooks.progress
+            signal = None if reporter is None else reporter.progress()
             trip = safety.check(inputs.time_s, telemetry, signal)
             if trip is not None and trip.action == "handback":
                 wants = False

@@ -29,6 +29,7 @@ from collections.abc import Callable, Mapping
 from gcs.behaviours.avoidance import BEHAVIOUR_CLASSES as AVOIDANCE_CLASSES
 from gcs.behaviours.interface import (
     Behaviour,
+    BehaviourHooks,
     BehaviourInputs,
     DistanceObservation,
     DistanceObserver,
@@ -91,7 +92,8 @@ _BUILTINS: dict[str, BehaviourFactory] = {
 for _name, _factory in _BUILTINS.items():
     register_behaviour(_name, _factory)
 
-__all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourInputs",
+__all__ = ["BEHAVIOURS", "Behaviour", "BehaviourFactory", "BehaviourHooks",
+           "BehaviourInputs",
            "DistanceObservation", "DistanceObserver", "FloorAware", "FrameObservation",
            "FrameObserver",
            "IdleBehaviour", "MissionPlanner", "MissionReader", "OneShot", "PriorMapUser",

@@ -194,6 +194,30 @@ class OneShot(Protocol):
     def ended_by(self) -> str | None: ...
 
 
+@dataclass(frozen=True)
+class BehaviourHooks:
+    """The optional faces of one behaviour that the pipeline calls per frame or per tick,
+    found once when the behaviour is set: an isinstance check against a runtime-checkable
+    Protocol walks the Protocol's members on every call, which cost ~4 % of a sweep flight
+    when done per frame and per tick."""
+
+    raw_frames: RawFrameObserver | None
+    frames: FrameObserver | None
+    distances: DistanceObserver | None
+    progress: ProgressReporter | None
+    one_shot: OneShot | None
+
+    @classmethod
+    def of(cls, behaviour: Behaviour) -> BehaviourHooks:
+        return cls(
+            raw_frames=behaviour if isinstance(behaviour, RawFrameObserver) else None,
+            frames=behaviour if isinstance(behaviour, FrameObserver) else None,
+            distances=behaviour if isinstance(behaviour, DistanceObserver) else None,
+            progress=behaviour if isinstance(behaviour, ProgressReporter) else None,
+            one_shot=behaviour if isinstance(behaviour, OneShot) else None,
+        )
+
+
 class IdleBehaviour:
     """"none": never takes command; the daemon only watches (telemetry, video, estimates)."""
 
