@@ -491,14 +491,12 @@ def test_setpoint_is_always_finite_and_within_the_roll_limit(
 # -- SITL flights with the daemon in the loop ------------------------------------------------
 
 
-SPEEDUP = 2.0
-"""What the shared 2-core machine sustains with the side camera's video (real-time factor 2
-measured under load); faster, the daemon falls behind the SITL and the loop sees the lag."""
-
-
-SPEEDUP_6DOF = 3.0
-"""The 6-DOF flights: 3 leaves the 2-core CI machine headroom (4 measured with two flights
-at once on an idle one)."""
+SPEEDUP = 20.0
+"""A cap, not a pace: `gcs fly` runs the SITL in lockstep (sitl.lockstep), which holds every
+step until the daemon has answered it, so a flight is the same at any speedup and any load
+(tracking.csv and truth.csv of track_wind_6dof were byte-identical at 3 and at 50, at load
+20) and these flights go as fast as the two processes can. They used to be paced at 2-3,
+from before the lockstep, when a faster SITL left the daemon behind."""
 
 
 def _gcs_fly(scenario: Path, report_dir: Path, speedup: float = SPEEDUP) -> dict[str, object]:
@@ -552,7 +550,7 @@ def test_gcs_fly_6dof_in_gusts_keeps_the_target_in_view_with_both_bearing_bounds
     for eta_bar in (0.0, 30.0):
         name = f"eta_bar_{eta_bar:g}"
         report = _gcs_fly(_shortened(tmp_path, "track_wind_6dof", 180.0, eta_bar_deg=eta_bar),
-                          tmp_path / name, speedup=SPEEDUP_6DOF)
+                          tmp_path / name)
         assert report["sitl_exit_status"] == 0, name
         assert report["target_in_fov_fraction"] >= 0.99, name  # type: ignore[operator]
         assert report["roll_limit_violations"] == 0, name
@@ -572,7 +570,7 @@ def test_gcs_fly_6dof_without_gusts_flies_the_eta_zero_ellipse_of_theorem_4_3_3(
     spiralled out of the view)."""
     path = _shortened(tmp_path, "track_wind_6dof", 160.0, eta_bar_deg=0.0)
     path.write_text(path.read_text().replace('gusts = "light"', 'gusts = "none"'))
-    report = _gcs_fly(path, tmp_path / "calm_gusts", speedup=SPEEDUP_6DOF)
+    report = _gcs_fly(path, tmp_path / "calm_gusts")
     assert report["target_in_fov_fraction"] == 1.0
     assert report["orbit_eccentricity"] == pytest.approx(6.92 / 18.0, abs=0.02)
     samples = np.genfromtxt(tmp_path / "calm_gusts" / "tracking.csv", delimiter=",",
