@@ -15,6 +15,21 @@ import importlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
+QUIET_CLUSTER_CONFIG: dict[str, object] = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "2s",
+}
+"""Dask settings of the clusters map_tasks starts (and of its client). By default a worker
+samples its task thread's stack every 10 ms for the dashboard's profile, checks its event loop
+every 20 ms, and its nanny polls memory every 100 ms: measured in a worker of this machine
+with a CPU-bound task, the other threads of the process burned 11-18 % of the task's CPU time
+(0.4 s in 3 s), and 2-3 % with these settings. A sweep needs none of it (no dashboard); the
+memory limit still holds, checked every 2 s. For `dask worker` processes of a campaign, the
+same keys go in their environment (docs/performance.md)."""
+
 ResultSink = Callable[[int, Any], None]
 """on_result(index, result): called as each task finishes, in completion order."""
 
@@ -35,6 +50,7 @@ def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, scheduler: st
         return out
     # dask.distributed is untyped; imported lazily so that workers=0 needs no Dask at all.
     distributed: Any = importlib.import_module("dask.distributed")
+    config: Any = importlib.import_module("dask.config")
 
     def gather(client: Any) -> list[Any]:
         futures = client.map(func, list(items), pure=False)
@@ -47,10 +63,11 @@ def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, scheduler: st
                 on_result(i, results[i])
         return results
 
-    if scheduler is not None:
-        with distributed.Client(scheduler) as client:
+    with config.set(QUIET_CLUSTER_CONFIG):
+        if scheduler is not None:
+            with distributed.Client(scheduler) as client:
+                return gather(client)
+        with (distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None) as cluster,
+              distributed.Client(cluster) as client):
             return gather(client)
-    with (distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address=None) as cluster,
-          distributed.Client(cluster) as client):
-        return gather(client)

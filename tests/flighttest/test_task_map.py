@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from flighttest.task_map import map_tasks
+from flighttest.task_map import QUIET_CLUSTER_CONFIG, map_tasks
 
 ITEMS = [-3, 1, -4, 1, -5, 9, -2, 6]
 
@@ -27,3 +27,15 @@ def test_a_negative_worker_count_is_refused_before_anything_runs() -> None:
     with pytest.raises(ValueError, match="--workers must be >= 0"):
         map_tasks(calls.append, ITEMS, scheduler=None, workers=-1)
     assert calls == []
+
+
+def _worker_config(key: str) -> object:
+    import dask.config
+
+    return dask.config.get(key)
+
+
+def test_the_local_cluster_s_workers_run_without_the_dashboard_s_samplers() -> None:
+    keys = list(QUIET_CLUSTER_CONFIG)
+    assert map_tasks(_worker_config, keys, scheduler=None, workers=1) == [
+        QUIET_CLUSTER_CONFIG[k] for k in keys]
