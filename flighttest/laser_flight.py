@@ -4,9 +4,13 @@ ground-station behaviour that plans waypoint missions (gcs/behaviours/laser_avoi
 What runs, in sim time (no sockets, no subprocesses, so a sweep of flights fits on two cores):
 
     Simulation (the scenario's model, mission and world)
-      -> sitl.laser.LaserRangefinder on the true pose
-      -> DistanceObservation with the telemetry the vehicle would send (GLOBAL_POSITION_INT,
-         ATTITUDE and VFR_HUD of this step) -> behaviour.observe_distance
+      -> sitl.laser.LaserRangefinder on the true pose (and the true velocity, which a
+         gimballed mount points along)
+      -> the DISTANCE_SENSOR the vehicle sends (sitl.sensor_streams), packed and parsed as
+         MAVLink 2 bytes (cm ranges, the float32 quaternion)
+      -> the daemon's DistanceObservation of it (gcs.behaviours.interface), with the
+         telemetry the vehicle would send (GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD of
+         this step) -> behaviour.observe_distance
       -> behaviour.take_mission -> converted with the vehicle's own wire conversion
          (sitl.mavlink_mission) and applied `upload_delay_s + upload_s_per_item * items`
          later -> behaviour.mission_result.
@@ -32,16 +36,17 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flighttest.scenario import FlightScenario as Scenario
-from gcs.behaviours import DistanceObservation
+from gcs.behaviours.interface import DistanceObservation, distance_observation
 from gcs.link import MissionItemInt
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
-from sitl.laser import LaserRangefinder
+from sitl.laser import LaserRangefinder, LaserReading, LaserSpec, distance_sensor_fields
 from sitl.mavlink_mission import item_from_wire, wire_from_item
 from sitl.mavlink_vehicle import DEFAULT_ORIGIN
 from sitl.mission import Mission
-from sitl.sensor_streams import half_span_m
+from sitl.sensor_streams import distance_sensor_message, half_span_m
 from sitl.simulation import Simulation
 from vision.geodesy import geodetic_from_ned
 
@@ -104,6 +109,14 @@ def telemetry(sim: Simulation) -> Telemetry:
     return Telemetry(1, t_ms, attitude=att, position=pos, air_data=air)
 
 
+def wire_bytes(wire: mavlink2.MAVLink, reading: LaserReading, spec: LaserSpec,
+               time_boot_ms: int) -> bytearray:
+    """The MAVLink 2 bytes of the DISTANCE_SENSOR the vehicle sends for `reading`."""
+    msg = distance_sensor_message(distance_sensor_fields(reading, spec), time_boot_ms,
+                                  spec.noise_m, quaternion=reading.quaternion)
+    return bytearray(msg.pack(wire))
+
+
 def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
                         upload_delay_s: float = 1.0, duration_s: float | None = None,
                         track_every: int = 10, upload_s_per_item: float = 0.0,
@@ -128,6 +141,7 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
     laser = LaserRangefinder(world, spec, seed=scenario.seed)
     radius = half_span_m(sim)
     lost = np.random.default_rng([scenario.seed, 0x10557])
+    wire = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     behaviour.mission_downloaded(
         [home_item(sim), *(wire_from_item(i, DEFAULT_ORIGIN)
                            for i in sim.mission.items)])
@@ -152,12 +166,12 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
             hit = int(np.argmin(world.obstacle_distances_m(pos[None, :])[0]))
             break
         reading = laser.step(t, pos, float(s.roll_rad[0]), float(s.pitch_rad[0]),
-                             float(s.yaw_rad[0]))
+                             float(s.yaw_rad[0]), s.velocity_ned_mps[0])
         if reading is not None and not (dropout and lost.random() < dropout):
             if reading.range_m is not None and reading.hit_index >= 0:
                 seen.add(reading.hit_index)
-            behaviour.observe_distance(DistanceObservation(
-                t, reading.range_m, spec.min_range_m, spec.range_m, 0, telemetry(sim)))
+            behaviour.observe_distance(distance_observation(
+                wire.decode(wire_bytes(wire, reading, spec, sim.time_boot_ms)), telemetry(sim)))
         while in_flight and in_flight[0][0] <= t:
             _, items = in_flight.pop(0)
             sim.set_mission(Mission(tuple(item_from_wire(i, DEFAULT_ORIGIN)
@@ -172,4 +186,4 @@ def fly_laser_behaviour(scenario: Scenario, behaviour: MissionPlanningBehaviour,
 
 
 __all__ = ["LaserFlight", "MissionPlanningBehaviour", "fly_laser_behaviour", "home_item",
-           "telemetry"]
+           "telemetry", "wire_bytes"]

@@ -35,7 +35,6 @@ import numpy as np
 from gcs.behaviours import (
     Behaviour,
     BehaviourInputs,
-    DistanceObservation,
     DistanceObserver,
     FloorAware,
     FrameObservation,
@@ -44,6 +43,7 @@ from gcs.behaviours import (
     ProgressReporter,
     RawFrameObserver,
 )
+from gcs.behaviours.interface import distance_observation
 from gcs.latency import LatencyTracker
 from gcs.link import LIMIT_PARAMETERS, AttitudeLimits
 from gcs.link_types import REBOOT_STEP_BACK_MS
@@ -374,12 +374,7 @@ class Pipeline:
         behaviour = self.behaviour
         if not isinstance(behaviour, DistanceObserver):
             return
-        max_m = msg.max_distance / 100.0
-        current_m = msg.current_distance / 100.0
-        no_return = current_m >= max_m or msg.signal_quality == 1
-        behaviour.observe_distance(DistanceObservation(
-            msg.time_boot_ms / 1000.0, None if no_return else current_m,
-            msg.min_distance / 100.0, max_m, int(msg.orientation), self.telemetry.snapshot()))
+        behaviour.observe_distance(distance_observation(msg, self.telemetry.snapshot()))
 
     def on_frame(self, frame: ReceivedFrame, local_s: float) -> list[Any]:
         """Consume a frame that came another way than MAVLink (a video stream,

@@ -44,6 +44,8 @@ _TWO_PI = 2.0 * math.pi
 # A range this close to the sensor's maximum is the sensor's "no return" value (DISTANCE_SENSOR
 # reports max_distance when nothing is hit).
 _MAX_RANGE_TOLERANCE_M = 0.01
+# A beam direction whose norm is farther than this from 1 is refused.
+_UNIT_TOLERANCE = 1e-6
 # Orientation tests below this (m^2) count as touching, not crossing.
 _CROSS_EPS = 1e-9
 
@@ -78,7 +80,9 @@ class LaserSensorSpec:
 
 @dataclass(frozen=True)
 class LaserReturn:
-    """One laser sample: range along body x and the aircraft pose (NED, radians) at that time."""
+    """One laser sample: range along the beam, the aircraft pose (NED, radians) at that time,
+    and the beam's unit direction in the body frame (body x for a fixed forward laser; a
+    gimbal's pointing otherwise)."""
 
     range_m: float
     north_m: float
@@ -87,11 +91,16 @@ class LaserReturn:
     roll_rad: float
     pitch_rad: float
     yaw_rad: float
+    beam_body: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("range_m", "north_m", "east_m", "down_m", "roll_rad", "pitch_rad",
                      "yaw_rad"):
             require_finite(f"LaserReturn.{name}", getattr(self, name))
+        b = self.beam_body
+        if len(b) != 3 or not all(math.isfinite(v) for v in b) or \
+                abs(math.sqrt(b[0] ** 2 + b[1] ** 2 + b[2] ** 2) - 1.0) > _UNIT_TOLERANCE:
+            raise ValueError(f"LaserReturn.beam_body must be a finite unit vector, got {b!r}")
 
 
 class ReturnStatus(Enum):
@@ -117,12 +126,14 @@ class LocatedReturn:
 
 
 def locate_return(ret: LaserReturn, sensor: LaserSensorSpec) -> LocatedReturn:
-    """The detected point u + range * body_x in NED, or why the return is not an obstacle."""
+    """The detected point u + range * R(roll, pitch, yaw) b in NED (b the beam in the body
+    frame, body x for a fixed laser), or why the return is not an obstacle."""
     if ret.range_m >= sensor.max_range_m - _MAX_RANGE_TOLERANCE_M:
         return LocatedReturn(ReturnStatus.NO_RETURN, None)
     if ret.range_m <= max(sensor.min_range_m, sensor.aircraft_radius_m):
         return LocatedReturn(ReturnStatus.TOO_CLOSE, None)
-    beam = rotation_ned_from_body(ret.roll_rad, ret.pitch_rad, ret.yaw_rad)[:, 0]
+    beam = rotation_ned_from_body(ret.roll_rad, ret.pitch_rad, ret.yaw_rad) @ np.array(
+        ret.beam_body)
     p = np.array([ret.north_m, ret.east_m, ret.down_m]) + ret.range_m * beam
     if (sensor.ground_down_m is not None
             and p[2] >= sensor.ground_down_m - sensor.ground_margin_m):

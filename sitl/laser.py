@@ -1,7 +1,17 @@
-"""Single-beam laser rangefinder along the body x axis (seed 2.1: 2-3 Hz, fixed forward).
+"""Single-beam laser rangefinder (seed 2.1: 2-3 Hz), fixed forward or on a gimbal.
 
-The beam is cast from the aircraft position along body x (rotated by the true attitude),
-so when the aircraft pitches down it returns the ground at h / sin(-theta). A return
+Two mounts (`LaserSpec.mount`):
+- ``"fixed"``: the beam is body x (rotated by the true attitude), so when the aircraft
+  pitches down it returns the ground at h / sin(-theta), and in a crosswind it points along
+  the heading, off the ground course by the crab angle;
+- ``"gimbal"``: a pan-tilt gimbal (pan about body z, then tilt about the panned y) holds the
+  beam level along the ground course (`gimbal_angles_rad`), within its pan and tilt limits.
+  The reading carries the beam's orientation in the body frame as a quaternion (w, x, y, z)
+  of the sensor frame, whose x axis is the beam, for DISTANCE_SENSOR's `quaternion` field
+  with orientation MAV_SENSOR_ROTATION_CUSTOM. The gimbal is taken to settle within one
+  sample (no lag modelled).
+
+A return
 beyond `range_m` is no return: `LaserReading.range_m` is None, and the DISTANCE_SENSOR
 encoding (`distance_sensor_fields`) reports current_distance = max_distance with
 signal_quality = 1 ("invalid signal" in MAVLink's common.xml) so a consumer that ignores
@@ -18,19 +28,37 @@ import numpy as np
 
 from sitl.raycast import NO_HIT, cast_rays
 from sitl.world import World
-from vision.frames import FloatArray, rotation_ned_from_body
+from vision.frames import FloatArray, quaternion_from_euler, rotation_ned_from_body
+
+LASER_MOUNTS = ("fixed", "gimbal")
+"""`LaserSpec.mount`: body-fixed along body x, or a gimbal holding the beam level along the
+ground course."""
+# Below this ground speed the course is undefined: the gimbal points along the heading.
+_MIN_COURSE_SPEED_MPS = 1.0
 
 
 @dataclass(frozen=True)
 class LaserSpec:
-    """Beam range limits, range noise (1-sigma) and sample rate."""
+    """Beam range limits, range noise (1-sigma), sample rate, and the mount: ``"fixed"``
+    (body x) or ``"gimbal"`` (level along the ground course, pan and tilt within
+    +-`pan_limit_rad` and +-`tilt_limit_rad` of body x)."""
 
     range_m: float = 150.0
     noise_m: float = 0.1
     rate_hz: float = 3.0
     min_range_m: float = 0.2
+    mount: str = "fixed"
+    pan_limit_rad: float = math.radians(60.0)
+    tilt_limit_rad: float = math.radians(45.0)
 
     def __post_init__(self) -> None:
+        if self.mount not in LASER_MOUNTS:
+            raise ValueError(f"LaserSpec.mount must be one of {', '.join(LASER_MOUNTS)}, "
+                             f"got {self.mount!r}")
+        for name in ("pan_limit_rad", "tilt_limit_rad"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 0.5 * math.pi):
+                raise ValueError(f"LaserSpec.{name} must be in [0, pi/2], got {value!r}")
         for name in ("range_m", "noise_m", "rate_hz", "min_range_m"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"LaserSpec.{name} must be finite")
@@ -48,17 +76,60 @@ class LaserSpec:
 
 @dataclass(frozen=True)
 class LaserReading:
-    """One sample: measured range (None: no return within range), truth, and what was hit."""
+    """One sample: measured range (None: no return within range), truth, what was hit, and
+    the sensor's orientation in the body frame as a unit quaternion (w, x, y, z), None for
+    the fixed mount (the beam is body x)."""
 
     time_s: float
     range_m: float | None
     true_range_m: float | None
     hit_index: int
+    quaternion: tuple[float, float, float, float] | None = None
 
 
 def beam_direction_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
-    """Unit vector of body x in NED for the attitude (the beam axis)."""
+    """Unit vector of body x in NED for the attitude (the fixed mount's beam axis)."""
     return np.asarray(rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad)[:, 0], dtype=float)
+
+
+def gimbal_angles_rad(roll_rad: float, pitch_rad: float, yaw_rad: float, course_rad: float,
+                      pan_limit_rad: float, tilt_limit_rad: float) -> tuple[float, float]:
+    """(pan, tilt) of the gimbal that points the beam level along the course chi.
+
+    The wanted beam in NED is d = (cos chi, sin chi, 0); in the body frame b = R^T d with R
+    the attitude's NED-from-body rotation. A pan psi_g about body z then a tilt theta_g about
+    the panned y turn body x into (cos theta_g cos psi_g, cos theta_g sin psi_g, -sin theta_g),
+    so psi_g = atan2(b_y, b_x) and theta_g = atan2(-b_z, |b_xy|), each clamped to its limit.
+    Inside the limits the beam is d whatever the attitude."""
+    d = np.array([math.cos(course_rad), math.sin(course_rad), 0.0])
+    b = rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad).T @ d
+    pan = math.atan2(float(b[1]), float(b[0]))
+    tilt = math.atan2(-float(b[2]), math.hypot(float(b[0]), float(b[1])))
+    return (min(max(pan, -pan_limit_rad), pan_limit_rad),
+            min(max(tilt, -tilt_limit_rad), tilt_limit_rad))
+
+
+def gimbal_beam_body(pan_rad: float, tilt_rad: float) -> FloatArray:
+    """The beam in the body frame after a pan then a tilt (`gimbal_angles_rad`)."""
+    return np.array([math.cos(tilt_rad) * math.cos(pan_rad),
+                     math.cos(tilt_rad) * math.sin(pan_rad), -math.sin(tilt_rad)])
+
+
+def gimbal_quaternion(pan_rad: float, tilt_rad: float) -> tuple[float, float, float, float]:
+    """The sensor frame in the body frame (w, x, y, z): the 3-2-1 rotation with yaw = pan,
+    pitch = tilt and no roll (a single beam has no roll about itself)."""
+    q = quaternion_from_euler(0.0, tilt_rad, pan_rad)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def ground_course_rad(velocity_ned_mps: FloatArray | None, yaw_rad: float) -> float:
+    """The ground course of the velocity; the heading when it is missing or below 1 m/s."""
+    if velocity_ned_mps is None:
+        return yaw_rad
+    vn, ve = float(velocity_ned_mps[0]), float(velocity_ned_mps[1])
+    if not math.hypot(vn, ve) >= _MIN_COURSE_SPEED_MPS:
+        return yaw_rad
+    return math.atan2(ve, vn)
 
 
 def measure_range(
@@ -70,19 +141,30 @@ def measure_range(
     yaw_rad: float,
     rng: np.random.Generator,
     time_s: float = 0.0,
+    velocity_ned_mps: FloatArray | None = None,
 ) -> LaserReading:
-    """Cast the beam and return a noisy reading; beyond `spec.range_m` there is no return."""
+    """Cast the beam of the spec's mount and return a noisy reading; beyond `spec.range_m`
+    there is no return. The gimbal points along the course of `velocity_ned_mps`."""
     pos = np.asarray(position_ned, dtype=float).reshape(3)
-    hits = cast_rays(world, pos, beam_direction_ned(roll_rad, pitch_rad, yaw_rad)[None, :])
+    quaternion: tuple[float, float, float, float] | None = None
+    if spec.mount == "gimbal":
+        pan, tilt = gimbal_angles_rad(roll_rad, pitch_rad, yaw_rad,
+                                      ground_course_rad(velocity_ned_mps, yaw_rad),
+                                      spec.pan_limit_rad, spec.tilt_limit_rad)
+        quaternion = gimbal_quaternion(pan, tilt)
+        beam = rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad) @ gimbal_beam_body(pan, tilt)
+    else:
+        beam = beam_direction_ned(roll_rad, pitch_rad, yaw_rad)
+    hits = cast_rays(world, pos, beam[None, :])
     true_range = float(hits.distance_m[0])
     index = int(hits.hit_index[0])
     if index == NO_HIT or true_range > spec.range_m:
-        return LaserReading(time_s=time_s, range_m=None, true_range_m=None, hit_index=NO_HIT)
+        return LaserReading(time_s, None, None, NO_HIT, quaternion)
     measured = true_range + (spec.noise_m * float(rng.standard_normal()) if spec.noise_m else 0.0)
     measured = max(measured, 0.0)
     if measured > spec.range_m:
-        return LaserReading(time_s, None, true_range, index)
-    return LaserReading(time_s=time_s, range_m=measured, true_range_m=true_range, hit_index=index)
+        return LaserReading(time_s, None, true_range, index, quaternion)
+    return LaserReading(time_s, measured, true_range, index, quaternion)
 
 
 def distance_sensor_fields(reading: LaserReading, spec: LaserSpec) -> dict[str, int]:
@@ -142,9 +224,9 @@ class LaserRangefinder:
         roll_rad: float,
         pitch_rad: float,
         yaw_rad: float,
+        velocity_ned_mps: FloatArray | None = None,
     ) -> LaserReading | None:
         if not self._sampler.poll(time_s):
             return None
-        return measure_range(
-            self.world, self.spec, position_ned, roll_rad, pitch_rad, yaw_rad, self._rng, time_s
-        )
+        return measure_range(self.world, self.spec, position_ned, roll_rad, pitch_rad, yaw_rad,
+                             self._rng, time_s, velocity_ned_mps)

@@ -21,7 +21,9 @@ simulation step, works on the *true* aircraft state:
   discarded.
 * **laser** ([laser]): a `sitl.laser.LaserRangefinder` sampled at its rate_hz, sent as
   DISTANCE_SENSOR by the autopilot component through the telemetry links (so telemetry
-  delay applies): orientation MAV_SENSOR_ROTATION_NONE (forward, body x), min / max /
+  delay applies): orientation MAV_SENSOR_ROTATION_NONE (forward, body x) for the fixed
+  mount, MAV_SENSOR_ROTATION_CUSTOM with the gimbal's orientation in the body frame as the
+  message's `quaternion` (w, x, y, z; zero for the fixed mount) for the gimbal, min / max /
   current distance in cm (`distance_sensor_fields`), covariance = noise variance in cm^2.
 * **collisions**, every step: the aircraft is a sphere of half its wing span (Airframe
   b / 2) tested against the true geometry and the ground (`World.collides`; a ground
@@ -99,8 +101,13 @@ def half_span_m(sim: Simulation) -> float:
 
 
 def distance_sensor_message(fields_cm: dict[str, int], time_boot_ms: int, noise_m: float,
-                            sensor_id: int = 0) -> mavlink2.MAVLink_distance_sensor_message:
-    """DISTANCE_SENSOR of one laser reading: forward-looking laser, distances in cm.
+                            sensor_id: int = 0,
+                            quaternion: tuple[float, float, float, float] | None = None,
+                            ) -> mavlink2.MAVLink_distance_sensor_message:
+    """DISTANCE_SENSOR of one laser reading, distances in cm: a forward-looking laser
+    (MAV_SENSOR_ROTATION_NONE, quaternion zero: "invalid" in common.xml) without
+    `quaternion`, else MAV_SENSOR_ROTATION_CUSTOM with the sensor's orientation in the body
+    frame (w, x, y, z; zero rotation along body x), which common.xml requires for CUSTOM.
 
     covariance is the range variance in cm^2 (uint8; 255 = unknown when it does not fit).
     """
@@ -114,8 +121,10 @@ def distance_sensor_message(fields_cm: dict[str, int], time_boot_ms: int, noise_
         current_distance=fields_cm["current_distance"],
         type=mavlink2.MAV_DISTANCE_SENSOR_LASER,
         id=sensor_id,
-        orientation=mavlink2.MAV_SENSOR_ROTATION_NONE,
+        orientation=(mavlink2.MAV_SENSOR_ROTATION_NONE if quaternion is None
+                     else mavlink2.MAV_SENSOR_ROTATION_CUSTOM),
         covariance=covariance,
+        quaternion=(0.0, 0.0, 0.0, 0.0) if quaternion is None else quaternion,
         signal_quality=fields_cm["signal_quality"],
     )
 
@@ -359,7 +368,8 @@ class SensorStreams:
                       state: KinematicState) -> None:
         assert self.laser is not None and self.laser_spec is not None
         reading = self.laser.step(time_s, position, float(state.roll_rad[0]),
-                                  float(state.pitch_rad[0]), float(state.yaw_rad[0]))
+                                  float(state.pitch_rad[0]), float(state.yaw_rad[0]),
+                                  state.velocity_ned_mps[0])
         if reading is None:
             return
         self.figures.laser_samples += 1
@@ -368,7 +378,8 @@ class SensorStreams:
         if self.telemetry_outlet is not None:
             fields_cm = distance_sensor_fields(reading, self.laser_spec)
             self.telemetry_outlet.send_telemetry(
-                distance_sensor_message(fields_cm, time_boot_ms, self.laser_spec.noise_m))
+                distance_sensor_message(fields_cm, time_boot_ms, self.laser_spec.noise_m,
+                                        quaternion=reading.quaternion))
 
     # --------------------------------------------------------------- figures
     def report_figures(self) -> dict[str, object]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from sitl.city import CitySpec, generate_city
-from sitl.laser import LaserSpec
+from sitl.laser import LASER_MOUNTS, LaserSpec
 from sitl.world import COLOR_RGB, Box, ColorName, Cylinder, Ground, Obstacle, Target, World
 from vision.camera import CameraSpec
 
@@ -270,20 +270,35 @@ class CamerasConfig:
 
 @dataclass(frozen=True)
 class LaserConfig:
-    """[laser]: the body-x single-beam rangefinder (seed 2.1: 2-3 Hz)."""
+    """[laser]: the single-beam rangefinder (seed 2.1: 2-3 Hz). mount = "fixed" is body x;
+    "gimbal" holds the beam level along the ground course within +-gimbal_pan_limit_deg of
+    pan and +-gimbal_tilt_limit_deg of tilt (`sitl.laser`), reported in DISTANCE_SENSOR as
+    MAV_SENSOR_ROTATION_CUSTOM with its quaternion."""
 
     enabled: bool = True
     rate_hz: float = 3.0
     range_m: float = 150.0
     noise_m: float = 0.1
+    mount: Literal["fixed", "gimbal"] = "fixed"
+    gimbal_pan_limit_deg: float = 60.0
+    gimbal_tilt_limit_deg: float = 45.0
 
     def __post_init__(self) -> None:
         _positive("laser", self, "rate_hz", "range_m")
         _non_negative("laser", self, "noise_m")
+        if self.mount not in LASER_MOUNTS:
+            raise ValueError(f"laser.mount must be one of {', '.join(LASER_MOUNTS)}, "
+                             f"got {self.mount!r}")
+        _finite("laser", self, "gimbal_pan_limit_deg", "gimbal_tilt_limit_deg")
+        for name in ("gimbal_pan_limit_deg", "gimbal_tilt_limit_deg"):
+            if not 0.0 <= getattr(self, name) <= 90.0:
+                raise ValueError(f"laser.{name} must be in [0, 90], got {getattr(self, name)}")
 
     def to_spec(self) -> LaserSpec:
         return LaserSpec(range_m=self.range_m, noise_m=self.noise_m, rate_hz=self.rate_hz,
-                         min_range_m=min(0.2, 0.5 * self.range_m))
+                         min_range_m=min(0.2, 0.5 * self.range_m), mount=self.mount,
+                         pan_limit_rad=math.radians(self.gimbal_pan_limit_deg),
+                         tilt_limit_rad=math.radians(self.gimbal_tilt_limit_deg))
 
 
 @dataclass(frozen=True)

@@ -5,9 +5,13 @@ optional hooks as runtime-checkable Protocols (see gcs.behaviours' module docstr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.config_schema import GcsConfig
 from gcs.link import AttitudeLimits, MissionItemInt
@@ -16,6 +20,7 @@ from gcs.vehicle_state import Telemetry
 from guidance.messages import AttitudeSetpoint
 from guidance.obstacle_map import PriorMap
 from vision.camera import CameraSpec
+from vision.frames import euler_from_quaternion, rotation_ned_from_body
 from vision.messages import Blob, RangeBearingEstimate
 
 
@@ -64,9 +69,12 @@ class DistanceObservation:
     time_s: vehicle clock of the reading (time_boot_ms / 1000); range_m: the measured
     distance, None when the sensor reports no return (current >= max_distance, or
     signal_quality 1, MAVLink's "invalid signal"); min_range_m / max_range_m: the sensor's
-    limits; orientation: MAV_SENSOR_ORIENTATION (0 = forward, body x); telemetry: the
-    latest telemetry when the reading arrived (its pose is older than `time_s` by up to a
-    telemetry period).
+    limits; orientation: MAV_SENSOR_ORIENTATION (0 = forward, body x; 100 = CUSTOM, the
+    direction given by `quaternion`); telemetry: the latest telemetry when the reading
+    arrived (its pose is older than `time_s` by up to a telemetry period); quaternion: the
+    MAVLink 2 extension field as sent (the sensor's orientation in the body frame, w, x, y,
+    z), None when the message has none. `beam_body` is the beam's direction in the body
+    frame the two fields give.
 
     Mission uploads: a behaviour with a ``take_mission`` method (returning a list of
     `gcs.link.MissionItemInt`, item 0 = home, or None) has it polled by the daemon, which
@@ -81,6 +89,53 @@ class DistanceObservation:
     max_range_m: float
     orientation: int
     telemetry: Telemetry
+    quaternion: tuple[float, float, float, float] | None = None
+
+    @property
+    def beam_body(self) -> tuple[float, float, float] | None:
+        """The beam in the body frame (`sensor_beam_body`), None when not known."""
+        return sensor_beam_body(self.orientation, self.quaternion)
+
+
+# A CUSTOM orientation's quaternion is refused when its norm is farther than this from 1
+# (float32 on the wire keeps a unit quaternion's norm within 1e-7 of 1; 0 is "invalid").
+_QUATERNION_NORM_TOLERANCE = 0.01
+
+
+def sensor_beam_body(orientation: int, quaternion: Sequence[float] | None
+                     ) -> tuple[float, float, float] | None:
+    """The DISTANCE_SENSOR beam's unit direction in the body frame: body x for
+    MAV_SENSOR_ROTATION_NONE; for MAV_SENSOR_ROTATION_CUSTOM the sensor x axis (common.xml:
+    "zero-rotation is along the vehicle body x-axis") turned by the message's quaternion q,
+    i.e. the first column of R(q). None for any other orientation, and for CUSTOM with a
+    quaternion that is missing, not finite, or not of unit norm (0 means "invalid")."""
+    if orientation == mavlink2.MAV_SENSOR_ROTATION_NONE:
+        return (1.0, 0.0, 0.0)
+    if orientation != mavlink2.MAV_SENSOR_ROTATION_CUSTOM or quaternion is None:
+        return None
+    q = np.asarray(quaternion, dtype=np.float64).reshape(-1)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        return None
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > _QUATERNION_NORM_TOLERANCE:
+        return None
+    x = rotation_ned_from_body(*euler_from_quaternion(q / norm))[:, 0]
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def distance_observation(msg: Any, telemetry: Telemetry) -> DistanceObservation:
+    """The `DistanceObservation` of a DISTANCE_SENSOR message (pymavlink), with the latest
+    telemetry: cm to m, no return at current >= max_distance or signal_quality 1, and the
+    quaternion when the message carries the MAVLink 2 extension (None for MAVLink 1)."""
+    max_m = msg.max_distance / 100.0
+    current_m = msg.current_distance / 100.0
+    no_return = current_m >= max_m or msg.signal_quality == 1
+    raw = getattr(msg, "quaternion", None)
+    quaternion = None if raw is None or len(raw) != 4 else (
+        float(raw[0]), float(raw[1]), float(raw[2]), float(raw[3]))
+    return DistanceObservation(msg.time_boot_ms / 1000.0, None if no_return else current_m,
+                               msg.min_distance / 100.0, max_m, int(msg.orientation),
+                               telemetry, quaternion)
 
 
 class Behaviour(Protocol):

@@ -289,7 +289,16 @@ class LaserMissionBehaviour:
     def observe_distance(self, obs: DistanceObservation) -> None:
         """One DISTANCE_SENSOR reading (called by the pipeline)."""
         self.counters["distance_readings"] += 1
-        if obs.orientation != mavlink2.MAV_SENSOR_ROTATION_NONE:
+        beam_body = obs.beam_body
+        if beam_body is None:
+            # Not a forward laser (another MAV_SENSOR_ORIENTATION) or a CUSTOM one without a
+            # valid quaternion: no direction to place the return on.
+            if self.counters.get("readings_unknown_direction", 0) == 0:
+                self.event("reading_refused", f"DISTANCE_SENSOR orientation "
+                           f"{obs.orientation} quaternion {obs.quaternion}: beam direction "
+                           "unknown")
+            self.counters["readings_unknown_direction"] = \
+                self.counters.get("readings_unknown_direction", 0) + 1
             return
         if self.memory is None or self.laser_max_range_m != obs.max_range_m:
             self.laser_max_range_m = obs.max_range_m
@@ -322,7 +331,7 @@ class LaserMissionBehaviour:
             self.counters["laser_returns"] += 1
             located = self.memory.add(LaserReturn(obs.range_m, pose.north_m, pose.east_m,
                                                   pose.down_m, pose.roll_rad, pose.pitch_rad,
-                                                  pose.yaw_rad))
+                                                  pose.yaw_rad, beam_body))
             key = {ReturnStatus.ACCEPTED: "obstacle_points", ReturnStatus.GROUND:
                    "ground_returns", ReturnStatus.TOO_CLOSE: "too_close"}.get(located.status)
             if key is not None:

@@ -264,7 +264,10 @@ class RRTBehaviour(LaserMissionBehaviour):
                  and located.point_ned is not None and self._is_popup(located.point_ned))
         if popup:
             assert located is not None and located.point_ned is not None
-            self.popups.append(self._popup(located.point_ned, pose.yaw_rad))
+            p = located.point_ned
+            # The beam's horizontal direction: the heading for a fixed beam, not for a gimbal.
+            self.popups.append(self._popup(p, math.atan2(p[1] - pose.east_m,
+                                                         p[0] - pose.north_m)))
         if popup or self._tier is not Tier.NONE:
             self._tiers(pose)
 

@@ -94,11 +94,9 @@ def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_lim
     assert 2.5 < w < 2.9
 
 
-# The worst runs of `bench/laser_safety.py --seed 0` that no change has fixed yet: each must
-# still fail as described (strict), so a fix shows here first.
-_OPEN = [
-    pytest.param("building", 9, id="building-0009-crab-swings-the-beam-off-the-track"),
-    pytest.param("building", 49, id="building-0049-track-grazes-an-unseen-edge"),
+_GIMBAL_FIXED = [
+    pytest.param("building", 9, id="building-0009-crab-swung-the-beam-off-the-track"),
+    pytest.param("building", 49, id="building-0049-track-grazed-an-edge-seen-too-late"),
 ]
 
 
@@ -111,14 +109,26 @@ def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -
     assert r["min_clearance_m"] >= 6.0
 
 
-@pytest.mark.xfail(strict=True, reason="open (docs/avoidance-laws.md, laser examples): a "
-                   "forward beam on a straight track is blind to an edge within the "
-                   "airframe's reach of the track, or off the track by the crab angle (the "
-                   "beam is body-fixed: no gimbal to point it along the course)")
-@pytest.mark.parametrize(("name", "index"), _OPEN)
-def test_worst_bench_seed_keeps_the_required_clearance(name: str, index: int) -> None:
+@pytest.mark.parametrize(("name", "index"), _GIMBAL_FIXED)
+def test_a_gimballed_beam_sees_the_building_the_crabbed_fixed_beam_missed(name: str,
+                                                                          index: int) -> None:
+    """Bench seed 0: with the body-fixed beam 0009 (3.2 m/s, crab) hit the building at 31.7 s
+    without a plan, its beam pointed off the course by the crab; 0049 (1.7 m/s) returned the
+    corner only at 30-40 m. The example's gimbal holds the beam along the ground course
+    (docs/avoidance-laws.md, session 6), and both keep the required clearance."""
     r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
     assert r["success"], r["failures"]
+    assert r["plans"] >= 1
+
+
+def test_the_fixed_mount_is_still_blind_to_building_0009_in_its_crosswind() -> None:
+    """The same run with the old body-fixed beam (mount = "fixed") still hits: what the
+    gimbal fixes is the beam's direction, not the planner."""
+    base = _example("building")
+    assert base.laser is not None and base.laser.mount == "gimbal"
+    fixed = dataclasses.replace(base, laser=dataclasses.replace(base.laser, mount="fixed"))
+    r = fly_variant(randomised_laser_scenario("building", fixed, 9, 0))
+    assert r["collided"] and r["plans"] == 0
 
 
 def test_bench_prints_its_figures_as_json_on_the_last_line() -> None:

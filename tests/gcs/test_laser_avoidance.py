@@ -35,6 +35,14 @@ from guidance.obstacle_map import ObstacleMap
 from guidance.scanning_paths import circle_clearance_m, guaranteed_radius_m, tops_in_band
 from guidance.wind_turns import WindTurnSizing
 from sitl.city import generate_city
+from sitl.laser import (
+    LaserReading,
+    LaserSpec,
+    distance_sensor_fields,
+    gimbal_beam_body,
+    gimbal_quaternion,
+)
+from sitl.sensor_streams import distance_sensor_message
 from tests.gcs.conftest import PYTHON, ROOT
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
 
@@ -183,6 +191,54 @@ def test_pipeline_hands_distance_sensor_readings_to_the_behaviour() -> None:
     assert hit.range_m == pytest.approx(87.34) and hit.max_range_m == 150.0
     assert hit.time_s == pytest.approx(1.5) and hit.orientation == 0
     assert miss.range_m is None
+
+
+@pytest.mark.parametrize(("pan_deg", "tilt_deg"), [(0.0, 0.0), (20.0, -5.0), (-41.0, 12.0)])
+def test_a_gimballed_reading_reaches_the_behaviour_with_its_beam_through_the_wire(
+        pan_deg: float, tilt_deg: float) -> None:
+    """The SITL's DISTANCE_SENSOR of a gimballed laser (MAV_SENSOR_ROTATION_CUSTOM and the
+    sensor quaternion, float32 on the wire) gives the pipeline's behaviour the beam the
+    gimbal pointed; the fixed laser's (ROTATION_NONE, quaternion 0) gives body x."""
+    pan, tilt = math.radians(pan_deg), math.radians(tilt_deg)
+    reading = LaserReading(1.5, 87.34, 87.3, 0, gimbal_quaternion(pan, tilt))
+    spec = LaserSpec()
+    rec = _Recorder()
+    pipeline = Pipeline(PipelineConfig(), rec)
+    for q in (reading.quaternion, None):
+        msg = distance_sensor_message(distance_sensor_fields(reading, spec), 1500, 0.1,
+                                      quaternion=q)
+        assert pipeline.on_message(_decoded(msg)) == []
+    gimballed, fixed = rec.seen
+    assert gimballed.orientation == mavlink2.MAV_SENSOR_ROTATION_CUSTOM
+    assert gimballed.range_m == pytest.approx(87.34)
+    assert gimballed.beam_body == pytest.approx(tuple(gimbal_beam_body(pan, tilt)), abs=1e-6)
+    assert fixed.orientation == mavlink2.MAV_SENSOR_ROTATION_NONE
+    assert fixed.beam_body == (1.0, 0.0, 0.0)
+
+
+def test_a_return_is_placed_along_the_beam_the_reading_reports() -> None:
+    """Aircraft at (100, 0) heading north, 100 m return: body x puts it at (200, 0); a
+    gimbal panned 20 deg right (CUSTOM, its quaternion) at (100 + 100 cos 20, 100 sin 20).
+    CUSTOM without a valid quaternion, and any other orientation, place nothing, counted."""
+    pan = math.radians(20.0)
+    b = _reactive()
+    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    fixed = _reading(10.0, 100.0, 0.0, 0.0, 100.0)
+    b.observe_distance(fixed)
+    b.observe_distance(dataclasses.replace(
+        fixed, orientation=mavlink2.MAV_SENSOR_ROTATION_CUSTOM,
+        quaternion=gimbal_quaternion(pan, 0.0)))
+    assert b.memory is not None
+    assert b.memory.points_ne() == pytest.approx(
+        np.array([[200.0, 0.0], [100.0 + 100.0 * math.cos(pan), 100.0 * math.sin(pan)]]),
+        abs=1e-6)  # nanometres of geodesy round-off in the position
+    for orientation, q in ((mavlink2.MAV_SENSOR_ROTATION_CUSTOM, (0.0, 0.0, 0.0, 0.0)),
+                           (mavlink2.MAV_SENSOR_ROTATION_CUSTOM, None),
+                           (mavlink2.MAV_SENSOR_ROTATION_CUSTOM, (2.0, 0.0, 0.0, 0.0)),
+                           (mavlink2.MAV_SENSOR_ROTATION_PITCH_270, None)):
+        b.observe_distance(dataclasses.replace(fixed, orientation=orientation, quaternion=q))
+    assert len(b.memory) == 2 and b.counters["readings_unknown_direction"] == 4
+    assert [e["kind"] for e in b.events].count("reading_refused") == 1
 
 
 # -- laser_reactive: the uploaded plan -------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Laser rangefinder: true range within noise, no return past max range, ground returns."""
+"""Laser rangefinder: true range within noise, no return past max range, ground returns, and
+the gimballed mount's geometry (level along the ground course within its limits)."""
 
 from __future__ import annotations
 
@@ -13,10 +14,14 @@ from sitl.laser import (
     LaserSpec,
     RateSampler,
     distance_sensor_fields,
+    gimbal_angles_rad,
+    gimbal_beam_body,
+    gimbal_quaternion,
     measure_range,
 )
 from sitl.raycast import GROUND_HIT
 from sitl.world import Box, World
+from vision.frames import euler_from_quaternion, rotation_ned_from_body
 
 WALL = World(obstacles=(Box(100.0, 0.0, 10.0, 200.0, 0.0, 80.0),))
 
@@ -80,3 +85,69 @@ def test_bad_laser_spec_is_refused_by_name() -> None:
         LaserSpec(rate_hz=0.0)
     with pytest.raises(ValueError, match="noise_m"):
         LaserSpec(noise_m=-1.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_gimbal_holds_the_beam_level_along_the_course_whatever_the_attitude(seed: int) -> None:
+    """Inside its limits the gimballed beam R(attitude) b(pan, tilt) is (cos chi, sin chi, 0)
+    for any bank, pitch and crab, and the quaternion it reports turns body x into b."""
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        roll, pitch = rng.uniform(-0.7, 0.7), rng.uniform(-0.3, 0.3)
+        yaw, crab = rng.uniform(-math.pi, math.pi), rng.uniform(-0.6, 0.6)
+        course = yaw + crab
+        pan, tilt = gimbal_angles_rad(roll, pitch, yaw, course, math.radians(89.0),
+                                      math.radians(89.0))
+        b = gimbal_beam_body(pan, tilt)
+        beam = rotation_ned_from_body(roll, pitch, yaw) @ b
+        assert np.allclose(beam, [math.cos(course), math.sin(course), 0.0], atol=1e-12)
+        q = np.array(gimbal_quaternion(pan, tilt))
+        assert np.linalg.norm(q) == pytest.approx(1.0)
+        assert np.allclose(rotation_ned_from_body(*euler_from_quaternion(q))[:, 0], b,
+                           atol=1e-12)
+
+
+def test_gimbal_stops_at_its_pan_and_tilt_limits() -> None:
+    limit = math.radians(30.0)
+    pan, tilt = gimbal_angles_rad(0.0, 0.0, 0.0, math.radians(50.0), limit, limit)
+    assert pan == pytest.approx(limit) and tilt == pytest.approx(0.0)
+    pan, tilt = gimbal_angles_rad(0.0, math.radians(-40.0), 0.0, 0.0, limit, limit)
+    assert pan == pytest.approx(0.0) and tilt == pytest.approx(limit)  # nose down 40 deg
+
+
+def test_a_gimballed_beam_returns_the_face_on_the_course_that_the_crabbed_fixed_beam_misses(
+        ) -> None:
+    """Crabbing 15 deg left into a crosswind (heading -15 deg, course 0), banked and pitched
+    up: a 20 m wide face 100 m ahead on the course. The fixed beam along the heading passes
+    26 m left of its centre; the gimbal returns it at 95 m."""
+    face = World(obstacles=(Box(100.0, 0.0, 10.0, 20.0, 0.0, 80.0),))
+    pos = np.array([0.0, 0.0, -30.0])
+    velocity = np.array([13.0, 0.0, 0.0])
+    attitude = (math.radians(10.0), math.radians(6.0), math.radians(-15.0))
+    fixed = measure_range(face, LaserSpec(noise_m=0.0), pos, *attitude,
+                          np.random.default_rng(0), velocity_ned_mps=velocity)
+    assert fixed.range_m is None and fixed.quaternion is None
+    gimbal = measure_range(face, LaserSpec(noise_m=0.0, mount="gimbal"), pos, *attitude,
+                           np.random.default_rng(0), velocity_ned_mps=velocity)
+    assert gimbal.range_m == pytest.approx(95.0)
+    assert gimbal.quaternion is not None
+    # The quaternion reported, with the attitude, gives the beam along the course: north.
+    sensor = rotation_ned_from_body(*euler_from_quaternion(np.array(gimbal.quaternion)))
+    assert np.allclose(rotation_ned_from_body(*attitude) @ sensor[:, 0], [1.0, 0.0, 0.0],
+                       atol=1e-9)
+
+
+def test_a_gimbal_without_a_course_points_along_the_heading() -> None:
+    spec = LaserSpec(noise_m=0.0, mount="gimbal")
+    pos = np.array([0.0, 0.0, -30.0])
+    for velocity in (None, np.array([0.3, 0.2, 0.0])):  # no velocity, or below 1 m/s
+        r = measure_range(WALL, spec, pos, 0.0, 0.0, 0.0, np.random.default_rng(0),
+                          velocity_ned_mps=velocity)
+        assert r.range_m == pytest.approx(95.0)
+
+
+def test_bad_mount_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="mount"):
+        LaserSpec(mount="tripod")
+    with pytest.raises(ValueError, match="pan_limit_rad"):
+        LaserSpec(mount="gimbal", pan_limit_rad=2.0)

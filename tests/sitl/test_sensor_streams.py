@@ -32,6 +32,7 @@ from sitl.sensor_streams import (
 )
 from sitl.simulation import Simulation
 from sitl.truth_log import read_truth_log
+from vision.frames import euler_from_quaternion, rotation_ned_from_body
 
 REPO = Path(__file__).resolve().parents[2]
 DT = 0.02
@@ -209,6 +210,34 @@ def test_laser_is_sent_as_distance_sensor_at_its_rate() -> None:
     assert abs(first.current_distance / 100 - (97.0 - 15.0 * DT)) < 1.0
     assert streams.figures.laser_returns == len(readings)
     assert scenario.laser is not None
+
+
+def test_a_gimballed_laser_is_sent_as_custom_orientation_with_its_quaternion() -> None:
+    """5 m/s from the west on a northbound leg: the aircraft crabs left and the gimbal holds
+    the beam along the course, so each DISTANCE_SENSOR is MAV_SENSOR_ROTATION_CUSTOM with a
+    unit quaternion whose beam, turned by the attitude, points along the ground course."""
+    text = scenario_text(duration_s=4.0, obstacle_north_m=100.0, camera=False).replace(
+        "noise_m = 0.1\n", 'noise_m = 0.1\nmount = "gimbal"\n')
+    text += "\n[wind]\nspeed_mps = 5.0\nfrom_deg = 270.0\n"
+    _, sim, streams, sink, _ = fly(text)
+    readings = [m for _, m in sink.telemetry if m.get_type() == "DISTANCE_SENSOR"]
+    assert len(readings) == streams.figures.laser_samples >= 12
+    assert all(m.orientation == mav.MAV_SENSOR_ROTATION_CUSTOM for m in readings)
+    last = decode([readings[-1].pack(mav.MAVLink(None, srcSystem=1, srcComponent=1))])[-1]
+    q = np.array(last.quaternion, dtype=float)
+    assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-6)
+    s = sim.state
+    crab = math.atan2(float(s.velocity_ned_mps[0][1]), float(s.velocity_ned_mps[0][0])) - \
+        float(s.yaw_rad[0])
+    assert crab > math.radians(10.0)  # heading left of the course into the wind
+    beam = rotation_ned_from_body(float(s.roll_rad[0]), float(s.pitch_rad[0]),
+                                  float(s.yaw_rad[0])) @ \
+        rotation_ned_from_body(*euler_from_quaternion(q))[:, 0]
+    v = s.velocity_ned_mps[0]
+    course = math.atan2(float(v[1]), float(v[0]))
+    # The message is of the last sample (up to 1/3 s before the state read here).
+    assert beam[2] == pytest.approx(0.0, abs=0.02)
+    assert abs(math.atan2(beam[1], beam[0]) - course) < math.radians(2.0)
 
 
 def test_collision_ends_the_run_and_min_clearance_matches_the_truth_log(
