@@ -6,6 +6,10 @@ Two mounts (`LaserSpec.mount`):
   the heading, off the ground course by the crab angle;
 - ``"gimbal"``: a pan-tilt gimbal (pan about body z, then tilt about the panned y) holds the
   beam level along the ground course (`gimbal_angles_rad`), within its pan and tilt limits.
+  With `sweep_rad` > 0 it also pans the beam about the course, sweep * sin(2 pi f t / 4)
+  with f the sample rate: the samples fall on 0, +sweep, 0, -sweep of the course in turn,
+  so a face beside the track, which a beam along the course never returns, is sampled
+  (`sweep_offset_rad`).
   The reading carries the beam's orientation in the body frame as a quaternion (w, x, y, z)
   of the sensor frame, whose x axis is the beam, for DISTANCE_SENSOR's `quaternion` field
   with orientation MAV_SENSOR_ROTATION_CUSTOM. The gimbal is taken to settle within one
@@ -41,7 +45,8 @@ _MIN_COURSE_SPEED_MPS = 1.0
 class LaserSpec:
     """Beam range limits, range noise (1-sigma), sample rate, and the mount: ``"fixed"``
     (body x) or ``"gimbal"`` (level along the ground course, pan and tilt within
-    +-`pan_limit_rad` and +-`tilt_limit_rad` of body x)."""
+    +-`pan_limit_rad` and +-`tilt_limit_rad` of body x, swept +-`sweep_rad` about the
+    course: `sweep_offset_rad`)."""
 
     range_m: float = 150.0
     noise_m: float = 0.1
@@ -50,12 +55,13 @@ class LaserSpec:
     mount: str = "fixed"
     pan_limit_rad: float = math.radians(60.0)
     tilt_limit_rad: float = math.radians(45.0)
+    sweep_rad: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mount not in LASER_MOUNTS:
             raise ValueError(f"LaserSpec.mount must be one of {', '.join(LASER_MOUNTS)}, "
                              f"got {self.mount!r}")
-        for name in ("pan_limit_rad", "tilt_limit_rad"):
+        for name in ("pan_limit_rad", "tilt_limit_rad", "sweep_rad"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 <= value <= 0.5 * math.pi):
                 raise ValueError(f"LaserSpec.{name} must be in [0, pi/2], got {value!r}")
@@ -122,6 +128,14 @@ def gimbal_quaternion(pan_rad: float, tilt_rad: float) -> tuple[float, float, fl
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
+def sweep_offset_rad(spec: LaserSpec, time_s: float) -> float:
+    """The gimbal's pan sweep about the course at sim time t: sweep * sin(pi rate t / 2),
+    a period of four samples (0, +sweep, 0, -sweep at t = k / rate)."""
+    if spec.sweep_rad == 0.0:
+        return 0.0
+    return spec.sweep_rad * math.sin(0.5 * math.pi * spec.rate_hz * time_s)
+
+
 def ground_course_rad(velocity_ned_mps: FloatArray | None, yaw_rad: float) -> float:
     """The ground course of the velocity; the heading when it is missing or below 1 m/s."""
     if velocity_ned_mps is None:
@@ -149,7 +163,8 @@ def measure_range(
     quaternion: tuple[float, float, float, float] | None = None
     if spec.mount == "gimbal":
         pan, tilt = gimbal_angles_rad(roll_rad, pitch_rad, yaw_rad,
-                                      ground_course_rad(velocity_ned_mps, yaw_rad),
+                                      ground_course_rad(velocity_ned_mps, yaw_rad)
+                                      + sweep_offset_rad(spec, time_s),
                                       spec.pan_limit_rad, spec.tilt_limit_rad)
         quaternion = gimbal_quaternion(pan, tilt)
         beam = rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad) @ gimbal_beam_body(pan, tilt)

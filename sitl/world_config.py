@@ -272,7 +272,8 @@ class CamerasConfig:
 class LaserConfig:
     """[laser]: the single-beam rangefinder (seed 2.1: 2-3 Hz). mount = "fixed" is body x;
     "gimbal" holds the beam level along the ground course within +-gimbal_pan_limit_deg of
-    pan and +-gimbal_tilt_limit_deg of tilt (`sitl.laser`), reported in DISTANCE_SENSOR as
+    pan and +-gimbal_tilt_limit_deg of tilt, panned +-gimbal_sweep_deg about the course
+    over four samples (0 = no sweep) (`sitl.laser`), reported in DISTANCE_SENSOR as
     MAV_SENSOR_ROTATION_CUSTOM with its quaternion."""
 
     enabled: bool = True
@@ -282,6 +283,7 @@ class LaserConfig:
     mount: Literal["fixed", "gimbal"] = "fixed"
     gimbal_pan_limit_deg: float = 60.0
     gimbal_tilt_limit_deg: float = 45.0
+    gimbal_sweep_deg: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("laser", self, "rate_hz", "range_m")
@@ -289,8 +291,9 @@ class LaserConfig:
         if self.mount not in LASER_MOUNTS:
             raise ValueError(f"laser.mount must be one of {', '.join(LASER_MOUNTS)}, "
                              f"got {self.mount!r}")
-        _finite("laser", self, "gimbal_pan_limit_deg", "gimbal_tilt_limit_deg")
-        for name in ("gimbal_pan_limit_deg", "gimbal_tilt_limit_deg"):
+        _finite("laser", self, "gimbal_pan_limit_deg", "gimbal_tilt_limit_deg",
+                "gimbal_sweep_deg")
+        for name in ("gimbal_pan_limit_deg", "gimbal_tilt_limit_deg", "gimbal_sweep_deg"):
             if not 0.0 <= getattr(self, name) <= 90.0:
                 raise ValueError(f"laser.{name} must be in [0, 90], got {getattr(self, name)}")
 
@@ -298,7 +301,8 @@ class LaserConfig:
         return LaserSpec(range_m=self.range_m, noise_m=self.noise_m, rate_hz=self.rate_hz,
                          min_range_m=min(0.2, 0.5 * self.range_m), mount=self.mount,
                          pan_limit_rad=math.radians(self.gimbal_pan_limit_deg),
-                         tilt_limit_rad=math.radians(self.gimbal_tilt_limit_deg))
+                         tilt_limit_rad=math.radians(self.gimbal_tilt_limit_deg),
+                         sweep_rad=math.radians(self.gimbal_sweep_deg))
 
 
 @dataclass(frozen=True)

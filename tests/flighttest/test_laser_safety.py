@@ -15,6 +15,7 @@ import pytest
 
 from flighttest.laser_variants import (
     LASER_EXAMPLES,
+    LaserVariant,
     fly_variant,
     goal_due,
     randomised_laser_scenario,
@@ -94,10 +95,28 @@ def test_turn_envelope_is_where_a_downwind_circle_of_radius_r_needs_the_bank_lim
     assert 2.5 < w < 2.9
 
 
+# (example, run, seconds flown: past the rejoin of the original path, so no later pass
+# can lower the clearance; the whole 75 s would double the wall time for nothing).
 _GIMBAL_FIXED = [
-    pytest.param("building", 9, id="building-0009-crab-swung-the-beam-off-the-track"),
-    pytest.param("building", 49, id="building-0049-track-grazed-an-edge-seen-too-late"),
+    pytest.param("building", 9, 55.0, id="building-0009-crab-swung-the-beam-off-the-track"),
+    pytest.param("building", 49, 40.0, id="building-0049-track-grazed-an-edge-seen-too-late"),
+    pytest.param("building", 5, 45.0, id="building-0005-face-beside-the-track-never-seen"),
 ]
+
+
+def _variant(name: str, index: int, duration_s: float | None = None,
+             **laser: object) -> LaserVariant:
+    """Bench seed 0's run `index` of example `name`, flown `duration_s` (default the
+    scenario's), with [laser] fields overridden."""
+    base = _example(name)
+    if laser:
+        assert base.laser is not None
+        base = dataclasses.replace(base, laser=dataclasses.replace(base.laser, **laser))
+    v = randomised_laser_scenario(name, base, index, 0)
+    if duration_s is None:
+        return v
+    return dataclasses.replace(v, scenario=dataclasses.replace(v.scenario,
+                                                               duration_s=duration_s))
 
 
 def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -> None:
@@ -109,26 +128,30 @@ def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -
     assert r["min_clearance_m"] >= 6.0
 
 
-@pytest.mark.parametrize(("name", "index"), _GIMBAL_FIXED)
-def test_a_gimballed_beam_sees_the_building_the_crabbed_fixed_beam_missed(name: str,
-                                                                          index: int) -> None:
-    """Bench seed 0: with the body-fixed beam 0009 (3.2 m/s, crab) hit the building at 31.7 s
-    without a plan, its beam pointed off the course by the crab; 0049 (1.7 m/s) returned the
-    corner only at 30-40 m. The example's gimbal holds the beam along the ground course
-    (docs/avoidance-laws.md, session 6), and both keep the required clearance."""
-    r = fly_variant(randomised_laser_scenario(name, _example(name), index, 0))
+@pytest.mark.parametrize(("name", "index", "duration_s"), _GIMBAL_FIXED)
+def test_a_gimballed_beam_sees_the_building_the_fixed_beam_missed(name: str, index: int,
+                                                                  duration_s: float) -> None:
+    """Bench seed 0, body-fixed beam: 0009 (3.2 m/s) hit the building at 31.7 s without a
+    plan, its beam off the course by the crab; 0049 (1.7 m/s) returned the corner only at
+    30-40 m; 0005 (0.8 m/s) passed its face a wing's reach beside the track and never
+    returned it. The example's gimbal holds the beam along the ground course and sweeps it
+    +-8 deg (docs/avoidance-laws.md, session 6): each one plans and keeps the clearance."""
+    r = fly_variant(_variant(name, index, duration_s))
     assert r["success"], r["failures"]
     assert r["plans"] >= 1
 
 
-def test_the_fixed_mount_is_still_blind_to_building_0009_in_its_crosswind() -> None:
-    """The same run with the old body-fixed beam (mount = "fixed") still hits: what the
-    gimbal fixes is the beam's direction, not the planner."""
-    base = _example("building")
-    assert base.laser is not None and base.laser.mount == "gimbal"
-    fixed = dataclasses.replace(base, laser=dataclasses.replace(base.laser, mount="fixed"))
-    r = fly_variant(randomised_laser_scenario("building", fixed, 9, 0))
-    assert r["collided"] and r["plans"] == 0
+@pytest.mark.parametrize(("laser", "why"), [
+    ({"mount": "fixed"}, "the crab swings the body-fixed beam off the course"),
+    ({"gimbal_sweep_deg": 0.0}, "a beam along the course never returns the face beside it")])
+def test_without_the_gimbal_or_its_sweep_the_old_blind_spots_return(
+        laser: dict[str, object], why: str) -> None:
+    """What fixes 0009 is the beam's direction and what fixes 0005 the sweep, not the
+    planner: the fixed mount still hits 0009 (contact at 31.7 s), and the gimbal without
+    its sweep still hits 0005 (23.2 s), both without a plan."""
+    index = 9 if laser.get("mount") == "fixed" else 5
+    r = fly_variant(_variant("building", index, 35.0, **laser))
+    assert r["collided"] and r["plans"] == 0, why
 
 
 def test_bench_prints_its_figures_as_json_on_the_last_line() -> None:

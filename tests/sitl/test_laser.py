@@ -18,6 +18,7 @@ from sitl.laser import (
     gimbal_beam_body,
     gimbal_quaternion,
     measure_range,
+    sweep_offset_rad,
 )
 from sitl.raycast import GROUND_HIT
 from sitl.world import Box, World
@@ -151,3 +152,33 @@ def test_bad_mount_is_refused_by_name() -> None:
         LaserSpec(mount="tripod")
     with pytest.raises(ValueError, match="pan_limit_rad"):
         LaserSpec(mount="gimbal", pan_limit_rad=2.0)
+    with pytest.raises(ValueError, match="sweep_rad"):
+        LaserSpec(mount="gimbal", sweep_rad=-0.1)
+
+
+def test_the_sweep_visits_the_course_and_either_side_of_it_over_four_samples() -> None:
+    spec = LaserSpec(mount="gimbal", rate_hz=3.0, sweep_rad=math.radians(8.0))
+    offsets = [sweep_offset_rad(spec, k / 3.0) for k in range(8)]
+    a = math.radians(8.0)
+    assert offsets == pytest.approx([0.0, a, 0.0, -a] * 2, abs=1e-12)
+    assert sweep_offset_rad(LaserSpec(mount="gimbal"), 1.0 / 3.0) == 0.0
+
+
+def test_a_swept_gimbal_returns_a_face_beside_the_course_that_a_beam_along_it_never_sees(
+        ) -> None:
+    """A face 100 m ahead from 3 m to 38 m right of the course: the beam along the course
+    passes beside it at every sample; swept 8 deg, the +8 deg samples return it (14 m
+    right at 100 m) at 100 / cos 8 deg."""
+    face = World(obstacles=(Box(105.0, 20.5, 10.0, 35.0, 0.0, 80.0),))
+    pos = np.array([0.0, 0.0, -30.0])
+    velocity = np.array([13.0, 0.0, 0.0])
+    times = [k / 3.0 for k in range(8)]
+    along = [measure_range(face, LaserSpec(noise_m=0.0, mount="gimbal"), pos, 0.0, 0.0, 0.0,
+                           np.random.default_rng(0), t, velocity).range_m for t in times]
+    assert along == [None] * 8
+    swept = LaserSpec(noise_m=0.0, mount="gimbal", sweep_rad=math.radians(8.0))
+    ranges = [measure_range(face, swept, pos, 0.0, 0.0, 0.0, np.random.default_rng(0), t,
+                            velocity).range_m for t in times]
+    assert ranges[1] == pytest.approx(100.0 / math.cos(math.radians(8.0)))
+    assert ranges[5] == ranges[1]
+    assert [ranges[k] for k in (0, 2, 3, 4, 6, 7)] == [None] * 6
