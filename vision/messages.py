@@ -84,6 +84,9 @@ class BearingMeasurement:
     The seed (eq 3.31) measures (eta_dot, eta); the angular size (full width subtended,
     ``size_rad``) adds range information when the object's radius is known. ``object_index``
     picks the object in a multi-object filter (0 = left, 1 = right for two obstacles).
+    ``edge_sign`` -1 / +1: ``bearing_rad`` is the object's left / right edge, not its centre
+    (a patch cut by the image border on the other side: its visible edge is still exact, its
+    width is not, so no size goes with it).
     """
 
     capture_time_s: float
@@ -94,6 +97,7 @@ class BearingMeasurement:
     size_rad: float | None = None
     size_std_rad: float = 0.003
     object_index: int = 0
+    edge_sign: int = 0
 
     def __post_init__(self) -> None:
         _require_finite(
@@ -119,6 +123,12 @@ class BearingMeasurement:
             raise ValueError(f"BearingMeasurement.size_rad must be in (0, pi), got {self.size_rad}")
         if self.object_index < 0:
             raise ValueError("BearingMeasurement.object_index must be >= 0")
+        if self.edge_sign not in (-1, 0, 1):
+            raise ValueError(f"BearingMeasurement.edge_sign must be -1, 0 or 1, got "
+                             f"{self.edge_sign!r}")
+        if self.edge_sign != 0 and self.size_rad is not None:
+            raise ValueError("BearingMeasurement: an edge bearing carries no size (the patch "
+                             "is cut by the border)")
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,7 @@ class Outcome(Enum):
     TOO_OLD = "too_old"  # older than the window or than the track: discarded
     FUTURE = "future"  # capture time beyond latest inertial time + max_future_s
     NO_INERTIAL = "no_inertial"  # no inertial sample at or before the capture time
+    EDGE_ONLY = "edge_only"  # an edge bearing reaching an uninitialised filter: discarded
 
 
 @dataclass(frozen=True)
@@ -234,6 +235,8 @@ class OosmEkf:
         if t > self._times[-1] + self.config.max_future_s:
             return self._count(Outcome.FUTURE)
         if self._live is None:
+            if z.edge_sign != 0:
+                return self._count(Outcome.EDGE_ONLY)
             return self._count(self._try_initialise(z))
         if t <= self._earliest_restore_time():
             return self._count(Outcome.TOO_OLD)

@@ -5,7 +5,9 @@ State: for each of ``n_objects`` objects, (rho, eta): horizontal range (m) and b
 the camera's mount azimuth (rad, positive to the right). Input: an `InertialSample`
 (airspeed, roll or heading rate, heading, wind). Measurement: a `BearingMeasurement` with the
 bearing eta, optionally the bearing rate eta_dot (the seed's eq 3.31 measures both), and
-optionally the angular size when the object radius is known.
+optionally the angular size when the object radius is known; or, for an object cut by the
+image border, the bearing of its one visible edge, eta -+ asin(R / rho), which ties range and
+bearing together where the size says nothing.
 
 Relative kinematics (derived, one formula for both chapters). With the line-of-sight azimuth
 lambda = psi + a + eta (a = camera azimuth), the aircraft's ground velocity
@@ -320,6 +322,24 @@ def _cov2(P: FloatArray) -> _Cov2:
     return float(p00), float(p01), float(p10), float(p11)
 
 
+def _edge_fusable(rho: float, radius: float | None, edge_sign: int) -> bool:
+    """An edge bearing needs the radius and a range outside the cylinder to mean anything."""
+    return edge_sign == 0 or (radius is not None and rho > radius)
+
+
+def _edge_offset(rho: float, radius: float | None, edge_sign: int) -> tuple[float, float]:
+    """(h, dh/drho) of an edge's offset from the centre bearing: an edge bearing is
+    eta + sign asin(R / rho) (the tangent from the camera to a cylinder of radius R, seed
+    Fig 3.3), whose derivative in range is -sign R / (rho sqrt(rho^2 - R^2)); (0, 0) for the
+    centre (sign 0). ValueError where `_edge_fusable` is False."""
+    if edge_sign == 0:
+        return 0.0, 0.0
+    if radius is None or not rho > radius:
+        raise ValueError("an edge bearing needs the object's radius and a range beyond it")
+    return (edge_sign * math.asin(radius / rho),
+            -edge_sign * radius / (rho * math.sqrt(rho * rho - radius * radius)))
+
+
 @lru_cache(maxsize=64)
 def gate_threshold(probability: float, dof: int) -> float:
     """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate."""
@@ -403,8 +423,10 @@ class RangeBearingEkf:
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """(innovation y, H, R, h(x)) for the components present in z (eq 3.31, 3.33).
 
-        Rows: bearing rate eta_dot = s/rho - psi_dot (if given), bearing eta, angular size
-        2 asin(R/rho) (if given and the radius is known).
+        Rows: bearing rate eta_dot = s/rho - psi_dot (if given), bearing eta (or an edge's,
+        eta -+ asin(R/rho), `_edge_offset`), angular size 2 asin(R/rho) (if given and the
+        radius is known). ValueError for an edge bearing the state cannot explain (no radius,
+        or a range inside the cylinder).
         """
         i = z.object_index
         if i >= self.model.n_objects:
@@ -425,11 +447,13 @@ class RangeBearingEkf:
             var.append(z.bearing_rate_std_radps**2)
         row = np.zeros(self.model.dim_x)
         row[2 * i + 1] = 1.0
+        radius = self.model.object_radius_m
+        edge, d_edge = _edge_offset(rho, radius, z.edge_sign)
+        row[2 * i] = d_edge
         rows.append(row)
-        pred.append(eta)
+        pred.append(eta + edge)
         meas.append(z.bearing_rad)
         var.append(z.bearing_std_rad**2)
-        radius = self.model.object_radius_m
         if z.size_rad is not None and radius is not None and rho > radius:
             row = np.zeros(self.model.dim_x)
             row[2 * i] = -2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius))
@@ -451,6 +475,9 @@ class RangeBearingEkf:
         y' S^-1 y exceeds the chi-square quantile gate_probability for dim(z) dof."""
         if self.model.n_objects == 1 and not self.use_filterpy:
             return self._update_fast(x, P, z, u)
+        if not _edge_fusable(float(x[2 * z.object_index]), self.model.object_radius_m,
+                             z.edge_sign):
+            return UpdateResult(x, P, False, math.inf)
         y, h_mat, r_mat, _ = self.measurement_model(x, z, u)
         s_mat = h_mat @ P @ h_mat.T + r_mat
         d2 = float(y @ np.linalg.solve(s_mat, y))
@@ -485,6 +512,8 @@ class RangeBearingEkf:
         if z.object_index >= 1 or self.model.n_objects != 1:
             raise ValueError(f"object_index {z.object_index} out of range for 1 objects")
         rho, eta = x
+        if not _edge_fusable(rho, self.model.object_radius_m, z.edge_sign):
+            return x, p, False, math.inf
         # Rows (dh/drho, dh/deta, innovation, variance) in measurement_model's order.
         rows: list[tuple[float, float, float, float]] = []
         if z.bearing_rate_radps is not None:
@@ -492,8 +521,9 @@ class RangeBearingEkf:
             rows.append((-s / rho**2, c / rho,
                          z.bearing_rate_radps - (s / rho - u.turn_rate_radps),
                          z.bearing_rate_std_radps**2))
-        rows.append((0.0, 1.0, _wrap_float(z.bearing_rad - eta), z.bearing_std_rad**2))
         radius = self.model.object_radius_m
+        edge, d_edge = _edge_offset(rho, radius, z.edge_sign)
+        rows.append((d_edge, 1.0, _wrap_float(z.bearing_rad - eta - edge), z.bearing_std_rad**2))
         if z.size_rad is not None and radius is not None and rho > radius:
             rows.append((-2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius)), 0.0,
                          z.size_rad - 2.0 * math.asin(radius / rho), z.size_std_rad**2))
@@ -513,12 +543,16 @@ class RangeBearingEkf:
     def initial_state(
         self, measurements: list[BearingMeasurement]
     ) -> tuple[FloatArray, FloatArray]:
-        """(x0, P0) from one measurement per object (the first detections).
+        """(x0, P0) from one measurement per object (the first detections; an edge bearing
+        is refused, ValueError: it does not say where the centre is without a range).
 
         Bearing from the measurement; range from the angular size when the radius is known
         (variance by first-order propagation), else the prior initial_range_m +- std.
         """
         by_index = {m.object_index: m for m in measurements}
+        if any(m.edge_sign != 0 for m in measurements):
+            raise ValueError("an edge bearing cannot start a filter (no range to place the "
+                             "centre from)")
         if sorted(by_index) != list(range(self.model.n_objects)):
             raise ValueError(f"need one measurement for each of {self.model.n_objects} objects")
         x0 = np.zeros(self.model.dim_x)

@@ -11,11 +11,13 @@ This is the vision front end the avoidance behaviours (`gcs.behaviours.avoidance
    the inertial samples of the telemetry and with each patch at its capture time, so the
    0.33 s video delay is compensated exactly. Range is observable from the angular size of a
    cylinder of known radius (`object_radius_m`, the red cloth columns of the seed's flights);
-   a patch with a clipped side is not a size measurement and is not fused (the track coasts
-   on its prediction). Patches are associated with tracks by the track's bearing history at
-   the patch's capture time. Vertical extent (top and bottom altitude of the obstacle) comes
-   from the elevations of unclipped top/bottom edges and the range; a clipped top is
-   unbounded (the obstacle is taken to reach up out of view).
+   a patch with one side clipped is not a size measurement: its visible edge is fused as an
+   edge bearing, eta -+ asin(R / rho), at its capture time (the track keeps the post while
+   it is passed close abeam, cut by the border), and it starts no track. Patches are
+   associated with tracks by the track's bearing history at the patch's capture time.
+   Vertical extent (top and bottom altitude of the obstacle) comes from the elevations of
+   unclipped top/bottom edges and the range; a clipped top is unbounded (the obstacle is
+   taken to reach up out of view).
 
 Everything here is pure: no clock, no I/O; times are the vehicle's (time_boot_ms / 1000).
 """
@@ -158,6 +160,9 @@ class TrackerConfig:
     gate_rad: a patch joins a track whose bearing at capture lies within its half width plus
     this. drop_after_s: a track unseen this long is dropped. history_s: inertial samples kept
     for starting a new track's filter at a late patch's capture time (> the video delay).
+    out_of_view_drop_s: a track whose whole obstacle is predicted outside the view (both
+    edges beyond the half field of view plus gate_rad) and unseen this long is dropped (a
+    passed post: its prediction only drifts, and no frame can correct it).
     """
 
     object_radius_m: float = 5.0
@@ -166,10 +171,11 @@ class TrackerConfig:
     history_s: float = 2.0
     pixel_noise_px: float = 1.0
     lost_after_s: float = 2.0
+    out_of_view_drop_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
-                     "pixel_noise_px", "lost_after_s"):
+                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"TrackerConfig.{name} must be finite and > 0, got {value}")
@@ -265,11 +271,23 @@ class ObstacleTracker:
         for track in list(self._tracks):
             track.filter.add_inertial(sample)
             est = track.filter.estimate()
-            if est is None or sample.time_s - track.last_seen_s > self.config.drop_after_s:
+            unseen_s = sample.time_s - track.last_seen_s
+            if est is None or unseen_s > self.config.drop_after_s:
                 self._tracks.remove(track)
                 self._count("track_dropped")
                 continue
+            if unseen_s > self.config.out_of_view_drop_s and self._out_of_view(est.range_m,
+                                                                             est.bearing_rad):
+                self._tracks.remove(track)
+                self._count("track_left_view")
+                continue
             track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
+
+    def _out_of_view(self, range_m: float, bearing_rad: float) -> bool:
+        """The whole cylinder (centre +- asin(R / rho)) beyond the half view plus gate_rad."""
+        half = math.asin(min(self.config.object_radius_m / max(range_m, 1e-6), 1.0))
+        return (abs(wrap_pi(bearing_rad)) - half
+                > 0.5 * self.spec.hfov_rad + self.config.gate_rad)
 
     def add_frame(self, obstacles: list[FrameObstacle]) -> None:
         """The patches of one frame (all with the same capture time)."""
@@ -322,8 +340,18 @@ class ObstacleTracker:
         return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
-        if ob.left_clipped or ob.right_clipped or not ob.upright:
+        """The patch as a measurement: centre bearing and size when whole; the bearing of
+        its visible edge when one side is cut by the border (passing a post close abeam, it
+        stays cut for seconds: without it the track is lost while the post is in view, sweep
+        run 022); None when both sides are cut or it is not upright."""
+        if ob.fills_width or not ob.upright:
             return None
+        if ob.left_clipped or ob.right_clipped:
+            edge_sign = 1 if ob.left_clipped else -1
+            return BearingMeasurement(
+                capture_time_s=ob.capture_time_s,
+                bearing_rad=ob.right_rad if ob.left_clipped else ob.left_rad,
+                bearing_std_rad=self._pixel_rad, edge_sign=edge_sign)
         size = ob.right_rad - ob.left_rad
         if not 0.0 < size < math.pi:
             return None
@@ -344,7 +372,7 @@ class ObstacleTracker:
 
     def _start(self, ob: FrameObstacle) -> _Track | None:
         z = self._measurement(ob)
-        if z is None or not self._samples:
+        if z is None or z.edge_sign != 0 or not self._samples:
             return None
         filt = self._new_filter()
         outcome = filt.add_measurement(z)
@@ -366,7 +394,8 @@ class ObstacleTracker:
         track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
         z = self._measurement(ob)
         if z is not None:
-            self._count(track.filter.add_measurement(z))
+            outcome = track.filter.add_measurement(z)
+            self._count(outcome if z.edge_sign == 0 else f"edge_{outcome.value}")
         else:
             self._count("clipped_not_fused")
         self._set_extent(track, ob)

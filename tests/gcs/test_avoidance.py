@@ -23,6 +23,7 @@ from gcs.behaviours import BehaviourInputs, create_behaviour
 from gcs.behaviours.avoidance_gains import AvoidanceGains
 from gcs.behaviours.edge_avoidance import SingleObstacleBehaviour
 from gcs.behaviours.obstacle_tracks import (
+    FrameObstacle,
     ObstacleTracker,
     TrackerConfig,
     frame_obstacles,
@@ -39,6 +40,7 @@ from tests.gcs.post_sightings import fly_past_posts
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
+from vision.messages import InertialSample
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SPEC = CameraSpec(160, 120, math.radians(60.0), 0.0, 0.0)
@@ -482,3 +484,85 @@ def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
     assert tracks.keys() == {0, 1}
     assert tracks[0] > 300.0  # the far post's track, started first, still on the far post
     assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0
+
+
+def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
+                    speed_mps: float = 22.0) -> list[tuple[float, float, float, float, float]]:
+    """(time, heading, roll, range, bearing) every 0.02 s of a flight north toward a post on
+    the left that, once the post's right edge reaches `hold_rad`, turns left to hold that edge
+    there (the seed law's pass, its left edge beyond the left border of a 60 deg view)."""
+    n = e = psi = 0.0
+    holding = False
+    out = []
+    for k in range(steps):
+        dn, de = post_n - n, post_e - e
+        rng, los = math.hypot(dn, de), math.atan2(de, dn)
+        edge = math.asin(5.0 / rng)
+        rate = 0.0
+        if holding or wrap_pi(los - psi) + edge < hold_rad:
+            holding = True
+            new_psi = los + edge - hold_rad
+            rate = wrap_pi(new_psi - psi) / 0.02 if k else 0.0
+            psi = new_psi
+        out.append((0.02 * k, psi, math.atan(speed_mps * rate / 9.80665), rng,
+                    wrap_pi(los - psi)))
+        n += speed_mps * math.cos(psi) * 0.02
+        e += speed_mps * math.sin(psi) * 0.02
+    return out
+
+
+def test_a_post_cut_by_the_border_while_passed_stays_tracked_on_its_visible_edge() -> None:
+    # Sweep run 022: passing a post close on its right, its patch was cut by the left border
+    # for more than the filter's 2 s, gave no size, and the track was dropped with the post
+    # still in the image; the supervisor handed back beside it. The visible edge is exact.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    truth = _held_edge_pass(100.0, -35.0, math.radians(-26.0), 232)
+    half_view = 0.5 * spec.hfov_rad
+    clipped_for = 0.0
+    for k, (t, psi, roll, _, _) in enumerate(truth):
+        tracker.add_inertial(InertialSample(t, 22.0, roll, heading_rad=psi))
+        if k % 4 == 0 and t >= 0.4:
+            cap_t, _, _, rng, bearing = truth[k - round(0.32 / 0.02)]
+            half = math.asin(5.0 / rng)
+            left, cut = bearing - half, bearing - half < -half_view
+            clipped_for += 0.08 if cut else 0.0
+            tracker.add_frame([FrameObstacle(cap_t, max(left, -half_view), bearing + half,
+                                             -0.3, 0.5, cut, False, True, True, 40.0, 400)])
+    assert clipped_for > 2.5  # longer than the filter's lost_after_s
+    tracks = tracker.tracks()
+    assert len(tracks) == 1
+    _, _, _, rng, bearing = truth[-1]
+    assert abs(tracks[0].range_m - rng) < 3.0
+    assert abs(tracks[0].bearing_rad - bearing) < math.radians(2.0)
+    assert tracker.outcomes.get("edge_fused", 0) > 20
+
+
+def test_a_passed_post_out_of_view_is_dropped_instead_of_coasting() -> None:
+    # A post passed close abeam leaves the view; its track, no longer corrected, drifted for
+    # the filter's 2 s (bearing errors of 4-8 deg in the pinned sweep run 0) while the
+    # nearest-track estimate still reported it.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    post_n, post_e, half_view = 70.0, -18.0, 0.5 * spec.hfov_rad
+    last_seen = None
+    tracked_at = []
+    for k in range(200):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            cap_t = t - 0.32
+            dn, de = post_n - 22.0 * cap_t, post_e
+            rng, bearing = math.hypot(dn, de), math.atan2(de, dn)
+            half = math.asin(5.0 / rng)
+            if bearing + half > -half_view:  # some of it in view
+                last_seen = cap_t
+                cut = bearing - half < -half_view
+                tracker.add_frame([FrameObstacle(cap_t, max(bearing - half, -half_view),
+                                                 bearing + half, -0.3, 0.5, cut, False, True,
+                                                 True, 40.0, 400)])
+        tracked_at.append((t, bool(tracker.tracks())))
+    assert last_seen is not None and 4.0 - last_seen > 1.2  # unseen for over a second
+    gone = [t for t, tracked in tracked_at if t > last_seen and not tracked]
+    assert gone and gone[0] - last_seen < 1.2  # not the filter's 2 s
+    assert tracker.outcomes.get("track_left_view") == 1

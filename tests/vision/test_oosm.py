@@ -256,6 +256,23 @@ def test_initialises_from_first_detection_with_range_from_known_size() -> None:
     assert est.range_m == pytest.approx(70.0, rel=0.15)
 
 
+def test_an_edge_bearing_does_not_start_a_track_and_is_fused_once_one_exists() -> None:
+    samples, meas = scenario(10)
+    f = OosmEkf(EKF)
+    for s in samples[:3]:
+        f.add_inertial(s)
+    edge = replace(meas[0], size_rad=None, edge_sign=1)
+    assert f.add_measurement(edge) is Outcome.EDGE_ONLY
+    assert f.estimate() is None and f.stats["edge_only"] == 1
+    assert f.add_measurement(meas[1]) is Outcome.INITIALISED
+    est = f.estimate()
+    assert est is not None
+    later = replace(meas[2], size_rad=None, edge_sign=1, bearing_rad=est.bearing_rad
+                                + math.asin(2.0 / est.range_m))
+    f.add_inertial(samples[3])
+    assert f.add_measurement(later) is Outcome.FUSED
+
+
 def test_two_obstacle_filter_waits_for_both_objects_of_the_first_frame() -> None:
     f = OosmEkf(RangeBearingEkf(RelativeModel(n_objects=2)))
     f.add_inertial(InertialSample(0.0, 13.0, 0.0))

@@ -118,6 +118,37 @@ def test_jacobians_match_finite_differences(rho: float, eta: float, wn: float, w
         for e in np.eye(4)
     ])
     np.testing.assert_allclose(hm, num_h, rtol=1e-5, atol=1e-7)
+    for sign in (-1, 1):
+        edge = BearingMeasurement(0.0, eta, 0.01, bearing_rate_radps=0.0, object_index=1,
+                                  edge_sign=sign)
+        _, hm, _, hx = ekf.measurement_model(x, edge, u)
+        assert hx[1] == pytest.approx(x[3] + sign * math.asin(2.0 / x[2]))
+        num_h = np.column_stack([
+            (ekf.measurement_model(x + h * e, edge, u)[3]
+             - ekf.measurement_model(x - h * e, edge, u)[3]) / (2 * h)
+            for e in np.eye(4)
+        ])
+        np.testing.assert_allclose(hm, num_h, rtol=1e-5, atol=1e-7)
+
+
+def test_an_edge_bearing_places_the_centre_half_the_subtended_angle_beyond_it() -> None:
+    # A post whose left side is cut by the border: its right edge, seen at 0.2 rad, with the
+    # range known to 1 m, puts the centre at 0.2 - asin(R / rho), and fusing it moves the
+    # range along the tangent's sensitivity, never below the radius.
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=5.0))
+    rho = 20.0
+    x, p = np.array([rho, 0.0]), np.diag([1.0, 0.1**2])
+    z = BearingMeasurement(0.0, 0.2, 1e-4, edge_sign=1)
+    result = ekf.update(x, p, z, sample())
+    assert result.accepted
+    assert result.x[1] + math.asin(5.0 / result.x[0]) == pytest.approx(0.2, abs=1e-3)
+    assert result.x[1] < 0.2 - math.asin(5.0 / 21.0)
+    inside = ekf.update(np.array([4.0, 0.0]), p, z, sample())
+    assert not inside.accepted and inside.mahalanobis_sq == math.inf
+    unknown = RangeBearingEkf(RelativeModel())
+    assert not unknown.update(x, p, z, sample()).accepted
+    with pytest.raises(ValueError, match="edge bearing cannot start"):
+        ekf.initial_state([z])
 
 
 def fly_past_obstacle(
@@ -215,6 +246,8 @@ def test_predict_raises_when_range_collapses() -> None:
         lambda: BearingMeasurement(0.0, float("nan"), 0.01),
         lambda: BearingMeasurement(0.0, 0.1, 0.0),
         lambda: BearingMeasurement(0.0, 0.1, 0.01, size_rad=-0.1),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, edge_sign=2),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, size_rad=0.1, edge_sign=-1),
     ],
 )
 def test_nan_or_invalid_messages_raise_value_error(make) -> None:  # type: ignore[no-untyped-def]
@@ -301,18 +334,20 @@ def test_closed_form_prediction_equals_filterpy(
 @given(rho=st.floats(10.0, 300.0), eta=eta_s, cov=covariance_s, wn=wind_s, we=wind_s,
        psi=st.floats(-3, 3), side=st.booleans(), bearing_error=st.floats(-0.3, 0.3),
        rate=st.none() | st.floats(-0.5, 0.5), size=st.none() | st.floats(0.005, 0.3),
-       stds=st.tuples(st.floats(1e-3, 0.05), st.floats(1e-3, 0.1), st.floats(1e-3, 0.02)))
+       stds=st.tuples(st.floats(1e-3, 0.05), st.floats(1e-3, 0.1), st.floats(1e-3, 0.02)),
+       edge=st.sampled_from((-1, 0, 1)))
 def test_closed_form_update_equals_filterpy(
     rho: float, eta: float, cov: tuple[float, float, float], wn: float, we: float, psi: float,
     side: bool, bearing_error: float, rate: float | None, size: float | None,
-    stds: tuple[float, float, float],
+    stds: tuple[float, float, float], edge: int,
 ) -> None:
     model = RelativeModel(camera_azimuth_rad=math.pi / 2 if side else 0.0, object_radius_m=2.0)
     fast, ref = RangeBearingEkf(model), RangeBearingEkf(model, use_filterpy=True)
     u = InertialSample(0.0, 13.0, 0.1, heading_rad=psi, wind_north_mps=wn, wind_east_mps=we)
     z = BearingMeasurement(0.0, math.remainder(eta + bearing_error, 2 * math.pi), stds[0],
                            bearing_rate_radps=rate, bearing_rate_std_radps=stds[1],
-                           size_rad=size, size_std_rad=stds[2])
+                           size_rad=None if edge else size, size_std_rad=stds[2],
+                           edge_sign=edge)
     x, p = np.array([rho, eta]), _covariance(cov)
     rf, rr = fast.update(x, p, z, u), ref.update(x, p, z, u)
     assert rf.mahalanobis_sq == pytest.approx(rr.mahalanobis_sq, rel=1e-9)
