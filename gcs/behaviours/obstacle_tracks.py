@@ -11,9 +11,10 @@ This is the vision front end the avoidance behaviours (`gcs.behaviours.avoidance
    the inertial samples of the telemetry and with each patch at its capture time, so the
    0.33 s video delay is compensated exactly. Range is observable from the angular size of a
    cylinder of known radius (`object_radius_m`, the red cloth columns of the seed's flights);
-   a patch with one side clipped is not a size measurement: its visible edge is fused as an
-   edge bearing, eta -+ asin(R / rho), at its capture time (the track keeps the post while
-   it is passed close abeam, cut by the border), and it starts no track. Patches are
+   a patch with one side clipped is not a size measurement and starts no track; with
+   `edge_after_s` set, after that long without a whole patch its visible edge is fused as an
+   edge bearing, eta -+ asin(R / rho), at its capture time (the track keeps a post passed
+   close abeam, cut by the border); else the track coasts on its prediction. Patches are
    associated with tracks by the track's bearing history at the patch's capture time.
    Vertical extent (top and bottom altitude of the obstacle) comes from the elevations of
    unclipped top/bottom edges and the range; a clipped top is unbounded (the obstacle is
@@ -162,7 +163,12 @@ class TrackerConfig:
     for starting a new track's filter at a late patch's capture time (> the video delay).
     out_of_view_drop_s: a track whose whole obstacle is predicted outside the view (both
     edges beyond the half field of view plus gate_rad) and unseen this long is dropped (a
-    passed post: its prediction only drifts, and no frame can correct it).
+    passed post: its prediction only drifts, and no frame can correct it); None: never.
+    edge_after_s: the visible edge of a patch cut by the border is fused once the track has
+    had no whole patch for this long (past lost_after_s the filter would lose a post still
+    in view); None: never. Both are off by default: measured on the single_obstacles bench
+    (docs/avoidance-laws.md, session 6) they keep sweep run 022's post tracked (2.76 ->
+    4.09 m) but move other marginal passes by tenths of a metre, one of them under 4 m.
     """
 
     object_radius_m: float = 5.0
@@ -171,12 +177,15 @@ class TrackerConfig:
     history_s: float = 2.0
     pixel_noise_px: float = 1.0
     lost_after_s: float = 2.0
-    out_of_view_drop_s: float = 0.5
+    out_of_view_drop_s: float | None = None
+    edge_after_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
-                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s"):
+                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s"):
             value = getattr(self, name)
+            if value is None and name in ("out_of_view_drop_s", "edge_after_s"):
+                continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"TrackerConfig.{name} must be finite and > 0, got {value}")
 
@@ -229,6 +238,7 @@ class _Track:
     last_seen_s: float
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
+    whole_seen_s: float = -math.inf  # capture time of the newest whole (sized) patch
     # (time_s, bearing_rad, range_m) of the estimate at every inertial sample
     bearing_history: deque[tuple[float, float, float]] = field(
         default_factory=lambda: deque(maxlen=64))
@@ -276,8 +286,9 @@ class ObstacleTracker:
                 self._tracks.remove(track)
                 self._count("track_dropped")
                 continue
-            if unseen_s > self.config.out_of_view_drop_s and self._out_of_view(est.range_m,
-                                                                             est.bearing_rad):
+            drop_s = self.config.out_of_view_drop_s
+            if drop_s is not None and unseen_s > drop_s and self._out_of_view(est.range_m,
+                                                                            est.bearing_rad):
                 self._tracks.remove(track)
                 self._count("track_left_view")
                 continue
@@ -379,7 +390,8 @@ class ObstacleTracker:
         self._count(outcome)
         if outcome is not Outcome.INITIALISED or filt.estimate() is None:
             return None
-        track = _Track(self._next_id, filt, ob, ob.capture_time_s)
+        track = _Track(self._next_id, filt, ob, ob.capture_time_s,
+                       whole_seen_s=ob.capture_time_s)
         self._next_id += 1
         self._set_extent(track, ob)
         est = filt.estimate()
@@ -393,7 +405,12 @@ class ObstacleTracker:
         track.last = ob
         track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
         z = self._measurement(ob)
-        if z is not None:
+        if z is not None and z.edge_sign == 0:
+            track.whole_seen_s = max(track.whole_seen_s, ob.capture_time_s)
+        edge_after_s = self.config.edge_after_s
+        if z is not None and (z.edge_sign == 0 or (
+                edge_after_s is not None
+                and ob.capture_time_s - track.whole_seen_s >= edge_after_s)):
             outcome = track.filter.add_measurement(z)
             self._count(outcome if z.edge_sign == 0 else f"edge_{outcome.value}")
         else:

@@ -177,17 +177,15 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
             assert (folder / name).is_file()
 
 
-CI_RUNS = (1, 9, 14, 22, 25, 39)
+CI_RUNS = (1, 2, 9, 14, 25, 39)
 """Runs of the default randomisation (base seed 0) that collided or came within 0.1 m in
 the benches of issue 16: run 009 flew into a post seen only at the image border after the
-corner at waypoint 1 (run 002, which passed 0.03 m from one in the first round, was replaced
-in session 6 by 022: the post passed close abeam on the south leg, cut by the image border
-for more than 2 s, its track lost and the command handed back beside it, 2.76 m at 57.8 s);
-run 014 into a post after the first corner lined up with the post 500 m beyond it (one
-track held both); run 001 into the post after the last corner, tracked on the nose's
-direction while it slipped 20 deg off the course; run 025 into the second post of a pair
-(8.6 s); run 039 into a post after the first corner, passed on the side 36 deg of turn away
-in a crosswind (38.6 s). Flown again on every CI run."""
+corner at waypoint 1, run 002 passed 0.03 m from one; run 014 into a post after the first
+corner lined up with the post 500 m beyond it (one track held both); run 001 into the post
+after the last corner, tracked on the nose's direction while it slipped 20 deg off the
+course; run 025 into the second post of a pair (8.6 s); run 039 into a post after the
+first corner, passed on the side 36 deg of turn away in a crosswind (38.6 s). Flown again
+on every CI run."""
 
 
 @pytest.mark.slow

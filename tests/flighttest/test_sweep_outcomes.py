@@ -8,12 +8,8 @@ autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance ch
 flights on purpose, again when the SITL began to send a HEARTBEAT on every mode change as
 ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a control step,
 not at the next 1 Hz beat, so its mode manager moves on sooner), and again after the second
-round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity),
-and again in session 6 of issue 16: a patch cut by the image border is fused as the bearing
-of its visible edge (the track is kept while a post is passed close abeam, not lost after
-2 s), and a track whose post has left the view is dropped (run 0: 13.30 -> 12.06 m, run 1:
-13.30 -> 13.61 m; bearing RMSE 0.0095 / 0.0176 -> 0.0150 / 0.0202 rad: the edge-held tracks
-live longer, through the pass). A change that moves them must say why in its commit.
+round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity).
+A change that moves them must say why in its commit.
 """
 
 from __future__ import annotations
@@ -29,12 +25,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 12.058783161597546, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 5.148309149498014,
-        "bearing_rmse_rad": 0.014955788338731332},
-    1: {"collided": False, "min_clearance_m": 13.613170227400243, "waypoints_reached": 1,
-        "avoidance_events": 1, "range_rmse_m": 5.346075437303444,
-        "bearing_rmse_rad": 0.020183698488161317},
+    0: {"collided": False, "min_clearance_m": 13.303020179122804, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 5.7031058623343736,
+        "bearing_rmse_rad": 0.009546511491051778},
+    1: {"collided": False, "min_clearance_m": 13.304816482066144, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 5.714715563175802,
+        "bearing_rmse_rad": 0.017621564748277915},
 }
 
 

@@ -511,12 +511,16 @@ def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
     return out
 
 
-def test_a_post_cut_by_the_border_while_passed_stays_tracked_on_its_visible_edge() -> None:
-    # Sweep run 022: passing a post close on its right, its patch was cut by the left border
-    # for more than the filter's 2 s, gave no size, and the track was dropped with the post
+@pytest.mark.parametrize("edge_after_s", [None, 1.0])
+def test_a_post_cut_by_the_border_while_passed_stays_tracked_on_its_visible_edge(
+        edge_after_s: float | None) -> None:
+    # Sweep run 022: passing a post close abeam, its patch was cut by the image border for
+    # more than the filter's 2 s, gave no size, and the track was dropped with the post
     # still in the image; the supervisor handed back beside it. The visible edge is exact.
+    # Off by default (TrackerConfig): the track is then lost, as in run 022.
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
-    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, edge_after_s=edge_after_s),
+                              spec)
     truth = _held_edge_pass(100.0, -35.0, math.radians(-26.0), 232)
     half_view = 0.5 * spec.hfov_rad
     clipped_for = 0.0
@@ -531,6 +535,9 @@ def test_a_post_cut_by_the_border_while_passed_stays_tracked_on_its_visible_edge
                                              -0.3, 0.5, cut, False, True, True, 40.0, 400)])
     assert clipped_for > 2.5  # longer than the filter's lost_after_s
     tracks = tracker.tracks()
+    if edge_after_s is None:
+        assert tracks == [] and "edge_fused" not in tracker.outcomes
+        return
     assert len(tracks) == 1
     _, _, _, rng, bearing = truth[-1]
     assert abs(tracks[0].range_m - rng) < 3.0
@@ -543,7 +550,8 @@ def test_a_passed_post_out_of_view_is_dropped_instead_of_coasting() -> None:
     # the filter's 2 s (bearing errors of 4-8 deg in the pinned sweep run 0) while the
     # nearest-track estimate still reported it.
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
-    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, edge_after_s=1.0,
+                                            out_of_view_drop_s=1.0), spec)
     post_n, post_e, half_view = 70.0, -18.0, 0.5 * spec.hfov_rad
     last_seen = None
     tracked_at = []
@@ -562,7 +570,7 @@ def test_a_passed_post_out_of_view_is_dropped_instead_of_coasting() -> None:
                                                  bearing + half, -0.3, 0.5, cut, False, True,
                                                  True, 40.0, 400)])
         tracked_at.append((t, bool(tracker.tracks())))
-    assert last_seen is not None and 4.0 - last_seen > 1.2  # unseen for over a second
+    assert last_seen is not None and 4.0 - last_seen > 1.6
     gone = [t for t, tracked in tracked_at if t > last_seen and not tracked]
-    assert gone and gone[0] - last_seen < 1.2  # not the filter's 2 s
+    assert gone and gone[0] - last_seen < 1.2  # out_of_view_drop_s, not the filter's 2 s
     assert tracker.outcomes.get("track_left_view") == 1
