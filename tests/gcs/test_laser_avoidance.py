@@ -28,7 +28,6 @@ from gcs.behaviours.rrt_behaviour import RRTBehaviour, simplify_polyline
 from gcs.behaviours.scanning_behaviour import ScanningBehaviour
 from gcs.codec import MavlinkCodec
 from gcs.config_schema import GcsConfig
-from gcs.link import MissionItemInt
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from guidance.obstacle_map import ObstacleMap
@@ -44,29 +43,10 @@ from sitl.laser import (
 )
 from sitl.sensor_streams import distance_sensor_message
 from tests.gcs.conftest import PYTHON, ROOT
-from vision.geodesy import GeodeticOrigin, geodetic_from_ned, ned_from_geodetic
-
-HOME = GeodeticOrigin.from_degrees(-35.363261, 149.165230, 584.0)
-ALT_M = 40.0
-
+from tests.gcs.laser_missions import ALT_M, HOME, home_item, item_ne, waypoint_item
+from vision.geodesy import geodetic_from_ned
 
 # -- helpers -------------------------------------------------------------------------------
-
-
-def _item(north_m: float, east_m: float) -> MissionItemInt:
-    lat, lon, _ = geodetic_from_ned(HOME, north_m, east_m, 0.0)
-    return MissionItemInt.waypoint(math.degrees(lat), math.degrees(lon), ALT_M)
-
-
-def _home() -> MissionItemInt:
-    return MissionItemInt(mavlink2.MAV_CMD_NAV_WAYPOINT, x=round(math.degrees(HOME.lat_rad) * 1e7),
-                          y=round(math.degrees(HOME.lon_rad) * 1e7), z=HOME.alt_m)
-
-
-def _ne(item: MissionItemInt) -> tuple[float, float]:
-    n, e, _ = ned_from_geodetic(HOME, math.radians(item.x * 1e-7), math.radians(item.y * 1e-7),
-                                HOME.alt_m)
-    return n, e
 
 
 def _reading(t_s: float, north_m: float, east_m: float, yaw_rad: float,
@@ -141,7 +121,7 @@ def test_scanning_without_the_guarantee_reports_which_bound_fails() -> None:
 
 def test_a_shorter_sensor_than_configured_withdraws_the_guarantee() -> None:
     b = _scanning(max_deviation_deg=50.0, circles_ahead=2, laser_range_m=150.0)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     obs = _reading(1.0, 0.0, 0.0, 0.0, None)
     b.observe_distance(DistanceObservation(obs.time_s, None, 0.2, 110.0, 0, obs.telemetry))
     g = b.report()["report_fields"]["detection_guarantee"]  # type: ignore[index]
@@ -222,7 +202,7 @@ def test_a_return_is_placed_along_the_beam_the_reading_reports() -> None:
     CUSTOM without a valid quaternion, and any other orientation, place nothing, counted."""
     pan = math.radians(20.0)
     b = _reactive()
-    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(1200.0, 0.0)])
     fixed = _reading(10.0, 100.0, 0.0, 0.0, 100.0)
     b.observe_distance(fixed)
     b.observe_distance(dataclasses.replace(
@@ -256,7 +236,7 @@ def test_reactive_upload_goes_round_the_point_and_ends_on_the_original_path(
     (z_l past it, |lateral| to the far side at worst); the triangle side before the corner
     is farther, z_w z_l / sqrt(z_l^2 + z_w^2)."""
     b = _reactive(turn_radius_m=30.0, z_l_m=90.0, z_w_m=55.0)
-    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(1200.0, 0.0)])
     assert b.take_mission() is None
     point = np.array([100.0 + along, lateral])
     rng_m = float(np.hypot(along, lateral))
@@ -264,8 +244,8 @@ def test_reactive_upload_goes_round_the_point_and_ends_on_the_original_path(
     yaw = math.atan2(lateral, along)
     b.observe_distance(_reading(10.0, 100.0, 0.0, yaw, rng_m))
     items = b.take_mission()
-    assert items is not None and items[0] == _home()
-    path = np.array([(100.0, 0.0), *(_ne(i) for i in items[1:])])
+    assert items is not None and items[0] == home_item()
+    path = np.array([(100.0, 0.0), *(item_ne(i) for i in items[1:])])
     assert np.allclose(path[-1], (1200.0, 0.0), atol=0.01)
     bound = 55.0 * 90.0 / math.hypot(90.0, 55.0 + abs(lateral))
     # 0.02 m: waypoints travel as degE7 (about 1 cm).
@@ -276,7 +256,7 @@ def test_reactive_upload_goes_round_the_point_and_ends_on_the_original_path(
 
 def test_reactive_keeps_its_plan_until_a_new_point_threatens_it() -> None:
     b = _reactive()
-    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(1200.0, 0.0)])
     b.observe_distance(_reading(10.0, 100.0, 0.0, 0.0, 149.0))
     assert b.take_mission() is not None
     b.observe_distance(_reading(10.3, 104.0, 0.0, 0.0, 145.0))  # the same point again
@@ -290,15 +270,15 @@ def test_reactive_keeps_its_plan_until_a_new_point_threatens_it() -> None:
 
 def test_scanning_mission_is_a_chain_of_touching_circles_flown_alternately() -> None:
     b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     items = b.take_mission()
     assert items is not None
     loiters = [i for i in items[1:] if i.command == mavlink2.MAV_CMD_NAV_LOITER_TURNS]
     assert items[1].command == mavlink2.MAV_CMD_NAV_WAYPOINT
     assert items[-1].command == mavlink2.MAV_CMD_NAV_WAYPOINT
-    assert np.allclose(_ne(items[-1]), (600.0, 0.0), atol=0.01)
-    centres = np.array([_ne(i) for i in loiters])
+    assert np.allclose(item_ne(items[-1]), (600.0, 0.0), atol=0.01)
+    centres = np.array([item_ne(i) for i in loiters])
     gaps = np.hypot(*np.diff(centres, axis=0).T)
     assert np.allclose(gaps, 60.0, atol=0.05)
     signs = np.sign([i.param3 for i in loiters])
@@ -306,12 +286,12 @@ def test_scanning_mission_is_a_chain_of_touching_circles_flown_alternately() -> 
     # Interior arcs sweep 2 psi_m (heading within psi_d +/- psi_m).
     assert np.allclose([i.param1 for i in loiters[1:-1]], 100.0 / 360.0, atol=1e-6)
     # The first arc starts R ahead of the aircraft, where the lead-in waypoint is.
-    assert _ne(items[1])[0] >= 5.0 + 30.0 - 1e-6
+    assert item_ne(items[1])[0] >= 5.0 + 30.0 - 1e-6
 
 
 def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touching_one() -> None:
     b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     arc = b._arcs[b._arc_index]
@@ -329,7 +309,7 @@ def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touchi
     assert orbit_items is not None and len(orbit_items) == 2
     loiter = orbit_items[1]
     assert loiter.command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
-    centre = np.array(_ne(loiter))
+    centre = np.array(item_ne(loiter))
     assert np.allclose(centre, arc.circle.centre, atol=0.05)
     assert loiter.param3 == arc.circle.direction * 30.0
     # Fly the orbit: nothing answers, so the free heading nearest the goal (north) is chosen.
@@ -348,11 +328,11 @@ def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touchi
     assert items is not None, "no escape uploaded after a free orbit"
     kinds = [i.command for i in items[1:]]
     assert kinds[0] == mavlink2.MAV_CMD_NAV_WAYPOINT
-    exit_pt = np.array(_ne(items[1]))
+    exit_pt = np.array(item_ne(items[1]))
     assert abs(float(np.hypot(*(exit_pt - centre))) - 30.0) < 0.05
     first = items[2]
     assert first.command == mavlink2.MAV_CMD_NAV_LOITER_TURNS
-    assert float(np.hypot(*(np.array(_ne(first)) - centre))) == pytest.approx(60.0, abs=0.05)
+    assert float(np.hypot(*(np.array(item_ne(first)) - centre))) == pytest.approx(60.0, abs=0.05)
     report = b.report()["report_fields"]
     assert report["scan_orbits"] == 1 and report["scan_escapes"] == 1  # type: ignore[index]
 
@@ -466,11 +446,11 @@ def test_rrt_plans_through_the_known_city_and_replans_round_the_popup(
 def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_margin() -> None:
     b = create_behaviour(GcsConfig(behaviour="rrt", gains={"seed": 3}))
     assert isinstance(b, RRTBehaviour)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 0.0, 0.0, 0.0, None))
     first = b.take_mission()
     assert first is not None  # the a priori plan: a straight line on an empty map
-    assert all(abs(_ne(i)[1]) < 0.05 for i in first[1:])
+    assert all(abs(item_ne(i)[1]) < 0.05 for i in first[1:])
     b.mission_result(None)
     b.observe_distance(_reading(2.0, 13.0, 0.0, 0.0, None))
     # A return 80 m ahead: TTC about (80 - 4 - 12) / 13 = 4.9 s, the local tier's horizon.
@@ -479,7 +459,7 @@ def test_rrt_popup_inside_the_local_horizon_gets_a_local_detour_clear_by_the_mar
     assert items is not None
     fields = b.report()["report_fields"]
     assert fields["tier_decisions"]["local"] == 1  # type: ignore[index]
-    path = np.array([_ne(i) for i in items[1:]])
+    path = np.array([item_ne(i) for i in items[1:]])
     assert path[0, 0] > 100.0  # the plan starts ahead of the aircraft (the lead point)
     s = np.linspace(0.0, 1.0, 50)
     dense = np.vstack([a + s[:, None] * (c - a) for a, c in itertools.pairwise(path)])
@@ -492,7 +472,7 @@ def _rrt_after_a_priori(**gains: float) -> RRTBehaviour:
     """An rrt behaviour on an empty map, its a priori plan (0, 0) -> (600, 0) uploaded."""
     b = create_behaviour(GcsConfig(behaviour="rrt", gains={"seed": 3, **gains}))
     assert isinstance(b, RRTBehaviour)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 0.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     b.mission_result(None)
@@ -512,7 +492,7 @@ def test_a_reactive_manoeuvre_is_not_overridden_by_an_upper_tier_while_it_stays_
     assert items is not None
     assert str(b.events[-1]["detail"]).startswith("reactive tier")
     b.mission_result(None)
-    path = np.array([_ne(i) for i in items[1:]])
+    path = np.array([item_ne(i) for i in items[1:]])
     assert distance_to_polyline_m(np.array([[150.0, 0.0]]), path)[0] > 12.0 + 4.0
     for k in range(1, 4):  # the manoeuvre flies on, the laser sees nothing new
         b.observe_distance(_reading(6.0 + k / 3.0, 100.0 + 4.3 * k, 1.0 * k, 0.3, None))
@@ -530,7 +510,7 @@ def test_a_blocked_local_plan_is_replanned_at_once_not_flown_into_the_reactive_b
     first = b.take_mission()
     assert first is not None
     b.mission_result(None)
-    path = np.array([_ne(i) for i in first[1:]])
+    path = np.array([item_ne(i) for i in first[1:]])
     # A point seen on the detour itself, 6 s ahead along it: that plan is now blocked.
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
     s = 13.0 * 6.0 + float(np.hypot(*(path[0] - (113.0, 0.0))))
@@ -630,7 +610,7 @@ def test_scanning_orbit_scans_before_a_corner_transition() -> None:
     """Theorem 2.2.1 covers straight legs: before the transition circle of a corner the
     aircraft orbits the last (scanned) circle of the old leg and sweeps the new heading."""
     b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([_home(), _item(400.0, 0.0), _item(400.0, 400.0)])
+    b.mission_downloaded([home_item(), waypoint_item(400.0, 0.0), waypoint_item(400.0, 400.0)])
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     corner = b._corners[0]
@@ -664,7 +644,7 @@ def test_a_return_inside_the_next_circle_far_from_the_path_orbits_before_enterin
     flies but on the 360 deg an orbit flies. The circles are the escape routes (seed 2.2.1):
     the aircraft must not enter one that is not free, it orbits the (free) one it is on."""
     b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     k = b._arc_index
@@ -682,7 +662,7 @@ def test_a_return_inside_the_next_circle_far_from_the_path_orbits_before_enterin
                                 float(np.hypot(*aim))))
     items = b.take_mission()
     assert items is not None and items[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
-    assert np.allclose(np.array(_ne(items[1])), current.circle.centre, atol=0.05)
+    assert np.allclose(np.array(item_ne(items[1])), current.circle.centre, atol=0.05)
     assert any(e["kind"] == "circle_blocked" for e in b.events)
 
 
@@ -694,7 +674,7 @@ def test_an_escape_leaves_only_onto_circles_free_of_every_return() -> None:
         """Detection, orbit and escape; `extra` (position, heading, range): one more return
         at the first step of the orbit."""
         b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-        b.mission_downloaded([_home(), _item(600.0, 0.0)])
+        b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
         b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
         b.take_mission()
         arc = b._arcs[b._arc_index]
@@ -811,7 +791,7 @@ def test_a_scanning_threat_counts_the_solid_behind_a_return_along_the_beam(
     with no depth (the old rule) it flies on."""
     b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2,
                   return_depth_m=depth_m)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_reading(1.0, 5.0, 0.0, 0.0, None))
     assert b.take_mission() is not None
     arc = b._arcs[b._arc_index]
@@ -870,7 +850,7 @@ def _windy_reading(t_s: float, north_m: float, yaw_rad: float, wind_ne: tuple[fl
 def test_the_planning_radius_is_sized_for_the_wind_the_telemetry_shows() -> None:
     # 8 m/s from the east: the turn radius grows to 1.25 (13 + 8)^2 / (g tan 40 deg).
     b = _reactive()
-    b.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(1200.0, 0.0)])
     for k in range(30):
         b.observe_distance(_windy_reading(0.1 * k, 1.3 * k, 0.3, (0.0, -8.0)))
     expected = WindTurnSizing(30.0, math.radians(40.0), 1.25).radius_m(13.0, 8.0)
@@ -879,7 +859,7 @@ def test_the_planning_radius_is_sized_for_the_wind_the_telemetry_shows() -> None
     assert fields["wind_estimate_ne_mps"] == pytest.approx([0.0, -8.0], abs=1e-3)
     # Without VFR_HUD there is no airspeed and no estimate: the configured radius stands.
     quiet = _reactive()
-    quiet.mission_downloaded([_home(), _item(1200.0, 0.0)])
+    quiet.mission_downloaded([home_item(), waypoint_item(1200.0, 0.0)])
     quiet.observe_distance(_windy_reading(0.0, 0.0, 0.3, (0.0, -8.0), airspeed_mps=None))
     assert quiet.planning_radius_m() == 30.0
 
@@ -889,7 +869,7 @@ def test_the_scanning_radius_grows_with_the_wind_only_as_far_as_the_guarantee_ho
         "turn_radius_m": 30.0, "max_deviation_deg": 50.0, "circles_ahead": 2,
         "laser_range_m": 150.0}))
     assert isinstance(b, ScanningBehaviour)
-    b.mission_downloaded([_home(), _item(600.0, 0.0)])
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     b.observe_distance(_windy_reading(0.0, 0.0, 0.0, (0.0, -8.0)))
     fields = b.report()["report_fields"]
     cap = guaranteed_radius_m(math.radians(50.0), 2, 150.0)

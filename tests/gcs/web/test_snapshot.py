@@ -26,9 +26,8 @@ from gcs.web.snapshot import (
     estimates,
     time_to_collision_s,
 )
+from tests.gcs.laser_missions import home_item, waypoint_item
 from tests.gcs.post_sightings import fly_past_posts
-from tests.gcs.test_laser_avoidance import _home as laser_home
-from tests.gcs.test_laser_avoidance import _item as laser_item
 
 
 @settings(max_examples=50, deadline=None)
@@ -133,5 +132,5 @@ def test_the_view_shows_the_scanning_behaviours_reason_for_its_path() -> None:
     behaviour = create_behaviour(GcsConfig(behaviour="scanning"))
     assert isinstance(behaviour, ScanningBehaviour)
     assert behaviour_reason(behaviour) == ""
-    behaviour.mission_downloaded([laser_home(), laser_item(600.0, 0.0)])
+    behaviour.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
     assert behaviour_reason(behaviour) == behaviour.reason == "scanning path of the mission"
