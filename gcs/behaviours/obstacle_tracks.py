@@ -76,7 +76,12 @@ class FrameObstacle:
         short patch (a deck, a far wall) is not, and its angular size gives no range."""
         if self.top_clipped or self.bottom_clipped:
             return True
-        return self.top_elevation_rad - self.bottom_elevation_rad >= self.right_rad - self.left_rad
+        return not self.wider_than_tall
+
+    @property
+    def wider_than_tall(self) -> bool:
+        """Its elevation span (roll removed) is less than its bearing span."""
+        return self.top_elevation_rad - self.bottom_elevation_rad < self.right_rad - self.left_rad
 
     @property
     def mid_rad(self) -> float:
@@ -158,6 +163,10 @@ class TrackerConfig:
     gate_rad: a patch joins a track whose bearing at capture lies within its half width plus
     this. drop_after_s: a track unseen this long is dropped. history_s: inertial samples kept
     for starting a new track's filter at a late patch's capture time (> the video delay).
+    cut_wide_is_post: a patch wider than tall but cut at the top or bottom may be a post
+    (`FrameObstacle.upright`). False where a deck crosses the path (``avoid_3d``): banked, the
+    image's corners cut the deck's tilted band at the top or bottom, and its 30-60 deg of
+    width, taken for a 5 m post's, put a post 8-10 m ahead (underpass sweep run 000).
     """
 
     object_radius_m: float = 5.0
@@ -166,6 +175,7 @@ class TrackerConfig:
     history_s: float = 2.0
     pixel_noise_px: float = 1.0
     lost_after_s: float = 2.0
+    cut_wide_is_post: bool = True
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
@@ -279,7 +289,7 @@ class ObstacleTracker:
             if track is not None:
                 claimed.add(track.track_id)
                 self._update(track, ob)
-            elif not (ob.left_clipped or ob.right_clipped) and ob.upright:
+            elif not (ob.left_clipped or ob.right_clipped) and self._post_shaped(ob):
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
@@ -306,13 +316,17 @@ class ObstacleTracker:
                 best = (miss, track)
         return None if best is None else best[1]
 
+    def _post_shaped(self, ob: FrameObstacle) -> bool:
+        """The patch may be a post (`TrackerConfig.cut_wide_is_post`)."""
+        return ob.upright if self.config.cut_wide_is_post else not ob.wider_than_tall
+
     def _size_fits(self, track: _Track, ob: FrameObstacle) -> bool:
         """An unclipped patch's angular width is within half of the larger of it and the
         track's predicted 2 asin(R / rho) at capture, plus 3 pixels of noise: a near post
         lined up behind (or in front of) a far one, at the same bearing, is another
         obstacle, not an update of the far one's track (which would refresh that track and
         leave the near post untracked, believed hundreds of metres away)."""
-        if ob.left_clipped or ob.right_clipped or not ob.upright:
+        if ob.left_clipped or ob.right_clipped or not self._post_shaped(ob):
             return True
         rng = track.range_at(ob.capture_time_s)
         if rng is None:
@@ -322,7 +336,7 @@ class ObstacleTracker:
         return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
-        if ob.left_clipped or ob.right_clipped or not ob.upright:
+        if ob.left_clipped or ob.right_clipped or not self._post_shaped(ob):
             return None
         size = ob.right_rad - ob.left_rad
         if not 0.0 < size < math.pi:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from gcs.behaviours.obstacle_tracks import (
+    ObstacleTracker,
     OverheadSolution,
     ParallaxRanger,
     TrackedObstacle,
@@ -135,6 +136,9 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
 
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)
+        # A deck cut at the top or bottom by the border of a banked image is not a post.
+        self.tracker = ObstacleTracker(
+            dataclasses.replace(self.gains.tracker, cut_wide_is_post=False), self.gains.spec)
         self._last_time_s: float | None = None
         self.ranger = ParallaxRanger()
         self._axis: tuple[float, float] | None = None
@@ -329,6 +333,16 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             # Committed to the dive under the deck: close in, its margin band blocks every
             # line, and the seed's no-gap fallback (climb) would fly into it; from below its
             # bottom within 3 s no climb clears its top either.
+            return self._fly_under(own)
+        if (self._committed and self.deck is not None and deck_range is not None
+                and deck_range > 0.0 and own.altitude_m < self.deck.top_m
+                and math.isfinite(self._descent_needed_m(own))):
+            # Committed to the dive and its target still above the floor: keep diving.
+            # Algorithm 2 run again mid-dive finds the line under the deck "unreachable"
+            # when the floor law's approach, slower near the floor, needs a few metres more
+            # than the range left, and the climb from half-way down clears no top either:
+            # overpass run 016 turned away at 40 deg bank, lost the deck, and flew back
+            # into its face with the mission.
             return self._fly_under(own)
         plane = self.gains.plane
         engage = self._deck_engage_m(own)

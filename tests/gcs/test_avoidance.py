@@ -482,3 +482,71 @@ def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
     assert tracks.keys() == {0, 1}
     assert tracks[0] > 300.0  # the far post's track, started first, still on the far post
     assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0
+
+
+@pytest.mark.parametrize(("roll_deg", "pitch_deg", "yaw_deg"), [(29.0, 11.0, 6.0),
+                                                                (36.0, 0.0, 0.0)])
+def test_avoid_3d_starts_no_post_track_on_a_deck_cut_by_the_border_of_a_banked_image(
+        roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
+    # Underpass sweep run 000 (and seven more): in the first turn the deck's band, tilted by
+    # the bank, is cut by the image's bottom (or top) border near a corner, never by a side;
+    # "cut at the top or bottom" made it upright, and its 55 deg of width, read as a 5 m
+    # post's, started a track 8 m ahead that the report paired with a pillar.
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from sitl.world import Box
+    from vision.messages import InertialSample
+
+    spec = CameraSpec(640, 480, math.radians(60.0), 0.0, 0.0)
+    deck = Box(431.3, 0.0, 14.5, 400.0, math.radians(12.4), 44.6, 28.85, "red")
+    post = Cylinder(300.0, 30.0, 5.0, 80.0)
+    roll, pitch, yaw = (math.radians(v) for v in (roll_deg, pitch_deg, yaw_deg))
+    seen = []
+    for world in (World(obstacles=(deck,)), World(obstacles=(post,))):
+        frame = CameraRenderer(world, spec).render(np.array([40.0, -20.0, -39.5]), roll,
+                                                   pitch, yaw, with_mask=False)
+        seen.append(frame_obstacles(spec, frame.image_bgr, 1.0, roll, pitch, 39.5))
+    cut = seen[0]
+    assert len(cut) == 1 and cut[0].wider_than_tall
+    assert (cut[0].top_clipped or cut[0].bottom_clipped) and cut[0].upright
+    assert not (cut[0].left_clipped or cut[0].right_clipped)
+    b = create_behaviour(GcsConfig(behaviour="avoid_3d", gains={
+        "width_px": 640.0, "height_px": 480.0, "hfov_deg": 60.0, "obstacle_radius_m": 5.0}))
+    assert isinstance(b, Avoid3DBehaviour)
+    posts_tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    for tracker in (b.tracker, posts_tracker):
+        tracker.add_inertial(InertialSample(1.0, 22.0, roll, heading_rad=yaw, pitch_rad=pitch))
+        tracker.add_frame(cut)
+    # The posts' tracker (single_obstacles keeps its classification) takes the deck for a
+    # post at a range its angular size makes absurd; avoid_3d's starts nothing on it.
+    assert [t.range_m < 20.0 for t in posts_tracker.tracks()] == [True]
+    assert b.tracker.tracks() == []
+    # A post (taller than wide, cut at the top) is still a post to avoid_3d.
+    b.tracker.add_frame(seen[1])
+    assert [abs(t.range_m - math.hypot(260.0, 50.0)) < 60.0 for t in b.tracker.tracks()] \
+        == [True]
+
+
+def test_avoid_3d_keeps_a_begun_dive_under_the_deck_that_algorithm_2_would_refuse_now() -> None:
+    # Underpass sweep run 016: 170 m short of the deck, half-way down at 28 m and 28 m/s,
+    # the floor law's approach to the 15 m floor needs 218 m to the height under the deck, so
+    # Algorithm 2, run afresh, refuses the line under it and, with no climb over the 72 m top
+    # either, turns away at full bank (the mission then flew back into the deck's face).
+    # Once begun, the dive is kept.
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+
+    half_way = OwnState(1.5, 230.0, 0.0, 28.0, 0.0, 0.0, 0.0, 28.0, math.radians(-6.0))
+    fresh = _ranged_deck_behaviour(bottom_m=24.0, top_m=72.0)
+    diving = _ranged_deck_behaviour(bottom_m=24.0, top_m=72.0)
+    assert isinstance(fresh, Avoid3DBehaviour) and isinstance(diving, Avoid3DBehaviour)
+    for b in (fresh, diving):
+        b.safety_floor(15.0, 2.0)
+    _, reason = fresh._decide(half_way, [])
+    assert reason == "no feasible gap: maximum roll and climb"
+    assert fresh._descent_needed_m(half_way) > 400.0 - 230.0
+    _, reason = diving._decide(OwnState(1.3, 180.0, 0.0, 40.0, 0.0, math.radians(8.0), 0.0,
+                                        22.0, 0.0), [])
+    assert reason.startswith("committed under the overhead obstacle")
+    setpoint, reason = diving._decide(half_way, [])
+    assert reason.startswith("committed under the overhead obstacle")
+    assert setpoint is not None and setpoint.roll_rad == 0.0 and setpoint.pitch_rad < 0.0
