@@ -237,3 +237,20 @@ def descent_distance_m(altitude_m: float, target_m: float, floor_m: float,
     if h > target_m:
         t_s += time_constant_s * math.log((h - floor_m) / (target_m - floor_m))
     return airspeed_mps * t_s
+
+
+GRAVITY_MPS2 = 9.80665
+
+
+def course_hold_roll_rad(course_rad: float, course_cmd_rad: float, airspeed_mps: float,
+                         gain_per_s: float, roll_limit_rad: float) -> float:
+    """Roll that turns the course onto course_cmd_rad at chi_dot = k (chi_cmd - chi): the
+    coordinated turn chi_dot = g tan(phi) / V (seed eq 4.6) solved for phi, clamped to
+    +-roll_limit_rad. Unclamped, the course error decays as exp(-k t) (tested by integration);
+    clamped, the course still turns toward the command at the limit's rate."""
+    require_positive("airspeed_mps", airspeed_mps)
+    require_positive("gain_per_s", gain_per_s)
+    require_positive("roll_limit_rad", roll_limit_rad)
+    error = math.remainder(course_cmd_rad - course_rad, 2.0 * math.pi)
+    roll = math.atan(airspeed_mps * gain_per_s * error / GRAVITY_MPS2)
+    return min(max(roll, -roll_limit_rad), roll_limit_rad)

@@ -23,6 +23,7 @@ from gcs.safety_floor import SafetyConfig
 from guidance.decision_2d import DecisionMode, ScanLine, decide_2d
 from guidance.decision_3d import (
     Decision3DConfig,
+    course_hold_roll_rad,
     decide_3d,
     descent_distance_m,
     floor_flight_path_rad,
@@ -49,6 +50,10 @@ FLIGHT_PATH_GAIN = 1.0
 """Pitch setpoint per radian of flight-path error in the dive under a deck."""
 DECK_REACT_S = 1.5
 """Margin of the deck's engage range over the descent itself: the pitch loop's response."""
+DIVE_COURSE_GAIN_PER_S = 0.5
+"""Course-error decay rate of the dive under a deck (`course_hold_roll_rad`)."""
+DIVE_ROLL_LIMIT_RAD = math.radians(15.0)
+"""Bank allowed in the dive under a deck: enough to hold a course, little lift lost."""
 
 
 class Avoid2DBehaviour(VisionAvoidance):
@@ -177,7 +182,14 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         # flight-path error is fed back too, proportionally (not integrated: see _trim_alpha).
         pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * (
             self._gamma_cmd - own.flight_path_rad)
-        return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2), own.time_s),
+        # The course of the deck's axis (the leg, or the waypoint ahead), not wings level:
+        # committed while still turning onto the leg, wings level kept the turn's course,
+        # and the aircraft drifted 35 m off the leg under the deck, past its unseen pillar
+        # at 1.9 m (overpass run 002).
+        roll = 0.0 if self._axis is None else course_hold_roll_rad(
+            own.course_rad, math.atan2(self._axis[1], self._axis[0]), own.airspeed_mps,
+            DIVE_COURSE_GAIN_PER_S, DIVE_ROLL_LIMIT_RAD)
+        return self._hold(own, AttitudeSetpoint(roll, min(max(pitch, -1.2), 1.2), own.time_s),
                           "committed under the overhead obstacle: holding the flight path")
 
     def _trim_alpha(self, own: OwnState) -> float:

@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 
 from guidance.decision_2d import DecisionMode, ScanLine, scan_line_from_samples
 from guidance.decision_3d import (
+    GRAVITY_MPS2,
     Decision3DConfig,
     PitchGains,
+    course_hold_roll_rad,
     decide_3d,
     descent_distance_m,
     floor_flight_path_rad,
@@ -251,3 +253,31 @@ def test_descent_distance_is_the_distance_the_floor_descent_flies(
                               dive_rad) == 0.0
     assert descent_distance_m(altitude_m, floor_m, floor_m, tau, airspeed_mps,
                               dive_rad) == math.inf
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-3.0, 3.0), st.floats(15.0, 30.0), st.floats(0.2, 1.0))
+def test_course_hold_roll_decays_the_course_error_as_exp_minus_k_t(
+        error_rad: float, airspeed_mps: float, gain_per_s: float) -> None:
+    # chi_dot = g tan(phi) / V with phi = atan(V k e / g): e_dot = -k e, unclamped; clamped at
+    # the limit the course turns toward the command at g tan(limit) / V.
+    limit, dt = math.radians(15.0), 0.001
+    course, t_s = 0.0, 0.0
+    clamped_rate = GRAVITY_MPS2 * math.tan(limit) / airspeed_mps
+    while t_s < 10.0:
+        roll = course_hold_roll_rad(course, error_rad, airspeed_mps, gain_per_s, limit)
+        assert abs(roll) <= limit
+        remaining = error_rad - course
+        if abs(roll) < limit - 1e-9:
+            assert roll == pytest.approx(math.atan(airspeed_mps * gain_per_s * remaining
+                                                   / GRAVITY_MPS2))
+        else:
+            assert math.copysign(1.0, roll) == math.copysign(1.0, remaining)
+        course += GRAVITY_MPS2 * math.tan(roll) / airspeed_mps * dt
+        t_s += dt
+    # Past the clamped phase (at most |e| / rate), the error decays at exp(-k t).
+    clamped_s = abs(error_rad) / clamped_rate
+    bound = abs(error_rad) * math.exp(-gain_per_s * max(10.0 - clamped_s, 0.0)) + 1e-3
+    assert abs(error_rad - course) <= bound
+    # The shorter way round: a command 350 deg to the left is 10 deg to the right.
+    assert course_hold_roll_rad(0.0, math.radians(-350.0), 22.0, 0.5, limit) > 0.0
