@@ -205,13 +205,15 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
 
 
 
-UNDERPASS_CI_RUNS = (1, 3)
-"""Runs of the overpass variants (base seed 0) that hit the deck before the session-5 fixes
-(docs/avoidance-laws.md, "The underpass under variation"): run 001 (26 m/s) dove at the limit,
-tripped the daemon's altitude floor, and the mission climbed into the deck's face; run 003
-(22.6 m/s) hit the deck at 15.8 s. Both must pass under the deck with the required
-clearance and above the floor. Their estimate criterion still fails (a post track born on
-the deck in the first turn, tracker-side, left open): the test allows only those causes."""
+UNDERPASS_CI_RUNS = (2, 16)
+"""The worst runs of the overpass variants (base seed 0) found by the session-6 bench
+(docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 6)"): run 016
+(25.8 m/s, deck bottom 24.3 m) hit the deck's face after Algorithm 2, run again mid-dive,
+refused the line under it and turned away; run 002 (24.8 m/s) committed to the dive still
+turning onto the leg, flew it wings level, drifted 35 m off the leg and passed its unseen
+pillar at 1.9 m. (Runs 001 and 003, the session-5 pair, now pass at 4.5-4.8 m.) Both must
+pass with the required clearance, above the floor, and with no estimate failure (a post
+track born on the deck under bank, fixed in session 6)."""
 
 
 @pytest.mark.slow
@@ -230,5 +232,4 @@ def test_ci_sweep_of_the_worst_underpass_runs_found_is_safe(tmp_path: Path) -> N
     for r in runs:
         # Under the deck and above the daemon's floor (15 m): no hand-back mid-dive.
         assert r["min_altitude_m"] > 15.0
-        assert all(c.startswith(("estimate diverged", "estimator inconsistent"))
-                   for c in r["failures"]), r["failures"]
+        assert r["success"] and r["failures"] == [], r["failures"]
