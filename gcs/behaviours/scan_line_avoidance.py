@@ -50,10 +50,6 @@ FLIGHT_PATH_GAIN = 1.0
 """Pitch setpoint per radian of flight-path error in the dive under a deck."""
 DECK_REACT_S = 1.5
 """Margin of the deck's engage range over the descent itself: the pitch loop's response."""
-FLIGHT_PATH_INTEGRAL_PER_S = 0.5
-"""Pitch setpoint per radian-second of flight-path error in the dive under a deck."""
-FLIGHT_PATH_INTEGRAL_MAX_RAD = math.radians(6.0)
-"""Bound of that integral's pitch correction (a gust's error does not wind it up further)."""
 DIVE_COURSE_GAIN_PER_S = 0.5
 """Course-error decay rate of the dive under a deck (`course_hold_roll_rad`)."""
 DIVE_ROLL_LIMIT_RAD = math.radians(15.0)
@@ -155,8 +151,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
         self._committed = False
-        self._fp_integral = 0.0
-        self._fp_time_s: float | None = None
         defaults = SafetyConfig()
         self.floor_m = defaults.min_altitude_m
         self.floor_lookahead_s = defaults.lookahead_s
@@ -186,20 +180,8 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         # The trim alpha alone leaves the flight path to the airframe: after the dive the
         # extra speed flew it 6 deg above the command for 3 s (overpass run 000), so the
         # flight-path error is fed back too, proportionally (not integrated: see _trim_alpha).
-        # Plus a slow, bounded integral of the flight-path error (not the control-rate unity
-        # integrator `_trim_alpha` warns of): at 30 m/s in the floor law's tail the
-        # proportional term left the flight path 2-5 deg above the command for seconds
-        # (overpass run 005 flew 0.5 deg for 2.5 deg commanded and passed the deck at 2.85 m;
-        # run 016, 0 deg for 5, at 2.43 m).
-        error = self._gamma_cmd - own.flight_path_rad
-        if self._fp_time_s is not None:
-            dt = min(max(own.time_s - self._fp_time_s, 0.0), 0.2)
-            self._fp_integral = min(max(self._fp_integral + FLIGHT_PATH_INTEGRAL_PER_S * error
-                                        * dt, -FLIGHT_PATH_INTEGRAL_MAX_RAD),
-                                    FLIGHT_PATH_INTEGRAL_MAX_RAD)
-        self._fp_time_s = own.time_s
-        pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * error \
-            + self._fp_integral
+        pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * (
+            self._gamma_cmd - own.flight_path_rad)
         # The course of the deck's axis (the leg, or the waypoint ahead), not wings level:
         # committed while still turning onto the leg, wings level kept the turn's course,
         # and the aircraft drifted 35 m off the leg under the deck, past its unseen pillar
@@ -293,8 +275,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         super()._reset_law()
         self._gamma_cmd = None
         self._committed = False
-        self._fp_integral = 0.0
-        self._fp_time_s = None
 
     def _deck_range_m(self, own: OwnState) -> float | None:
         last = self.ranger.last_time_s

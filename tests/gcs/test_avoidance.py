@@ -550,31 +550,3 @@ def test_avoid_3d_keeps_a_begun_dive_under_the_deck_that_algorithm_2_would_refus
     setpoint, reason = diving._decide(half_way, [])
     assert reason.startswith("committed under the overhead obstacle")
     assert setpoint is not None and setpoint.roll_rad == 0.0 and setpoint.pitch_rad < 0.0
-
-
-def test_avoid_3d_dive_integrates_a_persistent_flight_path_error_within_its_bound() -> None:
-    # Overpass runs 005 and 016: in the floor law's tail at 30 m/s the flight path stayed
-    # 2-5 deg above the command for seconds under the proportional term alone. Held 0 while
-    # the command is about -4 deg (the floor law at 22 m), the pitch setpoint goes down by
-    # 0.5 /s x the error each second, and stops 6 deg below the proportional setpoint.
-    from gcs.behaviours.scan_line_avoidance import (
-        FLIGHT_PATH_INTEGRAL_MAX_RAD,
-        FLIGHT_PATH_INTEGRAL_PER_S,
-        Avoid3DBehaviour,
-    )
-    from gcs.behaviours.vision_avoidance import OwnState
-
-    b = _ranged_deck_behaviour()
-    assert isinstance(b, Avoid3DBehaviour)
-    b.safety_floor(15.0, 2.0)
-    pitches = []
-    for k in range(10 * 25):
-        own = OwnState(1.3 + 0.04 * k, 340.0, 0.0, 22.0, 0.0, math.radians(4.0), 0.0, 22.0, 0.0)
-        setpoint, reason = b._decide(own, [])
-        assert setpoint is not None and reason.startswith("committed under the overhead")
-        pitches.append(setpoint.pitch_rad)
-    assert b._gamma_cmd is not None and b._gamma_cmd < math.radians(-3.0)
-    error = b._gamma_cmd
-    assert pitches[25] - pitches[0] == pytest.approx(FLIGHT_PATH_INTEGRAL_PER_S * error,
-                                                     rel=0.05)
-    assert pitches[-1] - pitches[0] == pytest.approx(-FLIGHT_PATH_INTEGRAL_MAX_RAD, abs=1e-9)
