@@ -209,9 +209,9 @@ UNDERPASS_CI_RUNS = (10, 16)
 """Worst runs of the overpass variants (base seed 0) found by the session-6 bench
 (docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 6)"): run 016
 (25.8 m/s, deck bottom 24.3 m) hit the deck's face after Algorithm 2, run again mid-dive,
-refused the line under it and turned away; run 010 (24.9 m/s) committed to the dive still
-turning onto the leg, flew it wings level, drifted off the leg and passed an unseen pillar at
-2.6 m. Run 010 must succeed; run 016 must not touch the deck, stay above the floor and keep
+refused the line under it and turned away; run 010 (24.9 m/s) veered off the leg under the
+deck, toward an unseen pillar, and passed at 2.6 m (the dive is now flown on the leg's
+course). Run 010 must succeed; run 016 must not touch the deck, stay above the floor and keep
 its estimate (its 2.4 m of clearance under the deck, the flight path flown above the
 command in the floor law's tail, is left open and is its only failure allowed)."""
 
