@@ -79,7 +79,12 @@ class FrameObstacle:
         short patch (a deck, a far wall) is not, and its angular size gives no range."""
         if self.top_clipped or self.bottom_clipped:
             return True
-        return self.top_elevation_rad - self.bottom_elevation_rad >= self.right_rad - self.left_rad
+        return not self.wider_than_tall
+
+    @property
+    def wider_than_tall(self) -> bool:
+        """Its elevation span (roll removed) is less than its bearing span."""
+        return self.top_elevation_rad - self.bottom_elevation_rad < self.right_rad - self.left_rad
 
     @property
     def mid_rad(self) -> float:
@@ -169,6 +174,10 @@ class TrackerConfig:
     in view); None: never. Both are off by default: measured on the single_obstacles bench
     (docs/avoidance-laws.md, session 6) they keep sweep run 022's post tracked (2.76 ->
     4.09 m) but move other marginal passes by tenths of a metre, one of them under 4 m.
+    cut_wide_is_post: a patch wider than tall but cut at the top or bottom may be a post
+    (`FrameObstacle.upright`). False where a deck crosses the path (``avoid_3d``): banked, the
+    image's corners cut the deck's tilted band at the top or bottom, and its 30-60 deg of
+    width, taken for a 5 m post's, put a post 8-10 m ahead (underpass sweep run 000).
     """
 
     object_radius_m: float = 5.0
@@ -179,6 +188,7 @@ class TrackerConfig:
     lost_after_s: float = 2.0
     out_of_view_drop_s: float | None = None
     edge_after_s: float | None = None
+    cut_wide_is_post: bool = True
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
@@ -308,7 +318,7 @@ class ObstacleTracker:
             if track is not None:
                 claimed.add(track.track_id)
                 self._update(track, ob)
-            elif not (ob.left_clipped or ob.right_clipped) and ob.upright:
+            elif not (ob.left_clipped or ob.right_clipped) and self._post_shaped(ob):
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
@@ -335,13 +345,17 @@ class ObstacleTracker:
                 best = (miss, track)
         return None if best is None else best[1]
 
+    def _post_shaped(self, ob: FrameObstacle) -> bool:
+        """The patch may be a post (`TrackerConfig.cut_wide_is_post`)."""
+        return ob.upright if self.config.cut_wide_is_post else not ob.wider_than_tall
+
     def _size_fits(self, track: _Track, ob: FrameObstacle) -> bool:
         """An unclipped patch's angular width is within half of the larger of it and the
         track's predicted 2 asin(R / rho) at capture, plus 3 pixels of noise: a near post
         lined up behind (or in front of) a far one, at the same bearing, is another
         obstacle, not an update of the far one's track (which would refresh that track and
         leave the near post untracked, believed hundreds of metres away)."""
-        if ob.left_clipped or ob.right_clipped or not ob.upright:
+        if ob.left_clipped or ob.right_clipped or not self._post_shaped(ob):
             return True
         rng = track.range_at(ob.capture_time_s)
         if rng is None:
@@ -354,8 +368,8 @@ class ObstacleTracker:
         """The patch as a measurement: centre bearing and size when whole; the bearing of
         its visible edge when one side is cut by the border (passing a post close abeam, it
         stays cut for seconds: without it the track is lost while the post is in view, sweep
-        run 022); None when both sides are cut or it is not upright."""
-        if ob.fills_width or not ob.upright:
+        run 022); None when both sides are cut or it is not post-shaped (`_post_shaped`)."""
+        if ob.fills_width or not self._post_shaped(ob):
             return None
         if ob.left_clipped or ob.right_clipped:
             edge_sign = 1 if ob.left_clipped else -1

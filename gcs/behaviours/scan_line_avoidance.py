@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from gcs.behaviours.obstacle_tracks import (
+    ObstacleTracker,
     OverheadSolution,
     ParallaxRanger,
     TrackedObstacle,
@@ -22,6 +23,7 @@ from gcs.safety_floor import SafetyConfig
 from guidance.decision_2d import DecisionMode, ScanLine, decide_2d
 from guidance.decision_3d import (
     Decision3DConfig,
+    course_hold_roll_rad,
     decide_3d,
     descent_distance_m,
     floor_flight_path_rad,
@@ -48,6 +50,10 @@ FLIGHT_PATH_GAIN = 1.0
 """Pitch setpoint per radian of flight-path error in the dive under a deck."""
 DECK_REACT_S = 1.5
 """Margin of the deck's engage range over the descent itself: the pitch loop's response."""
+DIVE_COURSE_GAIN_PER_S = 0.5
+"""Course-error decay rate of the dive under a deck (`course_hold_roll_rad`)."""
+DIVE_ROLL_LIMIT_RAD = math.radians(15.0)
+"""Bank allowed in the dive under a deck: enough to hold a course, little lift lost."""
 
 
 class Avoid2DBehaviour(VisionAvoidance):
@@ -135,6 +141,9 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
 
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)
+        # A deck cut at the top or bottom by the border of a banked image is not a post.
+        self.tracker = ObstacleTracker(
+            dataclasses.replace(self.gains.tracker, cut_wide_is_post=False), self.gains.spec)
         self._last_time_s: float | None = None
         self.ranger = ParallaxRanger()
         self._axis: tuple[float, float] | None = None
@@ -173,7 +182,14 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         # flight-path error is fed back too, proportionally (not integrated: see _trim_alpha).
         pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * (
             self._gamma_cmd - own.flight_path_rad)
-        return self._hold(own, AttitudeSetpoint(0.0, min(max(pitch, -1.2), 1.2), own.time_s),
+        # The course of the deck's axis (the leg, or the waypoint ahead), not wings level:
+        # committed while still turning onto the leg, wings level kept the turn's course,
+        # and the aircraft drifted 35 m off the leg under the deck, past its unseen pillar
+        # at 1.9 m (overpass run 002).
+        roll = 0.0 if self._axis is None else course_hold_roll_rad(
+            own.course_rad, math.atan2(self._axis[1], self._axis[0]), own.airspeed_mps,
+            DIVE_COURSE_GAIN_PER_S, DIVE_ROLL_LIMIT_RAD)
+        return self._hold(own, AttitudeSetpoint(roll, min(max(pitch, -1.2), 1.2), own.time_s),
                           "committed under the overhead obstacle: holding the flight path")
 
     def _trim_alpha(self, own: OwnState) -> float:
@@ -329,6 +345,16 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             # Committed to the dive under the deck: close in, its margin band blocks every
             # line, and the seed's no-gap fallback (climb) would fly into it; from below its
             # bottom within 3 s no climb clears its top either.
+            return self._fly_under(own)
+        if (self._committed and self.deck is not None and deck_range is not None
+                and deck_range > 0.0 and own.altitude_m < self.deck.top_m
+                and math.isfinite(self._descent_needed_m(own))):
+            # Committed to the dive and its target still above the floor: keep diving.
+            # Algorithm 2 run again mid-dive finds the line under the deck "unreachable"
+            # when the floor law's approach, slower near the floor, needs a few metres more
+            # than the range left, and the climb from half-way down clears no top either:
+            # overpass run 016 turned away at 40 deg bank, lost the deck, and flew back
+            # into its face with the mission.
             return self._fly_under(own)
         plane = self.gains.plane
         engage = self._deck_engage_m(own)
