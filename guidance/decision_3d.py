@@ -39,6 +39,7 @@ from guidance.decision_2d import (
 )
 from guidance.messages import AttitudeSetpoint, EdgeEstimate, require_finite, require_positive
 from guidance.two_obstacles import TwoObstacleGains, two_obstacle_command
+from vision.messages import GRAVITY_MPS2
 
 
 @dataclass(frozen=True)
@@ -237,9 +238,6 @@ def descent_distance_m(altitude_m: float, target_m: float, floor_m: float,
     if h > target_m:
         t_s += time_constant_s * math.log((h - floor_m) / (target_m - floor_m))
     return airspeed_mps * t_s
-
-
-GRAVITY_MPS2 = 9.80665
 
 
 def course_hold_roll_rad(course_rad: float, course_cmd_rad: float, airspeed_mps: float,

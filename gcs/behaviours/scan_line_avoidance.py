@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 
 from gcs.behaviours.obstacle_tracks import (
-    ObstacleTracker,
     OverheadSolution,
     ParallaxRanger,
     TrackedObstacle,
+    TrackerConfig,
     ray_circle_depth_m,
 )
 from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
@@ -139,11 +139,13 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
     pitch_is_flight_path = False
     elevations_deg = (-12.5, -10.0, -7.5, -5.0, -2.5, 0.0, 2.5, 5.0, 7.5, 10.0, 12.5)
 
+    def tracker_config(self) -> TrackerConfig:
+        """The gains' tracker, but a deck cut at the top or bottom by the border of a banked
+        image is not a post."""
+        return dataclasses.replace(self.gains.tracker, cut_wide_is_post=False)
+
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)
-        # A deck cut at the top or bottom by the border of a banked image is not a post.
-        self.tracker = ObstacleTracker(
-            dataclasses.replace(self.gains.tracker, cut_wide_is_post=False), self.gains.spec)
         self._last_time_s: float | None = None
         self.ranger = ParallaxRanger()
         self._axis: tuple[float, float] | None = None

@@ -18,6 +18,7 @@ from gcs.behaviours.obstacle_tracks import (
     FrameObstacle,
     ObstacleTracker,
     TrackedObstacle,
+    TrackerConfig,
     frame_obstacles,
 )
 from gcs.config_schema import GcsConfig
@@ -59,12 +60,16 @@ class VisionAvoidance:
     # flight-path angle (0 = hold the altitude at take-command, > 0 = the climb fallback).
     pitch_is_flight_path = True
 
+    def tracker_config(self) -> TrackerConfig:
+        """The configuration of this behaviour's obstacle tracker (the gains' own)."""
+        return self.gains.tracker
+
     def __init__(self, config: GcsConfig) -> None:
         if config.steps:
             raise ValueError(f"behaviour {self.name!r} takes no steps")
         self.gains = AvoidanceGains(dict(config.gains))
         self.start_s = config.start_s
-        self.tracker = ObstacleTracker(self.gains.tracker, self.gains.spec)
+        self.tracker = ObstacleTracker(self.tracker_config(), self.gains.spec)
         self._origin: GeodeticOrigin | None = None
         self._last_inertial_ms: int | None = None
         self._decided_at: tuple[float, int] | None = None
