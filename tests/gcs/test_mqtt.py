@@ -167,7 +167,9 @@ async def test_telemetry_events_status_and_commands_round_trip(
         assert [c.request_id for c in calls] == ["a1", "a2"]
     # A clean exit leaves a retained offline status behind.
     async with _operator(broker.port) as late:
-        await late.wait(lambda: [b for t, b, r in late.messages if t == TOPICS.status and r])
+        # The broker sends retained messages in no promised order: wait for each one read.
+        await late.wait(lambda: [b for t, b, r in late.messages if t == TOPICS.status and r]
+                        and late.on("/1/behaviour"))
         retained = [b for t, b, r in late.messages if t == TOPICS.status and r][-1]
         assert retained["online"] is False and retained["reason"] == "shutdown"
         assert late.on("/1/behaviour")[-1]["active"] is True
