@@ -58,12 +58,15 @@ def write_scenario(path: Path, name: str = "gcs_test", duration: float = 14.0,
     return path
 
 
-def sitl_process(scenario: Path, port: int, report_dir: Path,
-                 speedup: float = 10.0) -> subprocess.Popen[bytes]:
+def sitl_process(scenario: Path, port: int, report_dir: Path, speedup: float = 10.0,
+                 lockstep: bool = False) -> subprocess.Popen[bytes]:
+    """`sitl run` sending to `port`; with `lockstep`, its steps wait for the daemon's answers
+    (sitl.lockstep), so what the daemon sees and sends does not depend on the machine's load."""
     return subprocess.Popen(
         [PYTHON, "-m", "sitl", "run", "--scenario", str(scenario), "--mavlink",
          f"udpout:127.0.0.1:{port}", "--speedup", str(speedup), "--report-dir",
-         str(report_dir)], cwd=ROOT, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
+         str(report_dir), *(["--lockstep"] if lockstep else [])], cwd=ROOT,
+        stdin=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
 @pytest.fixture(scope="session")

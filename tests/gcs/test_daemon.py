@@ -44,7 +44,7 @@ def test_daemon_flies_the_sitl_with_video_and_hands_back_on_stop(tmp_path: Path)
                                   str(proxy_port), str(gcs_port), "--forge"], cwd=ROOT,
                                  stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
         assert proxy.stdout is not None and proxy.stdout.readline().strip() == b"ready"
-        sitl = sitl_process(scenario, proxy_port, tmp_path / "r")
+        sitl = sitl_process(scenario, proxy_port, tmp_path / "r", lockstep=True)
         try:
             assert await _until(lambda: (daemon.pipeline.vehicle_time_s or 0.0) >= 9.0, 30.0)
             assert daemon.pipeline.modes.in_command
@@ -64,8 +64,7 @@ def test_daemon_flies_the_sitl_with_video_and_hands_back_on_stop(tmp_path: Path)
     receiver = report["video_receiver"]
     assert isinstance(receiver, dict)
     assert receiver["chunks_wrong_sequence"] > 0 and receiver["chunks_orphan"] > 0
-    # A SITL at 10x without lockstep outruns a loaded daemon; it skips the ATTITUDEs a newer
-    # one already follows (gcs.daemon FRESHEST_ONLY), so the count depends on the load.
+    # In lockstep the daemon answers every step's ATTITUDE before the next (7 s in command).
     assert report["setpoints_sent"] > 60
     assert report["setpoint_rate_hz"] is not None and report["setpoint_rate_hz"] >= 10.0
     daemon_counters = report["daemon"]
