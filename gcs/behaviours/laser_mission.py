@@ -175,6 +175,13 @@ class LaserMissionBehaviour:
         self.laser_max_range_m: float | None = None
         self.upload_delay_s = 0.5
         self.upload_delay_max_s = 0.0
+        # The upload itself, from the daemon taking the mission to the first reading after
+        # its ACK: the longest measured, and the longest per item sent (home included).
+        self.upload_own_max_s = 0.0
+        self.upload_s_per_item_max = 0.0
+        self.upload_started_s: float | None = None
+        self.upload_items_in_flight = 0
+        self._measure_own: tuple[float, int] | None = None
         self._queued_at_s: float | None = None
         self._measure_delay = False
         self.wind = WindTracker()
@@ -221,15 +228,39 @@ class LaserMissionBehaviour:
     def take_mission(self) -> list[MissionItemInt] | None:
         """The newest mission waiting for upload (item 0 = home), or None."""
         plan, self._pending = self._pending, None
+        if plan is not None:
+            self.upload_started_s = self.last_time_s
+            self.upload_items_in_flight = len(plan)
         return plan
 
     def mission_result(self, error: str | None) -> None:
+        if self.upload_started_s is not None and error is None:
+            self._measure_own = (self.upload_started_s, self.upload_items_in_flight)
+        self.upload_started_s = None
+        self.upload_items_in_flight = 0
         if error is None:
             self.counters["missions_uploaded"] += 1
             self._measure_delay = self._queued_at_s is not None
         else:
             self.counters["mission_upload_failures"] += 1
             self.event("mission_upload_failed", error)
+
+    def upload_bound_s(self, items: int) -> float:
+        """An upper bound of how long the upload of a mission of `items` items (home
+        included) takes, from the uploads measured: max(T_max, r_max n), with T_max the
+        longest upload and r_max the largest T_i / n_i. For uploads that take a + b n
+        (a, b >= 0: a round trip and an ACK, one round trip per item) it holds for every n:
+        no shorter than the n_i measured, T(n) <= T(n_i) <= T_max; longer, a + b n <=
+        (a + b n_i) n / n_i = r_i n. 0 before any upload is measured."""
+        return max(self.upload_own_max_s, self.upload_s_per_item_max * items)
+
+    def upload_left_s(self) -> float:
+        """An upper bound of what is left of the upload in flight (`upload_bound_s` of its
+        items less the time since the daemon took it); 0 with none in flight."""
+        if self.upload_started_s is None or self.last_time_s is None:
+            return 0.0
+        spent = self.last_time_s - self.upload_started_s
+        return max(self.upload_bound_s(self.upload_items_in_flight) - spent, 0.0)
 
     def waypoint_item(self, north_m: float, east_m: float, altitude_m: float) -> MissionItemInt:
         """A NAV_WAYPOINT at a home-NED point, altitude above home."""
@@ -322,6 +353,12 @@ class LaserMissionBehaviour:
                 0.5 * (self.upload_delay_s + delay)
             self.upload_delay_max_s = max(self.upload_delay_max_s, delay)
             self._measure_delay = False
+        if self._measure_own is not None:
+            started, items = self._measure_own
+            own = obs.time_s - started
+            self.upload_own_max_s = max(self.upload_own_max_s, own)
+            self.upload_s_per_item_max = max(self.upload_s_per_item_max, own / max(items, 1))
+            self._measure_own = None
         if self._original_track is not None:
             self._original_track.advance(pose.ne)
             self.max_cross_track_m = max(self.max_cross_track_m,

@@ -4,6 +4,7 @@ the known map, then the tiers of Fig 3.1."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -37,6 +38,8 @@ from guidance.planning_tiers import (
 from guidance.rrt import RRTConfig, plan_path
 from vision.frames import FloatArray
 
+# How many times a plan is made again with the lead its own item count needs.
+_LEAD_FITS = 2
 # Inside the margin of a point already, a plan is blocked only where it comes this much closer.
 _INSIDE_MARGIN_TOLERANCE_M = 1.0
 _RRT_GAINS = {"turn_radius_m": 30.0, "margin_m": 12.0, "step_m": 60.0, "iterations": 200.0,
@@ -110,6 +113,7 @@ class RRTBehaviour(LaserMissionBehaviour):
         self.tier_counts: dict[str, int] = {t.value: 0 for t in Tier if t is not Tier.NONE}
         self._manoeuvre_end = 0
         self._unacked_since_s: float | None = None
+        self._last_items = 0
         self._last_acting: Tier | None = None
         self.handovers = 0
         self.plans_kept = 0
@@ -158,22 +162,26 @@ class RRTBehaviour(LaserMissionBehaviour):
                                                   int(self.gains["known_obstacles"]))
         self._need_plan = True
 
-    def _plan_delay_s(self) -> float:
-        """An upper bound of how long a plan made now takes to reach the vehicle:
-        first_lead_s before any upload; then the longest plan-and-upload delay measured
-        (at least 1 s), plus what may be left of an upload still in flight, since the daemon
-        uploads one mission at a time. A first waypoint the aircraft has passed when the
-        upload lands turns it back (AUTO flies item 1 from where it is), so the bound errs
-        long."""
+    def _plan_delay_s(self, items: int = 0) -> float:
+        """An upper bound of how long a plan of `items` mission items (home included) made
+        now takes to reach the vehicle: first_lead_s before any upload; then the longest
+        plan-and-upload delay measured (at least 1 s), plus what may be left of an upload
+        still in flight, since the daemon uploads one mission at a time; and no less than
+        the upload's own bound for that many items (`upload_bound_s`: a plan longer than
+        any measured takes longer) plus the bound of what is left in flight. A first
+        waypoint the aircraft has passed when the upload lands turns it back (AUTO flies
+        item 1 from where it is), so the bound errs long."""
         if self.counters["missions_uploaded"] == 0:
             return self.gains["first_lead_s"]
         longest = max(self.upload_delay_max_s, self.upload_delay_s, 1.0)
+        measured = longest
         if self._unacked_since_s is not None and self.last_time_s is not None:
-            return longest + max(longest - (self.last_time_s - self._unacked_since_s), 0.0)
-        return longest
+            measured += max(longest - (self.last_time_s - self._unacked_since_s), 0.0)
+        return max(measured, self.upload_bound_s(items) + self.upload_left_s())
 
     def queue_items(self, items: list[MissionItemInt], reason: str) -> None:
         super().queue_items(items, reason)
+        self._last_items = len(items) + 1
         if self._unacked_since_s is None:
             self._unacked_since_s = self.last_time_s
 
@@ -182,14 +190,43 @@ class RRTBehaviour(LaserMissionBehaviour):
         super().mission_result(error)
         self._unacked_since_s = self.last_time_s if self._pending is not None else None
 
-    def _lead(self, pose: Pose2, path_ne: FloatArray, ttc_s: float = math.inf
-              ) -> tuple[Pose, int]:
-        """Where the aircraft will be on `path_ne` (first vertex = aircraft) when the plan
-        reaches it, and the index of the next vertex (`_plan_delay_s` of travel: a first
-        waypoint the aircraft has already passed would turn it back), but never more than
-        half the time to collision, so a replan starts before the threat it answers."""
-        v = max(pose.groundspeed_mps, 1.0)
-        return point_along(path_ne, min(self._plan_delay_s(), 0.5 * ttc_s) * v)
+    def _lead_s(self, items: int, ttc_s: float = math.inf) -> float:
+        """The time ahead a plan of `items` items starts at: `_plan_delay_s`, but never
+        more than half the time to collision, so a replan starts before the threat it
+        answers."""
+        return min(self._plan_delay_s(items), 0.5 * ttc_s)
+
+    def _lead(self, pose: Pose2, path_ne: FloatArray, lead_s: float) -> tuple[Pose, int]:
+        """Where the aircraft will be on `path_ne` (first vertex = aircraft) `lead_s` ahead,
+        and the index of the next vertex."""
+        return point_along(path_ne, lead_s * max(pose.groundspeed_mps, 1.0))
+
+    def _fitted(self, plan: Callable[[float], FloatArray | None], ttc_s: float = math.inf
+                ) -> FloatArray | None:
+        """`plan(lead_s)` (the mission's waypoints, or None) started far enough ahead for
+        its own upload: a plan has more items than the last one when its path is longer,
+        and its upload then takes longer than the lead it was made for, so the aircraft
+        would pass its first waypoint before it lands. Planned again with the lead its
+        item count needs, up to _LEAD_FITS times (the lead only grows)."""
+        items = self._last_items
+        lead = self._lead_s(items, ttc_s)
+        poly = plan(lead)
+        for _ in range(_LEAD_FITS):
+            if poly is None:
+                return None
+            items = max(items, poly.shape[0] + 1)  # + home
+            needed = self._lead_s(items, ttc_s)
+            if needed <= lead:
+                break
+            self.event("lead_refitted", f"{items} items need {needed:.1f} s ahead, "
+                                        f"not {lead:.1f} s")
+            lead = needed
+            # A refit that finds no path leaves the plan made for the shorter lead.
+            refit = plan(lead)
+            if refit is None:
+                break
+            poly = refit
+        return poly
 
     def _plan_global(self, pose: Pose2, why: str, ttc_s: float = math.inf) -> bool:
         """RRT* from the lead point through the original waypoints still ahead."""
@@ -204,10 +241,7 @@ class RRTBehaviour(LaserMissionBehaviour):
             # Straight on along the course first: the aircraft flies its old mission meanwhile.
             d = np.array([math.cos(pose.course_rad), math.sin(pose.course_rad)])
             ahead = np.vstack([pose.ne, pose.ne + 1000.0 * d])
-        start, _ = self._lead(pose, ahead, ttc_s)
         world = self._map(tuple(self.popups))
-        pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
-        at = start
         targets = self.original_ne[track.segment + 1:]
         tail = np.empty((0, 2))
         if self._track is not None and targets.shape[0] > 1:
@@ -217,23 +251,32 @@ class RRTBehaviour(LaserMissionBehaviour):
             near = int(np.argmin(np.hypot(*(rest - targets[0]).T)))
             tail = rest[near + 1:]
             targets = targets[:1]
-        for k, wp in enumerate(targets):
-            prev = pts[-1][-1]
-            heading = math.atan2(float(wp[1] - prev[1]), float(wp[0] - prev[0]))
-            goal = Pose(float(wp[0]), float(wp[1]), heading)
-            try:
-                path = plan_path(world, at, goal, self.rrt, self.rng,
-                                 int(self.gains["iterations"]))
-            except ValueError as exc:
-                self.event("rrt_refused", f"leg to waypoint {track.segment + 1 + k}: {exc}")
-                return False
-            if path is None:
-                self.event("rrt_failed", f"no path to waypoint {track.segment + 1 + k} in "
-                                         f"{int(self.gains['iterations'])} iterations")
-                return False
-            pts.append(self._sample(path.chain))
-            at = goal
-        poly = np.vstack([*pts, tail])
+
+        def plan(lead_s: float) -> FloatArray | None:
+            start, _ = self._lead(pose, ahead, lead_s)
+            pts: list[FloatArray] = [np.array([[start.north_m, start.east_m]])]
+            at = start
+            for k, wp in enumerate(targets):
+                prev = pts[-1][-1]
+                heading = math.atan2(float(wp[1] - prev[1]), float(wp[0] - prev[0]))
+                goal = Pose(float(wp[0]), float(wp[1]), heading)
+                try:
+                    path = plan_path(world, at, goal, self.rrt, self.rng,
+                                     int(self.gains["iterations"]))
+                except ValueError as exc:
+                    self.event("rrt_refused", f"leg to waypoint {track.segment + 1 + k}: {exc}")
+                    return None
+                if path is None:
+                    self.event("rrt_failed", f"no path to waypoint {track.segment + 1 + k} "
+                                             f"in {int(self.gains['iterations'])} iterations")
+                    return None
+                pts.append(self._sample(path.chain))
+                at = goal
+            return np.vstack([*pts, tail])
+
+        poly = self._fitted(plan, ttc_s)
+        if poly is None:
+            return False
         self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
         self.planned_length_m = float(cumulative_length_m(poly)[-1])
         if self.known or self.popups:
@@ -346,18 +389,28 @@ class RRTBehaviour(LaserMissionBehaviour):
 
     def _local(self, pose: Pose2, rest: FloatArray, ttc_s: float) -> bool:
         """Tier two: `replan_local` from the lead point on the plan in force."""
-        start, nxt = self._lead(pose, rest, ttc_s)
-        path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
-        if path.shape[0] < 2:
+        detour_items = 0
+
+        def plan(lead_s: float) -> FloatArray | None:
+            nonlocal detour_items
+            start, nxt = self._lead(pose, rest, lead_s)
+            path = np.vstack([[start.north_m, start.east_m], rest[nxt:]])
+            if path.shape[0] < 2:
+                return None
+            local = replan_local(start, path, self._map(), tuple(self.popups), self.local,
+                                 self.rng)
+            if local is None:
+                return None
+            detour = self._sample(local.detour.chain)
+            after = np.array(local.waypoints_ne[len(local.detour.poses):]).reshape(-1, 2)
+            detour_items = detour.shape[0]
+            return np.vstack([[start.north_m, start.east_m], detour, after])
+
+        poly = self._fitted(plan, ttc_s)
+        if poly is None:
             return False
-        plan = replan_local(start, path, self._map(), tuple(self.popups), self.local, self.rng)
-        if plan is None:
-            return False
-        detour = self._sample(plan.detour.chain)
-        after = np.array(plan.waypoints_ne[len(plan.detour.poses):]).reshape(-1, 2)
-        poly = np.vstack([[start.north_m, start.east_m], detour, after])
         self._track = PolylineTrack(np.vstack([pose.ne[None, :], poly]))
-        self._manoeuvre_end = 1 + detour.shape[0]
+        self._manoeuvre_end = 1 + detour_items
         self.queue_mission(poly, self._altitude_m, "local RRT* detour")
         return True
 

@@ -527,6 +527,42 @@ def test_a_blocked_local_plan_is_replanned_at_once_not_flown_into_the_reactive_b
     assert fields["tier_handovers"] == 0
 
 
+@pytest.mark.parametrize(("fixed_s", "per_item_s"), [(0.5, 0.15), (1.8, 0.12), (0.2, 0.3)])
+def test_a_replan_longer_than_any_upload_measured_starts_where_its_own_upload_lands(
+        fixed_s: float, per_item_s: float) -> None:
+    """rrt_city 0021, 0042, 0083 and 0088 (bench seed 0): each upload takes a fixed part and
+    a part per item, and a replan with more items than the uploads measured so far started
+    its mission at the lead the shorter uploads had measured. The upload landed after the
+    aircraft had passed that first waypoint, AUTO turned it back to it, and the loop, blown
+    downwind, went into the known block just passed. The lead now bounds the plan's own
+    upload (`upload_bound_s`, made again for the item count the plan has)."""
+    b = create_behaviour(GcsConfig(behaviour="rrt", gains={"seed": 3}))
+    assert isinstance(b, RRTBehaviour)
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
+    t, north = 1.0, 0.0
+
+    def fly(until_s: float) -> None:
+        nonlocal t, north
+        while t < until_s:
+            t, north = t + 1.0 / 3.0, north + 13.0 / 3.0
+            b.observe_distance(_reading(t, north, 0.0, 0.0, None))
+
+    b.observe_distance(_reading(t, north, 0.0, 0.0, None))
+    first = b.take_mission()
+    assert first is not None
+    fly(t + fixed_s + per_item_s * len(first))
+    b.mission_result(None)
+    fly(t + 0.1)
+    t, north = t + 1.0 / 3.0, north + 13.0 / 3.0
+    b.observe_distance(_reading(t, north, 0.0, 0.0, 140.0))  # a wall 140 m ahead
+    plan = b.take_mission()
+    assert plan is not None and len(plan) > len(first)
+    lands_s = fixed_s + per_item_s * len(plan)
+    ahead_m = item_ne(plan[1])[0] - north
+    assert ahead_m >= 13.0 * lands_s  # the first waypoint is still ahead when it lands
+    assert ahead_m <= 0.5 * (140.0 - 12.0 - 4.0) + 1.0  # and before half the way to the wall
+
+
 def _plan_tiers(b: RRTBehaviour) -> list[str]:
     """The tier of each plan the behaviour queued, in order, from its plan events."""
     kinds = {"a priori": "a priori", "local": "local", "reactive": "reactive",
