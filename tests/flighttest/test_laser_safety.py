@@ -81,8 +81,9 @@ def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() ->
     """Bench seed 0, run 1: the building 170 m ahead returned its south face at 146 m, 14 m
     from the scanning path, so no threat by the 12 m clearance; the path then crossed the
     20 m of building behind that face and the aircraft hit it at 15.6 s. Now each return is
-    taken as solid `return_depth_m` behind it along the beam."""
-    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 1, 0))
+    taken as solid `return_depth_m` behind it along the beam. Flown 40 s, well past the
+    orbit that answers it (the whole 110 s cost the time rrt_city 0021 below now takes)."""
+    r = fly_variant(_variant("city_laser", 1, 40.0))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
 
@@ -139,6 +140,18 @@ def test_a_gimballed_beam_sees_the_building_the_fixed_beam_missed(name: str, ind
     r = fly_variant(_variant(name, index, duration_s))
     assert r["success"], r["failures"]
     assert r["plans"] >= 1
+
+
+def test_rrt_city_variant_21_replans_far_enough_ahead_for_its_own_upload() -> None:
+    """Bench seed 0, run 21 (5.0 m/s from the north-west, moderate gusts): the global replan
+    at 54.3 s had 19 items against the 11 of the upload measured, so it started 2.0 s
+    ahead and landed 2.45 s later, after the aircraft had passed its first waypoint; AUTO
+    turned back to it and the loop, downwind, hit the known block at 66.4 s. The lead now
+    bounds the plan's own upload (docs/avoidance-laws.md, session 7). Flown 68 s: past the
+    block and the replan's turn."""
+    r = fly_variant(_variant("rrt_city", 21, 68.0))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0
 
 
 @pytest.mark.parametrize(("laser", "why"), [

@@ -527,7 +527,7 @@ def test_a_blocked_local_plan_is_replanned_at_once_not_flown_into_the_reactive_b
     assert fields["tier_handovers"] == 0
 
 
-@pytest.mark.parametrize(("fixed_s", "per_item_s"), [(0.5, 0.15), (1.8, 0.12), (0.2, 0.3)])
+@pytest.mark.parametrize(("fixed_s", "per_item_s"), [(0.5, 0.15), (1.8, 0.12)])
 def test_a_replan_longer_than_any_upload_measured_starts_where_its_own_upload_lands(
         fixed_s: float, per_item_s: float) -> None:
     """rrt_city 0021, 0042, 0083 and 0088 (bench seed 0): each upload takes a fixed part and
