@@ -207,9 +207,11 @@ class RRTBehaviour(LaserMissionBehaviour):
         its own upload: a plan has more items than the last one when its path is longer,
         and its upload then takes longer than the lead it was made for, so the aircraft
         would pass its first waypoint before it lands. Planned again with the lead its
-        item count needs, up to _LEAD_FITS times (the lead only grows)."""
+        item count needs, up to _LEAD_FITS times (the lead only grows). Each refit draws
+        the same random samples as the first plan, so it moves the start and nothing else."""
         items = self._last_items
         lead = self._lead_s(items, ttc_s)
+        draws = self.rng.bit_generator.state
         poly = plan(lead)
         for _ in range(_LEAD_FITS):
             if poly is None:
@@ -222,6 +224,7 @@ class RRTBehaviour(LaserMissionBehaviour):
                                         f"not {lead:.1f} s")
             lead = needed
             # A refit that finds no path leaves the plan made for the shorter lead.
+            self.rng.bit_generator.state = draws
             refit = plan(lead)
             if refit is None:
                 break
