@@ -212,17 +212,23 @@ def floor_flight_path_rad(altitude_m: float, floor_m: float, time_constant_s: fl
 
 
 def descent_distance_m(altitude_m: float, target_m: float, floor_m: float,
-                       time_constant_s: float, airspeed_mps: float, max_dive_rad: float) -> float:
-    """Distance flown from altitude_m down to target_m at the steeper of the dive limit and
-    the floor's law (`floor_flight_path_rad`): h_dot = -min(V sin(dive), (h - f) / T).
+                       time_constant_s: float, airspeed_mps: float, max_dive_rad: float,
+                       ground_speed_mps: float | None = None) -> float:
+    """Distance flown over the ground from altitude_m down to target_m at the steeper of the
+    dive limit and the floor's law (`floor_flight_path_rad`): h_dot = -min(V sin(dive),
+    (h - f) / T), V the airspeed.
 
     Above h_s = f + T V sin(dive) the dive limit binds (straight line), below it the
-    exponential: t = T ln((h - f) / (target - f)). inf for a target at or under the floor,
-    0 for a target at or above the altitude.
+    exponential: t = T ln((h - f) / (target - f)). The sink is set by the airspeed, the
+    distance by the ground speed toward the obstacle (the airspeed when None): in a steady
+    wind x = v_g t, and a tailwind of w stretches the distance by (V + w) / V. inf for a
+    target at or under the floor, 0 for a target at or above the altitude.
     """
     require_positive("time_constant_s", time_constant_s)
     require_positive("airspeed_mps", airspeed_mps)
     require_positive("max_dive_rad", max_dive_rad)
+    if ground_speed_mps is not None:
+        require_positive("ground_speed_mps", ground_speed_mps)
     if target_m >= altitude_m:
         return 0.0
     if target_m <= floor_m:
@@ -237,7 +243,20 @@ def descent_distance_m(altitude_m: float, target_m: float, floor_m: float,
         h = straight_to
     if h > target_m:
         t_s += time_constant_s * math.log((h - floor_m) / (target_m - floor_m))
-    return airspeed_mps * t_s
+    return (airspeed_mps if ground_speed_mps is None else ground_speed_mps) * t_s
+
+
+def dive_airspeed_mps(airspeed_mps: float, altitude_m: float, target_m: float) -> float:
+    """The airspeed at target_m of a descent from altitude_m that holds the total energy:
+    V^2 / 2 + g h constant, V_t = sqrt(V^2 + 2 g (h - h_t)) (V itself for a target at or
+    above the altitude). The bound of a descent without drag: the throttle of GUIDED's energy
+    hold (TECS) keeps the total energy, and the dives under a deck gained 4-5 m/s
+    (underpass sweep run 050: 25.9 to 30.5 m/s over 18 m)."""
+    require_positive("airspeed_mps", airspeed_mps)
+    require_finite("altitude_m", altitude_m)
+    require_finite("target_m", target_m)
+    drop = max(altitude_m - target_m, 0.0)
+    return math.sqrt(airspeed_mps * airspeed_mps + 2.0 * GRAVITY_MPS2 * drop)
 
 
 def course_hold_roll_rad(course_rad: float, course_cmd_rad: float, airspeed_mps: float,

@@ -26,6 +26,7 @@ from guidance.decision_3d import (
     course_hold_roll_rad,
     decide_3d,
     descent_distance_m,
+    dive_airspeed_mps,
     floor_flight_path_rad,
     pitch_rate_radps,
 )
@@ -49,7 +50,28 @@ solve of sweep run 000 put the deck 25 m ahead at the aircraft's height, and it 
 FLIGHT_PATH_GAIN = 1.0
 """Pitch setpoint per radian of flight-path error in the dive under a deck."""
 DECK_REACT_S = 1.5
-"""Margin of the deck's engage range over the descent itself: the pitch loop's response."""
+"""Margin over the descent itself of the range a dive can still begin at: the pitch loop's
+response."""
+DIVE_REACT_S = 2.5
+"""Margin over the expected descent of the range a dive begins at: the pitch loop's response
+and the flight path's lag behind the command in the floor law's tail."""
+DIVE_PASS_M = 0.0
+"""Depth under the level vertical_margin_m below the deck's bottom that the dive is expected to
+have reached by the deck's face (that level: vertical_margin_m less the half span of
+clearance, 4.5 m for 6 m and a 1.5 m half span)."""
+DIVE_DEEPER_M = 1.0
+"""Depth of the dive's target under that level: the altitude loop closes on the level at a
+finite rate instead of slowing to nothing on it (`_dive_target_m`)."""
+FP_KI_PER_S = 0.5
+"""Integral gain on the flight-path error in the dive (`_fly_under`)."""
+FP_BAND_RAD = math.radians(8.0)
+"""Flight-path errors larger than this are not integrated: the dive's first pitch-over (the
+flight path 13 deg behind the command) would wind the integral up."""
+FP_I_LIMIT_RAD = math.radians(3.0)
+"""Bound of the integral's pitch-down (it never pitches up: see `_fly_under`)."""
+FLOOR_GUARD_M = 2.0
+"""Height over the daemon's floor under which the floor's own prediction from the sink flown,
+h + L V sin(gamma), levels the dive's command (`_fly_under`)."""
 DIVE_COURSE_GAIN_PER_S = 0.5
 """Course-error decay rate of the dive under a deck (`course_hold_roll_rad`)."""
 DIVE_ROLL_LIMIT_RAD = math.radians(15.0)
@@ -153,6 +175,8 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self.deck: OverheadSolution | None = None
         self._gamma_cmd: float | None = None
         self._committed = False
+        self._fp_integral = 0.0
+        self._dt_s = 0.04
         defaults = SafetyConfig()
         self.floor_m = defaults.min_altitude_m
         self.floor_lookahead_s = defaults.lookahead_s
@@ -170,20 +194,41 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
                                      self.floor_lookahead_s + FLOOR_LAG_S, own.airspeed_mps)
 
     def _fly_under(self, own: OwnState) -> tuple[AttitudeSetpoint | None, str]:
-        """The dive under the deck: to vertical_margin_m below its bottom on altitude
-        feedback (both ways: the pull-out of the dive leaves the aircraft climbing), no
-        steeper than the dive limit and the floor's law (`floor_flight_path_rad`), until a
-        hold_s flight past its near face."""
+        """The dive under the deck: to its target (`_dive_target_m`) on altitude feedback
+        (both ways: the pull-out of the dive leaves the aircraft climbing), no steeper than
+        the dive limit and the floor's law (`floor_flight_path_rad`), levelled when the
+        floor's prediction from the sink flown nears the floor, until a hold_s flight past
+        its near face."""
         assert self.deck is not None
         self._committed = True
-        target_m = self.deck.bottom_m - self.gains["vertical_margin_m"]
+        target_m = self._dive_target_m()
         self._gamma_cmd = min(max(0.08 * (target_m - own.altitude_m),
                                   -self.gains.pitch.max_dive_rad, self._floor_gamma(own)), 0.05)
+        # The floor law bounds the sink commanded; the floor trips on the sink flown. A gust
+        # in the tail flew 5.3 deg at 27.7 m/s, 19.8 m up, for a 2 deg command: the floor
+        # handed back and the mission climbed into the deck's bottom (sweep run 021, the
+        # dive begun earlier). Its own prediction levels the command, and drops the
+        # integral's pitch-down, before it trips.
+        predicted_m = own.altitude_m + self.floor_lookahead_s * own.airspeed_mps * math.sin(
+            own.flight_path_rad)
+        if predicted_m < self.floor_m + FLOOR_GUARD_M:
+            self._gamma_cmd = max(self._gamma_cmd, 0.0)
+            self._fp_integral = max(self._fp_integral, 0.0)
         # The trim alpha alone leaves the flight path to the airframe: after the dive the
         # extra speed flew it 6 deg above the command for 3 s (overpass run 000), so the
-        # flight-path error is fed back too, proportionally (not integrated: see _trim_alpha).
-        pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * (
-            self._gamma_cmd - own.flight_path_rad)
+        # flight-path error is fed back too (the trim alpha's low-pass: see _trim_alpha).
+        # In the floor law's tail, 4-5 m/s faster than before the dive (GUIDED's energy
+        # hold), the aircraft flew 2-4 deg above the command for seconds (sweep runs 050,
+        # 016) under the proportional feedback alone: the error is integrated too, but only
+        # while small (not the pitch-over) and only into a pitch-down, which errors the other
+        # way unwind. The integral of session 6, both ways, wound up nose-up in the dive's
+        # overshoot and climbed toward the deck as it unwound (runs 006, 017, 019).
+        error = self._gamma_cmd - own.flight_path_rad
+        if abs(error) <= FP_BAND_RAD:
+            bound = FP_I_LIMIT_RAD / FP_KI_PER_S
+            self._fp_integral = min(max(self._fp_integral + error * self._dt_s, -bound), 0.0)
+        pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * error \
+            + FP_KI_PER_S * self._fp_integral
         # The course of the deck's axis (the leg, or the waypoint ahead), not wings level:
         # committed while still turning onto the leg, wings level kept the turn's course,
         # and the aircraft drifted 35 m off the leg under the deck, past its unseen pillar
@@ -206,25 +251,57 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         return self._alpha_rad
 
     def _deck_engage_m(self, own: OwnState) -> float:
-        """Range at which the deck must block the path: the distance the floor-limited
-        descent (`descent_distance_m`) needs from here to 0.5 m above the dive's target, plus
-        DECK_REACT_S of flight; 0 without a deck or when no descent is due."""
-        needed = self._descent_needed_m(own)
+        """Range at which the deck must block the path: the distance the descent is expected
+        to need (`_descent_needed_m` with expected=True); 0 without a deck or when no
+        descent is due."""
+        needed = self._descent_needed_m(own, expected=True)
         return 0.0 if needed in (0.0, math.inf) else needed
 
-    def _descent_needed_m(self, own: OwnState) -> float:
-        """Distance the floor-limited descent needs to 0.5 m above the dive's target plus
-        DECK_REACT_S of flight (inf: the target is under the floor; 0: no descent due)."""
+    def _descent_needed_m(self, own: OwnState, expected: bool = False) -> float:
+        """Distance the floor-limited descent (`descent_distance_m`) needs from here, plus a
+        reaction time of flight (inf: the target is under the floor; 0: no descent due).
+
+        expected=False, whether a dive can still make it: in still air at the present
+        airspeed, to 0.5 m above vertical_margin_m under the deck's bottom, plus
+        DECK_REACT_S. expected=True, where the dive must begin: to DIVE_PASS_M under that
+        level, over the ground at the dive's speed (`dive_airspeed_mps` at the pass height
+        plus the wind along the deck's axis), plus DIVE_REACT_S. A dive is begun on the
+        second and given up only on the first: with the deck too tall to climb over, a dive
+        begun late still passes lower than none."""
         if self.deck is None:
             return 0.0
-        target = self.deck.bottom_m - self.gains["vertical_margin_m"] + 0.5
+        level = self.deck.bottom_m - self.gains["vertical_margin_m"]
+        target = level - DIVE_PASS_M if expected else level + 0.5
         floor = self.floor_m + FLOOR_MARGIN_M
         if target >= own.altitude_m:
             return 0.0
+        speed, react = own.airspeed_mps, DECK_REACT_S
+        if expected:
+            speed = max(dive_airspeed_mps(own.airspeed_mps, own.altitude_m, target)
+                        + self._wind_along_mps(own), 0.5 * own.airspeed_mps)
+            react = DIVE_REACT_S
         return descent_distance_m(own.altitude_m, target, floor,
                                   self.floor_lookahead_s + FLOOR_LAG_S, own.airspeed_mps,
-                                  self.gains.pitch.max_dive_rad) \
-            + DECK_REACT_S * own.airspeed_mps
+                                  self.gains.pitch.max_dive_rad, speed) + react * speed
+
+    def _dive_target_m(self) -> float:
+        """The dive's altitude target: DIVE_DEEPER_M under the level vertical_margin_m below
+        the deck's bottom, but no lower than 0.5 m over the floor law's asymptote (the
+        exponential reaches that in finite time) and never above that level."""
+        assert self.deck is not None
+        level = self.deck.bottom_m - self.gains["vertical_margin_m"]
+        return min(level, max(level - DIVE_DEEPER_M, self.floor_m + FLOOR_MARGIN_M + 0.5))
+
+    def _wind_along_mps(self, own: OwnState) -> float:
+        """The wind along the deck's axis: the GPS ground velocity along it less the air
+        velocity's (airspeed along the heading); 0 without either."""
+        if own.ground_velocity_ne_mps is None or self._axis is None:
+            return 0.0
+        vn, ve = own.ground_velocity_ne_mps
+        ground = vn * self._axis[0] + ve * self._axis[1]
+        air = own.airspeed_mps * (math.cos(own.yaw_rad) * self._axis[0]
+                                  + math.sin(own.yaw_rad) * self._axis[1])
+        return ground - air
 
     def observe_raw_frame(self, frame: Any, spec: CameraSpec | None = None) -> bool:
         if not super().observe_raw_frame(frame, spec):
@@ -277,6 +354,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         super()._reset_law()
         self._gamma_cmd = None
         self._committed = False
+        self._fp_integral = 0.0
 
     def _deck_range_m(self, own: OwnState) -> float | None:
         last = self.ranger.last_time_s
@@ -338,6 +416,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         dt = 0.04 if self._last_time_s is None else min(max(own.time_s - self._last_time_s,
                                                             0.01), 0.2)
         self._last_time_s = own.time_s
+        self._dt_s = dt
         deck_range = self._deck_range_m(own)
         if (self.deck is not None and deck_range is not None
                 and deck_range > -own.airspeed_mps * self.gains["hold_s"]

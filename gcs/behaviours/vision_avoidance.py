@@ -46,6 +46,8 @@ class OwnState:
     course_rad: float
     airspeed_mps: float
     flight_path_rad: float
+    ground_velocity_ne_mps: tuple[float, float] | None = None
+    """GPS ground velocity (north, east), None where not known."""
 
 
 class VisionAvoidance:
@@ -260,7 +262,7 @@ class VisionAvoidance:
         course = math.atan2(ve, vn) if math.hypot(vn, ve) > 2.0 else att.yaw_rad
         gamma = math.asin(max(-1.0, min(1.0, air.climb_rate_mps / air.airspeed_mps)))
         return OwnState(inputs.time_s, north, east, pos.relative_altitude_m, att.yaw_rad,
-                    att.pitch_rad, course, air.airspeed_mps, gamma)
+                    att.pitch_rad, course, air.airspeed_mps, gamma, (vn, ve))
 
     def _feed_inertial(self, inputs: BehaviourInputs) -> None:
         tel = inputs.telemetry

@@ -642,3 +642,107 @@ def test_avoid_3d_keeps_a_begun_dive_under_the_deck_that_algorithm_2_would_refus
     setpoint, reason = diving._decide(half_way, [])
     assert reason.startswith("committed under the overhead obstacle")
     assert setpoint is not None and setpoint.roll_rad == 0.0 and setpoint.pitch_rad < 0.0
+
+
+def test_avoid_3d_begins_the_dive_under_a_deck_for_the_tailwind_and_the_speed_it_gains() -> None:
+    # Underpass sweep runs 097 (7.5 m/s of tailwind at 20.4 m/s) and 050 (25.9 m/s, 30.5 m/s
+    # in the dive): the descent covers the ground at the dive's speed plus the wind, and the
+    # dives begun for the still-air airspeed reached the deck 2-4 m above the level planned.
+    # The engage range is the ground distance at the energy-held dive speed plus the wind
+    # along the deck's axis; whether a dive can still make it keeps the still-air figure.
+    from gcs.behaviours.scan_line_avoidance import DIVE_REACT_S, Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+    from guidance.decision_3d import descent_distance_m, dive_airspeed_mps
+
+    b = _ranged_deck_behaviour(bottom_m=30.0, top_m=70.0)
+    assert isinstance(b, Avoid3DBehaviour)
+    b.safety_floor(15.0, 2.0)
+    airspeed, level = 22.0, 30.0 - 6.0
+    still = OwnState(1.3, 250.0, 0.0, 40.0, 0.0, 0.1, 0.0, airspeed, 0.0, (airspeed, 0.0))
+    tail = dataclasses.replace(still, ground_velocity_ne_mps=(airspeed + 7.5, 0.0))
+    assert b._deck_range_m(still) is not None and b.deck is not None
+    assert b.deck.bottom_m == pytest.approx(30.0, abs=1e-6)
+    dive = dive_airspeed_mps(airspeed, 40.0, level)
+    assert dive == pytest.approx(math.sqrt(airspeed**2 + 2.0 * 9.80665 * 16.0))
+    # (At a ground speed of 1 m/s the distance is the time.)
+    t_s = descent_distance_m(40.0, level, 16.0, 4.0, airspeed, math.radians(14.0), 1.0)
+    assert b._deck_engage_m(still) == pytest.approx((t_s + DIVE_REACT_S) * dive, rel=1e-3)
+    assert b._deck_engage_m(tail) == pytest.approx((t_s + DIVE_REACT_S) * (dive + 7.5),
+                                                   rel=1e-3)
+    # A crosswind, or the heading off the axis, adds nothing along it.
+    cross = dataclasses.replace(still, yaw_rad=0.3, ground_velocity_ne_mps=(
+        airspeed * math.cos(0.3), airspeed * math.sin(0.3) + 5.0))
+    assert b._deck_engage_m(cross) == pytest.approx(b._deck_engage_m(still), rel=1e-3)
+    # Can a dive still make it: the still-air figure to 0.5 m over the level, as before.
+    assert b._descent_needed_m(tail) == pytest.approx(
+        descent_distance_m(40.0, level + 0.5, 16.0, 4.0, airspeed, math.radians(14.0))
+        + 1.5 * airspeed, rel=1e-6)
+
+
+def test_avoid_3d_dives_below_the_margin_level_under_the_deck_within_the_floor() -> None:
+    # The dive aimed at vertical_margin_m (6 m) under the deck's bottom, which is 4.5 m of
+    # clearance for the 1.5 m half span against a 4 m criterion: every shortfall failed
+    # (underpass sweep 60/100). It now aims 1 m lower, and never under 0.5 m over the floor
+    # law's asymptote (floor + 1 m).
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+
+    for bottom, target in ((30.0, 23.0), (24.0, 17.0), (23.0, 16.5), (22.0, 16.0)):
+        b = _ranged_deck_behaviour(bottom_m=bottom, top_m=70.0)
+        assert isinstance(b, Avoid3DBehaviour)
+        b.safety_floor(15.0, 2.0)
+        own = OwnState(1.3, 380.0, 0.0, bottom - 6.0, 0.0, 0.1, 0.0, 22.0, 0.0)
+        assert b._deck_range_m(own) is not None
+        assert b._dive_target_m() == pytest.approx(target, abs=1e-6)
+        _, reason = b._decide(own, [])
+        assert reason.startswith("committed under the overhead obstacle")
+        assert b._gamma_cmd is not None
+        # At the margin level the dive still descends where the floor leaves room.
+        assert (b._gamma_cmd < -0.01) == (target < bottom - 6.0)
+
+
+def test_avoid_3d_integrates_the_flight_path_flown_above_the_command_in_the_dive() -> None:
+    # Underpass sweep runs 050 and 016: 4-5 m/s faster after the dive, the aircraft flew
+    # 2-4 deg above the floor law's command for 3 s under the proportional feedback alone
+    # and reached the deck's face 2-3 m high. The error, while small (the loop tracking, not
+    # the dive's first pitch-over), is integrated into the pitch setpoint, bounded.
+    from gcs.behaviours.scan_line_avoidance import FP_I_LIMIT_RAD, Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+
+    b = _ranged_deck_behaviour(bottom_m=30.0, top_m=70.0)
+    assert isinstance(b, Avoid3DBehaviour)
+    b.safety_floor(15.0, 2.0)
+    pitches = []
+    for k in range(150):
+        own = OwnState(1.3 + 0.04 * k, 330.0, 0.0, 26.0, 0.0, math.radians(3.0), 0.0, 29.0,
+                       math.radians(-1.0))
+        setpoint, reason = b._decide(own, [])
+        assert setpoint is not None and reason.startswith("committed under the overhead")
+        pitches.append(setpoint.pitch_rad)
+    assert b._gamma_cmd is not None and b._gamma_cmd < math.radians(-3.0)
+    # The same state every tick: the setpoint walks down, then stops at the bound.
+    assert pitches[40] < pitches[1] - math.radians(0.5)
+    assert pitches[-1] == pytest.approx(pitches[-2])
+    assert pitches[1] - pitches[-1] == pytest.approx(FP_I_LIMIT_RAD, abs=math.radians(0.3))
+
+
+def test_avoid_3d_levels_the_dive_when_the_floor_would_trip_on_the_sink_flown() -> None:
+    # Underpass: a gust in the floor law's tail flew 5.3 deg of sink at 27.7 m/s, 19.8 m up
+    # (the command was 2 deg): the floor's prediction 19.8 - 2 x 2.6 m fell under 15 m, the
+    # floor handed back, and the mission climbed into the deck's bottom. The floor's own
+    # prediction from the sink flown now levels the command before that.
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+
+    b = _ranged_deck_behaviour(bottom_m=26.0, top_m=70.0)
+    assert isinstance(b, Avoid3DBehaviour)
+    b.safety_floor(15.0, 2.0)
+    calm = OwnState(1.3, 350.0, 0.0, 20.5, 0.0, math.radians(2.0), 0.0, 27.7,
+                    math.radians(-2.0))
+    _, reason = b._decide(calm, [])
+    assert reason.startswith("committed under the overhead obstacle")
+    assert b._gamma_cmd is not None and b._gamma_cmd < 0.0
+    sinking = dataclasses.replace(calm, time_s=1.34, flight_path_rad=math.radians(-5.3))
+    setpoint, _ = b._decide(sinking, [])
+    assert b._gamma_cmd is not None and b._gamma_cmd >= 0.0
+    assert setpoint is not None and setpoint.pitch_rad > math.radians(2.0)

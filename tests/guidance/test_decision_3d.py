@@ -256,6 +256,29 @@ def test_descent_distance_is_the_distance_the_floor_descent_flies(
 
 
 @settings(max_examples=40, deadline=None)
+@given(st.floats(20.0, 80.0), st.floats(0.05, 0.95), st.floats(15.0, 30.0),
+       st.floats(-8.0, 8.0))
+def test_descent_distance_in_a_wind_is_the_ground_distance_the_floor_descent_flies(
+        altitude_m: float, fraction: float, airspeed_mps: float, tailwind_mps: float) -> None:
+    # The sink follows the airspeed, the distance to the deck the ground speed: a tailwind
+    # stretches the descent over the ground by (V + w) / V (underpass sweep run 097: 7.5 m/s
+    # of tailwind at 20.4 m/s, the dive begun 37 % too late for the model in still air).
+    floor_m, tau, dive_rad = 15.0, 4.0, math.radians(14.0)
+    ground_mps = airspeed_mps + tailwind_mps
+    target_m = floor_m + 0.2 + fraction * (altitude_m - floor_m - 0.2)
+    h, x, dt = altitude_m, 0.0, 0.002
+    while h > target_m:
+        gamma = max(-dive_rad, floor_flight_path_rad(h, floor_m, tau, airspeed_mps))
+        h += airspeed_mps * math.sin(gamma) * dt
+        x += ground_mps * dt
+    flown = descent_distance_m(altitude_m, target_m, floor_m, tau, airspeed_mps, dive_rad,
+                               ground_speed_mps=ground_mps)
+    assert flown == pytest.approx(x, rel=1e-2, abs=0.2)
+    still = descent_distance_m(altitude_m, target_m, floor_m, tau, airspeed_mps, dive_rad)
+    assert flown == pytest.approx(still * ground_mps / airspeed_mps, rel=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
 @given(st.floats(-3.0, 3.0), st.floats(15.0, 30.0), st.floats(0.2, 1.0))
 def test_course_hold_roll_decays_the_course_error_as_exp_minus_k_t(
         error_rad: float, airspeed_mps: float, gain_per_s: float) -> None:
