@@ -205,15 +205,14 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
 
 
 
-UNDERPASS_CI_RUNS = (10, 16)
-"""Worst runs of the overpass variants (base seed 0) found by the session-6 bench
-(docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 6)"): run 016
-(25.8 m/s, deck bottom 24.3 m) hit the deck's face after Algorithm 2, run again mid-dive,
-refused the line under it and turned away; run 010 (24.9 m/s) veered off the leg under the
-deck, toward an unseen pillar, and passed at 2.6 m (the dive is now flown on the leg's
-course). Run 010 must succeed; run 016 must not touch the deck, stay above the floor and keep
-its estimate (its 2.4 m of clearance under the deck, the flight path flown above the
-command in the floor law's tail, is left open and is its only failure allowed)."""
+UNDERPASS_CI_RUNS = (21, 50)
+"""Worst runs of the overpass variants (base seed 0) found by the session-6 100-run bench
+(docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 7)"): run 050
+(1.51 m, the lowest of the 100: begun for the still-air airspeed and flown 2-4 deg above the
+floor law's command in its tail, 4.5 m/s faster after the dive) and run 021 (2.14 m; with the
+dive begun earlier, a gust in the tail tripped the daemon's floor, which handed back to a
+mission that climbed into the deck's bottom, until the floor's prediction from the sink flown
+levelled the dive). Both must succeed."""
 
 
 @pytest.mark.slow
@@ -231,8 +230,4 @@ def test_ci_sweep_of_the_worst_underpass_runs_found_is_safe(tmp_path: Path) -> N
     for r in runs:
         # Under the deck and above the daemon's floor (15 m): no hand-back mid-dive.
         assert r["min_altitude_m"] > 15.0
-        if r["name"] == "underpass-016":
-            assert r["min_clearance_m"] > 2.0
-            assert all(c.startswith("clearance") for c in r["failures"]), r["failures"]
-        else:
-            assert r["success"] and r["failures"] == [], r["failures"]
+        assert r["success"] and r["failures"] == [], r["failures"]
