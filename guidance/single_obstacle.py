@@ -81,13 +81,42 @@ def single_obstacle_roll(
     saturated, never a NaN, roll.
     """
     require_positive("airspeed_mps", airspeed_mps)
+    return single_obstacle_roll_in_wind(edge, airspeed_mps, 0.0, side, gains)
+
+
+def single_obstacle_roll_in_wind(
+    edge: EdgeEstimate,
+    ground_speed_mps: float,
+    crab_rad: float,
+    side: PassSide,
+    gains: SingleObstacleGains,
+) -> float:
+    """Roll command (rad) of seed eq 3.11 flown along the ground velocity, in a steady wind.
+
+    edge.bearing_rad is the held edge's bearing from the ground course chi (not the nose),
+    crab_rad = psi - chi (heading minus course). A static obstacle moves relative to the
+    aircraft at minus the ground velocity, so eq 3.8 holds with Vg for V and the course for
+    the heading: eta_hat_dot = Vg/rho_hat sin(eta_hat) - chi_dot. The ground velocity
+    Va u(psi) + w turns at chi_dot = g tan(phi) cos(psi - chi) / Vg when the heading turns at
+    psi_dot = g/Va tan(phi). Choosing chi_dot = Vg/rho_hat sin(eta_hat) + k (eta_hat - eta_d)
+    gives eta_hat_dot = -k (eta_hat - eta_d) as in 3.10, and
+
+        phi = atan((Vg^2/(g rho_hat) sin(eta_hat) + Vg k/g (eta_hat - eta_d)) / cos(crab)).
+
+    Theorem 3.2.1 is geometric (the track meets the tangent at eta_d), so the ground track
+    converges on the same orbit, R / cos(eta_d) about the centre, whatever the wind. With no
+    wind (crab 0, Vg = Va) this is 3.11. Saturated at gains.roll_limit_rad; rho_hat floored
+    at gains.min_range_m; |crab| is capped at 60 deg (cos > 0.5).
+    """
+    require_positive("ground_speed_mps", ground_speed_mps)
+    require_finite("crab_rad", crab_rad)
     eta_d = side.sign * gains.edge_bearing_rad
     rho_hat = max(edge.range_m, gains.min_range_m)
     eta_hat = edge.bearing_rad
-    turn = (airspeed_mps**2 / (GRAVITY_MPS2 * rho_hat)) * math.sin(eta_hat) + (
-        airspeed_mps * gains.k_per_s / GRAVITY_MPS2
+    turn = (ground_speed_mps**2 / (GRAVITY_MPS2 * rho_hat)) * math.sin(eta_hat) + (
+        ground_speed_mps * gains.k_per_s / GRAVITY_MPS2
     ) * (eta_hat - eta_d)
-    roll = math.atan(turn)
+    roll = math.atan(turn / max(math.cos(crab_rad), 0.5))
     return min(max(roll, -gains.roll_limit_rad), gains.roll_limit_rad)
 
 
@@ -161,6 +190,9 @@ class SupervisorInput:
     taken on again soon after a hand-back keeps the side it was being passed on: choosing
     afresh from a course that points at it can pick the other side and cut across its
     front); None lets the supervisor choose (`_choose_side`).
+
+    ground_course_rad, ground_speed_mps: the ground velocity (GPS). Given, the law is flown
+    along it (`single_obstacle_roll_in_wind`); None: along the nose at the airspeed (3.11).
     """
 
     time_s: float
@@ -171,11 +203,18 @@ class SupervisorInput:
     mission_course_rad: float
     sighting: ObstacleSighting | None = None
     pass_side: PassSide | None = None
+    ground_course_rad: float | None = None
+    ground_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("time_s", "north_m", "east_m", "yaw_rad", "mission_course_rad"):
             require_finite(name, getattr(self, name))
         require_positive("airspeed_mps", self.airspeed_mps)
+        if (self.ground_course_rad is None) != (self.ground_speed_mps is None):
+            raise ValueError("give ground_course_rad and ground_speed_mps together, or neither")
+        if self.ground_course_rad is not None and self.ground_speed_mps is not None:
+            require_finite("ground_course_rad", self.ground_course_rad)
+            require_positive("ground_speed_mps", self.ground_speed_mps)
 
 
 @dataclass(frozen=True)
@@ -403,7 +442,16 @@ class SingleObstacleSupervisor:
         else:
             mode, reason = AvoidanceMode.COASTING, "edge not measured: flying the remembered disc"
         edge = _model_edge(inp, inflated, side)
-        roll = single_obstacle_roll(edge, inp.airspeed_mps, side, cfg.gains)
+        if inp.ground_course_rad is None or inp.ground_speed_mps is None:
+            roll = single_obstacle_roll(edge, inp.airspeed_mps, side, cfg.gains)
+        else:
+            # The aircraft moves along its ground course, not its nose: held from the nose,
+            # a crab toward the post (a crosswind pushing onto it) points the ground track
+            # at the inflated edge (sweep run 077: crab 25 deg = eta_d, 0.59 m).
+            crab = wrap_pi(inp.yaw_rad - inp.ground_course_rad)
+            from_course = EdgeEstimate(edge.range_m, wrap_pi(edge.bearing_rad + crab))
+            roll = single_obstacle_roll_in_wind(from_course, inp.ground_speed_mps, crab, side,
+                                                cfg.gains)
         state = replace(state, mode=mode)
         setpoint = AttitudeSetpoint(roll, cfg.cruise_pitch_rad, inp.time_s)
         return state, SupervisorOutput(mode, setpoint, reason)

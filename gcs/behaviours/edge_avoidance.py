@@ -134,7 +134,9 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 course = ahead
         inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
                               own.airspeed_mps, course, sighting,
-                              self._remembered_side(own, threat) if was_mission else None)
+                              self._remembered_side(own, threat) if was_mission else None,
+                              None if own.ground_speed_mps is None else own.course_rad,
+                              own.ground_speed_mps)
         before = self.state
         self.state, out = self.supervisor.step(self.state, inp)
         if out.setpoint is None:

@@ -46,6 +46,8 @@ class OwnState:
     course_rad: float
     airspeed_mps: float
     flight_path_rad: float
+    ground_speed_mps: float | None = None
+    """GPS ground speed; None below 2 m/s (course_rad is then the heading)."""
 
 
 class VisionAvoidance:
@@ -257,10 +259,13 @@ class VisionAvoidance:
             self._origin = GeodeticOrigin(lat, lon, 0.0)
         north, east, _ = ned_from_geodetic(self._origin, lat, lon, 0.0)
         vn, ve, _ = pos.velocity_ned_mps
-        course = math.atan2(ve, vn) if math.hypot(vn, ve) > 2.0 else att.yaw_rad
+        ground_speed = math.hypot(vn, ve)
+        moving = ground_speed > 2.0
+        course = math.atan2(ve, vn) if moving else att.yaw_rad
         gamma = math.asin(max(-1.0, min(1.0, air.climb_rate_mps / air.airspeed_mps)))
         return OwnState(inputs.time_s, north, east, pos.relative_altitude_m, att.yaw_rad,
-                    att.pitch_rad, course, air.airspeed_mps, gamma)
+                        att.pitch_rad, course, air.airspeed_mps, gamma,
+                        ground_speed if moving else None)
 
     def _feed_inertial(self, inputs: BehaviourInputs) -> None:
         tel = inputs.telemetry

@@ -8,7 +8,9 @@ autopilot of issue 20 (stall prevention, turn anticipation) and the avoidance ch
 flights on purpose, again when the SITL began to send a HEARTBEAT on every mode change as
 ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a control step,
 not at the next 1 Hz beat, so its mode manager moves on sooner), and again after the second
-round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity).
+round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity),
+and again when the single-obstacle law began to hold its edge from the ground course instead
+of the nose (session 7: in a crosswind the crab angle had added to eta_d).
 A change that moves them must say why in its commit.
 """
 
@@ -25,12 +27,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 13.303020179122804, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 5.7031058623343736,
-        "bearing_rmse_rad": 0.009546511491051778},
-    1: {"collided": False, "min_clearance_m": 13.304816482066144, "waypoints_reached": 1,
-        "avoidance_events": 1, "range_rmse_m": 5.714715563175802,
-        "bearing_rmse_rad": 0.017621564748277915},
+    0: {"collided": False, "min_clearance_m": 12.04155018410038, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 5.268860151742834,
+        "bearing_rmse_rad": 0.010573530911532196},
+    1: {"collided": False, "min_clearance_m": 12.606403391596508, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 6.382689237486108,
+        "bearing_rmse_rad": 0.015537351698913494},
 }
 
 

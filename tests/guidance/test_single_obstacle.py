@@ -22,6 +22,7 @@ from guidance.single_obstacle import (
     edge_rates,
     limit_cycle_radius_m,
     single_obstacle_roll,
+    single_obstacle_roll_in_wind,
 )
 
 V = 13.0
@@ -367,3 +368,110 @@ def test_a_post_off_the_nose_is_passed_on_the_side_away_from_it(bearing: float,
     seen = ObstacleSighting(50.0, bearing - 0.1, bearing + 0.1)
     state, _ = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, course, seen))
     assert state.side is (PassSide.RIGHT if bearing < 0.0 else PassSide.LEFT)
+
+
+def _simulate_in_wind(start: tuple[float, float, float], radius_m: float,
+                      gains: SingleObstacleGains, airspeed_mps: float,
+                      wind_ne_mps: tuple[float, float], along_ground: bool,
+                      t_end_s: float, dt_s: float = 0.02) -> np.ndarray:
+    """RK4 on the kinematics in a steady wind (ground velocity Va u(psi) + w, psi_dot =
+    g/Va tan(phi)), the law closed around the true edge: from the ground course with
+    `single_obstacle_roll_in_wind`, or from the nose with 3.11 (`single_obstacle_roll`)."""
+    wn, we = wind_ne_mps
+    side = PassSide.LEFT
+
+    def roll_of(x: np.ndarray) -> float:
+        gn, ge = airspeed_mps * math.cos(x[2]) + wn, airspeed_mps * math.sin(x[2]) + we
+        if not along_ground:
+            return single_obstacle_roll(_edge(x, radius_m, side), airspeed_mps, side, gains)
+        course = math.atan2(ge, gn)
+        crab = (x[2] - course + math.pi) % (2 * math.pi) - math.pi
+        edge = _edge(np.array([x[0], x[1], course]), radius_m, side)
+        return single_obstacle_roll_in_wind(edge, math.hypot(gn, ge), crab, side, gains)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        return np.array([airspeed_mps * math.cos(x[2]) + wn, airspeed_mps * math.sin(x[2]) + we,
+                         GRAVITY_MPS2 / airspeed_mps * math.tan(roll_of(x))])
+
+    x = np.array(start, dtype=float)
+    states = [x.copy()]
+    for _ in range(int(t_end_s / dt_s)):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt_s * k1)
+        k3 = f(x + 0.5 * dt_s * k2)
+        k4 = f(x + dt_s * k3)
+        x = x + dt_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        states.append(x.copy())
+    return np.array(states)
+
+
+def test_the_law_along_the_ground_course_keeps_the_theorems_orbit_in_a_steady_wind() -> None:
+    # Theorem 3.2.1 is geometric: held at eta_d from the ground velocity, the track circles
+    # the centre at R / cos(eta_d) whatever the wind. Held from the nose (3.11 as written),
+    # the crab angle adds to eta_d and the orbit is no circle: it dips to 0.6 of it here.
+    radius, wind = 25.0, (0.0, 4.0)
+    expected = limit_cycle_radius_m(radius, WIDE.edge_bearing_rad)
+    ground = _simulate_in_wind((-150.0, 3.0, 0.0), radius, WIDE, V, wind, True, 150.0)
+    tail = np.hypot(ground[-3000:, 0], ground[-3000:, 1])
+    assert np.max(np.abs(tail / expected - 1.0)) < 1e-3
+    nose = _simulate_in_wind((-150.0, 3.0, 0.0), radius, WIDE, V, wind, False, 150.0)
+    tail = np.hypot(nose[-3000:, 0], nose[-3000:, 1])
+    assert np.min(tail) / expected < 0.7
+
+
+@given(st.floats(1.0, 300.0), st.floats(-1.4, 1.4), st.floats(5.0, 40.0),
+       st.sampled_from([PassSide.LEFT, PassSide.RIGHT]))
+@settings(max_examples=200, deadline=None)
+def test_the_law_in_wind_without_crab_is_3_11(rho: float, eta: float, speed: float,
+                                                side: PassSide) -> None:
+    edge = EdgeEstimate(rho, eta)
+    assert single_obstacle_roll_in_wind(edge, speed, 0.0, side, WIDE) == \
+        single_obstacle_roll(edge, speed, side, WIDE)
+
+
+def _pass_in_crosswind(along_ground: bool, east_wind_mps: float, offset_m: float) -> float:
+    """Clearance (m) of a 1.5 m sphere passing a 5 m post 200 m north, flown by the
+    supervisor with the single_obstacles example's gains (eta_d 25 deg, 40 deg roll limit,
+    8 m margin) at 22.6 m/s in a steady east wind, roll lagging its command by 0.3 s:
+    sweep run 077's pass (7.8 m/s across the leg, the nose 20-25 deg off the course)."""
+    config = SupervisorConfig(
+        gains=SingleObstacleGains(k_per_s=0.6, edge_bearing_rad=math.radians(25.0),
+                                  half_fov_rad=FOV, roll_limit_rad=math.radians(40.0)),
+        engage_range_m=90.0, clearance_m=10.0, safety_margin_m=8.0, default_radius_m=5.0)
+    sup, state = SingleObstacleSupervisor(config), SupervisorState()
+    airspeed, dt, roll = 22.6, 0.02, 0.0
+    hold = -math.asin(east_wind_mps / airspeed)  # the yaw that tracks the leg north
+    x = np.array([0.0, 0.0, hold])
+    centre, gap = (200.0, offset_m), math.inf
+    for i in range(int(25.0 / dt)):
+        gn = airspeed * math.cos(x[2])
+        ge = airspeed * math.sin(x[2]) + east_wind_mps
+        course, speed = math.atan2(ge, gn), math.hypot(gn, ge)
+        inp = SupervisorInput(i * dt, x[0], x[1], x[2], airspeed, 0.0,
+                              _sighting(x, centre, 5.0), None,
+                              course if along_ground else None,
+                              speed if along_ground else None)
+        state, out = sup.step(state, inp)
+        if out.setpoint is None:
+            command = max(-0.6, min(0.6, 1.5 * (hold - x[2] - 0.01 * x[1])))
+        else:
+            command = out.setpoint.roll_rad
+        roll += (command - roll) * dt / 0.3
+        x = x + dt * np.array([gn, ge, GRAVITY_MPS2 / airspeed * math.tan(roll)])
+        gap = min(gap, math.hypot(x[0] - centre[0], x[1] - centre[1]) - 5.0 - 1.5)
+    return gap
+
+
+@pytest.mark.parametrize("east_wind_mps", [-7.8, 7.8])
+@pytest.mark.parametrize("offset_m", [-3.0, 0.0, 3.0])
+def test_a_pass_in_a_crosswind_keeps_the_margin_when_the_law_flies_the_ground_course(
+        east_wind_mps: float, offset_m: float) -> None:
+    # Held from the nose, the crab toward the post eats the margin: about 3 m of the 8
+    # (the 4 m criterion fails), as in run 077 (0.59 m).
+    assert _pass_in_crosswind(False, east_wind_mps, offset_m) < 4.0
+    assert _pass_in_crosswind(True, east_wind_mps, offset_m) > 10.0
+
+
+def test_a_ground_course_without_its_speed_is_refused() -> None:
+    with pytest.raises(ValueError, match="together"):
+        SupervisorInput(0.0, 0.0, 0.0, 0.0, 20.0, 0.0, None, None, 0.1, None)
