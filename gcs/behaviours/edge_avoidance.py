@@ -109,14 +109,19 @@ class SingleObstacleBehaviour(VisionAvoidance):
         gate = self._threat_range_m(own)
         if abs(cfg.engage_range_m - gate) > 1.0:
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
+        held_side: PassSide | None = None
         if self.state.mode is not AvoidanceMode.MISSION:
             other = self._other_threat(own, tracks)
             if other is not None:
                 # The held post no longer stands on the way flown, another does: answer
-                # that one as a new take-command (its own side), not the held one until
-                # it is passed and the other is too close to turn from (sweep run 036:
-                # the second post of a pair, 30 m beyond the first on the side it was
-                # passed on, taken on at 30 m when the first was handed back).
+                # that one as a new take-command, not the held one until it is passed and
+                # the other is too close to turn from (sweep run 036: the second post of a
+                # pair, 30 m beyond the first on the side it was passed on, taken on at
+                # 30 m when the first was handed back). It is passed on the held post's
+                # side: the other side threads between the two (sweep run 025, the law
+                # flown on the ground course: the smaller turn passed the second post on
+                # its right, toward the first, which was then passed at 3.5 m).
+                held_side = self.state.side
                 self.state = SupervisorState()
                 sighting, course, threat = self._sighting(other), own.course_rad, other
         was_mission = self.state.mode is AvoidanceMode.MISSION
@@ -134,7 +139,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 course = ahead
         inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
                               own.airspeed_mps, course, sighting,
-                              self._remembered_side(own, threat) if was_mission else None,
+                              (held_side or self._remembered_side(own, threat))
+                              if was_mission else None,
                               None if own.ground_speed_mps is None else own.course_rad,
                               own.ground_speed_mps)
         before = self.state

@@ -372,3 +372,34 @@ def test_the_held_post_is_kept_while_the_way_flown_still_runs_into_it() -> None:
     behaviour._decide(own, [second])
     st = behaviour.state
     assert math.hypot(st.obstacle_north_m - 241.0, st.obstacle_east_m - 502.0) < 1.0
+
+
+def _post_track(track_id: int, time_s: float, range_m: float, bearing_deg: float
+                ) -> TrackedObstacle:
+    width = 2.0 * math.asin(5.0 / range_m)
+    bearing = math.radians(bearing_deg)
+    patch = FrameObstacle(time_s - 0.2, bearing - 0.5 * width, bearing + 0.5 * width, -0.1, 0.3,
+                          False, False, False, False, 40.0, 900)
+    return TrackedObstacle(track_id, time_s, range_m, bearing, 5.0, 2.0, time_s - 0.2, patch,
+                           math.inf, -math.inf, 0.01)
+
+
+def test_a_second_post_taken_on_while_passing_the_first_is_passed_on_the_same_side() -> None:
+    # Sweep run 025 at 93.6 s (behaviour frame), the law flown on the ground course: the
+    # first post of a pair (disc 246 N 12 E) held on its left at 27 m/s, the second
+    # (275 N -3 E), 31 m beyond it and 14 m west, on the course 80 m ahead, 5 deg left of
+    # the nose. The smaller turn passed it on its right, between the two posts, and the
+    # first was then passed at 3.5 m; kept on the first's side, the pair is gone round.
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour.state = SupervisorState(AvoidanceMode.AVOIDING, PassSide.LEFT, 246.0, 11.7,
+                                      5.0, 93.5)
+    behaviour._latched_course = math.radians(0.0)
+    own = OwnState(93.62, 198.9, -27.4, 40.0, math.radians(23.0), 0.1, math.radians(25.3),
+                   27.1, 0.0, 29.0)
+    first, second = _post_track(18, 93.62, 61.2, 16.6), _post_track(15, 93.62, 80.2, -5.0)
+    setpoint, reason = behaviour._decide(own, [first, second])
+    st = behaviour.state
+    assert setpoint is not None, reason
+    assert math.hypot(st.obstacle_north_m - 275.2, st.obstacle_east_m + 2.6) < 3.0
+    assert st.side is PassSide.LEFT and setpoint.roll_rad < 0.0
