@@ -177,15 +177,19 @@ def test_sweep_command_flies_runs_on_dask_and_prints_json(tmp_path: Path) -> Non
             assert (folder / name).is_file()
 
 
-CI_RUNS = (1, 2, 9, 14, 25, 39)
+CI_RUNS = (1, 9, 14, 25, 27, 39)
 """Runs of the default randomisation (base seed 0) that collided or came within 0.1 m in
 the benches of issue 16: run 009 flew into a post seen only at the image border after the
-corner at waypoint 1, run 002 passed 0.03 m from one; run 014 into a post after the first
+corner at waypoint 1; run 014 into a post after the first
 corner lined up with the post 500 m beyond it (one track held both); run 001 into the post
 after the last corner, tracked on the nose's direction while it slipped 20 deg off the
 course; run 025 into the second post of a pair (8.6 s); run 039 into a post after the
-first corner, passed on the side 36 deg of turn away in a crosswind (38.6 s). Flown again
-on every CI run."""
+first corner, passed on the side 36 deg of turn away in a crosswind (38.6 s); run 027
+passed a post at 3.26 m (34.2 s) with the law held from the nose in a crosswind (8.85 m
+from the ground course, session 7; it replaces run 002, 0.03 m in the first bench, above
+10 m since). Session 7's worst run, 077 (0.59 m, the same cause), is not here: its pass
+is at 99.6 s, beyond these 60 s flights (tests/guidance/test_single_obstacle.py flies its
+crosswind pass). Flown again on every CI run."""
 
 
 @pytest.mark.slow
