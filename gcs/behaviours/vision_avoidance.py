@@ -29,6 +29,9 @@ from vision.frames import euler_from_quaternion, wrap_pi
 from vision.geodesy import GeodeticOrigin, ned_from_geodetic
 from vision.messages import InertialSample
 
+# Below this GPS ground speed the course is taken to be the heading.
+_MOVING_MPS = 2.0
+
 ESTIMATE_COLUMNS = 6
 """Columns of `VisionAvoidance.estimate_log` (and of a report's "estimates")."""
 
@@ -48,6 +51,15 @@ class OwnState:
     flight_path_rad: float
     ground_velocity_ne_mps: tuple[float, float] | None = None
     """GPS ground velocity (north, east), None where not known."""
+
+    @property
+    def ground_speed_mps(self) -> float | None:
+        """GPS ground speed; None where not known or below 2 m/s (course_rad is then the
+        heading)."""
+        if self.ground_velocity_ne_mps is None:
+            return None
+        speed = math.hypot(*self.ground_velocity_ne_mps)
+        return speed if speed > _MOVING_MPS else None
 
 
 class VisionAvoidance:
@@ -259,10 +271,10 @@ class VisionAvoidance:
             self._origin = GeodeticOrigin(lat, lon, 0.0)
         north, east, _ = ned_from_geodetic(self._origin, lat, lon, 0.0)
         vn, ve, _ = pos.velocity_ned_mps
-        course = math.atan2(ve, vn) if math.hypot(vn, ve) > 2.0 else att.yaw_rad
+        course = math.atan2(ve, vn) if math.hypot(vn, ve) > _MOVING_MPS else att.yaw_rad
         gamma = math.asin(max(-1.0, min(1.0, air.climb_rate_mps / air.airspeed_mps)))
         return OwnState(inputs.time_s, north, east, pos.relative_altitude_m, att.yaw_rad,
-                    att.pitch_rad, course, air.airspeed_mps, gamma, (vn, ve))
+                        att.pitch_rad, course, air.airspeed_mps, gamma, (vn, ve))
 
     def _feed_inertial(self, inputs: BehaviourInputs) -> None:
         tel = inputs.telemetry
