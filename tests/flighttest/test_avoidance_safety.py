@@ -395,8 +395,9 @@ def test_a_second_post_taken_on_while_passing_the_first_is_passed_on_the_same_si
     behaviour.state = SupervisorState(AvoidanceMode.AVOIDING, PassSide.LEFT, 246.0, 11.7,
                                       5.0, 93.5)
     behaviour._latched_course = math.radians(0.0)
-    own = OwnState(93.62, 198.9, -27.4, 40.0, math.radians(23.0), 0.1, math.radians(25.3),
-                   27.1, 0.0, 29.0)
+    course = math.radians(25.3)
+    own = OwnState(93.62, 198.9, -27.4, 40.0, math.radians(23.0), 0.1, course, 27.1, 0.0,
+                   (29.0 * math.cos(course), 29.0 * math.sin(course)))
     first, second = _post_track(18, 93.62, 61.2, 16.6), _post_track(15, 93.62, 80.2, -5.0)
     setpoint, reason = behaviour._decide(own, [first, second])
     st = behaviour.state
