@@ -235,6 +235,18 @@ def test_the_floor_descent_never_trips_a_look_ahead_floor(altitude_m: float, air
     assert floor_flight_path_rad(floor_m - 3.0, floor_m, 2.0, 22.0) == 0.0
 
 
+def _floor_descent_flown_m(altitude_m: float, target_m: float, floor_m: float, tau_s: float,
+                          airspeed_mps: float, dive_rad: float, ground_mps: float) -> float:
+    """The ground distance flown down to `target_m` by Euler integration of the floor law's
+    descent: the sink from the airspeed, the distance from the ground speed."""
+    h, x, dt = altitude_m, 0.0, 0.002
+    while h > target_m:
+        gamma = max(-dive_rad, floor_flight_path_rad(h, floor_m, tau_s, airspeed_mps))
+        h += airspeed_mps * math.sin(gamma) * dt
+        x += ground_mps * dt
+    return x
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.floats(20.0, 80.0), st.floats(0.05, 0.95), st.floats(15.0, 30.0),
        st.floats(math.radians(5.0), math.radians(20.0)))
@@ -242,11 +254,8 @@ def test_descent_distance_is_the_distance_the_floor_descent_flies(
         altitude_m: float, fraction: float, airspeed_mps: float, dive_rad: float) -> None:
     floor_m, tau = 15.0, 3.0
     target_m = floor_m + 0.2 + fraction * (altitude_m - floor_m - 0.2)
-    h, x, dt = altitude_m, 0.0, 0.002
-    while h > target_m:
-        gamma = max(-dive_rad, floor_flight_path_rad(h, floor_m, tau, airspeed_mps))
-        h += airspeed_mps * math.sin(gamma) * dt
-        x += airspeed_mps * dt
+    x = _floor_descent_flown_m(altitude_m, target_m, floor_m, tau, airspeed_mps, dive_rad,
+                               airspeed_mps)
     assert descent_distance_m(altitude_m, target_m, floor_m, tau, airspeed_mps,
                               dive_rad) == pytest.approx(x, rel=1e-2, abs=0.2)
     assert descent_distance_m(altitude_m, altitude_m + 1.0, floor_m, tau, airspeed_mps,
@@ -266,11 +275,8 @@ def test_descent_distance_in_a_wind_is_the_ground_distance_the_floor_descent_fli
     floor_m, tau, dive_rad = 15.0, 4.0, math.radians(14.0)
     ground_mps = airspeed_mps + tailwind_mps
     target_m = floor_m + 0.2 + fraction * (altitude_m - floor_m - 0.2)
-    h, x, dt = altitude_m, 0.0, 0.002
-    while h > target_m:
-        gamma = max(-dive_rad, floor_flight_path_rad(h, floor_m, tau, airspeed_mps))
-        h += airspeed_mps * math.sin(gamma) * dt
-        x += ground_mps * dt
+    x = _floor_descent_flown_m(altitude_m, target_m, floor_m, tau, airspeed_mps, dive_rad,
+                               ground_mps)
     flown = descent_distance_m(altitude_m, target_m, floor_m, tau, airspeed_mps, dive_rad,
                                ground_speed_mps=ground_mps)
     assert flown == pytest.approx(x, rel=1e-2, abs=0.2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -26,6 +27,16 @@ from guidance.single_obstacle import (
 )
 
 V = 13.0
+
+
+def _rk4_step(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
+              dt_s: float) -> np.ndarray:
+    """One classical Runge-Kutta step of x_dot = f(x)."""
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt_s * k1)
+    k3 = f(x + 0.5 * dt_s * k2)
+    k4 = f(x + dt_s * k3)
+    return x + dt_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def _edge(state: np.ndarray, radius_m: float, side: PassSide) -> EdgeEstimate:
@@ -56,11 +67,7 @@ def _simulate(
     states, edges, rolls = [x.copy()], [_edge(x, radius_m, side)], []
     for _ in range(int(t_end_s / dt_s)):
         rolls.append(single_obstacle_roll(_edge(x, radius_m, side), V, side, gains))
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt_s * k1)
-        k3 = f(x + 0.5 * dt_s * k2)
-        k4 = f(x + dt_s * k3)
-        x = x + dt_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = _rk4_step(f, x, dt_s)
         states.append(x.copy())
         edges.append(_edge(x, radius_m, side))
     return np.array(states), edges, rolls
@@ -396,11 +403,7 @@ def _simulate_in_wind(start: tuple[float, float, float], radius_m: float,
     x = np.array(start, dtype=float)
     states = [x.copy()]
     for _ in range(int(t_end_s / dt_s)):
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt_s * k1)
-        k3 = f(x + 0.5 * dt_s * k2)
-        k4 = f(x + dt_s * k3)
-        x = x + dt_s / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = _rk4_step(f, x, dt_s)
         states.append(x.copy())
     return np.array(states)
 
