@@ -220,11 +220,16 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         # In the floor law's tail, 4-5 m/s faster than before the dive (GUIDED's energy
         # hold), the aircraft flew 2-4 deg above the command for seconds (sweep runs 050,
         # 016) under the proportional feedback alone: the error is integrated too, but only
-        # while small (not the pitch-over) and only into a pitch-down, which errors the other
-        # way unwind. The integral of session 6, both ways, wound up nose-up in the dive's
-        # overshoot and climbed toward the deck as it unwound (runs 006, 017, 019).
+        # while small (not the pitch-over) and only into a pitch-down, dropped as soon as the
+        # flight path is below the command. The integral of session 6, both ways, wound up
+        # nose-up in the dive's overshoot and climbed toward the deck as it unwound (runs 006,
+        # 017, 019); unwound at its own rate, a pitch-down wound up in a gust flew the
+        # aircraft under the command after it until the floor tripped 20 m up and the mission
+        # climbed into the deck's bottom (runs 090, 061: 0.63 and 0.76 m).
         error = self._gamma_cmd - own.flight_path_rad
-        if abs(error) <= FP_BAND_RAD:
+        if error > 0.0:
+            self._fp_integral = 0.0
+        elif error >= -FP_BAND_RAD:
             bound = FP_I_LIMIT_RAD / FP_KI_PER_S
             self._fp_integral = min(max(self._fp_integral + error * self._dt_s, -bound), 0.0)
         pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * error \

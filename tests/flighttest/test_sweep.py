@@ -209,14 +209,15 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
 
 
 
-UNDERPASS_CI_RUNS = (21, 50)
-"""Worst runs of the overpass variants (base seed 0) found by the session-6 100-run bench
-(docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 7)"): run 050
-(1.51 m, the lowest of the 100: begun for the still-air airspeed and flown 2-4 deg above the
-floor law's command in its tail, 4.5 m/s faster after the dive) and run 021 (2.14 m; with the
-dive begun earlier, a gust in the tail tripped the daemon's floor, which handed back to a
-mission that climbed into the deck's bottom, until the floor's prediction from the sink flown
-levelled the dive). Both must succeed."""
+UNDERPASS_CI_RUNS = (21, 90)
+"""Worst runs of the overpass variants (base seed 0) found by the 100-run benches
+(docs/avoidance-laws.md, "The underpass under variation (2026-12-21, session 7)"): run 021
+(2.14 m in session 6; with the dive begun earlier, a gust in the tail tripped the daemon's
+floor, which handed back to a mission that climbed into the deck's bottom, until the floor's
+prediction from the sink flown levelled the dive) and run 090 (0.63 m with session 7's first
+law: the dive's pitch-down integral, wound up in a gust, flew the aircraft under the command
+after it until the floor tripped 20 m up; the integral is now dropped once the flight path is
+below the command). Both must succeed."""
 
 
 @pytest.mark.slow

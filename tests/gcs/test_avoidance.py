@@ -726,6 +726,41 @@ def test_avoid_3d_integrates_the_flight_path_flown_above_the_command_in_the_dive
     assert pitches[1] - pitches[-1] == pytest.approx(FP_I_LIMIT_RAD, abs=math.radians(0.3))
 
 
+def test_avoid_3d_drops_the_dive_s_integral_once_the_flight_path_is_below_the_command() -> None:
+    # Underpass sweep runs 090 and 061: a gust held the flight path above the command long
+    # enough to wind the pitch-down integral to its bound; after it the stored pitch-down,
+    # unwound at its own slow rate, flew the aircraft 2 deg below the command, the floor
+    # tripped 20 m up, and the mission climbed into the deck's bottom (0.63 and 0.76 m).
+    # The integral only removes a flight path held above the command: below it, it is gone.
+    from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
+    from gcs.behaviours.vision_avoidance import OwnState
+
+    b = _ranged_deck_behaviour(bottom_m=30.0, top_m=70.0)
+    assert isinstance(b, Avoid3DBehaviour)
+    b.safety_floor(15.0, 2.0)
+
+    def above(k: int) -> OwnState:
+        return OwnState(1.3 + 0.04 * k, 330.0, 0.0, 26.0, 0.0, math.radians(3.0), 0.0, 29.0,
+                        math.radians(-1.0))
+
+    pitches = []
+    for k in range(150):
+        setpoint, _ = b._decide(above(k), [])
+        assert setpoint is not None
+        pitches.append(setpoint.pitch_rad)
+    assert b._fp_integral < 0.0 and b._gamma_cmd is not None
+    below = OwnState(1.3 + 0.04 * 150, 330.0, 0.0, 26.0, 0.0, math.radians(3.0), 0.0, 29.0,
+                     b._gamma_cmd - math.radians(0.5))
+    _, reason = b._decide(below, [])
+    assert reason.startswith("committed under the overhead")
+    assert b._fp_integral == 0.0
+    # Above the command again, the integral starts from nothing, not from its bound.
+    setpoint, _ = b._decide(above(151), [])
+    assert setpoint is not None
+    assert setpoint.pitch_rad == pytest.approx(pitches[1], abs=math.radians(0.3))
+    assert setpoint.pitch_rad - pitches[-1] > math.radians(2.5)
+
+
 def test_avoid_3d_levels_the_dive_when_the_floor_would_trip_on_the_sink_flown() -> None:
     # Underpass: a gust in the floor law's tail flew 5.3 deg of sink at 27.7 m/s, 19.8 m up
     # (the command was 2 deg): the floor's prediction 19.8 - 2 x 2.6 m fell under 15 m, the
