@@ -55,10 +55,6 @@ response."""
 DIVE_REACT_S = 2.5
 """Margin over the expected descent of the range a dive begins at: the pitch loop's response
 and the flight path's lag behind the command in the floor law's tail."""
-DIVE_PASS_M = 0.0
-"""Depth under the level vertical_margin_m below the deck's bottom that the dive is expected to
-have reached by the deck's face (that level: vertical_margin_m less the half span of
-clearance, 4.5 m for 6 m and a 1.5 m half span)."""
 DIVE_DEEPER_M = 1.0
 """Depth of the dive's target under that level: the altitude loop closes on the level at a
 finite rate instead of slowing to nothing on it (`_dive_target_m`)."""
@@ -176,7 +172,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         self._gamma_cmd: float | None = None
         self._committed = False
         self._fp_integral = 0.0
-        self._dt_s = 0.04
         defaults = SafetyConfig()
         self.floor_m = defaults.min_altitude_m
         self.floor_lookahead_s = defaults.lookahead_s
@@ -193,7 +188,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         return floor_flight_path_rad(own.altitude_m, self.floor_m + FLOOR_MARGIN_M,
                                      self.floor_lookahead_s + FLOOR_LAG_S, own.airspeed_mps)
 
-    def _fly_under(self, own: OwnState) -> tuple[AttitudeSetpoint | None, str]:
+    def _fly_under(self, own: OwnState, dt_s: float) -> tuple[AttitudeSetpoint | None, str]:
         """The dive under the deck: to its target (`_dive_target_m`) on altitude feedback
         (both ways: the pull-out of the dive leaves the aircraft climbing), no steeper than
         the dive limit and the floor's law (`floor_flight_path_rad`), levelled when the
@@ -231,7 +226,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             self._fp_integral = 0.0
         elif error >= -FP_BAND_RAD:
             bound = FP_I_LIMIT_RAD / FP_KI_PER_S
-            self._fp_integral = min(max(self._fp_integral + error * self._dt_s, -bound), 0.0)
+            self._fp_integral = min(max(self._fp_integral + error * dt_s, -bound), 0.0)
         pitch = self._gamma_cmd + self._trim_alpha(own) + FLIGHT_PATH_GAIN * error \
             + FP_KI_PER_S * self._fp_integral
         # The course of the deck's axis (the leg, or the waypoint ahead), not wings level:
@@ -268,15 +263,15 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
 
         expected=False, whether a dive can still make it: in still air at the present
         airspeed, to 0.5 m above vertical_margin_m under the deck's bottom, plus
-        DECK_REACT_S. expected=True, where the dive must begin: to DIVE_PASS_M under that
-        level, over the ground at the dive's speed (`dive_airspeed_mps` at the pass height
-        plus the wind along the deck's axis), plus DIVE_REACT_S. A dive is begun on the
+        DECK_REACT_S. expected=True, where the dive must begin: to that level itself, over
+        the ground at the dive's speed (`dive_airspeed_mps` at the pass height plus the wind
+        along the deck's axis), plus DIVE_REACT_S. A dive is begun on the
         second and given up only on the first: with the deck too tall to climb over, a dive
         begun late still passes lower than none."""
         if self.deck is None:
             return 0.0
         level = self.deck.bottom_m - self.gains["vertical_margin_m"]
-        target = level - DIVE_PASS_M if expected else level + 0.5
+        target = level if expected else level + 0.5
         floor = self.floor_m + FLOOR_MARGIN_M
         if target >= own.altitude_m:
             return 0.0
@@ -421,7 +416,6 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
         dt = 0.04 if self._last_time_s is None else min(max(own.time_s - self._last_time_s,
                                                             0.01), 0.2)
         self._last_time_s = own.time_s
-        self._dt_s = dt
         deck_range = self._deck_range_m(own)
         if (self.deck is not None and deck_range is not None
                 and deck_range > -own.airspeed_mps * self.gains["hold_s"]
@@ -431,7 +425,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             # Committed to the dive under the deck: close in, its margin band blocks every
             # line, and the seed's no-gap fallback (climb) would fly into it; from below its
             # bottom within 3 s no climb clears its top either.
-            return self._fly_under(own)
+            return self._fly_under(own, dt)
         if (self._committed and self.deck is not None and deck_range is not None
                 and deck_range > 0.0 and own.altitude_m < self.deck.top_m
                 and math.isfinite(self._descent_needed_m(own))):
@@ -441,7 +435,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             # than the range left, and the climb from half-way down clears no top either:
             # overpass run 016 turned away at 40 deg bank, lost the deck, and flew back
             # into its face with the mission.
-            return self._fly_under(own)
+            return self._fly_under(own, dt)
         plane = self.gains.plane
         engage = self._deck_engage_m(own)
         if engage > plane.safe_distance_m:
@@ -470,7 +464,7 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
             # Eq 3.26 steers onto the ray of a scan line 2.5 deg apart from the next, not
             # to an altitude: its dives pulled up halfway as the chosen line changed and
             # reached the height under the deck only past its face (overpass run 000).
-            return self._fly_under(own)
+            return self._fly_under(own, dt)
         # Eq 3.26 is a pitch *rate*: integrate it into a commanded flight-path angle that
         # persists between ticks (integrating from the measured angle each tick would
         # leave the command within rate x dt of the aircraft and never get there).
