@@ -8,7 +8,8 @@ Each probe starts a `sitl run` vehicle (kinematic, real time, UDP loopback, no l
   nothing to the third party, and handed the real vehicle back to AUTO at its stop.
 * pause  -- SIGSTOP the commanding daemon for --pause-s, SIGCONT. Figures from its tlog: the
   setpoints sent in the 0.1 s after the pause and the vehicle time their state is from. Pass:
-  no burst (<= 4) and the first one is from after the pause.
+  no burst (<= 4), and the first one computed after the pause is from after it (a stop that
+  lands mid-computation lets one setpoint of before it out first).
 * linkcut -- a relay between the two drops everything for --cut-s. Figure: seconds from the
   relay carrying traffic again to the daemon's `link_back`. Pass: under 3 s.
 * flood  -- bench/flood_memory.py for --flood-s. Figures: RSS growth over each half, the
@@ -192,11 +193,18 @@ def probe_pause(workdir: Path, pause_s: float) -> dict[str, Any]:
     setpoints = [(r.timestamp_s, r.msg.time_boot_ms) for r in read_tlog(daemon.tlog)
                  if r.direction == "sent" and r.msg.get_type() == "SET_ATTITUDE_TARGET"]
     gap_s, index = max((b[0] - a[0], i) for i, (a, b) in enumerate(itertools.pairwise(setpoints)))
-    resumed_s, first_ms = setpoints[index + 1]
-    burst = [ms for t, ms in setpoints[index + 1:] if t - resumed_s < 0.1]
-    jump_s = (first_ms - setpoints[index][1]) / 1000.0
-    return {"passed": len(burst) <= 4 and jump_s > 0.8 * pause_s,
-            "setpoint_gap_s": round(gap_s, 3), "setpoints_in_0_1_s_after": len(burst),
+    before_ms = setpoints[index][1]
+    after = setpoints[index + 1:]
+    # The one setpoint a stop can catch half computed goes out after the pause (the test
+    # tests/gcs/test_faults.py judges the same way).
+    in_flight = list(itertools.takewhile(
+        lambda s: s[1] - before_ms < 0.8 * pause_s * 1000.0, after))[:2]
+    resumed_s, first_ms = after[min(len(in_flight), len(after) - 1)]
+    burst = [ms for t, ms in after[len(in_flight):] if t - resumed_s < 0.1] or [first_ms]
+    jump_s = (first_ms - before_ms) / 1000.0
+    return {"passed": len(in_flight) <= 1 and len(burst) <= 4 and jump_s > 0.8 * pause_s,
+            "setpoint_gap_s": round(gap_s, 3), "setpoints_in_flight_at_the_stop": len(in_flight),
+            "setpoints_in_0_1_s_after": len(burst),
             "first_setpoint_state_after_pause_s": round(jump_s, 3),
             "burst_state_span_s": round((max(burst) - min(burst)) / 1000.0, 3)}
 

@@ -93,10 +93,17 @@ def test_paused_daemon_resumes_with_fresh_setpoints_not_a_stale_burst(tmp_path: 
     gap_s, index = max(gaps)
     assert gap_s > 0.8 * PAUSE_S, f"no pause in the setpoints: largest gap {gap_s:.2f} s"
     before_ms = setpoints[index][1]
-    resumed_s, first_ms = setpoints[index + 1]
-    # The first setpoint after the pause carries state of after the pause, not of before it.
+    after = setpoints[index + 1:]
+    # A stop that lands while the daemon computes a setpoint (between reading an ATTITUDE and
+    # sending its answer) sends that one setpoint after the pause: it was computed from the
+    # newest state there was. One such, then setpoints of after the pause, not of before it.
+    in_flight = list(itertools.takewhile(
+        lambda s: s[1] - before_ms < 0.8 * PAUSE_S * 1000.0, after))
+    assert len(in_flight) <= 1, (before_ms, [ms for _, ms in after[:6]])
+    assert len(after) > len(in_flight), "no setpoint after the pause"
+    resumed_s, first_ms = after[len(in_flight)]
     assert first_ms - before_ms > 0.8 * PAUSE_S * 1000.0, (before_ms, first_ms)
-    burst = [ms for t, ms in setpoints[index + 1:] if t - resumed_s < 0.1]
+    burst = [ms for t, ms in after[len(in_flight):] if t - resumed_s < 0.1]
     assert len(burst) <= 4, f"{len(burst)} setpoints in 0.1 s after the pause"
     assert max(burst) - min(burst) <= 200
 
