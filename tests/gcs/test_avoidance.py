@@ -486,6 +486,95 @@ def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
     assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0
 
 
+def _fly_at_posts(tracker: ObstacleTracker, posts: list[tuple[float, float]], seconds: float,
+                  noise_px: float = 0.0, seed: int = 0, speed_mps: float = 22.0,
+                  seen_until_s: tuple[float, ...] = ()) -> float:
+    """A straight flight north at `speed_mps` toward posts of 5 m at (north, east), a frame
+    every 0.08 s captured 0.33 s before it arrives; posts whose patches overlap in the image
+    segment as one patch (their union). Width noise: `noise_px` Gaussian on each edge.
+    seen_until_s: per post, the capture time after which it is no longer seen (default
+    never). Returns the aircraft's north at the end."""
+    spec = tracker.spec
+    rng = np.random.default_rng(seed)
+    pixel = 1.0 / spec.focal_px
+    steps = round(seconds / 0.02)
+    for k in range(steps + 1):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, speed_mps, 0.0))
+        if k % 4 or t < 0.4:
+            continue
+        capture = t - 0.33
+        spans = []
+        for i, (north, east) in enumerate(posts):
+            if i < len(seen_until_s) and capture > seen_until_s[i]:
+                continue
+            dn = north - speed_mps * capture
+            rho, bearing = math.hypot(dn, east), math.atan2(east, dn)
+            half = math.asin(5.0 / rho)
+            spans.append([bearing - half + rng.normal(0.0, noise_px) * pixel,
+                          bearing + half + rng.normal(0.0, noise_px) * pixel])
+        patches: list[list[float]] = []
+        for left, right in sorted(spans):
+            if patches and left <= patches[-1][1]:
+                patches[-1][1] = max(patches[-1][1], right)
+            else:
+                patches.append([left, right])
+        tracker.add_frame([FrameObstacle(capture, left, right, -0.3, 0.5, False, False, True,
+                                         True, 40.0, round(2e4 * (right - left)))
+                           for left, right in patches])
+    return speed_mps * 0.02 * steps
+
+
+def test_posts_in_line_segmented_as_one_patch_are_tracked_as_one_wide_obstacle() -> None:
+    # Sweep run 034 (two_obstacles): three posts nearly in line were one patch whose width,
+    # read as one 5 m post's, put them 144 m away for 262 m; the track's range then shrank
+    # slower than the aircraft closed, and its phantom was handed back as passed 100 m
+    # short of the first post. The sizes' looming against the distance closed shows a wider
+    # obstacle; the track is started again with a radius it is at least.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    posts = [(290.0, 8.0), (315.0, 16.0)]
+    errors = {}
+    for ratio in (None, 1.3):
+        tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, union_radius_ratio=ratio),
+                                  spec)
+        north = _fly_at_posts(tracker, posts, 6.0)
+        tracks = tracker.tracks()
+        assert len(tracks) == 1
+        errors[ratio] = tracks[0].range_m - math.hypot(posts[0][0] - north, posts[0][1])
+        if ratio is None:
+            assert tracks[0].radius_m == 5.0 and "track_widened" not in tracker.outcomes
+        else:
+            assert tracks[0].radius_m > 6.5 and tracker.outcomes["track_widened"] >= 1
+    assert errors[None] < -40.0  # the union read as one post: far too near
+    assert abs(errors[1.3]) < 0.5 * abs(errors[None])
+    assert errors[1.3] < 15.0  # never placed much beyond the nearer post
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_lone_post_under_width_noise_is_never_widened(seed: int) -> None:
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    _fly_at_posts(tracker, [(200.0, 6.0 * (seed - 3))], 7.0, noise_px=0.7, seed=seed)
+    assert "track_widened" not in tracker.outcomes
+    assert [t.radius_m for t in tracker.tracks()] == [5.0]
+
+
+def test_a_post_resolved_out_of_a_widened_track_gets_its_own_track() -> None:
+    # Closing, the posts of a group separate in the image (turning past them, in run 034);
+    # here the far one stops being seen. The nearer one's patch, one post wide, must not
+    # be read as the group's (it would put the post too far away).
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    posts = [(290.0, 8.0), (315.0, 16.0)]
+    _fly_at_posts(tracker, posts, 6.0)
+    assert tracker.outcomes.get("track_widened", 0) >= 1
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0), spec)
+    north = _fly_at_posts(tracker, posts, 9.0, seen_until_s=(math.inf, 6.0))
+    near = math.hypot(posts[0][0] - north, posts[0][1])
+    five = [t for t in tracker.tracks() if t.radius_m == 5.0]
+    assert five and min(abs(t.range_m - near) for t in five) < 10.0
+
+
 def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
                     speed_mps: float = 22.0) -> list[tuple[float, float, float, float, float]]:
     """(time, heading, roll, range, bearing) every 0.02 s of a flight north toward a post on
