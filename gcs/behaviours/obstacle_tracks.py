@@ -184,9 +184,11 @@ class TrackerConfig:
     (docs/avoidance-laws.md, session 6) they keep sweep run 022's post tracked (2.76 ->
     4.09 m) but move other marginal passes by tenths of a metre, one of them under 4 m.
     union_radius_ratio: a track whose looming fit (module docstring) puts the radius above
-    this many times its own at looming_sigmas standard errors, over at least looming_min_closed_m of
-    closing within looming_window_s, is started again with the fitted radius (at most
+    this many times its own at looming_sigmas standard errors, its slope 1/R known to
+    looming_max_relative_std, over at least looming_min_closed_m of closing within
+    looming_window_s, is started again with that lower bound as its radius (at most
     union_max_ratio times object_radius_m); None: never (the seed's known radius only).
+    Only sizes captured while the roll rate is under looming_max_roll_rate_rps are fitted.
     cut_wide_is_post: a patch wider than tall but cut at the top or bottom may be a post
     (`FrameObstacle.upright`). False where a deck crosses the path (``avoid_3d``): banked, the
     image's corners cut the deck's tilted band at the top or bottom, and its 30-60 deg of
@@ -207,12 +209,15 @@ class TrackerConfig:
     looming_window_s: float = 5.0
     looming_min_closed_m: float = 30.0
     looming_sigmas: float = 2.0
+    looming_max_relative_std: float = 0.2
+    looming_max_roll_rate_rps: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
                      "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s",
                      "union_radius_ratio", "union_max_ratio", "looming_window_s",
-                     "looming_min_closed_m", "looming_sigmas"):
+                     "looming_min_closed_m", "looming_sigmas", "looming_max_relative_std",
+                     "looming_max_roll_rate_rps"):
             value = getattr(self, name)
             if value is None and name in ("out_of_view_drop_s", "edge_after_s",
                                           "union_radius_ratio"):
@@ -486,9 +491,22 @@ class ObstacleTracker:
         self._count("track_started")
         return track
 
+    def _roll_rate_at(self, time_s: float) -> float:
+        """|d roll / dt| (rad/s) over the samples 0.1 s either side of `time_s` (inf without)."""
+        near = [s for s in self._samples if abs(s.time_s - time_s) <= 0.1]
+        if len(near) < 2 or near[-1].time_s <= near[0].time_s:
+            return math.inf
+        return abs(near[-1].roll_rad - near[0].roll_rad) / (near[-1].time_s - near[0].time_s)
+
     def _record_size(self, track: _Track, z: BearingMeasurement) -> None:
         own = self._own_at(z.capture_time_s)
         if own is None or z.size_rad is None or z.size_std_rad is None:
+            return
+        if self._roll_rate_at(z.capture_time_s) > self.config.looming_max_roll_rate_rps:
+            # Rolling, the attitude the pixels are de-rolled with is off by the roll rate
+            # times the timing error, which tilts a tall post's band and widens its patch:
+            # single_obstacles run 011, rolling out of a corner, saw a lone post 0.6-2.4 deg
+            # wider than it was, growing slower than it closed, and widened it.
             return
         north, east, heading = own
         track.sizes.append((z.capture_time_s, z.size_rad, z.size_std_rad, north, east,
@@ -507,7 +525,11 @@ class ObstacleTracker:
                    for t, size, std, n, e, _ in track.sizes
                    if t >= t_new - self.config.looming_window_s]
         fit = fit_looming(samples)
+        # The bound alone is not enough: far away a few metres closed say little, and a
+        # slope near zero with a wide error passes it by chance (single_obstacles run 011, a
+        # lone post at 190 m widened to 7.6 m and placed 57 m too far: 3.57 m of clearance).
         if (fit is None or fit.closed_span_m < self.config.looming_min_closed_m
+                or fit.inverse_radius_std > self.config.looming_max_relative_std / fit.radius_m
                 or fit.radius_lower_m(self.config.looming_sigmas) < ratio * track.radius_m):
             return
         # The bound, not the fit: a radius too large reads a range too long (a post nearer

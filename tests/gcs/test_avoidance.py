@@ -550,6 +550,14 @@ def test_posts_in_line_segmented_as_one_patch_are_tracked_as_one_wide_obstacle()
     assert errors[1.3] < 15.0  # never placed much beyond the nearer post
 
 
+@pytest.mark.parametrize("bad", [{"union_radius_ratio": 1.0}, {"union_radius_ratio": 5.0},
+                                 {"union_radius_ratio": math.nan}, {"looming_sigmas": 0.0},
+                                 {"looming_window_s": -1.0}, {"looming_min_closed_m": math.inf}])
+def test_tracker_config_refuses_a_looming_check_that_cannot_work(bad: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match="TrackerConfig"):
+        TrackerConfig(**bad)  # type: ignore[arg-type]
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_a_lone_post_under_width_noise_is_never_widened(seed: int) -> None:
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
