@@ -65,6 +65,7 @@ from gcs.behaviours import create_behaviour
 from gcs.config_schema import GcsConfig
 from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput
 from gcs.progress import progress_bar
+from guidance.wind_turns import ground_speed_on_course_mps
 from sitl.scenario import WindConfig
 
 
@@ -289,14 +290,29 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
 
 
 def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int:
-    """How many waypoints the mission reaches within duration_s, flown at its airspeed."""
+    """How many waypoints the mission reaches within duration_s: each leg flown at its
+    ground speed, the airspeed in the scenario's steady wind (the wind triangle,
+    `guidance.wind_turns.ground_speed_on_course_mps`; gusts average out). A leg into a
+    headwind at least as strong as the airspeed is never due."""
+    airspeed = scenario.aircraft.airspeed_mps
+    wind_mps = scenario.wind.speed_mps
+    wind_to_rad = math.radians(scenario.wind.from_deg) + math.pi
     n, e = scenario.aircraft.north_m, scenario.aircraft.east_m
-    distance, due = 0.0, 0
+    elapsed_s, due = 0.0, 0
     for wp in scenario.waypoints:
-        distance += math.hypot(wp.north_m - n, wp.east_m - e)
+        leg_m = math.hypot(wp.north_m - n, wp.east_m - e)
+        if leg_m > 0.0:
+            if wind_mps >= airspeed:
+                break
+            course = math.atan2(wp.east_m - e, wp.north_m - n)
+            speed = ground_speed_on_course_mps(airspeed, wind_mps, wind_to_rad - course)
+            if speed <= 0.0:
+                break
+            elapsed_s += leg_m / speed
         n, e = wp.north_m, wp.east_m
-        if distance / scenario.aircraft.airspeed_mps + margin_s <= duration_s:
-            due += 1
+        if elapsed_s + margin_s > duration_s:
+            break
+        due += 1
     return due
 
 
@@ -348,11 +364,19 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         "range_rmse_m": rep["range_rmse_m"], "bearing_rmse_rad": rep["bearing_rmse_rad"],
         "nees_mean": rep["nees_mean"], "nonfinite_values_sent": rep["nonfinite_values_sent"],
         "setpoint_rate_hz": rep["setpoint_rate_hz"],
+        "tracks_widened": _tracker_outcomes(rep).get("track_widened", 0),
         "loop_latency_ms_p99": rep["loop_latency_ms_p99"], "wall_time_s": rep["wall_time_s"],
         "airspeed_mps": scenario.aircraft.airspeed_mps,
         "wind_mps": scenario.wind.speed_mps, "video_delay_s": scenario.link.video_delay_s,
         "report_dir": None if report_dir is None else str(report_dir),
     }
+
+
+def _tracker_outcomes(report: dict[str, Any]) -> dict[str, int]:
+    """The camera tracker's outcome counts of a flight's report ({} without a tracker)."""
+    behaviour = report.get("behaviour_report")
+    tracker = behaviour.get("tracker") if isinstance(behaviour, dict) else None
+    return tracker if isinstance(tracker, dict) else {}
 
 
 KEEP_LOWEST = 5
@@ -390,6 +414,8 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
                         "failures": r.get("failures", [])} for r in ranked[:KEEP_LOWEST]],
         "failed_runs": [{"name": r.get("name"), "failures": r.get("failures", [])}
                         for r in results if not r.get("success")],
+        "runs_with_tracks_widened": sorted(r["name"] for r in results
+                                           if r.get("tracks_widened")),
         "range_rmse_m_mean": mean_of("range_rmse_m"),
         "range_rmse_m_max": max_of("range_rmse_m"),
         "bearing_rmse_rad_mean": mean_of("bearing_rmse_rad"),

@@ -17,6 +17,23 @@ from guidance.target_tracking import wind_from_velocity_triangle
 from guidance.tracking_kinematics import GRAVITY_MPS2, WindNE
 
 
+def ground_speed_on_course_mps(airspeed_mps: float, wind_mps: float,
+                               wind_to_course_rad: float) -> float:
+    """Ground speed along a course held in a steady wind (the wind triangle).
+
+    The nose crabs by eta into the wind so that the crosswind is cancelled,
+    V_a sin(eta) = w sin(theta), and the ground speed is V_g = V_a cos(eta) + w cos(theta),
+    theta the angle from the course to where the wind blows (0: a tailwind, pi: a headwind).
+    ValueError unless 0 <= w < V_a (beyond, some course cannot be held).
+    """
+    require_positive("airspeed_mps", airspeed_mps)
+    require_finite("wind_to_course_rad", wind_to_course_rad)
+    if not (math.isfinite(wind_mps) and 0.0 <= wind_mps < airspeed_mps):
+        raise ValueError(f"wind_mps must lie in [0, airspeed), got {wind_mps!r}")
+    eta = math.asin(wind_mps * math.sin(wind_to_course_rad) / airspeed_mps)
+    return airspeed_mps * math.cos(eta) + wind_mps * math.cos(wind_to_course_rad)
+
+
 def circle_bank_rad(airspeed_mps: float, wind_mps: float, radius_m: float,
                     wind_to_course_rad: float, gravity_mps2: float = GRAVITY_MPS2) -> float:
     """Bank needed at one point of a ground circle of radius R flown in a steady wind.
@@ -29,14 +46,9 @@ def circle_bank_rad(airspeed_mps: float, wind_mps: float, radius_m: float,
     course to the direction the wind blows to (0: downwind); the crab eta solves
     V_a sin(eta) = w sin(theta) and V_g = V_a cos(eta) + w cos(theta).
     """
-    for name, v in (("airspeed_mps", airspeed_mps), ("radius_m", radius_m)):
-        require_positive(name, v)
-    require_finite("wind_to_course_rad", wind_to_course_rad)
-    if not (math.isfinite(wind_mps) and 0.0 <= wind_mps < airspeed_mps):
-        raise ValueError(f"wind_mps must lie in [0, airspeed), got {wind_mps!r}")
-    crosswind = wind_mps * math.sin(wind_to_course_rad)
-    eta = math.asin(crosswind / airspeed_mps)
-    ground = airspeed_mps * math.cos(eta) + wind_mps * math.cos(wind_to_course_rad)
+    require_positive("radius_m", radius_m)
+    ground = ground_speed_on_course_mps(airspeed_mps, wind_mps, wind_to_course_rad)
+    eta = math.asin(wind_mps * math.sin(wind_to_course_rad) / airspeed_mps)
     return math.atan(ground * ground / (gravity_mps2 * radius_m * math.cos(eta)))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -115,11 +116,27 @@ def test_gain_override_reaches_the_behaviour_table() -> None:
     assert run.gcs.gains["obstacle_radius_m"] == 5.0  # the rest kept
 
 
-def test_waypoints_due_counts_legs_flown_at_airspeed() -> None:
-    scenario = load_flight_scenario(SINGLE)  # 500 m legs at 22 m/s
+def test_waypoints_due_counts_legs_flown_at_airspeed_in_still_air() -> None:
+    base = load_flight_scenario(SINGLE)  # 500 m legs at 22 m/s, the first one north
+    scenario = dataclasses.replace(base, wind=dataclasses.replace(base.wind, speed_mps=0.0))
     assert waypoints_due(scenario, 500 / 22 + 6.0, 6.0) == 1
     assert waypoints_due(scenario, 500 / 22 + 5.9, 6.0) == 0
     assert waypoints_due(scenario, 4 * 500 / 22 + 6.0, 6.0) == 4
+
+
+def test_waypoints_due_flies_each_leg_at_its_ground_speed_in_the_wind() -> None:
+    # single_obstacles sweep run 021 ended its 110 s flight 30 m short of a waypoint it
+    # was flying to into the wind; judged at airspeed, the waypoint was due.
+    base = load_flight_scenario(SINGLE)
+    north_wind = dataclasses.replace(base.wind, speed_mps=5.0, from_deg=0.0)
+    scenario = dataclasses.replace(base, wind=north_wind)
+    assert waypoints_due(scenario, 500 / 17 + 6.0, 6.0) == 1  # into a 5 m/s headwind
+    assert waypoints_due(scenario, 500 / 17 + 5.9, 6.0) == 0
+    crosswind_s = 500 / math.sqrt(22**2 - 5**2)  # the second leg runs east: crab into it
+    assert waypoints_due(scenario, 500 / 17 + crosswind_s + 6.0, 6.0) == 2
+    assert waypoints_due(scenario, 500 / 17 + crosswind_s + 5.9, 6.0) == 1
+    gale = dataclasses.replace(base, wind=dataclasses.replace(north_wind, speed_mps=25.0))
+    assert waypoints_due(gale, 1e6, 6.0) == 0
 
 
 @pytest.mark.parametrize("text, message", [("k1", "NAME=VALUE"), ("k1=x", "expected a number"),

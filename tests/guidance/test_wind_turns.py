@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from guidance.tracking_kinematics import GRAVITY_MPS2
 from guidance.wind_turns import (
@@ -17,6 +19,7 @@ from guidance.wind_turns import (
     circle_bank_rad,
     envelope_wind_mps,
     flyable_radius_m,
+    ground_speed_on_course_mps,
 )
 from sitl.mission import Mission, NavLoiterUnlimited
 from sitl.scenario import AircraftConfig, MissionConfig, Scenario, WaypointConfig, WindConfig
@@ -122,3 +125,29 @@ def test_a_circle_flown_at_the_sized_radius_in_wind_stays_inside_the_bank_limit(
     # out beyond the clearance margins the behaviours plan with (10-12 m; 21 m measured).
     _, radial30 = _loiter_in_wind(30.0, wind)
     assert radial30 > 12.0
+
+
+@given(st.floats(10.0, 40.0), st.floats(0.0, 0.95), st.floats(-math.pi, math.pi),
+       st.floats(-math.pi, math.pi))
+def test_the_ground_speed_on_a_course_is_the_wind_triangle_s(
+        airspeed: float, wind_fraction: float, course: float, wind_to_course: float) -> None:
+    # V_a e(psi) + w, with the nose crabbed so that it lies along the course, has the length
+    # returned; a tailwind adds, a headwind subtracts, and a crosswind only crabs.
+    wind = wind_fraction * airspeed
+    speed = ground_speed_on_course_mps(airspeed, wind, wind_to_course)
+    wind_to = course + wind_to_course
+    eta = math.asin(wind * math.sin(wind_to_course) / airspeed)
+    psi = course - eta
+    vn = airspeed * math.cos(psi) + wind * math.cos(wind_to)
+    ve = airspeed * math.sin(psi) + wind * math.sin(wind_to)
+    assert abs(vn * math.sin(course) - ve * math.cos(course)) < 1e-9 * airspeed  # on course
+    assert vn * math.cos(course) + ve * math.sin(course) == pytest.approx(speed, abs=1e-9)
+
+
+def test_the_ground_speed_in_a_head_tail_and_crosswind() -> None:
+    assert ground_speed_on_course_mps(22.0, 5.0, 0.0) == pytest.approx(27.0)
+    assert ground_speed_on_course_mps(22.0, 5.0, math.pi) == pytest.approx(17.0)
+    assert ground_speed_on_course_mps(22.0, 5.0, math.pi / 2) == pytest.approx(
+        math.sqrt(22.0**2 - 5.0**2))
+    with pytest.raises(ValueError, match="wind_mps"):
+        ground_speed_on_course_mps(22.0, 22.0, 0.0)
