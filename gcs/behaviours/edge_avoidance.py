@@ -228,8 +228,13 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if not left or not right:
             return None
         a, b = left[0], right[0]
-        gap = _distance_between(a, b) - a.radius_m - b.radius_m
-        if gap < self.gains["min_gap_m"]:
+        # The opening the aircraft flies through is the one across its course, not the
+        # distance between the posts: staggered along the course, two posts 22 m apart
+        # leave 12 m between them on the diagonal and none across it (sweep run 034: three
+        # posts nearly in line, the pair threaded at an acute angle, a contact; run 002,
+        # 15.6 m at an acute angle, 1.63 m).
+        gap = abs(_across_m(own, course, a) - _across_m(own, course, b)) - a.radius_m - b.radius_m
+        if gap < self.gains["pair_gap_m"]:
             return None
         return a, b
 
@@ -307,9 +312,8 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         return self._law(own, edges[0], edges[1], " (remembered)")
 
 
-def _distance_between(a: TrackedObstacle, b: TrackedObstacle) -> float:
-    ax, ay = a.range_m * math.cos(a.bearing_rad), a.range_m * math.sin(a.bearing_rad)
-    bx, by = b.range_m * math.cos(b.bearing_rad), b.range_m * math.sin(b.bearing_rad)
-    return math.hypot(ax - bx, ay - by)
+def _across_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
+    """The track's centre across `course_rad` from the aircraft (m, positive right)."""
+    return t.range_m * math.sin(wrap_pi(own.yaw_rad + t.bearing_rad - course_rad))
 
 

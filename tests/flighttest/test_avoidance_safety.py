@@ -404,3 +404,30 @@ def test_a_second_post_taken_on_while_passing_the_first_is_passed_on_the_same_si
     assert setpoint is not None, reason
     assert math.hypot(st.obstacle_north_m - 275.2, st.obstacle_east_m + 2.6) < 3.0
     assert st.side is PassSide.LEFT and setpoint.roll_rad < 0.0
+
+
+def _pair_at(along_m: tuple[float, float], across_m: tuple[float, float]
+             ) -> tuple[VisionAvoidance, OwnState, list[TrackedObstacle]]:
+    """A two_obstacles behaviour flying north at 22 m/s and the tracks of two posts at
+    (along, across) metres from the aircraft, nearest first."""
+    behaviour = create_behaviour(GcsConfig(behaviour="two_obstacles", gains=dict(GAINS)))
+    assert isinstance(behaviour, VisionAvoidance)
+    own = OwnState(10.0, 0.0, 0.0, 40.0, 0.0, 0.0, 0.0, 22.0, 0.0, (22.0, 0.0))
+    tracks = [_post_track(k, 10.0, math.hypot(a, c), math.degrees(math.atan2(c, a)))
+              for k, (a, c) in enumerate(zip(along_m, across_m, strict=True))]
+    return behaviour, own, sorted(tracks, key=lambda t: t.range_m)
+
+
+@pytest.mark.parametrize(("along_m", "across_m", "paired"), [
+    ((50.0, 66.0), (-23.5, 23.5), True),  # the example's pair: 37 m between the surfaces
+    ((50.0, 70.0), (-4.0, 4.5), False),  # run 034: 22 m apart, staggered, none open across
+    ((50.0, 60.0), (-12.0, 13.0), False),  # 15 m across: under twice the margin and an error
+])
+def test_a_pair_is_flown_between_only_where_the_opening_across_the_course_is_wide(
+        along_m: tuple[float, float], across_m: tuple[float, float], paired: bool) -> None:
+    # Sweep run 034 (two_obstacles): three posts nearly in line; the law of seed 3.3 threaded
+    # two of them, 12 m apart on the diagonal and overlapping across the course, at an
+    # acute angle: a contact. Run 002 passed 1.63 m from a post through a 15.6 m gap.
+    behaviour, own, tracks = _pair_at(along_m, across_m)
+    _, reason = behaviour._decide(own, tracks)
+    assert reason.startswith("between two obstacles") is paired, reason
