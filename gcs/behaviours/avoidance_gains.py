@@ -30,12 +30,12 @@ _DEFAULTS: Mapping[str, float] = {
     "coast_timeout_s": 2.0, "climb_pitch_deg": 12.0,
     # two obstacles (seed 3.3)
     "k1_per_s": 0.001, "k2_per_s": 0.6, "max_range_difference_m": 50.0,
-    "design_airspeed_mps": 20.0, "two_half_fov_deg": 40.0, "min_gap_m": 8.0,
+    "design_airspeed_mps": 20.0, "two_half_fov_deg": 40.0,
     # the narrowest opening across the course (surface to surface) flown between two posts:
     # twice the safety margin and the law's centring error; narrower, each is passed alone
     "pair_gap_m": 20.0,
     # decision layers (seed 3.3.1)
-    "safe_distance_m": 70.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
+    "safe_distance_m": 70.0, "min_gap_m": 8.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
     "max_gap_bearing_deg": 28.0, "k3_per_s": 0.8, "max_climb_deg": 12.0, "max_dive_deg": 10.0,
     "vertical_margin_m": 6.0,
 }
