@@ -88,7 +88,6 @@ def bench_example(name: str, runs: int, seed: int, workers: int, scheduler: str 
         "range_rmse_m_mean": summary["range_rmse_m_mean"],
         "range_rmse_m_max": summary["range_rmse_m_max"],
         "nees_mean_mean": summary["nees_mean_mean"],
-        "runs_with_tracks_widened": summary["runs_with_tracks_widened"],
         "worst_runs": summary["worst_runs"],
         "failed_runs": summary["failed_runs"],
         "wall_s": wall_s,

@@ -364,19 +364,11 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         "range_rmse_m": rep["range_rmse_m"], "bearing_rmse_rad": rep["bearing_rmse_rad"],
         "nees_mean": rep["nees_mean"], "nonfinite_values_sent": rep["nonfinite_values_sent"],
         "setpoint_rate_hz": rep["setpoint_rate_hz"],
-        "tracks_widened": _tracker_outcomes(rep).get("track_widened", 0),
         "loop_latency_ms_p99": rep["loop_latency_ms_p99"], "wall_time_s": rep["wall_time_s"],
         "airspeed_mps": scenario.aircraft.airspeed_mps,
         "wind_mps": scenario.wind.speed_mps, "video_delay_s": scenario.link.video_delay_s,
         "report_dir": None if report_dir is None else str(report_dir),
     }
-
-
-def _tracker_outcomes(report: dict[str, Any]) -> dict[str, int]:
-    """The camera tracker's outcome counts of a flight's report ({} without a tracker)."""
-    behaviour = report.get("behaviour_report")
-    tracker = behaviour.get("tracker") if isinstance(behaviour, dict) else None
-    return tracker if isinstance(tracker, dict) else {}
 
 
 KEEP_LOWEST = 5
@@ -414,8 +406,6 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
                         "failures": r.get("failures", [])} for r in ranked[:KEEP_LOWEST]],
         "failed_runs": [{"name": r.get("name"), "failures": r.get("failures", [])}
                         for r in results if not r.get("success")],
-        "runs_with_tracks_widened": sorted(r["name"] for r in results
-                                           if r.get("tracks_widened")),
         "range_rmse_m_mean": mean_of("range_rmse_m"),
         "range_rmse_m_max": max_of("range_rmse_m"),
         "bearing_rmse_rad_mean": mean_of("bearing_rmse_rad"),

@@ -16,14 +16,6 @@ This is the vision front end the avoidance behaviours (`gcs.behaviours.avoidance
    edge bearing, eta -+ asin(R / rho), at its capture time (the track keeps a post passed
    close abeam, cut by the border); else the track coasts on its prediction. Patches are
    associated with tracks by the track's bearing history at the patch's capture time.
-   A patch may be two or three posts nearly in line, segmented as one: its size then reads
-   a range (R / R') of the truth, shrinking at (R / R') of the closing speed. With
-   `union_radius_ratio` set, each track's sizes of the last `looming_window_s` are fitted
-   against the distance closed along the line of sight (`vision.looming`); once the fit
-   puts the radius above that ratio of the track's (at `looming_sigmas`), the track's
-   filter is started again from its newest patch with the fitted radius (one wide
-   obstacle, which it is to a lateral law until it resolves). A much narrower patch at its
-   bearing is then another obstacle (a post of the group resolved), not an update.
    Vertical extent (top and bottom altitude of the obstacle) comes from the elevations of
    unclipped top/bottom edges and the range; a clipped top is unbounded (the obstacle is
    taken to reach up out of view).
@@ -42,7 +34,6 @@ import numpy as np
 from vision.camera import CameraSpec
 from vision.frames import FloatArray, wrap_pi
 from vision.geometry import bearing_elevation_from_pixels
-from vision.looming import LoomingSample, fit_looming
 from vision.messages import BearingMeasurement, Blob, InertialSample
 from vision.oosm import OosmConfig, OosmEkf, Outcome
 from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
@@ -183,12 +174,6 @@ class TrackerConfig:
     in view); None: never. Both are off by default: measured on the single_obstacles bench
     (docs/avoidance-laws.md, session 6) they keep sweep run 022's post tracked (2.76 ->
     4.09 m) but move other marginal passes by tenths of a metre, one of them under 4 m.
-    union_radius_ratio: a track whose looming fit (module docstring) puts the radius above
-    this many times its own at looming_sigmas standard errors, its slope 1/R known to
-    looming_max_relative_std, over at least looming_min_closed_m of closing within
-    looming_window_s, is started again with that lower bound as its radius (at most
-    union_max_ratio times object_radius_m); None: never (the seed's known radius only).
-    Only sizes captured while the roll rate is under looming_max_roll_rate_rps are fitted.
     cut_wide_is_post: a patch wider than tall but cut at the top or bottom may be a post
     (`FrameObstacle.upright`). False where a deck crosses the path (``avoid_3d``): banked, the
     image's corners cut the deck's tilted band at the top or bottom, and its 30-60 deg of
@@ -204,30 +189,15 @@ class TrackerConfig:
     out_of_view_drop_s: float | None = None
     edge_after_s: float | None = None
     cut_wide_is_post: bool = True
-    union_radius_ratio: float | None = 1.3
-    union_max_ratio: float = 4.0
-    looming_window_s: float = 5.0
-    looming_min_closed_m: float = 30.0
-    looming_sigmas: float = 2.0
-    looming_max_relative_std: float = 0.2
-    looming_max_roll_rate_rps: float = math.radians(10.0)
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
-                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s",
-                     "union_radius_ratio", "union_max_ratio", "looming_window_s",
-                     "looming_min_closed_m", "looming_sigmas", "looming_max_relative_std",
-                     "looming_max_roll_rate_rps"):
+                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s"):
             value = getattr(self, name)
-            if value is None and name in ("out_of_view_drop_s", "edge_after_s",
-                                          "union_radius_ratio"):
+            if value is None and name in ("out_of_view_drop_s", "edge_after_s"):
                 continue
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"TrackerConfig.{name} must be finite and > 0, got {value}")
-        if self.union_radius_ratio is not None and not (
-                1.0 < self.union_radius_ratio <= self.union_max_ratio):
-            raise ValueError("TrackerConfig.union_radius_ratio must be in (1, union_max_ratio], "
-                             f"got {self.union_radius_ratio}")
 
 
 @dataclass(frozen=True)
@@ -276,16 +246,12 @@ class _Track:
     filter: OosmEkf
     last: FrameObstacle
     last_seen_s: float
-    radius_m: float
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
     whole_seen_s: float = -math.inf  # capture time of the newest whole (sized) patch
     # (time_s, bearing_rad, range_m) of the estimate at every inertial sample
     bearing_history: deque[tuple[float, float, float]] = field(
         default_factory=lambda: deque(maxlen=64))
-    # (capture time, size, its std, own north, east, line-of-sight azimuth) of whole patches
-    sizes: deque[tuple[float, float, float, float, float, float]] = field(
-        default_factory=lambda: deque(maxlen=256))
 
     def bearing_at(self, time_s: float) -> float | None:
         if not self.bearing_history:
@@ -307,9 +273,6 @@ class ObstacleTracker:
         self.spec = spec
         self._pixel_rad = config.pixel_noise_px / spec.focal_px
         self._samples: deque[InertialSample] = deque()
-        # (time_s, north_m, east_m) dead-reckoned from the samples' ground velocity: only
-        # differences over a few seconds are used (the looming fit's distance closed).
-        self._path: deque[tuple[float, float, float]] = deque()
         self._tracks: list[_Track] = []
         self._next_id = 0
         self.outcomes: dict[str, int] = {}
@@ -322,7 +285,6 @@ class ObstacleTracker:
         """The newest inertial sample (ignored unless strictly newer than the last one)."""
         if self._samples and sample.time_s <= self._samples[-1].time_s:
             return
-        self._advance_path(sample)
         self._samples.append(sample)
         while self._samples and self._samples[0].time_s < sample.time_s - self.config.history_s:
             self._samples.popleft()
@@ -335,47 +297,16 @@ class ObstacleTracker:
                 self._count("track_dropped")
                 continue
             drop_s = self.config.out_of_view_drop_s
-            if drop_s is not None and unseen_s > drop_s and self._out_of_view(
-                    est.range_m, est.bearing_rad, track.radius_m):
+            if drop_s is not None and unseen_s > drop_s and self._out_of_view(est.range_m,
+                                                                            est.bearing_rad):
                 self._tracks.remove(track)
                 self._count("track_left_view")
                 continue
             track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
 
-    def _advance_path(self, sample: InertialSample) -> None:
-        """Dead-reckon own position to `sample` on the previous sample's ground velocity
-        (the filter's kinematics: airspeed along the heading plus the wind)."""
-        if not self._path or not self._samples:
-            self._path.append((sample.time_s, 0.0, 0.0))
-            return
-        prev = self._samples[-1]
-        t, north, east = self._path[-1]
-        dt = sample.time_s - t
-        self._path.append((
-            sample.time_s,
-            north + dt * (prev.airspeed_mps * math.cos(prev.heading_rad) + prev.wind_north_mps),
-            east + dt * (prev.airspeed_mps * math.sin(prev.heading_rad) + prev.wind_east_mps)))
-        horizon = sample.time_s - max(self.config.looming_window_s, self.config.history_s) - 1.0
-        while len(self._path) > 2 and self._path[1][0] < horizon:
-            self._path.popleft()
-
-    def _own_at(self, time_s: float) -> tuple[float, float, float] | None:
-        """Dead-reckoned (north, east) and the heading at `time_s`, from the nearest samples."""
-        if not self._path or not self._samples:
-            return None
-        pos = min(self._path, key=lambda p: abs(p[0] - time_s))
-        sample = min(self._samples, key=lambda s: abs(s.time_s - time_s))
-        # Between samples the aircraft moved on at its ground speed: place it at time_s.
-        dt = time_s - pos[0]
-        north = pos[1] + dt * (sample.airspeed_mps * math.cos(sample.heading_rad)
-                               + sample.wind_north_mps)
-        east = pos[2] + dt * (sample.airspeed_mps * math.sin(sample.heading_rad)
-                              + sample.wind_east_mps)
-        return north, east, sample.heading_rad
-
-    def _out_of_view(self, range_m: float, bearing_rad: float, radius_m: float) -> bool:
+    def _out_of_view(self, range_m: float, bearing_rad: float) -> bool:
         """The whole cylinder (centre +- asin(R / rho)) beyond the half view plus gate_rad."""
-        half = math.asin(min(radius_m / max(range_m, 1e-6), 1.0))
+        half = math.asin(min(self.config.object_radius_m / max(range_m, 1e-6), 1.0))
         return (abs(wrap_pi(bearing_rad)) - half
                 > 0.5 * self.spec.hfov_rad + self.config.gate_rad)
 
@@ -429,14 +360,8 @@ class ObstacleTracker:
         rng = track.range_at(ob.capture_time_s)
         if rng is None:
             return True
-        predicted = 2.0 * math.asin(min(track.radius_m / max(rng, 1e-6), 1.0))
+        predicted = 2.0 * math.asin(min(self.config.object_radius_m / max(rng, 1e-6), 1.0))
         size = ob.right_rad - ob.left_rad
-        if track.radius_m > self.config.object_radius_m:
-            # A track grown to a group's width: a patch nearer one post's width than the
-            # group's is a post of it resolved, another obstacle.
-            single = predicted * self.config.object_radius_m / track.radius_m
-            if size + 3.0 * self._pixel_rad < 0.5 * (predicted + single):
-                return False
         return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
@@ -460,8 +385,8 @@ class ObstacleTracker:
             bearing_std_rad=self._pixel_rad, size_rad=size,
             size_std_rad=math.sqrt(2.0) * self._pixel_rad)
 
-    def _new_filter(self, radius_m: float) -> OosmEkf:
-        model = RelativeModel(object_radius_m=radius_m)
+    def _new_filter(self) -> OosmEkf:
+        model = RelativeModel(object_radius_m=self.config.object_radius_m)
         window = max(8, len(self._samples) + 4)
         filt = OosmEkf(RangeBearingEkf(model),
                        OosmConfig(window_samples=window, lost_after_s=self.config.lost_after_s,
@@ -474,83 +399,21 @@ class ObstacleTracker:
         z = self._measurement(ob)
         if z is None or z.edge_sign != 0 or not self._samples:
             return None
-        filt = self._new_filter(self.config.object_radius_m)
+        filt = self._new_filter()
         outcome = filt.add_measurement(z)
         self._count(outcome)
         if outcome is not Outcome.INITIALISED or filt.estimate() is None:
             return None
-        track = _Track(self._next_id, filt, ob, ob.capture_time_s, self.config.object_radius_m,
+        track = _Track(self._next_id, filt, ob, ob.capture_time_s,
                        whole_seen_s=ob.capture_time_s)
         self._next_id += 1
         self._set_extent(track, ob)
         est = filt.estimate()
         assert est is not None
         track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
-        self._record_size(track, z)
         self._tracks.append(track)
         self._count("track_started")
         return track
-
-    def _roll_rate_at(self, time_s: float) -> float:
-        """|d roll / dt| (rad/s) over the samples 0.1 s either side of `time_s` (inf without)."""
-        near = [s for s in self._samples if abs(s.time_s - time_s) <= 0.1]
-        if len(near) < 2 or near[-1].time_s <= near[0].time_s:
-            return math.inf
-        return abs(near[-1].roll_rad - near[0].roll_rad) / (near[-1].time_s - near[0].time_s)
-
-    def _record_size(self, track: _Track, z: BearingMeasurement) -> None:
-        own = self._own_at(z.capture_time_s)
-        if own is None or z.size_rad is None or z.size_std_rad is None:
-            return
-        if self._roll_rate_at(z.capture_time_s) > self.config.looming_max_roll_rate_rps:
-            # Rolling, the attitude the pixels are de-rolled with is off by the roll rate
-            # times the timing error, which tilts a tall post's band and widens its patch:
-            # single_obstacles run 011, rolling out of a corner, saw a lone post 0.6-2.4 deg
-            # wider than it was, growing slower than it closed, and widened it.
-            return
-        north, east, heading = own
-        track.sizes.append((z.capture_time_s, z.size_rad, z.size_std_rad, north, east,
-                            heading + z.bearing_rad))
-
-    def _check_width(self, track: _Track, z: BearingMeasurement) -> None:
-        """Start `track` again with the fitted radius when its sizes grow as a wider
-        obstacle's would (`TrackerConfig.union_radius_ratio`, the module docstring)."""
-        ratio = self.config.union_radius_ratio
-        if ratio is None or not track.sizes:
-            return
-        newest = track.sizes[-1]
-        t_new, _, _, n_new, e_new, los = newest
-        un, ue = math.cos(los), math.sin(los)
-        samples = [LoomingSample((n_new - n) * un + (e_new - e) * ue, size, std)
-                   for t, size, std, n, e, _ in track.sizes
-                   if t >= t_new - self.config.looming_window_s]
-        fit = fit_looming(samples)
-        # The bound alone is not enough: far away a few metres closed say little, and a
-        # slope near zero with a wide error passes it by chance (single_obstacles run 011, a
-        # lone post at 190 m widened to 7.6 m and placed 57 m too far: 3.57 m of clearance).
-        if (fit is None or fit.closed_span_m < self.config.looming_min_closed_m
-                or fit.inverse_radius_std > self.config.looming_max_relative_std / fit.radius_m
-                or fit.radius_lower_m(self.config.looming_sigmas) < ratio * track.radius_m):
-            return
-        # The bound, not the fit: a radius too large reads a range too long (a post nearer
-        # than believed); early fits over a union's changing width overshoot (run 034: 13.8 m
-        # for about 9). Later windows ratchet it up while the evidence holds.
-        radius = min(fit.radius_lower_m(self.config.looming_sigmas),
-                     self.config.union_max_ratio * self.config.object_radius_m)
-        if radius <= track.radius_m:
-            return
-        filt = self._new_filter(radius)
-        outcome = filt.add_measurement(z)
-        if outcome is not Outcome.INITIALISED or filt.estimate() is None:
-            return
-        track.filter = filt
-        track.radius_m = radius
-        track.sizes.clear()
-        track.bearing_history.clear()
-        est = filt.estimate()
-        assert est is not None
-        track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
-        self._count("track_widened")
 
     def _update(self, track: _Track, ob: FrameObstacle) -> None:
         track.last = ob
@@ -564,9 +427,6 @@ class ObstacleTracker:
                 and ob.capture_time_s - track.whole_seen_s >= edge_after_s)):
             outcome = track.filter.add_measurement(z)
             self._count(outcome if z.edge_sign == 0 else f"edge_{outcome.value}")
-            if z.edge_sign == 0:
-                self._record_size(track, z)
-                self._check_width(track, z)
         else:
             self._count("clipped_not_fused")
         self._set_extent(track, ob)
@@ -575,7 +435,7 @@ class ObstacleTracker:
         est = track.filter.estimate()
         if est is None:
             return
-        rho = max(est.range_m - track.radius_m, 1.0)
+        rho = max(est.range_m - self.config.object_radius_m, 1.0)
         if not ob.top_clipped:
             track.top_altitude_m = ob.altitude_m + rho * math.tan(ob.top_elevation_rad)
         else:
@@ -594,9 +454,9 @@ class ObstacleTracker:
                 continue
             out.append(TrackedObstacle(
                 track_id=track.track_id, time_s=est.time_s,
-                range_m=max(est.range_m, track.radius_m + 0.5),
+                range_m=max(est.range_m, self.config.object_radius_m + 0.5),
                 bearing_rad=float(wrap_pi(est.bearing_rad)),
-                radius_m=track.radius_m, range_std_m=est.range_std_m,
+                radius_m=self.config.object_radius_m, range_std_m=est.range_std_m,
                 last_seen_s=track.last_seen_s, last=track.last,
                 top_altitude_m=track.top_altitude_m, bottom_altitude_m=track.bottom_altitude_m,
                 bearing_std_rad=est.bearing_std_rad))
