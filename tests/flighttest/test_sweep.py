@@ -70,6 +70,7 @@ def test_the_variants_cover_corners_and_two_posts_in_view() -> None:
 
 
 UNDERPASS = ROOT / "examples" / "underpass.toml"
+TWO_OBSTACLES = ROOT / "examples" / "two_obstacles.toml"
 
 
 def test_underpass_variants_vary_the_deck_and_keep_unseen_scenery_off_the_path() -> None:
@@ -225,6 +226,31 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
     assert names == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
 
 
+
+TWO_OBSTACLES_CI_RUNS = (2, 26, 34)
+"""two_obstacles runs (base seed 0) the law of seed 3.3 flew through an opening too narrow
+across the course, taken from the distance between the posts (docs/avoidance-laws.md,
+session 8): run 034 threaded two of three posts nearly in line, 12 m apart on the diagonal
+and overlapping across the course (a contact at 15.4 s); run 002 passed 1.81 m from a post
+through a 15.6 m gap; run 026 2.87 m. Each post is now passed alone there. The runs' estimates
+still fail their NEES or bearing checks (two or three posts in one patch), so this asserts
+the clearance, not the success."""
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_the_pairs_too_narrow_to_fly_between_keeps_clear(tmp_path: Path) -> None:
+    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(TWO_OBSTACLES),
+            "--workers", "2", "--duration", "25", "--json", "--report-dir", str(tmp_path)]
+    for index in TWO_OBSTACLES_CI_RUNS:
+        args += ["--index", str(index)]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["runs"] == len(TWO_OBSTACLES_CI_RUNS) and summary["collisions"] == 0
+    assert summary["min_clearance_m"]["min"] >= 4.0, summary["worst_runs"]
+    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    for r in runs:
+        assert not [f for f in r["failures"] if "clearance" in f or "collision" in f], r
 
 UNDERPASS_CI_RUNS = (21, 90)
 """Worst runs of the overpass variants (base seed 0) found by the 100-run benches
