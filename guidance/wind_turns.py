@@ -69,6 +69,54 @@ def envelope_wind_mps(radius_m: float, airspeed_mps: float, roll_limit_rad: floa
     return math.sqrt(gravity_mps2 * radius_m * math.tan(roll_limit_rad)) - airspeed_mps
 
 
+LOITER_BULGE_GAIN = 1.5
+"""Downwind excursion of the autopilot's loiter per metre its radius is short of the flyable
+one (`loiter_bulge_m`): measured on the kinematic SITL's L1 loiter at 13 m/s, 40 deg, R = 35.7
+m in steady wind of 5, 6, 7 and 8 m/s (6.0, 12.2, 19.0, 26.4 m against R_flyable - R = 3.7,
+8.2, 12.9, 17.9 m: 1.47-1.62)."""
+
+
+def loiter_bulge_m(airspeed_mps: float, wind_mps: float, roll_limit_rad: float,
+                   radius_m: float, gain: float = LOITER_BULGE_GAIN) -> float:
+    """How far beyond a ground circle of radius R, on its downwind side, a loiter about it
+    is flown when R is below the flyable radius: gain * max(0, R_flyable - R).
+
+    Where the circle's downwind arc needs more bank than phi_max (`circle_bank_rad`) the
+    aircraft turns at phi_max and is carried outward until its course is tangent to a
+    circle about the centre again. Integrating that max-bank arc (an air-mass circle of
+    radius V_a^2 / (g tan phi_max) drifting at w) from where the needed bank first reaches
+    the limit gives about R_flyable - R; the path follower's lag (it banks only once the
+    track has left the circle) adds half as much again on the SITL (`LOITER_BULGE_GAIN`).
+    Upwind and across the wind the circle is held: the bulge is all downwind. 0 when R is
+    flyable (`flyable_radius_m`)."""
+    require_positive("radius_m", radius_m)
+    if not (math.isfinite(gain) and gain >= 0.0):
+        raise ValueError(f"gain must be finite and >= 0, got {gain!r}")
+    short = flyable_radius_m(airspeed_mps, wind_mps, roll_limit_rad) - radius_m
+    return gain * max(short, 0.0)
+
+
+def upwind_loiter_centre_ne(centre_ne: tuple[float, float], wind: WindNE,
+                            airspeed_mps: float, roll_limit_rad: float,
+                            radius_m: float) -> tuple[float, float]:
+    """The centre to command for a loiter whose flown loop should stay nearest the circle
+    about `centre_ne`: D / 2 upwind of it, D = `loiter_bulge_m` (`wind` blows to).
+
+    The loop flown about a commanded centre c' is the circle on its upwind side and reaches
+    R + D on its downwind side. Its farthest points from `centre_ne` are then s + R upwind
+    and R + D - s downwind for a shift s upwind: the larger of the two is least, R + D / 2,
+    at s = D / 2. Beyond the envelope no loop fits in the circle at all (the loop's extent
+    along the wind does not depend on the radius commanded: 75 m at 5 m/s, 90 m at 7, 97 m
+    at 8 on the SITL for R = 15-36 m), so halving the excursion is the most a loiter can do.
+    The centre itself when the circle is flyable or there is no wind."""
+    speed = math.hypot(wind.north_mps, wind.east_mps)
+    if speed <= 0.0:
+        return centre_ne
+    shift = 0.5 * loiter_bulge_m(airspeed_mps, speed, roll_limit_rad, radius_m)
+    return (centre_ne[0] - shift * wind.north_mps / speed,
+            centre_ne[1] - shift * wind.east_mps / speed)
+
+
 @dataclass(frozen=True)
 class WindTurnSizing:
     """The radius a behaviour plans with: the configured one, or the flyable radius of the
@@ -143,5 +191,5 @@ class WindTracker:
                                                          self.wind.east_mps)
 
 
-__all__ = ["WindTracker", "WindTurnSizing", "circle_bank_rad", "envelope_wind_mps",
-           "flyable_radius_m"]
+__all__ = ["LOITER_BULGE_GAIN", "WindTracker", "WindTurnSizing", "circle_bank_rad",
+           "envelope_wind_mps", "flyable_radius_m", "loiter_bulge_m", "upwind_loiter_centre_ne"]

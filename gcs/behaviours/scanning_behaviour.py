@@ -38,7 +38,7 @@ from guidance.scanning_paths import (
     scanning_path,
     tops_in_band,
 )
-from guidance.wind_turns import WindTurnSizing
+from guidance.wind_turns import WindTurnSizing, loiter_bulge_m, upwind_loiter_centre_ne
 from vision.frames import FloatArray, wrap_pi
 
 _TWO_PI = 2.0 * math.pi
@@ -165,6 +165,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self._arc_index = 0
         self._corners: list[int] = []
         self._orbit: ScanCircle | None = None
+        self._orbit_centre: FloatArray = np.zeros(2)
+        self._orbit_bulge_m = 0.0
         self._orbit_headings: list[float] = []
         self._orbit_ranges: list[float] = []
         self._orbit_swept = 0.0
@@ -469,6 +471,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
                                          f"returns by {max(clear):.1f} m")
         self._no_free_orbit_reported = False
         self._orbit = circle
+        self._orbit_centre, self._orbit_bulge_m = self._loiter_centre(circle)
         self._orbit_headings, self._orbit_ranges = [], []
         self._orbit_swept = 0.0
         self._orbit_last_heading = pose.yaw_rad
@@ -478,17 +481,46 @@ class ScanningBehaviour(LaserMissionBehaviour):
         else:
             self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
                                     f"{located.point_ned[1]:.0f}) m near the path ahead")
-        self.queue_items([self.loiter_item(circle.north_m, circle.east_m,
+        centre = self._orbit_centre
+        self.queue_items([self.loiter_item(float(centre[0]), float(centre[1]),
                                            self.original_alt_m[-1],
                                            circle.direction * self.spec.turn_radius_m)],
                          "orbit the current scanning circle")
         self.state = "orbit"
 
+    def _loiter_centre(self, circle: ScanCircle) -> tuple[FloatArray, float]:
+        """Where to centre the orbit of `circle`, and the downwind bulge of its loop.
+
+        Beyond the wind its radius holds (`loiter_bulge_m` > 0), the loiter is blown D
+        downwind of the scanned circle, onto ground no circle of the path covers (city_laser
+        0057: 19 m in 7 m/s, into a building 16 m outside the circle). Centred D / 2 upwind
+        (`upwind_loiter_centre_ne`), its loop strays at most about D / 2 from the circle on
+        either side. Theorem 2.2.1 covers the circle only: the orbit keeps no guarantee
+        there, and the event says so. The circle's own centre inside that wind."""
+        wind, airspeed = self.wind.wind, self.wind.airspeed_mps
+        assert self.sizing is not None
+        if wind is None or airspeed is None:
+            return circle.centre, 0.0
+        speed = math.hypot(wind.north_mps, wind.east_mps)
+        radius = self.spec.turn_radius_m
+        bulge = loiter_bulge_m(airspeed, speed, self.sizing.roll_limit_rad, radius)
+        if bulge <= 0.0:
+            return circle.centre, 0.0
+        centre = np.array(upwind_loiter_centre_ne((circle.north_m, circle.east_m), wind,
+                                                  airspeed, self.sizing.roll_limit_rad,
+                                                  radius))
+        self.event("orbit_beyond_envelope",
+                   f"{speed:.1f} m/s of wind blows the {radius:.1f} m orbit {bulge:.1f} m "
+                   f"downwind: centred {0.5 * bulge:.1f} m upwind; no guarantee off the "
+                   f"circle")
+        return centre, bulge
+
     def _orbit_step(self, obs: DistanceObservation, pose: Pose2) -> None:
         assert self._orbit is not None
         circle = self._orbit
-        radial = float(np.hypot(*(pose.ne - circle.centre)))
-        if abs(radial - self.spec.turn_radius_m) > 0.3 * self.spec.turn_radius_m:
+        radial = float(np.hypot(*(pose.ne - self._orbit_centre)))
+        if abs(radial - self.spec.turn_radius_m) > \
+                0.3 * self.spec.turn_radius_m + self._orbit_bulge_m:
             self._orbit_last_heading = pose.yaw_rad
             return
         self._orbit_swept += abs(wrap_pi(pose.yaw_rad - self._orbit_last_heading))

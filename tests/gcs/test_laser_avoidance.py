@@ -32,7 +32,7 @@ from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from guidance.obstacle_map import ObstacleMap
 from guidance.scanning_paths import circle_clearance_m, guaranteed_radius_m, tops_in_band
-from guidance.wind_turns import WindTurnSizing
+from guidance.wind_turns import WindTurnSizing, loiter_bulge_m
 from sitl.city import generate_city
 from sitl.laser import (
     LaserReading,
@@ -335,6 +335,63 @@ def test_a_return_on_the_path_orbits_the_current_circle_then_escapes_on_a_touchi
     assert float(np.hypot(*(np.array(item_ne(first)) - centre))) == pytest.approx(60.0, abs=0.05)
     report = b.report()["report_fields"]
     assert report["scan_orbits"] == 1 and report["scan_escapes"] == 1  # type: ignore[index]
+
+
+
+def _windy_return(t_s: float, north_m: float, east_m: float, yaw_rad: float,
+                  wind_ne: tuple[float, float], range_m: float | None) -> DistanceObservation:
+    """A reading (`range_m`, None: no return) from an aircraft flying at 13 m/s through the
+    air along `yaw_rad` in the wind `wind_ne`, with VFR_HUD: the wind the behaviour measures
+    is `wind_ne`."""
+    lat, lon, _ = geodetic_from_ned(HOME, north_m, east_m, -ALT_M)
+    t_ms = round(t_s * 1000)
+    v = (13.0 * math.cos(yaw_rad) + wind_ne[0], 13.0 * math.sin(yaw_rad) + wind_ne[1], 0.0)
+    pos = PositionSample(t_ms, math.degrees(lat), math.degrees(lon), HOME.alt_m + ALT_M, ALT_M,
+                         v, yaw_rad)
+    att = AttitudeSample(t_ms, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0)
+    air = AirDataSample(t_ms, 13.0, math.hypot(v[0], v[1]), 0.0, 50, ALT_M)
+    return DistanceObservation(t_s, range_m, 0.2, 150.0, 0,
+                               Telemetry(1, t_ms, attitude=att, position=pos, air_data=air))
+
+
+@pytest.mark.parametrize("wind_ne", [(0.0, 7.0), (0.0, 2.0)])
+def test_an_orbit_beyond_the_wind_its_circle_holds_is_centred_half_its_bulge_upwind(
+        wind_ne: tuple[float, float]) -> None:
+    """7 m/s from the west: the 35.7 m circles (Theorem 2.2.1's cap) need 48.6 m, so the
+    loiter about the current circle would be blown D = 19.4 m east of it; its centre goes
+    D / 2 west, the event says the guarantee does not hold off the circle. In 2 m/s the
+    circle holds and the orbit is centred on it, as before."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
+    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
+    assert b.take_mission() is not None
+    radius = b.spec.turn_radius_m
+    arc = b._arcs[b._arc_index]
+    c0 = arc.circle.centre
+    b_start = math.atan2(arc.start_ne[1] - c0[1], arc.start_ne[0] - c0[0])
+    b_mid = b_start + arc.circle.direction * 0.5 * arc.sweep_rad
+    start = c0 + radius * np.array([math.cos(b_mid), math.sin(b_mid)])
+    target = b._path_ne[np.argmin(np.abs(np.hypot(*(b._path_ne - start).T) - 100.0))]
+    aim = target - start
+    b.observe_distance(_windy_return(2.0, start[0], start[1], math.atan2(aim[1], aim[0]),
+                                     wind_ne, float(np.hypot(*aim))))
+    items = b.take_mission()
+    assert items is not None and items[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+    centre = np.array(item_ne(items[1]))
+    assert items[1].param3 == pytest.approx(arc.circle.direction * radius, abs=1e-3)
+    speed = math.hypot(*wind_ne)
+    bulge = loiter_bulge_m(13.0, speed, math.radians(40.0), radius)
+    kinds = [e["kind"] for e in b.report()["report_fields"]["planner_events"]]
+    if speed > 5.0:
+        assert radius == pytest.approx(guaranteed_radius_m(math.radians(50.0), 2, 150.0))
+        assert bulge == pytest.approx(1.5 * ((13.0 + 7.0) ** 2 / (
+            9.80665 * math.tan(math.radians(40.0))) - radius), rel=1e-3)
+        assert centre == pytest.approx(c0 + np.array([0.0, -0.5 * bulge]), abs=0.05)
+        assert "orbit_beyond_envelope" in kinds
+    else:
+        assert bulge == 0.0
+        assert centre == pytest.approx(c0, abs=0.05)
+        assert "orbit_beyond_envelope" not in kinds
 
 
 # -- geometry helpers --------------------------------------------------------------------

@@ -10,13 +10,16 @@ import math
 import numpy as np
 import pytest
 
-from guidance.tracking_kinematics import GRAVITY_MPS2
+from guidance.tracking_kinematics import GRAVITY_MPS2, WindNE
 from guidance.wind_turns import (
+    LOITER_BULGE_GAIN,
     WindTracker,
     WindTurnSizing,
     circle_bank_rad,
     envelope_wind_mps,
     flyable_radius_m,
+    loiter_bulge_m,
+    upwind_loiter_centre_ne,
 )
 from sitl.mission import Mission, NavLoiterUnlimited
 from sitl.scenario import AircraftConfig, MissionConfig, Scenario, WaypointConfig, WindConfig
@@ -122,3 +125,80 @@ def test_a_circle_flown_at_the_sized_radius_in_wind_stays_inside_the_bank_limit(
     # out beyond the clearance margins the behaviours plan with (10-12 m; 21 m measured).
     _, radial30 = _loiter_in_wind(30.0, wind)
     assert radial30 > 12.0
+
+
+def test_a_loiter_bulges_downwind_only_once_its_circle_needs_more_than_the_bank_limit() -> None:
+    radius = 35.7
+    for wind in (0.0, 2.0, 4.0, envelope_wind_mps(radius, 13.0, ROLL_LIMIT)):
+        assert loiter_bulge_m(13.0, wind, ROLL_LIMIT, radius) == 0.0
+    for wind in (5.0, 7.0, 8.0):
+        short = flyable_radius_m(13.0, wind, ROLL_LIMIT) - radius
+        assert short > 0.0
+        assert loiter_bulge_m(13.0, wind, ROLL_LIMIT, radius) == pytest.approx(
+            LOITER_BULGE_GAIN * short)
+    assert loiter_bulge_m(13.0, 7.0, ROLL_LIMIT, 60.0) == 0.0  # flyable: 48.6 m
+
+
+@pytest.mark.parametrize("wind_from_deg", [0.0, 61.0, 155.0, -104.0])
+def test_the_upwind_centre_puts_the_loop_nearest_the_circle_it_stands_for(
+        wind_from_deg: float) -> None:
+    """Shifted s upwind, the loop (the circle upwind, R + D downwind of the commanded
+    centre) reaches s + R upwind and R + D - s downwind of the circle's centre: the larger
+    is least, R + D / 2, at s = D / 2, against the wind."""
+    radius, airspeed = 35.7, 13.0
+    wind = WindNE.from_meteorological(7.0, math.radians(wind_from_deg))
+    bulge = loiter_bulge_m(airspeed, 7.0, ROLL_LIMIT, radius)
+    n, e = upwind_loiter_centre_ne((100.0, -40.0), wind, airspeed, ROLL_LIMIT, radius)
+    shift = np.array([n - 100.0, e + 40.0])
+    assert float(np.hypot(*shift)) == pytest.approx(0.5 * bulge)
+    to = np.array([wind.north_mps, wind.east_mps]) / 7.0
+    assert float(shift @ to) == pytest.approx(-0.5 * bulge)  # straight upwind
+
+    def farthest(s: float) -> float:
+        return max(s + radius, radius + bulge - s)
+
+    assert farthest(0.5 * bulge) == pytest.approx(radius + 0.5 * bulge)
+    assert all(farthest(s) > farthest(0.5 * bulge) for s in np.linspace(0.0, bulge, 11)
+               if abs(s - 0.5 * bulge) > 1e-9)
+    calm = upwind_loiter_centre_ne((1.0, 2.0), WindNE(0.0, 0.0), airspeed, ROLL_LIMIT, radius)
+    assert calm == (1.0, 2.0)
+
+
+def _farthest_from_circle_m(radius_m: float, wind_mps: float, centre_ne: tuple[float, float]
+                            ) -> float:
+    """Loiter of `radius_m` about `centre_ne` in the kinematic SITL (13 m/s, ROLL_LIMIT_DEG
+    40, wind from the west), entered on the circle about the origin: over 30 s after 20 s to
+    settle, how far beyond that circle the aircraft goes."""
+    scenario = Scenario(
+        name="loiter", duration_s=200.0, seed=1,
+        aircraft=AircraftConfig(airspeed_mps=13.0, altitude_m=60.0, model="kinematic",
+                                north_m=0.0, east_m=-radius_m, heading_deg=0.0),
+        waypoints=[WaypointConfig(500.0, 0.0, 60.0)], wind=WindConfig(
+            speed_mps=wind_mps, from_deg=270.0, gusts="none"),
+        mission=MissionConfig("loiter"), parameters={"ROLL_LIMIT_DEG": 40.0})
+    sim = Simulation.from_scenario(scenario)
+    sim.set_mission(Mission((NavLoiterUnlimited(centre_ne[0], centre_ne[1], 60.0,
+                                                radius_m),), "loiter"))
+    farthest = 0.0
+    while sim.time_s < 50.0:
+        sim.step()
+        if sim.time_s > 20.0:
+            s = sim.state
+            farthest = max(farthest, math.hypot(float(s.north_m[0]), float(s.east_m[0])))
+    return farthest - radius_m
+
+
+def test_an_orbit_beyond_its_envelope_strays_half_as_far_from_its_circle_centred_upwind(
+        ) -> None:
+    """city_laser's capped 35.7 m circles in 7 m/s: the loiter about the circle's own centre
+    is blown D = 19 m downwind of it (the SITL's L1 loiter, ArduPlane's law); centred D / 2
+    upwind its loop strays about D / 2 on either side."""
+    radius, wind = 35.7, 7.0
+    bulge = loiter_bulge_m(13.0, wind, ROLL_LIMIT, radius)
+    plain = _farthest_from_circle_m(radius, wind, (0.0, 0.0))
+    assert plain == pytest.approx(bulge, abs=1.5)
+    centre = upwind_loiter_centre_ne((0.0, 0.0), WindNE.from_meteorological(
+        wind, math.radians(270.0)), 13.0, ROLL_LIMIT, radius)
+    shifted = _farthest_from_circle_m(radius, wind, centre)
+    assert shifted == pytest.approx(0.5 * bulge, abs=1.5)
+    assert shifted < 0.6 * plain
