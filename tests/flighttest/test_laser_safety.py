@@ -32,6 +32,14 @@ def _example(name: str):  # type: ignore[no-untyped-def]
     return load_flight_scenario(ROOT / "examples" / f"{name}.toml")
 
 
+def _city_before_session_8():  # type: ignore[no-untyped-def]
+    """city_laser with the roof band it had until session 8 (31.5-39.7 m: a 1 m roof
+    margin), so the runs found on it fly the cities they were found in."""
+    s = _example("city_laser")
+    return dataclasses.replace(s, city=dataclasses.replace(s.city, no_roof_from_m=31.5,
+                                                           no_roof_to_m=39.7))
+
+
 @pytest.mark.parametrize("name", LASER_EXAMPLES)
 def test_variants_are_reproducible_and_stay_within_their_ranges(name: str) -> None:
     base = _example(name)
@@ -83,7 +91,9 @@ def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() ->
     20 m of building behind that face and the aircraft hit it at 15.6 s. Now each return is
     taken as solid `return_depth_m` behind it along the beam. Flown 40 s, well past the
     orbit that answers it (the whole 110 s cost the time rrt_city 0021 below now takes)."""
-    r = fly_variant(_variant("city_laser", 1, 40.0))
+    v = randomised_laser_scenario("city_laser", _city_before_session_8(), 1, 0)
+    r = fly_variant(dataclasses.replace(v, scenario=dataclasses.replace(v.scenario,
+                                                                        duration_s=40.0)))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
 
@@ -124,7 +134,7 @@ def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -
     """Bench seed 0, run 0 (6.5 m/s): circles of 30 m, flyable only below 2.7 m/s, were blown
     downwind into a building. The scanning radius is now sized for the wind measured at the
     join, inside Theorem 2.2.1 (35.7 m)."""
-    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 0, 0))
+    r = fly_variant(randomised_laser_scenario("city_laser", _city_before_session_8(), 0, 0))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0
 

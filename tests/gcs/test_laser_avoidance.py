@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from flighttest.laser_flight import fly_laser_behaviour
+from flighttest.laser_variants import required_clearance_m
 from flighttest.prior_map import prior_map
 from flighttest.scenario import load_flight_scenario
 from gcs.behaviours import DistanceObservation, create_behaviour
@@ -842,8 +843,13 @@ def test_city_laser_meets_the_vertical_assumption_and_a_roof_in_the_band_withdra
     v = g["vertical"]
     assert g["holds"] is True and v["verified"] is True and v["violations"] == []
     low, high = v["band_m"]
-    assert low == pytest.approx(35.0 - 3.5) and high == pytest.approx(35.0 + 150.0 * math.sin(
-        math.radians(1.0)) + 2.0)
+    # roof_margin_m is the clearance a run must keep (6 m, half the 12 m threat clearance):
+    # a roof below the band passes under the wing-span sphere (1.5 m) at least that far even
+    # 1 m below the flight level; 1 m margin (31.5 m) let roofs of 28-31.5 m pass at 2-5 m.
+    required = required_clearance_m(scenario)
+    assert required == 6.0
+    assert low == pytest.approx(35.0 - 1.5 - 1.0 - required)
+    assert high == pytest.approx(35.0 + 150.0 * math.sin(math.radians(1.0)) + 1.0 + required)
     assert "no obstacle top between" in g["statement"]
     # The same city generated without the band has roofs in it: the guarantee is withdrawn.
     bare = dataclasses.replace(scenario, city=dataclasses.replace(
