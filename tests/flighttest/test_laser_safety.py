@@ -24,6 +24,7 @@ from flighttest.laser_variants import (
     turn_envelope_wind_mps,
 )
 from flighttest.scenario import load_flight_scenario
+from sitl.city import generate_city
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -128,6 +129,23 @@ def _variant(name: str, index: int, duration_s: float | None = None,
         return v
     return dataclasses.replace(v, scenario=dataclasses.replace(v.scenario,
                                                                duration_s=duration_s))
+
+
+def test_city_laser_variant_94_has_no_roof_under_the_path_closer_than_its_clearance() -> None:
+    """Bench seed 0, run 94 (0.7 m/s): with the 1 m roof margin (no roof 31.5-39.7 m) the
+    aircraft passed over a 30.0 m roof at 46.2 s, its sphere 2.27 m above it: a roof below the
+    flight level that no level beam returns. The example's band now keeps every roof the
+    run's clearance (6 m) below the sphere, 1 m of altitude error included. Flown 50 s, past
+    that roof."""
+    v = _variant("city_laser", 94, 50.0)
+    city = v.scenario.city
+    assert city is not None
+    tops = [b.height_m for b in generate_city(city.to_spec())]
+    level = v.scenario.aircraft.altitude_m
+    assert all(t <= level - 1.5 - 1.0 - 6.0 or t > level for t in tops)
+    r = fly_variant(v)
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0
 
 
 def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -> None:
