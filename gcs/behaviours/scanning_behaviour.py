@@ -415,7 +415,19 @@ class ScanningBehaviour(LaserMissionBehaviour):
         assert located.point_ned is not None
         p = np.vstack([np.array(located.point_ned[:2])[None, :], depth])
         return bool(np.min(distance_to_polyline_m(p, self._remaining_path(pose)))
-                    < self.threat_clearance_m)
+                    < self.threat_clearance_m + self._stray_m())
+
+    def _stray_m(self) -> float:
+        """How far beyond the circles the aircraft is flown in the wind measured: the
+        loiter's downwind bulge (`loiter_bulge_m`; 0 inside the envelope). An arc whose
+        course passes downwind is blown out as far as the orbit, so beyond the envelope a
+        return threatens the path, and a circle is no free escape, only that much farther
+        from it."""
+        wind, airspeed = self.wind.speed_mps, self.wind.airspeed_mps
+        if wind is None or airspeed is None or self.sizing is None:
+            return 0.0
+        return loiter_bulge_m(airspeed, wind, self.sizing.roll_limit_rad,
+                              self.spec.turn_radius_m)
 
     def _circle_free(self, circle: ScanCircle) -> bool:
         """Is the whole circle at least threat_clearance_m from every return so far?
@@ -426,8 +438,9 @@ class ScanningBehaviour(LaserMissionBehaviour):
         no escape at all."""
         if self.memory is None:
             return True
+        # The orbit about the circle strays half its bulge beyond it (`_loiter_centre`).
         return circle_clearance_m(circle, self.spec.turn_radius_m, self._obstacle_points()) \
-            >= self.threat_clearance_m
+            >= self.threat_clearance_m + 0.5 * self._stray_m()
 
     def _next_circle_free(self) -> bool:
         """The invariant that keeps an escape at hand: the aircraft enters a circle only when

@@ -32,7 +32,12 @@ from gcs.config_schema import GcsConfig
 from gcs.pipeline import Pipeline, PipelineConfig
 from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Telemetry
 from guidance.obstacle_map import ObstacleMap
-from guidance.scanning_paths import circle_clearance_m, guaranteed_radius_m, tops_in_band
+from guidance.scanning_paths import (
+    ScanningPath,
+    circle_clearance_m,
+    guaranteed_radius_m,
+    tops_in_band,
+)
 from guidance.wind_turns import WindTurnSizing, loiter_bulge_m
 from sitl.city import generate_city
 from sitl.laser import (
@@ -394,6 +399,67 @@ def test_an_orbit_beyond_the_wind_its_circle_holds_is_centred_half_its_bulge_upw
         assert centre == pytest.approx(c0, abs=0.05)
         assert "orbit_beyond_envelope" not in kinds
 
+
+
+@pytest.mark.parametrize("wind_ne", [(0.0, 7.0), (0.0, 2.0)])
+def test_beyond_the_envelope_a_circle_is_a_free_escape_only_as_far_as_its_orbit_strays(
+        wind_ne: tuple[float, float]) -> None:
+    """A return 20 m outside the next circle, on its far side from the path: outside the
+    12 m threat clearance, so in 2 m/s the aircraft flies on. In 7 m/s from the west the
+    orbit about that circle strays half its bulge (9.7 m for 35.7 m) beyond it, so the
+    circle is no free escape and the aircraft orbits the one it is on (city_laser 0057: an
+    orbit blown 21 m beyond its circle onto a building the beam never returned)."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
+    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
+    assert b.take_mission() is not None
+    radius = b.spec.turn_radius_m
+    start = np.array(b._arcs[b._arc_index].start_ne)
+    nxt = b._arcs[b._arc_index + 1].circle
+    out = np.array([0.0, math.copysign(1.0, nxt.east_m)])  # away from the path (north)
+    point = nxt.centre + (radius + 20.0) * out
+    aim = point - start
+    b.observe_distance(_windy_return(1.3, start[0], start[1], math.atan2(aim[1], aim[0]),
+                                     wind_ne, float(np.hypot(*aim))))
+    orbit = b.take_mission()
+    if math.hypot(*wind_ne) > 5.0:
+        assert orbit is not None and orbit[1].command == mavlink2.MAV_CMD_NAV_LOITER_UNLIM
+        assert b.state == "orbit"
+    else:
+        assert orbit is None and b.state == "follow"
+
+
+@pytest.mark.parametrize("wind_ne", [(0.0, 7.0), (0.0, 2.0)])
+def test_beyond_the_envelope_a_return_threatens_the_path_as_far_as_its_arcs_are_blown_out(
+        wind_ne: tuple[float, float]) -> None:
+    """A return 25 m inside the third circle from its arc (the circle entered next is far
+    from it): no threat by the 12 m clearance in 2 m/s; in 7 m/s the arcs are blown
+    out as far as the loiter (19.4 m), so it threatens the path and the aircraft orbits
+    (city_laser 0069: a building 18.8 m from the path was let pass and hit in the tailwind)."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
+    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
+    assert b.take_mission() is not None
+    radius = b.spec.turn_radius_m
+    start = np.array(b._arcs[b._arc_index].start_ne)
+    arc = b._arcs[b._arc_index + 2]
+    mid = np.array(ScanningPath(b.spec, (arc,)).poses_at_distances(
+        np.array([0.5 * arc.length_m]))[0, :2])
+    inward = (arc.circle.centre - mid) / radius
+    point = mid + 25.0 * inward
+    assert float(np.min(distance_to_polyline_m(point[None, :], b._path_ne))) == \
+        pytest.approx(25.0, abs=0.5)
+    assert circle_clearance_m(b._arcs[b._arc_index + 1].circle, radius, point[None, :]) > 22.0
+    aim = point - start
+    assert float(np.hypot(*aim)) < 150.0
+    b.observe_distance(_windy_return(1.3, start[0], start[1], math.atan2(aim[1], aim[0]),
+                                     wind_ne, float(np.hypot(*aim))))
+    orbit = b.take_mission()
+    kinds = [e["kind"] for e in b.report()["report_fields"]["planner_events"]]
+    if math.hypot(*wind_ne) > 5.0:
+        assert orbit is not None and b.state == "orbit" and "detection" in kinds
+    else:
+        assert orbit is None and b.state == "follow"
 
 # -- geometry helpers --------------------------------------------------------------------
 
