@@ -148,6 +148,24 @@ def test_city_laser_variant_94_has_no_roof_under_the_path_closer_than_its_cleara
     assert r["min_clearance_m"] >= 6.0
 
 
+@pytest.mark.parametrize(("index", "duration_s"), [
+    pytest.param(57, 40.0, id="city_laser-0057-orbit-blown-onto-an-unseen-corner"),
+    pytest.param(69, 25.0, id="city_laser-0069-building-let-pass-then-hit-in-the-tailwind"),
+])
+def test_city_laser_beyond_the_scanning_envelope_keeps_clear_of_what_its_loops_stray_to(
+        index: int, duration_s: float) -> None:
+    """Bench seed 0, 7.0 and 6.8 m/s: the circles capped at 35.7 m by Theorem 2.2.1 need
+    48.6 m. 0057's orbit was blown onto a building 17 m outside its circle (contact at
+    35.5 s, 36.4 s with the orbit centred upwind alone); 0069 let pass a building 18.8 m
+    from the path and hit it at 9.0 s during an orbit in the tailwind. Beyond the envelope
+    a return now threatens the path within 12 m + D and a circle is free only 12 m + D / 2
+    from the returns, D the loiter's bulge (docs/avoidance-laws.md, session 8). Flown past
+    the old contact."""
+    r = fly_variant(_variant("city_laser", index, duration_s))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0 and not r["in_turn_envelope"]
+
+
 def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -> None:
     """Bench seed 0, run 0 (6.5 m/s): circles of 30 m, flyable only below 2.7 m/s, were blown
     downwind into a building. The scanning radius is now sized for the wind measured at the
