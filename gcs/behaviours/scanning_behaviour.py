@@ -506,7 +506,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
 
         Beyond the wind its radius holds (`loiter_bulge_m` > 0), the loiter is blown D
         downwind of the scanned circle, onto ground no circle of the path covers (city_laser
-        0057: 19 m in 7 m/s, into a building 16 m outside the circle). Centred D / 2 upwind
+        0057: 19 m in 7 m/s, onto a building 17 m outside the circle). Centred D / 2 upwind
         (`upwind_loiter_centre_ne`), its loop strays at most about D / 2 from the circle on
         either side. Theorem 2.2.1 covers the circle only: the orbit keeps no guarantee
         there, and the event says so. The circle's own centre inside that wind."""
