@@ -38,7 +38,7 @@ from guidance.scanning_paths import (
     scanning_path,
     tops_in_band,
 )
-from guidance.wind_turns import WindTurnSizing
+from guidance.wind_turns import WindTurnSizing, loiter_bulge_m, upwind_loiter_centre_ne
 from vision.frames import FloatArray, wrap_pi
 
 _TWO_PI = 2.0 * math.pi
@@ -165,6 +165,8 @@ class ScanningBehaviour(LaserMissionBehaviour):
         self._arc_index = 0
         self._corners: list[int] = []
         self._orbit: ScanCircle | None = None
+        self._orbit_centre: FloatArray = np.zeros(2)
+        self._orbit_bulge_m = 0.0
         self._orbit_headings: list[float] = []
         self._orbit_ranges: list[float] = []
         self._orbit_swept = 0.0
@@ -413,7 +415,19 @@ class ScanningBehaviour(LaserMissionBehaviour):
         assert located.point_ned is not None
         p = np.vstack([np.array(located.point_ned[:2])[None, :], depth])
         return bool(np.min(distance_to_polyline_m(p, self._remaining_path(pose)))
-                    < self.threat_clearance_m)
+                    < self.threat_clearance_m + self._stray_m())
+
+    def _stray_m(self) -> float:
+        """How far beyond the circles the aircraft is flown in the wind measured: the
+        loiter's downwind bulge (`loiter_bulge_m`; 0 inside the envelope). An arc whose
+        course passes downwind is blown out as far as the orbit, so beyond the envelope a
+        return threatens the path, and a circle is no free escape, only that much farther
+        from it."""
+        wind, airspeed = self.wind.speed_mps, self.wind.airspeed_mps
+        if wind is None or airspeed is None or self.sizing is None:
+            return 0.0
+        return loiter_bulge_m(airspeed, wind, self.sizing.roll_limit_rad,
+                              self.spec.turn_radius_m)
 
     def _circle_free(self, circle: ScanCircle) -> bool:
         """Is the whole circle at least threat_clearance_m from every return so far?
@@ -424,8 +438,9 @@ class ScanningBehaviour(LaserMissionBehaviour):
         no escape at all."""
         if self.memory is None:
             return True
+        # The orbit about the circle strays half its bulge beyond it (`_loiter_centre`).
         return circle_clearance_m(circle, self.spec.turn_radius_m, self._obstacle_points()) \
-            >= self.threat_clearance_m
+            >= self.threat_clearance_m + 0.5 * self._stray_m()
 
     def _next_circle_free(self) -> bool:
         """The invariant that keeps an escape at hand: the aircraft enters a circle only when
@@ -469,6 +484,7 @@ class ScanningBehaviour(LaserMissionBehaviour):
                                          f"returns by {max(clear):.1f} m")
         self._no_free_orbit_reported = False
         self._orbit = circle
+        self._orbit_centre, self._orbit_bulge_m = self._loiter_centre(circle)
         self._orbit_headings, self._orbit_ranges = [], []
         self._orbit_swept = 0.0
         self._orbit_last_heading = pose.yaw_rad
@@ -478,17 +494,46 @@ class ScanningBehaviour(LaserMissionBehaviour):
         else:
             self.event("detection", f"return at ({located.point_ned[0]:.0f}, "
                                     f"{located.point_ned[1]:.0f}) m near the path ahead")
-        self.queue_items([self.loiter_item(circle.north_m, circle.east_m,
+        centre = self._orbit_centre
+        self.queue_items([self.loiter_item(float(centre[0]), float(centre[1]),
                                            self.original_alt_m[-1],
                                            circle.direction * self.spec.turn_radius_m)],
                          "orbit the current scanning circle")
         self.state = "orbit"
 
+    def _loiter_centre(self, circle: ScanCircle) -> tuple[FloatArray, float]:
+        """Where to centre the orbit of `circle`, and the downwind bulge of its loop.
+
+        Beyond the wind its radius holds (`loiter_bulge_m` > 0), the loiter is blown D
+        downwind of the scanned circle, onto ground no circle of the path covers (city_laser
+        0057: 19 m in 7 m/s, onto a building 17 m outside the circle). Centred D / 2 upwind
+        (`upwind_loiter_centre_ne`), its loop strays at most about D / 2 from the circle on
+        either side. Theorem 2.2.1 covers the circle only: the orbit keeps no guarantee
+        there, and the event says so. The circle's own centre inside that wind."""
+        wind, airspeed = self.wind.wind, self.wind.airspeed_mps
+        assert self.sizing is not None
+        if wind is None or airspeed is None:
+            return circle.centre, 0.0
+        speed = math.hypot(wind.north_mps, wind.east_mps)
+        radius = self.spec.turn_radius_m
+        bulge = loiter_bulge_m(airspeed, speed, self.sizing.roll_limit_rad, radius)
+        if bulge <= 0.0:
+            return circle.centre, 0.0
+        centre = np.array(upwind_loiter_centre_ne((circle.north_m, circle.east_m), wind,
+                                                  airspeed, self.sizing.roll_limit_rad,
+                                                  radius))
+        self.event("orbit_beyond_envelope",
+                   f"{speed:.1f} m/s of wind blows the {radius:.1f} m orbit {bulge:.1f} m "
+                   f"downwind: centred {0.5 * bulge:.1f} m upwind; no guarantee off the "
+                   f"circle")
+        return centre, bulge
+
     def _orbit_step(self, obs: DistanceObservation, pose: Pose2) -> None:
         assert self._orbit is not None
         circle = self._orbit
-        radial = float(np.hypot(*(pose.ne - circle.centre)))
-        if abs(radial - self.spec.turn_radius_m) > 0.3 * self.spec.turn_radius_m:
+        radial = float(np.hypot(*(pose.ne - self._orbit_centre)))
+        if abs(radial - self.spec.turn_radius_m) > \
+                0.3 * self.spec.turn_radius_m + self._orbit_bulge_m:
             self._orbit_last_heading = pose.yaw_rad
             return
         self._orbit_swept += abs(wrap_pi(pose.yaw_rad - self._orbit_last_heading))

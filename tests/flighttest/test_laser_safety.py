@@ -24,12 +24,21 @@ from flighttest.laser_variants import (
     turn_envelope_wind_mps,
 )
 from flighttest.scenario import load_flight_scenario
+from sitl.city import generate_city
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _example(name: str):  # type: ignore[no-untyped-def]
     return load_flight_scenario(ROOT / "examples" / f"{name}.toml")
+
+
+def _city_before_session_8():  # type: ignore[no-untyped-def]
+    """city_laser with the roof band it had until session 8 (31.5-39.7 m: a 1 m roof
+    margin), so the runs found on it fly the cities they were found in."""
+    s = _example("city_laser")
+    return dataclasses.replace(s, city=dataclasses.replace(s.city, no_roof_from_m=31.5,
+                                                           no_roof_to_m=39.7))
 
 
 @pytest.mark.parametrize("name", LASER_EXAMPLES)
@@ -83,7 +92,9 @@ def test_city_laser_variant_1_does_not_fly_into_the_body_behind_a_seen_face() ->
     20 m of building behind that face and the aircraft hit it at 15.6 s. Now each return is
     taken as solid `return_depth_m` behind it along the beam. Flown 40 s, well past the
     orbit that answers it (the whole 110 s cost the time rrt_city 0021 below now takes)."""
-    r = fly_variant(_variant("city_laser", 1, 40.0))
+    v = randomised_laser_scenario("city_laser", _city_before_session_8(), 1, 0)
+    r = fly_variant(dataclasses.replace(v, scenario=dataclasses.replace(v.scenario,
+                                                                        duration_s=40.0)))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0 and math.isfinite(r["min_clearance_m"])
 
@@ -120,11 +131,46 @@ def _variant(name: str, index: int, duration_s: float | None = None,
                                                                duration_s=duration_s))
 
 
+def test_city_laser_variant_94_has_no_roof_under_the_path_closer_than_its_clearance() -> None:
+    """Bench seed 0, run 94 (0.7 m/s): with the 1 m roof margin (no roof 31.5-39.7 m) the
+    aircraft passed over a 30.0 m roof at 46.2 s, its sphere 2.27 m above it: a roof below the
+    flight level that no level beam returns. The example's band now keeps every roof the
+    run's clearance (6 m) below the sphere, 1 m of altitude error included. Flown 50 s, past
+    that roof."""
+    v = _variant("city_laser", 94, 50.0)
+    city = v.scenario.city
+    assert city is not None
+    tops = [b.height_m for b in generate_city(city.to_spec())]
+    level = v.scenario.aircraft.altitude_m
+    assert all(t <= level - 1.5 - 1.0 - 6.0 or t > level for t in tops)
+    r = fly_variant(v)
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0
+
+
+@pytest.mark.parametrize(("index", "duration_s"), [
+    pytest.param(57, 40.0, id="city_laser-0057-orbit-blown-onto-an-unseen-corner"),
+    pytest.param(69, 25.0, id="city_laser-0069-building-let-pass-then-hit-in-the-tailwind"),
+])
+def test_city_laser_beyond_the_scanning_envelope_keeps_clear_of_what_its_loops_stray_to(
+        index: int, duration_s: float) -> None:
+    """Bench seed 0, 7.0 and 6.8 m/s: the circles capped at 35.7 m by Theorem 2.2.1 need
+    48.6 m. 0057's orbit was blown onto a building 17 m outside its circle (contact at
+    35.5 s, 36.4 s with the orbit centred upwind alone); 0069 let pass a building 18.8 m
+    from the path and hit it at 9.0 s during an orbit in the tailwind. Beyond the envelope
+    a return now threatens the path within 12 m + D and a circle is free only 12 m + D / 2
+    from the returns, D the loiter's bulge (docs/avoidance-laws.md, session 8). Flown past
+    the old contact."""
+    r = fly_variant(_variant("city_laser", index, duration_s))
+    assert r["collided"] is False and r["success"], r["failures"]
+    assert r["min_clearance_m"] >= 6.0 and not r["in_turn_envelope"]
+
+
 def test_city_laser_variant_0_sizes_its_circles_for_the_wind_and_keeps_clear() -> None:
     """Bench seed 0, run 0 (6.5 m/s): circles of 30 m, flyable only below 2.7 m/s, were blown
     downwind into a building. The scanning radius is now sized for the wind measured at the
     join, inside Theorem 2.2.1 (35.7 m)."""
-    r = fly_variant(randomised_laser_scenario("city_laser", _example("city_laser"), 0, 0))
+    r = fly_variant(randomised_laser_scenario("city_laser", _city_before_session_8(), 0, 0))
     assert r["collided"] is False and r["success"], r["failures"]
     assert r["min_clearance_m"] >= 6.0
 
