@@ -37,14 +37,11 @@ from vision.geodesy import ned_from_geodetic
 
 FLOOR_MARGIN_M = 1.0
 """Height kept above the daemon's altitude floor by a dive (gusts, the pitch loop's error)."""
-FLOOR_LAG_S = 1.0
+FLOOR_LAG_S = 2.0
 """Added to the floor's look-ahead in the descent law's time constant: the flight path
 follows the commanded one late (about 1 s behind, and it overshoots the pull-out), and the
-floor predicts from the sink actually flown. With 1 s and no guard the floor tripped at
-26 m/s in a moderate gust (overpass run 001, session 5); since the guard on the sink flown
-(FLOOR_GUARD_M) 2 s was more than the floor needs and the slower tail reached the deck's
-face of a 24 m bottom up to 1.2 m high (sweep runs 046, 029, 016, 060, 032: T = 4 s takes
-9.2 s from 40.6 m to 18.5 m, T = 3 s 6.9 s); 0.75 s tripped it again (run 046)."""
+floor predicts from the sink actually flown; with 1 s the floor tripped at 26 m/s in a
+moderate gust (overpass run 001)."""
 DECK_MIN_PARALLAX_RAD = 0.01
 """A deck solution is flown on only once its bottom edge's elevation has changed this much
 over the ranger's window (about 5 px of the 640 px, 60 deg camera): with less, (X, H) is

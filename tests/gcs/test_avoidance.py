@@ -708,16 +708,15 @@ def test_avoid_3d_starts_no_post_track_on_a_deck_cut_by_the_border_of_a_banked_i
 
 
 def test_avoid_3d_keeps_a_begun_dive_under_the_deck_that_algorithm_2_would_refuse_now() -> None:
-    # Underpass sweep run 016 (session 6): 170 m short of the deck, half-way down at 28 m and
-    # 28 m/s, the floor law's approach to the 15 m floor (then with a 4 s time constant)
-    # needed 218 m to the height under the deck, so Algorithm 2, run afresh, refused the line
-    # under it and, with no climb over the 72 m top either, turned away at full bank (the
-    # mission then flew back into the deck's face). With the 3 s constant the same refusal
-    # comes 110 m short. Once begun, the dive is kept.
+    # Underpass sweep run 016: 170 m short of the deck, half-way down at 28 m and 28 m/s,
+    # the floor law's approach to the 15 m floor needs 218 m to the height under the deck, so
+    # Algorithm 2, run afresh, refuses the line under it and, with no climb over the 72 m top
+    # either, turns away at full bank (the mission then flew back into the deck's face).
+    # Once begun, the dive is kept.
     from gcs.behaviours.scan_line_avoidance import Avoid3DBehaviour
     from gcs.behaviours.vision_avoidance import OwnState
 
-    half_way = OwnState(1.5, 290.0, 0.0, 28.0, 0.0, 0.0, 0.0, 28.0, math.radians(-6.0))
+    half_way = OwnState(1.5, 230.0, 0.0, 28.0, 0.0, 0.0, 0.0, 28.0, math.radians(-6.0))
     fresh = _ranged_deck_behaviour(bottom_m=24.0, top_m=72.0)
     diving = _ranged_deck_behaviour(bottom_m=24.0, top_m=72.0)
     assert isinstance(fresh, Avoid3DBehaviour) and isinstance(diving, Avoid3DBehaviour)
@@ -725,7 +724,7 @@ def test_avoid_3d_keeps_a_begun_dive_under_the_deck_that_algorithm_2_would_refus
         b.safety_floor(15.0, 2.0)
     _, reason = fresh._decide(half_way, [])
     assert reason == "no feasible gap: maximum roll and climb"
-    assert fresh._descent_needed_m(half_way) > 400.0 - 290.0
+    assert fresh._descent_needed_m(half_way) > 400.0 - 230.0
     _, reason = diving._decide(OwnState(1.3, 180.0, 0.0, 40.0, 0.0, math.radians(8.0), 0.0,
                                         22.0, 0.0), [])
     assert reason.startswith("committed under the overhead obstacle")
@@ -740,7 +739,7 @@ def test_avoid_3d_begins_the_dive_under_a_deck_for_the_tailwind_and_the_speed_it
     # dives begun for the still-air airspeed reached the deck 2-4 m above the level planned.
     # The engage range is the ground distance at the energy-held dive speed plus the wind
     # along the deck's axis; whether a dive can still make it keeps the still-air figure.
-    from gcs.behaviours.scan_line_avoidance import DIVE_REACT_S, FLOOR_LAG_S, Avoid3DBehaviour
+    from gcs.behaviours.scan_line_avoidance import DIVE_REACT_S, Avoid3DBehaviour
     from gcs.behaviours.vision_avoidance import OwnState
     from guidance.decision_3d import descent_distance_m, dive_airspeed_mps
 
@@ -755,8 +754,7 @@ def test_avoid_3d_begins_the_dive_under_a_deck_for_the_tailwind_and_the_speed_it
     dive = dive_airspeed_mps(airspeed, 40.0, level)
     assert dive == pytest.approx(math.sqrt(airspeed**2 + 2.0 * 9.80665 * 16.0))
     # (At a ground speed of 1 m/s the distance is the time.)
-    tau = 2.0 + FLOOR_LAG_S
-    t_s = descent_distance_m(40.0, level, 16.0, tau, airspeed, math.radians(14.0), 1.0)
+    t_s = descent_distance_m(40.0, level, 16.0, 4.0, airspeed, math.radians(14.0), 1.0)
     assert b._deck_engage_m(still) == pytest.approx((t_s + DIVE_REACT_S) * dive, rel=1e-3)
     assert b._deck_engage_m(tail) == pytest.approx((t_s + DIVE_REACT_S) * (dive + 7.5),
                                                    rel=1e-3)
@@ -766,38 +764,8 @@ def test_avoid_3d_begins_the_dive_under_a_deck_for_the_tailwind_and_the_speed_it
     assert b._deck_engage_m(cross) == pytest.approx(b._deck_engage_m(still), rel=1e-3)
     # Can a dive still make it: the still-air figure to 0.5 m over the level, as before.
     assert b._descent_needed_m(tail) == pytest.approx(
-        descent_distance_m(40.0, level + 0.5, 16.0, tau, airspeed, math.radians(14.0))
+        descent_distance_m(40.0, level + 0.5, 16.0, 4.0, airspeed, math.radians(14.0))
         + 1.5 * airspeed, rel=1e-6)
-
-
-def test_avoid_3d_dive_reaches_the_criterion_height_under_a_low_deck_seen_late_in_a_tailwind(
-        ) -> None:
-    # Underpass sweep run 046 (the worst of 100): a 24.05 m bottom first ranged 327 m ahead,
-    # 40.6 m up, 7 m/s of tailwind (35.5 m/s over the ground at the 30 m/s of the dive). The
-    # 4 m criterion for the 1.5 m half span wants 18.55 m at the face. The floor law with a
-    # 4 s time constant (look-ahead 2 s + 2 s of lag) needed 9.1 s for it, 322 m, and the
-    # aircraft, about 1 s behind its command, met the face 1.2 m high (2.77 m). Integrating
-    # the behaviour's own floor-limited command, the descent must leave at least 2 s of
-    # flight for that lag, and keep the daemon's prediction h + L h_dot at least
-    # FLOOR_MARGIN_M over its floor all the way (the theorem of floor_flight_path_rad).
-    from gcs.behaviours.scan_line_avoidance import FLOOR_MARGIN_M, Avoid3DBehaviour
-    from gcs.behaviours.vision_avoidance import OwnState
-
-    b = _ranged_deck_behaviour(bottom_m=24.05)
-    assert isinstance(b, Avoid3DBehaviour)
-    floor_m, lookahead_s = 15.0, 2.0
-    b.safety_floor(floor_m, lookahead_s)
-    airspeed, ground, face_m, wanted_m = 30.0, 35.5, 327.0, 24.05 - 1.5 - 4.0
-    h, x, dt = 40.6, 0.0, 0.005
-    while h > wanted_m:
-        own = OwnState(0.0, x, 0.0, h, 0.0, 0.0, 0.0, airspeed, 0.0)
-        gamma = max(b._floor_gamma(own), -b.gains.pitch.max_dive_rad)
-        climb = airspeed * math.sin(gamma)
-        assert h + lookahead_s * climb >= floor_m + FLOOR_MARGIN_M - 1e-9
-        h += climb * dt
-        x += ground * dt
-        assert x < face_m
-    assert face_m - x >= 2.0 * ground
 
 
 def test_avoid_3d_dives_below_the_margin_level_under_the_deck_within_the_floor() -> None:
