@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -210,20 +211,26 @@ is at 99.6 s, beyond these 60 s flights (tests/guidance/test_single_obstacle.py 
 crosswind pass). Flown again on every CI run."""
 
 
-@pytest.mark.slow
-def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
-    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(SINGLE), "--workers", "2",
-            "--duration", "60", "--json", "--report-dir", str(tmp_path)]
-    for index in CI_RUNS:
+def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path
+              ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """`gcs sweep --index` of `indices` on two workers: its JSON summary and saved runs."""
+    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(scenario), "--workers", "2",
+            "--duration", str(duration_s), "--json", "--report-dir", str(tmp_path)]
+    for index in indices:
         args += ["--index", str(index)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert summary["runs"] == len(CI_RUNS)
+    assert summary["runs"] == len(indices)
+    return summary, json.loads((tmp_path / "sweep.json").read_text())["runs"]
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
+    summary, runs = _ci_sweep(SINGLE, CI_RUNS, 60, tmp_path)
     assert summary["failed_runs"] == [] and summary["success_rate"] == 1.0
     assert summary["min_clearance_m"]["min"] >= 4.0
-    names = sorted(r["name"] for r in json.loads((tmp_path / "sweep.json").read_text())["runs"])
-    assert names == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
+    assert sorted(r["name"] for r in runs) == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
 
 
 
@@ -239,18 +246,12 @@ the clearance, not the success."""
 
 @pytest.mark.slow
 def test_ci_sweep_of_the_pairs_too_narrow_to_fly_between_keeps_clear(tmp_path: Path) -> None:
-    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(TWO_OBSTACLES),
-            "--workers", "2", "--duration", "25", "--json", "--report-dir", str(tmp_path)]
-    for index in TWO_OBSTACLES_CI_RUNS:
-        args += ["--index", str(index)]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert summary["runs"] == len(TWO_OBSTACLES_CI_RUNS) and summary["collisions"] == 0
+    summary, runs = _ci_sweep(TWO_OBSTACLES, TWO_OBSTACLES_CI_RUNS, 25, tmp_path)
+    assert summary["collisions"] == 0
     assert summary["min_clearance_m"]["min"] >= 4.0, summary["worst_runs"]
-    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
     for r in runs:
         assert not [f for f in r["failures"] if "clearance" in f or "collision" in f], r
+
 
 UNDERPASS_CI_RUNS = (21, 90)
 """Worst runs of the overpass variants (base seed 0) found by the 100-run benches
@@ -265,15 +266,8 @@ below the command). Both must succeed."""
 
 @pytest.mark.slow
 def test_ci_sweep_of_the_worst_underpass_runs_found_is_safe(tmp_path: Path) -> None:
-    args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(UNDERPASS), "--workers",
-            "2", "--duration", "30", "--json", "--report-dir", str(tmp_path)]
-    for index in UNDERPASS_CI_RUNS:
-        args += ["--index", str(index)]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert summary["runs"] == len(UNDERPASS_CI_RUNS) and summary["collisions"] == 0
-    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    summary, runs = _ci_sweep(UNDERPASS, UNDERPASS_CI_RUNS, 30, tmp_path)
+    assert summary["collisions"] == 0
     assert sorted(r["name"] for r in runs) == [f"underpass-{i:03d}" for i in UNDERPASS_CI_RUNS]
     for r in runs:
         # Under the deck and above the daemon's floor (15 m): no hand-back mid-dive.

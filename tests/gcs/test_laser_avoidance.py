@@ -401,6 +401,18 @@ def test_an_orbit_beyond_the_wind_its_circle_holds_is_centred_half_its_bulge_upw
 
 
 
+def _scanning_joined_in(wind_ne: tuple[float, float]
+                        ) -> tuple[ScanningBehaviour, float, np.ndarray]:
+    """A scanning behaviour (30 m circles, 50 deg, two circles ahead) that has joined its
+    path north to (600, 0) in the wind `wind_ne`: it, its planning radius, and the start of
+    the arc it flies."""
+    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
+    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
+    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
+    assert b.take_mission() is not None
+    return b, b.spec.turn_radius_m, np.array(b._arcs[b._arc_index].start_ne)
+
+
 @pytest.mark.parametrize("wind_ne", [(0.0, 7.0), (0.0, 2.0)])
 def test_beyond_the_envelope_a_circle_is_a_free_escape_only_as_far_as_its_orbit_strays(
         wind_ne: tuple[float, float]) -> None:
@@ -409,12 +421,7 @@ def test_beyond_the_envelope_a_circle_is_a_free_escape_only_as_far_as_its_orbit_
     orbit about that circle strays half its bulge (9.7 m for 35.7 m) beyond it, so the
     circle is no free escape and the aircraft orbits the one it is on (city_laser 0057: an
     orbit blown 21 m beyond its circle onto a building the beam never returned)."""
-    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
-    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
-    assert b.take_mission() is not None
-    radius = b.spec.turn_radius_m
-    start = np.array(b._arcs[b._arc_index].start_ne)
+    b, radius, start = _scanning_joined_in(wind_ne)
     nxt = b._arcs[b._arc_index + 1].circle
     out = np.array([0.0, math.copysign(1.0, nxt.east_m)])  # away from the path (north)
     point = nxt.centre + (radius + 20.0) * out
@@ -436,12 +443,7 @@ def test_beyond_the_envelope_a_return_threatens_the_path_as_far_as_its_arcs_are_
     from it): no threat by the 12 m clearance in 2 m/s; in 7 m/s the arcs are blown
     out as far as the loiter (19.4 m), so it threatens the path and the aircraft orbits
     (city_laser 0069: a building 18.8 m from the path was let pass and hit in the tailwind)."""
-    b = _scanning(turn_radius_m=30.0, max_deviation_deg=50.0, circles_ahead=2)
-    b.mission_downloaded([home_item(), waypoint_item(600.0, 0.0)])
-    b.observe_distance(_windy_return(1.0, 5.0, 0.0, 0.0, wind_ne, None))
-    assert b.take_mission() is not None
-    radius = b.spec.turn_radius_m
-    start = np.array(b._arcs[b._arc_index].start_ne)
+    b, radius, start = _scanning_joined_in(wind_ne)
     arc = b._arcs[b._arc_index + 2]
     mid = np.array(ScanningPath(b.spec, (arc,)).poses_at_distances(
         np.array([0.5 * arc.length_m]))[0, :2])

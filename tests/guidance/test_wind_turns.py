@@ -93,10 +93,11 @@ def test_the_wind_tracker_recovers_a_steady_wind_and_low_passes_a_gust() -> None
     assert tracker.wind.north_mps == pytest.approx(-4.0 + 6.0 / 30.0, abs=1e-9)
 
 
-def _loiter_in_wind(radius_m: float, wind_mps: float) -> tuple[float, float]:
-    """Fly a loiter of `radius_m` in a steady wind in the kinematic SITL (13 m/s,
-    ROLL_LIMIT_DEG 40), entered on the circle: over one lap after 3/4 of a lap to settle,
-    the largest bank and the largest radial error from the circle (m)."""
+def _loiter_sim(radius_m: float, wind_mps: float, centre_ne: tuple[float, float]
+                ) -> Simulation:
+    """The kinematic SITL (13 m/s, ROLL_LIMIT_DEG 40, 60 m) entered heading north on the
+    circle of `radius_m` about the origin, in a steady wind from the west, loitering with
+    that radius about `centre_ne`."""
     scenario = Scenario(
         name="loiter", duration_s=200.0, seed=1,
         aircraft=AircraftConfig(airspeed_mps=13.0, altitude_m=60.0, model="kinematic",
@@ -105,7 +106,16 @@ def _loiter_in_wind(radius_m: float, wind_mps: float) -> tuple[float, float]:
             speed_mps=wind_mps, from_deg=270.0, gusts="none"),
         mission=MissionConfig("loiter"), parameters={"ROLL_LIMIT_DEG": 40.0})
     sim = Simulation.from_scenario(scenario)
-    sim.set_mission(Mission((NavLoiterUnlimited(0.0, 0.0, 60.0, radius_m),), "loiter"))
+    sim.set_mission(Mission((NavLoiterUnlimited(centre_ne[0], centre_ne[1], 60.0,
+                                                radius_m),), "loiter"))
+    return sim
+
+
+def _loiter_in_wind(radius_m: float, wind_mps: float) -> tuple[float, float]:
+    """Fly a loiter of `radius_m` in a steady wind in the kinematic SITL (13 m/s,
+    ROLL_LIMIT_DEG 40), entered on the circle: over one lap after 3/4 of a lap to settle,
+    the largest bank and the largest radial error from the circle (m)."""
+    sim = _loiter_sim(radius_m, wind_mps, (0.0, 0.0))
     lap_s = 2.0 * math.pi * radius_m / 13.0 * 1.2
     bank, radial = 0.0, 0.0
     while sim.time_s < 1.75 * lap_s:
@@ -198,16 +208,7 @@ def _farthest_from_circle_m(radius_m: float, wind_mps: float, centre_ne: tuple[f
     """Loiter of `radius_m` about `centre_ne` in the kinematic SITL (13 m/s, ROLL_LIMIT_DEG
     40, wind from the west), entered on the circle about the origin: over 30 s after 20 s to
     settle, how far beyond that circle the aircraft goes."""
-    scenario = Scenario(
-        name="loiter", duration_s=200.0, seed=1,
-        aircraft=AircraftConfig(airspeed_mps=13.0, altitude_m=60.0, model="kinematic",
-                                north_m=0.0, east_m=-radius_m, heading_deg=0.0),
-        waypoints=[WaypointConfig(500.0, 0.0, 60.0)], wind=WindConfig(
-            speed_mps=wind_mps, from_deg=270.0, gusts="none"),
-        mission=MissionConfig("loiter"), parameters={"ROLL_LIMIT_DEG": 40.0})
-    sim = Simulation.from_scenario(scenario)
-    sim.set_mission(Mission((NavLoiterUnlimited(centre_ne[0], centre_ne[1], 60.0,
-                                                radius_m),), "loiter"))
+    sim = _loiter_sim(radius_m, wind_mps, centre_ne)
     farthest = 0.0
     while sim.time_s < 50.0:
         sim.step()
