@@ -5,6 +5,9 @@ must size R for the wind, or the downwind half of every turn is flown wider than
 `flyable_radius_m` is that size (derived in its docstring); `WindTurnSizing` turns a
 measured wind into the radius to plan with; `WindTracker` estimates the wind from the
 telemetry a behaviour already receives (GPS ground velocity, heading, airspeed).
+`ground_speed_on_course_mps` is the wind triangle along a straight course (the sweeps time
+a mission's legs with it); `loiter_bulge_m` and `upwind_loiter_centre_ne` say where a loiter
+too tight for the wind is blown, and where to centre it.
 """
 
 from __future__ import annotations
@@ -204,4 +207,5 @@ class WindTracker:
 
 
 __all__ = ["LOITER_BULGE_GAIN", "WindTracker", "WindTurnSizing", "circle_bank_rad",
-           "envelope_wind_mps", "flyable_radius_m", "loiter_bulge_m", "upwind_loiter_centre_ne"]
+           "envelope_wind_mps", "flyable_radius_m", "ground_speed_on_course_mps",
+           "loiter_bulge_m", "upwind_loiter_centre_ne"]
