@@ -198,9 +198,10 @@ def probe_pause(workdir: Path, pause_s: float) -> dict[str, Any]:
     # The one setpoint a stop can catch half computed goes out after the pause (the test
     # tests/gcs/test_faults.py judges the same way).
     in_flight = list(itertools.takewhile(
-        lambda s: s[1] - before_ms < 0.8 * pause_s * 1000.0, after))[:2]
-    resumed_s, first_ms = after[min(len(in_flight), len(after) - 1)]
-    burst = [ms for t, ms in after[len(in_flight):] if t - resumed_s < 0.1] or [first_ms]
+        lambda s: s[1] - before_ms < 0.8 * pause_s * 1000.0, after))
+    fresh = after[len(in_flight):] or after[-1:]
+    resumed_s, first_ms = fresh[0]
+    burst = [ms for t, ms in fresh if t - resumed_s < 0.1]
     jump_s = (first_ms - before_ms) / 1000.0
     return {"passed": len(in_flight) <= 1 and len(burst) <= 4 and jump_s > 0.8 * pause_s,
             "setpoint_gap_s": round(gap_s, 3), "setpoints_in_flight_at_the_stop": len(in_flight),

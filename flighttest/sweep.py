@@ -292,23 +292,22 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
 def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int:
     """How many waypoints the mission reaches within duration_s: each leg flown at its
     ground speed, the airspeed in the scenario's steady wind (the wind triangle,
-    `guidance.wind_turns.ground_speed_on_course_mps`; gusts average out). A leg into a
-    headwind at least as strong as the airspeed is never due."""
+    `guidance.wind_turns.ground_speed_on_course_mps`; gusts average out). None is due in a
+    wind at least as strong as the airspeed (some course cannot be held)."""
     airspeed = scenario.aircraft.airspeed_mps
     wind_mps = scenario.wind.speed_mps
     wind_to_rad = math.radians(scenario.wind.from_deg) + math.pi
+    if wind_mps >= airspeed:
+        return 0
     n, e = scenario.aircraft.north_m, scenario.aircraft.east_m
     elapsed_s, due = 0.0, 0
     for wp in scenario.waypoints:
         leg_m = math.hypot(wp.north_m - n, wp.east_m - e)
         if leg_m > 0.0:
-            if wind_mps >= airspeed:
-                break
+            # Positive for every course while w < V_a: sqrt(V^2 - w^2 sin^2) > w |cos|.
             course = math.atan2(wp.east_m - e, wp.north_m - n)
-            speed = ground_speed_on_course_mps(airspeed, wind_mps, wind_to_rad - course)
-            if speed <= 0.0:
-                break
-            elapsed_s += leg_m / speed
+            elapsed_s += leg_m / ground_speed_on_course_mps(airspeed, wind_mps,
+                                                            wind_to_rad - course)
         n, e = wp.north_m, wp.east_m
         if elapsed_s + margin_s > duration_s:
             break

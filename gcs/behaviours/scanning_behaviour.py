@@ -510,15 +510,12 @@ class ScanningBehaviour(LaserMissionBehaviour):
         (`upwind_loiter_centre_ne`), its loop strays at most about D / 2 from the circle on
         either side. Theorem 2.2.1 covers the circle only: the orbit keeps no guarantee
         there, and the event says so. The circle's own centre inside that wind."""
-        wind, airspeed = self.wind.wind, self.wind.airspeed_mps
+        bulge = self._stray_m()
+        wind, airspeed, speed = self.wind.wind, self.wind.airspeed_mps, self.wind.speed_mps
+        if bulge <= 0.0 or wind is None or airspeed is None or speed is None:
+            return circle.centre, 0.0
         assert self.sizing is not None
-        if wind is None or airspeed is None:
-            return circle.centre, 0.0
-        speed = math.hypot(wind.north_mps, wind.east_mps)
         radius = self.spec.turn_radius_m
-        bulge = loiter_bulge_m(airspeed, speed, self.sizing.roll_limit_rad, radius)
-        if bulge <= 0.0:
-            return circle.centre, 0.0
         centre = np.array(upwind_loiter_centre_ne((circle.north_m, circle.east_m), wind,
                                                   airspeed, self.sizing.roll_limit_rad,
                                                   radius))
