@@ -87,6 +87,12 @@ class BearingMeasurement:
     ``edge_sign`` -1 / +1: ``bearing_rad`` is the object's left / right edge, not its centre
     (a patch cut by the image border on the other side: its visible edge is still exact, its
     width is not, so no size goes with it).
+
+    ``base_depression_rad``: how far below the horizontal the object's foot is seen (the
+    lowest point of a cylinder standing on flat ground, its base's nearest point), from a
+    camera ``camera_height_m`` above that ground. It gives range without the radius: the
+    foot lies camera_height_m / tan(depression) away. None: the foot is not seen (cut by the
+    border, or the object is not known to stand on the ground).
     """
 
     capture_time_s: float
@@ -98,6 +104,9 @@ class BearingMeasurement:
     size_std_rad: float = 0.003
     object_index: int = 0
     edge_sign: int = 0
+    base_depression_rad: float | None = None
+    base_depression_std_rad: float = 0.005
+    camera_height_m: float = 0.0
 
     def __post_init__(self) -> None:
         _require_finite(
@@ -114,7 +123,15 @@ class BearingMeasurement:
             bearing_std_rad=self.bearing_std_rad,
             bearing_rate_std_radps=self.bearing_rate_std_radps,
             size_std_rad=self.size_std_rad,
+            base_depression_std_rad=self.base_depression_std_rad,
         )
+        if self.base_depression_rad is not None and not (
+            math.isfinite(self.base_depression_rad) and 0.0 < self.base_depression_rad < math.pi / 2
+            and math.isfinite(self.camera_height_m) and self.camera_height_m > 0.0
+        ):
+            raise ValueError(
+                "BearingMeasurement: base_depression_rad must be in (0, pi/2) and "
+                f"camera_height_m > 0, got {self.base_depression_rad}, {self.camera_height_m}")
         if self.bearing_rate_radps is not None:
             _require_finite("BearingMeasurement", bearing_rate_radps=self.bearing_rate_radps)
         if self.size_rad is not None and not (

@@ -7,7 +7,10 @@ the camera's mount azimuth (rad, positive to the right). Input: an `InertialSamp
 bearing eta, optionally the bearing rate eta_dot (the seed's eq 3.31 measures both), and
 optionally the angular size when the object radius is known; or, for an object cut by the
 image border, the bearing of its one visible edge, eta -+ asin(R / rho), which ties range and
-bearing together where the size says nothing.
+bearing together where the size says nothing. For an object standing on flat ground, the
+depression of its foot below the horizontal, atan(H / (rho - R)) from a camera H above the
+ground, measures range independently of the radius and of the patch's width (a patch that
+merges two posts is as wide as both, but its lowest point is the nearer one's foot).
 
 Relative kinematics (derived, one formula for both chapters). With the line-of-sight azimuth
 lambda = psi + a + eta (a = camera azimuth), the aircraft's ground velocity
@@ -338,6 +341,18 @@ def _edge_offset(rho: float, radius: float | None, edge_sign: int) -> tuple[floa
             -edge_sign * radius / (rho * math.sqrt(rho * rho - radius * radius)))
 
 
+def _foot_depression(rho: float, radius: float | None, height_m: float
+                     ) -> tuple[float, float] | None:
+    """(h, dh/drho) of the depression of a standing cylinder's foot: its base's nearest
+    point lies d = rho - R away horizontally (R = 0 without a radius), seen atan(H / d)
+    below the horizontal from a camera H above the ground, with derivative -H / (d^2 + H^2).
+    None inside the base (d <= 0), where the foot is under the camera."""
+    d = rho - (radius or 0.0)
+    if not d > 0.0:
+        return None
+    return math.atan2(height_m, d), -height_m / (d * d + height_m * height_m)
+
+
 @lru_cache(maxsize=64)
 def gate_threshold(probability: float, dof: int) -> float:
     """Chi-square quantile: the largest Mahalanobis distance squared accepted by the gate,
@@ -432,7 +447,8 @@ class RangeBearingEkf:
 
         Rows: bearing rate eta_dot = s/rho - psi_dot (if given), bearing eta (or an edge's,
         eta -+ asin(R/rho), `_edge_offset`), angular size 2 asin(R/rho) (if given and the
-        radius is known). ValueError for an edge bearing the state cannot explain (no radius,
+        radius is known), the foot's depression (if given and the range is outside the base,
+        `_foot_depression`). ValueError for an edge bearing the state cannot explain (no radius,
         or a range inside the cylinder).
         """
         i = z.object_index
@@ -468,6 +484,16 @@ class RangeBearingEkf:
             pred.append(2.0 * math.asin(radius / rho))
             meas.append(z.size_rad)
             var.append(z.size_std_rad**2)
+        foot = None if z.base_depression_rad is None else _foot_depression(
+            rho, radius, z.camera_height_m)
+        if foot is not None:
+            assert z.base_depression_rad is not None
+            row = np.zeros(self.model.dim_x)
+            row[2 * i] = foot[1]
+            rows.append(row)
+            pred.append(foot[0])
+            meas.append(z.base_depression_rad)
+            var.append(z.base_depression_std_rad**2)
         h_mat = np.vstack(rows)
         hx = np.array(pred)
         y = np.array(meas) - hx
@@ -536,6 +562,11 @@ class RangeBearingEkf:
         if z.size_rad is not None and radius is not None and rho > radius:
             rows.append((-2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius)), 0.0,
                          z.size_rad - 2.0 * math.asin(radius / rho), z.size_std_rad**2))
+        if z.base_depression_rad is not None:
+            foot = _foot_depression(rho, radius, z.camera_height_m)
+            if foot is not None:
+                rows.append((foot[1], 0.0, z.base_depression_rad - foot[0],
+                             z.base_depression_std_rad**2))
         try:
             rho_new, eta_new, p_new, d2 = _update_single(rho, eta, p, rows)
         except ArithmeticError:  # a zero innovation variance: nothing sensible to fuse
@@ -555,8 +586,10 @@ class RangeBearingEkf:
         """(x0, P0) from one measurement per object (the first detections; an edge bearing
         is refused, ValueError: it does not say where the centre is without a range).
 
-        Bearing from the measurement; range from the angular size when the radius is known
-        (variance by first-order propagation), else the prior initial_range_m +- std.
+        Bearing from the measurement; range from the foot's depression when given, rho =
+        H / tan(delta) + R, else from the angular size when the radius is known (variances by
+        first-order propagation), else the prior initial_range_m +- std. The foot comes first:
+        it does not depend on the patch's width, which two merged posts make too wide.
         """
         by_index = {m.object_index: m for m in measurements}
         if any(m.edge_sign != 0 for m in measurements):
@@ -569,7 +602,12 @@ class RangeBearingEkf:
         radius = self.model.object_radius_m
         for i, m in by_index.items():
             rho, rho_var = self.noise.initial_range_m, self.noise.initial_range_std_m**2
-            if m.size_rad is not None and radius is not None:
+            if m.base_depression_rad is not None:
+                dep = m.base_depression_rad
+                rho = m.camera_height_m / math.tan(dep) + (radius or 0.0)
+                d_rho = m.camera_height_m / math.sin(dep) ** 2
+                rho_var = (d_rho * m.base_depression_std_rad) ** 2 + 1.0
+            elif m.size_rad is not None and radius is not None:
                 rho = range_from_angular_size(radius, m.size_rad)
                 d_rho = radius * math.cos(m.size_rad / 2) / (2 * math.sin(m.size_rad / 2) ** 2)
                 rho_var = (d_rho * m.size_std_rad) ** 2 + 1.0

@@ -132,6 +132,54 @@ def test_jacobians_match_finite_differences(rho: float, eta: float, wn: float, w
         np.testing.assert_allclose(hm, num_h, rtol=1e-5, atol=1e-7)
 
 
+@settings(max_examples=100, deadline=None)
+@given(rho=st.floats(6.0, 600.0), height=st.floats(2.0, 150.0), radius=st.none() | st.floats(
+    0.5, 5.0))
+def test_the_foot_row_is_the_depression_of_the_base_s_nearest_point(
+        rho: float, height: float, radius: float | None) -> None:
+    # The foot of a cylinder standing on flat ground, rho - R away, is seen atan(H / (rho -
+    # R)) below the horizontal; its row's slope in range matches finite differences.
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=radius))
+    z = BearingMeasurement(0.0, 0.1, 0.01, base_depression_rad=0.2, camera_height_m=height)
+    x = np.array([rho, 0.1])
+    _, hm, _, hx = ekf.measurement_model(x, z, sample())
+    near = rho - (radius or 0.0)
+    assert hx[-1] == pytest.approx(math.atan2(height, near), rel=1e-12)
+    h = 1e-4 * rho
+    num = (ekf.measurement_model(x + [h, 0.0], z, sample())[3][-1]
+           - ekf.measurement_model(x - [h, 0.0], z, sample())[3][-1]) / (2 * h)
+    assert hm[-1, 0] == pytest.approx(num, rel=1e-5)
+    assert hm[-1, 1] == 0.0
+
+
+def test_a_filter_started_on_a_foot_takes_its_range_from_the_depression_not_the_width() -> None:
+    # Two posts in one patch: the width is both posts' (a range 60 % of the truth), the
+    # lowest point the nearer one's foot. The start and every update follow the foot.
+    radius, height, truth = 5.0, 40.0, 270.0
+    dep = math.atan2(height, truth - radius)
+    union = 2 * math.asin(radius / truth) * 1.7
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=radius))
+    z = BearingMeasurement(0.0, 0.0, 0.002, size_rad=union, size_std_rad=0.003,
+                           base_depression_rad=dep, base_depression_std_rad=0.002,
+                           camera_height_m=height)
+    x, p = ekf.initial_state([z])
+    assert x[0] == pytest.approx(truth, rel=1e-9)
+    d_rho = height / math.sin(dep) ** 2
+    assert p[0, 0] == pytest.approx((d_rho * 0.002) ** 2 + 1.0, rel=1e-9)
+    sized = RangeBearingEkf(RelativeModel(object_radius_m=radius)).initial_state(
+        [BearingMeasurement(0.0, 0.0, 0.002, size_rad=union)])[0]
+    assert sized[0] < 0.65 * truth
+
+
+def test_a_foot_at_or_inside_the_base_is_not_fused() -> None:
+    ekf = RangeBearingEkf(RelativeModel(object_radius_m=5.0))
+    z = BearingMeasurement(0.0, 0.0, 0.01, base_depression_rad=1.2, camera_height_m=40.0)
+    _, hm, _, _ = ekf.measurement_model(np.array([4.0, 0.0]), z, sample())
+    assert hm.shape[0] == 1  # the bearing row only
+    (rho, _), _, accepted, _ = ekf.update_flat((4.0, 0.0), (1.0, 0.0, 0.0, 1e-4), z, sample())
+    assert accepted and rho == pytest.approx(4.0)
+
+
 def test_an_edge_bearing_places_the_centre_half_the_subtended_angle_beyond_it() -> None:
     # A post whose left side is cut by the border: its right edge, seen at 0.2 rad, with the
     # range known to 1 m, puts the centre at 0.2 - asin(R / rho), and fusing it moves the
@@ -249,6 +297,13 @@ def test_predict_raises_when_range_collapses() -> None:
         lambda: BearingMeasurement(0.0, 0.1, 0.01, size_rad=-0.1),
         lambda: BearingMeasurement(0.0, 0.1, 0.01, edge_sign=2),
         lambda: BearingMeasurement(0.0, 0.1, 0.01, size_rad=0.1, edge_sign=-1),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, base_depression_rad=0.1),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, base_depression_rad=-0.1,
+                                   camera_height_m=40.0),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, base_depression_rad=math.nan,
+                                   camera_height_m=40.0),
+        lambda: BearingMeasurement(0.0, 0.1, 0.01, base_depression_rad=0.1,
+                                   base_depression_std_rad=0.0, camera_height_m=40.0),
     ],
 )
 def test_nan_or_invalid_messages_raise_value_error(make) -> None:  # type: ignore[no-untyped-def]
@@ -336,11 +391,13 @@ def test_closed_form_prediction_equals_filterpy(
        psi=st.floats(-3, 3), side=st.booleans(), bearing_error=st.floats(-0.3, 0.3),
        rate=st.none() | st.floats(-0.5, 0.5), size=st.none() | st.floats(0.005, 0.3),
        stds=st.tuples(st.floats(1e-3, 0.05), st.floats(1e-3, 0.1), st.floats(1e-3, 0.02)),
-       edge=st.sampled_from((-1, 0, 1)))
+       edge=st.sampled_from((-1, 0, 1)),
+       foot=st.none() | st.tuples(st.floats(0.01, 1.4), st.floats(1e-3, 0.02),
+                                  st.floats(2.0, 120.0)))
 def test_closed_form_update_equals_filterpy(
     rho: float, eta: float, cov: tuple[float, float, float], wn: float, we: float, psi: float,
     side: bool, bearing_error: float, rate: float | None, size: float | None,
-    stds: tuple[float, float, float], edge: int,
+    stds: tuple[float, float, float], edge: int, foot: tuple[float, float, float] | None,
 ) -> None:
     model = RelativeModel(camera_azimuth_rad=math.pi / 2 if side else 0.0, object_radius_m=2.0)
     fast, ref = RangeBearingEkf(model), RangeBearingEkf(model, use_filterpy=True)
@@ -348,7 +405,10 @@ def test_closed_form_update_equals_filterpy(
     z = BearingMeasurement(0.0, math.remainder(eta + bearing_error, 2 * math.pi), stds[0],
                            bearing_rate_radps=rate, bearing_rate_std_radps=stds[1],
                            size_rad=None if edge else size, size_std_rad=stds[2],
-                           edge_sign=edge)
+                           edge_sign=edge,
+                           base_depression_rad=None if foot is None else foot[0],
+                           base_depression_std_rad=0.005 if foot is None else foot[1],
+                           camera_height_m=1.0 if foot is None else foot[2])
     x, p = np.array([rho, eta]), _covariance(cov)
     rf, rr = fast.update(x, p, z, u), ref.update(x, p, z, u)
     assert rf.mahalanobis_sq == pytest.approx(rr.mahalanobis_sq, rel=1e-9)
