@@ -38,6 +38,10 @@ _DEFAULTS: Mapping[str, float] = {
     "safe_distance_m": 70.0, "min_gap_m": 8.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
     "max_gap_bearing_deg": 28.0, "k3_per_s": 0.8, "max_climb_deg": 12.0, "max_dive_deg": 10.0,
     "vertical_margin_m": 6.0,
+    # range from the foot's depression (1: the posts stand on flat ground at the home
+    # altitude; 0: an obstacle may stand off the ground, as a deck does), and the attitude's
+    # error in that depression
+    "foot_range": 1.0, "foot_attitude_std_deg": 0.3,
 }
 
 
@@ -108,8 +112,11 @@ class AvoidanceGains:
         pitch = build("k3_per_s, max_climb_deg, max_dive_deg", lambda: PitchGains(
             k3_per_s=v["k3_per_s"], max_climb_rad=math.radians(v["max_climb_deg"]),
             max_dive_rad=math.radians(v["max_dive_deg"])))
-        tracker = build("obstacle_radius_m", lambda: TrackerConfig(
-            object_radius_m=v["obstacle_radius_m"]))
+        if v["foot_range"] not in (0.0, 1.0):
+            raise ValueError(f"gcs.gains.foot_range: must be 0 or 1, got {v['foot_range']}")
+        tracker = build("obstacle_radius_m, foot_attitude_std_deg", lambda: TrackerConfig(
+            object_radius_m=v["obstacle_radius_m"], foot_range=v["foot_range"] == 1.0,
+            foot_attitude_std_rad=math.radians(v["foot_attitude_std_deg"])))
         for key in ("ttc_s", "sighting_timeout_s", "hold_s", "vertical_margin_m"):
             if v[key] <= 0.0:
                 raise ValueError(f"gcs.gains.{key}: must be > 0, got {v[key]}")

@@ -12,6 +12,7 @@ from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
 from gcs.config_schema import GcsConfig
 from guidance.messages import AttitudeSetpoint, EdgeEstimate, PassSide
 from guidance.single_obstacle import (
+    GRAVITY_MPS2,
     AvoidanceMode,
     ObstacleSighting,
     SingleObstacleSupervisor,
@@ -139,7 +140,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 course = ahead
         inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
                               own.airspeed_mps, course, sighting,
-                              (held_side or self._remembered_side(own, threat))
+                              (held_side or self._remembered_side(own, threat)
+                               or self._side_clear_of_neighbours(own, threat, tracks, course))
                               if was_mission else None,
                               None if own.ground_speed_mps is None else own.course_rad,
                               own.ground_speed_mps)
@@ -178,6 +180,39 @@ class SingleObstacleBehaviour(VisionAvoidance):
                     and self._on_path(own, t, own.course_rad, extra)):
                 return t
         return None
+
+    def _side_clear_of_neighbours(self, own: OwnState, threat: TrackedObstacle | None,
+                                  tracks: list[TrackedObstacle], course_rad: float
+                                  ) -> PassSide | None:
+        """The side to pass `threat` on so as not to turn toward a neighbour: another fresh
+        track standing beside or beyond it along `course_rad`, within two turn radii at the
+        roll limit (where a turn cannot be reversed in time), and closer to it across the
+        course than `pair_gap_m` between the surfaces (too narrow to fly between). The
+        aircraft goes round both on the side away from the neighbour; None when there is
+        no such neighbour, or there are neighbours on both sides (a pair's law decides).
+
+        Sweep run 025 (single_obstacles): two posts 15 m apart across the course and 30 m
+        along it; the nearer was passed on the side of the smaller turn, toward the other,
+        which then lay on the nose inside the turn radius and was passed at 1.2 m."""
+        if threat is None:
+            return None
+        roll_limit = math.radians(self.gains["roll_limit_deg"])
+        reach_m = 2.0 * own.airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(roll_limit))
+        threat_along = _along_m(own, course_rad, threat)
+        threat_across = _across_m(own, course_rad, threat)
+        sides: set[PassSide] = set()
+        for t in self._fresh(tracks, own.time_s):
+            if t.track_id == threat.track_id:
+                continue
+            along = _along_m(own, course_rad, t) - threat_along
+            across = _across_m(own, course_rad, t) - threat_across
+            if not -(t.radius_m + threat.radius_m) <= along <= reach_m:
+                continue
+            if abs(across) - t.radius_m - threat.radius_m >= self.gains["pair_gap_m"]:
+                continue
+            # A neighbour to the left (across < 0) is cleared by passing right of both.
+            sides.add(PassSide.RIGHT if across < 0.0 else PassSide.LEFT)
+        return sides.pop() if len(sides) == 1 else None
 
     def _remembered_side(self, own: OwnState, threat: TrackedObstacle | None) -> PassSide | None:
         """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on,
@@ -310,6 +345,11 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if edges is None:
             return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
         return self._law(own, edges[0], edges[1], " (remembered)")
+
+
+def _along_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
+    """The track's centre along `course_rad` from the aircraft (m, positive ahead)."""
+    return t.range_m * math.cos(wrap_pi(own.yaw_rad + t.bearing_rad - course_rad))
 
 
 def _across_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:

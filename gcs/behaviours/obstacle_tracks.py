@@ -46,6 +46,8 @@ class FrameObstacle:
 
     Bearings are horizontal, from the camera's azimuth, positive right; elevations are above
     the horizontal. altitude_m is the aircraft's altitude above home at capture.
+    foot_bearing_rad: the mean bearing of the patch's lowest pixels (within a pixel of its
+    bottom): where its nearest standing object meets the ground (None: not measured).
     """
 
     capture_time_s: float
@@ -59,6 +61,7 @@ class FrameObstacle:
     top_clipped: bool
     altitude_m: float
     area_px: int
+    foot_bearing_rad: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("capture_time_s", "left_rad", "right_rad", "bottom_elevation_rad",
@@ -100,11 +103,13 @@ def blob_obstacle(spec: CameraSpec, blob: Blob, capture_time_s: float, roll_rad:
     # the silhouette (sitl.render), so no half-pixel correction is added here.
     half_px = 0.0
     x, y, w, h = blob.bbox_uvwh
+    lowest = float(np.min(elevations))
+    foot = bearings[elevations <= lowest + 1.0 / spec.focal_px]
     return FrameObstacle(
         capture_time_s=capture_time_s,
         left_rad=float(np.min(bearings)) - half_px,
         right_rad=float(np.max(bearings)) + half_px,
-        bottom_elevation_rad=float(np.min(elevations)) - half_px,
+        bottom_elevation_rad=lowest - half_px,
         top_elevation_rad=float(np.max(elevations)) + half_px,
         left_clipped=x <= 0,
         right_clipped=x + w >= spec.width_px,
@@ -112,6 +117,7 @@ def blob_obstacle(spec: CameraSpec, blob: Blob, capture_time_s: float, roll_rad:
         bottom_clipped=y + h >= spec.height_px,
         altitude_m=altitude_m,
         area_px=blob.area_px,
+        foot_bearing_rad=float(np.mean(foot)),
     )
 
 
@@ -140,19 +146,21 @@ def merge_fragments(obstacles: list[FrameObstacle], tolerance_rad: float
     each would start its own track, with a range from its own (wrong) width, and the tracker
     would then hold several estimates of one post. Patches at one bearing are one obstacle
     to the lateral laws (a nearer post hides the farther one anyway), so their union is kept:
-    extreme angles, clipped flags or-ed, areas summed.
+    extreme angles, clipped flags or-ed, areas summed, and the foot of the one reaching
+    lowest (the nearer post's).
     """
     out: list[FrameObstacle] = []
     for ob in sorted(obstacles, key=lambda o: o.left_rad):
         if out and ob.left_rad <= out[-1].right_rad + tolerance_rad:
             a = out[-1]
+            low = a if a.bottom_elevation_rad <= ob.bottom_elevation_rad else ob
             out[-1] = FrameObstacle(
                 a.capture_time_s, min(a.left_rad, ob.left_rad), max(a.right_rad, ob.right_rad),
                 min(a.bottom_elevation_rad, ob.bottom_elevation_rad),
                 max(a.top_elevation_rad, ob.top_elevation_rad),
                 a.left_clipped or ob.left_clipped, a.right_clipped or ob.right_clipped,
                 a.bottom_clipped or ob.bottom_clipped, a.top_clipped or ob.top_clipped,
-                a.altitude_m, a.area_px + ob.area_px)
+                a.altitude_m, a.area_px + ob.area_px, low.foot_bearing_rad)
         else:
             out.append(ob)
     return out
@@ -178,6 +186,13 @@ class TrackerConfig:
     (`FrameObstacle.upright`). False where a deck crosses the path (``avoid_3d``): banked, the
     image's corners cut the deck's tilted band at the top or bottom, and its 30-60 deg of
     width, taken for a 5 m post's, put a post 8-10 m ahead (underpass sweep run 000).
+    foot_range: the obstacles stand on flat ground at the home altitude, so a whole patch
+    whose bottom is in view measures range by its foot's depression below the horizontal
+    (`_foot`), with foot_attitude_std_rad for the attitude's error beside the pixel noise.
+    A patch wider than one post at its foot's range holds more than one post (two posts
+    nearly in line segment as one patch): its width is not fused, and its bearing is its
+    foot's, the nearer post's (`_measurement`). False where an obstacle may stand off the
+    ground (a deck), whose bottom edge is not a foot.
     """
 
     object_radius_m: float = 5.0
@@ -189,10 +204,13 @@ class TrackerConfig:
     out_of_view_drop_s: float | None = None
     edge_after_s: float | None = None
     cut_wide_is_post: bool = True
+    foot_range: bool = False
+    foot_attitude_std_rad: float = math.radians(0.3)
 
     def __post_init__(self) -> None:
         for name in ("object_radius_m", "gate_rad", "drop_after_s", "history_s",
-                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s"):
+                     "pixel_noise_px", "lost_after_s", "out_of_view_drop_s", "edge_after_s",
+                     "foot_attitude_std_rad"):
             value = getattr(self, name)
             if value is None and name in ("out_of_view_drop_s", "edge_after_s"):
                 continue
@@ -314,6 +332,13 @@ class ObstacleTracker:
         """The patches of one frame (all with the same capture time)."""
         claimed: set[int] = set()
         for ob in sorted(obstacles, key=lambda o: -o.area_px):
+            if (not (ob.left_clipped or ob.right_clipped) and self._foot(ob) is None
+                    and self._spans_tracks(ob) >= 2):
+                # Two tracked posts seen as one whole patch with no foot to tell the nearer:
+                # its width is both posts', a range far too short for either, and it would
+                # start a phantom beside them (two_obstacles sweep run 012).
+                self._count("merged_tracks_not_fused")
+                continue
             track = self._associate(ob, claimed)
             if track is not None:
                 claimed.add(track.track_id)
@@ -322,6 +347,15 @@ class ObstacleTracker:
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
+
+    def _spans_tracks(self, ob: FrameObstacle) -> int:
+        """How many tracks' bearings at the patch's capture lie between its edges."""
+        count = 0
+        for track in self._tracks:
+            bearing = track.bearing_at(ob.capture_time_s)
+            if bearing is not None and ob.left_rad <= bearing <= ob.right_rad:
+                count += 1
+        return count
 
     def _associate(self, ob: FrameObstacle, claimed: set[int]) -> _Track | None:
         best: tuple[float, _Track] | None = None
@@ -354,15 +388,58 @@ class ObstacleTracker:
         track's predicted 2 asin(R / rho) at capture, plus 3 pixels of noise: a near post
         lined up behind (or in front of) a far one, at the same bearing, is another
         obstacle, not an update of the far one's track (which would refresh that track and
-        leave the near post untracked, believed hundreds of metres away)."""
+        leave the near post untracked, believed hundreds of metres away). With its foot in
+        view (`_foot`), the foot's depression is compared the same way instead: a patch's
+        width also grows when a second post joins it, its nearer foot does not."""
         if ob.left_clipped or ob.right_clipped or not self._post_shaped(ob):
             return True
         rng = track.range_at(ob.capture_time_s)
         if rng is None:
             return True
+        foot = self._foot(ob)
+        if foot is not None:
+            depression, _, _ = foot
+            near_m = max(rng - self.config.object_radius_m, 1e-6)
+            predicted = math.atan2(ob.altitude_m, near_m)
+            return (abs(depression - predicted)
+                    <= 0.5 * max(depression, predicted) + 3.0 * self._pixel_rad)
         predicted = 2.0 * math.asin(min(self.config.object_radius_m / max(rng, 1e-6), 1.0))
         size = ob.right_rad - ob.left_rad
         return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
+
+    def _foot(self, ob: FrameObstacle) -> tuple[float, float, float] | None:
+        """(depression delta, its std, the centre's range) of a whole patch's foot
+        (`TrackerConfig.foot_range`): its lowest point, delta below the horizontal from a
+        camera H above home, lies H / tan(delta) away, the centre R beyond. None when the
+        bottom or a side is cut by the border, the patch is not post-shaped, the camera is
+        within 2 m of the ground, or the foot is within 3 pixels of the horizon (where a
+        pixel is hundreds of metres of range)."""
+        if (not self.config.foot_range or ob.bottom_clipped or ob.left_clipped
+                or ob.right_clipped or not self._post_shaped(ob)):
+            return None
+        depression = -ob.bottom_elevation_rad
+        if ob.altitude_m < 2.0 or not 3.0 * self._pixel_rad < depression < 0.5 * math.pi:
+            return None
+        std = math.hypot(self._pixel_rad, self.config.foot_attitude_std_rad)
+        return (depression, std,
+                ob.altitude_m / math.tan(depression) + self.config.object_radius_m)
+
+    def _holds_more_than_one(self, ob: FrameObstacle, foot: tuple[float, float, float]
+                             ) -> bool:
+        """The patch is wider than one post at its foot's range by more than 2 sigma: of the
+        width (sqrt 2 pixels of edge noise) and of the width predicted from the foot,
+        2 asin(R / rho) with rho = H / tan(delta) + R, to first order in delta's std. A lone
+        post taken for two loses only its width's range information (its foot's bearing is
+        its middle), so the test leans that way."""
+        depression, depression_std, rho = foot
+        radius = self.config.object_radius_m
+        if not rho > radius:
+            return False
+        d_size_d_rho = 2.0 * radius / (rho * math.sqrt(rho * rho - radius * radius))
+        d_rho_d_depression = ob.altitude_m / math.sin(depression) ** 2
+        predicted_std = d_size_d_rho * d_rho_d_depression * depression_std
+        std = math.sqrt(2.0 * self._pixel_rad**2 + predicted_std**2)
+        return (ob.right_rad - ob.left_rad) - 2.0 * math.asin(radius / rho) > 2.0 * std
 
     def _measurement(self, ob: FrameObstacle) -> BearingMeasurement | None:
         """The patch as a measurement: centre bearing and size when whole; the bearing of
@@ -380,10 +457,36 @@ class ObstacleTracker:
         size = ob.right_rad - ob.left_rad
         if not 0.0 < size < math.pi:
             return None
+        foot = self._foot(ob)
+        if foot is None:
+            return BearingMeasurement(
+                capture_time_s=ob.capture_time_s, bearing_rad=ob.mid_rad,
+                bearing_std_rad=self._pixel_rad, size_rad=size,
+                size_std_rad=math.sqrt(2.0) * self._pixel_rad)
+        depression, depression_std, rho = foot
+        if not self._holds_more_than_one(ob, foot):
+            return BearingMeasurement(
+                capture_time_s=ob.capture_time_s, bearing_rad=ob.mid_rad,
+                bearing_std_rad=self._pixel_rad, size_rad=size,
+                size_std_rad=math.sqrt(2.0) * self._pixel_rad,
+                base_depression_rad=depression, base_depression_std_rad=depression_std,
+                camera_height_m=ob.altitude_m)
+        # Two posts in one patch: the nearer one's foot is the patch's lowest point, and its
+        # centre lies half its width (at the foot's range) inside the patch's edge on that
+        # side. Feet level with each other (posts side by side) leave the middle.
+        half = math.asin(min(self.config.object_radius_m / rho, 1.0))
+        foot_bearing = ob.mid_rad if ob.foot_bearing_rad is None else ob.foot_bearing_rad
+        if foot_bearing <= ob.mid_rad - self._pixel_rad:
+            bearing = ob.left_rad + half
+        elif foot_bearing >= ob.mid_rad + self._pixel_rad:
+            bearing = ob.right_rad - half
+        else:
+            bearing = ob.mid_rad
+        self._count("merged_patch")
         return BearingMeasurement(
-            capture_time_s=ob.capture_time_s, bearing_rad=ob.mid_rad,
-            bearing_std_rad=self._pixel_rad, size_rad=size,
-            size_std_rad=math.sqrt(2.0) * self._pixel_rad)
+            capture_time_s=ob.capture_time_s, bearing_rad=bearing,
+            bearing_std_rad=2.0 * self._pixel_rad, base_depression_rad=depression,
+            base_depression_std_rad=depression_std, camera_height_m=ob.altitude_m)
 
     def _new_filter(self) -> OosmEkf:
         model = RelativeModel(object_radius_m=self.config.object_radius_m)

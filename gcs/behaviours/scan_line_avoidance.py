@@ -159,8 +159,10 @@ class Avoid3DBehaviour(Avoid2DBehaviour):
 
     def tracker_config(self) -> TrackerConfig:
         """The gains' tracker, but a deck cut at the top or bottom by the border of a banked
-        image is not a post."""
-        return dataclasses.replace(self.gains.tracker, cut_wide_is_post=False)
+        image is not a post, and no patch's bottom is taken for a foot on the ground (a
+        deck's underside is not one: `TrackerConfig.foot_range`)."""
+        return dataclasses.replace(self.gains.tracker, cut_wide_is_post=False,
+                                   foot_range=False)
 
     def __init__(self, config: GcsConfig) -> None:
         super().__init__(config)

@@ -10,7 +10,9 @@ ArduPlane does (the daemon sees GUIDED and the hand-back confirmed within a cont
 not at the next 1 Hz beat, so its mode manager moves on sooner), and again after the second
 round of issue 16 (one take-command a post; tracks propagated on the GPS ground velocity),
 and again when the single-obstacle law began to hold its edge from the ground course instead
-of the nose (session 7: in a crosswind the crab angle had added to eta_d).
+of the nose (session 7: in a crosswind the crab angle had added to eta_d), and again when the
+tracker began to range a post by its foot's depression below the horizontal (session 9: range
+RMSE 5.3 -> 3.7 m and 6.4 -> 2.6 m).
 A change that moves them must say why in its commit.
 """
 
@@ -27,12 +29,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 12.04155018410038, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 5.268860151742834,
-        "bearing_rmse_rad": 0.010573530911532196},
-    1: {"collided": False, "min_clearance_m": 12.606403391596508, "waypoints_reached": 1,
-        "avoidance_events": 1, "range_rmse_m": 6.382689237486108,
-        "bearing_rmse_rad": 0.015537351698913494},
+    0: {"collided": False, "min_clearance_m": 12.009144162484557, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 3.725995907800089,
+        "bearing_rmse_rad": 0.008187342784512962},
+    1: {"collided": False, "min_clearance_m": 13.06362964648238, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 2.603724983865274,
+        "bearing_rmse_rad": 0.006406043882977063},
 }
 
 

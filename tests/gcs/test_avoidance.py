@@ -36,7 +36,7 @@ from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Tel
 from gcs.video_receiver import CapturePosition, ReceivedFrame
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.world import Cylinder, World
-from tests.gcs.post_sightings import fly_past_posts
+from tests.gcs.post_sightings import fly_past_posts, post_patch
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
@@ -264,6 +264,44 @@ def test_oosm_track_range_and_bearing_match_truth_within_the_engage_range() -> N
     assert np.sqrt(np.mean((est[near, 2] - true_bearing[near]) ** 2)) < 0.02
 
 
+@pytest.mark.parametrize("foot_range", [0.0, 1.0])
+def test_two_posts_in_one_patch_are_ranged_at_the_nearer_post_s_foot(foot_range: float) -> None:
+    # Two posts nearly in line segment as one patch as wide as both (two_obstacles sweep
+    # runs 003, 005): its width gives a range 60 % of the nearer post's. Its lowest point is
+    # the nearer post's foot, whose depression below the horizontal gives the range without
+    # the width; the track follows the nearer post, at its bearing, only with the foot.
+    near, far = Cylinder(200.0, 3.0, 5.0, 80.0), Cylinder(240.0, -3.0, 5.0, 80.0)
+    behaviour = _single(engage_range_m=1.0, ttc_s=0.01, foot_range=foot_range)
+    _fly(behaviour, World(obstacles=(near, far)), 4.0)
+    est = np.asarray(behaviour.estimate_log)
+    late = est[est[:, 0] > 1.5]
+    assert len(late) > 50
+    north = 22.0 * late[:, 0]
+    true_range = np.hypot(near.north_m - north, near.east_m)
+    true_bearing = np.arctan2(near.east_m, near.north_m - north)
+    range_rmse = float(np.sqrt(np.mean((late[:, 1] - true_range) ** 2)))
+    bearing_rmse = float(np.sqrt(np.mean((late[:, 2] - true_bearing) ** 2)))
+    if foot_range:
+        assert range_rmse < 8.0 and bearing_rmse < 0.01
+        assert behaviour.tracker.outcomes.get("merged_patch", 0) > 20
+    else:
+        assert range_rmse > 25.0  # the width's range: the union patch class
+
+
+@pytest.mark.parametrize("mirror", [1.0, -1.0])
+def test_a_post_with_a_neighbour_too_close_across_the_course_is_passed_away_from_it(
+        mirror: float) -> None:
+    # Sweep run 025 (single_obstacles, 96 s): the nearer of two posts 13 m apart across the
+    # course (3 m between the surfaces) and 30 m along it was passed on the side of the
+    # smaller turn, toward the other, at 27 m/s: the other then stood on the nose inside
+    # the turn radius (1.2 m). Both are gone round on the side away from the neighbour.
+    near = Cylinder(200.0, mirror * 3.0, 5.0, 80.0)
+    neighbour = Cylinder(230.0, -mirror * 10.0, 5.0, 80.0)
+    ac, clearances, _ = _fly(_single(), World(obstacles=(near, neighbour)), 16.0)
+    assert mirror * ac.east_m > near.radius_m + 10.0  # past both, on the far side of `near`
+    assert min(clearances) > 10.0
+
+
 def test_obstacle_filling_the_view_gives_the_turn_and_climb_fallback() -> None:
     red = np.zeros((SPEC.height_px, SPEC.width_px, 3), np.uint8)
     red[:, :] = (30, 30, 200)  # BGR red, every pixel
@@ -484,6 +522,27 @@ def test_a_near_post_lined_up_with_a_far_one_gets_its_own_track() -> None:
     assert tracks.keys() == {0, 1}
     assert tracks[0] > 300.0  # the far post's track, started first, still on the far post
     assert abs(tracks[1] - (120.0 - 22.0 * 4.0)) < 8.0
+
+
+def test_two_tracked_posts_seen_as_one_patch_without_a_foot_start_no_phantom() -> None:
+    # Sweep run 012 (two_obstacles): banked, two tracked posts merged into one patch cut at
+    # the bottom, so no foot; its width, both posts' and the gap, read as one post at 48 m
+    # and started a track there that drifted beside the aircraft.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
+    fly_past_posts(tracker, [(200.0, -0.05, 0.0), (230.0, 0.05, 0.0)], 50)
+    assert len(tracker.tracks()) == 2
+    for k in range(50, 100):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0:
+            capture = t - 0.33
+            near, far = (post_patch(capture, r - 22.0 * capture, b)
+                         for r, b in ((200.0, -0.05), (230.0, 0.05)))
+            tracker.add_frame([dataclasses.replace(
+                near, right_rad=far.right_rad, area_px=near.area_px + far.area_px)])
+    assert sorted(t.track_id for t in tracker.tracks()) == [0, 1]
+    assert tracker.outcomes["merged_tracks_not_fused"] >= 10
 
 
 def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
