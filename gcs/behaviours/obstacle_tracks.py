@@ -267,8 +267,8 @@ class _Track:
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
     whole_seen_s: float = -math.inf  # capture time of the newest whole (sized) patch
-    # (time_s, bearing_rad, range_m) of the estimate at every inertial sample
-    bearing_history: deque[tuple[float, float, float]] = field(
+    # (time_s, bearing_rad, range_m, range_std_m) of the estimate at every inertial sample
+    bearing_history: deque[tuple[float, float, float, float]] = field(
         default_factory=lambda: deque(maxlen=64))
 
     def bearing_at(self, time_s: float) -> float | None:
@@ -281,6 +281,11 @@ class _Track:
         if not self.bearing_history:
             return None
         return min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))[2]
+
+    def range_std_at(self, time_s: float) -> float | None:
+        if not self.bearing_history:
+            return None
+        return min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))[3]
 
 
 class ObstacleTracker:
@@ -320,7 +325,8 @@ class ObstacleTracker:
                 self._tracks.remove(track)
                 self._count("track_left_view")
                 continue
-            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
+            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
+                                            est.range_std_m))
 
     def _out_of_view(self, range_m: float, bearing_rad: float) -> bool:
         """The whole cylinder (centre +- asin(R / rho)) beyond the half view plus gate_rad."""
@@ -403,9 +409,49 @@ class ObstacleTracker:
             predicted = math.atan2(ob.altitude_m, near_m)
             return (abs(depression - predicted)
                     <= 0.5 * max(depression, predicted) + 3.0 * self._pixel_rad)
+        return self._width_fits(track, ob) or self._merged_edge(track, ob) != 0
+
+    def _width_fits(self, track: _Track, ob: FrameObstacle) -> bool:
+        """The width rule of `_size_fits`, for a whole patch and a track with a range."""
+        rng = track.range_at(ob.capture_time_s)
+        if rng is None:
+            return True
         predicted = 2.0 * math.asin(min(self.config.object_radius_m / max(rng, 1e-6), 1.0))
         size = ob.right_rad - ob.left_rad
         return abs(size - predicted) <= 0.5 * max(size, predicted) + 3.0 * self._pixel_rad
+
+    def _wider_than_its_post(self, track: _Track, ob: FrameObstacle) -> bool:
+        """A whole patch with no foot in view is wider than the track's post at capture,
+        2 asin(R / rho), by more than 2 sigma: of its width (sqrt 2 pixels) and of the
+        prediction from the track's range std. It holds the post and others beside it; an
+        uncertain track's wide sigma leaves its patches to the width rule."""
+        rng, rng_std = track.range_at(ob.capture_time_s), track.range_std_at(ob.capture_time_s)
+        radius = self.config.object_radius_m
+        if (rng is None or rng_std is None or not rng > radius or ob.left_clipped
+                or ob.right_clipped or self._foot(ob) is not None):
+            return False
+        d_size_d_rho = 2.0 * radius / (rng * math.sqrt(rng * rng - radius * radius))
+        std = math.sqrt(2.0 * self._pixel_rad**2 + (d_size_d_rho * rng_std) ** 2)
+        return (ob.right_rad - ob.left_rad) - 2.0 * math.asin(radius / rng) > 2.0 * std
+
+    def _merged_edge(self, track: _Track, ob: FrameObstacle) -> int:
+        """-1 / +1: a patch wider than the track's post (`_wider_than_its_post`) whose left /
+        right edge lies within 2 pixels of the post's predicted edge at capture: the post
+        seen merged with others beside it, whose outer edge on that side is still the
+        post's own (two_obstacles sweep run 010: three posts in one patch cut at the
+        bottom, its width fused as one post's and gated until the track was lost, then read
+        as a post at 45 m where the nearest stood at 103 m). 0 otherwise."""
+        if not self._wider_than_its_post(track, ob):
+            return 0
+        rng, bearing = track.range_at(ob.capture_time_s), track.bearing_at(ob.capture_time_s)
+        assert rng is not None and bearing is not None
+        half = math.asin(self.config.object_radius_m / rng)
+        tolerance = 2.0 * self._pixel_rad
+        if abs(ob.left_rad - (bearing - half)) <= tolerance:
+            return -1
+        if abs(ob.right_rad - (bearing + half)) <= tolerance:
+            return 1
+        return 0
 
     def _foot(self, ob: FrameObstacle) -> tuple[float, float, float] | None:
         """(depression delta, its std, the centre's range) of a whole patch's foot
@@ -513,15 +559,32 @@ class ObstacleTracker:
         self._set_extent(track, ob)
         est = filt.estimate()
         assert est is not None
-        track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m))
+        track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
+                                            est.range_std_m))
         self._tracks.append(track)
         self._count("track_started")
         return track
 
     def _update(self, track: _Track, ob: FrameObstacle) -> None:
+        z = self._measurement(ob)
+        if z is not None and z.size_rad is not None and self._wider_than_its_post(track, ob):
+            # The post merged with others: its width is theirs too; only an outer edge
+            # that is the post's own is fused (`_merged_edge`).
+            track.last = ob
+            track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+            sign = self._merged_edge(track, ob)
+            if sign != 0:
+                outcome = track.filter.add_measurement(BearingMeasurement(
+                    capture_time_s=ob.capture_time_s,
+                    bearing_rad=ob.left_rad if sign < 0 else ob.right_rad,
+                    bearing_std_rad=self._pixel_rad, edge_sign=sign))
+                self._count(f"merged_edge_{outcome.value}")
+            else:
+                self._count("merged_not_fused")
+            self._set_extent(track, ob)
+            return
         track.last = ob
         track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
-        z = self._measurement(ob)
         if z is not None and z.edge_sign == 0:
             track.whole_seen_s = max(track.whole_seen_s, ob.capture_time_s)
         edge_after_s = self.config.edge_after_s

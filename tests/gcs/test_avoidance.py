@@ -545,6 +545,33 @@ def test_two_tracked_posts_seen_as_one_patch_without_a_foot_start_no_phantom() -
     assert tracker.outcomes["merged_tracks_not_fused"] >= 10
 
 
+def test_a_tracked_post_merged_with_untracked_neighbours_keeps_its_track_on_its_own_edge(
+        ) -> None:
+    # Sweep run 010 (two_obstacles): three posts in one patch, cut at the bottom once near
+    # (no foot). Its width, fused as the tracked post's, was gated frame after frame until
+    # the track was lost, then read as one post at 45 m where the nearest stood at 103 m.
+    # The patch's left edge is the tracked post's own: fused as an edge, the track holds.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
+    fly_past_posts(tracker, [(150.0, -0.02, 0.0)], 60)
+    assert [t.track_id for t in tracker.tracks()] == [0]
+    for k in range(60, 260):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0:
+            capture = t - 0.33
+            post = post_patch(capture, 150.0 - 22.0 * capture, -0.02)
+            beside = post_patch(capture, 160.0 - 22.0 * capture, 0.06)
+            tracker.add_frame([dataclasses.replace(
+                post, right_rad=beside.right_rad, area_px=post.area_px + beside.area_px)])
+    tracks = tracker.tracks()
+    assert [t.track_id for t in tracks] == [0]  # no phantom from the merged width
+    # The made-up sightings hold each post at its bearing while its range closes.
+    assert abs(tracks[0].range_m - (150.0 - 22.0 * tracks[0].time_s)) < 3.0
+    assert abs(tracks[0].bearing_rad - -0.02) < 0.01
+    assert tracker.outcomes["merged_edge_fused"] > 40
+
+
 def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
                     speed_mps: float = 22.0) -> list[tuple[float, float, float, float, float]]:
     """(time, heading, roll, range, bearing) every 0.02 s of a flight north toward a post on
