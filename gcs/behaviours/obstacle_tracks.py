@@ -267,6 +267,7 @@ class _Track:
     top_altitude_m: float = math.inf
     bottom_altitude_m: float = -math.inf
     whole_seen_s: float = -math.inf  # capture time of the newest whole (sized) patch
+    feet_gated: int = 0  # patches with a foot gated in a row
     # (time_s, bearing_rad, range_m, range_std_m) of the estimate at every inertial sample
     bearing_history: deque[tuple[float, float, float, float]] = field(
         default_factory=lambda: deque(maxlen=64))
@@ -593,9 +594,29 @@ class ObstacleTracker:
                 and ob.capture_time_s - track.whole_seen_s >= edge_after_s)):
             outcome = track.filter.add_measurement(z)
             self._count(outcome if z.edge_sign == 0 else f"edge_{outcome.value}")
+            if z.base_depression_rad is not None:
+                track.feet_gated = track.feet_gated + 1 if outcome is Outcome.GATED else 0
+                if track.feet_gated >= 2:
+                    self._restart_on_foot(track, z)
         else:
             self._count("clipped_not_fused")
         self._set_extent(track, ob)
+
+    def _restart_on_foot(self, track: _Track, z: BearingMeasurement) -> None:
+        """Start the track's filter again from `z`, its second foot in a row the filter gated.
+
+        A foot ranges a post within metres wherever it is seen (`TrackerConfig.foot_range`);
+        a filter that refuses two in a row holds a range it took from a width, before any
+        foot was in view, and widths lie when posts merge in one patch (two_obstacles sweep
+        run 036: a post 99 m away, merged with one behind it, started at 77 m; its feet,
+        87-91 m, were gated while it closed). A consistent filter gates two in a row about
+        once in 1e5 patches, and then restarts on a good foot. The track keeps its id."""
+        filt = self._new_filter()
+        outcome = filt.add_measurement(z)
+        track.feet_gated = 0
+        if outcome is Outcome.INITIALISED and filt.estimate() is not None:
+            track.filter = filt
+            self._count("restarted_on_foot")
 
     def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:
         est = track.filter.estimate()

@@ -572,6 +572,32 @@ def test_a_tracked_post_merged_with_untracked_neighbours_keeps_its_track_on_its_
     assert tracker.outcomes["merged_edge_fused"] > 40
 
 
+def test_a_track_started_on_a_merged_width_restarts_on_the_feet_it_gates() -> None:
+    # Sweep run 036 (two_obstacles): a post 99 m away, merged with one behind it and cut at
+    # the bottom, started its track from the merged width at 77 m; its feet (87-91 m),
+    # seen a moment later, were gated as outliers while the post closed. Two gated feet in
+    # a row start the track again from the foot.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
+    for k in range(150):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            capture = t - 0.33
+            range_m = 120.0 - 22.0 * capture
+            if t < 1.0:  # merged: as wide as a 6.5 m post, cut at the bottom
+                tracker.add_frame([post_patch(capture, range_m, 0.05, radius_m=6.5)])
+            else:
+                patch = post_patch(capture, range_m, 0.05)
+                tracker.add_frame([dataclasses.replace(
+                    patch, bottom_clipped=False,
+                    bottom_elevation_rad=-math.atan2(40.0, range_m - 5.0))])
+    tracks = tracker.tracks()
+    assert [t.track_id for t in tracks] == [0]
+    assert tracker.outcomes["restarted_on_foot"] == 1
+    assert abs(tracks[0].range_m - (120.0 - 22.0 * tracks[0].time_s)) < 2.0
+
+
 def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
                     speed_mps: float = 22.0) -> list[tuple[float, float, float, float, float]]:
     """(time, heading, roll, range, bearing) every 0.02 s of a flight north toward a post on
