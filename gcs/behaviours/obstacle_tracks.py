@@ -338,13 +338,34 @@ class ObstacleTracker:
     def add_frame(self, obstacles: list[FrameObstacle]) -> None:
         """The patches of one frame (all with the same capture time)."""
         claimed: set[int] = set()
-        for ob in sorted(obstacles, key=lambda o: -o.area_px):
+        # Whole patches claim their tracks first: a patch cut by the border is associated
+        # by its visible span and the gate, loosely, and would take a track whose own whole
+        # patch is in the frame beside it (two_obstacles sweep run 082: a near post cut by
+        # the border took the far post's track, whose patch then started a second track on
+        # the far post, and the near one went untracked and unseen by the laws).
+        for ob in sorted(obstacles, key=lambda o: (o.left_clipped or o.right_clipped,
+                                                   -o.area_px)):
+            spanned = self._spanned_tracks(ob)
             if (not (ob.left_clipped or ob.right_clipped) and self._foot(ob) is None
-                    and self._spans_tracks(ob) >= 2):
-                # Two tracked posts seen as one whole patch with no foot to tell the nearer:
-                # its width is both posts', a range far too short for either, and it would
-                # start a phantom beside them (two_obstacles sweep run 012).
-                self._count("merged_tracks_not_fused")
+                    and len(spanned) >= 2
+                    and all(self._wider_than_its_post(t, ob) for t in spanned)):
+                # Two tracked posts seen as one whole patch with no foot to tell the nearer,
+                # wider than either: its width is both posts', a range far too short for
+                # either, and it would start a phantom beside them (two_obstacles sweep run
+                # 012). A near post in front of a far one's bearing is as wide as its own
+                # track says, and goes to that track as usual. The outer edges are still the
+                # outer posts' own (`_merged_edge`); the rest is not fused. Unfused, both
+                # tracks would be lost while the patch lasts, and the phantom started then
+                # (run 075).
+                fused = False
+                for held in spanned:
+                    sign = self._merged_edge(held, ob)
+                    if sign != 0 and held.track_id not in claimed:
+                        claimed.add(held.track_id)
+                        self._fuse_merged_edge(held, ob, sign)
+                        fused = True
+                if not fused:
+                    self._count("merged_tracks_not_fused")
                 continue
             track = self._associate(ob, claimed)
             if track is not None:
@@ -354,15 +375,28 @@ class ObstacleTracker:
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
+                    if self._foot(ob) is not None:
+                        self._drop_replaced(new, ob, claimed)
 
-    def _spans_tracks(self, ob: FrameObstacle) -> int:
-        """How many tracks' bearings at the patch's capture lie between its edges."""
-        count = 0
+    def _drop_replaced(self, new: _Track, ob: FrameObstacle, claimed: set[int]) -> None:
+        """Drop the unclaimed tracks inside the span of a patch that started `new` on its
+        foot: the patch is their post's, whose foot their range did not fit. A track started
+        on a merged width, before any foot was in view, holds a range a foot refuses
+        (two_obstacles sweep run 036: 77 m where the foot said 87-91 m); kept, it coasts
+        beside the new track, a phantom until it is lost."""
+        for track in self._spanned_tracks(ob):
+            if track is not new and track.track_id not in claimed:
+                self._tracks.remove(track)
+                self._count("track_replaced_by_foot")
+
+    def _spanned_tracks(self, ob: FrameObstacle) -> list[_Track]:
+        """The tracks whose bearings at the patch's capture lie between its edges."""
+        out = []
         for track in self._tracks:
             bearing = track.bearing_at(ob.capture_time_s)
             if bearing is not None and ob.left_rad <= bearing <= ob.right_rad:
-                count += 1
-        return count
+                out.append(track)
+        return out
 
     def _associate(self, ob: FrameObstacle, claimed: set[int]) -> _Track | None:
         best: tuple[float, _Track] | None = None
@@ -405,11 +439,18 @@ class ObstacleTracker:
             return True
         foot = self._foot(ob)
         if foot is not None:
-            depression, _, _ = foot
+            # The foot is sharper than the width: within 4 sigma of the track's predicted
+            # foot (its own std and the track's range std, through d delta / d rho) as well.
+            # Else a far post's patch beside a near one cut by the border, which fits the
+            # loose rule, takes the near post's track (two_obstacles sweep run 061).
+            depression, depression_std, _ = foot
             near_m = max(rng - self.config.object_radius_m, 1e-6)
             predicted = math.atan2(ob.altitude_m, near_m)
-            return (abs(depression - predicted)
-                    <= 0.5 * max(depression, predicted) + 3.0 * self._pixel_rad)
+            rng_std = track.range_std_at(ob.capture_time_s) or 0.0
+            slope = ob.altitude_m / (near_m * near_m + ob.altitude_m**2)
+            sharp = 4.0 * math.hypot(depression_std, slope * rng_std) + 2.0 * self._pixel_rad
+            return abs(depression - predicted) <= min(
+                0.5 * max(depression, predicted) + 3.0 * self._pixel_rad, sharp)
         return self._width_fits(track, ob) or self._merged_edge(track, ob) != 0
 
     def _width_fits(self, track: _Track, ob: FrameObstacle) -> bool:
@@ -571,18 +612,14 @@ class ObstacleTracker:
         if z is not None and z.size_rad is not None and self._wider_than_its_post(track, ob):
             # The post merged with others: its width is theirs too; only an outer edge
             # that is the post's own is fused (`_merged_edge`).
-            track.last = ob
-            track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
             sign = self._merged_edge(track, ob)
             if sign != 0:
-                outcome = track.filter.add_measurement(BearingMeasurement(
-                    capture_time_s=ob.capture_time_s,
-                    bearing_rad=ob.left_rad if sign < 0 else ob.right_rad,
-                    bearing_std_rad=self._pixel_rad, edge_sign=sign))
-                self._count(f"merged_edge_{outcome.value}")
+                self._fuse_merged_edge(track, ob, sign)
             else:
+                track.last = ob
+                track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
                 self._count("merged_not_fused")
-            self._set_extent(track, ob)
+                self._set_extent(track, ob)
             return
         track.last = ob
         track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
@@ -602,6 +639,17 @@ class ObstacleTracker:
             self._count("clipped_not_fused")
         self._set_extent(track, ob)
 
+    def _fuse_merged_edge(self, track: _Track, ob: FrameObstacle, sign: int) -> None:
+        """Fuse the left (-1) or right (+1) edge of a merged patch as the track's post's."""
+        track.last = ob
+        track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+        outcome = track.filter.add_measurement(BearingMeasurement(
+            capture_time_s=ob.capture_time_s,
+            bearing_rad=ob.left_rad if sign < 0 else ob.right_rad,
+            bearing_std_rad=self._pixel_rad, edge_sign=sign))
+        self._count(f"merged_edge_{outcome.value}")
+        self._set_extent(track, ob)
+
     def _restart_on_foot(self, track: _Track, z: BearingMeasurement) -> None:
         """Start the track's filter again from `z`, its second foot in a row the filter gated.
 
@@ -610,12 +658,21 @@ class ObstacleTracker:
         foot was in view, and widths lie when posts merge in one patch (two_obstacles sweep
         run 036: a post 99 m away, merged with one behind it, started at 77 m; its feet,
         87-91 m, were gated while it closed). A consistent filter gates two in a row about
-        once in 1e5 patches, and then restarts on a good foot. The track keeps its id."""
+        once in 1e5 patches, and then restarts on a good foot. The restarted track takes a
+        new id: the old estimate may have been another post's (two posts in one patch), and
+        whoever follows a track by its id (the laws, the consistency figures) must not join
+        two posts' histories (two_obstacles run 077)."""
         filt = self._new_filter()
         outcome = filt.add_measurement(z)
         track.feet_gated = 0
-        if outcome is Outcome.INITIALISED and filt.estimate() is not None:
+        est = filt.estimate()
+        if outcome is Outcome.INITIALISED and est is not None:
             track.filter = filt
+            track.track_id = self._next_id
+            self._next_id += 1
+            track.bearing_history.clear()
+            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
+                                          est.range_std_m))
             self._count("restarted_on_foot")
 
     def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:

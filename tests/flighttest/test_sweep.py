@@ -234,23 +234,25 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
 
 
 
-TWO_OBSTACLES_CI_RUNS = (2, 26, 34)
-"""two_obstacles runs (base seed 0) the law of seed 3.3 flew through an opening too narrow
-across the course, taken from the distance between the posts (docs/avoidance-laws.md,
-session 8): run 034 threaded two of three posts nearly in line, 12 m apart on the diagonal
-and overlapping across the course (a contact at 15.4 s); run 002 passed 1.81 m from a post
-through a 15.6 m gap; run 026 2.87 m. Each post is now passed alone there. The runs' estimates
-still fail their NEES or bearing checks (two or three posts in one patch), so this asserts
-the clearance, not the success."""
+TWO_OBSTACLES_CI_RUNS = (2, 12, 26, 34, 36)
+"""two_obstacles runs (base seed 0) that failed the benches of issue 16. Session 8: the law
+of seed 3.3 flew through an opening too narrow across the course, taken from the distance
+between the posts (run 034 threaded two of three posts nearly in line, 12 m apart on the
+diagonal and overlapping across the course, a contact at 15.4 s; run 002 passed 1.81 m from a
+post through a 15.6 m gap; run 026 2.87 m); each post is now passed alone there. Session 9:
+two or three posts in one patch, now ranged by the nearer one's foot (docs/avoidance-laws.md,
+"Two posts in one patch"); run 012's footless merged patch started a phantom at 48 m (bearing
+RMSE 0.205 rad), run 036's track started on a merged width at 77 m for 99 m and gated its
+feet (0.116 rad). Every run must succeed, estimates included."""
 
 
 @pytest.mark.slow
-def test_ci_sweep_of_the_pairs_too_narrow_to_fly_between_keeps_clear(tmp_path: Path) -> None:
+def test_ci_sweep_of_the_worst_two_obstacles_runs_found_succeeds(tmp_path: Path) -> None:
     summary, runs = _ci_sweep(TWO_OBSTACLES, TWO_OBSTACLES_CI_RUNS, 25, tmp_path)
     assert summary["collisions"] == 0
     assert summary["min_clearance_m"]["min"] >= 4.0, summary["worst_runs"]
     for r in runs:
-        assert not [f for f in r["failures"] if "clearance" in f or "collision" in f], r
+        assert r["success"] and r["failures"] == [], (r["name"], r["failures"])
 
 
 UNDERPASS_CI_RUNS = (21, 90)

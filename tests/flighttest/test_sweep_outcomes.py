@@ -12,7 +12,8 @@ round of issue 16 (one take-command a post; tracks propagated on the GPS ground 
 and again when the single-obstacle law began to hold its edge from the ground course instead
 of the nose (session 7: in a crosswind the crab angle had added to eta_d), and again when the
 tracker began to range a post by its foot's depression below the horizontal (session 9: range
-RMSE 5.3 -> 3.7 m and 6.4 -> 2.6 m).
+RMSE 5.3 -> 3.8 m and 6.4 -> 2.6 m; run 0 moved again by 6 cm when a foot began to join a track only
+within 4 sigma of its predicted depression).
 A change that moves them must say why in its commit.
 """
 
@@ -29,9 +30,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 12.009144162484557, "waypoints_reached": 0,
-        "avoidance_events": 1, "range_rmse_m": 3.725995907800089,
-        "bearing_rmse_rad": 0.008187342784512962},
+    0: {"collided": False, "min_clearance_m": 11.947519442697367, "waypoints_reached": 0,
+        "avoidance_events": 1, "range_rmse_m": 3.840588152037087,
+        "bearing_rmse_rad": 0.009264669406616945},
     1: {"collided": False, "min_clearance_m": 13.06362964648238, "waypoints_reached": 1,
         "avoidance_events": 1, "range_rmse_m": 2.603724983865274,
         "bearing_rmse_rad": 0.006406043882977063},

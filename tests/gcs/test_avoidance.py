@@ -178,9 +178,11 @@ class _Kinematic:
 
 def _fly(behaviour: VisionAvoidance, world: World, duration_s: float,
          delay_s: float = 0.33, drop: list[bool] | None = None,
-         image_override: np.ndarray | None = None) -> tuple[_Kinematic, list[float], list[
+         image_override: np.ndarray | None = None,
+         track: list[tuple[float, float]] | None = None) -> tuple[_Kinematic, list[float], list[
              tuple[float, float]]]:
-    """Closed loop: aircraft, renderer (15 fps, delayed), behaviour at 50 Hz."""
+    """Closed loop: aircraft, renderer (15 fps, delayed), behaviour at 50 Hz; `track`, if
+    given, receives the aircraft's (north, east) every step."""
     ac = _Kinematic()
     renderer = CameraRenderer(world, SPEC, RenderOptions(noise_std=2.0, seed=1))
     queue: list[tuple[float, ReceivedFrame]] = []
@@ -207,6 +209,8 @@ def _fly(behaviour: VisionAvoidance, world: World, duration_s: float,
             assert abs(sp.roll_rad) < math.pi / 2 and abs(sp.pitch_rad) < math.pi / 2
             setpoints.append((sp.roll_rad, sp.pitch_rad))
         ac.step(None if sp is None else sp.roll_rad, dt)
+        if track is not None:
+            track.append((ac.north_m, ac.east_m))
         clearances.append(float(world.clearance_m(
             np.array([ac.north_m, ac.east_m, -ac.altitude_m]))[0]))
     return ac, clearances, setpoints
@@ -297,8 +301,10 @@ def test_a_post_with_a_neighbour_too_close_across_the_course_is_passed_away_from
     # the turn radius (1.2 m). Both are gone round on the side away from the neighbour.
     near = Cylinder(200.0, mirror * 3.0, 5.0, 80.0)
     neighbour = Cylinder(230.0, -mirror * 10.0, 5.0, 80.0)
-    ac, clearances, _ = _fly(_single(), World(obstacles=(near, neighbour)), 16.0)
-    assert mirror * ac.east_m > near.radius_m + 10.0  # past both, on the far side of `near`
+    track: list[tuple[float, float]] = []
+    _, clearances, _ = _fly(_single(), World(obstacles=(near, neighbour)), 16.0, track=track)
+    abeam_east = next(e for n, e in track if n >= near.north_m)
+    assert mirror * (abeam_east - near.east_m) > near.radius_m + 8.0  # on its far side
     assert min(clearances) > 10.0
 
 
@@ -542,7 +548,8 @@ def test_two_tracked_posts_seen_as_one_patch_without_a_foot_start_no_phantom() -
             tracker.add_frame([dataclasses.replace(
                 near, right_rad=far.right_rad, area_px=near.area_px + far.area_px)])
     assert sorted(t.track_id for t in tracker.tracks()) == [0, 1]
-    assert tracker.outcomes["merged_tracks_not_fused"] >= 10
+    # Each post's outer edge is its own: fused as an edge, it keeps both tracks.
+    assert tracker.outcomes["merged_edge_fused"] >= 20
 
 
 def test_a_tracked_post_merged_with_untracked_neighbours_keeps_its_track_on_its_own_edge(
@@ -572,29 +579,35 @@ def test_a_tracked_post_merged_with_untracked_neighbours_keeps_its_track_on_its_
     assert tracker.outcomes["merged_edge_fused"] > 40
 
 
-def test_a_track_started_on_a_merged_width_restarts_on_the_feet_it_gates() -> None:
+@pytest.mark.parametrize(("merged_radius_m", "outcome"), [
+    (5.6, "restarted_on_foot"), (6.5, "track_replaced_by_foot")])
+def test_a_track_started_on_a_merged_width_gives_way_to_the_foot(
+        merged_radius_m: float, outcome: str) -> None:
     # Sweep run 036 (two_obstacles): a post 99 m away, merged with one behind it and cut at
-    # the bottom, started its track from the merged width at 77 m; its feet (87-91 m),
-    # seen a moment later, were gated as outliers while the post closed. Two gated feet in
-    # a row start the track again from the foot.
+    # the bottom, started its track from the merged width at 77 m; its feet (87-91 m), seen
+    # a moment later, were gated as outliers while the post closed. A foot near the track's
+    # range is associated, and two gated in a row restart the track from the foot; one too
+    # far to associate starts a track that replaces the old one inside its patch. Either
+    # way under a new id (the old estimate may have been another post's); left alone, the
+    # old track would hold its wrong range until lost (2 s).
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
-    for k in range(150):
+    for k in range(80):
         t = 0.02 * k
         tracker.add_inertial(InertialSample(t, 22.0, 0.0))
         if k % 4 == 0 and t >= 0.4:
             capture = t - 0.33
             range_m = 120.0 - 22.0 * capture
-            if t < 1.0:  # merged: as wide as a 6.5 m post, cut at the bottom
-                tracker.add_frame([post_patch(capture, range_m, 0.05, radius_m=6.5)])
+            if t < 1.0:  # merged: as wide as a larger post, cut at the bottom
+                tracker.add_frame([post_patch(capture, range_m, 0.05, radius_m=merged_radius_m)])
             else:
                 patch = post_patch(capture, range_m, 0.05)
                 tracker.add_frame([dataclasses.replace(
                     patch, bottom_clipped=False,
                     bottom_elevation_rad=-math.atan2(40.0, range_m - 5.0))])
-    tracks = tracker.tracks()
-    assert [t.track_id for t in tracks] == [0]
-    assert tracker.outcomes["restarted_on_foot"] == 1
+    tracks = tracker.tracks()  # 0.6 s after the first foot
+    assert [t.track_id for t in tracks] == [1]
+    assert tracker.outcomes[outcome] == 1
     assert abs(tracks[0].range_m - (120.0 - 22.0 * tracks[0].time_s)) < 2.0
 
 

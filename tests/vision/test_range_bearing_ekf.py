@@ -146,8 +146,9 @@ def test_the_foot_row_is_the_depression_of_the_base_s_nearest_point(
     near = rho - (radius or 0.0)
     assert hx[-1] == pytest.approx(math.atan2(height, near), rel=1e-12)
     h = 1e-4 * rho
-    num = (ekf.measurement_model(x + [h, 0.0], z, sample())[3][-1]
-           - ekf.measurement_model(x - [h, 0.0], z, sample())[3][-1]) / (2 * h)
+    step = np.array([h, 0.0])
+    num = (ekf.measurement_model(x + step, z, sample())[3][-1]
+           - ekf.measurement_model(x - step, z, sample())[3][-1]) / (2 * h)
     assert hm[-1, 0] == pytest.approx(num, rel=1e-5)
     assert hm[-1, 1] == 0.0
 
