@@ -10,7 +10,10 @@ This is the vision front end the avoidance behaviours (`gcs.behaviours.avoidance
 2. `ObstacleTracker`: one `vision.oosm.OosmEkf` per obstacle (seed 3.4.1, Alg. 4), fed with
    the inertial samples of the telemetry and with each patch at its capture time, so the
    0.33 s video delay is compensated exactly. Range is observable from the angular size of a
-   cylinder of known radius (`object_radius_m`, the red cloth columns of the seed's flights);
+   cylinder of known radius (`object_radius_m`, the red cloth columns of the seed's flights),
+   and with `foot_range` from the depression of its foot below the horizontal, which two
+   posts merged into one patch do not fake (their patch is as wide as both; its lowest
+   point is the nearer post's foot);
    a patch with one side clipped is not a size measurement and starts no track; with
    `edge_after_s` set, after that long without a whole patch its visible edge is fused as an
    edge bearing, eta -+ asin(R / rho), at its capture time (the track keeps a post passed
@@ -326,8 +329,8 @@ class ObstacleTracker:
                 self._tracks.remove(track)
                 self._count("track_left_view")
                 continue
-            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
-                                            est.range_std_m))
+            track.bearing_history.append(
+                (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
 
     def _out_of_view(self, range_m: float, bearing_rad: float) -> bool:
         """The whole cylinder (centre +- asin(R / rho)) beyond the half view plus gate_rad."""
@@ -601,8 +604,8 @@ class ObstacleTracker:
         self._set_extent(track, ob)
         est = filt.estimate()
         assert est is not None
-        track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
-                                            est.range_std_m))
+        track.bearing_history.append(
+            (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
         self._tracks.append(track)
         self._count("track_started")
         return track
@@ -671,8 +674,8 @@ class ObstacleTracker:
             track.track_id = self._next_id
             self._next_id += 1
             track.bearing_history.clear()
-            track.bearing_history.append((est.time_s, est.bearing_rad, est.range_m,
-                                          est.range_std_m))
+            track.bearing_history.append(
+                (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
             self._count("restarted_on_foot")
 
     def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:
