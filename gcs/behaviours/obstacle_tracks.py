@@ -590,6 +590,14 @@ class ObstacleTracker:
         return filt
 
     def _start(self, ob: FrameObstacle) -> _Track | None:
+        if (self.config.foot_range and not ob.bottom_clipped
+                and ob.bottom_elevation_rad >= 0.0):
+            # Posts stand on the ground (`TrackerConfig.foot_range`): a patch whose bottom is
+            # in view at or above the horizon is no whole post but a piece of one, the top
+            # of a near post seen across a corner of a banked image; its width put a post at
+            # 772 m where it stood at 95 m (two_obstacles sweep run 038).
+            self._count("floating_patch_not_started")
+            return None
         z = self._measurement(ob)
         if z is None or z.edge_sign != 0 or not self._samples:
             return None

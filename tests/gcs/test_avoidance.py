@@ -611,6 +611,25 @@ def test_a_track_started_on_a_merged_width_gives_way_to_the_foot(
     assert abs(tracks[0].range_m - (120.0 - 22.0 * tracks[0].time_s)) < 2.0
 
 
+@pytest.mark.parametrize("foot_range", [False, True])
+def test_a_patch_whose_bottom_is_above_the_horizon_starts_no_post_track(
+        foot_range: bool) -> None:
+    # Sweep run 038 (two_obstacles): banked, the top of a post 95 m away showed across a
+    # corner of the image as a sliver 0.8 deg wide, its bottom in view and above the
+    # horizon; its width started a track at 772 m. A post standing on the ground, whole
+    # with its bottom in view, shows that bottom below the horizon.
+    spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
+    tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=foot_range), spec)
+    for k in range(40):
+        t = 0.02 * k
+        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
+        if k % 4 == 0 and t >= 0.4:
+            sliver = post_patch(t - 0.33, 700.0, 0.7)
+            tracker.add_frame([dataclasses.replace(
+                sliver, bottom_clipped=False, bottom_elevation_rad=0.35)])
+    assert len(tracker.tracks()) == (0 if foot_range else 1)
+
+
 def _held_edge_pass(post_n: float, post_e: float, hold_rad: float, steps: int,
                     speed_mps: float = 22.0) -> list[tuple[float, float, float, float, float]]:
     """(time, heading, roll, range, bearing) every 0.02 s of a flight north toward a post on
