@@ -36,7 +36,7 @@ from gcs.vehicle_state import AirDataSample, AttitudeSample, PositionSample, Tel
 from gcs.video_receiver import CapturePosition, ReceivedFrame
 from sitl.render import CameraRenderer, RenderOptions
 from sitl.world import Cylinder, World
-from tests.gcs.post_sightings import fly_past_posts, post_patch
+from tests.gcs.post_sightings import fly_frames, fly_past_posts, merged_patch, post_patch
 from vision.camera import CameraSpec
 from vision.frames import quaternion_from_euler, wrap_pi
 from vision.geodesy import GeodeticOrigin, geodetic_from_ned
@@ -538,15 +538,8 @@ def test_two_tracked_posts_seen_as_one_patch_without_a_foot_start_no_phantom() -
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
     fly_past_posts(tracker, [(200.0, -0.05, 0.0), (230.0, 0.05, 0.0)], 50)
     assert len(tracker.tracks()) == 2
-    for k in range(50, 100):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0:
-            capture = t - 0.33
-            near, far = (post_patch(capture, r - 22.0 * capture, b)
-                         for r, b in ((200.0, -0.05), (230.0, 0.05)))
-            tracker.add_frame([dataclasses.replace(
-                near, right_rad=far.right_rad, area_px=near.area_px + far.area_px)])
+    fly_frames(tracker, lambda capture: [
+        merged_patch(capture, [(200.0, -0.05), (230.0, 0.05)])], 100, first_step=50)
     assert sorted(t.track_id for t in tracker.tracks()) == [0, 1]
     # Each post's outer edge is its own: fused as an edge, it keeps both tracks.
     assert tracker.outcomes["merged_edge_fused"] >= 20
@@ -562,15 +555,8 @@ def test_a_tracked_post_merged_with_untracked_neighbours_keeps_its_track_on_its_
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
     fly_past_posts(tracker, [(150.0, -0.02, 0.0)], 60)
     assert [t.track_id for t in tracker.tracks()] == [0]
-    for k in range(60, 260):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0:
-            capture = t - 0.33
-            post = post_patch(capture, 150.0 - 22.0 * capture, -0.02)
-            beside = post_patch(capture, 160.0 - 22.0 * capture, 0.06)
-            tracker.add_frame([dataclasses.replace(
-                post, right_rad=beside.right_rad, area_px=post.area_px + beside.area_px)])
+    fly_frames(tracker, lambda capture: [
+        merged_patch(capture, [(150.0, -0.02), (160.0, 0.06)])], 260, first_step=60)
     tracks = tracker.tracks()
     assert [t.track_id for t in tracks] == [0]  # no phantom from the merged width
     # The made-up sightings hold each post at its bearing while its range closes.
@@ -592,19 +578,15 @@ def test_a_track_started_on_a_merged_width_gives_way_to_the_foot(
     # old track would hold its wrong range until lost (2 s).
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=True), spec)
-    for k in range(80):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0 and t >= 0.4:
-            capture = t - 0.33
-            range_m = 120.0 - 22.0 * capture
-            if t < 1.0:  # merged: as wide as a larger post, cut at the bottom
-                tracker.add_frame([post_patch(capture, range_m, 0.05, radius_m=merged_radius_m)])
-            else:
-                patch = post_patch(capture, range_m, 0.05)
-                tracker.add_frame([dataclasses.replace(
-                    patch, bottom_clipped=False,
-                    bottom_elevation_rad=-math.atan2(40.0, range_m - 5.0))])
+
+    def patches(capture: float) -> list[FrameObstacle]:
+        range_m = 120.0 - 22.0 * capture
+        if capture + 0.33 < 1.0:  # merged: as wide as a larger post, cut at the bottom
+            return [post_patch(capture, range_m, 0.05, radius_m=merged_radius_m)]
+        return [dataclasses.replace(post_patch(capture, range_m, 0.05), bottom_clipped=False,
+                                    bottom_elevation_rad=-math.atan2(40.0, range_m - 5.0))]
+
+    fly_frames(tracker, patches, 80)
     tracks = tracker.tracks()  # 0.6 s after the first foot
     assert [t.track_id for t in tracks] == [1]
     assert tracker.outcomes[outcome] == 1
@@ -620,13 +602,8 @@ def test_a_patch_whose_bottom_is_above_the_horizon_starts_no_post_track(
     # with its bottom in view, shows that bottom below the horizon.
     spec = CameraSpec(320, 240, math.radians(60.0), 0.0, 0.0)
     tracker = ObstacleTracker(TrackerConfig(object_radius_m=5.0, foot_range=foot_range), spec)
-    for k in range(40):
-        t = 0.02 * k
-        tracker.add_inertial(InertialSample(t, 22.0, 0.0))
-        if k % 4 == 0 and t >= 0.4:
-            sliver = post_patch(t - 0.33, 700.0, 0.7)
-            tracker.add_frame([dataclasses.replace(
-                sliver, bottom_clipped=False, bottom_elevation_rad=0.35)])
+    fly_frames(tracker, lambda capture: [dataclasses.replace(
+        post_patch(capture, 700.0, 0.7), bottom_clipped=False, bottom_elevation_rad=0.35)], 40)
     assert len(tracker.tracks()) == (0 if foot_range else 1)
 
 
