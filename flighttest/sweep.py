@@ -31,8 +31,9 @@ start, heading, airspeed, wind and video vary as above.
 Success of a run (issue 16; `flighttest.flight_harness.failure_causes`): the wing-span sphere keeps
 the required clearance from every obstacle (``--required-clearance``, else the scenario's
 [success], else half the gains' safety_margin_m), the altitude stays above the floor, every
-waypoint due is reached (due: along-path distance from the start / airspeed +
-``due_margin_s`` <= duration; with the scenario's own duration that is the whole mission),
+waypoint due is reached (due: along-path distance from the start / ground speed +
+``due_margin_s`` <= duration less the avoidance's allowance, `avoidance_allowance_s`; with the
+scenario's own duration and no detour that is the whole mission),
 no NaN is sent, and the estimate does not diverge. Every failed run is printed with its
 causes; with ``--report-dir`` the report folders of the failed and the 5 lowest-clearance
 runs are kept under runs/.
@@ -62,10 +63,11 @@ import numpy as np
 from flighttest.scenario import FlightScenario as Scenario
 from flighttest.task_map import map_tasks
 from gcs.behaviours import create_behaviour
+from gcs.behaviours.avoidance_gains import AvoidanceGains
 from gcs.config_schema import GcsConfig
 from gcs.exit_status import EXIT_FAILED, EXIT_OK, BadInput
 from gcs.progress import progress_bar
-from guidance.wind_turns import ground_speed_on_course_mps
+from guidance.wind_turns import flyable_radius_m, ground_speed_on_course_mps
 from sitl.scenario import WindConfig
 
 
@@ -315,6 +317,22 @@ def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int
     return due
 
 
+def avoidance_allowance_s(events: list[Mapping[str, Any]], airspeed_mps: float,
+                          roll_limit_rad: float) -> float:
+    """The time the mission's clock stands still for the avoidance: the sum, over the flight's
+    avoidance events, of each one's time under command (``end_s - start_s``), each at most one
+    turn circle at the roll limit in still air, 2 pi R / V with R = V^2 / (g tan phi_max)
+    (seed 4.1, `guidance.wind_turns.flyable_radius_m`). A detour costs time the straight
+    legs of `waypoints_due` do not have; one that costs more than a whole circle is late all
+    the same."""
+    circle_s = 2.0 * math.pi * flyable_radius_m(airspeed_mps, 0.0, roll_limit_rad) / airspeed_mps
+    total_s = 0.0
+    for event in events:
+        held_s = float(event["end_s"]) - float(event["start_s"])
+        total_s += min(max(held_s, 0.0), circle_s)
+    return total_s
+
+
 def criteria_for(scenario: Scenario, options: SweepOptions, waypoints: int) -> Any:
     """The `flighttest.flight_harness.SafetyCriteria` a run of `scenario` is judged by: the sweep's
     required clearance and floor, else the scenario's [success], else half the behaviour's
@@ -350,7 +368,11 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         return {"name": scenario.name, "error": str(exc), "success": False,
                 "failures": [f"error: {exc}"]}
     rep = result.report
-    due = waypoints_due(scenario, duration, options.due_margin_s)
+    gains = scenario.gcs.gains if scenario.gcs is not None else {}
+    allowance = avoidance_allowance_s(
+        rep["avoidance_events"], scenario.aircraft.airspeed_mps,
+        math.radians(AvoidanceGains(gains).values["roll_limit_deg"]))
+    due = waypoints_due(scenario, duration - allowance, options.due_margin_s)
     criteria = criteria_for(scenario, options, due)
     causes = failure_causes(rep, criteria)
     return {
@@ -358,6 +380,7 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         "min_clearance_m": rep["min_clearance_m"], "min_altitude_m": rep["min_altitude_m"],
         "required_clearance_m": criteria.required_clearance_m,
         "waypoints_reached": rep["waypoints_reached"], "waypoints_due": due,
+        "avoidance_allowance_s": allowance,
         "success": not causes, "failures": causes,
         "avoidance_events": len(rep["avoidance_events"]),
         "range_rmse_m": rep["range_rmse_m"], "bearing_rmse_rad": rep["bearing_rmse_rad"],
