@@ -12,8 +12,8 @@ moderate gusts, airspeed from AIRSPEED_MIN + 2 m/s to 28 m/s, video delay 0.1-0.
 (6-DOF SITL, MAVLink bytes, the daemon's Pipeline) and judged by
 `flighttest.flight_harness.failure_causes`: the wing-span sphere keeps the example's required
 clearance (half its safety margin unless its [success] says otherwise), the altitude stays
-above the floor, every waypoint due is reached (the detours' time allowed:
-`flighttest.sweep.avoidance_allowance_s`), no NaN is sent, the estimate does not
+above the floor, every waypoint due is reached (the time the detours cost allowed:
+`flighttest.detour_time`), no NaN is sent, the estimate does not
 diverge.
 
 Runs go to Dask (flighttest/task_map.py: a local process cluster, or --scheduler) through

@@ -47,6 +47,7 @@ from sitl.link_model import LinkConfig
 from sitl.mavlink_transport import LoopbackConnection
 from sitl.mavlink_vehicle import MavlinkVehicle
 from sitl.render import CameraRenderer, RenderOptions
+from sitl.report import waypoint_passes
 from sitl.simulation import Simulation
 from sitl.video_sender import VideoSender
 from sitl.world import World
@@ -307,6 +308,7 @@ def _fly(scenario: Scenario, duration_s: float | None, report_dir: Path | None,
                            else None),
         "aircraft_radius_m": AIRCRAFT_RADIUS_M,
         "waypoints_reached": sim.waypoints_reached,
+        "waypoint_passes": waypoint_passes(sim),
         "mission_completed": len(visited) >= n_items,
         "avoidance_events": brep.get("avoidance_events", []),
         "range_rmse_m": range_rmse,

@@ -32,8 +32,9 @@ Success of a run (issue 16; `flighttest.flight_harness.failure_causes`): the win
 the required clearance from every obstacle (``--required-clearance``, else the scenario's
 [success], else half the gains' safety_margin_m), the altitude stays above the floor, every
 waypoint due is reached (due: along-path distance from the start / ground speed +
-``due_margin_s`` <= duration less the avoidance's allowance, `avoidance_allowance_s`; with the
-scenario's own duration and no detour that is the whole mission),
+``due_margin_s`` <= duration less the time the avoidance's detours cost,
+`flighttest.detour_time`; with the scenario's own duration and no detour that is the whole
+mission),
 no NaN is sent, and the estimate does not diverge. Every failed run is printed with its
 causes; with ``--report-dir`` the report folders of the failed and the 5 lowest-clearance
 runs are kept under runs/.
@@ -60,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from flighttest.detour_time import detour_time_s
 from flighttest.scenario import FlightScenario as Scenario
 from flighttest.task_map import map_tasks
 from gcs.behaviours import create_behaviour
@@ -317,20 +319,11 @@ def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int
     return due
 
 
-def avoidance_allowance_s(events: list[Mapping[str, Any]], airspeed_mps: float,
-                          roll_limit_rad: float) -> float:
-    """The time the mission's clock stands still for the avoidance: the sum, over the flight's
-    avoidance events, of each one's time under command (``end_s - start_s``), each at most one
-    turn circle at the roll limit in still air, 2 pi R / V with R = V^2 / (g tan phi_max)
-    (seed 4.1, `guidance.wind_turns.flyable_radius_m`). A detour costs time the straight
-    legs of `waypoints_due` do not have; one that costs more than a whole circle is late all
-    the same."""
-    circle_s = 2.0 * math.pi * flyable_radius_m(airspeed_mps, 0.0, roll_limit_rad) / airspeed_mps
-    total_s = 0.0
-    for event in events:
-        held_s = float(event["end_s"]) - float(event["start_s"])
-        total_s += min(max(held_s, 0.0), circle_s)
-    return total_s
+def detour_cap_s(airspeed_mps: float, roll_limit_rad: float) -> float:
+    """The most one avoidance event may excuse (`flighttest.detour_time`): one turn circle at
+    the roll limit in still air, 2 pi R / V with R = V^2 / (g tan phi_max) (seed 4.1,
+    `guidance.wind_turns.flyable_radius_m`)."""
+    return 2.0 * math.pi * flyable_radius_m(airspeed_mps, 0.0, roll_limit_rad) / airspeed_mps
 
 
 def criteria_for(scenario: Scenario, options: SweepOptions, waypoints: int) -> Any:
@@ -369,10 +362,14 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
                 "failures": [f"error: {exc}"]}
     rep = result.report
     gains = scenario.gcs.gains if scenario.gcs is not None else {}
-    allowance = avoidance_allowance_s(
-        rep["avoidance_events"], scenario.aircraft.airspeed_mps,
-        math.radians(AvoidanceGains(gains).values["roll_limit_deg"]))
-    due = waypoints_due(scenario, duration - allowance, options.due_margin_s)
+    cap_s = detour_cap_s(scenario.aircraft.airspeed_mps,
+                         math.radians(AvoidanceGains(gains).values["roll_limit_deg"]))
+    truth = result.truth
+    detour_s = detour_time_s(truth["time_s"], truth["north_m"], truth["east_m"],
+                             [p["time_s"] for p in rep["waypoint_passes"]],
+                             [(wp.north_m, wp.east_m) for wp in scenario.waypoints],
+                             rep["avoidance_events"], cap_s)
+    due = waypoints_due(scenario, duration - detour_s, options.due_margin_s)
     criteria = criteria_for(scenario, options, due)
     causes = failure_causes(rep, criteria)
     return {
@@ -380,7 +377,7 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         "min_clearance_m": rep["min_clearance_m"], "min_altitude_m": rep["min_altitude_m"],
         "required_clearance_m": criteria.required_clearance_m,
         "waypoints_reached": rep["waypoints_reached"], "waypoints_due": due,
-        "avoidance_allowance_s": allowance,
+        "detour_time_s": detour_s,
         "success": not causes, "failures": causes,
         "avoidance_events": len(rep["avoidance_events"]),
         "range_rmse_m": rep["range_rmse_m"], "bearing_rmse_rad": rep["bearing_rmse_rad"],

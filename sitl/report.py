@@ -43,6 +43,13 @@ GROUND_TRACK_FILE = "ground_track.png"
 TRUTH_LOG_FILE = "truth.csv"
 
 
+def waypoint_passes(sim: Simulation) -> list[dict[str, Any]]:
+    """The mission items reached so far, in order: time_s, index and distance_m (None for a
+    DO_JUMP)."""
+    return [{"time_s": p.time_s, "index": p.index, "distance_m": finite_or_none(p.distance_m)}
+            for p in sim.passes]
+
+
 def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_by: str,
                  speedup: float) -> dict[str, Any]:
     """The figures of a run, as a JSON-ready dict."""
@@ -57,10 +64,7 @@ def build_report(sim: Simulation, scenario: Scenario, wall_time_s: float, ended_
         "real_time_factor": sim.time_s / wall_time_s if wall_time_s > 0.0 else None,
         "speedup": speedup,
         "waypoints_reached": sim.waypoints_reached,
-        "waypoint_passes": [
-            {"time_s": p.time_s, "index": p.index, "distance_m": finite_or_none(p.distance_m)}
-            for p in sim.passes
-        ],
+        "waypoint_passes": waypoint_passes(sim),
         "closest_approach_m": [finite_or_none(d) for d in sim.closest_approach_m()],
         "max_cross_track_m": sim.max_cross_track_m,
         "mode_changes": [

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from flighttest.scenario import load_flight_scenario
 from flighttest.sweep import (
     SweepOptions,
-    avoidance_allowance_s,
+    detour_cap_s,
     mission_legs,
     parse_gain,
     randomised_scenario,
@@ -142,15 +142,11 @@ def test_waypoints_due_flies_each_leg_at_its_ground_speed_in_the_wind() -> None:
     assert waypoints_due(gale, 1e6, 6.0) == 0
 
 
-def test_avoidance_allowance_is_each_events_time_under_command_up_to_one_turn_circle() -> None:
+def test_the_detour_cap_is_one_turn_circle_at_the_roll_limit() -> None:
     # 20 m/s at 40 deg of bank: R = 400 / (9.80665 tan 40 deg) = 48.6 m, a circle 15.3 s.
     circle_s = 2 * math.pi * 20.0 / (9.80665 * math.tan(math.radians(40.0)))
     assert 15.2 < circle_s < 15.3
-    events = [{"start_s": 6.8, "end_s": 10.4}, {"start_s": 20.0, "end_s": 120.0},
-              {"start_s": 30.0, "end_s": 29.0}]
-    allowed = avoidance_allowance_s(events, 20.0, math.radians(40.0))
-    assert allowed == pytest.approx(3.6 + circle_s)
-    assert avoidance_allowance_s([], 20.0, math.radians(40.0)) == 0.0
+    assert detour_cap_s(20.0, math.radians(40.0)) == pytest.approx(circle_s)
 
 
 @pytest.mark.parametrize("text, message", [("k1", "NAME=VALUE"), ("k1=x", "expected a number"),
@@ -247,22 +243,22 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
 
 SINGLE_LATE_RUN = 21
 """single_obstacles run 021 (base seed 0), flown for the example's 110 s: passed every post
-(8.87 m), but five avoidance events held command for 15.4 s and it ended 35 m short of its
-fourth waypoint, due at 104 s on the straight legs; judged without the detours' time it
-failed the benches of sessions 8 and 9. With the allowance, three waypoints are due."""
+(8.87 m), but ended 35 m short of its fourth waypoint, due at about 103 s on the straight
+legs, and failed the benches of sessions 8 and 9 on it. Its five avoidance events cost it
+2.9 s of progress (flighttest.detour_time), which the criterion now allows: three waypoints
+are due."""
 
 
 @pytest.mark.slow
-def test_a_run_late_by_its_detours_only_succeeds_and_reports_its_allowance(
+def test_a_run_late_by_its_detours_only_succeeds_and_reports_their_time(
         tmp_path: Path) -> None:
     summary, runs = _ci_sweep(SINGLE, (SINGLE_LATE_RUN,), 110, tmp_path)
     assert summary["failed_runs"] == []
     (run,) = runs
     assert run["success"] and run["failures"] == [], run["failures"]
     assert run["waypoints_reached"] >= run["waypoints_due"] >= 3
-    assert 10.0 < run["avoidance_allowance_s"] < 30.0
+    assert 1.0 < run["detour_time_s"] < 6.0
     assert run["min_clearance_m"] >= 4.0
-
 
 TWO_OBSTACLES_CI_RUNS = (2, 12, 26, 34, 36)
 """two_obstacles runs (base seed 0) that failed the benches of issue 16. Session 8: the law
