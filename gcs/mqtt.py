@@ -69,6 +69,7 @@ from gcs.mqtt_messages import (
     telemetry_payload,
 )
 from gcs.operator_commands import default_registry
+from gcs.task_shutdown import cancel_and_wait
 from gcs.vehicle_state import Telemetry
 
 __all__ = ["ENV_PASSWORD", "ENV_USERNAME", "CommandHandler", "MqttBridge", "MqttConfig",
@@ -287,6 +288,7 @@ class MqttBridge:
         self._last_telemetry: dict[int, Telemetry] = {}
         self._connected_event = asyncio.Event()
         self._health: dict[str, Any] | None = None
+        self._closing = False
 
     # ----------------------------------------------------------------- lifecycle
     async def __aenter__(self) -> MqttBridge:
@@ -297,16 +299,15 @@ class MqttBridge:
 
     async def __aexit__(self, exc_type: type[BaseException] | None,
                         exc: BaseException | None, tb: TracebackType | None) -> None:
+        # No session may start after the shutdown's status: its retained "online" would
+        # outlive the daemon (a clean disconnect sends no will).
+        self._closing = True
         client = self._client
         if client is not None and self._connected:
             with contextlib.suppress(Exception, asyncio.TimeoutError):
                 await client.publish(self.topics.status, self._status(False, "shutdown"),
                                      qos=1, retain=True, timeout=1.0)
-        for task in list(self._tasks) + list(self._commands):
-            task.cancel()
-        for task in list(self._tasks) + list(self._commands):
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await cancel_and_wait(list(self._tasks) + list(self._commands))
         self._tasks.clear()
         self._commands.clear()
         self._connected = False
@@ -402,7 +403,7 @@ class MqttBridge:
     async def _supervise(self) -> None:
         attempt = 0
         config = self.config
-        while True:
+        while not self._closing:
             started = False
 
             def on_up() -> None:
@@ -452,6 +453,8 @@ class MqttBridge:
             max_queued_outgoing_messages=config.queue_size,
         )
         async with client:
+            if self._closing:  # up after a lost cancel: not to be announced online
+                return
             self._client = client
             await client.publish(topics.status, self._status(True, ""), qos=1, retain=True,
                                  timeout=config.publish_timeout_s)

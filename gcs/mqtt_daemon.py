@@ -57,6 +57,7 @@ from gcs.link import LinkEventKind
 from gcs.link_health import link_health
 from gcs.mqtt import MqttBridge, MqttConfig
 from gcs.mqtt_messages import EventKind
+from gcs.task_shutdown import cancel_and_wait
 from gcs.vehicle_session import VehicleSession
 from vision.frames import euler_from_quaternion
 
@@ -111,11 +112,7 @@ class DaemonMqtt:
 
     async def __aexit__(self, exc_type: type[BaseException] | None,
                         exc: BaseException | None, tb: TracebackType | None) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await cancel_and_wait(self._tasks)
         self._tasks.clear()
         with contextlib.suppress(Exception):
             self._sample()  # the hand-back events of the shutdown

@@ -50,6 +50,7 @@ from aiohttp import WSMsgType, web
 from gcs.command_actions import CommandActions
 from gcs.mqtt_commands import CommandRejected, OperatorCommand, parse_command
 from gcs.operator_commands import default_registry
+from gcs.task_shutdown import cancel_and_wait
 from gcs.web.address import WebConfig
 from gcs.web.mjpeg import MjpegStreams
 from gcs.web.snapshot import LocalFrame, WebScene, vehicle_state
@@ -198,12 +199,7 @@ class WebServer:
 
     async def __aexit__(self, exc_type: type[BaseException] | None,
                         exc: BaseException | None, tb: TracebackType | None) -> None:
-        tasks = self._tasks + list(self._command_tasks) + self._mjpeg.tasks()
-        for task in tasks:
-            task.cancel()
-        for task in tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        await cancel_and_wait(self._tasks + list(self._command_tasks) + self._mjpeg.tasks())
         for client in list(self._clients):
             with contextlib.suppress(Exception):
                 await client.ws.close()
@@ -444,9 +440,7 @@ class WebServer:
         finally:
             self._clients.discard(client)
             self.stats.ws_clients -= 1
-            sender.cancel()
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await sender
+            await cancel_and_wait([sender])
         return ws
 
     def _refuse(self, client: _Client, kind: str, reason: str,

@@ -266,6 +266,38 @@ async def test_a_frozen_broker_never_blocks_the_publisher_and_service_resumes(
         assert bridge.stats.dropped_queue_full > 0
 
 
+async def test_a_shutdown_whose_cancel_is_lost_still_ends_and_leaves_the_status_offline(
+        broker: MosquittoBroker, monkeypatch: pytest.MonkeyPatch) -> None:
+    # On Python 3.11 a TaskGroup whose child fails as it is cancelled raises the child's error
+    # in the cancel's place (and asyncio.wait_for can lose a cancel outright): the session
+    # below does the same every time. Once, a frozen-broker run hung here for 60 s.
+    real_session = MqttBridge._session
+
+    async def session_losing_its_cancel(self: MqttBridge, on_up: Callable[[], None]) -> None:
+        try:
+            await real_session(self, on_up)
+        except asyncio.CancelledError:
+            raise aiomqtt.MqttError("a child's error in the cancel's place") from None
+
+    monkeypatch.setattr(MqttBridge, "_session", session_losing_its_cancel)
+
+    async def run() -> None:
+        async with MqttBridge(_config(broker.url)) as bridge:
+            await bridge.wait_connected(10.0)
+
+    runner = asyncio.create_task(run())
+    done, _ = await asyncio.wait({runner}, timeout=15.0)
+    assert runner in done, "the bridge's shutdown waits for ever on a lost cancel"
+    runner.result()
+    async with _operator(broker.port) as op:
+        retained = await op.wait(lambda: [b for t, b, retain in op.messages
+                                          if t == TOPICS.status and retain])
+        await asyncio.sleep(1.0)  # a session started after the shutdown would show by now
+        statuses = [b for t, b, _ in op.messages if t == TOPICS.status]
+    assert not retained[-1]["online"] and retained[-1]["reason"] == "shutdown"
+    assert all(not b["online"] for b in statuses), statuses
+
+
 async def test_last_will_reports_offline_when_the_daemon_dies(broker: MosquittoBroker,
                                                               tmp_path: Path) -> None:
     script = textwrap.dedent(f"""
