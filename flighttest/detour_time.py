@@ -54,9 +54,10 @@ def detour_time_s(time_s: FloatArray, north_m: FloatArray, east_m: FloatArray,
     off = np.abs(np.angle(np.exp(1j * (course - bearing))))
     loss = np.where(moving & (passed < len(waypoints_ne)), 1.0 - np.cos(off), 0.0) * dt
 
-    starts = sorted(float(ev["start_s"]) for ev in events)
+    ordered = sorted(events, key=lambda ev: float(ev["start_s"]))
+    starts = [float(ev["start_s"]) for ev in ordered]
     total_s = 0.0
-    for k, ev in enumerate(sorted(events, key=lambda ev: float(ev["start_s"]))):
+    for k, ev in enumerate(ordered):
         start, end = float(ev["start_s"]), max(float(ev["end_s"]), float(ev["start_s"]))
         limit = starts[k + 1] if k + 1 < len(starts) else math.inf
         commanded = (t[:-1] >= start) & (t[:-1] < min(end, limit))

@@ -326,6 +326,11 @@ def detour_cap_s(airspeed_mps: float, roll_limit_rad: float) -> float:
     return 2.0 * math.pi * flyable_radius_m(airspeed_mps, 0.0, roll_limit_rad) / airspeed_mps
 
 
+def _gains(scenario: Scenario) -> dict[str, Any]:
+    """The scenario's behaviour gains as configured (empty without a [gcs] table)."""
+    return dict(scenario.gcs.gains) if scenario.gcs is not None else {}
+
+
 def criteria_for(scenario: Scenario, options: SweepOptions, waypoints: int) -> Any:
     """The `flighttest.flight_harness.SafetyCriteria` a run of `scenario` is judged by: the sweep's
     required clearance and floor, else the scenario's [success], else half the behaviour's
@@ -333,7 +338,7 @@ def criteria_for(scenario: Scenario, options: SweepOptions, waypoints: int) -> A
     from flighttest.flight_harness import SafetyCriteria
 
     success = scenario.success
-    gains = scenario.gcs.gains if scenario.gcs is not None else {}
+    gains = _gains(scenario)
     required = options.required_clearance_m
     if required is None:
         required = success.required_clearance_m
@@ -361,9 +366,8 @@ def run_one(task: tuple[Scenario, SweepOptions, str | None]) -> dict[str, Any]:
         return {"name": scenario.name, "error": str(exc), "success": False,
                 "failures": [f"error: {exc}"]}
     rep = result.report
-    gains = scenario.gcs.gains if scenario.gcs is not None else {}
     cap_s = detour_cap_s(scenario.aircraft.airspeed_mps,
-                         math.radians(AvoidanceGains(gains).values["roll_limit_deg"]))
+                         math.radians(AvoidanceGains(_gains(scenario)).values["roll_limit_deg"]))
     truth = result.truth
     detour_s = detour_time_s(truth["time_s"], truth["north_m"], truth["east_m"],
                              [p["time_s"] for p in rep["waypoint_passes"]],

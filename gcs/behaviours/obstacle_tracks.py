@@ -37,7 +37,7 @@ import numpy as np
 from vision.camera import CameraSpec
 from vision.frames import FloatArray, wrap_pi
 from vision.geometry import bearing_elevation_from_pixels
-from vision.messages import BearingMeasurement, Blob, InertialSample
+from vision.messages import BearingMeasurement, Blob, InertialSample, RangeBearingEstimate
 from vision.oosm import OosmConfig, OosmEkf, Outcome
 from vision.range_bearing_ekf import RangeBearingEkf, RelativeModel
 from vision.segmentation import SegmentationConfig, SegmentationMode, segment
@@ -291,6 +291,15 @@ class _Track:
             return None
         return min(self.bearing_history, key=lambda tb: abs(tb[0] - time_s))[3]
 
+    def record(self, est: RangeBearingEstimate) -> None:
+        """Add the filter's estimate now to the history the laws look up by time."""
+        self.bearing_history.append((est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
+
+    def seen(self, ob: FrameObstacle) -> None:
+        """The track's post was in frame `ob` (frames may arrive out of capture order)."""
+        self.last = ob
+        self.last_seen_s = max(self.last_seen_s, ob.capture_time_s)
+
 
 class ObstacleTracker:
     """Tracks of the obstacles in view (module docstring); pure, on the vehicle clock."""
@@ -329,8 +338,7 @@ class ObstacleTracker:
                 self._tracks.remove(track)
                 self._count("track_left_view")
                 continue
-            track.bearing_history.append(
-                (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
+            track.record(est)
 
     def _out_of_view(self, range_m: float, bearing_rad: float) -> bool:
         """The whole cylinder (centre +- asin(R / rho)) beyond the half view plus gate_rad."""
@@ -349,7 +357,8 @@ class ObstacleTracker:
         for ob in sorted(obstacles, key=lambda o: (o.left_clipped or o.right_clipped,
                                                    -o.area_px)):
             spanned = self._spanned_tracks(ob)
-            if (not (ob.left_clipped or ob.right_clipped) and self._foot(ob) is None
+            has_foot = self._foot(ob) is not None
+            if (not (ob.left_clipped or ob.right_clipped) and not has_foot
                     and len(spanned) >= 2
                     and all(self._wider_than_its_post(t, ob) for t in spanned)):
                 # Two tracked posts seen as one whole patch with no foot to tell the nearer,
@@ -378,7 +387,7 @@ class ObstacleTracker:
                 new = self._start(ob)
                 if new is not None:
                     claimed.add(new.track_id)
-                    if self._foot(ob) is not None:
+                    if has_foot:
                         self._drop_replaced(new, ob, claimed)
 
     def _drop_replaced(self, new: _Track, ob: FrameObstacle, claimed: set[int]) -> None:
@@ -612,8 +621,7 @@ class ObstacleTracker:
         self._set_extent(track, ob)
         est = filt.estimate()
         assert est is not None
-        track.bearing_history.append(
-            (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
+        track.record(est)
         self._tracks.append(track)
         self._count("track_started")
         return track
@@ -627,13 +635,11 @@ class ObstacleTracker:
             if sign != 0:
                 self._fuse_merged_edge(track, ob, sign)
             else:
-                track.last = ob
-                track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+                track.seen(ob)
                 self._count("merged_not_fused")
                 self._set_extent(track, ob)
             return
-        track.last = ob
-        track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+        track.seen(ob)
         if z is not None and z.edge_sign == 0:
             track.whole_seen_s = max(track.whole_seen_s, ob.capture_time_s)
         edge_after_s = self.config.edge_after_s
@@ -652,8 +658,7 @@ class ObstacleTracker:
 
     def _fuse_merged_edge(self, track: _Track, ob: FrameObstacle, sign: int) -> None:
         """Fuse the left (-1) or right (+1) edge of a merged patch as the track's post's."""
-        track.last = ob
-        track.last_seen_s = max(track.last_seen_s, ob.capture_time_s)
+        track.seen(ob)
         outcome = track.filter.add_measurement(BearingMeasurement(
             capture_time_s=ob.capture_time_s,
             bearing_rad=ob.left_rad if sign < 0 else ob.right_rad,
@@ -682,8 +687,7 @@ class ObstacleTracker:
             track.track_id = self._next_id
             self._next_id += 1
             track.bearing_history.clear()
-            track.bearing_history.append(
-                (est.time_s, est.bearing_rad, est.range_m, est.range_std_m))
+            track.record(est)
             self._count("restarted_on_foot")
 
     def _set_extent(self, track: _Track, ob: FrameObstacle) -> None:
