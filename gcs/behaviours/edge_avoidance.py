@@ -25,6 +25,10 @@ from vision.frames import wrap_pi
 _SIDE_MEMORY_S = 10.0
 """How long a handed-back obstacle's pass side is kept for taking it on again."""
 
+_NEIGHBOUR_MEMORY_S = 20.0
+"""How long the side chosen to clear a neighbour is kept for taking that neighbour on: it
+stands within two turn radii beyond the threat, reached well inside this at cruise."""
+
 
 class SingleObstacleBehaviour(VisionAvoidance):
     """``single_obstacle``: seed 3.2 under its take-command supervisor (the take-command and
@@ -39,15 +43,19 @@ class SingleObstacleBehaviour(VisionAvoidance):
         self._border_turn: tuple[float, float] | None = None  # (until_s, roll sign)
         # (time_s, north_m, east_m, side) of the last obstacle handed back
         self._released: tuple[float, float, float, PassSide] | None = None
+        # (time_s, north_m, east_m, side) of the neighbours a pass side was chosen to clear
+        self._neighbour_sides: list[tuple[float, float, float, PassSide]] = []
 
     def _reset_law(self) -> None:
         self.state = SupervisorState()
         self._border_turn = None
 
     def _primary(self, own: OwnState, tracks: list[TrackedObstacle]
-                 ) -> tuple[ObstacleSighting | None, float, TrackedObstacle | None]:
-        """The sighting the supervisor answers, the course it judges the path along, and
-        (taking command) the threat it comes from."""
+                 ) -> tuple[ObstacleSighting | None, float, TrackedObstacle | None, float]:
+        """The sighting the supervisor answers, the course it judges the path along,
+        (taking command) the threat it comes from, and the way the aircraft would pass that
+        threat: the course, the course flown on the turn where it comes nearest, or the
+        mission leg it stands on (`_side_clear_of_neighbours` judges neighbours across it)."""
         half = 0.5 * self.gains.spec.hfov_rad
         recent = self._fresh(tracks, own.time_s)
         fresh = [t for t in recent if abs(t.bearing_rad) < half + 0.2]
@@ -65,8 +73,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
 
             near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
             if near:
-                return self._sighting(min(near, key=miss)), course, None
-            return self._fills_view_sighting(own.time_s), course, None
+                return self._sighting(min(near, key=miss)), course, None, course
+            return self._fills_view_sighting(own.time_s), course, None, course
         # A patch a recent track explains is no stand-in, wherever the track's bearing has
         # moved since (it may have left the gate above while its patch is still cut by
         # the border).
@@ -79,16 +87,16 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if t.tangent_range_m > gate:
                 continue
             if self._on_path(own, t, course, extra):
-                return self._sighting(t), course, t
+                return self._sighting(t), course, t, course
             for predicted in (self._turning_course(own, t, extra),
                               self._leg_course(own, t, extra)):
                 if predicted is not None:
-                    return self._sighting(t), predicted, t
-        return self._fills_view_sighting(own.time_s), course, None
+                    return self._sighting(t), predicted[0], t, predicted[1]
+        return self._fills_view_sighting(own.time_s), course, None, course
 
     def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
-        sighting, course, threat = self._primary(own, tracks)
+        sighting, course, threat, way = self._primary(own, tracks)
         if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
                 and sighting.range_m > self._threat_range_m(own)):
             sighting = None
@@ -125,6 +133,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 held_side = self.state.side
                 self.state = SupervisorState()
                 sighting, course, threat = self._sighting(other), own.course_rad, other
+                way = course
         was_mission = self.state.mode is AvoidanceMode.MISSION
         if not was_mission:
             # The mission flies back onto its leg once handed back: judge the path along
@@ -138,11 +147,15 @@ class SingleObstacleBehaviour(VisionAvoidance):
                                         + self.gains["release_margin_m"], past_course=True)
             if ahead is not None:
                 course = ahead
+        pass_side: PassSide | None = None
+        neighbours: list[tuple[float, float]] = []
+        if was_mission:
+            pass_side = held_side or self._remembered_side(own, threat)
+            if pass_side is None:
+                pass_side, neighbours = self._side_clear_of_neighbours(own, threat, tracks,
+                                                                       way)
         inp = SupervisorInput(own.time_s, own.north_m, own.east_m, own.yaw_rad,
-                              own.airspeed_mps, course, sighting,
-                              (held_side or self._remembered_side(own, threat)
-                               or self._side_clear_of_neighbours(own, threat, tracks, course))
-                              if was_mission else None,
+                              own.airspeed_mps, course, sighting, pass_side,
                               None if own.ground_speed_mps is None else own.course_rad,
                               own.ground_speed_mps)
         before = self.state
@@ -155,6 +168,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
             return None, out.reason
         if was_mission:
             self._latched_course = course
+            if pass_side is not None and neighbours:
+                self._neighbour_sides = [(own.time_s, n, e, pass_side) for n, e in neighbours]
         return out.setpoint, out.reason
 
     def _other_threat(self, own: OwnState, tracks: list[TrackedObstacle]
@@ -182,50 +197,72 @@ class SingleObstacleBehaviour(VisionAvoidance):
         return None
 
     def _side_clear_of_neighbours(self, own: OwnState, threat: TrackedObstacle | None,
-                                  tracks: list[TrackedObstacle], course_rad: float
-                                  ) -> PassSide | None:
+                                  tracks: list[TrackedObstacle], way_rad: float
+                                  ) -> tuple[PassSide | None, list[tuple[float, float]]]:
         """The side to pass `threat` on so as not to turn toward a neighbour: another fresh
-        track standing beside or beyond it along `course_rad`, within two turn radii at the
-        roll limit (where a turn cannot be reversed in time), and closer to it across the
-        course than `pair_gap_m` between the surfaces (too narrow to fly between). The
-        aircraft goes round both on the side away from the neighbour; None when there is
-        no such neighbour, or there are neighbours on both sides (a pair's law decides).
+        track standing before, beside or beyond it, within two turn radii at the roll limit
+        along the way it is passed (where a turn cannot be reversed in time), and closer to
+        it across that way than `pair_gap_m` between the surfaces (too narrow to fly
+        between). The aircraft goes round both on the side away from the neighbour: that
+        side and the neighbours' centres (remembered with it at take-command,
+        `_remembered_side`). None when there is no such neighbour, or there are neighbours on
+        both sides (a pair's law decides).
+
+        `way_rad` is the course flown past the threat (`_primary`): the mission leg it
+        stands on, or the course on the predicted turn where the turn comes nearest it. The
+        course predicted to that point is a chord of the turn, and across a chord posts in
+        line along the way look staggered (two_obstacles seed-2 run 057: three posts in
+        line on a turn, the second taken for a neighbour 15 m right of the first, which was
+        then passed across its front on the left). A neighbour behind the threat's own disc
+        (across the way by no more than its radius) is cleared on either side, and chooses
+        none.
 
         Sweep run 025 (single_obstacles): two posts 15 m apart across the course and 30 m
         along it; the nearer was passed on the side of the smaller turn, toward the other,
-        which then lay on the nose inside the turn radius and was passed at 1.2 m."""
+        which then lay on the nose inside the turn radius and was passed at 1.2 m. Seed-3
+        run 019 (two_obstacles): the farther of two posts, on the leg, was passed on the side
+        of a nearer one 21 m across, threading between them."""
         if threat is None:
-            return None
+            return None, []
         roll_limit = math.radians(self.gains["roll_limit_deg"])
         reach_m = 2.0 * own.airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(roll_limit))
-        threat_along = _along_m(own, course_rad, threat)
-        threat_across = _across_m(own, course_rad, threat)
+        threat_along = _along_m(own, way_rad, threat)
+        threat_across = _across_m(own, way_rad, threat)
         sides: set[PassSide] = set()
+        neighbours: list[tuple[float, float]] = []
         for t in self._fresh(tracks, own.time_s):
             if t.track_id == threat.track_id:
                 continue
-            along = _along_m(own, course_rad, t) - threat_along
-            across = _across_m(own, course_rad, t) - threat_across
-            if not -(t.radius_m + threat.radius_m) <= along <= reach_m:
+            along = _along_m(own, way_rad, t) - threat_along
+            across = _across_m(own, way_rad, t) - threat_across
+            if not -reach_m <= along <= reach_m or abs(across) <= threat.radius_m:
                 continue
             if abs(across) - t.radius_m - threat.radius_m >= self.gains["pair_gap_m"]:
                 continue
             # A neighbour to the left (across < 0) is cleared by passing right of both.
             sides.add(PassSide.RIGHT if across < 0.0 else PassSide.LEFT)
-        return sides.pop() if len(sides) == 1 else None
+            neighbours.append(_world(own, t))
+        return (sides.pop(), neighbours) if len(sides) == 1 else (None, [])
 
     def _remembered_side(self, own: OwnState, threat: TrackedObstacle | None) -> PassSide | None:
-        """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on,
-        if `threat` is that obstacle (its centre within 3 R + 10 m of where it was)."""
-        if self._released is None or threat is None:
+        """The side an obstacle handed back less than `_SIDE_MEMORY_S` ago was passed on, or
+        the side chosen less than `_NEIGHBOUR_MEMORY_S` ago to clear it as a neighbour, if
+        `threat` is that obstacle (its centre within 3 R + 10 m of where it was).
+
+        Two_obstacles seed-4 run 075: the first of two posts 17 m apart across was passed on
+        the side away from the second; taken on afresh at the hand-back, dead ahead at 57 m,
+        the second was passed on the other side, across its front, and hit."""
+        if threat is None:
             return None
-        time_s, north_m, east_m, side = self._released
-        if own.time_s - time_s > _SIDE_MEMORY_S:
-            return None
-        b = own.yaw_rad + threat.bearing_rad
-        miss = math.hypot(own.north_m + threat.range_m * math.cos(b) - north_m,
-                          own.east_m + threat.range_m * math.sin(b) - east_m)
-        return side if miss < 3.0 * threat.radius_m + 10.0 else None
+        remembered = [] if self._released is None else [(self._released, _SIDE_MEMORY_S)]
+        remembered += [(entry, _NEIGHBOUR_MEMORY_S) for entry in self._neighbour_sides]
+        threat_n, threat_e = _world(own, threat)
+        for (time_s, north_m, east_m, side), memory_s in remembered:
+            if (own.time_s - time_s <= memory_s
+                    and math.hypot(threat_n - north_m, threat_e - east_m)
+                    < 3.0 * threat.radius_m + 10.0):
+                return side
+        return None
 
 
 class TwoObstaclesBehaviour(SingleObstacleBehaviour):
@@ -273,11 +310,6 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
             return None
         return a, b
 
-    @staticmethod
-    def _world(own: OwnState, t: TrackedObstacle) -> tuple[float, float]:
-        b = own.yaw_rad + t.bearing_rad
-        return own.north_m + t.range_m * math.cos(b), own.east_m + t.range_m * math.sin(b)
-
     def _past(self, own: OwnState) -> bool:
         """Beyond both remembered posts (plus their radius and 5 m) along the latched course."""
         if self._memory is None:
@@ -321,7 +353,7 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if pair is not None:
             if self._memory is None and self._latched_course is None:
                 self._latched_course = own.course_rad
-            self._memory = (self._world(own, pair[0]), self._world(own, pair[1]))
+            self._memory = (_world(own, pair[0]), _world(own, pair[1]))
             self._pair_last_s = own.time_s
         if self._memory is None:
             return super()._decide(own, tracks)
@@ -357,3 +389,7 @@ def _across_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
     return t.range_m * math.sin(wrap_pi(own.yaw_rad + t.bearing_rad - course_rad))
 
 
+def _world(own: OwnState, t: TrackedObstacle) -> tuple[float, float]:
+    """The track's centre (north_m, east_m) in the local frame."""
+    b = own.yaw_rad + t.bearing_rad
+    return own.north_m + t.range_m * math.cos(b), own.east_m + t.range_m * math.sin(b)

@@ -167,14 +167,39 @@ class VisionAvoidance:
                           if math.hypot(b[0] - a[0], b[1] - a[1]) > 1.0]
         return self._legs or []
 
-    def _leg_course(self, own: OwnState, track: TrackedObstacle, extra_m: float) -> float | None:
+    def _leg_course(self, own: OwnState, track: TrackedObstacle, extra_m: float
+                    ) -> tuple[float, float] | None:
         """A mission leg passes within R + extra_m of the track's centre ahead of the
         aircraft (it will fly that leg, even while still turning onto it): the course to the
-        leg's point abeam the centre (`_leg_course_to`), or None."""
+        leg's point abeam the centre (`_leg_course_to`) and the leg's own course, the way
+        the aircraft passes the track; or None."""
         b = own.yaw_rad + track.bearing_rad
-        return self._leg_course_to(own, own.north_m + track.range_m * math.cos(b),
-                                   own.east_m + track.range_m * math.sin(b), track.radius_m,
-                                   extra_m)
+        north_m = own.north_m + track.range_m * math.cos(b)
+        east_m = own.east_m + track.range_m * math.sin(b)
+        for _, leg_course, abeam_n, abeam_e, past in self._legs_near(
+                own, north_m, east_m, track.radius_m, extra_m):
+            if not past:
+                return _course_to(own, abeam_n, abeam_e, leg_course), leg_course
+        return None
+
+    def _legs_near(self, own: OwnState, north_m: float, east_m: float, radius_m: float,
+                   extra_m: float) -> list[tuple[float, float, float, float, bool]]:
+        """The mission legs passing within radius_m + extra_m of a disc's centre (north_m,
+        east_m) alongside it, nearest first: (lateral miss, leg course, north, east of the
+        leg's point abeam the centre, the aircraft already abeam or beyond it)."""
+        out = []
+        for n0, e0, n1, e1 in self._mission_legs():
+            length = math.hypot(n1 - n0, e1 - e0)
+            un, ue = (n1 - n0) / length, (e1 - e0) / length
+            along = (north_m - n0) * un + (east_m - e0) * ue
+            if not -radius_m <= along <= length + radius_m:
+                continue
+            lateral = abs((north_m - n0) * ue - (east_m - e0) * un)
+            if lateral >= radius_m + extra_m:
+                continue
+            past = (own.north_m - n0) * un + (own.east_m - e0) * ue >= along
+            out.append((lateral, math.atan2(ue, un), n0 + along * un, e0 + along * ue, past))
+        return sorted(out, key=lambda leg: leg[0])
 
     def _leg_course_to(self, own: OwnState, north_m: float, east_m: float, radius_m: float,
                        extra_m: float, past_course: bool = False) -> float | None:
@@ -183,30 +208,21 @@ class VisionAvoidance:
         and the aircraft is not yet abeam the centre along it: a ray the supervisor's path
         test sees blocked. Once abeam: the leg's own course if `past_course` (a ray that
         leaves the disc behind), else None. None when no leg near the disc."""
-        best: tuple[float, float] | None = None
-        for n0, e0, n1, e1 in self._mission_legs():
-            length = math.hypot(n1 - n0, e1 - e0)
-            un, ue = (n1 - n0) / length, (e1 - e0) / length
-            along = (north_m - n0) * un + (east_m - e0) * ue
-            if not -radius_m <= along <= length + radius_m:
-                continue
-            lateral = abs((north_m - n0) * ue - (east_m - e0) * un)
-            if lateral >= radius_m + extra_m or (best is not None and lateral >= best[0]):
-                continue
-            if (own.north_m - n0) * un + (own.east_m - e0) * ue >= along:
+        for _, leg_course, abeam_n, abeam_e, past in self._legs_near(own, north_m, east_m,
+                                                                      radius_m, extra_m):
+            if past:
                 if past_course:
-                    best = (lateral, math.atan2(ue, un))
+                    return leg_course
                 continue
-            fn, fe = n0 + along * un - own.north_m, e0 + along * ue - own.east_m
-            course = math.atan2(fe, fn) if math.hypot(fn, fe) > 1.0 else math.atan2(ue, un)
-            best = (lateral, course)
-        return None if best is None else best[1]
+            return _course_to(own, abeam_n, abeam_e, leg_course)
+        return None
 
     def _turning_course(self, own: OwnState, track: TrackedObstacle, extra_m: float
-                        ) -> float | None:
+                        ) -> tuple[float, float] | None:
         """The track's centre within R + extra_m of the arc the aircraft flies at its present
         bank (turn rate g/V tan(phi)) over the time to reach it plus the TTC gate: the course
-        from the aircraft to the arc's point nearest the centre; else None."""
+        from the aircraft to the arc's point nearest the centre and the course flown there
+        (the way the aircraft passes the track); else None."""
         rate = 9.80665 / own.airspeed_mps * math.tan(self._roll_rad)
         if abs(rate) < 0.02:
             return None
@@ -222,7 +238,7 @@ class VisionAvoidance:
         k = int(np.argmin(miss))
         if miss[k] >= track.radius_m + extra_m or k == 0:
             return None
-        return math.atan2(float(pe[k]), float(pn[k]))
+        return math.atan2(float(pe[k]), float(pn[k])), float(heading[k])
 
     def _untracked_clipped(self, own: OwnState, tracks: list[TrackedObstacle]
                            ) -> list[TrackedObstacle]:
@@ -421,3 +437,7 @@ class VisionAvoidance:
                                 True, True)
 
 
+def _course_to(own: OwnState, north_m: float, east_m: float, near_course_rad: float) -> float:
+    """The course from the aircraft to a point, or `near_course_rad` within 1 m of it."""
+    dn, de = north_m - own.north_m, east_m - own.east_m
+    return math.atan2(de, dn) if math.hypot(dn, de) > 1.0 else near_course_rad
