@@ -431,3 +431,80 @@ def test_a_pair_is_flown_between_only_where_the_opening_across_the_course_is_wid
     behaviour, own, tracks = _pair_at(along_m, across_m)
     _, reason = behaviour._decide(own, tracks)
     assert reason.startswith("between two obstacles") is paired, reason
+
+
+def _two_obstacles_example() -> VisionAvoidance:
+    """A two_obstacles behaviour with the example's gains (320 px, 80 deg, 40 deg of roll)."""
+    scenario = load_scenario(EXAMPLES / "two_obstacles.toml")
+    assert scenario.gcs is not None
+    behaviour = create_behaviour(GcsConfig(behaviour="two_obstacles",
+                                           gains=dict(scenario.gcs.gains)))
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    return behaviour
+
+
+def _flying(time_s: float, north_m: float, east_m: float, yaw_rad: float, course_rad: float,
+            airspeed_mps: float, ground_ne_mps: tuple[float, float]) -> OwnState:
+    return OwnState(time_s, north_m, east_m, 40.0, yaw_rad, 0.1, course_rad, airspeed_mps, 0.0,
+                    ground_ne_mps)
+
+
+def test_posts_in_line_on_the_turn_flown_are_passed_on_the_side_of_the_smaller_turn() -> None:
+    # two_obstacles seed-2 run 057 at its take-command (0.42 s): three posts in line 23 m
+    # left, rolled 24 deg left toward the first waypoint. Judged across the chord to the
+    # turn's point nearest the first post, the second looked 15 m right of it: the first was
+    # passed on its left, across its front (a 64 deg turn), and hit at 4.0 s. Across the
+    # course flown there they are in line: the smaller turn, right of the first.
+    behaviour = _two_obstacles_example()
+    behaviour._roll_rad = -0.4157
+    own = _flying(0.42, 9.21, 2.84, 0.2268, 0.2799, 20.15, (24.04, 6.91))
+    tracks = [_post_track(0, 0.42, 88.3, math.degrees(-0.5166)),
+              _post_track(1, 0.42, 162.2, math.degrees(-0.3872)),
+              _post_track(2, 0.42, 219.0, math.degrees(-0.2561))]
+    setpoint, reason = behaviour._decide(own, tracks)
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    assert setpoint is not None, reason
+    assert math.hypot(behaviour.state.obstacle_north_m - 93.8,
+                      behaviour.state.obstacle_east_m + 22.4) < 3.0
+    assert behaviour.state.side is PassSide.RIGHT
+
+
+def test_a_post_is_not_passed_on_the_side_of_a_nearer_neighbour_too_close_across() -> None:
+    # Seed-3 run 019 at 5.2 s: the post on the way 148 m ahead, a nearer one 70 m ahead and
+    # 21 m left of it across the way. The smaller turn passed the far post on its left,
+    # between the two (11 m between the surfaces), and the aircraft hit it at 9.5 s.
+    behaviour = _two_obstacles_example()
+    behaviour._roll_rad = 0.0173
+    own = _flying(5.18, 171.24, -3.65, -0.0668, -0.0311, 26.99, (34.34, -1.07))
+    tracks = [_post_track(0, 5.18, 70.0, math.degrees(-0.2194)),
+              _post_track(1, 5.18, 148.4, math.degrees(0.0712))]
+    setpoint, reason = behaviour._decide(own, tracks)
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    assert setpoint is not None, reason
+    assert math.hypot(behaviour.state.obstacle_north_m - 319.7,
+                      behaviour.state.obstacle_east_m + 3.0) < 3.0
+    assert behaviour.state.side is PassSide.RIGHT
+
+
+def test_the_neighbour_a_side_was_chosen_to_clear_is_taken_on_with_that_side() -> None:
+    # Seed-4 run 075: two posts 39 m apart along the leg and 17 m across. The first is taken
+    # on (4.1 s) on its left, away from the second. Handed back at 10.2 s, the second dead
+    # ahead at 59 m (the turn back onto the leg points at it), it was taken on afresh on its
+    # right, the smaller turn by 4 deg: across its front from 40 m west, and a contact.
+    behaviour = _two_obstacles_example()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._roll_rad = -0.0576
+    own = _flying(4.12, 106.89, 0.06, 0.4290, 0.0274, 21.91, (25.88, 0.71))
+    first = [_post_track(4, 4.12, 150.0, math.degrees(-0.4835)),
+             _post_track(5, 4.12, 190.7, math.degrees(-0.3826))]
+    behaviour._decide(own, first)
+    assert behaviour.state.side is PassSide.LEFT
+    behaviour.state = SupervisorState()
+    behaviour._roll_rad = 0.5724
+    own = _flying(10.18, 257.19, -31.69, 0.8035, 0.2933, 22.43, (22.05, 6.66))
+    setpoint, reason = behaviour._decide(own, [_post_track(5, 10.18, 59.1,
+                                                           math.degrees(-0.0512))])
+    assert setpoint is not None, reason
+    assert math.hypot(behaviour.state.obstacle_north_m - 300.3,
+                      behaviour.state.obstacle_east_m - 8.7) < 3.0
+    assert behaviour.state.side is PassSide.LEFT and setpoint.roll_rad < 0.0

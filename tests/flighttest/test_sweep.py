@@ -219,11 +219,13 @@ is at 99.6 s, beyond these 60 s flights (tests/guidance/test_single_obstacle.py 
 crosswind pass). Flown again on every CI run."""
 
 
-def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path
-              ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """`gcs sweep --index` of `indices` on two workers: its JSON summary and saved runs."""
+def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path,
+              seed: int = 0) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """`gcs sweep --index` of `indices` (of base seed `seed`) on two workers: its JSON summary
+    and saved runs."""
     args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(scenario), "--workers", "2",
-            "--duration", str(duration_s), "--json", "--report-dir", str(tmp_path)]
+            "--duration", str(duration_s), "--seed", str(seed), "--json", "--report-dir",
+            str(tmp_path)]
     for index in indices:
         args += ["--index", str(index)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
@@ -279,6 +281,23 @@ def test_ci_sweep_of_the_worst_two_obstacles_runs_found_succeeds(tmp_path: Path)
     assert summary["min_clearance_m"]["min"] >= 4.0, summary["worst_runs"]
     for r in runs:
         assert r["success"] and r["failures"] == [], (r["name"], r["failures"])
+
+
+TWO_OBSTACLES_SEED_2_RUN = 57
+"""two_obstacles run 057 of base seed 2 (session 10's bench): three posts in line 23 m left
+of the start, the aircraft rolled toward the first waypoint. The neighbour rule judged the
+second post across the chord of the turn, took it for a neighbour 15 m right of the first,
+and passed the first on its left, across its front: a contact at 4.04 s (-0.15 m). Judged
+across the course flown past it (session 11), the first is passed on its right."""
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_three_posts_in_line_on_the_turn_keeps_clear(tmp_path: Path) -> None:
+    summary, runs = _ci_sweep(TWO_OBSTACLES, (TWO_OBSTACLES_SEED_2_RUN,), 10, tmp_path, seed=2)
+    (run,) = runs
+    assert summary["collisions"] == 0 and run["name"] == "two_obstacles-057"
+    assert run["min_clearance_m"] >= 4.0, run["failures"]
+    assert run["success"], run["failures"]
 
 
 UNDERPASS_CI_RUNS = (21, 90)
