@@ -349,20 +349,26 @@ def _model_edge(inp: SupervisorInput, disc: _Disc, side: PassSide) -> EdgeEstima
 
 
 def _choose_side(inp: SupervisorInput, disc: _Disc, gains: SingleObstacleGains) -> PassSide:
-    """The side whose held-edge heading is the smaller turn from the present heading.
+    """The side whose held-edge course is the smaller turn from the present course.
 
-    Holding an edge at eta_d means flying the heading yaw + (edge bearing - eta_d), so the
-    turn a side asks for is its edge bearing minus its eta_d, from the nose. That turn is
+    Holding an edge at eta_d means flying the course along which the edge is seen eta_d
+    off (the law is flown on the ground course when GPS gives it, else on the nose), so the
+    turn a side asks for is its edge bearing from that course minus its eta_d. That turn is
     what must be flown before the post is reached; the mission course the path is judged
     along says nothing about it (a course predicted along a turn or to a leg points at the
     post by construction, which makes the two sides a coin toss: sweep run 039 chose the
-    side 49 deg of turn away, against the wind's drift, and hit the post). Both are yaw
-    angles, so the crab angle of a crosswind cancels out."""
+    side 49 deg of turn away, against the wind's drift, and hit the post). The bearings are
+    the nose's plus the crab angle yaw - ground course: both turns shift by it, and their
+    sizes do not (single_obstacles seed-1 run 013: the nose 16 deg left of the track, on
+    the post; from the nose the left was the smaller turn by 2 deg, from the track, which
+    passed 20 m right of the post, it was 49 deg against 18, and the left pass crossed the
+    post's front at 2.88 m)."""
     left = _model_edge(inp, disc, PassSide.LEFT)
     right = _model_edge(inp, disc, PassSide.RIGHT)
     eta_d = gains.edge_bearing_rad
-    turn_left = wrap_pi(left.bearing_rad - eta_d)
-    turn_right = wrap_pi(right.bearing_rad + eta_d)
+    crab = 0.0 if inp.ground_course_rad is None else wrap_pi(inp.yaw_rad - inp.ground_course_rad)
+    turn_left = wrap_pi(left.bearing_rad + crab - eta_d)
+    turn_right = wrap_pi(right.bearing_rad + crab + eta_d)
     return PassSide.LEFT if abs(turn_left) <= abs(turn_right) else PassSide.RIGHT
 
 

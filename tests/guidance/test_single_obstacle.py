@@ -366,6 +366,27 @@ def test_the_side_is_the_smaller_turn_from_the_nose_not_from_a_course_at_the_pos
     assert out.setpoint.roll_rad > 0.0
 
 
+@pytest.mark.parametrize(("ground", "side"), [(True, PassSide.RIGHT), (False, PassSide.LEFT)])
+def test_in_a_crab_the_side_is_the_smaller_turn_from_the_ground_track(
+        ground: bool, side: PassSide) -> None:
+    # single_obstacles seed-1 run 013 at take-command (20.9 m/s, 3.9 m/s of wind): the nose
+    # 16.5 deg left of the ground track, the post 87 m out 1 deg right of the nose, on the
+    # leg being rejoined; the track passes 20 m right of it. From the nose the left pass is
+    # the smaller turn by 2 deg; the law is flown on the ground track, from which it is
+    # 49 deg against 18 (the left pass crossed the post's front at 2.88 m). Without a ground
+    # course the law is flown on the nose, and the nose's choice stands.
+    sup = SingleObstacleSupervisor(SupervisorConfig(engage_range_m=90.0))
+    yaw = math.radians(-14.1)
+    half = math.asin(5.0 / 87.0)
+    seen = ObstacleSighting(87.0 * math.cos(half), math.radians(1.0) - half,
+                            math.radians(1.0) + half)
+    inp = SupervisorInput(5.28, 141.4, -3.6, yaw, 20.9, yaw + math.radians(1.0), seen,
+                          ground_course_rad=math.radians(2.4) if ground else None,
+                          ground_speed_mps=24.0 if ground else None)
+    state, out = sup.step(SupervisorState(), inp)
+    assert state.side is side and out.setpoint is not None
+
+
 @given(st.floats(-0.4, 0.4).filter(lambda b: abs(b) > 0.01), st.floats(-1.0, 1.0))
 def test_a_post_off_the_nose_is_passed_on_the_side_away_from_it(bearing: float,
                                                                 course: float) -> None:
