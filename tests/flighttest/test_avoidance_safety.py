@@ -449,41 +449,41 @@ def _flying(time_s: float, north_m: float, east_m: float, yaw_rad: float, course
                     ground_ne_mps)
 
 
+def _taking_command(roll_rad: float, own: OwnState,
+                   posts: list[tuple[float, float]]) -> SupervisorState:
+    """The state a two_obstacles behaviour (the example's gains) takes command in, rolled
+    `roll_rad`, given the tracks of posts at (range, bearing rad)."""
+    behaviour = _two_obstacles_example()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._roll_rad = roll_rad
+    tracks = [_post_track(k, own.time_s, range_m, math.degrees(bearing_rad))
+              for k, (range_m, bearing_rad) in enumerate(posts)]
+    setpoint, reason = behaviour._decide(own, tracks)
+    assert setpoint is not None, reason
+    return behaviour.state
+
+
 def test_posts_in_line_on_the_turn_flown_are_passed_on_the_side_of_the_smaller_turn() -> None:
     # two_obstacles seed-2 run 057 at its take-command (0.42 s): three posts in line 23 m
     # left, rolled 24 deg left toward the first waypoint. Judged across the chord to the
     # turn's point nearest the first post, the second looked 15 m right of it: the first was
     # passed on its left, across its front (a 64 deg turn), and hit at 4.0 s. Across the
     # course flown there they are in line: the smaller turn, right of the first.
-    behaviour = _two_obstacles_example()
-    behaviour._roll_rad = -0.4157
-    own = _flying(0.42, 9.21, 2.84, 0.2268, 0.2799, 20.15, (24.04, 6.91))
-    tracks = [_post_track(0, 0.42, 88.3, math.degrees(-0.5166)),
-              _post_track(1, 0.42, 162.2, math.degrees(-0.3872)),
-              _post_track(2, 0.42, 219.0, math.degrees(-0.2561))]
-    setpoint, reason = behaviour._decide(own, tracks)
-    assert isinstance(behaviour, SingleObstacleBehaviour)
-    assert setpoint is not None, reason
-    assert math.hypot(behaviour.state.obstacle_north_m - 93.8,
-                      behaviour.state.obstacle_east_m + 22.4) < 3.0
-    assert behaviour.state.side is PassSide.RIGHT
+    state = _taking_command(-0.4157, _flying(0.42, 9.21, 2.84, 0.2268, 0.2799, 20.15,
+                                             (24.04, 6.91)),
+                            [(88.3, -0.5166), (162.2, -0.3872), (219.0, -0.2561)])
+    assert math.hypot(state.obstacle_north_m - 93.8, state.obstacle_east_m + 22.4) < 3.0
+    assert state.side is PassSide.RIGHT
 
 
 def test_a_post_is_not_passed_on_the_side_of_a_nearer_neighbour_too_close_across() -> None:
     # Seed-3 run 019 at 5.2 s: the post on the way 148 m ahead, a nearer one 70 m ahead and
     # 21 m left of it across the way. The smaller turn passed the far post on its left,
     # between the two (11 m between the surfaces), and the aircraft hit it at 9.5 s.
-    behaviour = _two_obstacles_example()
-    behaviour._roll_rad = 0.0173
-    own = _flying(5.18, 171.24, -3.65, -0.0668, -0.0311, 26.99, (34.34, -1.07))
-    tracks = [_post_track(0, 5.18, 70.0, math.degrees(-0.2194)),
-              _post_track(1, 5.18, 148.4, math.degrees(0.0712))]
-    setpoint, reason = behaviour._decide(own, tracks)
-    assert isinstance(behaviour, SingleObstacleBehaviour)
-    assert setpoint is not None, reason
-    assert math.hypot(behaviour.state.obstacle_north_m - 319.7,
-                      behaviour.state.obstacle_east_m + 3.0) < 3.0
-    assert behaviour.state.side is PassSide.RIGHT
+    state = _taking_command(0.0173, _flying(5.18, 171.24, -3.65, -0.0668, -0.0311, 26.99,
+                                            (34.34, -1.07)), [(70.0, -0.2194), (148.4, 0.0712)])
+    assert math.hypot(state.obstacle_north_m - 319.7, state.obstacle_east_m + 3.0) < 3.0
+    assert state.side is PassSide.RIGHT
 
 
 def test_the_neighbour_a_side_was_chosen_to_clear_is_taken_on_with_that_side() -> None:
