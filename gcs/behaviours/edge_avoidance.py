@@ -8,7 +8,7 @@ import math
 from dataclasses import replace
 
 from gcs.behaviours.obstacle_tracks import TrackedObstacle
-from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance
+from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance, track_centre_ne
 from gcs.config_schema import GcsConfig
 from guidance.messages import AttitudeSetpoint, EdgeEstimate, PassSide
 from guidance.single_obstacle import (
@@ -66,10 +66,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
             # the remembered disc out to that bound (the law then turns back toward it).
             # Keep holding the obstacle the supervisor latched: the one nearest its memory.
             def miss(t: TrackedObstacle) -> float:
-                b = own.yaw_rad + t.bearing_rad
-                n = own.north_m + t.range_m * math.cos(b) - self.state.obstacle_north_m
-                e = own.east_m + t.range_m * math.sin(b) - self.state.obstacle_east_m
-                return math.hypot(n, e)
+                n, e = track_centre_ne(own, t)
+                return math.hypot(n - self.state.obstacle_north_m, e - self.state.obstacle_east_m)
 
             near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
             if near:
@@ -187,9 +185,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
         half = 0.5 * self.gains.spec.hfov_rad
         gate = self._threat_range_m(own)
         for t in self._fresh(tracks, own.time_s):
-            b = own.yaw_rad + t.bearing_rad
-            miss = math.hypot(own.north_m + t.range_m * math.cos(b) - st.obstacle_north_m,
-                              own.east_m + t.range_m * math.sin(b) - st.obstacle_east_m)
+            n, e = track_centre_ne(own, t)
+            miss = math.hypot(n - st.obstacle_north_m, e - st.obstacle_east_m)
             if (abs(t.bearing_rad) < half + 0.2 and miss >= 3.0 * t.radius_m + 10.0
                     and t.tangent_range_m <= gate
                     and self._on_path(own, t, own.course_rad, extra)):
@@ -241,7 +238,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 continue
             # A neighbour to the left (across < 0) is cleared by passing right of both.
             sides.add(PassSide.RIGHT if across < 0.0 else PassSide.LEFT)
-            neighbours.append(_world(own, t))
+            neighbours.append(track_centre_ne(own, t))
         return (sides.pop(), neighbours) if len(sides) == 1 else (None, [])
 
     def _remembered_side(self, own: OwnState, threat: TrackedObstacle | None) -> PassSide | None:
@@ -256,7 +253,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
             return None
         remembered = [] if self._released is None else [(self._released, _SIDE_MEMORY_S)]
         remembered += [(entry, _NEIGHBOUR_MEMORY_S) for entry in self._neighbour_sides]
-        threat_n, threat_e = _world(own, threat)
+        threat_n, threat_e = track_centre_ne(own, threat)
         for (time_s, north_m, east_m, side), memory_s in remembered:
             if (own.time_s - time_s <= memory_s
                     and math.hypot(threat_n - north_m, threat_e - east_m)
@@ -353,7 +350,7 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if pair is not None:
             if self._memory is None and self._latched_course is None:
                 self._latched_course = own.course_rad
-            self._memory = (_world(own, pair[0]), _world(own, pair[1]))
+            self._memory = (track_centre_ne(own, pair[0]), track_centre_ne(own, pair[1]))
             self._pair_last_s = own.time_s
         if self._memory is None:
             return super()._decide(own, tracks)
@@ -387,9 +384,3 @@ def _along_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
 def _across_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
     """The track's centre across `course_rad` from the aircraft (m, positive right)."""
     return t.range_m * math.sin(wrap_pi(own.yaw_rad + t.bearing_rad - course_rad))
-
-
-def _world(own: OwnState, t: TrackedObstacle) -> tuple[float, float]:
-    """The track's centre (north_m, east_m) in the local frame."""
-    b = own.yaw_rad + t.bearing_rad
-    return own.north_m + t.range_m * math.cos(b), own.east_m + t.range_m * math.sin(b)

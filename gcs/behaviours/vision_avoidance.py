@@ -173,9 +173,7 @@ class VisionAvoidance:
         aircraft (it will fly that leg, even while still turning onto it): the course to the
         leg's point abeam the centre (`_leg_course_to`) and the leg's own course, the way
         the aircraft passes the track; or None."""
-        b = own.yaw_rad + track.bearing_rad
-        north_m = own.north_m + track.range_m * math.cos(b)
-        east_m = own.east_m + track.range_m * math.sin(b)
+        north_m, east_m = track_centre_ne(own, track)
         for _, leg_course, abeam_n, abeam_e, past in self._legs_near(
                 own, north_m, east_m, track.radius_m, extra_m):
             if not past:
@@ -435,6 +433,12 @@ class VisionAvoidance:
         range_m = radius / math.sin(half)
         return ObstacleSighting(math.sqrt(max(range_m**2 - radius**2, 1.0)), -half, half,
                                 True, True)
+
+
+def track_centre_ne(own: OwnState, track: TrackedObstacle) -> tuple[float, float]:
+    """The track's centre (north_m, east_m) in the local frame."""
+    b = own.yaw_rad + track.bearing_rad
+    return own.north_m + track.range_m * math.cos(b), own.east_m + track.range_m * math.sin(b)
 
 
 def _course_to(own: OwnState, north_m: float, east_m: float, near_course_rad: float) -> float:
