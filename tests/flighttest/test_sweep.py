@@ -22,6 +22,7 @@ from flighttest.sweep import (
     mission_legs,
     parse_gain,
     randomised_scenario,
+    run_one,
     summarise,
     waypoints_due,
 )
@@ -219,13 +220,11 @@ is at 99.6 s, beyond these 60 s flights (tests/guidance/test_single_obstacle.py 
 crosswind pass). Flown again on every CI run."""
 
 
-def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path,
-              seed: int = 0) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """`gcs sweep --index` of `indices` (of base seed `seed`) on two workers: its JSON summary
-    and saved runs."""
+def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path
+              ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """`gcs sweep --index` of `indices` on two workers: its JSON summary and saved runs."""
     args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(scenario), "--workers", "2",
-            "--duration", str(duration_s), "--seed", str(seed), "--json", "--report-dir",
-            str(tmp_path)]
+            "--duration", str(duration_s), "--json", "--report-dir", str(tmp_path)]
     for index in indices:
         args += ["--index", str(index)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
@@ -292,12 +291,14 @@ across the course flown past it (session 11), the first is passed on its right."
 
 
 @pytest.mark.slow
-def test_ci_sweep_of_three_posts_in_line_on_the_turn_keeps_clear(tmp_path: Path) -> None:
-    summary, runs = _ci_sweep(TWO_OBSTACLES, (TWO_OBSTACLES_SEED_2_RUN,), 10, tmp_path, seed=2)
-    (run,) = runs
-    assert summary["collisions"] == 0 and run["name"] == "two_obstacles-057"
-    assert run["min_clearance_m"] >= 4.0, run["failures"]
-    assert run["success"], run["failures"]
+def test_three_posts_in_line_on_the_turn_are_passed_clear() -> None:
+    # The sweep's own run (`run_one`, as a worker flies it) for the first 10 s, in process.
+    options = SweepOptions(runs=100, base_seed=2, duration_s=10.0)
+    scenario = randomised_scenario(load_flight_scenario(TWO_OBSTACLES),
+                                   TWO_OBSTACLES_SEED_2_RUN, options)
+    run = run_one((scenario, options, None))
+    assert run["name"] == "two_obstacles-057" and not run["collided"]
+    assert run["min_clearance_m"] >= 4.0 and run["success"], run["failures"]
 
 
 UNDERPASS_CI_RUNS = (21, 90)
