@@ -13,7 +13,9 @@ and again when the single-obstacle law began to hold its edge from the ground co
 of the nose (session 7: in a crosswind the crab angle had added to eta_d), and again when the
 tracker began to range a post by its foot's depression below the horizontal (session 9: range
 RMSE 5.3 -> 3.8 m and 6.4 -> 2.6 m; run 0 moved again by 6 cm when a foot began to join a track only
-within 4 sigma of its predicted depression).
+within 4 sigma of its predicted depression), and run 1 again when single_obstacles began to
+take command 4 s out at its 26.4 m/s (session 11, `ttc_s` 4: the post taken on earlier,
+passed at 12.58 m against 13.06).
 A change that moves them must say why in its commit.
 """
 
@@ -33,9 +35,9 @@ RECORDED_20S = {
     0: {"collided": False, "min_clearance_m": 11.947519442697367, "waypoints_reached": 0,
         "avoidance_events": 1, "range_rmse_m": 3.840588152037087,
         "bearing_rmse_rad": 0.009264669406616945},
-    1: {"collided": False, "min_clearance_m": 13.06362964648238, "waypoints_reached": 1,
-        "avoidance_events": 1, "range_rmse_m": 2.603724983865274,
-        "bearing_rmse_rad": 0.006406043882977063},
+    1: {"collided": False, "min_clearance_m": 12.581631159505289, "waypoints_reached": 1,
+        "avoidance_events": 1, "range_rmse_m": 2.476660535298095,
+        "bearing_rmse_rad": 0.0035504433101650494},
 }
 
 
