@@ -377,6 +377,14 @@ class WebServer:
                 vehicle = self.daemon.vehicle_link(sid)
                 if vehicle is None or not vehicle.alive:
                     continue
+                if self._frame.origin is None:
+                    # The frame's origin is the first fix, never a waypoint: converted first,
+                    # the first waypoint became the origin whenever the mission came down
+                    # before any state was asked for (the map shifted by a whole leg).
+                    pos = self.daemon.sessions[sid].pipeline.telemetry.snapshot().position
+                    if pos is None:
+                        continue
+                    self._frame.north_east(pos.latitude_deg, pos.longitude_deg)
                 try:
                     items = await vehicle.download_mission()
                 except Exception as exc:  # LinkError, or a vehicle without missions
