@@ -202,6 +202,62 @@ async def test_bad_commands_are_refused_with_a_reason_and_the_daemon_goes_on(
         assert bridge.stats.commands_refused == 1 and bridge.stats.commands_accepted == 1
 
 
+class _Gate:
+    """A TCP forwarder between the bridge and the broker that the test can shut: while shut
+    it accepts and at once drops every connection, so the bridge fails to connect exactly as
+    it does against a dead broker, but the test decides when it may come back. A forwarded
+    connection ends when either side ends it."""
+
+    def __init__(self, broker_port: int) -> None:
+        self.broker_port = broker_port
+        self.is_open = True
+        self._server: asyncio.Server | None = None
+        self._pipes: set[asyncio.Task[None]] = set()
+
+    @property
+    def url(self) -> str:
+        assert self._server is not None
+        return f"mqtt://127.0.0.1:{self._server.sockets[0].getsockname()[1]}"
+
+    async def __aenter__(self) -> _Gate:
+        self._server = await asyncio.start_server(self._serve, "127.0.0.1", 0)
+        return self
+
+    async def __aexit__(self, *_: object) -> None:
+        assert self._server is not None
+        self._server.close()
+        for task in list(self._pipes):
+            task.cancel()
+        await asyncio.gather(*self._pipes, return_exceptions=True)
+
+    async def _serve(self, down_r: asyncio.StreamReader, down_w: asyncio.StreamWriter) -> None:
+        if not self.is_open:
+            down_w.close()
+            return
+        try:
+            up_r, up_w = await asyncio.open_connection("127.0.0.1", self.broker_port)
+        except OSError:
+            down_w.close()
+            return
+
+        async def pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            with contextlib.suppress(OSError):
+                while data := await reader.read(65536):
+                    writer.write(data)
+                    await writer.drain()
+
+        tasks = {asyncio.create_task(pipe(down_r, up_w)), asyncio.create_task(pipe(up_r, down_w))}
+        self._pipes |= tasks
+        try:
+            await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for task in tasks:
+                task.cancel()
+            self._pipes -= tasks
+            up_w.close()
+            down_w.close()
+
+
 async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
         broker: MosquittoBroker) -> None:
     ticks = {"n": 0}
@@ -210,34 +266,37 @@ async def test_broker_killed_and_restarted_bridge_survives_bounded_and_resumes(
         ticks["n"] += 1
         return [_telemetry(1, ticks["n"] * 200)]
 
-    config = _config(broker.url, queue_size=20, telemetry_rate_hz=20.0,
-                     backoff_initial_s=0.3, backoff_max_s=1.0)
-    async with MqttBridge(config, vehicles=lambda: (1,), telemetry_source=source) as bridge:
-        await bridge.wait_connected(10.0)
-        broker.stop()
-        await _wait(lambda: not bridge.connected)
-        before = ticks["n"]
-        for i in range(200):
-            bridge.publish_event(EventKind.FRAMES_DROPPED, 1, f"burst {i}", frames=i)
-            bridge.publish_setpoint(1, 0.0, 0.0)
-            assert bridge.queued() <= config.queue_size
-        await _wait(lambda: ticks["n"] > before + 5)  # sampling goes on without a broker
-        assert bridge.stats.dropped_queue_full == 200 - config.queue_size
-        assert bridge.stats.dropped_offline >= 200
-        # From the third failure on the bridge waits at least 0.75 s (1.0 s - 25 %): restart
-        # right after a failure, so the operator has subscribed before the bridge is back.
-        await _wait(lambda: bridge.stats.connect_failures >= 3)
-        failures = bridge.stats.connect_failures
-        await _wait(lambda: bridge.stats.connect_failures > failures)
-        broker.start()
-        async with _operator(broker.port) as op:
+    async with _Gate(broker.port) as gate:
+        config = _config(gate.url, queue_size=20, telemetry_rate_hz=20.0,
+                         backoff_initial_s=0.3, backoff_max_s=1.0)
+        async with MqttBridge(config, vehicles=lambda: (1,),
+                              telemetry_source=source) as bridge:
             await bridge.wait_connected(10.0)
-            await op.wait(lambda: len(op.on("/1/telemetry")) >= 2)
-            await op.wait(lambda: len(op.on("/1/events")) >= config.queue_size)
-        # The newest queued events survived the outage, in order; the oldest were dropped.
-        assert [e["frames"] for e in op.on("/1/events")] == list(range(180, 200))
-        assert bridge.stats.connects == 2 and bridge.queued() <= config.queue_size
-        assert bridge.stats.disconnects == 1
+            # The gate stays shut until the operator has subscribed to the restarted broker,
+            # so no event the bridge flushes on reconnecting can go before anyone listens,
+            # however slowly the broker restarts.
+            gate.is_open = False
+            broker.stop()
+            await _wait(lambda: not bridge.connected)
+            before = ticks["n"]
+            for i in range(200):
+                bridge.publish_event(EventKind.FRAMES_DROPPED, 1, f"burst {i}", frames=i)
+                bridge.publish_setpoint(1, 0.0, 0.0)
+                assert bridge.queued() <= config.queue_size
+            await _wait(lambda: ticks["n"] > before + 5)  # sampling goes on without a broker
+            assert bridge.stats.dropped_queue_full == 200 - config.queue_size
+            assert bridge.stats.dropped_offline >= 200
+            await _wait(lambda: bridge.stats.connect_failures >= 3)
+            broker.start()
+            async with _operator(broker.port) as op:
+                gate.is_open = True
+                await bridge.wait_connected(10.0)
+                await op.wait(lambda: len(op.on("/1/telemetry")) >= 2)
+                await op.wait(lambda: len(op.on("/1/events")) >= config.queue_size)
+            # The newest queued events survived the outage, in order; the oldest were dropped.
+            assert [e["frames"] for e in op.on("/1/events")] == list(range(180, 200))
+            assert bridge.stats.connects == 2 and bridge.queued() <= config.queue_size
+            assert bridge.stats.disconnects == 1
 
 
 async def test_a_frozen_broker_never_blocks_the_publisher_and_service_resumes(
