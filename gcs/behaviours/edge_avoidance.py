@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from gcs.behaviours.obstacle_tracks import TrackedObstacle
 from gcs.behaviours.vision_avoidance import OwnState, VisionAvoidance, track_centre_ne
 from gcs.config_schema import GcsConfig
@@ -145,6 +147,9 @@ class SingleObstacleBehaviour(VisionAvoidance):
                                         + self.gains["release_margin_m"], past_course=True)
             if ahead is not None:
                 course = ahead
+            back = self._return_turn_course(own, course)
+            if back is not None:
+                course = back
         pass_side: PassSide | None = None
         neighbours: list[tuple[float, float]] = []
         if was_mission:
@@ -169,6 +174,35 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if pass_side is not None and neighbours:
                 self._neighbour_sides = [(own.time_s, n, e, pass_side) for n, e in neighbours]
         return out.setpoint, out.reason
+
+    def _return_turn_course(self, own: OwnState, mission_course_rad: float) -> float | None:
+        """The mission, handed back, turns from the ground course onto `mission_course_rad`
+        at up to the roll limit: when that turn passes within R + clearance_m +
+        release_margin_m of the held post's remembered disc, the course from the aircraft to
+        the turn's point nearest it (a ray the supervisor's hand-back test sees blocked);
+        else None.
+
+        Single_obstacles seed-2 run 057: the post passed and out of view beside the
+        aircraft, 41 m beyond the corner it overshot; along the leg's course the ray from
+        the aircraft cleared it by 30 m, and the mission's 85 deg turn back onto the leg,
+        handed back, swept the aircraft 1.4 m past it."""
+        st = self.state
+        turn = wrap_pi(mission_course_rad - own.course_rad)
+        if abs(turn) < 0.05:
+            return None
+        speed = own.ground_speed_mps or own.airspeed_mps
+        radius = speed**2 / (GRAVITY_MPS2 * math.tan(math.radians(self.gains["roll_limit_deg"])))
+        heading = own.course_rad + np.linspace(0.0, turn, 48)
+        sign = math.copysign(1.0, turn)
+        pn = sign * radius * (np.sin(heading) - math.sin(own.course_rad))
+        pe = -sign * radius * (np.cos(heading) - math.cos(own.course_rad))
+        miss = np.hypot(pn - (st.obstacle_north_m - own.north_m),
+                        pe - (st.obstacle_east_m - own.east_m))
+        k = int(np.argmin(miss))
+        limit = st.obstacle_radius_m + self.gains["clearance_m"] + self.gains["release_margin_m"]
+        if k == 0 or miss[k] >= limit:
+            return None
+        return math.atan2(float(pe[k]), float(pn[k]))
 
     def _other_threat(self, own: OwnState, tracks: list[TrackedObstacle]
                       ) -> TrackedObstacle | None:
