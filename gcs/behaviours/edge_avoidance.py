@@ -120,7 +120,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
         held_side: PassSide | None = None
         if self.state.mode is not AvoidanceMode.MISSION:
-            other = self._other_threat(own, tracks)
+            other = self._other_threat(own, tracks) or self._neighbour_on_held_side(own, tracks)
             if other is not None:
                 # The held post no longer stands on the way flown, another does: answer
                 # that one as a new take-command, not the held one until it is passed and
@@ -224,6 +224,48 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if (abs(t.bearing_rad) < half + 0.2 and miss >= 3.0 * t.radius_m + 10.0
                     and t.tangent_range_m <= gate
                     and self._on_path(own, t, own.course_rad, extra)):
+                return t
+        return None
+
+    def _neighbour_on_held_side(self, own: OwnState, tracks: list[TrackedObstacle]
+                                ) -> TrackedObstacle | None:
+        """While avoiding: a fresh track, not the held post, within the take-command gate,
+        standing on the side the held post is passed on and closer to it across the line of
+        sight than `pair_gap_m` between the surfaces, within two turn radii before or beyond
+        it: the way round the held post is a slot. The latch moves to it on the same side,
+        round both (`_side_clear_of_neighbours` at take-command, for a neighbour seen late).
+
+        Two_obstacles seed-3 run 084: two posts 14 m apart along the leg and 9 m across, the
+        farther one tracked only when the nearer was being passed on the side toward it;
+        holding the nearer's edge turned the aircraft into the farther (a contact at 14.5 s)."""
+        st = self.state
+        if st.side is None:
+            return None
+        dn, de = st.obstacle_north_m - own.north_m, st.obstacle_east_m - own.east_m
+        sight = math.atan2(de, dn)
+        un, ue = math.cos(sight), math.sin(sight)
+        roll_limit = math.radians(self.gains["roll_limit_deg"])
+        reach_m = 2.0 * own.airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(roll_limit))
+        gate = self._threat_range_m(own)
+        fresh = self._fresh(tracks, own.time_s)
+
+        def offset(t: TrackedObstacle) -> tuple[float, float]:
+            n, e = track_centre_ne(own, t)
+            return n - st.obstacle_north_m, e - st.obstacle_east_m
+
+        # The held post is the track nearest its remembered centre; a neighbour may stand
+        # closer to it than the 3 R + 10 m that tells the held post elsewhere (084: 16 m).
+        held = min(fresh, key=lambda t: math.hypot(*offset(t)), default=None)
+        for t in sorted(fresh, key=lambda t: t.range_m):
+            rn, re = offset(t)
+            if (t is held or math.hypot(rn, re) < t.radius_m + st.obstacle_radius_m
+                    or t.tangent_range_m > gate):
+                continue
+            along, across = rn * un + re * ue, rn * -ue + re * un
+            # Passed on its LEFT, the post is on the aircraft's right: the way is left of it.
+            on_held_side = across < 0.0 if st.side is PassSide.LEFT else across > 0.0
+            if (on_held_side and abs(along) <= reach_m
+                    and abs(across) - t.radius_m - st.obstacle_radius_m < self.gains["pair_gap_m"]):
                 return t
         return None
 
