@@ -364,7 +364,11 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
 
     def _pair_tracks(self, own: OwnState, tracks: list[TrackedObstacle]
                      ) -> tuple[TrackedObstacle, TrackedObstacle] | None:
-        course = self._course(own)
+        # A pair held is judged along the course latched at its take-command; a new one
+        # along the course flown now. A course latched by a single post's pass is stale for
+        # the next two (two_obstacles seed-4 run 046: 30 deg off the track, it showed posts
+        # 15 m apart across the track as a 47 m opening, and the law turned into the far one).
+        course = self._course(own) if self._memory is not None else own.course_rad
         gate = self._threat_range_m(own)
         live = tracks if self._memory is not None else self._fresh(tracks, own.time_s)
         near = [t for t in live if t.range_m <= gate]
