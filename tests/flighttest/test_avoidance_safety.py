@@ -508,3 +508,65 @@ def test_the_neighbour_a_side_was_chosen_to_clear_is_taken_on_with_that_side() -
     assert math.hypot(behaviour.state.obstacle_north_m - 300.3,
                       behaviour.state.obstacle_east_m - 8.7) < 3.0
     assert behaviour.state.side is PassSide.LEFT and setpoint.roll_rad < 0.0
+
+
+def _turn_radius_m(behaviour: VisionAvoidance, speed_mps: float) -> float:
+    return speed_mps**2 / (9.80665 * math.tan(math.radians(behaviour.gains["roll_limit_deg"])))
+
+
+@pytest.mark.parametrize(("outside_arc_m", "lost_s", "kept"),
+                         [(0.0, 0.4, True), (0.0, 4.0, True), (30.0, 0.4, False)])
+def test_command_is_kept_while_the_mission_s_turn_back_runs_into_the_post(
+        outside_arc_m: float, lost_s: float, kept: bool) -> None:
+    # Single_obstacles seed-2 run 057: the post passed and out of view, the aircraft flying
+    # 85 deg off its leg; the ray along the leg missed the post by 30 m, and the mission,
+    # handed back, turned back onto the leg at the roll limit and swept past it at 1.4 m.
+    # Here: flying east, the leg due north, the post on the left turn's arc halfway round
+    # (41 m east of the aircraft, the ray north misses it by that); 30 m outside the arc
+    # the turn clears it and command is handed back. Lost 4 s, the post is still held: the
+    # coast timeout (6 s) outlasts the turn back.
+    behaviour = _single()
+    _avoiding(behaviour, PassSide.RIGHT, 10.0, 0.0)
+    r = _turn_radius_m(behaviour, 22.0)
+    arc = r + outside_arc_m
+    behaviour.state = replace(behaviour.state, obstacle_north_m=r - arc * math.cos(math.pi / 4),
+                              obstacle_east_m=arc * math.sin(math.pi / 4),
+                              last_seen_s=10.0 - lost_s)
+    setpoint, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 90.0), [])
+    assert (setpoint is not None) is kept, reason
+    if not kept:
+        assert "passed" in reason
+
+
+def test_a_neighbour_on_the_side_the_held_post_is_passed_takes_the_pass_round_both() -> None:
+    # Two_obstacles seed-3 run 084: two posts 14 m apart along the leg and 9 m across, the
+    # farther tracked only while the nearer was being passed on the side toward it; holding
+    # the nearer's edge turned the aircraft into the farther. Here: the held post 60 m
+    # ahead, 8 m right of the course, passed on its left; the neighbour 75 m ahead, 10 m
+    # left of it, 10 m between the surfaces across the line of sight.
+    behaviour = _single()
+    _avoiding(behaviour, PassSide.LEFT, 10.0, 0.0)
+    behaviour.state = replace(behaviour.state, obstacle_north_m=60.0, obstacle_east_m=8.0)
+    held = _post_track(1, 10.0, math.hypot(60.0, 8.0), math.degrees(math.atan2(8.0, 60.0)))
+    neighbour = _post_track(2, 10.0, math.hypot(75.0, 10.0),
+                            math.degrees(math.atan2(-10.0, 75.0)))
+    setpoint, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 0.0), [held, neighbour])
+    st = behaviour.state
+    assert setpoint is not None, reason
+    assert math.hypot(st.obstacle_north_m - 75.0, st.obstacle_east_m + 10.0) < 3.0
+    assert st.side is PassSide.LEFT and setpoint.roll_rad < 0.0
+
+
+def test_a_new_pair_is_judged_across_the_course_flown_not_one_latched_by_a_single_pass(
+        ) -> None:
+    # Two_obstacles seed-4 run 046: along the course a single post's pass had latched, 30
+    # deg off the track, posts 15 m apart across the track showed a 47 m opening, and the
+    # law turned into the far one. Here: flying north, both posts left of the course (28
+    # and 2 deg left of the nose, 40 and 85 m out); across a course latched 20 deg left
+    # they stand either side with 22 m between the surfaces.
+    behaviour = create_behaviour(GcsConfig(behaviour="two_obstacles", gains=dict(GAINS)))
+    _avoiding(behaviour, PassSide.RIGHT, 10.0, math.radians(-20.0))
+    behaviour.state = replace(behaviour.state, obstacle_north_m=-20.0, obstacle_east_m=15.0)
+    tracks = [_post_track(1, 10.0, 40.0, -28.0), _post_track(2, 10.0, 85.0, -2.0)]
+    _, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 0.0), tracks)
+    assert not reason.startswith("between two obstacles"), reason
