@@ -216,6 +216,13 @@ class SupervisorInput:
             require_finite("ground_course_rad", self.ground_course_rad)
             require_positive("ground_speed_mps", self.ground_speed_mps)
 
+    @property
+    def crab_rad(self) -> float:
+        """Heading minus ground course (wrapped); 0 without a ground velocity."""
+        if self.ground_course_rad is None:
+            return 0.0
+        return wrap_pi(self.yaw_rad - self.ground_course_rad)
+
 
 @dataclass(frozen=True)
 class SupervisorConfig:
@@ -369,9 +376,8 @@ def _choose_side(inp: SupervisorInput, disc: _Disc, gains: SingleObstacleGains) 
     left = _model_edge(inp, disc, PassSide.LEFT)
     right = _model_edge(inp, disc, PassSide.RIGHT)
     eta_d = gains.edge_bearing_rad
-    crab = 0.0 if inp.ground_course_rad is None else wrap_pi(inp.yaw_rad - inp.ground_course_rad)
-    turn_left = wrap_pi(left.bearing_rad + crab - eta_d)
-    turn_right = wrap_pi(right.bearing_rad + crab + eta_d)
+    turn_left = wrap_pi(left.bearing_rad + inp.crab_rad - eta_d)
+    turn_right = wrap_pi(right.bearing_rad + inp.crab_rad + eta_d)
     return PassSide.LEFT if abs(turn_left) <= abs(turn_right) else PassSide.RIGHT
 
 
@@ -457,10 +463,9 @@ class SingleObstacleSupervisor:
             # The aircraft moves along its ground course, not its nose: held from the nose,
             # a crab toward the post (a crosswind pushing onto it) points the ground track
             # at the inflated edge (sweep run 077: crab 25 deg = eta_d, 0.59 m).
-            crab = wrap_pi(inp.yaw_rad - inp.ground_course_rad)
-            from_course = EdgeEstimate(edge.range_m, wrap_pi(edge.bearing_rad + crab))
-            roll = single_obstacle_roll_in_wind(from_course, inp.ground_speed_mps, crab, side,
-                                                cfg.gains)
+            from_course = EdgeEstimate(edge.range_m, wrap_pi(edge.bearing_rad + inp.crab_rad))
+            roll = single_obstacle_roll_in_wind(from_course, inp.ground_speed_mps, inp.crab_rad,
+                                                side, cfg.gains)
         state = replace(state, mode=mode)
         setpoint = AttitudeSetpoint(roll, cfg.cruise_pitch_rad, inp.time_s)
         return state, SupervisorOutput(mode, setpoint, reason)
