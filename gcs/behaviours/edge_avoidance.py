@@ -31,6 +31,10 @@ _NEIGHBOUR_MEMORY_S = 20.0
 """How long the side chosen to clear a neighbour is kept for taking that neighbour on: it
 stands within two turn radii beyond the threat, reached well inside this at cruise."""
 
+_BORDER_MEMORY_S = 10.0
+"""How long a post answered by the border turn is remembered for judging the mission's way
+back: the turn lasts sighting_timeout_s, and the way back reaches the post within seconds."""
+
 
 class SingleObstacleBehaviour(VisionAvoidance):
     """``single_obstacle``: seed 3.2 under its take-command supervisor (the take-command and
@@ -43,6 +47,9 @@ class SingleObstacleBehaviour(VisionAvoidance):
         self.supervisor = SingleObstacleSupervisor(self.gains.supervisor)
         self.state = SupervisorState()
         self._border_turn: tuple[float, float] | None = None  # (until_s, roll sign)
+        # (time_s, north_m, east_m, side) of the last post the border turn answered, its
+        # centre at the farthest range its visible width allows
+        self._border_post: tuple[float, float, float, PassSide] | None = None
         # (time_s, north_m, east_m, side) of the last obstacle handed back
         self._released: tuple[float, float, float, PassSide] | None = None
         # (time_s, north_m, east_m, side) of the neighbours a pass side was chosen to clear
@@ -97,6 +104,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
     def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
         sighting, course, threat, way = self._primary(own, tracks)
+        border_side: PassSide | None = None
         if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
                 and sighting.range_m > self._threat_range_m(own)):
             sighting = None
@@ -108,11 +116,19 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 # until it is tracked (the law takes over) or gone for sighting_timeout_s.
                 sign = 1.0 if threat.last.left_clipped else -1.0
                 self._border_turn = (own.time_s + self.gains["sighting_timeout_s"], sign)
+                # Cut by the left border, the post is on the aircraft's left: passed on
+                # its right.
+                side = PassSide.RIGHT if sign > 0.0 else PassSide.LEFT
+                self._border_post = (own.time_s, *track_centre_ne(own, threat), side)
             if self._border_turn is not None and own.time_s <= self._border_turn[0]:
                 roll = self._border_turn[1] * math.radians(self.gains["roll_limit_deg"])
                 return (AttitudeSetpoint(roll, 0.0, own.time_s),
                         "post cut by the image border: turning away at the roll limit")
             self._border_turn = None
+            if sighting is None:
+                remembered = self._remembered_border_post(own)
+                if remembered is not None:
+                    sighting, course, border_side = remembered
         # The supervisor's engage gate is engage_range_m; widen it to the TTC gate.
         cfg = self.supervisor.config
         gate = self._threat_range_m(own)
@@ -147,13 +163,14 @@ class SingleObstacleBehaviour(VisionAvoidance):
                                         + self.gains["release_margin_m"], past_course=True)
             if ahead is not None:
                 course = ahead
-            back = self._return_turn_course(own, course)
+            back = self._return_turn_course(own, course, st.obstacle_north_m,
+                                            st.obstacle_east_m, st.obstacle_radius_m)
             if back is not None:
                 course = back
         pass_side: PassSide | None = None
         neighbours: list[tuple[float, float]] = []
         if was_mission:
-            pass_side = held_side or self._remembered_side(own, threat)
+            pass_side = held_side or border_side or self._remembered_side(own, threat)
             if pass_side is None:
                 pass_side, neighbours = self._side_clear_of_neighbours(own, threat, tracks,
                                                                        way)
@@ -171,22 +188,24 @@ class SingleObstacleBehaviour(VisionAvoidance):
             return None, out.reason
         if was_mission:
             self._latched_course = course
+            if border_side is not None:
+                self._border_post = None  # the supervisor remembers it from here on
             if pass_side is not None and neighbours:
                 self._neighbour_sides = [(own.time_s, n, e, pass_side) for n, e in neighbours]
         return out.setpoint, out.reason
 
-    def _return_turn_course(self, own: OwnState, mission_course_rad: float) -> float | None:
+    def _return_turn_course(self, own: OwnState, mission_course_rad: float, north_m: float,
+                            east_m: float, radius_m: float) -> float | None:
         """The mission, handed back, turns from the ground course onto `mission_course_rad`
-        at up to the roll limit: when that turn passes within R + clearance_m +
-        release_margin_m of the held post's remembered disc, the course from the aircraft to
-        the turn's point nearest it (a ray the supervisor's hand-back test sees blocked);
-        else None.
+        at up to the roll limit: when that turn passes within radius_m + clearance_m +
+        release_margin_m of a disc (the held post's remembered one), the course from the
+        aircraft to the turn's point nearest it (a ray the supervisor's path tests see
+        blocked); else None.
 
         Single_obstacles seed-2 run 057: the post passed and out of view beside the
         aircraft, 41 m beyond the corner it overshot; along the leg's course the ray from
         the aircraft cleared it by 30 m, and the mission's 85 deg turn back onto the leg,
         handed back, swept the aircraft 1.4 m past it."""
-        st = self.state
         turn = wrap_pi(mission_course_rad - own.course_rad)
         if abs(turn) < 0.05:
             return None
@@ -196,13 +215,52 @@ class SingleObstacleBehaviour(VisionAvoidance):
         sign = math.copysign(1.0, turn)
         pn = sign * radius * (np.sin(heading) - math.sin(own.course_rad))
         pe = -sign * radius * (np.cos(heading) - math.cos(own.course_rad))
-        miss = np.hypot(pn - (st.obstacle_north_m - own.north_m),
-                        pe - (st.obstacle_east_m - own.east_m))
+        miss = np.hypot(pn - (north_m - own.north_m), pe - (east_m - own.east_m))
         k = int(np.argmin(miss))
-        limit = st.obstacle_radius_m + self.gains["clearance_m"] + self.gains["release_margin_m"]
+        limit = radius_m + self.gains["clearance_m"] + self.gains["release_margin_m"]
         if k == 0 or miss[k] >= limit:
             return None
         return math.atan2(float(pe[k]), float(pn[k]))
+
+    def _remembered_border_post(self, own: OwnState
+                                ) -> tuple[ObstacleSighting, float, PassSide] | None:
+        """The post the border turn last answered, remembered less than `_BORDER_MEMORY_S`
+        ago at the farthest range its visible width allowed, when the mission's way runs
+        within R + clearance_m of it: the ground course, the leg abeam it, or the turn back
+        onto that leg. Then its sighting from the memory, the course the supervisor judges
+        the path along, and the side away from the border it was cut by; else None.
+
+        Single_obstacles seed-1 run 086: a post 4 m off the leg being joined, hidden from
+        the view by a 22 deg crab, was seen cut by the left border 84 m out (its bound
+        89 m). The border turn swung it out of the view; 1.2 s later the mission turned
+        back onto the leg and passed it at 1.2 m, never having seen it whole."""
+        if self._border_post is None or own.time_s - self._border_post[0] > _BORDER_MEMORY_S:
+            return None
+        _, north_m, east_m, side = self._border_post
+        radius = self.gains["obstacle_radius_m"]
+        dn, de = north_m - own.north_m, east_m - own.east_m
+        range_m = math.hypot(dn, de)
+        if range_m <= radius + 1.0:
+            return None
+        extra = self.gains["clearance_m"]
+        un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
+        course: float | None = None
+        if dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < radius + extra:
+            course = own.course_rad
+        leg = self._leg_course_to(own, north_m, east_m, radius, extra)
+        if course is None and leg is not None:
+            back = self._return_turn_course(own, leg, north_m, east_m, radius)
+            course = leg if back is None else back
+        if course is None:
+            return None
+        half = 0.5 * self.gains.spec.hfov_rad
+        centre = wrap_pi(math.atan2(de, dn) - own.yaw_rad)
+        width = math.asin(radius / range_m)
+        lim = math.pi / 2 - 1e-3
+        left, right = max(centre - width, -lim), min(centre + width, lim)
+        sighting = ObstacleSighting(math.sqrt(range_m**2 - radius**2), left, right,
+                                    left <= -half, right >= half)
+        return sighting, course, side
 
     def _other_threat(self, own: OwnState, tracks: list[TrackedObstacle]
                       ) -> TrackedObstacle | None:

@@ -570,3 +570,36 @@ def test_a_new_pair_is_judged_across_the_course_flown_not_one_latched_by_a_singl
     tracks = [_post_track(1, 10.0, 40.0, -28.0), _post_track(2, 10.0, 85.0, -2.0)]
     _, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 0.0), tracks)
     assert not reason.startswith("between two obstacles"), reason
+
+
+@pytest.mark.parametrize(("after_s", "kept"), [(1.0, True), (11.0, False)])
+def test_a_post_the_border_turn_answered_is_taken_on_when_the_way_back_runs_into_it(
+        after_s: float, kept: bool) -> None:
+    # Single_obstacles seed-1 run 086: joining a southward leg in a 22 deg crab, a post 4 m
+    # off the leg is seen only cut by the left border, 84 m out; the border turn swings it
+    # out of the view, and the mission, handed back, turned onto the leg and passed it at
+    # 1.2 m, the post never seen whole. Remembered at its bound for 10 s, the post (its
+    # stand-in 72 m out, on the leg) is taken on from memory, passed on its right.
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._origin = ORIGIN
+    behaviour.mission_downloaded(_mission([(500.0, 0.0), (-500.0, 0.0)]))
+    course = math.radians(-140.0)
+    ground = (22.0 * math.cos(course), 22.0 * math.sin(course))
+    own = OwnState(10.0, 72.0, 40.0, 40.0, math.radians(-118.0), 0.1, course, 22.0, 0.0, ground)
+    behaviour._last_frame_obstacles = [FrameObstacle(
+        9.7, math.radians(-35.0), math.radians(-27.0), -0.3, 0.4, True, False, True, True,
+        40.0, 900)]
+    setpoint, reason = behaviour._decide(own, [])
+    assert setpoint is not None and reason.startswith("post cut by the image border"), reason
+    behaviour._last_frame_obstacles = []
+    course = math.radians(-120.0)
+    ground = (22.0 * math.cos(course), 22.0 * math.sin(course))
+    later = OwnState(10.0 + after_s, 60.0, 25.0, 40.0, math.radians(-100.0), 0.1, course, 22.0,
+                     0.0, ground)
+    setpoint, reason = behaviour._decide(later, [])
+    assert (setpoint is not None) is kept, reason
+    if kept:
+        st = behaviour.state
+        assert st.side is PassSide.RIGHT
+        assert math.hypot(st.obstacle_north_m - 10.5, st.obstacle_east_m - 3.1) < 3.0
