@@ -93,13 +93,24 @@ class SingleObstacleBehaviour(VisionAvoidance):
         for t in sorted(fresh, key=lambda t: t.range_m):
             if t.tangent_range_m > gate:
                 continue
-            if self._on_path(own, t, course, extra):
-                return self._sighting(t), course, t, course
-            for predicted in (self._turning_course(own, t, extra),
-                              self._leg_course(own, t, extra)):
-                if predicted is not None:
-                    return self._sighting(t), predicted[0], t, predicted[1]
+            into = self._way_into(own, t, course, extra)
+            if into is not None:
+                return self._sighting(t), into[0], t, into[1]
         return self._fills_view_sighting(own.time_s), course, None, course
+
+    def _way_into(self, own: OwnState, t: TrackedObstacle, course_rad: float, extra_m: float
+                  ) -> tuple[float, float] | None:
+        """Whether the aircraft's way runs within R + extra_m of the track: along
+        `course_rad`, on the arc its bank flies, or on the mission leg it is on or turning
+        onto. Then the course the supervisor judges the path along (a ray that runs into
+        the track) and the way the aircraft would pass it; else None."""
+        if self._on_path(own, t, course_rad, extra_m):
+            return course_rad, course_rad
+        for predicted in (self._turning_course(own, t, extra_m),
+                          self._leg_course(own, t, extra_m)):
+            if predicted is not None:
+                return predicted
+        return None
 
     def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
@@ -136,7 +147,12 @@ class SingleObstacleBehaviour(VisionAvoidance):
             self.supervisor = SingleObstacleSupervisor(replace(cfg, engage_range_m=gate))
         held_side: PassSide | None = None
         if self.state.mode is not AvoidanceMode.MISSION:
-            other = self._other_threat(own, tracks) or self._neighbour_on_held_side(own, tracks)
+            other = self._other_threat(own, tracks)
+            other_course = own.course_rad
+            if other is None:
+                neighbour = self._neighbour_on_held_side(own, tracks)
+                if neighbour is not None:
+                    other, other_course = neighbour
             if other is not None:
                 # The held post no longer stands on the way flown, another does: answer
                 # that one as a new take-command, not the held one until it is passed and
@@ -148,7 +164,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 # its right, toward the first, which was then passed at 3.5 m).
                 held_side = self.state.side
                 self.state = SupervisorState()
-                sighting, course, threat = self._sighting(other), own.course_rad, other
+                sighting, course, threat = self._sighting(other), other_course, other
                 way = course
         was_mission = self.state.mode is AvoidanceMode.MISSION
         if not was_mission:
@@ -286,12 +302,15 @@ class SingleObstacleBehaviour(VisionAvoidance):
         return None
 
     def _neighbour_on_held_side(self, own: OwnState, tracks: list[TrackedObstacle]
-                                ) -> TrackedObstacle | None:
+                                ) -> tuple[TrackedObstacle, float] | None:
         """While avoiding: a fresh track, not the held post, within the take-command gate,
         standing on the side the held post is passed on and closer to it across the line of
         sight than `pair_gap_m` between the surfaces, within two turn radii before or beyond
-        it: the way round the held post is a slot. The latch moves to it on the same side,
-        round both (`_side_clear_of_neighbours` at take-command, for a neighbour seen late).
+        it, and on the aircraft's way (`_way_into`): the way round the held post is a slot.
+        The latch moves to it on the same side, round both (`_side_clear_of_neighbours` at
+        take-command, for a neighbour seen late). Returned with the course that runs into
+        it: along one that missed it, the supervisor handed it back at once as clear and the
+        held post was forgotten with it (single_obstacles seed-1 run 047, a contact).
 
         Two_obstacles seed-3 run 084: two posts 14 m apart along the leg and 9 m across, the
         farther one tracked only when the nearer was being passed on the side toward it;
@@ -324,7 +343,9 @@ class SingleObstacleBehaviour(VisionAvoidance):
             on_held_side = across < 0.0 if st.side is PassSide.LEFT else across > 0.0
             if (on_held_side and abs(along) <= reach_m
                     and abs(across) - t.radius_m - st.obstacle_radius_m < self.gains["pair_gap_m"]):
-                return t
+                into = self._way_into(own, t, own.course_rad, self.gains["clearance_m"])
+                if into is not None:
+                    return t, into[0]
         return None
 
     def _side_clear_of_neighbours(self, own: OwnState, threat: TrackedObstacle | None,
