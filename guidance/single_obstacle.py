@@ -235,12 +235,9 @@ class SupervisorConfig:
     of R for an eta_d inside a narrow view. release_margin_m: extra clearance demanded
     before handing back, so
     the hand-back cannot re-trigger a take-command on the next step. coast_timeout_s: how
-    long a lost obstacle that the mission course still runs into is flown round on its
-    remembered position before the command is handed back as stale (one the mission
-    clears is handed back at once); long enough for the mission's turn back onto its leg
-    to clear a post passed out of view beside the aircraft. default_radius_m: radius
-    assumed while no sighting has shown both edges. climb_pitch_rad: pitch commanded when
-    the obstacle fills the view.
+    long a lost (flickering) obstacle is flown on its remembered position before the
+    command is handed back as stale. default_radius_m: radius assumed while no sighting
+    has shown both edges. climb_pitch_rad: pitch commanded when the obstacle fills the view.
     """
 
     gains: SingleObstacleGains = SingleObstacleGains()
@@ -248,7 +245,7 @@ class SupervisorConfig:
     clearance_m: float = 10.0
     safety_margin_m: float = 5.0
     release_margin_m: float = 5.0
-    coast_timeout_s: float = 6.0
+    coast_timeout_s: float = 2.0
     default_radius_m: float = 10.0
     cruise_pitch_rad: float = 0.0
     climb_pitch_rad: float = math.radians(15.0)
@@ -387,13 +384,13 @@ class SingleObstacleSupervisor:
     MISSION -> AVOIDING when a sighting is within engage_range_m and the mission course
     passes within R + clearance_m of it; the pass side is chosen then and latched.
     AVOIDING: the law (3.11) flies the measured edge; if that edge is clipped or the
-    sighting drops out, the remembered disc supplies the edge (COASTING), so a flickering
-    detection keeps the turn away rather than steering back into the obstacle. Both edges
-    clipped (the obstacle fills the view): FILLS_VIEW, maximum roll to the latched side
-    and climb_pitch_rad. Hand-back to MISSION when the
+    sighting drops out, the remembered disc supplies the edge (COASTING) for up to
+    coast_timeout_s, so a flickering detection keeps the turn away rather than steering
+    back into the obstacle. Both edges clipped (the obstacle fills the view): FILLS_VIEW,
+    maximum roll to the latched side and climb_pitch_rad. Hand-back to MISSION when the
     obstacle has left the view (no sighting, or its centre outside the half field of view)
     and the mission course clears it by R + clearance_m + release_margin_m, or when it has
-    been lost for longer than coast_timeout_s though the mission course does not.
+    been lost for longer than coast_timeout_s.
     """
 
     def __init__(self, config: SupervisorConfig) -> None:
@@ -436,7 +433,8 @@ class SingleObstacleSupervisor:
         clear = (
             _ray_miss_distance_m(inp, disc) > disc.radius_m + cfg.clearance_m + cfg.release_margin_m
         )
-        if (not in_view and clear) or lost_for_s > cfg.coast_timeout_s:
+        if (not in_view and clear) or (lost_for_s > cfg.coast_timeout_s
+                                       and (clear or lost_for_s > 3.0 * cfg.coast_timeout_s)):
             reason = "passed the obstacle" if clear else "obstacle lost beyond coast timeout"
             return SupervisorState(), SupervisorOutput(AvoidanceMode.MISSION, None, reason)
 

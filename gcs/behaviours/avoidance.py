@@ -30,10 +30,9 @@ Fallbacks (never a NaN setpoint):
 * an obstacle that fills the view (both side edges cut by the border): maximum roll to the
   latched side and ``climb_pitch_deg`` (supervisor FILLS_VIEW; Algorithm 1/2's NO_GAP);
   with no track yet its range is taken as R / sin(half view), the farthest it can be;
-* flickering detections: the supervisor coasts on the remembered obstacle, while the
-  mission would still run into it, for ``coast_timeout_s``; the scan-line behaviours keep
-  command for ``hold_s`` after the last blocked decision instead of chattering between
-  modes;
+* flickering detections: the supervisor coasts on the remembered obstacle for
+  ``coast_timeout_s``; the scan-line behaviours keep command for ``hold_s`` after the last
+  blocked decision instead of chattering between modes;
 * any law raising ValueError (a geometry it refuses): wings level and climb, counted.
 
 Gains (the ``[gcs] gains`` table, degrees at this edge) are mapped onto the laws' frozen

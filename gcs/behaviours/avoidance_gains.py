@@ -27,15 +27,13 @@ _DEFAULTS: Mapping[str, float] = {
     # single obstacle (seed 3.2)
     "k_per_s": 0.6, "edge_bearing_deg": 25.0, "roll_limit_deg": 40.0,
     "clearance_m": 10.0, "safety_margin_m": 8.0, "release_margin_m": 5.0,
-    "coast_timeout_s": 6.0, "climb_pitch_deg": 12.0,
+    "coast_timeout_s": 2.0, "climb_pitch_deg": 12.0,
     # two obstacles (seed 3.3)
     "k1_per_s": 0.001, "k2_per_s": 0.6, "max_range_difference_m": 50.0,
     "design_airspeed_mps": 20.0, "two_half_fov_deg": 40.0,
     # the narrowest opening across the course (surface to surface) flown between two posts:
     # twice the safety margin and the law's centring error; narrower, each is passed alone
     "pair_gap_m": 20.0,
-    # how long a pair no longer tracked is flown between on its remembered centres
-    "pair_timeout_s": 4.0,
     # decision layers (seed 3.3.1)
     "safe_distance_m": 70.0, "min_gap_m": 8.0, "path_clearance_m": 10.0, "pseudo_offset_m": 20.0,
     "max_gap_bearing_deg": 28.0, "k3_per_s": 0.8, "max_climb_deg": 12.0, "max_dive_deg": 10.0,
@@ -119,8 +117,7 @@ class AvoidanceGains:
         tracker = build("obstacle_radius_m, foot_attitude_std_deg", lambda: TrackerConfig(
             object_radius_m=v["obstacle_radius_m"], foot_range=v["foot_range"] == 1.0,
             foot_attitude_std_rad=math.radians(v["foot_attitude_std_deg"])))
-        for key in ("ttc_s", "sighting_timeout_s", "hold_s", "vertical_margin_m",
-                    "pair_timeout_s"):
+        for key in ("ttc_s", "sighting_timeout_s", "hold_s", "vertical_margin_m"):
             if v[key] <= 0.0:
                 raise ValueError(f"gcs.gains.{key}: must be > 0, got {v[key]}")
         for name, value in (("spec", spec), ("supervisor", supervisor), ("two", two),

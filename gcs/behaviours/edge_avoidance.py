@@ -425,7 +425,7 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
     approach the nearer post leaves the image (and its track is lost) before the gap is
     reached, and the law then flies the remembered positions seen from the aircraft now.
     Command is handed back `hold_s` after the aircraft is past both posts along the latched
-    course (or when the pair has not been tracked for `pair_timeout_s`).
+    course (or when the pair has not been tracked for twice `coast_timeout_s`).
     """
 
     name = "two_obstacles"
@@ -521,7 +521,7 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
             self._reset_law()
             self._latched_course = None
             return None, "passed between the obstacles"
-        if own.time_s - self._pair_last_s > self.gains["pair_timeout_s"]:
+        if own.time_s - self._pair_last_s > 2.0 * self.gains["coast_timeout_s"]:
             self._reset_law()
             self._latched_course = None
             return None, "pair lost beyond the coast timeout"

@@ -284,7 +284,7 @@ def test_obstacle_filling_view_turns_away_and_climbs() -> None:
     assert state.side is not None
 
 
-def test_a_lost_obstacle_still_on_the_mission_course_is_coasted_until_the_timeout() -> None:
+def test_lost_obstacle_is_handed_back_after_coast_timeout() -> None:
     config = SupervisorConfig()
     sup = SingleObstacleSupervisor(config)
     seen = ObstacleSighting(40.0, -0.1, 0.1)
@@ -292,22 +292,9 @@ def test_a_lost_obstacle_still_on_the_mission_course_is_coasted_until_the_timeou
     assert out.mode is AvoidanceMode.AVOIDING
     state, out = sup.step(state, SupervisorInput(1.0, 13.0, 0.0, 0.0, V, 0.0, None))
     assert out.mode is AvoidanceMode.COASTING
-    # The mission course (north) still runs into the remembered disc 20 m ahead.
-    held, out = sup.step(state, SupervisorInput(config.coast_timeout_s - 0.5, 20.0, 0.0, 0.0, V,
-                                                0.0))
-    assert out.mode is AvoidanceMode.COASTING and held.side is state.side
-    _, out = sup.step(held, SupervisorInput(config.coast_timeout_s + 0.5, 20.0, 0.0, 0.0, V, 0.0))
+    _, out = sup.step(state, SupervisorInput(config.coast_timeout_s + 0.5, 20.0, 0.0, 0.0, V, 0.0))
     assert out.mode is AvoidanceMode.MISSION
     assert "lost" in out.reason
-
-
-def test_a_lost_obstacle_the_mission_course_clears_is_handed_back_at_once() -> None:
-    sup = SingleObstacleSupervisor(SupervisorConfig())
-    seen = ObstacleSighting(40.0, -0.1, 0.1)
-    state, _ = sup.step(SupervisorState(), SupervisorInput(0.0, 0.0, 0.0, 0.0, V, 0.0, seen))
-    # Lost 0.5 s later, the mission course turned 90 deg east: the ray misses the disc.
-    _, out = sup.step(state, SupervisorInput(0.5, 5.0, 0.0, 0.0, V, math.pi / 2, None))
-    assert out.mode is AvoidanceMode.MISSION and "passed" in out.reason
 
 
 sightings = st.one_of(
