@@ -433,8 +433,7 @@ class SingleObstacleSupervisor:
         clear = (
             _ray_miss_distance_m(inp, disc) > disc.radius_m + cfg.clearance_m + cfg.release_margin_m
         )
-        if (not in_view and clear) or (lost_for_s > cfg.coast_timeout_s
-                                       and (clear or lost_for_s > 3.0 * cfg.coast_timeout_s)):
+        if (not in_view and clear) or lost_for_s > cfg.coast_timeout_s:
             reason = "passed the obstacle" if clear else "obstacle lost beyond coast timeout"
             return SupervisorState(), SupervisorOutput(AvoidanceMode.MISSION, None, reason)
 

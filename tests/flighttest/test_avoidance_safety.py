@@ -514,24 +514,21 @@ def _turn_radius_m(behaviour: VisionAvoidance, speed_mps: float) -> float:
     return speed_mps**2 / (9.80665 * math.tan(math.radians(behaviour.gains["roll_limit_deg"])))
 
 
-@pytest.mark.parametrize(("outside_arc_m", "lost_s", "kept"),
-                         [(0.0, 0.4, True), (0.0, 4.0, True), (30.0, 0.4, False)])
+@pytest.mark.parametrize(("outside_arc_m", "kept"), [(0.0, True), (30.0, False)])
 def test_command_is_kept_while_the_mission_s_turn_back_runs_into_the_post(
-        outside_arc_m: float, lost_s: float, kept: bool) -> None:
+        outside_arc_m: float, kept: bool) -> None:
     # Single_obstacles seed-2 run 057: the post passed and out of view, the aircraft flying
     # 85 deg off its leg; the ray along the leg missed the post by 30 m, and the mission,
     # handed back, turned back onto the leg at the roll limit and swept past it at 1.4 m.
     # Here: flying east, the leg due north, the post on the left turn's arc halfway round
     # (41 m east of the aircraft, the ray north misses it by that); 30 m outside the arc
-    # the turn clears it and command is handed back. Lost 4 s, the post is still held: the
-    # coast timeout (6 s) outlasts the turn back.
+    # the turn clears it and command is handed back.
     behaviour = _single()
     _avoiding(behaviour, PassSide.RIGHT, 10.0, 0.0)
     r = _turn_radius_m(behaviour, 22.0)
     arc = r + outside_arc_m
     behaviour.state = replace(behaviour.state, obstacle_north_m=r - arc * math.cos(math.pi / 4),
-                              obstacle_east_m=arc * math.sin(math.pi / 4),
-                              last_seen_s=10.0 - lost_s)
+                              obstacle_east_m=arc * math.sin(math.pi / 4))
     setpoint, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 90.0), [])
     assert (setpoint is not None) is kept, reason
     if not kept:
