@@ -600,3 +600,20 @@ def test_a_post_the_border_turn_answered_is_taken_on_when_the_way_back_runs_into
         st = behaviour.state
         assert st.side is PassSide.RIGHT
         assert math.hypot(st.obstacle_north_m - 10.5, st.obstacle_east_m - 3.1) < 3.0
+
+
+def test_a_neighbour_off_the_way_flown_leaves_the_held_post_held() -> None:
+    # Single_obstacles seed-1 run 047: two posts 33 m apart along the leg, 5 m across; the
+    # second, on the held side but off the course, was taken on along that course, handed
+    # back at once as clear, and the first was forgotten with it (a contact at 12.2 s).
+    # Here the posts of the test above, flying 20 deg right: the held post still on the
+    # course (13 m off it), the neighbour 35 m off it, no turn, no mission.
+    behaviour = _single()
+    _avoiding(behaviour, PassSide.LEFT, 10.0, math.radians(20.0))
+    behaviour.state = replace(behaviour.state, obstacle_north_m=60.0, obstacle_east_m=8.0)
+    tracks = [_post_track(k, 10.0, math.hypot(n, e), math.degrees(math.atan2(e, n)) - 20.0)
+              for k, (n, e) in enumerate([(60.0, 8.0), (75.0, -10.0)])]
+    setpoint, reason = behaviour._decide(_own(10.0, 0.0, 0.0, 20.0), tracks)
+    st = behaviour.state
+    assert setpoint is not None, reason
+    assert math.hypot(st.obstacle_north_m - 60.0, st.obstacle_east_m - 8.0) < 3.0
