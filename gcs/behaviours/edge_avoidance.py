@@ -259,9 +259,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
         if range_m <= radius + 1.0:
             return None
         extra = self.gains["clearance_m"]
-        un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
         course: float | None = None
-        if dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < radius + extra:
+        if _course_runs_into(own, north_m, east_m, radius + extra):
             course = own.course_rad
         leg = self._leg_course_to(own, north_m, east_m, radius, extra)
         if course is None and leg is not None:
@@ -286,9 +285,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
         disc is not (the course ray misses it by R + clearance_m, or it is behind)."""
         st = self.state
         extra = self.gains["clearance_m"]
-        dn, de = st.obstacle_north_m - own.north_m, st.obstacle_east_m - own.east_m
-        un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
-        if dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < st.obstacle_radius_m + extra:
+        if _course_runs_into(own, st.obstacle_north_m, st.obstacle_east_m,
+                             st.obstacle_radius_m + extra):
             return None
         half = 0.5 * self.gains.spec.hfov_rad
         gate = self._threat_range_m(own)
@@ -533,6 +531,13 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if edges is None:
             return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
         return self._law(own, edges[0], edges[1], " (remembered)")
+
+
+def _course_runs_into(own: OwnState, north_m: float, east_m: float, reach_m: float) -> bool:
+    """A point (north_m, east_m) ahead along the ground course, within reach_m of the ray."""
+    dn, de = north_m - own.north_m, east_m - own.east_m
+    un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
+    return dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < reach_m
 
 
 def _along_m(own: OwnState, course_rad: float, t: TrackedObstacle) -> float:
