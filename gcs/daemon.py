@@ -325,6 +325,9 @@ class Daemon:
         installed: list[signal.Signals] = []
         if install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
+                # A loop off the main thread (ValueError, RuntimeError) or one without
+                # signal support (NotImplementedError) cannot take the handlers: the daemon
+                # still stops through request_stop, and only installed ones are removed.
                 with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                     loop.add_signal_handler(sig, self.request_stop, sig.name.lower())
                     installed.append(sig)
