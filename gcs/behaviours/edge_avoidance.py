@@ -210,6 +210,10 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 self._neighbour_sides = [(own.time_s, n, e, pass_side) for n, e in neighbours]
         return out.setpoint, out.reason
 
+    def _turn_radius_m(self, speed_mps: float) -> float:
+        """The radius of a coordinated turn at the roll limit, V^2 / (g tan(phi_max))."""
+        return speed_mps**2 / (GRAVITY_MPS2 * math.tan(math.radians(self.gains["roll_limit_deg"])))
+
     def _return_turn_course(self, own: OwnState, mission_course_rad: float, north_m: float,
                             east_m: float, radius_m: float) -> float | None:
         """The mission, handed back, turns from the ground course onto `mission_course_rad`
@@ -226,7 +230,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         if abs(turn) < 0.05:
             return None
         speed = own.ground_speed_mps or own.airspeed_mps
-        radius = speed**2 / (GRAVITY_MPS2 * math.tan(math.radians(self.gains["roll_limit_deg"])))
+        radius = self._turn_radius_m(speed)
         heading = own.course_rad + np.linspace(0.0, turn, 48)
         sign = math.copysign(1.0, turn)
         pn = sign * radius * (np.sin(heading) - math.sin(own.course_rad))
@@ -319,8 +323,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         dn, de = st.obstacle_north_m - own.north_m, st.obstacle_east_m - own.east_m
         sight = math.atan2(de, dn)
         un, ue = math.cos(sight), math.sin(sight)
-        roll_limit = math.radians(self.gains["roll_limit_deg"])
-        reach_m = 2.0 * own.airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(roll_limit))
+        reach_m = 2.0 * self._turn_radius_m(own.airspeed_mps)
         gate = self._threat_range_m(own)
         fresh = self._fresh(tracks, own.time_s)
 
@@ -374,8 +377,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         of a nearer one 21 m across, threading between them."""
         if threat is None:
             return None, []
-        roll_limit = math.radians(self.gains["roll_limit_deg"])
-        reach_m = 2.0 * own.airspeed_mps**2 / (GRAVITY_MPS2 * math.tan(roll_limit))
+        reach_m = 2.0 * self._turn_radius_m(own.airspeed_mps)
         threat_along = _along_m(own, way_rad, threat)
         threat_across = _across_m(own, way_rad, threat)
         sides: set[PassSide] = set()
