@@ -384,7 +384,7 @@ class WebServer:
                     pos = self.daemon.sessions[sid].pipeline.telemetry.snapshot().position
                     if pos is None:
                         continue
-                    self._frame.north_east(pos.latitude_deg, pos.longitude_deg)
+                    self._frame.anchor(pos.latitude_deg, pos.longitude_deg)
                 try:
                     items = await vehicle.download_mission()
                 except Exception as exc:  # LinkError, or a vehicle without missions

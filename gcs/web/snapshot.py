@@ -134,11 +134,17 @@ class LocalFrame:
             None if scene is None else
             GeodeticOrigin.from_degrees(scene.origin_lat_deg, scene.origin_lon_deg, 0.0))
 
-    def north_east(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
-        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    def anchor(self, lat_deg: float, lon_deg: float) -> GeodeticOrigin:
+        """The origin, set at this fix when there is none yet."""
         if self.origin is None:
-            self.origin = GeodeticOrigin(lat, lon, 0.0)
-        north, east, _ = ned_from_geodetic(self.origin, lat, lon, 0.0)
+            self.origin = GeodeticOrigin.from_degrees(lat_deg, lon_deg, 0.0)
+        return self.origin
+
+    def north_east(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """A point in the frame; the first point converted anchors it (`anchor`)."""
+        origin = self.anchor(lat_deg, lon_deg)
+        north, east, _ = ned_from_geodetic(origin, math.radians(lat_deg), math.radians(lon_deg),
+                                           0.0)
         return north, east
 
     def origin_deg(self) -> tuple[float, float] | None:
