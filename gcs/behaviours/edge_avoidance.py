@@ -35,6 +35,10 @@ _BORDER_MEMORY_S = 10.0
 """How long a post answered by the border turn is remembered for judging the mission's way
 back: the turn lasts sighting_timeout_s, and the way back reaches the post within seconds."""
 
+_LOST_MEMORY_S = 10.0
+"""How long a post handed back lost (beyond the coast timeout) is held off the mission's way
+back: at cruise the aircraft flies two turn radii past it well inside this."""
+
 
 class SingleObstacleBehaviour(VisionAvoidance):
     """``single_obstacle``: seed 3.2 under its take-command supervisor (the take-command and
@@ -54,10 +58,13 @@ class SingleObstacleBehaviour(VisionAvoidance):
         self._released: tuple[float, float, float, PassSide] | None = None
         # (time_s, north_m, east_m, side) of the neighbours a pass side was chosen to clear
         self._neighbour_sides: list[tuple[float, float, float, PassSide]] = []
+        # (time_s, north_m, east_m, radius_m, side) of the last obstacle handed back lost
+        self._lost_post: tuple[float, float, float, float, PassSide] | None = None
 
     def _reset_law(self) -> None:
         self.state = SupervisorState()
         self._border_turn = None
+        self._lost_post = None
 
     def _primary(self, own: OwnState, tracks: list[TrackedObstacle]
                  ) -> tuple[ObstacleSighting | None, float, TrackedObstacle | None, float]:
@@ -200,7 +207,16 @@ class SingleObstacleBehaviour(VisionAvoidance):
             if before.side is not None:
                 self._released = (own.time_s, before.obstacle_north_m, before.obstacle_east_m,
                                   before.side)
+                if (sighting is None and own.time_s - before.last_seen_s
+                        > self.supervisor.config.coast_timeout_s):
+                    self._lost_post = (own.time_s, before.obstacle_north_m,
+                                       before.obstacle_east_m, before.obstacle_radius_m,
+                                       before.side)
             self._latched_course = None
+            hold = self._lost_post_hold(own)
+            if hold is not None:
+                return (AttitudeSetpoint(hold, 0.0, own.time_s),
+                        "post lost on the way back: holding a course clear of it")
             return None, out.reason
         if was_mission:
             self._latched_course = course
@@ -241,6 +257,43 @@ class SingleObstacleBehaviour(VisionAvoidance):
         if k == 0 or miss[k] >= limit:
             return None
         return math.atan2(float(pe[k]), float(pn[k]))
+
+    def _lost_post_hold(self, own: OwnState) -> float | None:
+        """The roll that keeps the mission off a post handed back lost less than
+        `_LOST_MEMORY_S` ago, while the mission's way back still runs within R + clearance_m
+        of its remembered disc: the ray to the leg abeam it, or the turn onto that leg at
+        the roll limit (`_return_turn_course`). Wings level while the ground course clears
+        the disc (straight ahead is in the camera's view, so a post there is seen and
+        answered); the roll limit away from it while the ground course runs into it. None
+        once the way back is clear (the mission flies on).
+
+        The law holding the lost post's disc turns toward it to keep the edge at eta_d
+        (Theorem 3.2.1's orbit), and the mission handed back turns further: single_obstacles
+        seed-2 run 088, a post 3 m off the leg lost 65 m out at 39 deg off the nose, handed
+        back after the coast timeout 35 m from it, passed at 3.5 m on the mission's turn
+        toward the next waypoint. Holding the lost disc longer instead flew it round toward
+        the leg into the next post on it (seed-1 run 015)."""
+        if self._lost_post is None:
+            return None
+        time_s, north_m, east_m, radius_m, side = self._lost_post
+        if own.time_s - time_s > _LOST_MEMORY_S:
+            self._lost_post = None
+            return None
+        reach_m = radius_m + self.gains["clearance_m"]
+        ahead = _course_runs_into(own, north_m, east_m, reach_m)
+        leg = self._leg_course_to(own, north_m, east_m, radius_m, self.gains["clearance_m"],
+                                  past_course=True)
+        mission = own.course_rad if leg is None else leg
+        blocked = (ahead or _course_runs_into(own, north_m, east_m, reach_m, mission)
+                   or self._return_turn_course(own, mission, north_m, east_m, radius_m)
+                   is not None)
+        if not blocked:
+            self._lost_post = None
+            return None
+        if not ahead:
+            return 0.0
+        # Passed on its RIGHT, the post is on the aircraft's left: turn right, away from it.
+        return -side.sign * math.radians(self.gains["roll_limit_deg"])
 
     def _remembered_border_post(self, own: OwnState
                                 ) -> tuple[ObstacleSighting, float, PassSide] | None:
@@ -535,10 +588,13 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         return self._law(own, edges[0], edges[1], " (remembered)")
 
 
-def _course_runs_into(own: OwnState, north_m: float, east_m: float, reach_m: float) -> bool:
-    """A point (north_m, east_m) ahead along the ground course, within reach_m of the ray."""
+def _course_runs_into(own: OwnState, north_m: float, east_m: float, reach_m: float,
+                      course_rad: float | None = None) -> bool:
+    """A point (north_m, east_m) ahead along `course_rad` (default: the ground course),
+    within reach_m of the ray from the aircraft."""
     dn, de = north_m - own.north_m, east_m - own.east_m
-    un, ue = math.cos(own.course_rad), math.sin(own.course_rad)
+    course = own.course_rad if course_rad is None else course_rad
+    un, ue = math.cos(course), math.sin(course)
     return dn * un + de * ue > 0.0 and abs(dn * ue - de * un) < reach_m
 
 
