@@ -35,6 +35,10 @@ _BORDER_MEMORY_S = 10.0
 """How long a post answered by the border turn is remembered for judging the mission's way
 back: the turn lasts sighting_timeout_s, and the way back reaches the post within seconds."""
 
+_UNSEEN_MEMORY_S = 10.0
+"""How long a post that left the view before it was ever taken on is remembered: at the
+video's range (about 200 m) the aircraft reaches it well inside this."""
+
 _LOST_MEMORY_S = 10.0
 """How long a post handed back lost (beyond the coast timeout) is held off the mission's way
 back: at cruise the aircraft flies two turn radii past it well inside this."""
@@ -60,6 +64,10 @@ class SingleObstacleBehaviour(VisionAvoidance):
         self._neighbour_sides: list[tuple[float, float, float, PassSide]] = []
         # (time_s, north_m, east_m, radius_m, side) of the last obstacle handed back lost
         self._lost_post: tuple[float, float, float, float, PassSide] | None = None
+        # track id -> (time_s, north_m, east_m, outside the view) at its last decision
+        self._track_centres: dict[int, tuple[float, float, float, bool]] = {}
+        # (time_s, north_m, east_m) of the posts that left the view before being taken on
+        self._unseen_posts: list[tuple[float, float, float]] = []
 
     def _reset_law(self) -> None:
         self.state = SupervisorState()
@@ -121,8 +129,10 @@ class SingleObstacleBehaviour(VisionAvoidance):
 
     def _decide(self, own: OwnState, tracks: list[TrackedObstacle]
                 ) -> tuple[AttitudeSetpoint | None, str]:
+        self._note_unseen_posts(own, tracks)
         sighting, course, threat, way = self._primary(own, tracks)
         border_side: PassSide | None = None
+        unseen: tuple[float, float, float] | None = None
         if (self.state.mode is AvoidanceMode.MISSION and sighting is not None
                 and sighting.range_m > self._threat_range_m(own)):
             sighting = None
@@ -147,6 +157,12 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 remembered = self._remembered_border_post(own)
                 if remembered is not None:
                     sighting, course, border_side = remembered
+            if sighting is None:
+                for entry in self._unseen_posts:
+                    from_memory = self._memory_sighting(own, entry[1], entry[2])
+                    if from_memory is not None:
+                        (sighting, course), unseen = from_memory, entry
+                        break
         # The supervisor's engage gate is engage_range_m; widen it to the TTC gate.
         cfg = self.supervisor.config
         gate = self._threat_range_m(own)
@@ -222,6 +238,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
             self._latched_course = course
             if border_side is not None:
                 self._border_post = None  # the supervisor remembers it from here on
+            if unseen is not None:
+                self._unseen_posts.remove(unseen)
             if pass_side is not None and neighbours:
                 self._neighbour_sides = [(own.time_s, n, e, pass_side) for n, e in neighbours]
         return out.setpoint, out.reason
@@ -270,7 +288,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         The law holding the lost post's disc turns toward it to keep the edge at eta_d
         (Theorem 3.2.1's orbit), and the mission handed back turns further: single_obstacles
         seed-2 run 088, a post 3 m off the leg lost 65 m out at 39 deg off the nose, handed
-        back after the coast timeout 35 m from it, passed at 3.5 m on the mission's turn
+        back after the coast timeout 46 m from it, passed at 3.5 m on the mission's turn
         toward the next waypoint. Holding the lost disc longer instead flew it round toward
         the leg into the next post on it (seed-1 run 015)."""
         if self._lost_post is None:
@@ -310,10 +328,20 @@ class SingleObstacleBehaviour(VisionAvoidance):
         if self._border_post is None or own.time_s - self._border_post[0] > _BORDER_MEMORY_S:
             return None
         _, north_m, east_m, side = self._border_post
+        from_memory = self._memory_sighting(own, north_m, east_m)
+        return None if from_memory is None else (*from_memory, side)
+
+    def _memory_sighting(self, own: OwnState, north_m: float, east_m: float
+                         ) -> tuple[ObstacleSighting, float] | None:
+        """A post remembered at (north_m, east_m), out of the view, within the take-command
+        gate and with an edge less than 90 deg off the nose (a sighting's bearings), when
+        the mission's way runs within R + clearance_m of it: the ground course, the leg
+        abeam it, or the turn back onto that leg. Then its sighting from the memory and the
+        course the supervisor judges the path along; else None."""
         radius = self.gains["obstacle_radius_m"]
         dn, de = north_m - own.north_m, east_m - own.east_m
         range_m = math.hypot(dn, de)
-        if range_m <= radius + 1.0:
+        if not radius + 1.0 < range_m <= self._threat_range_m(own) + radius:
             return None
         extra = self.gains["clearance_m"]
         course: float | None = None
@@ -330,9 +358,52 @@ class SingleObstacleBehaviour(VisionAvoidance):
         width = math.asin(radius / range_m)
         lim = math.pi / 2 - 1e-3
         left, right = max(centre - width, -lim), min(centre + width, lim)
+        if left > right:
+            return None
         sighting = ObstacleSighting(math.sqrt(range_m**2 - radius**2), left, right,
                                     left <= -half, right >= half)
-        return sighting, course, side
+        return sighting, course
+
+    def _note_unseen_posts(self, own: OwnState, tracks: list[TrackedObstacle]) -> None:
+        """Remember, for `_UNSEEN_MEMORY_S`, the centre of a track dropped while the whole
+        post was outside the view and the aircraft flew the mission, unless it is the post
+        last handed back (the supervisor's memory and `_lost_post_hold` answer for that
+        one); forget a remembered post once a track stands near it or the view holds it
+        whole with none (it is not where it was remembered).
+
+        Single_obstacles seed-2 run 053: crabbing 33 deg in an 8 m/s crosswind, the post
+        on the ground track stood beyond the half view; tracked from 216 m while the
+        aircraft turned onto the leg, it left the view at 150 m and was hit at 12.7 s,
+        never answered."""
+        half = 0.5 * self.gains.spec.hfov_rad
+        live = {t.track_id for t in tracks}
+        for track_id, (time_s, north_m, east_m, outside) in list(self._track_centres.items()):
+            if track_id in live:
+                continue
+            del self._track_centres[track_id]
+            released = self._released is not None and math.hypot(
+                north_m - self._released[1], east_m - self._released[2]) < 3.0 * self.gains[
+                    "obstacle_radius_m"] + 10.0
+            if outside and self.state.mode is AvoidanceMode.MISSION and not released:
+                self._unseen_posts.append((time_s, north_m, east_m))
+        fresh = self._fresh(tracks, own.time_s)
+        for t in tracks:
+            if t.track_id >= 0 and t.range_std_m < 0.25 * t.range_m:
+                outside = abs(t.bearing_rad) - t.half_angle_rad > half
+                self._track_centres[t.track_id] = (own.time_s, *track_centre_ne(own, t), outside)
+        radius = self.gains["obstacle_radius_m"]
+
+        def forgotten(entry: tuple[float, float, float]) -> bool:
+            time_s, north_m, east_m = entry
+            dn, de = north_m - own.north_m, east_m - own.east_m
+            range_m = math.hypot(dn, de)
+            in_view = range_m > radius and (abs(wrap_pi(math.atan2(de, dn) - own.yaw_rad))
+                                            + math.asin(radius / range_m) < half)
+            near_track = any(math.hypot(n - north_m, e - east_m) < 3.0 * radius + 10.0
+                             for n, e in (track_centre_ne(own, t) for t in fresh))
+            return own.time_s - time_s > _UNSEEN_MEMORY_S or in_view or near_track
+
+        self._unseen_posts = [p for p in self._unseen_posts if not forgotten(p)]
 
     def _other_threat(self, own: OwnState, tracks: list[TrackedObstacle]
                       ) -> TrackedObstacle | None:

@@ -617,3 +617,89 @@ def test_a_neighbour_off_the_way_flown_leaves_the_held_post_held() -> None:
     st = behaviour.state
     assert setpoint is not None, reason
     assert math.hypot(st.obstacle_north_m - 60.0, st.obstacle_east_m - 8.0) < 3.0
+
+
+@pytest.mark.parametrize(("north_m", "east_m", "course_deg", "after_s", "roll_deg"), [
+    (12.0, 45.0, -60.0, 0.0, 0.0),  # the course clears the lost post: wings level
+    (12.0, 45.0, -100.0, 0.0, 40.0),  # the course runs into it: the roll limit away
+    (12.0, 45.0, -60.0, 10.5, None),  # remembered too long ago: the mission flies
+    (45.0, -12.0, -60.0, 3.0, None),  # past it, the way back onto the leg clears it
+])
+def test_a_post_lost_while_the_way_back_runs_into_it_is_held_off_that_way(
+        north_m: float, east_m: float, course_deg: float, after_s: float,
+        roll_deg: float | None) -> None:
+    # Single_obstacles seed-2 run 088: a post 3 m off a westward leg, passed on its right,
+    # lost out of the view's left side 65 m out; the coast timeout handed back 46 m from it,
+    # and the mission's turn toward the next waypoint swept past it at 3.5 m. Here: the
+    # leg along north 0, the post 3 m north of it at east 0, last seen 2.5 s before the
+    # hand-back, the aircraft 12 m north and 45 m east of the post.
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._origin = ORIGIN
+    behaviour.mission_downloaded(_mission([(0.0, 500.0), (0.0, -500.0)]))
+    _avoiding(behaviour, PassSide.RIGHT, 10.0, math.radians(-60.0))
+    behaviour.state = replace(behaviour.state, obstacle_north_m=3.0, obstacle_east_m=0.0,
+                              last_seen_s=7.5)
+
+    def flying(time_s: float, n: float, e: float, course: float) -> OwnState:
+        ground = (22.0 * math.cos(course), 22.0 * math.sin(course))
+        return OwnState(time_s, n, e, 40.0, course, 0.1, course, 22.0, 0.0, ground)
+
+    setpoint, reason = behaviour._decide(flying(10.0, 12.0, 45.0, math.radians(-60.0)), [])
+    assert setpoint is not None and reason.startswith("post lost on the way back"), reason
+    setpoint, reason = behaviour._decide(
+        flying(10.0 + after_s, north_m, east_m, math.radians(course_deg)), [])
+    if roll_deg is None:
+        assert setpoint is None, reason
+    else:
+        assert setpoint is not None, reason
+        assert math.degrees(setpoint.roll_rad) == pytest.approx(roll_deg)
+
+
+@pytest.mark.parametrize(("looked_at", "after_s", "kept"), [
+    (False, 3.0, True),  # out of the view, on the course: taken on from memory
+    (False, 11.0, False),  # remembered too long ago
+    (True, 3.0, False),  # seen in the view with no track there: not where it was
+])
+def test_a_post_that_left_the_view_before_it_was_taken_on_is_answered_from_memory(
+        looked_at: bool, after_s: float, kept: bool) -> None:
+    # Single_obstacles seed-2 run 053: crabbing 33 deg in an 8 m/s crosswind, the post on
+    # the ground track stood beyond the half view; tracked from 216 m, it left the view at
+    # 150 m and was hit, never answered. Here: flying north with the nose 36 deg right,
+    # the post 150 m ahead and 3 m right of the track, its whole disc left of the view.
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+
+    def flying(time_s: float, north_m: float, yaw_deg: float) -> OwnState:
+        return OwnState(time_s, north_m, 0.0, 40.0, math.radians(yaw_deg), 0.1, 0.0, 22.0, 0.0,
+                        (22.0, 0.0))
+
+    bearing_deg = math.degrees(math.atan2(3.0, 150.0)) - 36.0
+    setpoint, reason = behaviour._decide(
+        flying(10.0, 0.0, 36.0), [_post_track(4, 10.0, math.hypot(150.0, 3.0), bearing_deg)])
+    assert setpoint is None, reason  # beyond the take-command gate
+    behaviour._decide(flying(10.2, 4.4, 36.0), [])  # the track is dropped
+    if looked_at:
+        behaviour._decide(flying(11.0, 22.0, 0.0), [])
+    setpoint, reason = behaviour._decide(flying(10.0 + after_s, 66.0, 36.0), [])
+    assert (setpoint is not None) is kept, reason
+    if kept:
+        st = behaviour.state
+        assert math.hypot(st.obstacle_north_m - 150.0, st.obstacle_east_m - 3.0) < 3.0
+
+
+def test_a_remembered_post_behind_the_beam_on_the_next_leg_is_not_a_sighting() -> None:
+    # Single_obstacles seed-1 run 077: a post on the leg after the corner, 256 m away and
+    # 90 deg off the nose, was remembered as it left the view; its sighting from memory
+    # had both edges past 90 deg, the law refused it, and the aircraft flew wings level
+    # and climbing for 6 s. Here: flying north, the post 10 m behind the beam and 60 m
+    # right, on an eastward leg the aircraft has not yet reached abeam it.
+    behaviour = _single()
+    assert isinstance(behaviour, SingleObstacleBehaviour)
+    behaviour._origin = ORIGIN
+    behaviour.mission_downloaded(_mission([(-10.0, -500.0), (-10.0, 500.0)]))
+    behaviour._unseen_posts = [(9.0, -10.0, 60.0)]
+    own = OwnState(10.0, 0.0, 0.0, 40.0, 0.0, 0.1, 0.0, 22.0, 0.0, (22.0, 0.0))
+    assert behaviour._memory_sighting(own, -10.0, 60.0) is None
+    setpoint, reason = behaviour._decide(own, [])
+    assert setpoint is None and not reason.startswith("law refused"), reason
