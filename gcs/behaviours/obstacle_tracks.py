@@ -127,7 +127,13 @@ def blob_obstacle(spec: CameraSpec, blob: Blob, capture_time_s: float, roll_rad:
 def frame_obstacles(spec: CameraSpec, image_bgr: np.ndarray, capture_time_s: float,
                     roll_rad: float, pitch_rad: float, altitude_m: float,
                     min_area_px: int = 20) -> list[FrameObstacle]:
-    """Every red patch of a BGR frame as a `FrameObstacle`, left to right.
+    """Every red patch of a BGR frame of at least min_area_px as a `FrameObstacle`, left
+    to right. The area is judged after the fragments at one bearing are joined
+    (`merge_fragments`): a far post, a few pixels wide and tilted across the rows by the
+    bank, breaks under the segmentation's opening into pieces smaller than min_area_px,
+    and dropping them one by one cut the post short of its foot (single_obstacles seed-1
+    run 047: a post 519 m out in a 33 deg bank kept its top half, its bottom at 0.07 deg
+    below the horizontal instead of 4.5 deg, and its foot put it 34 km away).
 
     ValueError when the frame's size is not the camera's (a mismatched [vision] table).
     """
@@ -135,10 +141,11 @@ def frame_obstacles(spec: CameraSpec, image_bgr: np.ndarray, capture_time_s: flo
     if (w, h) != (spec.width_px, spec.height_px):
         raise ValueError(f"frame is {w}x{h}, the avoidance camera is "
                          f"{spec.width_px}x{spec.height_px}")
-    config = SegmentationConfig(mode=SegmentationMode.OBSTACLES, min_area_px=min_area_px)
-    return merge_fragments([blob_obstacle(spec, b, capture_time_s, roll_rad, pitch_rad,
-                                          altitude_m) for b in segment(image_bgr, config)],
-                           2.0 / spec.focal_px)
+    config = SegmentationConfig(mode=SegmentationMode.OBSTACLES, min_area_px=1)
+    merged = merge_fragments([blob_obstacle(spec, b, capture_time_s, roll_rad, pitch_rad,
+                                            altitude_m) for b in segment(image_bgr, config)],
+                             2.0 / spec.focal_px)
+    return [ob for ob in merged if ob.area_px >= min_area_px]
 
 
 def merge_fragments(obstacles: list[FrameObstacle], tolerance_rad: float

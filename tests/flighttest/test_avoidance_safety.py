@@ -39,6 +39,7 @@ from sitl.render import CameraRenderer, RenderOptions
 from sitl.scenario import WindConfig
 from sitl.world import Cylinder, World
 from tests.gcs.test_avoidance import GAINS, ORIGIN, SPEC, _Kinematic
+from vision.camera import CameraSpec
 from vision.frames import wrap_pi
 from vision.geodesy import geodetic_from_ned
 
@@ -58,6 +59,29 @@ def test_a_post_broken_into_stacked_fragments_is_one_obstacle() -> None:
     ob = obstacles[0]
     assert ob.area_px == 3 * (20 + 17 + 21)
     assert ob.top_elevation_rad - ob.bottom_elevation_rad > math.radians(20.0)
+
+
+def test_a_banked_far_post_broken_into_small_fragments_keeps_its_foot() -> None:
+    # Single_obstacles seed-1 run 047 at 26.0 s: a post 519 m out, 3 px wide and tilted by
+    # a 32.6 deg bank, segmented as five pieces down its length; the three lowest (12-19
+    # px) were each under min_area_px and dropped, the patch ended at 0.07 deg below the
+    # horizontal and its foot read 34 km. Here: those pieces, on the flight's 320 x 240
+    # camera, at its attitude and altitude.
+    spec = CameraSpec(320, 240, math.radians(60.0))
+    image = np.full((240, 320, 3), (230, 200, 170), np.uint8)
+    for u, v, w, h in ((237, 28, 5, 7), (242, 36, 11, 16), (254, 55, 3, 4), (256, 60, 3, 4),
+                       (260, 67, 4, 4)):
+        image[v:v + h, u:u + w] = (20, 15, 70)
+    roll, pitch, altitude = math.radians(32.56), math.radians(-1.72), 41.16
+    obstacles = frame_obstacles(spec, image, 26.0, roll, pitch, altitude, min_area_px=20)
+    assert len(obstacles) == 1
+    depression = -obstacles[0].bottom_elevation_rad
+    assert math.degrees(depression) == pytest.approx(4.4, abs=0.3)
+    assert altitude / math.tan(depression) == pytest.approx(519.0, rel=0.1)
+    # A lone piece that small is still no obstacle.
+    alone = np.full((240, 320, 3), (230, 200, 170), np.uint8)
+    alone[60:64, 256:259] = (20, 15, 70)
+    assert frame_obstacles(spec, alone, 26.0, roll, pitch, altitude, min_area_px=20) == []
 
 
 # -- taking command along where the aircraft will fly --------------------------------------
