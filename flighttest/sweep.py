@@ -31,7 +31,8 @@ start, heading, airspeed, wind and video vary as above.
 Success of a run (issue 16; `flighttest.flight_harness.failure_causes`): the wing-span sphere keeps
 the required clearance from every obstacle (``--required-clearance``, else the scenario's
 [success], else half the gains' safety_margin_m), the altitude stays above the floor, every
-waypoint due is reached (due: along-path distance from the start / ground speed +
+waypoint due is reached (due: along-path distance from the start / ground speed, plus
+each corner's turn at the roll limit (`corner_time_s`), plus
 ``due_margin_s`` <= duration less the time the avoidance's detours cost,
 `flighttest.detour_time`; with the scenario's own duration and no detour that is the whole
 mission),
@@ -296,27 +297,54 @@ def randomised_scenario(scenario: Scenario, index: int, options: SweepOptions) -
 def waypoints_due(scenario: Scenario, duration_s: float, margin_s: float) -> int:
     """How many waypoints the mission reaches within duration_s: each leg flown at its
     ground speed, the airspeed in the scenario's steady wind (the wind triangle,
-    `guidance.wind_turns.ground_speed_on_course_mps`; gusts average out). None is due in a
-    wind at least as strong as the airspeed (some course cannot be held)."""
+    `guidance.wind_turns.ground_speed_on_course_mps`; gusts average out), and each corner
+    at the autopilot's roll limit (`corner_time_s`). None is due in a wind at least as
+    strong as the airspeed (some course cannot be held)."""
     airspeed = scenario.aircraft.airspeed_mps
     wind_mps = scenario.wind.speed_mps
     wind_to_rad = math.radians(scenario.wind.from_deg) + math.pi
     if wind_mps >= airspeed:
         return 0
+    roll_limit = scenario.parameter_table().roll_limit_rad
     n, e = scenario.aircraft.north_m, scenario.aircraft.east_m
     elapsed_s, due = 0.0, 0
+    previous: float | None = None
     for wp in scenario.waypoints:
         leg_m = math.hypot(wp.north_m - n, wp.east_m - e)
         if leg_m > 0.0:
             # Positive for every course while w < V_a: sqrt(V^2 - w^2 sin^2) > w |cos|.
             course = math.atan2(wp.east_m - e, wp.north_m - n)
+            if previous is not None:
+                elapsed_s += corner_time_s(airspeed, math.remainder(course - previous,
+                                                                    math.tau), roll_limit)
             elapsed_s += leg_m / ground_speed_on_course_mps(airspeed, wind_mps,
                                                             wind_to_rad - course)
+            previous = course
         n, e = wp.north_m, wp.east_m
         if elapsed_s + margin_s > duration_s:
             break
         due += 1
     return due
+
+
+def corner_time_s(airspeed_mps: float, turn_rad: float, roll_limit_rad: float) -> float:
+    """The time a turn of turn_rad at a waypoint costs against flying its two legs straight.
+
+    The autopilot turns at the roll limit from about the waypoint (the examples' WP_RADIUS
+    of 15 m starts the turn that much early, and the roll-in loses about as much), on a
+    circle of radius r = V^2 / (g tan(phi_max)): the turn flies r |dchi| for r sin|dchi|
+    along the new leg and ends r (1 - cos dchi) outside it. It rejoins the leg by an S of
+    two arcs of theta, 2 r (1 - cos theta) = r (1 - cos dchi), which flies 2 r theta for
+    2 r sin theta. The cost is (|dchi| - sin|dchi| + 2 (theta - sin theta)) r / V: 0.93 r / V
+    at a right angle, 1.96 s at 20.6 m/s and 45 deg. Flown without obstacles, 29
+    single_obstacles sweep runs (20-28 m/s, 0-6 m/s of wind, gusts) overshot their corners
+    by about r and reached the fourth waypoint 1.3-10.6 s after the straight legs' time;
+    after their three corners' cost, 4.7 s at most, inside `SweepOptions.due_margin_s`.
+    """
+    turn = min(abs(turn_rad), math.pi)
+    radius = flyable_radius_m(airspeed_mps, 0.0, roll_limit_rad)
+    theta = math.acos(0.5 * (1.0 + math.cos(turn)))
+    return (turn - math.sin(turn) + 2.0 * (theta - math.sin(theta))) * radius / airspeed_mps
 
 
 def detour_cap_s(airspeed_mps: float, roll_limit_rad: float) -> float:

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from flighttest.scenario import load_flight_scenario
 from flighttest.sweep import (
     SweepOptions,
+    corner_time_s,
     detour_cap_s,
     mission_legs,
     parse_gain,
@@ -125,7 +126,21 @@ def test_waypoints_due_counts_legs_flown_at_airspeed_in_still_air() -> None:
     scenario = dataclasses.replace(base, wind=dataclasses.replace(base.wind, speed_mps=0.0))
     assert waypoints_due(scenario, 500 / 22 + 6.0, 6.0) == 1
     assert waypoints_due(scenario, 500 / 22 + 5.9, 6.0) == 0
-    assert waypoints_due(scenario, 4 * 500 / 22 + 6.0, 6.0) == 4
+    corners_s = 3 * corner_time_s(22.0, math.pi / 2, math.radians(45.0))  # the square's
+    assert waypoints_due(scenario, 4 * 500 / 22 + corners_s + 6.0, 6.0) == 4
+    assert waypoints_due(scenario, 4 * 500 / 22 + corners_s + 5.9, 6.0) == 3
+
+
+def test_a_corner_costs_the_overshoot_turn_and_the_s_back_onto_the_leg() -> None:
+    # 20.6 m/s at 45 deg: r = 43.3 m; a right angle flies a quarter circle for r along the
+    # new leg, ends r outside it, and rejoins by two 60 deg arcs.
+    r = 20.6**2 / 9.80665
+    right_angle = (math.pi / 2 - 1.0 + 2.0 * (math.pi / 3 - math.sin(math.pi / 3))) * r / 20.6
+    assert corner_time_s(20.6, math.pi / 2, math.radians(45.0)) == pytest.approx(right_angle)
+    assert corner_time_s(20.6, -math.pi / 2, math.radians(45.0)) == pytest.approx(right_angle)
+    assert corner_time_s(20.6, 0.0, math.radians(45.0)) == 0.0
+    turns = [corner_time_s(20.6, math.radians(d), math.radians(45.0)) for d in (30, 90, 150)]
+    assert turns == sorted(turns)
 
 
 def test_waypoints_due_flies_each_leg_at_its_ground_speed_in_the_wind() -> None:
@@ -137,6 +152,7 @@ def test_waypoints_due_flies_each_leg_at_its_ground_speed_in_the_wind() -> None:
     assert waypoints_due(scenario, 500 / 17 + 6.0, 6.0) == 1  # into a 5 m/s headwind
     assert waypoints_due(scenario, 500 / 17 + 5.9, 6.0) == 0
     crosswind_s = 500 / math.sqrt(22**2 - 5**2)  # the second leg runs east: crab into it
+    crosswind_s += corner_time_s(22.0, math.pi / 2, math.radians(45.0))
     assert waypoints_due(scenario, 500 / 17 + crosswind_s + 6.0, 6.0) == 2
     assert waypoints_due(scenario, 500 / 17 + crosswind_s + 5.9, 6.0) == 1
     gale = dataclasses.replace(base, wind=dataclasses.replace(north_wind, speed_mps=25.0))

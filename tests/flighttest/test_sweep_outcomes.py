@@ -15,7 +15,10 @@ tracker began to range a post by its foot's depression below the horizontal (ses
 RMSE 5.3 -> 3.8 m and 6.4 -> 2.6 m; run 0 moved again by 6 cm when a foot began to join a track only
 within 4 sigma of its predicted depression), and run 1 again when single_obstacles began to
 take command 4 s out at its 26.4 m/s (session 11, `ttc_s` 4: the post taken on earlier,
-passed at 12.58 m against 13.06).
+passed at 12.58 m against 13.06), and run 0 again when a post lost at the coast timeout
+while the mission's way back still ran into it began to be held off that way (session 13:
+wings level past it instead of the mission's turn back, 11.79 m against 11.95, the estimates
+unchanged).
 A change that moves them must say why in its commit.
 """
 
@@ -32,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SINGLE = ROOT / "examples" / "single_obstacles.toml"
 
 RECORDED_20S = {
-    0: {"collided": False, "min_clearance_m": 11.947519442697367, "waypoints_reached": 0,
+    0: {"collided": False, "min_clearance_m": 11.792043766581848, "waypoints_reached": 0,
         "avoidance_events": 1, "range_rmse_m": 3.840588152037087,
         "bearing_rmse_rad": 0.009264669406616945},
     1: {"collided": False, "min_clearance_m": 12.581631159505289, "waypoints_reached": 1,
