@@ -236,11 +236,13 @@ is at 99.6 s, beyond these 60 s flights (tests/guidance/test_single_obstacle.py 
 crosswind pass). Flown again on every CI run."""
 
 
-def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path
-              ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """`gcs sweep --index` of `indices` on two workers: its JSON summary and saved runs."""
+def _ci_sweep(scenario: Path, indices: tuple[int, ...], duration_s: float, tmp_path: Path,
+              seed: int = 0) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """`gcs sweep --index` of `indices` (base seed `seed`) on two workers: its JSON summary
+    and saved runs."""
     args = [sys.executable, "-m", "gcs", "sweep", "--scenario", str(scenario), "--workers", "2",
-            "--duration", str(duration_s), "--json", "--report-dir", str(tmp_path)]
+            "--seed", str(seed), "--duration", str(duration_s), "--json", "--report-dir",
+            str(tmp_path)]
     for index in indices:
         args += ["--index", str(index)]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
@@ -256,6 +258,22 @@ def test_ci_sweep_of_the_worst_runs_found_is_safe(tmp_path: Path) -> None:
     assert summary["failed_runs"] == [] and summary["success_rate"] == 1.0
     assert summary["min_clearance_m"]["min"] >= 4.0
     assert sorted(r["name"] for r in runs) == [f"single_obstacles-{i:03d}" for i in CI_RUNS]
+
+
+SEED_2_RUNS = (26, 53)
+"""Base seed 2's worst runs in session 12's bench: run 053 flew into a post on its ground
+track that stood beyond the half view (a 33 deg crab in an 8 m/s crosswind, 12.7 s); run 026
+passed a post lost at the coast timeout at 3.78 m on the mission's turn back (57.7 s).
+Session 13 (the post remembered as it left the view; the lost post held off the way back):
+7.47 and 13.33 m."""
+
+
+@pytest.mark.slow
+def test_ci_sweep_of_base_seed_2_s_worst_runs_is_safe(tmp_path: Path) -> None:
+    summary, runs = _ci_sweep(SINGLE, SEED_2_RUNS, 60, tmp_path, seed=2)
+    assert summary["failed_runs"] == [] and summary["success_rate"] == 1.0
+    assert summary["min_clearance_m"]["min"] >= 4.0
+    assert sorted(r["name"] for r in runs) == [f"single_obstacles-{i:03d}" for i in SEED_2_RUNS]
 
 
 SINGLE_LATE_RUN = 21
