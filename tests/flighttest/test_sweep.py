@@ -264,8 +264,8 @@ SEED_2_RUNS = (26, 53)
 """Base seed 2's worst runs in session 12's bench: run 053 flew into a post on its ground
 track that stood beyond the half view (a 33 deg crab in an 8 m/s crosswind, 12.7 s); run 026
 passed a post lost at the coast timeout at 3.78 m on the mission's turn back (57.7 s).
-Session 13 (the post remembered as it left the view; the lost post held off the way back):
-7.47 and 13.33 m."""
+Session 13's bench (the post remembered as it left the view; the lost post held off the way
+back): 7.44 and 13.33 m."""
 
 
 @pytest.mark.slow
