@@ -72,6 +72,7 @@ from gcs.mqtt_daemon import DaemonMqtt
 from gcs.pipeline import Pipeline
 from gcs.setpoints import CommandState
 from gcs.stream_camera import StreamCameras, reading_vehicle_s
+from gcs.task_shutdown import cancel_and_wait
 from gcs.tlog import TlogWriter
 from gcs.transport import UdpTransport
 from gcs.vehicle_session import VehicleSession
@@ -373,8 +374,9 @@ class Daemon:
                     self.counters.stopped_by = self._stop_reason or "request"
                     log_event("stopping", reason=self.counters.stopped_by)
                     await self._hand_back_all()
-                    for task in tasks + self._session_tasks:
-                        task.cancel()
+                    # Cancelled and waited for until each has ended: a single cancel can be
+                    # lost (`gcs.task_shutdown`), and the group would then wait for ever.
+                    await cancel_and_wait(tasks + self._session_tasks)
                 self._group = None
         finally:
             self._group = None

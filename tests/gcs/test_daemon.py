@@ -8,6 +8,8 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from flighttest.fly import free_udp_port
 from gcs.config import build_config
 from gcs.daemon import Daemon
@@ -77,3 +79,37 @@ def test_daemon_flies_the_sitl_with_video_and_hands_back_on_stop(tmp_path: Path)
     assert changes == [("AUTO", "GUIDED"), ("GUIDED", "AUTO")]
     assert sitl_report["final_mode"] == "AUTO"
     assert sitl_report["mavlink_rejected_attitude_target"] == 0
+
+
+def test_stop_ends_the_daemon_though_a_task_loses_its_first_cancel(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cancel that `asyncio.wait_for` loses (CPython gh-86296: the awaited future completes
+    as the cancel arrives) leaves the task running, and a task group that cancelled it once
+    waits for it for ever. That is what the fresh-clone run of 0de95fd looked like: 300 s
+    idle after "stopping", the links still running, in
+    test_any_vehicle_daemon_lists_both_over_mqtt_and_allocates_a_route_to_each (not
+    reproduced in 6 runs alone). Here the watchdog swallows its first cancel, as a lost one
+    would leave it."""
+    config = build_config({}, [{"connect": [f"udpin:127.0.0.1:{free_udp_port()}"]}])
+    daemon = Daemon(config)
+    cancels = []
+
+    async def watchdog() -> None:
+        while True:
+            try:
+                await asyncio.sleep(0.1)
+            except asyncio.CancelledError:
+                cancels.append(True)
+                if len(cancels) > 1:
+                    raise
+
+    monkeypatch.setattr(daemon, "_watchdog", watchdog)
+
+    async def session() -> None:
+        task = asyncio.create_task(daemon.run(install_signal_handlers=False))
+        await daemon.wait_started()
+        daemon.request_stop("test")
+        await asyncio.wait_for(task, 10.0)
+
+    asyncio.run(session())
+    assert len(cancels) == 2
