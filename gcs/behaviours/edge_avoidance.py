@@ -93,7 +93,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
                 n, e = track_centre_ne(own, t)
                 return math.hypot(n - self.state.obstacle_north_m, e - self.state.obstacle_east_m)
 
-            near = [t for t in fresh if miss(t) < 3.0 * t.radius_m + 10.0]
+            near = [t for t in fresh if miss(t) < _same_post_m(t.radius_m)]
             if near:
                 return self._sighting(min(near, key=miss)), course, None, course
             return self._fills_view_sighting(own.time_s), course, None, course
@@ -376,22 +376,21 @@ class SingleObstacleBehaviour(VisionAvoidance):
         aircraft turned onto the leg, it left the view at 150 m and was hit at 12.7 s,
         never answered."""
         half = 0.5 * self.gains.spec.hfov_rad
+        radius = self.gains["obstacle_radius_m"]
         live = {t.track_id for t in tracks}
         for track_id, (time_s, north_m, east_m, outside) in list(self._track_centres.items()):
             if track_id in live:
                 continue
             del self._track_centres[track_id]
             released = self._released is not None and math.hypot(
-                north_m - self._released[1], east_m - self._released[2]) < 3.0 * self.gains[
-                    "obstacle_radius_m"] + 10.0
+                north_m - self._released[1], east_m - self._released[2]) < _same_post_m(radius)
             if outside and self.state.mode is AvoidanceMode.MISSION and not released:
                 self._unseen_posts.append((time_s, north_m, east_m))
-        fresh = self._fresh(tracks, own.time_s)
         for t in tracks:
             if t.track_id >= 0 and t.range_std_m < 0.25 * t.range_m:
                 outside = abs(t.bearing_rad) - t.half_angle_rad > half
                 self._track_centres[t.track_id] = (own.time_s, *track_centre_ne(own, t), outside)
-        radius = self.gains["obstacle_radius_m"]
+        fresh_centres = [track_centre_ne(own, t) for t in self._fresh(tracks, own.time_s)]
 
         def forgotten(entry: tuple[float, float, float]) -> bool:
             time_s, north_m, east_m = entry
@@ -399,8 +398,8 @@ class SingleObstacleBehaviour(VisionAvoidance):
             range_m = math.hypot(dn, de)
             in_view = range_m > radius and (abs(wrap_pi(math.atan2(de, dn) - own.yaw_rad))
                                             + math.asin(radius / range_m) < half)
-            near_track = any(math.hypot(n - north_m, e - east_m) < 3.0 * radius + 10.0
-                             for n, e in (track_centre_ne(own, t) for t in fresh))
+            near_track = any(math.hypot(n - north_m, e - east_m) < _same_post_m(radius)
+                             for n, e in fresh_centres)
             return own.time_s - time_s > _UNSEEN_MEMORY_S or in_view or near_track
 
         self._unseen_posts = [p for p in self._unseen_posts if not forgotten(p)]
@@ -421,7 +420,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         for t in self._fresh(tracks, own.time_s):
             n, e = track_centre_ne(own, t)
             miss = math.hypot(n - st.obstacle_north_m, e - st.obstacle_east_m)
-            if (abs(t.bearing_rad) < half + 0.2 and miss >= 3.0 * t.radius_m + 10.0
+            if (abs(t.bearing_rad) < half + 0.2 and miss >= _same_post_m(t.radius_m)
                     and t.tangent_range_m <= gate
                     and self._on_path(own, t, own.course_rad, extra)):
                 return t
@@ -536,7 +535,7 @@ class SingleObstacleBehaviour(VisionAvoidance):
         for (time_s, north_m, east_m, side), memory_s in remembered:
             if (own.time_s - time_s <= memory_s
                     and math.hypot(threat_n - north_m, threat_e - east_m)
-                    < 3.0 * threat.radius_m + 10.0):
+                    < _same_post_m(threat.radius_m)):
                 return side
         return None
 
@@ -657,6 +656,12 @@ class TwoObstaclesBehaviour(SingleObstacleBehaviour):
         if edges is None:
             return AttitudeSetpoint(0.0, 0.0, own.time_s), "passing the gap"
         return self._law(own, edges[0], edges[1], " (remembered)")
+
+
+def _same_post_m(radius_m: float) -> float:
+    """How near (m) two estimates of a post's centre are taken for the same post: 3 R + 10 m,
+    the one rule of the held post's track, the released side, and the unseen memory."""
+    return 3.0 * radius_m + 10.0
 
 
 def _course_runs_into(own: OwnState, north_m: float, east_m: float, reach_m: float,
